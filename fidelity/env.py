@@ -1,0 +1,219 @@
+"""The batched log-loading environment (rsl-rl-lib 5.x ``VecEnv``) over a low-fidelity simulator backend.
+
+``step`` applies the paper's action mapping, advances one control period (0.09 s), computes rewards, ends
+episodes on timeout (or on a NaN/overflow world, which is reset and counted), auto-resets ended worlds and
+returns fresh observation tensors.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import torch
+from rsl_rl.env import VecEnv
+from tensordict import TensorDict
+
+from fidelity import mjcf
+from fidelity.sim import SimBackend, WorldParams
+from fidelity.spec import DEFAULT_SPEC, ForwarderSpec
+from fidelity.task import FAILURE_REASONS, OBS_DIM, LogLoadingTask, TaskConfig, TaskError
+
+
+@dataclass(frozen=True)
+class Randomization:
+    """Per-world physical randomization sampled at every reset (all off = the paper's nominal scene).
+
+    Scales are uniform ranges around the spec value; ``ground_z_m`` the height of the ground the log lies on;
+    ``rough_height_m`` the top height range of terrain cubes (needs a model built with ``rough_cubes`` > 0);
+    ``incline_deg`` the machine roll/pitch range (applied as tilted gravity).
+    """
+
+    log_radius_scale: tuple[float, float] = (1.0, 1.0)
+    log_length_scale: tuple[float, float] = (1.0, 1.0)
+    log_density_scale: tuple[float, float] = (1.0, 1.0)
+    friction_scale: tuple[float, float] = (1.0, 1.0)
+    ground_z_m: tuple[float, float] = (0.0, 0.0)
+    rough_height_m: tuple[float, float] = (0.0, 0.0)
+    incline_deg: tuple[float, float] = (0.0, 0.0)
+
+    @property
+    def is_nominal(self) -> bool:
+        return all(getattr(self, f) in ((1.0, 1.0), (0.0, 0.0)) for f in self.__dataclass_fields__)
+
+    def sample(self, spec: ForwarderSpec, n: int, device: torch.device, gen: torch.Generator,
+               rough_cubes: int, log_xy: torch.Tensor | None = None) -> WorldParams:
+        def uni(lo_hi, size=(n,)):
+            lo, hi = lo_hi
+            return lo + (hi - lo) * torch.rand(size, generator=gen, device=device)
+
+        p = WorldParams.nominal(spec, n, device)
+        p.log_radius_m = p.log_radius_m * uni(self.log_radius_scale)
+        p.log_length_m = p.log_length_m * uni(self.log_length_scale)
+        p.log_density_kg_m3 = p.log_density_kg_m3 * uni(self.log_density_scale)
+        p.friction_scale = uni(self.friction_scale)
+        p.ground_z_m = uni(self.ground_z_m)
+        roll = uni(self.incline_deg) * math.pi / 180 * torch.where(uni((0, 1)) < 0.5, -1.0, 1.0)
+        pitch = uni(self.incline_deg) * math.pi / 180 * torch.where(uni((0, 1)) < 0.5, -1.0, 1.0)
+        g = 9.81
+        p.gravity_m_s2 = torch.stack([g * torch.sin(pitch), -g * torch.sin(roll) * torch.cos(pitch),
+                                      -g * torch.cos(roll) * torch.cos(pitch)], dim=1)
+        if rough_cubes:
+            # cubes scattered over both log areas: heights above the ground, the log lies on top of them
+            side = torch.where(torch.rand((n, rough_cubes), generator=gen, device=device) < 0.5, -1.0, 1.0)
+            x = uni((0.5, 5.0), (n, rough_cubes))
+            y = side * uni((2.6, 5.4), (n, rough_cubes))
+            p.rough_xy_m = torch.stack([x, y], dim=-1)
+            p.rough_top_m = p.ground_z_m[:, None] + uni(self.rough_height_m, (n, rough_cubes))
+        return p
+
+
+class LogLoadingEnv(VecEnv):
+    """rsl-rl VecEnv of the paper's log-loading task. Observation groups: ``policy`` and ``critic`` (same 53)."""
+
+    def __init__(self, sim: SimBackend, task_config: TaskConfig = TaskConfig(), seed: int = 0,
+                 randomization: Randomization = Randomization(), spec: ForwarderSpec = DEFAULT_SPEC) -> None:
+        physics_dt = sim.mj_model.opt.timestep
+        if abs(physics_dt * sim.physics_steps_per_control - task_config.control_dt_s) > 1e-6:
+            raise TaskError(f"{sim.physics_steps_per_control} physics steps of {physics_dt} s do not make the "
+                            f"control period of {task_config.control_dt_s} s")
+        self.sim, self.spec = sim, spec
+        self.num_envs = sim.num_worlds
+        self.num_actions = 6
+        self.num_obs = OBS_DIM
+        self.device = sim.device
+        self.max_episode_length = task_config.episode_steps
+        self.cfg = task_config
+        self.randomization = randomization
+        self.task = LogLoadingTask(self.num_envs, self.device, task_config, spec)
+        self.generator = torch.Generator(device=self.device)
+        self.generator.manual_seed(seed)
+        self.episode_length_buf = torch.zeros(self.num_envs, dtype=torch.long, device=self.device)
+        self.goal = torch.zeros(self.num_envs, 7, device=self.device)
+        self.nan_resets = 0
+        self._rough = len(sim.index.rough_geoms)
+        self.params = WorldParams.nominal(spec, self.num_envs, self.device)
+        self.last_terms: dict[str, torch.Tensor] = {}
+        with self._stream():
+            self._reset_worlds(torch.ones(self.num_envs, dtype=torch.bool, device=self.device))
+            state = self.sim.state()
+            self._q = state.q
+            self._obs = self.task.observation(state)
+
+    def _stream(self):
+        on_stream = getattr(self.sim, "on_stream", None)
+        if on_stream is None:
+            from contextlib import nullcontext
+            return nullcontext()
+        return on_stream()
+
+    # ------------------------------------------------------------------ VecEnv
+    def get_observations(self) -> TensorDict:
+        obs = self._obs.clone()
+        return TensorDict({"policy": obs, "critic": obs}, batch_size=[self.num_envs], device=self.device)
+
+    def reset(self) -> TensorDict:
+        with self._stream():
+            self._reset_worlds(torch.ones(self.num_envs, dtype=torch.bool, device=self.device))
+            state = self.sim.state()
+            self._q = state.q
+            self._obs = self.task.observation(state)
+        return self.get_observations()
+
+    def step(self, actions: torch.Tensor):
+        with self._stream():
+            return self._step(actions)
+
+    def _step(self, actions: torch.Tensor):
+        actions = actions.to(self.device)
+        self.goal = self.task.action_to_goal(actions, self.goal, self._q)
+        self.sim.set_goals(self.goal)
+        self.sim.step()
+        state = self.sim.state()
+        reward, terms = self.task.update(state)
+        self.last_terms = terms
+        self.episode_length_buf += 1
+        bad = self.sim.bad_worlds()
+        time_out = self.episode_length_buf >= self.max_episode_length
+        done = time_out | bad
+        reward = torch.where(bad, torch.zeros_like(reward), torch.nan_to_num(reward))
+        extras: dict = {"time_outs": time_out & ~bad, "log": {}}
+        for k, v in terms.items():
+            extras["log"][f"/reward/{k}"] = torch.nan_to_num(v).mean()
+        n_done = int(done.sum())
+        if n_done:
+            ok = done & ~bad
+            if int(ok.sum()):
+                extras["log"].update(self.task.episode_log(state, ok))
+            n_bad = int(bad.sum())
+            if n_bad:
+                self.nan_resets += n_bad
+            extras["log"]["/nan_resets"] = torch.tensor(float(self.nan_resets), device=self.device)
+            # outcome of the episodes that just ended (valid where last_done_mask), for evaluators
+            self.last_done_state, self.last_done_mask = state, done
+            self.last_outcome = {
+                "success_paper": self.task.success_paper(state) & ok,
+                "success_strict": self.task.success_strict(state) & ok,
+                "reason": self.task.failure_reason(state),
+                "nan_reset": bad,
+            }
+            self._reset_worlds(done)
+            state = self.sim.state()
+        self._q = state.q
+        self._obs = self.task.observation(state)
+        obs = self._obs.clone()
+        return (TensorDict({"policy": obs, "critic": obs}, batch_size=[self.num_envs], device=self.device),
+                reward, done.long(), extras)
+
+    # ------------------------------------------------------------------ reset
+    def _reset_worlds(self, mask: torch.Tensor) -> None:
+        if not self.randomization.is_nominal:
+            new = self.randomization.sample(self.spec, self.num_envs, self.device, self.generator, self._rough)
+            for f in ("log_radius_m", "log_length_m", "log_density_kg_m3", "friction_scale", "ground_z_m"):
+                setattr(self.params, f, torch.where(mask, getattr(new, f), getattr(self.params, f)))
+            self.params.gravity_m_s2 = torch.where(mask[:, None], new.gravity_m_s2, self.params.gravity_m_s2)
+            if new.rough_top_m is not None:
+                old_xy = self.params.rough_xy_m if self.params.rough_xy_m is not None else new.rough_xy_m
+                old_top = self.params.rough_top_m if self.params.rough_top_m is not None else new.rough_top_m
+                self.params.rough_xy_m = torch.where(mask[:, None, None], new.rough_xy_m, old_xy)
+                self.params.rough_top_m = torch.where(mask[:, None], new.rough_top_m, old_top)
+            self.sim.apply_params(self.params)
+        ground = self.params.ground_z_m
+        if self.params.rough_top_m is not None:
+            # the log is dropped from above the highest cube so it settles on the rough ground
+            ground = torch.maximum(ground, self.params.rough_top_m.max(dim=1).values)
+        crane_q, log_pose = self.task.sample_reset(self.generator, self.params.log_radius_m, ground)
+        self.sim.reset(mask, crane_q, log_pose)
+        self.goal = torch.where(mask[:, None], crane_q[:, self.sim.index.active_qpos], self.goal)
+        self.task.reset_trackers(mask, log_pose[:, 2])
+        self.episode_length_buf[mask] = 0
+
+    def set_stage(self, stage: int) -> None:
+        """Switch the curriculum stage (reward terms) of the reward configuration."""
+        self.task.set_stage(stage)
+
+
+def make_env(num_envs: int, device: str = "cpu", backend: str = "mjwarp", task_config: TaskConfig = TaskConfig(),
+             seed: int = 0, randomization: Randomization = Randomization(), spec: ForwarderSpec = DEFAULT_SPEC,
+             options: mjcf.SimOptions | None = None) -> LogLoadingEnv:
+    """Build a :class:`LogLoadingEnv` on ``mjwarp`` (cpu or cuda) or the C-MuJoCo reference ``mjc`` backend."""
+    if num_envs <= 0:
+        raise TaskError(f"num_envs must be positive, got {num_envs}")
+    options = options or mjcf.SimOptions()
+    substeps = round(task_config.control_dt_s / options.timestep_s)
+    if backend == "mjwarp":
+        from fidelity.sim_mjwarp import MjWarpSim
+
+        sim = MjWarpSim(num_envs, device=device, spec=spec, options=options, substeps=substeps)
+    elif backend == "mjc":
+        if device != "cpu":
+            raise TaskError("the C-MuJoCo backend runs on the CPU only (device='cpu')")
+        from fidelity.sim_mjc import MjCSim
+
+        sim = MjCSim(num_envs, spec=spec, options=options, substeps=substeps)
+    else:
+        raise TaskError(f"unknown backend {backend!r}; choose 'mjwarp' or 'mjc'")
+    return LogLoadingEnv(sim, task_config, seed=seed, randomization=randomization, spec=spec)
+
+
+__all__ = ["LogLoadingEnv", "Randomization", "make_env", "FAILURE_REASONS"]

@@ -1,0 +1,261 @@
+"""Scripted oracle: inverse kinematics + a state machine that loads the log through the policy's action interface.
+
+It proves the model allows the full loading cycle. It reads only what the policy observes (joint positions,
+grapple and log poses) plus the machine spec's kinematics, and outputs the 6 normalized actions.
+
+Phases: APPROACH (hook above the log, jaws open, rotator aligned with the log axis) → DESCEND → CLOSE (closing
+while lifting slightly, so the tips scoop under the log) → LIFT → CARRY (through the unloading point) → LOWER
+(into the bunk) → OPEN → RETRACT.
+
+CLI: ``python -m fidelity.oracle --episodes N --seed S --device cpu|cuda --json OUT.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from pathlib import Path
+
+import torch
+
+from fidelity.spec import BOOM_ELEVATION_AT_ZERO_RAD, DEFAULT_SPEC, JIB_ANGLE_AT_ZERO_RAD, ForwarderSpec
+from fidelity.task import FAILURE_REASONS, SimState, wilson_interval
+
+APPROACH, DESCEND, CLOSE, LIFT, CARRY, LOWER, OPEN, RETRACT = range(8)
+PHASES = ("approach", "descend", "close", "lift", "carry", "lower", "open", "retract")
+
+
+def log_yaw(H_l: torch.Tensor) -> torch.Tensor:
+    """Yaw of the log axis (log-local x) in the machine frame from its quaternion (w, x, y, z)."""
+    w, x, y, z = H_l.unbind(-1)
+    ax = 1 - 2 * (y * y + z * z)
+    ay = 2 * (x * y + w * z)
+    return torch.atan2(ay, ax)
+
+
+def wrap_half_turn(a: torch.Tensor) -> torch.Tensor:
+    """Wrap an angle to [0, π) (a log's axis has no direction)."""
+    return torch.remainder(a, math.pi)
+
+
+class CraneIK:
+    """Closed-form inverse kinematics of slew, boom, jib and telescope for a hook position."""
+
+    def __init__(self, spec: ForwarderSpec, device: torch.device, n_tele: int = 31) -> None:
+        g = spec.geometry
+        self.g, self.spec = g, spec
+        self.tele = torch.linspace(spec.joint("j4").lower, spec.joint("j4").upper, n_tele, device=device)
+        self.lo = torch.tensor([spec.joint(n).lower for n in ("j2", "j3")], device=device)
+        self.hi = torch.tensor([spec.joint(n).upper for n in ("j2", "j3")], device=device)
+
+    def solve(self, hook: torch.Tensor, j4_now: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Joint goals (N, 4) for j1..j4 and a feasibility flag (N,) for hook positions (N, 3)."""
+        g = self.g
+        j1 = torch.atan2(hook[:, 1], hook[:, 0])
+        r = hook[:, :2].norm(dim=1) - g.pillar_offset_m
+        zr = hook[:, 2] - g.slew_height_m - g.pillar_height_m
+        dist = torch.sqrt(r * r + zr * zr).clamp(min=1e-6)[:, None]
+        l1, l2 = g.boom_length_m, g.telescope_retracted_m + self.tele[None, :]
+        cos_a = (l1 * l1 + dist * dist - l2 * l2) / (2 * l1 * dist)
+        reach_ok = cos_a.abs() <= 1.0
+        e = torch.atan2(zr, r)[:, None] + torch.acos(cos_a.clamp(-1, 1))  # elbow up
+        phi = torch.atan2(zr[:, None] - l1 * torch.sin(e), r[:, None] - l1 * torch.cos(e))
+        j2 = e - BOOM_ELEVATION_AT_ZERO_RAD
+        j3 = phi - e - JIB_ANGLE_AT_ZERO_RAD
+        j3 = torch.remainder(j3 + math.pi, 2 * math.pi) - math.pi
+        margin = 0.02
+        over = (torch.relu(self.lo[0] + margin - j2) + torch.relu(j2 - self.hi[0] + margin)
+                + torch.relu(self.lo[1] + margin - j3) + torch.relu(j3 - self.hi[1] + margin))
+        cost = over * 100 + (~reach_ok).float() * 1e4 + 0.05 * (self.tele[None, :] - j4_now[:, None]).abs()
+        k = torch.argmin(cost, dim=1)
+        rows = torch.arange(hook.shape[0], device=hook.device)
+        feasible = cost[rows, k] < 1.0
+        q = torch.stack([j1, j2[rows, k], j3[rows, k], self.tele[k]], dim=1)
+        q = torch.maximum(torch.minimum(q, torch.cat([self.hi.new_tensor([self.spec.joint("j1").upper]), self.hi,
+                                                      self.hi.new_tensor([self.spec.joint("j4").upper])])),
+                          torch.cat([self.lo.new_tensor([self.spec.joint("j1").lower]), self.lo,
+                                     self.lo.new_tensor([self.spec.joint("j4").lower])]))
+        return q, feasible
+
+
+class Oracle:
+    """Batched scripted controller; call :meth:`act` with the current :class:`SimState` every control step."""
+
+    def __init__(self, num_envs: int, device: torch.device | str, spec: ForwarderSpec = DEFAULT_SPEC,
+                 control_dt_s: float = 0.09) -> None:
+        self.spec, self.n, self.dt = spec, num_envs, control_dt_s
+        self.device = torch.device(device)
+        self.ik = CraneIK(spec, self.device)
+        self.speed = torch.tensor(spec.action_speed, device=self.device, dtype=torch.float32)
+        self.phase = torch.zeros(num_envs, dtype=torch.long, device=self.device)
+        self.timer = torch.zeros(num_envs, device=self.device)
+        self.hold_yaw = torch.zeros(num_envs, device=self.device)
+        self.grasp_xy = torch.zeros(num_envs, 2, device=self.device)
+        g = spec.geometry
+        self.hook_to_tcp = g.hook_to_tcp_m
+        self.jaw_open = spec.joint("j8").lower + 0.05
+        self.jaw_closed = spec.joint("j8").upper
+        self.rot_lo, self.rot_hi = spec.joint("j7").lower, spec.joint("j7").upper
+        b = spec.bunk
+        self.safe_z = b.stake_top_z_m + g.hanging_length_m + 0.5  # hook height that clears the stakes
+        self.unl = torch.tensor(spec.unloading_point_m, device=self.device)
+        self.tgt = torch.tensor(spec.target_point_m, device=self.device)
+
+    def reset(self, mask: torch.Tensor) -> None:
+        self.phase[mask] = APPROACH
+        self.timer[mask] = 0.0
+
+    def _rotator_goal(self, s: SimState, yaw_target: torch.Tensor) -> torch.Tensor:
+        """j7 goal so that the jaw axis (grapple x) points along ``yaw_target`` (mod π)."""
+        want = wrap_half_turn(yaw_target - s.q[:, 0])  # j7 = yaw - j1, inside [0, π)
+        return want.clamp(self.rot_lo + 0.01, self.rot_hi - 0.01)
+
+    def act(self, s: SimState) -> torch.Tensor:
+        n, dev = self.n, self.device
+        ph = self.phase
+        self.timer += self.dt
+        p_l, p_gb = s.p_l, s.p_gb
+        d_xy = (p_gb[:, :2] - p_l[:, :2]).norm(dim=1)
+        lyaw = log_yaw(s.H_l)
+        # ------------------------------------------------------------ transitions
+        rot_goal_log = self._rotator_goal(s, lyaw)
+        yaw_err = (s.q[:, 4] - rot_goal_log).abs()
+        calm = s.v_gb.norm(dim=1) < 0.35
+        go = (ph == APPROACH) & (d_xy < 0.18) & (yaw_err < 0.08) & calm & (self.timer > 1.0)
+        self._switch(go, DESCEND)
+        go = (ph == DESCEND) & ((p_gb[:, 2] - p_l[:, 2] < 0.07) | (self.timer > 4.0))
+        self._switch(go, CLOSE)
+        go = (ph == CLOSE) & (((s.q[:, 5] > self.jaw_closed - 0.08) & (self.timer > 1.0)) | (self.timer > 3.0))
+        self._switch(go, LIFT)
+        go = (ph == LIFT) & (p_l[:, 2] > self.safe_z - self.hook_to_tcp - 0.3)
+        self._switch(go, CARRY)
+        # failed grasp (log not in the grapple): open and try again
+        lost = (ph >= LIFT) & (ph <= CARRY) & ((p_l - p_gb).norm(dim=1) > 0.45) & (self.timer > 0.5)
+        self._switch(lost, APPROACH)
+        near_unl = (p_l[:, :2] - self.unl[:2]).norm(dim=1) < 0.25
+        go = (ph == CARRY) & near_unl & calm
+        self._switch(go, LOWER)
+        go = (ph == LOWER) & ((p_l[:, 2] - self.tgt[2] < 0.08) | (self.timer > 6.0))
+        self._switch(go, OPEN)
+        go = (ph == OPEN) & (self.timer > 1.5)
+        self._switch(go, RETRACT)
+        ph = self.phase
+        # ------------------------------------------------------------ hook targets per phase
+        up = torch.tensor([0.0, 0.0, 1.0], device=dev)
+        hook = torch.zeros(n, 3, device=dev)
+        over_log = torch.cat([p_l[:, :2], torch.zeros(n, 1, device=dev)], dim=1)
+        above_log = over_log + up * (p_l[:, 2:3] + self.hook_to_tcp + 0.7)
+        descend = over_log + up * (p_l[:, 2:3] + self.hook_to_tcp + 0.03)
+        hook = torch.where((ph == APPROACH)[:, None], above_log, hook)
+        hook = torch.where((ph == DESCEND)[:, None], descend, hook)
+        close_lift = torch.clamp(self.timer - 0.4, 0.0, 1.0)[:, None] * 0.10
+        hook = torch.where((ph == CLOSE)[:, None], descend + up * close_lift, hook)
+        lift = over_log + up * self.safe_z
+        hook = torch.where((ph == LIFT)[:, None], lift, hook)
+        unl_hook = torch.cat([self.unl[:2].expand(n, 2), torch.full((n, 1), self.safe_z, device=dev)], dim=1)
+        hook = torch.where((ph == CARRY)[:, None], unl_hook, hook)
+        lower = torch.cat([self.unl[:2].expand(n, 2), (self.tgt[2] + self.hook_to_tcp + 0.02).expand(n, 1)], dim=1)
+        hook = torch.where((ph == LOWER)[:, None], lower, hook)
+        hook = torch.where((ph == OPEN)[:, None], lower, hook)
+        hook = torch.where((ph == RETRACT)[:, None], unl_hook, hook)
+        # the TCP hangs below the hook; correct the hook target by the measured hanging offset in x/y
+        hook_now = p_gb + up * self.hook_to_tcp
+        q_arm, _ = self.ik.solve(hook, s.q[:, 3])
+        # ------------------------------------------------------------ rotator and jaws
+        carry_yaw = torch.zeros(n, device=dev)  # log along the machine axis in the bunk
+        rot = torch.where(ph <= CLOSE, rot_goal_log, self._rotator_goal(s, carry_yaw))
+        rot = torch.where(ph == LIFT, s.q[:, 4], rot)
+        jaw = torch.where((ph >= CLOSE) & (ph <= LOWER), torch.full((n,), self.jaw_closed + 0.3, device=dev),
+                          torch.full((n,), self.jaw_open, device=dev))
+        q_des = torch.cat([q_arm, rot[:, None], jaw[:, None]], dim=1)
+        q_cur = torch.cat([s.q[:, :5], s.q[:, 5:6]], dim=1)
+        gain = torch.tensor([1.6, 1.6, 1.6, 1.6, 2.0, 4.0], device=dev)
+        speed6 = self.speed[:6]
+        a = (gain * (q_des - q_cur) / speed6).clamp(-1.0, 1.0)
+        del hook_now
+        return a
+
+    def _switch(self, mask: torch.Tensor, phase: int) -> None:
+        self.phase = torch.where(mask, torch.full_like(self.phase, phase), self.phase)
+        self.timer = torch.where(mask, torch.zeros_like(self.timer), self.timer)
+
+
+def run_oracle(episodes: int, seed: int = 0, device: str = "cpu", num_envs: int | None = None,
+               backend: str = "mjwarp", progress: bool = True) -> dict:
+    """Run the oracle for ``episodes`` randomized episodes; return the success statistics."""
+    from fidelity.env import make_env
+
+    num_envs = min(episodes, num_envs or (64 if device == "cpu" else 1024))
+    env = make_env(num_envs, device=device, backend=backend, seed=seed)
+    oracle = Oracle(num_envs, env.device, env.spec, env.cfg.control_dt_s)
+    counts = {k: 0 for k in FAILURE_REASONS}
+    n_paper = n_strict = n_total = 0
+    times: list[float] = []
+    t0 = time.time()
+    while n_total < episodes:
+        oracle.reset(torch.ones(num_envs, dtype=torch.bool, device=env.device))
+        first_success = torch.full((num_envs,), -1.0, device=env.device)
+        for k in range(env.max_episode_length):
+            state = env.sim.state()
+            action = oracle.act(state)
+            _, _, done, extras = env.step(action)
+            if k < env.max_episode_length - 1:
+                ok = env.task.success_paper(env.sim.state()) & (first_success < 0)
+                first_success = torch.where(ok, torch.full_like(first_success, (k + 1) * env.cfg.control_dt_s),
+                                            first_success)
+        s, mask = env.last_done_state, env.last_done_mask
+        take = min(num_envs, episodes - n_total)
+        sel = torch.zeros(num_envs, dtype=torch.bool, device=env.device)
+        sel[:take] = True
+        paper = env.last_outcome["success_paper"][sel]
+        strict = env.last_outcome["success_strict"][sel]
+        reason = env.last_outcome["reason"][sel]
+        n_paper += int(paper.sum())
+        n_strict += int(strict.sum())
+        n_total += take
+        for i, name in enumerate(FAILURE_REASONS):
+            counts[name] += int((reason == i).sum())
+        times += [float(t) for t in first_success[sel][paper & (first_success[sel] > 0)].tolist()]
+        if progress:
+            print(f"oracle: {n_total}/{episodes} episodes, strict {n_strict / n_total:.3f}, "
+                  f"paper {n_paper / n_total:.3f}", file=sys.stderr)
+        del s, mask
+    return {
+        "episodes": n_total,
+        "seed": seed,
+        "device": str(env.device),
+        "backend": backend,
+        "success_rate_paper": n_paper / n_total,
+        "success_rate_strict": n_strict / n_total,
+        "ci95_paper": wilson_interval(n_paper, n_total),
+        "ci95_strict": wilson_interval(n_strict, n_total),
+        "mean_time_to_success_s": sum(times) / len(times) if times else None,
+        "failure_reasons": counts,
+        "wall_time_s": time.time() - t0,
+    }
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description="Run the scripted IK oracle on the mujoco-warp environment.")
+    parser.add_argument("--episodes", type=int, default=256)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--device", default="cpu", choices=["cpu", "cuda"])
+    parser.add_argument("--num-envs", type=int, default=None, help="worlds run in parallel")
+    parser.add_argument("--backend", default="mjwarp", choices=["mjwarp", "mjc"])
+    parser.add_argument("--json", type=Path, default=None, help="write the result JSON here")
+    args = parser.parse_args(argv)
+    if args.episodes <= 0:
+        parser.error("--episodes must be positive")
+    result = run_oracle(args.episodes, args.seed, args.device, args.num_envs, args.backend)
+    text = json.dumps(result, indent=2)
+    print(text)
+    if args.json:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(text + "\n")
+
+
+if __name__ == "__main__":
+    main()

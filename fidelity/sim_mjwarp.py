@@ -1,0 +1,234 @@
+"""Batched mujoco-warp backend: thousands of worlds on ``cuda`` or the same code on ``cpu``.
+
+The physics substeps of one control period, the kinematics that observations read, and the masked reset are
+captured as warp graphs (CUDA graphs on GPU, warp's CPU graphs on CPU). Model/Data arrays are exposed to torch
+as zero-copy views; every write to them is in place, so captured graph pointers stay valid.
+"""
+
+from __future__ import annotations
+
+import gc
+from contextlib import contextmanager
+
+import mujoco
+import numpy as np
+import torch
+
+from fidelity import mjcf
+from fidelity.sim import ModelIndex, SimError, WorldParams, capsule_mass_inertia
+from fidelity.spec import DEFAULT_SPEC, ForwarderSpec
+from fidelity.task import SimState
+
+# Model fields made per-world so logs, friction and ground can be randomized; derived fields are batched with them
+# so that set_const writes per-world values (see shared notes §1.5).
+BATCHED_FIELDS = (
+    "geom_size", "geom_rbound", "geom_aabb", "geom_pos", "geom_friction",
+    "body_mass", "body_inertia", "body_subtreemass", "body_invweight0", "dof_invweight0", "actuator_acc0",
+)
+
+
+def _overflow_bits():
+    import mujoco_warp as mjw
+
+    solver = int(mjw.OverflowType.ITERATIONS) | int(mjw.OverflowType.LS_ITERATIONS)
+    return solver, int(mjw.OverflowType.ALL) & ~solver
+
+
+SOLVER_LIMIT_BITS, BUFFER_OVERFLOW_BITS = _overflow_bits()
+
+
+def _warp():
+    import mujoco_warp as mjw
+    import warp as wp
+
+    wp.config.quiet = True
+    wp.init()
+    return wp, mjw
+
+
+class MjWarpSim:
+    """N worlds of the forwarder in mujoco-warp."""
+
+    def __init__(self, num_worlds: int, device: str = "cpu", spec: ForwarderSpec = DEFAULT_SPEC,
+                 options: mjcf.SimOptions = mjcf.SimOptions(), substeps: int = 3, nconmax: int = 32,
+                 njmax: int = 160, use_graphs: bool = True) -> None:
+        if num_worlds <= 0:
+            raise SimError(f"num_worlds must be positive, got {num_worlds}")
+        wp, mjw = _warp()
+        self._wp, self._mjw = wp, mjw
+        if device.startswith("cuda") and not wp.is_cuda_available():
+            raise SimError("device 'cuda' was asked for, but warp finds no CUDA GPU on this machine; use --device cpu")
+        self.num_worlds, self.physics_steps_per_control = num_worlds, substeps
+        self.spec, self.options = spec, options
+        self.mj_model = mjcf.build_model(spec, options)
+        self.index = ModelIndex.of(self.mj_model)
+        self.wp_device = wp.get_device(device)
+        self.device = torch.device("cuda", self.wp_device.ordinal) if self.wp_device.is_cuda else torch.device("cpu")
+        n = num_worlds
+        with wp.ScopedDevice(self.wp_device):
+            self.m = mjw.put_model(self.mj_model, batch_sizes={f: n for f in BATCHED_FIELDS})
+            self.d = mjw.make_data(self.mj_model, nworld=n, nconmax=nconmax, njmax=njmax)
+            # Solver iteration limits are reported in d.overflow but are not buffer overflows: do not print them.
+            self.m.opt.warn_overflow = int(mjw.OverflowType.ALL) & ~SOLVER_LIMIT_BITS
+            self.m.opt.gravity = wp.array(np.tile(self.mj_model.opt.gravity, (n, 1)), dtype=wp.vec3)
+            self._mask_wp = wp.zeros(n, dtype=bool)
+        if self.wp_device.is_cuda:
+            self._stream = wp.stream_to_torch(wp.get_stream(self.wp_device))
+        else:
+            self._stream = None
+        t = wp.to_torch
+        d, m = self.d, self.m
+        self._qpos, self._qvel, self._ctrl = t(d.qpos), t(d.qvel), t(d.ctrl)
+        self._xquat, self._site_xpos = t(d.xquat), t(d.site_xpos)
+        self._cvel, self._subtree_com = t(d.cvel), t(d.subtree_com)
+        self._overflow = t(d.overflow)
+        self._mask = t(self._mask_wp)
+        c = d.contact
+        self._con_geom, self._con_world, self._con_dist = t(c.geom), t(c.worldid), t(c.dist)
+        self._nacon = t(d.nacon)
+        self._slot = torch.arange(self._con_dist.shape[0], device=self.device)
+        self._m_fields = {f: t(getattr(m, f)) for f in BATCHED_FIELDS}
+        self._gravity = t(m.opt.gravity)
+        self._nominal_inertia = self._m_fields["body_inertia"][0, self.index.log_body].clone()
+        self._nominal_geom_pos = self._m_fields["geom_pos"][0].clone()
+        self._use_graphs = use_graphs
+        with self.on_stream():
+            self._sense()  # initial kinematics; also compiles kernels before capture
+            self._physics()
+        self._graphs = {}
+        if use_graphs:
+            self._graphs["physics"] = self._capture(self._physics)
+            self._graphs["sense"] = self._capture(self._sense)
+            self._graphs["reset"] = self._capture(lambda: mjw.reset_data(self.m, self.d, self._mask_wp))
+
+    # ------------------------------------------------------------------ graphs
+    def _physics(self) -> None:
+        for _ in range(self.physics_steps_per_control):
+            self._mjw.step(self.m, self.d)
+        self._sense()
+
+    def _sense(self) -> None:
+        # positions/orientations and com-based velocities that observations read (no collision, no solver)
+        self._mjw.kinematics(self.m, self.d)
+        self._mjw.com_pos(self.m, self.d)
+        self._mjw.com_vel(self.m, self.d)
+
+    def _capture(self, fn):
+        wp = self._wp
+        gc_was_enabled = gc.isenabled()
+        gc.disable()  # stale graph destructors must not be recorded into the new graph
+        try:
+            with wp.ScopedDevice(self.wp_device), wp.ScopedCapture() as cap:
+                fn()
+        finally:
+            if gc_was_enabled:
+                gc.enable()
+        return cap.graph
+
+    def _run(self, name: str, fn) -> None:
+        if self._use_graphs:
+            self._wp.capture_launch(self._graphs[name])
+        else:
+            with self._wp.ScopedDevice(self.wp_device):
+                fn()
+
+    @contextmanager
+    def on_stream(self):
+        """Run torch work on warp's stream (CUDA), ordered with the captured graphs."""
+        if self._stream is None:
+            yield
+            return
+        caller = torch.cuda.current_stream(self.device)
+        self._stream.wait_stream(caller)
+        with torch.cuda.stream(self._stream):
+            yield
+        caller.wait_stream(self._stream)
+
+    # ------------------------------------------------------------------ API
+    def set_goals(self, goals: torch.Tensor) -> None:
+        self._ctrl.copy_(goals)
+
+    def step(self) -> None:
+        self._run("physics", self._physics)
+
+    def reset(self, mask: torch.Tensor, crane_q: torch.Tensor, log_pose: torch.Tensor) -> None:
+        ix = self.index
+        self._mask.copy_(mask)
+        self._run("reset", lambda: self._mjw.reset_data(self.m, self.d, self._mask_wp))
+        qpos = self._qpos.clone()
+        qpos[:, ix.crane_qpos] = crane_q
+        qpos[:, ix.log_qpos:ix.log_qpos + 7] = log_pose
+        mk = mask[:, None]
+        self._qpos.copy_(torch.where(mk, qpos, self._qpos))
+        self._qvel.copy_(torch.where(mk, torch.zeros_like(self._qvel), self._qvel))
+        self._ctrl.copy_(torch.where(mk, crane_q[:, ix.active_qpos], self._ctrl))
+        self._run("sense", self._sense)
+
+    def qpos(self) -> torch.Tensor:
+        return self._qpos.clone()
+
+    def qvel(self) -> torch.Tensor:
+        return self._qvel.clone()
+
+    def state(self) -> SimState:
+        ix = self.index
+        qpos, qvel = self._qpos, self._qvel
+        p_tcp = self._site_xpos[:, ix.tcp_site]
+        cv = self._cvel[:, ix.grapple_body]
+        v_tcp = cv[:, 3:] + torch.cross(cv[:, :3], p_tcp - self._subtree_com[:, ix.root_of_grapple], dim=-1)
+        return SimState(
+            q=qpos[:, ix.active_qpos].clone(), qd=qvel[:, ix.active_qvel].clone(),
+            p_gb=p_tcp.clone(), H_gb=self._xquat[:, ix.grapple_body].clone(), v_gb=v_tcp,
+            p_gl=self._site_xpos[:, ix.jaw_tip_sites[0]].clone(), p_gr=self._site_xpos[:, ix.jaw_tip_sites[1]].clone(),
+            p_l=qpos[:, ix.log_qpos:ix.log_qpos + 3].clone(), H_l=qpos[:, ix.log_qpos + 3:ix.log_qpos + 7].clone(),
+            v_l=qvel[:, ix.log_qvel:ix.log_qvel + 3].clone(), w_l=qvel[:, ix.log_qvel + 3:ix.log_qvel + 6].clone(),
+            jaw_contact=self._jaw_contact(),
+        )
+
+    def _jaw_contact(self) -> torch.Tensor:
+        """(N, 2) bool from the flat contact buffer: a left / right jaw geom touches the log."""
+        ix = self.index
+        g0, g1 = self._con_geom[:, 0], self._con_geom[:, 1]
+        valid = (self._slot < self._nacon[0]) & (self._con_dist <= 0.005)
+        has_log = (g0 == ix.log_geom) | (g1 == ix.log_geom)
+        other = torch.where(g0 == ix.log_geom, g1, g0)
+        world = torch.where(valid, self._con_world, torch.zeros_like(self._con_world)).long()
+        out = []
+        for geoms in (ix.jaw_geoms_left, ix.jaw_geoms_right):
+            hit = valid & has_log & torch.isin(other, torch.tensor(geoms, device=self.device))
+            cnt = torch.zeros(self.num_worlds, device=self.device)
+            cnt.index_add_(0, world, hit.float())
+            out.append(cnt > 0)
+        return torch.stack(out, dim=1)
+
+    def bad_worlds(self) -> torch.Tensor:
+        """Worlds with NaN/Inf or exploding state, or a contact/constraint buffer overflow (not solver limits)."""
+        finite = torch.isfinite(self._qpos).all(1) & torch.isfinite(self._qvel).all(1)
+        sane = (self._qvel.abs() < 1e3).all(1)
+        return ~(finite & sane) | ((self._overflow & BUFFER_OVERFLOW_BITS) != 0)
+
+    def apply_params(self, params: WorldParams) -> None:
+        """Write per-world log size/mass, friction, ground height and gravity into the batched model (in place)."""
+        ix, f = self.index, self._m_fields
+        r, length = params.log_radius_m, params.log_length_m
+        f["geom_size"][:, ix.log_geom, 0] = r
+        f["geom_size"][:, ix.log_geom, 1] = length / 2 - r
+        mass, axial, trans = capsule_mass_inertia(r, length, params.log_density_kg_m3)
+        f["body_mass"][:, ix.log_body] = mass
+        nominal = self._nominal_inertia
+        axial_col = int(torch.argmin(nominal))
+        inertia = trans[:, None].repeat(1, 3)
+        inertia[:, axial_col] = axial
+        f["body_inertia"][:, ix.log_body] = inertia
+        base = torch.tensor(self.mj_model.geom_friction[ix.log_geom], device=self.device, dtype=torch.float32)
+        f["geom_friction"][:, ix.log_geom] = base[None] * params.friction_scale[:, None]
+        f["geom_pos"][:, ix.ground_geom, 2] = params.ground_z_m
+        if ix.rough_geoms and params.rough_top_m is not None:
+            half = self.options.rough_cube_half_m
+            g = torch.tensor(ix.rough_geoms, device=self.device)
+            f["geom_pos"][:, g, 0] = params.rough_xy_m[..., 0]
+            f["geom_pos"][:, g, 1] = params.rough_xy_m[..., 1]
+            f["geom_pos"][:, g, 2] = params.rough_top_m - half
+        self._gravity.copy_(params.gravity_m_s2)
+        with self._wp.ScopedDevice(self.wp_device):
+            self._mjw.set_const(self.m, self.d)
