@@ -1,0 +1,1 @@
+"""Reference FMUs shipped with the hydraulics library (C sources + build script)."""
