@@ -250,7 +250,7 @@ def build_mjcf(spec: ForwarderSpec = DEFAULT_SPEC, options: SimOptions = SimOpti
     lg = spec.log
     half = lg.length_m / 2 - lg.radius_m
     log = _sub(world, "body", name=LOG_BODY, pos=(3.0, 4.0, lg.radius_m))
-    _sub(log, "freejoint", name="log")
+    _sub(log, "joint", name="log", type="free", damping=lg.damping)
     _sub(log, "geom", name=LOG_GEOM, type="capsule", size=(lg.radius_m, half), quat=_quat_y(math.pi / 2),
          density=lg.density_kg_m3, contype=LOG_BITS[0], conaffinity=LOG_BITS[1],
          friction=(lg.friction, 0.02, 0.002), material="wood")

@@ -100,7 +100,8 @@ class Oracle:
         self.jaw_closed = spec.joint("j8").upper
         self.rot_lo, self.rot_hi = spec.joint("j7").lower, spec.joint("j7").upper
         b = spec.bunk
-        self.safe_z = b.stake_top_z_m + g.hanging_length_m + 0.5  # hook height that clears the stakes
+        self.clear_z = b.stake_top_z_m + g.hanging_length_m + 0.15  # hook height whose grapple clears the stakes
+        self.safe_z = self.clear_z + 0.3  # travel height over the trailer
         self.unl = torch.tensor(spec.unloading_point_m, device=self.device)
         self.tgt = torch.tensor(spec.target_point_m, device=self.device)
 
@@ -149,7 +150,17 @@ class Oracle:
         over_log = torch.cat([p_l[:, :2], torch.zeros(n, 1, device=dev)], dim=1)
         above_log = over_log + up * (p_l[:, 2:3] + self.hook_to_tcp + 0.7)
         descend = over_log + up * (p_l[:, 2:3] + self.hook_to_tcp + 0.03)
-        hook = torch.where((ph == APPROACH)[:, None], above_log, hook)
+        # a real operator lifts before slewing: far from the log and low, first go straight up to the safe height
+        hook_now = p_gb + up * self.hook_to_tcp
+        b = self.spec.bunk
+        over_trailer = ((hook_now[:, 0] > b.x_min_m - 1.0) & (hook_now[:, 0] < b.x_max_m + 1.0)
+                        & (hook_now[:, 1].abs() < b.inner_half_width_m + 1.2))
+        low = over_trailer & (hook_now[:, 2] < self.clear_z - 0.15) & (d_xy > 1.0)
+        safe = torch.full((n, 1), self.safe_z, device=dev)
+        lift_first = torch.cat([hook_now[:, :2], safe], dim=1)
+        keep_high = torch.cat([p_l[:, :2], safe], dim=1)
+        approach = torch.where(low[:, None], lift_first, torch.where(over_trailer[:, None], keep_high, above_log))
+        hook = torch.where((ph == APPROACH)[:, None], approach, hook)
         hook = torch.where((ph == DESCEND)[:, None], descend, hook)
         close_lift = torch.clamp(self.timer - 0.4, 0.0, 1.0)[:, None] * 0.10
         hook = torch.where((ph == CLOSE)[:, None], descend + up * close_lift, hook)
@@ -161,8 +172,6 @@ class Oracle:
         hook = torch.where((ph == LOWER)[:, None], lower, hook)
         hook = torch.where((ph == OPEN)[:, None], lower, hook)
         hook = torch.where((ph == RETRACT)[:, None], unl_hook, hook)
-        # the TCP hangs below the hook; correct the hook target by the measured hanging offset in x/y
-        hook_now = p_gb + up * self.hook_to_tcp
         q_arm, _ = self.ik.solve(hook, s.q[:, 3])
         # ------------------------------------------------------------ rotator and jaws
         carry_yaw = torch.zeros(n, device=dev)  # log along the machine axis in the bunk
@@ -175,7 +184,6 @@ class Oracle:
         gain = torch.tensor([1.6, 1.6, 1.6, 1.6, 2.0, 4.0], device=dev)
         speed6 = self.speed[:6]
         a = (gain * (q_des - q_cur) / speed6).clamp(-1.0, 1.0)
-        del hook_now
         return a
 
     def _switch(self, mask: torch.Tensor, phase: int) -> None:
@@ -223,10 +231,13 @@ def run_oracle(episodes: int, seed: int = 0, device: str = "cpu", num_envs: int 
             print(f"oracle: {n_total}/{episodes} episodes, strict {n_strict / n_total:.3f}, "
                   f"paper {n_paper / n_total:.3f}", file=sys.stderr)
         del s, mask
+    from fidelity.machine import machine_info
+
     return {
         "episodes": n_total,
         "seed": seed,
         "device": str(env.device),
+        "machine": machine_info(str(env.device)),
         "backend": backend,
         "success_rate_paper": n_paper / n_total,
         "success_rate_strict": n_strict / n_total,

@@ -178,6 +178,7 @@ class LogSpec:
     radius_m: float = 0.15
     density_kg_m3: float = 900.0
     friction: float = 0.6
+    damping: float = 20.0  # free-joint damping, N·s/m and N·m·s/rad: rolling resistance of bark on the ground
 
     @property
     def mass_kg(self) -> float:
@@ -230,8 +231,8 @@ class ForwarderSpec:
         JointSpec("j2", "hinge", -30 * DEG, 40 * DEG, True, armature=2000.0),
         JointSpec("j3", "hinge", -30 * DEG, 40 * DEG, True, armature=1000.0),
         JointSpec("j4", "slide", 0.0, 1.5, True, armature=200.0),
-        JointSpec("j5", "hinge", -90 * DEG, 120 * DEG, False, damping=150.0, armature=2.0),
-        JointSpec("j6", "hinge", -90 * DEG, 90 * DEG, False, damping=150.0, armature=2.0),
+        JointSpec("j5", "hinge", -90 * DEG, 120 * DEG, False, damping=400.0, armature=2.0),
+        JointSpec("j6", "hinge", -90 * DEG, 90 * DEG, False, damping=400.0, armature=2.0),
         JointSpec("j7", "hinge", 0.0, 180 * DEG, True, armature=20.0),
         JointSpec("j8", "hinge", -45 * DEG, 30 * DEG, True, armature=20.0),
         JointSpec("j9", "hinge", -45 * DEG, 30 * DEG, True, armature=20.0),

@@ -1,0 +1,626 @@
+"""The high-fidelity Exudyn model of the forwarder, bunk and log, built from :mod:`fidelity.spec`.
+
+One job: own one Exudyn ``MainSystem`` (crane + log + contact), set its state, apply joint forces and advance it.
+Actuators (ideal PD, hydraulics, FMU) live in :mod:`fidelity.exudyn_actuation`; the task/env in
+:mod:`fidelity.exudyn_env`.
+
+Kinematics (identical to :mod:`fidelity.mjcf`)
+----------------------------------------------
+The crane is one minimal-coordinate ``ObjectKinematicTree`` with the nine joints j1…j9 (link i is moved by joint
+``JOINT_NAMES[i]``). Link frames, joint offsets and the fixed frame rotations (boom −BOOM_ELEVATION_AT_ZERO about
+y, jib −JIB_ANGLE_AT_ZERO about y) are the MJCF's. MuJoCo joint axes −y / −x are realized as Exudyn RevoluteY /
+RevoluteX joints with a coordinate sign: ``q_exudyn = sign · q_spec`` (:data:`JointFrame.sign`); everything
+outside this module uses the spec convention. The trailer (with bunk and chassis) is the fixed base (world).
+
+Mass properties: the spec's link masses, COMs and uniform-box inertias. Joint armature (reflected drive inertia)
+is added as a rotary inertia ``I_a·a·aᵀ`` (a = joint axis) to the link moved by the joint; this is exact for j1,
+j2 (their axis is perpendicular to every parent axis) and for the others a rotating drive mass would behave the
+same way. The prismatic j4's armature (a reflected *mass* along the slide) has no minimal-coordinate equivalent in
+a KinematicTree and is left out. Joint damping (hook brake of j5/j6) is the tree's D-control with zero velocity
+offset (implicit in the solver).
+
+Joint limits: the active joints are limited by their actuators (PD goals inside the limits, hydraulic cylinder
+and motor end stops); passive j5/j6 get a one-sided penalty stop computed per coupling step
+(:meth:`ExudynForwarderModel.passive_limit_torque`).
+
+Contact (Exudyn GeneralContact, sphere–triangle only)
+----------------------------------------------------
+The log capsule (radius r, axis along its local x) is the union of spheres of radius r whose centres lie on the
+axis segment; it is represented by ``n`` such spheres spaced ≤ ``sphere_spacing_m`` (exact radius towards any
+plane, scallops of r − sqrt(r² − (d/2)²) between spheres along the axis). Triangle meshes (outward normals):
+ground (a 60 m square), chassis box, bunk floor and stakes (static triangles), the grapple body box and the two
+boxes of each jaw (on the tree's links via ``MarkerKinematicTreeRigid``). Friction per pair is MuJoCo's rule
+(max of the two geoms' friction): log–jaw/grapple ``max(jaw_friction, log.friction)``, log–ground
+``max(ground_friction, log.friction)``, log–bunk/chassis ``max(bunk.friction, log.friction)``. Jaw contact flags
+are evaluated geometrically (a log sphere within 5 mm of a jaw box, as the MuJoCo backends use ``dist ≤ 5 mm``).
+
+Solver: implicit generalized-α with a fixed step ``step_s`` (no adaptive step: the hydraulic co-simulation
+needs a constant coupling step), modified Newton; a pre-step user function (:meth:`set_prestep`) is the coupling
+hook called once per step.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import exudyn as exu
+import exudyn.itemInterface as eii
+import numpy as np
+
+from fidelity.spec import (
+    BOOM_ELEVATION_AT_ZERO_RAD,
+    DEFAULT_SPEC,
+    JIB_ANGLE_AT_ZERO_RAD,
+    JOINT_NAMES,
+    CylinderMount,
+    ForwarderSpec,
+)
+
+LINK_NAMES = ("pillar", "boom", "jib", "extension", "hook", "rotator", "grapple", "jaw_left", "jaw_right")
+GRAPPLE_LINK = LINK_NAMES.index("grapple")
+JAW_LINKS = (LINK_NAMES.index("jaw_left"), LINK_NAMES.index("jaw_right"))
+CONTACT_MARGIN_M = 0.005  # jaw contact flag: sphere surface within this distance of a jaw box (MuJoCo backends)
+
+# friction material indices of the GeneralContact
+MAT_LOG, MAT_JAW, MAT_GROUND, MAT_BUNK = range(4)
+
+
+class ExudynModelError(RuntimeError):
+    """An Exudyn model that cannot be built or stepped as asked."""
+
+
+def rot_x(a: float) -> np.ndarray:
+    c, s = math.cos(a), math.sin(a)
+    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
+
+
+def rot_y(a: float) -> np.ndarray:
+    c, s = math.cos(a), math.sin(a)
+    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+
+
+def rot_z(a: float) -> np.ndarray:
+    c, s = math.cos(a), math.sin(a)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def quat_to_matrix(q: np.ndarray) -> np.ndarray:
+    """Rotation matrix of a unit quaternion (w, x, y, z)."""
+    w, x, y, z = q / np.linalg.norm(q)
+    return np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+    ])
+
+
+def matrix_to_quat(r: np.ndarray) -> np.ndarray:
+    """Unit quaternion (w, x, y, z), w ≥ 0, of a rotation matrix (Shepperd's method)."""
+    t = np.trace(r)
+    if t > 0:
+        s = 2.0 * math.sqrt(1.0 + t)
+        q = np.array([0.25 * s, (r[2, 1] - r[1, 2]) / s, (r[0, 2] - r[2, 0]) / s, (r[1, 0] - r[0, 1]) / s])
+    elif r[0, 0] > r[1, 1] and r[0, 0] > r[2, 2]:
+        s = 2.0 * math.sqrt(1.0 + r[0, 0] - r[1, 1] - r[2, 2])
+        q = np.array([(r[2, 1] - r[1, 2]) / s, 0.25 * s, (r[0, 1] + r[1, 0]) / s, (r[0, 2] + r[2, 0]) / s])
+    elif r[1, 1] > r[2, 2]:
+        s = 2.0 * math.sqrt(1.0 + r[1, 1] - r[0, 0] - r[2, 2])
+        q = np.array([(r[0, 2] - r[2, 0]) / s, (r[0, 1] + r[1, 0]) / s, 0.25 * s, (r[1, 2] + r[2, 1]) / s])
+    else:
+        s = 2.0 * math.sqrt(1.0 + r[2, 2] - r[0, 0] - r[1, 1])
+        q = np.array([(r[1, 0] - r[0, 1]) / s, (r[0, 2] + r[2, 0]) / s, (r[1, 2] + r[2, 1]) / s, 0.25 * s])
+    q /= np.linalg.norm(q)
+    return -q if q[0] < 0 else q
+
+
+@dataclass(frozen=True)
+class JointFrame:
+    """Placement of one tree link: parent link (−1 = base), joint offset in the parent frame (m), fixed rotation
+    parent→joint frame, Exudyn joint type name, local unit axis (spec convention) and ``sign`` (q_exu = sign·q)."""
+
+    link: str
+    joint: str
+    parent: int
+    offset_m: tuple[float, float, float]
+    rotation: np.ndarray
+    exu_type: str
+    axis: tuple[float, float, float]
+    sign: float
+
+    @property
+    def prismatic(self) -> bool:
+        return self.exu_type.startswith("Prismatic")
+
+
+def joint_frames(spec: ForwarderSpec = DEFAULT_SPEC) -> tuple[JointFrame, ...]:
+    """The nine link placements of :func:`fidelity.mjcf.build_mjcf`'s body tree, in :data:`LINK_NAMES` order."""
+    g = spec.geometry
+    eye = np.eye(3)
+    return (
+        JointFrame("pillar", "j1", -1, (0.0, 0.0, g.slew_height_m), eye, "RevoluteZ", (0, 0, 1), 1.0),
+        JointFrame("boom", "j2", 0, (g.pillar_offset_m, 0.0, g.pillar_height_m), rot_y(-BOOM_ELEVATION_AT_ZERO_RAD),
+                   "RevoluteY", (0, -1, 0), -1.0),
+        JointFrame("jib", "j3", 1, (g.boom_length_m, 0.0, 0.0), rot_y(-JIB_ANGLE_AT_ZERO_RAD), "RevoluteY",
+                   (0, -1, 0), -1.0),
+        JointFrame("extension", "j4", 2, (g.telescope_retracted_m, 0.0, 0.0), eye, "PrismaticX", (1, 0, 0), 1.0),
+        JointFrame("hook", "j5", 3, (0.0, 0.0, 0.0), eye, "RevoluteY", (0, -1, 0), -1.0),
+        JointFrame("rotator", "j6", 4, (0.0, 0.0, -g.hook_link_m), eye, "RevoluteX", (1, 0, 0), 1.0),
+        JointFrame("grapple", "j7", 5, (0.0, 0.0, -g.rotator_link_m), eye, "RevoluteZ", (0, 0, 1), 1.0),
+        JointFrame("jaw_left", "j8", 6, (0.0, g.jaw_pivot_half_spacing_m, -g.jaw_pivot_drop_m), eye, "RevoluteX",
+                   (-1, 0, 0), -1.0),
+        JointFrame("jaw_right", "j9", 6, (0.0, -g.jaw_pivot_half_spacing_m, -g.jaw_pivot_drop_m), eye,
+                   "RevoluteX", (1, 0, 0), 1.0),
+    )
+
+
+def _axis_rotation(axis: tuple[float, float, float], angle: float) -> np.ndarray:
+    ax = int(np.argmax(np.abs(axis)))
+    a = angle * float(np.sign(axis[ax]))
+    return (rot_x, rot_y, rot_z)[ax](a)
+
+
+def forward_kinematics(frames: tuple[JointFrame, ...], q: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
+    """World (R, p) of each link frame for joint values q (9, spec convention) — numpy mirror of the tree, used for
+    cylinder geometry, gravity loads and contact flags (the tests check it against Exudyn and MuJoCo)."""
+    out: list[tuple[np.ndarray, np.ndarray]] = []
+    for i, f in enumerate(frames):
+        rp, pp = (np.eye(3), np.zeros(3)) if f.parent < 0 else out[f.parent]
+        r = rp @ f.rotation
+        p = pp + rp @ np.asarray(f.offset_m)
+        if f.prismatic:
+            p = p + r @ (np.asarray(f.axis, dtype=float) * q[i])
+        else:
+            r = r @ _axis_rotation(f.axis, q[i])
+        out.append((r, p))
+    return out
+
+
+def _box_mesh(center: np.ndarray, rotation: np.ndarray, half: np.ndarray) -> tuple[list, list]:
+    """Points and outward-oriented triangles (n = (p1−p0)×(p2−p0) points out) of an oriented box."""
+    corners = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], dtype=float)
+    pts = center + (corners * half) @ rotation.T
+    quads = ((0, 1, 3, 2), (4, 6, 7, 5), (0, 4, 5, 1), (2, 3, 7, 6), (0, 2, 6, 4), (1, 5, 7, 3))
+    trigs = []
+    for a, b, c, d in quads:
+        for tri in ((a, b, c), (a, c, d)):
+            p0, p1, p2 = pts[list(tri)]
+            n = np.cross(p1 - p0, p2 - p0)
+            if np.dot(n, (p0 + p1 + p2) / 3 - center) < 0:
+                tri = (tri[0], tri[2], tri[1])
+            trigs.append(list(tri))
+    return [list(p) for p in pts], trigs
+
+
+def _merge(meshes: list[tuple[list, list]]) -> tuple[list, list]:
+    pts, trigs = [], []
+    for p, t in meshes:
+        off = len(pts)
+        pts += p
+        trigs += [[i + off for i in tri] for tri in t]
+    return pts, trigs
+
+
+@dataclass(frozen=True)
+class BoxGeom:
+    """An oriented box in a link frame (m); ``link`` −1 = base/world."""
+
+    name: str
+    link: int
+    center_m: np.ndarray
+    rotation: np.ndarray
+    half_m: np.ndarray
+
+
+def jaw_boxes(spec: ForwarderSpec = DEFAULT_SPEC) -> list[BoxGeom]:
+    """The two boxes (arm, tip) of each jaw in its link frame, as :func:`fidelity.mjcf._jaw` places them."""
+    g = spec.geometry
+    half_w, thick = g.jaw_width_m / 2 + 0.025, 0.03  # same tine width/thickness as the MJCF
+    out = []
+    for side, link in (("left", JAW_LINKS[0]), ("right", JAW_LINKS[1])):
+        sgn = 1.0 if side == "left" else -1.0
+        arm_dir = np.array([0.0, sgn * math.sin(g.jaw_arm_angle_rad), -math.cos(g.jaw_arm_angle_rad)])
+        out.append(BoxGeom(f"jaw_{side}_arm", link, arm_dir * g.jaw_arm_length_m / 2, rot_x(sgn * g.jaw_arm_angle_rad),
+                           np.array([half_w, thick, g.jaw_arm_length_m / 2])))
+        bend = arm_dir * g.jaw_arm_length_m
+        tip_dir = np.array([0.0, -sgn * math.sin(g.jaw_tip_angle_rad), -math.cos(g.jaw_tip_angle_rad)])
+        out.append(BoxGeom(f"jaw_{side}_tip", link, bend + tip_dir * g.jaw_tip_length_m / 2,
+                           rot_x(-sgn * g.jaw_tip_angle_rad), np.array([half_w, thick, g.jaw_tip_length_m / 2])))
+    return out
+
+
+def jaw_tip_points(spec: ForwarderSpec = DEFAULT_SPEC) -> tuple[np.ndarray, np.ndarray]:
+    """Jaw tip sites (left, right) in their jaw link frames."""
+    g = spec.geometry
+    pts = []
+    for sgn in (1.0, -1.0):
+        arm_dir = np.array([0.0, sgn * math.sin(g.jaw_arm_angle_rad), -math.cos(g.jaw_arm_angle_rad)])
+        tip_dir = np.array([0.0, -sgn * math.sin(g.jaw_tip_angle_rad), -math.cos(g.jaw_tip_angle_rad)])
+        pts.append(arm_dir * g.jaw_arm_length_m + tip_dir * g.jaw_tip_length_m)
+    return pts[0], pts[1]
+
+
+def static_boxes(spec: ForwarderSpec = DEFAULT_SPEC) -> list[tuple[BoxGeom, int]]:
+    """Chassis, bunk floor and stakes (world frame) with their friction material, as in the MJCF."""
+    b, eye = spec.bunk, np.eye(3)
+    bl = spec.link("base")
+    out = [(BoxGeom("chassis", -1, np.array(bl.box_center_m), eye, np.array(bl.box_half_m)), MAT_BUNK),
+           (BoxGeom("bunk_floor", -1, np.array([b.center_x_m, 0.0, b.floor_top_z_m - b.floor_thickness_m / 2]), eye,
+                    np.array([b.length_m / 2, b.inner_half_width_m + 0.1, b.floor_thickness_m / 2])), MAT_BUNK)]
+    sx, sy = b.stake_half_size_m
+    for i, x in enumerate(b.stake_x_m):
+        for side, y in (("l", b.inner_half_width_m + sy), ("r", -(b.inner_half_width_m + sy))):
+            out.append((BoxGeom(f"stake_{i}{side}", -1, np.array([x, y, b.floor_top_z_m + b.stake_height_m / 2]), eye,
+                                np.array([sx, sy, b.stake_height_m / 2])), MAT_BUNK))
+    return out
+
+
+def box_distance(point: np.ndarray, box_center: np.ndarray, box_rot: np.ndarray, half: np.ndarray) -> np.ndarray:
+    """Euclidean distance (m) of points (k, 3) to an oriented box (0 inside)."""
+    local = (point - box_center) @ box_rot
+    d = np.maximum(np.abs(local) - half, 0.0)
+    return np.linalg.norm(d, axis=-1)
+
+
+@dataclass(frozen=True)
+class ContactConfig:
+    """Log contact. enabled=False removes the log's contact entirely (benchmark 'without contact'; the log then
+    floats in place with gravity off).
+
+    stiffness_n_m / damping_n_s_m: per log sphere (serial/parallel combination with the triangle's in Exudyn);
+    sphere_spacing_m: max axial spacing of the log's spheres; friction_zone_m_s: regularized-Coulomb velocity.
+    """
+
+    enabled: bool = True
+    stiffness_n_m: float = 2.0e6
+    damping_n_s_m: float = 4.0e3
+    sphere_spacing_m: float = 0.2
+    friction_zone_m_s: float = 0.01
+    search_cells: tuple[int, int, int] = (24, 24, 8)
+
+    def __post_init__(self) -> None:
+        if self.stiffness_n_m <= 0 or self.damping_n_s_m < 0 or self.sphere_spacing_m <= 0 or self.friction_zone_m_s <= 0:
+            raise ExudynModelError("contact stiffness, spacing and friction zone must be > 0 and damping >= 0, got "
+                                   f"{self}")
+
+
+@dataclass(frozen=True)
+class ExudynModelConfig:
+    """Solver and model settings.
+
+    step_s: fixed implicit step = co-simulation coupling step (s); spectral_radius: generalized-α ρ∞;
+    passive_limit_stiffness / _damping: penalty stop of j5/j6 (N·m/rad, N·m·s/rad).
+    """
+
+    step_s: float = 1.0e-3
+    spectral_radius: float = 0.8
+    newton_tolerance: float = 1e-6
+    contact: ContactConfig = field(default_factory=ContactConfig)
+    passive_limit_stiffness: float = 2.0e4
+    passive_limit_damping: float = 1.0e3
+    gravity_m_s2: tuple[float, float, float] = (0.0, 0.0, -9.81)
+
+    def __post_init__(self) -> None:
+        if not (0.0 < self.step_s <= 0.01):
+            raise ExudynModelError(f"step_s must be in (0, 0.01] s, got {self.step_s}")
+        if not (0.0 <= self.spectral_radius <= 1.0):
+            raise ExudynModelError(f"spectral_radius must be in [0, 1], got {self.spectral_radius}")
+
+
+def log_mass_inertia(spec: ForwarderSpec) -> tuple[float, float, float]:
+    """Mass (kg), axial and transverse inertia (kg·m²) of the spec's log capsule (same formula as the MuJoCo side)."""
+    import torch
+
+    from fidelity.sim import capsule_mass_inertia
+
+    lg = spec.log
+    m, ax, tr = capsule_mass_inertia(torch.tensor(lg.radius_m, dtype=torch.float64),
+                                     torch.tensor(lg.length_m, dtype=torch.float64),
+                                     torch.tensor(lg.density_kg_m3, dtype=torch.float64))
+    return float(m), float(ax), float(tr)
+
+
+class ExudynForwarderModel:
+    """One Exudyn system of crane + log (+ contact). All joint values in the spec convention (9 joints)."""
+
+    def __init__(self, spec: ForwarderSpec = DEFAULT_SPEC, config: ExudynModelConfig = ExudynModelConfig()) -> None:
+        self.spec, self.cfg = spec, config
+        self.frames = joint_frames(spec)
+        self.sign = np.array([f.sign for f in self.frames])
+        self.SC = exu.SystemContainer()
+        self.mbs = self.SC.AddSystem()
+        self._build()
+        self._setup_solver()
+        self.time_s = 0.0
+        self.solver_error = ""
+
+    # ------------------------------------------------------------------ building
+    def _link_inertia(self, i: int) -> tuple[float, np.ndarray, np.ndarray]:
+        f = self.frames[i]
+        link = self.spec.link(f.link)
+        joint = self.spec.joint(f.joint)
+        inertia = np.diag(link.inertia_kgm2)
+        if not f.prismatic and joint.armature:
+            a = np.asarray(f.axis, dtype=float)
+            inertia = inertia + joint.armature * np.outer(a, a)
+        return link.mass_kg, np.asarray(link.com_m, dtype=float), inertia
+
+    def _build(self) -> None:
+        mbs, spec, cfg = self.mbs, self.spec, self.cfg
+        grav = list(cfg.gravity_m_s2)
+        n = len(self.frames)
+        self.nKT = mbs.AddNode(eii.NodeGenericODE2(referenceCoordinates=[0.0] * n, initialCoordinates=[0.0] * n,
+                                                   initialCoordinates_t=[0.0] * n, numberOfODE2Coordinates=n))
+        masses, coms, inertias = zip(*(self._link_inertia(i) for i in range(n)))
+        damping = np.array([spec.joint(f.joint).damping for f in self.frames])
+        self.oKT = mbs.AddObject(eii.ObjectKinematicTree(
+            nodeNumber=self.nKT, gravity=grav, baseOffset=[0.0, 0.0, 0.0],
+            jointTypes=[getattr(exu.JointType, f.exu_type) for f in self.frames],
+            linkParents=[f.parent for f in self.frames],
+            jointTransformations=exu.Matrix3DList([f.rotation for f in self.frames]),
+            jointOffsets=exu.Vector3DList([list(f.offset_m) for f in self.frames]),
+            linkInertiasCOM=exu.Matrix3DList(list(inertias)), linkCOMs=exu.Vector3DList([list(c) for c in coms]),
+            linkMasses=list(masses), jointForceVector=[0.0] * n, jointPositionOffsetVector=[0.0] * n,
+            jointVelocityOffsetVector=[0.0] * n, jointPControlVector=[0.0] * n, jointDControlVector=list(damping),
+            visualization=eii.VObjectKinematicTree(show=False)))
+        g = spec.geometry
+        self.mTCP = mbs.AddMarker(eii.MarkerKinematicTreeRigid(
+            objectNumber=self.oKT, linkNumber=GRAPPLE_LINK, localPosition=[0.0, 0.0, -g.jaw_pivot_drop_m - g.grasp_depth_m]))
+        self.mGrapple = mbs.AddMarker(eii.MarkerKinematicTreeRigid(objectNumber=self.oKT, linkNumber=GRAPPLE_LINK,
+                                                                   localPosition=[0.0, 0.0, 0.0]))
+        tips = jaw_tip_points(spec)
+        self.mTips = [mbs.AddMarker(eii.MarkerKinematicTreeRigid(objectNumber=self.oKT, linkNumber=JAW_LINKS[k],
+                                                                 localPosition=list(tips[k]))) for k in range(2)]
+        # ---- log: free rigid body (Euler parameters), capsule along local x
+        lg = spec.log
+        m, ax, tr = log_mass_inertia(spec)
+        self.log_mass_kg = m
+        contact = cfg.contact
+        self.nLog = mbs.AddNode(eii.NodeRigidBodyEP(referenceCoordinates=[0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0],
+                                                    initialCoordinates=[0.0] * 7, initialVelocities=[0.0] * 7))
+        self.oLog = mbs.AddObject(eii.ObjectRigidBody(physicsMass=m, physicsInertia=[ax, tr, tr, 0.0, 0.0, 0.0],
+                                                      physicsCenterOfMass=[0.0, 0.0, 0.0], nodeNumber=self.nLog,
+                                                      visualization=eii.VObjectRigidBody(show=False)))
+        mLogCOM = mbs.AddMarker(eii.MarkerNodePosition(nodeNumber=self.nLog))
+        if contact.enabled:
+            mbs.AddLoad(eii.LoadMassProportional(markerNumber=mbs.AddMarker(eii.MarkerBodyMass(bodyNumber=self.oLog)),
+                                                 loadVector=grav))
+        del mLogCOM
+        half = lg.length_m / 2 - lg.radius_m
+        n_sph = max(2, int(math.ceil(2 * half / contact.sphere_spacing_m)) + 1)
+        self.log_sphere_x_m = np.linspace(-half, half, n_sph)
+        self.log_sphere_markers = [mbs.AddMarker(eii.MarkerBodyRigid(bodyNumber=self.oLog, localPosition=[x, 0.0, 0.0]))
+                                   for x in self.log_sphere_x_m]
+        self.jaw_box_geoms = jaw_boxes(spec)
+        gl = spec.link("grapple")
+        self.grapple_box = BoxGeom("grapple_body", GRAPPLE_LINK, np.asarray(gl.box_center_m, dtype=float), np.eye(3),
+                                   np.asarray(gl.box_half_m, dtype=float))
+        if contact.enabled:
+            self._build_contact()
+
+    def _build_contact(self) -> None:
+        mbs, spec, c = self.mbs, self.spec, self.cfg.contact
+        gc = mbs.AddGeneralContact()
+        self.gc = gc
+        gc.verboseMode = 0
+        gc.frictionProportionalZone = c.friction_zone_m_s
+        mu_log = spec.log.friction
+        fr = np.zeros((4, 4))
+        fr[MAT_LOG, MAT_JAW] = max(spec.jaw_friction, mu_log)
+        fr[MAT_LOG, MAT_GROUND] = max(spec.ground_friction, mu_log)
+        fr[MAT_LOG, MAT_BUNK] = max(spec.bunk.friction, mu_log)
+        fr = np.maximum(fr, fr.T)
+        gc.SetFrictionPairings(fr)
+        oGround = mbs.AddObject(eii.ObjectGround(referencePosition=[0.0, 0.0, 0.0]))
+        mGround = mbs.AddMarker(eii.MarkerBodyRigid(bodyNumber=oGround, localPosition=[0.0, 0.0, 0.0]))
+        # static triangles first: ground plane (normal +z), chassis, bunk floor, stakes
+        s = 30.0
+        gc.AddTrianglesRigidBodyBased(mGround, c.stiffness_n_m * 10, 0.0, MAT_GROUND,
+                                      [[-s, -s, 0.0], [s, -s, 0.0], [s, s, 0.0], [-s, s, 0.0]],
+                                      [[0, 1, 2], [0, 2, 3]], staticTriangles=True)
+        bunk = [_box_mesh(b.center_m, b.rotation, b.half_m) for b, _ in static_boxes(spec)]
+        pts, trigs = _merge(bunk)
+        gc.AddTrianglesRigidBodyBased(mGround, c.stiffness_n_m * 10, 0.0, MAT_BUNK, pts, trigs, staticTriangles=True)
+        # moving triangles: grapple body and jaw boxes on the tree links
+        for link in (GRAPPLE_LINK, *JAW_LINKS):
+            boxes = [b for b in (self.grapple_box, *self.jaw_box_geoms) if b.link == link]
+            mk = self.mGrapple if link == GRAPPLE_LINK else self.mbs.AddMarker(
+                eii.MarkerKinematicTreeRigid(objectNumber=self.oKT, linkNumber=link, localPosition=[0.0, 0.0, 0.0]))
+            pts, trigs = _merge([_box_mesh(b.center_m, b.rotation, b.half_m) for b in boxes])
+            gc.AddTrianglesRigidBodyBased(mk, c.stiffness_n_m * 10, 0.0, MAT_JAW, pts, trigs)
+        r = spec.log.radius_m
+        for mk in self.log_sphere_markers:
+            gc.AddSphereWithMarker(mk, r, c.stiffness_n_m, c.damping_n_s_m, MAT_LOG)
+        gc.SetSearchTreeBox([-9.0, -9.0, -0.5], [11.0, 9.0, 7.5])
+        gc.SetSearchTreeCellSize(list(c.search_cells))
+
+    def _setup_solver(self) -> None:
+        self.mbs.Assemble()
+        self.ltg_kt = np.array(self.mbs.systemData.GetObjectLTGODE2(self.oKT))
+        self.ode2_log = self.mbs.GetNodeODE2Index(self.nLog)
+        ss = exu.SimulationSettings()
+        ti = ss.timeIntegration
+        ti.verboseMode = 0
+        ti.adaptiveStep = False
+        ti.automaticStepSize = False
+        ti.generalizedAlpha.spectralRadius = self.cfg.spectral_radius
+        ti.generalizedAlpha.computeInitialAccelerations = True
+        ti.newton.useModifiedNewton = True
+        ti.newton.relativeTolerance = self.cfg.newton_tolerance
+        ti.newton.absoluteTolerance = 1e-8
+        ti.newton.maxIterations = 12
+        ti.discontinuous.maxIterations = 2
+        ti.discontinuous.ignoreMaxIterations = True
+        ss.solutionSettings.writeSolutionToFile = False
+        ss.solutionSettings.sensorsWritePeriod = 1e9
+        ss.displayStatistics = False
+        ss.displayComputationTime = False
+        ss.linearSolverType = exu.LinearSolverType.EXUdense
+        self.ss = ss
+        self.solver = exu.MainSolverImplicitSecondOrder()
+        self._initialized = False
+
+    # ------------------------------------------------------------------ state
+    def set_state(self, q: np.ndarray, qd: np.ndarray, log_pose: np.ndarray,
+                  log_velocity: np.ndarray | None = None) -> None:
+        """Set the crane joints (9, spec convention), their rates and the log pose (x y z qw qx qy qz, world) with
+        its velocity (6: linear world, angular local; default 0); time restarts at 0."""
+        q, qd, log_pose = (np.asarray(x, dtype=float).reshape(-1) for x in (q, qd, log_pose))
+        if q.shape != (9,) or qd.shape != (9,) or log_pose.shape != (7,):
+            raise ExudynModelError(f"set_state needs q (9,), qd (9,), log pose (7,), got {q.shape}, {qd.shape}, "
+                                   f"{log_pose.shape}")
+        lv = np.zeros(6) if log_velocity is None else np.asarray(log_velocity, dtype=float).reshape(6)
+        if not (np.isfinite(q).all() and np.isfinite(qd).all() and np.isfinite(log_pose).all()):
+            raise ExudynModelError("set_state: non-finite state")
+        sd = self.mbs.systemData
+        c = np.array(sd.GetODE2Coordinates(configuration=exu.ConfigurationType.Initial))
+        v = np.array(sd.GetODE2Coordinates_t(configuration=exu.ConfigurationType.Initial))
+        c[self.ltg_kt] = self.sign * q
+        v[self.ltg_kt] = self.sign * qd
+        ep = log_pose[3:] / np.linalg.norm(log_pose[3:])
+        i = self.ode2_log
+        c[i:i + 3] = log_pose[:3]
+        c[i + 3:i + 7] = ep - np.array([1.0, 0.0, 0.0, 0.0])
+        # EP velocities: ep_t = 0.5 * G^T(ep) * w_local
+        w, x, y, z = ep
+        g_loc = np.array([[-x, w, z, -y], [-y, -z, w, x], [-z, y, -x, w]])
+        v[i:i + 3] = lv[:3]
+        v[i + 3:i + 7] = 0.5 * g_loc.T @ lv[3:]
+        sd.SetODE2Coordinates(c, configuration=exu.ConfigurationType.Initial)
+        sd.SetODE2Coordinates_t(v, configuration=exu.ConfigurationType.Initial)
+        sd.SetODE2Coordinates(c, configuration=exu.ConfigurationType.Current)
+        sd.SetODE2Coordinates_t(v, configuration=exu.ConfigurationType.Current)
+        self.time_s = 0.0
+        self._initialized = False
+        self.solver_error = ""
+
+    def crane_q(self) -> np.ndarray:
+        """Current joint values (9, spec convention)."""
+        return self.sign * np.asarray(self.mbs.systemData.GetODE2Coordinates())[self.ltg_kt]
+
+    def crane_qd(self) -> np.ndarray:
+        return self.sign * np.asarray(self.mbs.systemData.GetODE2Coordinates_t())[self.ltg_kt]
+
+    def log_pose(self) -> np.ndarray:
+        """Log centre (3) and quaternion (w, x, y, z) in the world frame."""
+        c = np.asarray(self.mbs.systemData.GetODE2Coordinates())
+        i = self.ode2_log
+        ep = c[i + 3:i + 7] + np.array([1.0, 0.0, 0.0, 0.0])
+        return np.concatenate([c[i:i + 3], ep / np.linalg.norm(ep)])
+
+    def log_velocity(self) -> tuple[np.ndarray, np.ndarray]:
+        """Log linear velocity (world) and angular velocity (log frame, as MuJoCo's free-joint qvel)."""
+        v = np.asarray(self.mbs.GetNodeOutput(self.nLog, exu.OutputVariableType.Velocity))
+        w = np.asarray(self.mbs.GetNodeOutput(self.nLog, exu.OutputVariableType.AngularVelocityLocal))
+        return v, w
+
+    def marker_position(self, marker: int) -> np.ndarray:
+        return np.asarray(self.mbs.GetMarkerOutput(marker, exu.OutputVariableType.Position))
+
+    def marker_velocity(self, marker: int) -> np.ndarray:
+        return np.asarray(self.mbs.GetMarkerOutput(marker, exu.OutputVariableType.Velocity))
+
+    def grapple_rotation(self) -> np.ndarray:
+        return np.asarray(self.mbs.GetMarkerOutput(self.mGrapple, exu.OutputVariableType.RotationMatrix)).reshape(3, 3)
+
+    # ------------------------------------------------------------------ forces and stepping
+    def set_joint_forces(self, tau: np.ndarray) -> None:
+        """Generalized joint forces (9, spec convention: N·m about the spec axis / N along the slide)."""
+        self.mbs.SetObjectParameter(self.oKT, "jointForceVector", list(self.sign * np.asarray(tau, dtype=float)))
+
+    def passive_limit_torque(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
+        """Penalty stop torque (9,) for the passive joints beyond their limits (spec convention)."""
+        tau = np.zeros(9)
+        k, d = self.cfg.passive_limit_stiffness, self.cfg.passive_limit_damping
+        for i, f in enumerate(self.frames):
+            j = self.spec.joint(f.joint)
+            if j.active:
+                continue
+            if q[i] > j.upper:
+                tau[i] = min(-k * (q[i] - j.upper) - d * qd[i], 0.0)
+            elif q[i] < j.lower:
+                tau[i] = max(k * (j.lower - q[i]) - d * qd[i], 0.0)
+        return tau
+
+    def set_prestep(self, fn) -> None:
+        """Register ``fn(t_end_of_step) -> bool`` called before every solver step (the co-simulation hook)."""
+        def pre(mbs, t):
+            return bool(fn(t))
+
+        self.mbs.SetPreStepUserFunction(pre)
+
+    def advance(self, duration_s: float) -> bool:
+        """Advance ``duration_s`` (a whole number of steps). Returns False (with :attr:`solver_error`) on a solver
+        failure, non-convergence or non-finite state."""
+        h = self.cfg.step_s
+        n = int(round(duration_s / h))
+        if n < 1 or abs(n * h - duration_s) > 1e-9:
+            raise ExudynModelError(f"duration {duration_s} s is not a whole number of {h} s steps")
+        ss = self.ss
+        ss.timeIntegration.startTime = self.time_s
+        ss.timeIntegration.endTime = self.time_s + n * h
+        ss.timeIntegration.numberOfSteps = n
+        try:
+            if not self._initialized:
+                self.solver.InitializeSolver(self.mbs, ss)
+                self._initialized = True
+            else:
+                self.solver.InitializeSolverInitialConditions(self.mbs, ss)
+            ok = self.solver.SolveSteps(self.mbs, ss)
+        except Exception as exc:  # exudyn raises RuntimeError on Newton failure / user-function errors
+            self.solver_error = f"solver exception: {exc}"
+            return False
+        if not ok:
+            self.solver_error = f"solver failed: {self.solver.GetErrorString() or 'Newton did not converge'}"
+            return False
+        sd = self.mbs.systemData
+        sd.SetSystemState(sd.GetSystemState(), configuration=exu.ConfigurationType.Initial)
+        self.time_s += n * h
+        c = np.asarray(sd.GetODE2Coordinates())
+        v = np.asarray(sd.GetODE2Coordinates_t())
+        if not (np.isfinite(c).all() and np.isfinite(v).all()) or np.abs(v).max() > 1e3:
+            self.solver_error = "non-finite or exploding state"
+            return False
+        return True
+
+    # ------------------------------------------------------------------ geometry helpers
+    def link_frames(self, q: np.ndarray | None = None) -> list[tuple[np.ndarray, np.ndarray]]:
+        return forward_kinematics(self.frames, self.crane_q() if q is None else q)
+
+    def log_sphere_centers(self, log_pose: np.ndarray | None = None) -> np.ndarray:
+        pose = self.log_pose() if log_pose is None else log_pose
+        r = quat_to_matrix(pose[3:])
+        return pose[:3] + np.outer(self.log_sphere_x_m, r[:, 0])
+
+    def jaw_contact(self, margin_m: float = CONTACT_MARGIN_M) -> np.ndarray:
+        """(2,) bool: a log sphere within ``margin_m`` of the left / right jaw boxes."""
+        frames = self.link_frames()
+        centers = self.log_sphere_centers()
+        r = self.spec.log.radius_m
+        out = np.zeros(2, dtype=bool)
+        for b in self.jaw_box_geoms:
+            rl, pl = frames[b.link]
+            d = box_distance(centers, pl + rl @ b.center_m, rl @ b.rotation, b.half_m)
+            out[JAW_LINKS.index(b.link)] |= bool((d <= r + margin_m).any())
+        return out
+
+
+def cylinder_geometry(frames_q: list[tuple[np.ndarray, np.ndarray]], frames: tuple[JointFrame, ...],
+                      mount: CylinderMount) -> tuple[float, float]:
+    """Bushing distance L (m) and its derivative dL/dq (m/rad) of a lift/tilt cylinder from the link frames.
+
+    The base point is on the parent link of ``mount.joint``, the rod point on the link it moves; dL/dq =
+    (d/L)·(a × (p_rod − p_joint)) with a the world joint axis (spec sign) — the moment arm of the closed loop.
+    """
+    names = [f.link for f in frames]
+    ib, ir = names.index(mount.base_body), names.index(mount.rod_body)
+    rb, pb = frames_q[ib]
+    rr, pr = frames_q[ir]
+    a = pb + rb @ np.asarray(mount.base_point_m)
+    b = pr + rr @ np.asarray(mount.rod_point_m)
+    d = b - a
+    length = float(np.linalg.norm(d))
+    f = frames[ir]
+    axis_w = rr @ np.asarray(f.axis, dtype=float)
+    db_dq = axis_w if f.prismatic else np.cross(axis_w, b - pr)
+    return length, float(d @ db_dq / length)

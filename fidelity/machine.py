@@ -1,0 +1,29 @@
+"""Describe the machine a result was measured on (CPU model, cores, GPU), for every result JSON."""
+
+from __future__ import annotations
+
+import os
+import platform
+
+
+def cpu_model() -> str:
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.startswith("model name"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
+def machine_info(device: str = "cpu") -> dict:
+    """``{"cpu": ..., "cpu_cores": ..., "gpu": ... or None, "device": ...}``."""
+    info = {"cpu": cpu_model(), "cpu_cores": os.cpu_count(), "gpu": None, "device": device,
+            "python": platform.python_version()}
+    if str(device).startswith("cuda"):
+        import torch
+
+        if torch.cuda.is_available():
+            info["gpu"] = torch.cuda.get_device_name(0)
+    return info
