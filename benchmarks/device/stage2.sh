@@ -1,0 +1,15 @@
+#!/usr/bin/env bash
+# Device bootstrap, call 2 of 2 (carry .device/w2 .device/wheels [.device/cache]): unpack warp-lang, install the
+# py3.12 wheels into /tmp/site, restore the warp kernel cache. Source it: `. benchmarks/device/stage2.sh`.
+set -eo pipefail
+if [ ! -d /tmp/site/warp ]; then
+  mkdir -p /tmp/site
+  cat /tmp/dev/warp.part.aa .device/w2/warp.part.ab | tar -xJ -C /tmp/site
+  python3 -m pip install -q --no-deps --target /tmp/site .device/wheels/*.whl
+fi
+if [ -f .device/cache/warpcache.tar.gz ] && [ ! -d /root/.cache/warp ]; then
+  mkdir -p /root/.cache && tar -xzf .device/cache/warpcache.tar.gz -C /root/.cache
+fi
+export PYTHONPATH=/tmp/site:$PWD
+export NCCL_NVLS_ENABLE=0 TORCH_SYMM_MEM_DISABLE_MULTICAST=1 NVSHMEM_DISABLE_NVLS=1
+python3 -c "import warp, mujoco, mujoco_warp, rsl_rl, tensordict; print('stack ok', warp.__version__, mujoco.__version__)"

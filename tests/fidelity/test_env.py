@@ -1,0 +1,102 @@
+"""The batched mujoco-warp environment on the CPU (≤ 64 worlds): VecEnv contract, C-MuJoCo agreement,
+masked resets, NaN handling, per-world randomization, bad input."""
+
+import pytest
+import torch
+from tensordict import TensorDict
+
+from fidelity.env import LogLoadingEnv, Randomization, make_env
+from fidelity.sim import SimError
+from fidelity.task import OBS_DIM, TaskError
+
+N = 16
+
+
+@pytest.fixture(scope="module")
+def env() -> LogLoadingEnv:
+    return make_env(N, device="cpu", seed=0)
+
+
+def test_vecenv_contract(env):
+    obs = env.get_observations()
+    assert isinstance(obs, TensorDict) and obs["policy"].shape == (N, OBS_DIM) and obs["critic"].shape == (N, OBS_DIM)
+    assert env.num_actions == 6 and env.max_episode_length == 300
+    out, rew, done, extras = env.step(torch.zeros(N, 6))
+    assert rew.shape == (N,) and done.shape == (N,) and extras["time_outs"].shape == (N,)
+    assert torch.isfinite(out["policy"]).all()
+    # fresh tensors: the returned observation must not alias simulator memory (rsl-rl stores it before stepping)
+    before = out["policy"].clone()
+    env.step(torch.ones(N, 6) * 0.5)
+    assert torch.equal(out["policy"], before)
+
+
+def test_episode_times_out_and_auto_resets(env):
+    env.episode_length_buf[:] = env.max_episode_length - 1
+    obs, _, done, extras = env.step(torch.zeros(N, 6))
+    assert done.all() and extras["time_outs"].all()
+    assert "/success_rate_paper" in extras["log"] and "/outcome/never_reached" in extras["log"]
+    assert (env.episode_length_buf == 0).all()
+    assert obs["policy"][:, -1].eq(0).all()  # a_l restarts at 0
+
+
+def test_masked_reset_leaves_other_worlds_untouched(env):
+    for _ in range(3):
+        env.step(torch.rand(N, 6, generator=torch.Generator().manual_seed(1)) * 2 - 1)
+    qpos, qvel = env.sim.qpos(), env.sim.qvel()
+    goal = env.goal.clone()
+    mask = torch.zeros(N, dtype=torch.bool)
+    mask[[0, 5]] = True
+    env._reset_worlds(mask)
+    qpos2, qvel2 = env.sim.qpos(), env.sim.qvel()
+    assert torch.equal(qpos2[~mask], qpos[~mask]) and torch.equal(qvel2[~mask], qvel[~mask])
+    assert torch.equal(env.goal[~mask], goal[~mask])
+    assert not torch.equal(qpos2[mask], qpos[mask]) and qvel2[mask].abs().max() == 0
+    assert (env.episode_length_buf[mask] == 0).all()
+
+
+def test_nan_world_is_reset_and_counted(env):
+    env.sim._qvel[3, 2] = float("nan")
+    before = env.nan_resets
+    obs, rew, done, extras = env.step(torch.zeros(N, 6))
+    assert done[3] == 1 and not extras["time_outs"][3] and rew[3] == 0
+    assert env.nan_resets == before + 1 and extras["log"]["/nan_resets"] >= 1
+    assert torch.isfinite(obs["policy"]).all() and torch.isfinite(env.sim.qvel()).all()
+
+
+def test_mjwarp_cpu_matches_c_mujoco():
+    """Same reset, same actions: mujoco-warp (float32) and C MuJoCo (float64) trajectories agree."""
+    warp_env, c_env = make_env(2, seed=7), make_env(2, backend="mjc", seed=7)
+    assert torch.allclose(warp_env.sim.qpos(), c_env.sim.qpos(), atol=1e-5)
+    gen = torch.Generator().manual_seed(3)
+    for _ in range(25):
+        a = torch.rand(2, 6, generator=gen) * 2 - 1
+        warp_env.step(a)
+        c_env.step(a)
+    qw, qc = warp_env.sim.qpos(), c_env.sim.qpos()
+    assert (qw[:, :9] - qc[:, :9]).abs().max() < 2e-3  # crane joints, rad / m
+    assert (qw[:, 9:12] - qc[:, 9:12]).abs().max() < 5e-3  # log position, m
+    sw, sc = warp_env.sim.state(), c_env.sim.state()
+    assert (sw.p_gb - sc.p_gb).abs().max() < 5e-3 and (sw.v_gb - sc.v_gb).abs().max() < 2e-2
+
+
+def test_per_world_log_radius_randomization():
+    """Per-world log radius (batched geom_size + set_const): each log rests at its own radius above the ground."""
+    env = make_env(6, seed=2, randomization=Randomization(log_radius_scale=(0.6, 1.4)))
+    radius = env.params.log_radius_m
+    assert radius.unique().numel() == 6
+    for _ in range(15):
+        env.step(torch.zeros(6, 6))
+    z = env.sim.state().p_l[:, 2]
+    near = (env.sim.state().p_l - env.sim.state().p_gb).norm(dim=1) > 1.5  # not touched by the grapple
+    assert torch.allclose(z[near], radius[near], atol=0.01), (z, radius)
+    mass = env.sim._m_fields["body_mass"][:, env.sim.index.log_body]
+    assert (mass.argsort() == radius.argsort()).all()  # heavier logs for larger radii
+
+
+def test_bad_input_errors():
+    with pytest.raises(TaskError, match="num_envs must be positive"):
+        make_env(0)
+    with pytest.raises(TaskError, match="unknown backend"):
+        make_env(1, backend="physx")
+    with pytest.raises(SimError, match="no CUDA GPU"):
+        make_env(1, device="cuda")
