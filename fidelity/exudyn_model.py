@@ -327,6 +327,13 @@ class ExudynForwarderModel:
         self.spec, self.cfg = spec, config
         self.frames = joint_frames(spec)
         self.sign = np.array([f.sign for f in self.frames])
+        self._ancestors = []
+        for k, f in enumerate(self.frames):
+            chain, j = {k}, f.parent
+            while j >= 0:
+                chain.add(j)
+                j = self.frames[j].parent
+            self._ancestors.append(chain)
         self.SC = exu.SystemContainer()
         self.mbs = self.SC.AddSystem()
         self._build()
@@ -385,6 +392,12 @@ class ExudynForwarderModel:
         if contact.enabled:
             mbs.AddLoad(eii.LoadMassProportional(markerNumber=mbs.AddMarker(eii.MarkerBodyMass(bodyNumber=self.oLog)),
                                                  loadVector=grav))
+        # rolling resistance of the log (MuJoCo free-joint damping): force (world) and torque (log frame), set per step
+        mLogBody = mbs.AddMarker(eii.MarkerBodyRigid(bodyNumber=self.oLog, localPosition=[0.0, 0.0, 0.0]))
+        self.lLogForce = mbs.AddLoad(eii.LoadForceVector(markerNumber=mLogBody, loadVector=[0.0, 0.0, 0.0],
+                                                         bodyFixed=False))
+        self.lLogTorque = mbs.AddLoad(eii.LoadTorqueVector(markerNumber=mLogBody, loadVector=[0.0, 0.0, 0.0],
+                                                           bodyFixed=True))
         del mLogCOM
         half = lg.length_m / 2 - lg.radius_m
         n_sph = max(2, int(math.ceil(2 * half / contact.sphere_spacing_m)) + 1)
@@ -528,6 +541,11 @@ class ExudynForwarderModel:
         """Generalized joint forces (9, spec convention: N·m about the spec axis / N along the slide)."""
         self.mbs.SetObjectParameter(self.oKT, "jointForceVector", list(self.sign * np.asarray(tau, dtype=float)))
 
+    def set_log_damping(self, force_world: np.ndarray, torque_local: np.ndarray) -> None:
+        """Damping force (N, world) and torque (N·m, log frame) on the log, held over the next step."""
+        self.mbs.SetLoadParameter(self.lLogForce, "loadVector", list(map(float, force_world)))
+        self.mbs.SetLoadParameter(self.lLogTorque, "loadVector", list(map(float, torque_local)))
+
     def passive_limit_torque(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
         """Penalty stop torque (9,) for the passive joints beyond their limits (spec convention)."""
         tau = np.zeros(9)
@@ -586,6 +604,23 @@ class ExudynForwarderModel:
     # ------------------------------------------------------------------ geometry helpers
     def link_frames(self, q: np.ndarray | None = None) -> list[tuple[np.ndarray, np.ndarray]]:
         return forward_kinematics(self.frames, self.crane_q() if q is None else q)
+
+    def gravity_torques(self, q: np.ndarray) -> np.ndarray:
+        """Generalized gravity forces (9, spec convention, N·m or N) of the crane links at pose q (log excluded):
+        τ_i = Σ_{k below i} m_k g·∂p_com,k/∂q_i."""
+        frames = forward_kinematics(self.frames, q)
+        g = np.asarray(self.cfg.gravity_m_s2, dtype=float)
+        coms = [r @ np.asarray(self.spec.link(f.link).com_m) + p for f, (r, p) in zip(self.frames, frames)]
+        tau = np.zeros(9)
+        for i, f in enumerate(self.frames):
+            r, p = frames[i]
+            axis = r @ np.asarray(f.axis, dtype=float)
+            for k in range(i, 9):
+                if i not in self._ancestors[k]:
+                    continue
+                w = self.spec.link(self.frames[k].link).mass_kg * g
+                tau[i] += w @ (axis if f.prismatic else np.cross(axis, coms[k] - p))
+        return tau
 
     def log_sphere_centers(self, log_pose: np.ndarray | None = None) -> np.ndarray:
         pose = self.log_pose() if log_pose is None else log_pose

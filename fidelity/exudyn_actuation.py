@@ -1,0 +1,335 @@
+"""Actuation of the Exudyn forwarder: the joint servo layer and three interchangeable back-ends.
+
+Back-ends (``ActuationConfig.backend``):
+
+* ``ideal`` — stiff joint PD per active joint, τ = clip(kp·(g − q) + kv·(ġ − q̇), ±force_limit) with the spec's
+  servo gains (:class:`fidelity.spec.ServoSpec`): isolates the effect of the hydraulics.
+* ``hydraulic`` — the native ``hydraulics`` library: slew and rotator motors, boom-lift, jib-tilt, telescope and
+  grapple cylinders on ONE shared load-sensing pump (:class:`hydraulics.circuit.HydraulicCircuit`).
+* ``fmu`` — the four cylinders are hydraulic FMUs (:class:`hydraulics.fmu.FmuActuator`, one FMU instance per
+  actuator, the reference FMU + mapping file by default); the reference FMU is a cylinder only, so the slew and
+  rotator motors stay native (each with its own pump model, as each FMU has).
+
+Closed-loop cylinder kinematics: the lift (pillar→boom) and tilt (boom→jib) cylinders are mounted at the spec's
+pivot points. Each coupling step the bushing distance L(q), the stroke s = L − dead_length, the stroke rate
+ṡ = (dL/dq)·q̇ and the moment arm dL/dq are computed from the joint angle (:class:`CylinderKinematics`), and the
+cylinder force F becomes the joint torque τ = F·dL/dq — the virtual-work equivalent of the closed kinematic loop,
+so the moment arm changes with the angle as on the real crane. Telescope: s = j4, τ = F. Grapple: one cylinder
+between both jaw levers, s = lever·((j8 − j8_min) + (j9 − j9_min)), τ8 = τ9 = F·lever. Motors: position = joint
+angle, the library applies the gear ratio (spec ``slew_drive`` / ``rotator_drive``).
+
+Servo layer (a crane with joint sensors): per joint, the joint-position goal g (ramped linearly over the control
+period, rate ġ) becomes a valve command
+
+    u = clip((ġ + (g − q)/τ_servo) / q̇_max(q), −1, 1)
+
+i.e. velocity feed-forward plus position feedback with time constant τ_servo, normalized by the joint speed the
+actuator reaches at full opening at the current pose, q̇_max = (Q_rated/A)/|dL/dq| (A_A extending, A_B
+retracting; motors Q_rated/(D·N)). Stroke-direction sign is taken from dL/dq, so u > 0 always extends.
+"""
+
+from __future__ import annotations
+
+import math
+import pathlib
+from dataclasses import dataclass, replace
+from typing import Literal
+
+import numpy as np
+
+from fidelity.exudyn_model import JointFrame, _axis_rotation
+from fidelity.spec import ACTIVE_JOINT_NAMES, DEFAULT_SPEC, JOINT_NAMES, CylinderMount, ForwarderSpec
+
+BACKENDS = ("ideal", "hydraulic", "fmu")
+FUNCTIONS = ("slew", "boom_lift", "jib_tilt", "telescope", "rotator", "grapple")  # hydraulics JOINT_REQUIREMENTS order
+ACTIVE_INDEX = tuple(JOINT_NAMES.index(n) for n in ACTIVE_JOINT_NAMES)  # active joints in the 9-vector
+
+
+class ActuationError(ValueError):
+    """An actuation configuration that cannot run (raised before any simulation)."""
+
+
+@dataclass(frozen=True)
+class ActuationConfig:
+    """Which back-end drives the joints and how the servo layer turns goals into valve commands.
+
+    servo_time_constant_s: position-feedback time constant τ_servo (s); feedforward_gain: K_ff on ġ;
+    hydraulic_substep_s: the library's internal pressure sub-step (``max_substep_s``; backward Euler, L-stable);
+    fmu_mapping: mapping file of the cylinder FMU (default: the reference ``hydraulic_cylinder.toml``);
+    fmu_path: the FMU (default: the reference FMU, built on demand with ``hydraulics.fmus.build``).
+    """
+
+    backend: Literal["ideal", "hydraulic", "fmu"] = "hydraulic"
+    servo_time_constant_s: float = 0.15
+    feedforward_gain: float = 1.0
+    hydraulic_substep_s: float = 1.0e-3
+    fmu_mapping: str | None = None
+    fmu_path: str | None = None
+
+    def __post_init__(self) -> None:
+        if self.backend not in BACKENDS:
+            raise ActuationError(f"unknown actuator back-end {self.backend!r}; choose one of {BACKENDS}")
+        if not self.servo_time_constant_s > 0 or not self.hydraulic_substep_s > 0:
+            raise ActuationError("servo_time_constant_s and hydraulic_substep_s must be > 0")
+
+
+class CylinderKinematics:
+    """L(q), dL/dq of a cylinder between a link and its parent (both points fixed in their link frames).
+
+    The base point is expressed in the parent link frame; the rod point moves with the joint:
+    p_rod = offset + R_fixed·R_axis(q)·rod_point (parent frame).
+    """
+
+    def __init__(self, frames: tuple[JointFrame, ...], mount: CylinderMount) -> None:
+        names = [f.link for f in frames]
+        ir, ib = names.index(mount.rod_body), names.index(mount.base_body)
+        f = frames[ir]
+        if f.parent != ib or f.joint != mount.joint:
+            raise ActuationError(f"cylinder {mount.name}: rod body {mount.rod_body} must be the child of "
+                                 f"{mount.base_body} through {mount.joint}")
+        self.frame, self.mount = f, mount
+        self.base = np.asarray(mount.base_point_m, dtype=float)
+        self.rod = np.asarray(mount.rod_point_m, dtype=float)
+        self.offset = np.asarray(f.offset_m, dtype=float)
+        self.axis_parent = f.rotation @ np.asarray(f.axis, dtype=float)
+        self.axis_list = self.axis_parent.tolist()
+        self.off_minus_base = (self.offset - self.base).tolist()
+
+    def length(self, q: float) -> tuple[float, float]:
+        """Bushing distance L (m) and dL/dq (m/rad)."""
+        r = self.frame.rotation @ _axis_rotation(self.frame.axis, q)
+        rx, ry, rz = (r @ self.rod).tolist()
+        ox, oy, oz = self.off_minus_base
+        ax, ay, az = self.axis_list
+        dx, dy, dz = ox + rx, oy + ry, oz + rz
+        length = math.sqrt(dx * dx + dy * dy + dz * dz)
+        # dL/dq = d·(a × r)/L
+        return length, (dx * (ay * rz - az * ry) + dy * (az * rx - ax * rz) + dz * (ax * ry - ay * rx)) / length
+
+    def stroke(self, q: float) -> float:
+        return self.length(q)[0] - self.mount.dead_length_m
+
+
+@dataclass
+class ActuationOutput:
+    """What one coupling step produced: joint forces (9, spec convention) and hydraulic readings per function."""
+
+    tau: np.ndarray
+    pressure_a_pa: np.ndarray | None = None
+    pressure_b_pa: np.ndarray | None = None
+    pump_power_w: float = 0.0
+    valve: np.ndarray | None = None
+
+
+class IdealActuation:
+    """Stiff joint PD with the spec's servo gains and force limits."""
+
+    backend = "ideal"
+
+    def __init__(self, spec: ForwarderSpec = DEFAULT_SPEC) -> None:
+        self.kp = np.array([s.kp for s in spec.servos])
+        self.kv = np.array([s.kv for s in spec.servos])
+        self.limit = np.array([s.force_limit for s in spec.servos])
+
+    def reset(self, q: np.ndarray, gravity_tau: np.ndarray) -> None:
+        """Nothing to initialize (the PD error builds up the holding torque)."""
+
+    def step(self, goal: np.ndarray, goal_rate: np.ndarray, q: np.ndarray, qd: np.ndarray, dt: float) -> ActuationOutput:
+        qa, qda = q[list(ACTIVE_INDEX)], qd[list(ACTIVE_INDEX)]
+        tau = np.zeros(9)
+        tau[list(ACTIVE_INDEX)] = np.clip(self.kp * (goal - qa) + self.kv * (goal_rate - qda), -self.limit, self.limit)
+        return ActuationOutput(tau=tau)
+
+    def close(self) -> None:
+        pass
+
+
+def default_fmu_paths(config: ActuationConfig) -> tuple[pathlib.Path, pathlib.Path]:
+    """The mapping file and FMU to use; builds the reference FMU when the default is asked for."""
+    import hydraulics.fmus as fmus_pkg
+
+    pkg = pathlib.Path(fmus_pkg.__file__).resolve().parent
+    mapping = pathlib.Path(config.fmu_mapping) if config.fmu_mapping else pkg / "hydraulic_cylinder.toml"
+    if config.fmu_path:
+        return mapping, pathlib.Path(config.fmu_path)
+    from hydraulics.fmus.build import build_fmu
+
+    return mapping, pathlib.Path(build_fmu(pkg / "build"))
+
+
+class HydraulicActuation:
+    """The six hydraulic functions of the crane (native library or FMU cylinders) + the joint servo layer."""
+
+    def __init__(self, spec: ForwarderSpec, frames: tuple[JointFrame, ...], config: ActuationConfig) -> None:
+        from hydraulics.actuator import NativeCylinderActuator, NativeMotorActuator
+        from hydraulics.circuit import HydraulicCircuit
+        from hydraulics.components import CylinderConfig
+        from hydraulics.forwarder import FORWARDER_SUPPLY, forwarder_actuator_configs
+
+        self.spec, self.cfg, self.backend = spec, config, config.backend
+        self.supply = FORWARDER_SUPPLY
+        rows = forwarder_actuator_configs(self.supply)
+        names = tuple(r[0].name for r in rows)
+        if names != FUNCTIONS:
+            raise ActuationError(f"hydraulics.forwarder functions changed: {names}, expected {FUNCTIONS}")
+        j1, j7 = spec.joint(spec.slew_drive.joint), spec.joint(spec.rotator_drive.joint)
+        cfgs = {}
+        for req, _, c in rows:
+            c = replace(c, max_substep_s=config.hydraulic_substep_s)
+            if req.name == "slew":
+                c = replace(c, gear_ratio=spec.slew_drive.gear_ratio, angle_min_rad=j1.lower, angle_max_rad=j1.upper)
+            elif req.name == "rotator":
+                c = replace(c, gear_ratio=spec.rotator_drive.gear_ratio, angle_min_rad=j7.lower,
+                            angle_max_rad=j7.upper)
+            cfgs[req.name] = c
+        self.configs = cfgs
+        self.lift = CylinderKinematics(frames, spec.lift_cylinder)
+        self.tilt = CylinderKinematics(frames, spec.tilt_cylinder)
+        self.lever = spec.grapple_drive.lever_m
+        self.jaw_lower = np.array([spec.joint(n).lower for n in spec.grapple_drive.joints])
+        self.i_jaws = [JOINT_NAMES.index(n) for n in spec.grapple_drive.joints]
+        self.i = {n: JOINT_NAMES.index(j) for n, j in (("slew", spec.slew_drive.joint), ("boom_lift", "j2"),
+                                                        ("jib_tilt", "j3"), ("telescope", "j4"),
+                                                        ("rotator", spec.rotator_drive.joint))}
+        if self.i["boom_lift"] != JOINT_NAMES.index(spec.lift_cylinder.joint) or \
+                self.i["jib_tilt"] != JOINT_NAMES.index(spec.tilt_cylinder.joint):
+            raise ActuationError("lift/tilt cylinders must drive j2/j3")
+        # full-opening actuator speeds (no load): cylinders (ext, retr) m/s, motors rad/s at the joint
+        self.speed_ext = np.zeros(6)
+        self.speed_ret = np.zeros(6)
+        for k, n in enumerate(FUNCTIONS):
+            c = cfgs[n]
+            q_rated = c.valve.rated_flow_m3_s
+            if isinstance(c, CylinderConfig):
+                self.speed_ext[k], self.speed_ret[k] = q_rated / c.area_a_m2, q_rated / c.area_b_m2
+            else:
+                self.speed_ext[k] = self.speed_ret[k] = q_rated / (c.displacement_m3_rad * c.gear_ratio)
+        self.stroke_max = np.array([getattr(cfgs[n], "stroke_m", math.inf) for n in FUNCTIONS])
+        natives = [NativeCylinderActuator(cfgs[n], self.supply) if isinstance(cfgs[n], CylinderConfig)
+                   else NativeMotorActuator(cfgs[n], self.supply) for n in FUNCTIONS]
+        self.fmus: dict[int, object] = {}
+        if config.backend == "hydraulic":
+            self.circuit = HydraulicCircuit(natives, self.supply, names=list(FUNCTIONS))
+            self.actuators = natives
+        else:
+            self.circuit = None
+            self.actuators = list(natives)
+            self._build_fmus(cfgs)
+        self.max_pressure_pa = 0.0
+        self.last: ActuationOutput | None = None
+
+    def _build_fmus(self, cfgs) -> None:
+        from hydraulics.components import CylinderConfig
+        from hydraulics.fmu import FmuActuator, load_mapping, reference_cylinder_parameters
+
+        mapping_path, fmu_path = default_fmu_paths(self.cfg)
+        base = load_mapping(mapping_path)  # raises FmuError on a bad mapping, before anything runs
+        for k, n in enumerate(FUNCTIONS):
+            c = cfgs[n]
+            if not isinstance(c, CylinderConfig):
+                continue
+            if base.kind != "cylinder":
+                raise ActuationError(f"FMU mapping {mapping_path} is a {base.kind!r}; the crane cylinders need a "
+                                     "'cylinder' FMU")
+            mapping = replace(base, geometry={"bore_m": c.bore_m, "rod_m": c.rod_m})
+            params = reference_cylinder_parameters(c, self.supply)
+            self.actuators[k] = FmuActuator(mapping, fmu_path=fmu_path, parameters=params,
+                                            instance_name=f"{n}_cylinder")
+            self.fmus[k] = self.actuators[k]
+
+    # ------------------------------------------------------------------ kinematics
+    def kinematics(self, q: np.ndarray, qd: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Actuator positions (6), rates (6) and the Jacobian diagonal ∂position/∂q_joint (6; grapple: per jaw)."""
+        pos, vel, arm = np.zeros(6), np.zeros(6), np.ones(6)
+        i = self.i
+        pos[0], vel[0] = q[i["slew"]], qd[i["slew"]]
+        L2, a2 = self.lift.length(q[i["boom_lift"]])
+        pos[1], vel[1], arm[1] = L2 - self.lift.mount.dead_length_m, a2 * qd[i["boom_lift"]], a2
+        L3, a3 = self.tilt.length(q[i["jib_tilt"]])
+        pos[2], vel[2], arm[2] = L3 - self.tilt.mount.dead_length_m, a3 * qd[i["jib_tilt"]], a3
+        pos[3], vel[3] = q[i["telescope"]], qd[i["telescope"]]
+        pos[4], vel[4] = q[i["rotator"]], qd[i["rotator"]]
+        jq, jqd = q[self.i_jaws], qd[self.i_jaws]
+        pos[5], vel[5], arm[5] = self.lever * float((jq - self.jaw_lower).sum()), self.lever * float(jqd.sum()), self.lever
+        return pos, vel, arm
+
+    def _to_joint(self, force: np.ndarray, arm: np.ndarray) -> np.ndarray:
+        tau = np.zeros(9)
+        i = self.i
+        for k, n in enumerate(FUNCTIONS[:5]):
+            tau[i[n]] = force[k] * arm[k]
+        tau[self.i_jaws] = force[5] * arm[5]
+        return tau
+
+    # ------------------------------------------------------------------ static init
+    def holding_loads(self, q: np.ndarray, gravity_tau: np.ndarray) -> np.ndarray:
+        """Actuator loads (N / N·m) whose joint torques cancel the joint gravity torques ``gravity_tau`` (9)."""
+        _, _, arm = self.kinematics(q, np.zeros(9))
+        i = self.i
+        loads = np.zeros(6)
+        for k, n in enumerate(FUNCTIONS[:5]):
+            loads[k] = -gravity_tau[i[n]] / arm[k]
+        loads[5] = -float(gravity_tau[self.i_jaws].sum()) / (2.0 * arm[5])  # one cylinder, two levers: least squares
+        return loads
+
+    def reset(self, q: np.ndarray, gravity_tau: np.ndarray) -> None:
+        """Closed valves and chamber pressures that hold the gravity load at pose q (static initialization)."""
+        pos, _, _ = self.kinematics(q, np.zeros(9))
+        pos = np.clip(pos, 0.0, self.stroke_max)
+        loads = self.holding_loads(q, gravity_tau)
+        for a, f, p in zip(self.actuators, loads, pos):
+            a.reset(a.equilibrium_state(float(f), float(p)))
+        self.max_pressure_pa = 0.0
+
+    def reachable_joint_range(self, joint: str, n: int = 721) -> tuple[float, float]:
+        """Joint interval in which the cylinder of ``joint`` (j2/j3) stays within its stroke (rad)."""
+        kin, k = (self.lift, 1) if joint == "j2" else (self.tilt, 2)
+        j = self.spec.joint(joint)
+        qs = np.linspace(j.lower, j.upper, n)
+        s = np.array([kin.stroke(x) for x in qs])
+        ok = qs[(s >= 0.0) & (s <= self.stroke_max[k])]
+        if len(ok) == 0:
+            raise ActuationError(f"{joint}: the cylinder is outside its stroke over the whole joint range")
+        return float(ok.min()), float(ok.max())
+
+    # ------------------------------------------------------------------ servo + step
+    def valve_commands(self, goal: np.ndarray, goal_rate: np.ndarray, q: np.ndarray, arm: np.ndarray) -> np.ndarray:
+        """Servo layer: joint goals (7 active) → valve commands (6 functions) in [−1, 1]."""
+        ga, gra = np.asarray(goal), np.asarray(goal_rate)
+        qa = q[list(ACTIVE_INDEX)]
+        jrate = self.cfg.feedforward_gain * gra + (ga - qa) / self.cfg.servo_time_constant_s  # wanted joint rates (7)
+        want = np.zeros(6)  # wanted actuator rates
+        want[0], want[1], want[2], want[3], want[4] = (jrate[0], jrate[1] * arm[1], jrate[2] * arm[2], jrate[3],
+                                                       jrate[4])
+        want[5] = 0.5 * (jrate[5] + jrate[6]) * 2.0 * arm[5]
+        speed = np.where(want >= 0.0, self.speed_ext, self.speed_ret)
+        return np.clip(want / speed, -1.0, 1.0)
+
+    def step(self, goal: np.ndarray, goal_rate: np.ndarray, q: np.ndarray, qd: np.ndarray, dt: float) -> ActuationOutput:
+        pos, vel, arm = self.kinematics(q, qd)
+        u = self.valve_commands(goal, goal_rate, q, arm)
+        if self.circuit is not None:
+            out = self.circuit.step(u, pos, vel, dt)
+            force, pa, pb, power = out.force, out.pressure_a_pa, out.pressure_b_pa, out.pump_power_w
+        else:
+            outs = [a.step(float(uk), float(p), float(v), dt) for a, uk, p, v in zip(self.actuators, u, pos, vel)]
+            force = np.array([o.force for o in outs])
+            pa = np.array([o.pressure_a_pa for o in outs])
+            pb = np.array([o.pressure_b_pa for o in outs])
+            power = float(sum(o.pump_power_w for o in outs))
+        self.max_pressure_pa = max(self.max_pressure_pa, float(pa.max()), float(pb.max()))
+        self.last = ActuationOutput(tau=self._to_joint(force, arm), pressure_a_pa=pa, pressure_b_pa=pb,
+                                    pump_power_w=power, valve=u)
+        return self.last
+
+    def close(self) -> None:
+        for a in self.fmus.values():
+            a.close()
+        self.fmus.clear()
+
+
+def make_actuation(spec: ForwarderSpec, frames: tuple[JointFrame, ...], config: ActuationConfig):
+    """The back-end named by ``config.backend`` (validates FMU mapping/binary here, before any simulation)."""
+    if config.backend == "ideal":
+        return IdealActuation(spec)
+    return HydraulicActuation(spec, frames, config)

@@ -1,0 +1,383 @@
+"""Exudyn worlds as a low-fidelity-compatible simulator backend (:class:`fidelity.sim.SimBackend` protocol).
+
+:class:`ExudynWorld` is one Exudyn system (model + actuation back-end) with the co-simulation loop;
+:class:`ExudynVecSim` holds N worlds, either in this process (``workers=0``) or spread over worker processes
+(spawn context, pipes, one or more systems per process). A world whose solver fails (exception, Newton
+non-convergence, NaN/exploding state) is reported by :meth:`ExudynVecSim.bad_worlds` with its reason in
+:attr:`ExudynVecSim.failure_reasons`; the env then resets it (the world is rebuilt). A worker process that dies is
+restarted and its worlds are reported bad, so the vector env keeps running.
+
+Co-simulation (explicit, per Exudyn step h = ``ExudynModelConfig.step_s``): in the solver's pre-step hook the joint
+state (q, q̇) at the start of the step is read, the servo layer computes valve commands from the ramped goal, the
+hydraulics advance h with the actuator position moving at the constant rate (position/velocity in, force out),
+and the resulting joint forces (plus passive-joint stops and the log's rolling-resistance damping) are held
+constant over the implicit step.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import traceback
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+
+from fidelity import mjcf
+from fidelity.exudyn_actuation import ACTIVE_INDEX, ActuationConfig, HydraulicActuation, make_actuation
+from fidelity.exudyn_model import ExudynForwarderModel, ExudynModelConfig, matrix_to_quat
+from fidelity.sim import ModelIndex, WorldParams
+from fidelity.spec import DEFAULT_SPEC, ForwarderSpec
+from fidelity.task import SimState
+
+
+@dataclass(frozen=True)
+class ExudynSimConfig:
+    """Everything a world needs: model/solver, actuation, control period (s)."""
+
+    model: ExudynModelConfig = field(default_factory=ExudynModelConfig)
+    actuation: ActuationConfig = field(default_factory=ActuationConfig)
+    control_dt_s: float = 0.09
+
+
+class ExudynWorld:
+    """One Exudyn forwarder with its actuators; ``step`` advances one control period."""
+
+    def __init__(self, spec: ForwarderSpec = DEFAULT_SPEC, config: ExudynSimConfig = ExudynSimConfig()) -> None:
+        self.spec, self.cfg = spec, config
+        self.model = ExudynForwarderModel(spec, config.model)
+        self.act = make_actuation(spec, self.model.frames, config.actuation)
+        h = config.model.step_s
+        n = round(config.control_dt_s / h)
+        if abs(n * h - config.control_dt_s) > 1e-9:
+            raise ValueError(f"control period {config.control_dt_s} s is not a multiple of the step {h} s")
+        self.n_sub = n
+        self.goal_prev = np.zeros(7)
+        self.goal = np.zeros(7)
+        self.t0 = 0.0
+        self.log_damping = spec.log.damping
+        self.model.set_prestep(self._prestep)
+        self.error = ""
+        self.max_pressure_pa = 0.0
+        self._clip = None
+        if isinstance(self.act, HydraulicActuation):
+            self._clip = {j: self.act.reachable_joint_range(j) for j in ("j2", "j3")}
+
+    # ------------------------------------------------------------------ co-simulation hook
+    def _prestep(self, t_end: float) -> bool:
+        m = self.model
+        h = self.cfg.model.step_s
+        q, qd = m.crane_q(), m.crane_qd()
+        frac = min(max((t_end - h - self.t0) / self.cfg.control_dt_s, 0.0), 1.0)
+        goal = self.goal_prev + frac * (self.goal - self.goal_prev)
+        rate = (self.goal - self.goal_prev) / self.cfg.control_dt_s
+        out = self.act.step(goal, rate, q, qd, h)
+        tau = out.tau + m.passive_limit_torque(q, qd)
+        m.set_joint_forces(tau)
+        if self.log_damping:
+            v, w = m.log_velocity()
+            m.set_log_damping(-self.log_damping * v, -self.log_damping * w)
+        return True
+
+    # ------------------------------------------------------------------ API
+    def reset(self, crane_q: np.ndarray, log_pose: np.ndarray) -> np.ndarray:
+        """Put the crane at ``crane_q`` (9) at rest, the log at ``log_pose`` (7), statically initialize the
+        actuators (pressures that hold gravity) and return the joint values actually used (hydraulic back-ends
+        clamp j2/j3 into the range their cylinder strokes reach)."""
+        q = np.asarray(crane_q, dtype=float).copy()
+        if self._clip:
+            for j, (lo, hi) in self._clip.items():
+                k = int(j[1]) - 1
+                q[k] = min(max(q[k], lo + 1e-3), hi - 1e-3)
+        self.model.set_state(q, np.zeros(9), np.asarray(log_pose, dtype=float))
+        self.model.set_joint_forces(np.zeros(9))
+        self.act.reset(q, self.model.gravity_torques(q))
+        self.goal_prev = self.goal = q[list(ACTIVE_INDEX)].copy()
+        self.t0 = 0.0
+        self.error = ""
+        return q
+
+    def set_goal(self, goal: np.ndarray) -> None:
+        self.goal_prev = self.goal
+        self.goal = np.asarray(goal, dtype=float).reshape(7).copy()
+
+    def step(self) -> bool:
+        """One control period; False (with :attr:`error`) if the solver failed."""
+        self.t0 = self.model.time_s
+        ok = self.model.advance(self.cfg.control_dt_s)
+        self.goal_prev = self.goal
+        if not ok:
+            self.error = self.model.solver_error
+        if isinstance(self.act, HydraulicActuation):
+            self.max_pressure_pa = max(self.max_pressure_pa, self.act.max_pressure_pa)
+        return ok
+
+    def state_row(self) -> dict[str, np.ndarray]:
+        m = self.model
+        q, qd = m.crane_q(), m.crane_qd()
+        pose = m.log_pose()
+        v, w = m.log_velocity()
+        return dict(
+            q=q[list(ACTIVE_INDEX)], qd=qd[list(ACTIVE_INDEX)], p_gb=m.marker_position(m.mTCP),
+            H_gb=matrix_to_quat(m.grapple_rotation()), v_gb=m.marker_velocity(m.mTCP),
+            p_gl=m.marker_position(m.mTips[0]), p_gr=m.marker_position(m.mTips[1]), p_l=pose[:3], H_l=pose[3:],
+            v_l=v, w_l=w, jaw_contact=m.jaw_contact(), crane_q=q, pressure=self.pressures(),
+        )
+
+    def pressures(self) -> np.ndarray:
+        """(2, 6) chamber pressures A/B of the six functions (Pa; zeros for the ideal back-end)."""
+        last = getattr(self.act, "last", None)
+        if last is None or last.pressure_a_pa is None:
+            return np.zeros((2, 6))
+        return np.stack([last.pressure_a_pa, last.pressure_b_pa])
+
+    def close(self) -> None:
+        self.act.close()
+
+
+def _rows_to_state(rows: list[dict[str, np.ndarray]]) -> SimState:
+    out = {}
+    for k in SimState._fields:
+        arr = np.stack([r[k] for r in rows])
+        out[k] = torch.tensor(arr) if arr.dtype == bool else torch.tensor(arr, dtype=torch.float32)
+    return SimState(**out)
+
+
+def _worker(conn, spec: ForwarderSpec, config: ExudynSimConfig, n: int) -> None:
+    """Worker process loop: owns ``n`` worlds; commands (name, payload) → reply."""
+    import os
+
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    torch.set_num_threads(1)
+    worlds: list[ExudynWorld | None] = [None] * n
+
+    def world(i: int) -> ExudynWorld:
+        if worlds[i] is None:
+            worlds[i] = ExudynWorld(spec, config)
+        return worlds[i]
+
+    while True:
+        try:
+            cmd, payload = conn.recv()
+        except EOFError:
+            return
+        try:
+            if cmd == "close":
+                for w in worlds:
+                    if w is not None:
+                        w.close()
+                conn.send(("ok", None))
+                return
+            if cmd == "reset":
+                rep = []
+                for i, q, pose in payload:
+                    if worlds[i] is not None and worlds[i].error:
+                        worlds[i].close()
+                        worlds[i] = None  # rebuild a world whose solver failed
+                    used = world(i).reset(q, pose)
+                    rep.append((i, used, world(i).state_row()))
+                conn.send(("ok", rep))
+            elif cmd == "step":
+                rep = []
+                for i, goal in enumerate(payload):
+                    w = world(i)
+                    if w.error:  # failed and not yet reset: report again
+                        rep.append((False, w.error, None))
+                        continue
+                    w.set_goal(goal)
+                    ok = w.step()
+                    row = w.state_row() if ok else None
+                    if ok and not all(np.isfinite(v).all() for v in row.values()):
+                        ok, w.error = False, "non-finite state"
+                    rep.append((ok, w.error, row))
+                conn.send(("ok", rep))
+            elif cmd == "max_pressure":
+                conn.send(("ok", [w.max_pressure_pa if w else 0.0 for w in worlds]))
+            else:
+                conn.send(("error", f"unknown command {cmd!r}"))
+        except Exception:  # noqa: BLE001 - report to the parent, keep serving
+            conn.send(("error", traceback.format_exc()))
+
+
+class ExudynVecSim:
+    """N Exudyn worlds behind the :class:`fidelity.sim.SimBackend` protocol (CPU tensors)."""
+
+    def __init__(self, num_worlds: int, spec: ForwarderSpec = DEFAULT_SPEC, config: ExudynSimConfig = ExudynSimConfig(),
+                 workers: int = 0) -> None:
+        if num_worlds <= 0:
+            raise ValueError(f"num_worlds must be positive, got {num_worlds}")
+        if workers < 0:
+            raise ValueError(f"workers must be >= 0, got {workers}")
+        self.num_worlds, self.spec, self.cfg = num_worlds, spec, config
+        self.device = torch.device("cpu")
+        # MuJoCo model: index/qpos layout for the shared env and the replay; its timestep = one control period
+        self.mj_model = mjcf.build_model(spec, mjcf.SimOptions(timestep_s=config.control_dt_s))
+        self.index = ModelIndex.of(self.mj_model)
+        self.physics_steps_per_control = 1
+        self.workers = min(workers, num_worlds)
+        self.goals = np.zeros((num_worlds, 7))
+        self._bad = np.zeros(num_worlds, dtype=bool)
+        self.failure_reasons: dict[int, str] = {}
+        self.failure_log: list[tuple[int, str]] = []
+        self._rows: list[dict | None] = [None] * num_worlds
+        if self.workers == 0:
+            self.local = [ExudynWorld(spec, config) for _ in range(num_worlds)]
+        else:
+            self.local = None
+            self.split = np.array_split(np.arange(num_worlds), self.workers)
+            self.ctx = mp.get_context("spawn")
+            self.procs: list = [None] * self.workers
+            self.conns: list = [None] * self.workers
+            for k in range(self.workers):
+                self._start(k)
+        # a first valid state (every world at rest at the zero pose, log at the spec's MJCF default)
+        q = np.zeros(9)
+        pose = np.array([3.0, 4.0, spec.log.radius_m, 1.0, 0.0, 0.0, 0.0])
+        self.reset(torch.ones(num_worlds, dtype=torch.bool), torch.tensor(q).repeat(num_worlds, 1),
+                   torch.tensor(pose).repeat(num_worlds, 1))
+
+    # ------------------------------------------------------------------ workers
+    def _start(self, k: int) -> None:
+        parent, child = self.ctx.Pipe()
+        p = self.ctx.Process(target=_worker, args=(child, self.spec, self.cfg, len(self.split[k])), daemon=True)
+        p.start()
+        child.close()
+        self.procs[k], self.conns[k] = p, parent
+
+    def _call(self, k: int, cmd: str, payload) -> object:
+        self.conns[k].send((cmd, payload))
+        return self._recv(k)
+
+    def _recv(self, k: int):
+        try:
+            status, rep = self.conns[k].recv()
+        except (EOFError, OSError, BrokenPipeError) as exc:
+            raise _WorkerDied(k, str(exc)) from exc
+        if status != "ok":
+            raise RuntimeError(f"Exudyn worker {k}: {rep}")
+        return rep
+
+    def _restart(self, k: int, reason: str) -> None:
+        try:
+            self.procs[k].kill()
+        except Exception:  # noqa: BLE001
+            pass
+        self._start(k)
+        for i in self.split[k]:
+            self._mark_bad(int(i), f"worker process died ({reason}); restarted")
+
+    def _mark_bad(self, i: int, reason: str) -> None:
+        self._bad[i] = True
+        self.failure_reasons[i] = reason
+        self.failure_log.append((i, reason))
+
+    # ------------------------------------------------------------------ SimBackend
+    def set_goals(self, goals: torch.Tensor) -> None:
+        self.goals = goals.detach().cpu().double().numpy().reshape(self.num_worlds, 7)
+
+    def step(self) -> None:
+        if self.local is not None:
+            for i, w in enumerate(self.local):
+                if w.error:
+                    continue
+                w.set_goal(self.goals[i])
+                ok = w.step()
+                row = w.state_row() if ok else None
+                if ok and not all(np.isfinite(v).all() for v in row.values()):
+                    ok, w.error = False, "non-finite state"
+                if ok:
+                    self._rows[i] = row
+                else:
+                    self._mark_bad(i, w.error)
+            return
+        for k in range(self.workers):
+            try:
+                self.conns[k].send(("step", [self.goals[i] for i in self.split[k]]))
+            except (OSError, BrokenPipeError) as exc:
+                self._restart(k, str(exc))
+        for k in range(self.workers):
+            try:
+                rep = self._recv(k)
+            except _WorkerDied as exc:
+                self._restart(k, exc.reason)
+                continue
+            for i, (ok, err, row) in zip(self.split[k], rep):
+                if ok:
+                    self._rows[int(i)] = row
+                elif not self._bad[int(i)]:
+                    self._mark_bad(int(i), err)
+
+    def reset(self, mask: torch.Tensor, crane_q: torch.Tensor, log_pose: torch.Tensor) -> None:
+        idx = [int(i) for i in torch.nonzero(mask.cpu()).flatten()]
+        q = crane_q.detach().cpu().double().numpy()
+        pose = log_pose.detach().cpu().double().numpy()
+        if self.local is not None:
+            for i in idx:
+                if self.local[i].error:
+                    self.local[i].close()
+                    self.local[i] = ExudynWorld(self.spec, self.cfg)
+                self.local[i].reset(q[i], pose[i])
+                self._rows[i] = self.local[i].state_row()
+        else:
+            for k in range(self.workers):
+                mine = [(j, int(i)) for j, i in enumerate(self.split[k]) if int(i) in idx]
+                if not mine:
+                    continue
+                try:
+                    rep = self._call(k, "reset", [(j, q[i], pose[i]) for j, i in mine])
+                except _WorkerDied as exc:
+                    self._restart(k, exc.reason)
+                    rep = self._call(k, "reset", [(j, q[int(i)], pose[int(i)]) for j, i in enumerate(self.split[k])])
+                    mine = [(j, int(i)) for j, i in enumerate(self.split[k])]
+                for (j, i), (_, _, row) in zip(mine, rep):
+                    self._rows[i] = row
+        for i in idx:
+            self._bad[i] = False
+            self.failure_reasons.pop(i, None)
+
+    def state(self) -> SimState:
+        return _rows_to_state(self._rows)
+
+    def bad_worlds(self) -> torch.Tensor:
+        return torch.tensor(self._bad.copy())
+
+    def apply_params(self, params: WorldParams) -> None:
+        raise NotImplementedError("the Exudyn backend runs the nominal scene only (no randomization yet)")
+
+    def qpos(self) -> torch.Tensor:
+        """(N, nq) positions in the MuJoCo model's qpos layout (for the replay writer / renderer)."""
+        ix, out = self.index, np.zeros((self.num_worlds, self.mj_model.nq))
+        for i, r in enumerate(self._rows):
+            out[i, ix.crane_qpos] = r["crane_q"]
+            out[i, ix.log_qpos:ix.log_qpos + 3] = r["p_l"]
+            out[i, ix.log_qpos + 3:ix.log_qpos + 7] = r["H_l"]
+        return torch.tensor(out)
+
+    def pressures(self) -> np.ndarray:
+        """(N, 2, 6) last chamber pressures (Pa)."""
+        return np.stack([r["pressure"] for r in self._rows])
+
+    def max_pressure_pa(self) -> float:
+        if self.local is not None:
+            return max(w.max_pressure_pa for w in self.local)
+        return max(max(self._call(k, "max_pressure", None)) for k in range(self.workers))
+
+    def close(self) -> None:
+        if self.local is not None:
+            for w in self.local:
+                w.close()
+            return
+        for k in range(self.workers):
+            try:
+                self._call(k, "close", None)
+            except Exception:  # noqa: BLE001
+                pass
+            self.procs[k].join(timeout=5)
+            if self.procs[k].is_alive():
+                self.procs[k].kill()
+
+
+class _WorkerDied(RuntimeError):
+    def __init__(self, k: int, reason: str) -> None:
+        super().__init__(f"worker {k} died: {reason}")
+        self.k, self.reason = k, reason
