@@ -140,6 +140,12 @@ class IdealActuation:
         tau[list(ACTIVE_INDEX)] = np.clip(self.kp * (goal - qa) + self.kv * (goal_rate - qda), -self.limit, self.limit)
         return ActuationOutput(tau=tau)
 
+    def get_state(self):
+        return None
+
+    def set_state(self, state) -> None:
+        pass
+
     def close(self) -> None:
         pass
 
@@ -217,6 +223,7 @@ class HydraulicActuation:
             self._build_fmus(cfgs)
         self.max_pressure_pa = 0.0
         self.last: ActuationOutput | None = None
+        self.valve_override: np.ndarray | None = None  # (6,) fixed valve commands (tests: closed valves, steps)
 
     def _build_fmus(self, cfgs) -> None:
         from hydraulics.components import CylinderConfig
@@ -292,6 +299,13 @@ class HydraulicActuation:
             raise ActuationError(f"{joint}: the cylinder is outside its stroke over the whole joint range")
         return float(ok.min()), float(ok.max())
 
+    def get_state(self) -> list:
+        return [a.get_state() for a in self.actuators]
+
+    def set_state(self, states: list) -> None:
+        for a, st in zip(self.actuators, states):
+            a.set_state(st)
+
     # ------------------------------------------------------------------ servo + step
     def valve_commands(self, goal: np.ndarray, goal_rate: np.ndarray, q: np.ndarray, arm: np.ndarray) -> np.ndarray:
         """Servo layer: joint goals (7 active) → valve commands (6 functions) in [−1, 1]."""
@@ -307,7 +321,7 @@ class HydraulicActuation:
 
     def step(self, goal: np.ndarray, goal_rate: np.ndarray, q: np.ndarray, qd: np.ndarray, dt: float) -> ActuationOutput:
         pos, vel, arm = self.kinematics(q, qd)
-        u = self.valve_commands(goal, goal_rate, q, arm)
+        u = self.valve_commands(goal, goal_rate, q, arm) if self.valve_override is None else self.valve_override
         if self.circuit is not None:
             out = self.circuit.step(u, pos, vel, dt)
             force, pa, pb, power = out.force, out.pressure_a_pa, out.pressure_b_pa, out.pump_power_w

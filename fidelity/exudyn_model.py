@@ -295,6 +295,7 @@ class ExudynModelConfig:
     step_s: float = 1.0e-3
     spectral_radius: float = 0.8
     newton_tolerance: float = 1e-6
+    discontinuous_tolerance: float = 1.0  # PostNewton contact-switching tolerance (Exudyn default)
     contact: ContactConfig = field(default_factory=ContactConfig)
     passive_limit_stiffness: float = 2.0e4
     passive_limit_damping: float = 1.0e3
@@ -405,6 +406,7 @@ class ExudynForwarderModel:
         self.log_sphere_markers = [mbs.AddMarker(eii.MarkerBodyRigid(bodyNumber=self.oLog, localPosition=[x, 0.0, 0.0]))
                                    for x in self.log_sphere_x_m]
         self.jaw_box_geoms = jaw_boxes(spec)
+        self.jaw_sphere_radius_m = 0.01
         gl = spec.link("grapple")
         self.grapple_box = BoxGeom("grapple_body", GRAPPLE_LINK, np.asarray(gl.box_center_m, dtype=float), np.eye(3),
                                    np.asarray(gl.box_half_m, dtype=float))
@@ -422,6 +424,7 @@ class ExudynForwarderModel:
         fr[MAT_LOG, MAT_JAW] = max(spec.jaw_friction, mu_log)
         fr[MAT_LOG, MAT_GROUND] = max(spec.ground_friction, mu_log)
         fr[MAT_LOG, MAT_BUNK] = max(spec.bunk.friction, mu_log)
+        fr[MAT_JAW, MAT_GROUND] = fr[MAT_JAW, MAT_BUNK] = max(spec.jaw_friction, spec.ground_friction)
         fr = np.maximum(fr, fr.T)
         gc.SetFrictionPairings(fr)
         oGround = mbs.AddObject(eii.ObjectGround(referencePosition=[0.0, 0.0, 0.0]))
@@ -444,6 +447,20 @@ class ExudynForwarderModel:
         r = spec.log.radius_m
         for mk in self.log_sphere_markers:
             gc.AddSphereWithMarker(mk, r, c.stiffness_n_m, c.damping_n_s_m, MAT_LOG)
+        # jaws vs ground/bunk (triangle–triangle is not supported): small spheres just beyond the end face of each
+        # tine tip box (outside the jaw's own boxes), along the tine width
+        rs = self.jaw_sphere_radius_m
+        for b in self.jaw_box_geoms:
+            if not b.name.endswith("tip"):
+                continue
+            hx, _, hz = b.half_m
+            for x in (-hx, 0.0, hx):
+                p_loc = b.center_m + b.rotation @ np.array([x, 0.0, -hz - 1.2 * rs])
+                mk = mbs.AddMarker(eii.MarkerKinematicTreeRigid(objectNumber=self.oKT, linkNumber=b.link,
+                                                                localPosition=list(p_loc)))
+                gc.AddSphereWithMarker(mk, rs, c.stiffness_n_m, c.damping_n_s_m, MAT_JAW)
+        # sphere–sphere contact stays on (jaw tip spheres also touch the log spheres): measured in exudyn 1.13.6,
+        # sphereSphereContact = False makes every SolveSteps after the first fail in the discontinuous iteration
         gc.SetSearchTreeBox([-9.0, -9.0, -0.5], [11.0, 9.0, 7.5])
         gc.SetSearchTreeCellSize(list(c.search_cells))
 
@@ -454,8 +471,9 @@ class ExudynForwarderModel:
         ss = exu.SimulationSettings()
         ti = ss.timeIntegration
         ti.verboseMode = 0
-        ti.adaptiveStep = False
-        ti.automaticStepSize = False
+        ti.adaptiveStep = True  # a failed step (contact impact) is retried with a smaller step; the coupling hook
+        ti.automaticStepSize = False  # rolls the actuators back to the last accepted step (see set_prestep)
+        ti.minimumStepSize = self.cfg.step_s / 64
         ti.generalizedAlpha.spectralRadius = self.cfg.spectral_radius
         ti.generalizedAlpha.computeInitialAccelerations = True
         ti.newton.useModifiedNewton = True
@@ -464,6 +482,7 @@ class ExudynForwarderModel:
         ti.newton.maxIterations = 12
         ti.discontinuous.maxIterations = 2
         ti.discontinuous.ignoreMaxIterations = True
+        ti.discontinuous.iterationTolerance = self.cfg.discontinuous_tolerance
         ss.solutionSettings.writeSolutionToFile = False
         ss.solutionSettings.sensorsWritePeriod = 1e9
         ss.displayStatistics = False
@@ -504,6 +523,7 @@ class ExudynForwarderModel:
         sd.SetODE2Coordinates(c, configuration=exu.ConfigurationType.Current)
         sd.SetODE2Coordinates_t(v, configuration=exu.ConfigurationType.Current)
         self.time_s = 0.0
+        self.t_accepted = 0.0
         self._initialized = False
         self.solver_error = ""
 
@@ -560,12 +580,23 @@ class ExudynForwarderModel:
                 tau[i] = max(k * (j.lower - q[i]) - d * qd[i], 0.0)
         return tau
 
-    def set_prestep(self, fn) -> None:
-        """Register ``fn(t_end_of_step) -> bool`` called before every solver step (the co-simulation hook)."""
+    def set_prestep(self, fn, on_accept=None) -> None:
+        """Register the co-simulation hook ``fn(t_start, t_end) -> bool`` called before every solver step attempt
+        (``t_start`` = time of the last accepted step, so a retried step after a step-size reduction sees the same
+        start), and ``on_accept(t)`` called after every accepted step."""
+        self.t_accepted = self.time_s
+
         def pre(mbs, t):
-            return bool(fn(t))
+            return bool(fn(self.t_accepted, t))
+
+        def post(mbs, t):
+            self.t_accepted = t
+            if on_accept is not None:
+                on_accept(t)
+            return True
 
         self.mbs.SetPreStepUserFunction(pre)
+        self.mbs.SetPostStepUserFunction(post)
 
     def advance(self, duration_s: float) -> bool:
         """Advance ``duration_s`` (a whole number of steps). Returns False (with :attr:`solver_error`) on a solver
@@ -594,6 +625,7 @@ class ExudynForwarderModel:
         sd = self.mbs.systemData
         sd.SetSystemState(sd.GetSystemState(), configuration=exu.ConfigurationType.Initial)
         self.time_s += n * h
+        self.t_accepted = self.time_s
         c = np.asarray(sd.GetODE2Coordinates())
         v = np.asarray(sd.GetODE2Coordinates_t())
         if not (np.isfinite(c).all() and np.isfinite(v).all()) or np.abs(v).max() > 1e3:

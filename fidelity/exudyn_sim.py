@@ -56,6 +56,8 @@ class ExudynWorld:
         self.goal = np.zeros(7)
         self.t0 = 0.0
         self.log_damping = spec.log.damping
+        self._snap, self._snap_t = None, -1.0
+        self._can_snapshot = config.actuation.backend == "hydraulic"  # FMU get/set state = re-initialization
         self.model.set_prestep(self._prestep)
         self.error = ""
         self.max_pressure_pa = 0.0
@@ -64,11 +66,17 @@ class ExudynWorld:
             self._clip = {j: self.act.reachable_joint_range(j) for j in ("j2", "j3")}
 
     # ------------------------------------------------------------------ co-simulation hook
-    def _prestep(self, t_end: float) -> bool:
+    def _prestep(self, t_start: float, t_end: float) -> bool:
         m = self.model
-        h = self.cfg.model.step_s
+        h = t_end - t_start
+        if h <= 0.0:
+            return True
+        if self._snap_t == t_start and self._snap is not None:
+            self.act.set_state(self._snap)  # retried step: roll the hydraulics back to the accepted state
+        elif self._can_snapshot:
+            self._snap, self._snap_t = self.act.get_state(), t_start
         q, qd = m.crane_q(), m.crane_qd()
-        frac = min(max((t_end - h - self.t0) / self.cfg.control_dt_s, 0.0), 1.0)
+        frac = min(max((t_start - self.t0) / self.cfg.control_dt_s, 0.0), 1.0)
         goal = self.goal_prev + frac * (self.goal - self.goal_prev)
         rate = (self.goal - self.goal_prev) / self.cfg.control_dt_s
         out = self.act.step(goal, rate, q, qd, h)
@@ -94,6 +102,7 @@ class ExudynWorld:
         self.act.reset(q, self.model.gravity_torques(q))
         self.goal_prev = self.goal = q[list(ACTIVE_INDEX)].copy()
         self.t0 = 0.0
+        self._snap, self._snap_t = None, -1.0
         self.error = ""
         return q
 

@@ -1,0 +1,199 @@
+"""The log-loading task on the high-fidelity Exudyn forwarder: vector env (rsl-rl-lib 5.x ``VecEnv``), single env,
+replay writer and the oracle CLI.
+
+* :class:`ExudynVecEnv` is :class:`fidelity.env.LogLoadingEnv` (same action mapping, observation, reward,
+  success, extras and auto-reset code) over :class:`fidelity.exudyn_sim.ExudynVecSim`, whose worlds run in worker
+  processes. A world whose solver fails ends its episode (counted in ``extras["log"]["/nan_resets"]``, the reason
+  in ``extras["solver_failures"]`` and :attr:`ExudynVecEnv.failure_log`) and is rebuilt; the env keeps running.
+* :class:`ExudynEnv` is one world in this process with ``reset(seed)`` / ``step(action)``.
+* :class:`ReplayWriter` stores per-step qpos in the MuJoCo model's layout (9 crane joints + log pos/quat) to an
+  ``.npz`` (key ``qpos``, plus ``dt``) that ``python -m fidelity.render --qpos FILE`` renders with the same geometry.
+
+Oracle CLI::
+
+    python -m fidelity.exudyn_env --oracle --episodes 50 --actuators hydraulic --workers 2 \
+        --json benchmarks/results/exudyn_oracle.json [--replay episode.npz]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from fidelity.env import LogLoadingEnv
+from fidelity.exudyn_actuation import ActuationConfig
+from fidelity.exudyn_model import ContactConfig, ExudynModelConfig
+from fidelity.exudyn_sim import ExudynSimConfig, ExudynVecSim
+from fidelity.spec import DEFAULT_SPEC, ForwarderSpec
+from fidelity.task import FAILURE_REASONS, TaskConfig, wilson_interval
+
+
+def make_sim_config(actuators: str = "hydraulic", contact: bool = True, step_s: float = 2.0e-3,
+                    task_config: TaskConfig = TaskConfig(), **actuation) -> ExudynSimConfig:
+    """Convenience: an :class:`ExudynSimConfig` for a back-end name (``ideal``/``hydraulic``/``fmu``)."""
+    return ExudynSimConfig(model=ExudynModelConfig(step_s=step_s, contact=ContactConfig(enabled=contact)),
+                           actuation=ActuationConfig(backend=actuators, **actuation),
+                           control_dt_s=task_config.control_dt_s)
+
+
+class ExudynVecEnv(LogLoadingEnv):
+    """rsl-rl VecEnv of the log-loading task on N Exudyn worlds (``workers`` processes; 0 = in this process)."""
+
+    def __init__(self, num_envs: int, sim_config: ExudynSimConfig | None = None, workers: int = 0,
+                 task_config: TaskConfig = TaskConfig(), seed: int = 0, spec: ForwarderSpec = DEFAULT_SPEC) -> None:
+        sim_config = sim_config or make_sim_config(task_config=task_config)
+        if abs(sim_config.control_dt_s - task_config.control_dt_s) > 1e-12:
+            raise ValueError(f"sim control period {sim_config.control_dt_s} s != task control_dt_s "
+                             f"{task_config.control_dt_s} s")
+        self.failure_log: list[tuple[int, str]] = []
+        sim = ExudynVecSim(num_envs, spec, sim_config, workers=workers)
+        super().__init__(sim, task_config, seed=seed, spec=spec)
+
+    def _step(self, actions: torch.Tensor):
+        n_before = len(self.sim.failure_log)
+        obs, reward, done, extras = super()._step(actions)
+        new = self.sim.failure_log[n_before:]
+        if new:
+            self.failure_log += new
+            for i, reason in new:
+                print(f"[exudyn env {i}] episode ended by solver failure: {reason.splitlines()[0][:300]}",
+                      file=sys.stderr)
+        extras["solver_failures"] = new
+        return obs, reward, done, extras
+
+    def close(self) -> None:
+        self.sim.close()
+
+
+class ExudynEnv:
+    """One Exudyn world with ``reset(seed)`` / ``step(action)``; observation (53,), action (6,) in [−1, 1]."""
+
+    def __init__(self, sim_config: ExudynSimConfig | None = None, task_config: TaskConfig = TaskConfig(),
+                 spec: ForwarderSpec = DEFAULT_SPEC) -> None:
+        self.vec = ExudynVecEnv(1, sim_config, workers=0, task_config=task_config, spec=spec)
+
+    @property
+    def sim(self) -> ExudynVecSim:
+        return self.vec.sim
+
+    def reset(self, seed: int | None = None) -> np.ndarray:
+        if seed is not None:
+            self.vec.generator.manual_seed(int(seed))
+        return self.vec.reset()["policy"][0].numpy()
+
+    def step(self, action) -> tuple[np.ndarray, float, bool, dict]:
+        a = torch.as_tensor(np.asarray(action, dtype=np.float32).reshape(1, -1))
+        obs, rew, done, extras = self.vec.step(a)
+        return obs["policy"][0].numpy(), float(rew[0]), bool(done[0]), extras
+
+    def close(self) -> None:
+        self.vec.close()
+
+
+class ReplayWriter:
+    """Collects per-step qpos (MuJoCo layout) of one world and saves them as ``.npz`` (``qpos``, ``dt``)."""
+
+    def __init__(self, sim: ExudynVecSim, world: int = 0) -> None:
+        self.sim, self.world = sim, world
+        self.frames: list[np.ndarray] = []
+
+    def record(self) -> None:
+        self.frames.append(self.sim.qpos()[self.world].numpy().copy())
+
+    def save(self, path: str | Path) -> Path:
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        np.savez_compressed(path, qpos=np.stack(self.frames), dt=self.sim.cfg.control_dt_s)
+        return path
+
+
+def run_oracle(episodes: int, actuators: str = "hydraulic", workers: int = 2, seed: int = 0,
+               num_envs: int | None = None, replay: Path | None = None, episode_steps: int | None = None,
+               progress: bool = True) -> dict:
+    """Run the scripted oracle (:class:`fidelity.oracle.Oracle`) on the Exudyn env; return success statistics."""
+    from fidelity.oracle import Oracle
+    from fidelity.machine import machine_info
+
+    task = TaskConfig() if episode_steps is None else TaskConfig(episode_steps=episode_steps)
+    num_envs = min(episodes, num_envs or max(1, workers))
+    env = ExudynVecEnv(num_envs, make_sim_config(actuators, task_config=task), workers=workers, task_config=task,
+                       seed=seed)
+    oracle = Oracle(num_envs, env.device, env.spec, env.cfg.control_dt_s)
+    counts = {k: 0 for k in FAILURE_REASONS}
+    n_paper = n_strict = n_total = n_failed = 0
+    writer = ReplayWriter(env.sim) if replay else None
+    t0 = time.time()
+    max_p = 0.0
+    try:
+        while n_total < episodes:
+            env.reset()
+            oracle.reset(torch.ones(num_envs, dtype=torch.bool))
+            for k in range(env.max_episode_length):
+                if writer is not None and n_total == 0:
+                    writer.record()
+                _, _, done, extras = env.step(oracle.act(env.sim.state()))
+                n_failed += len(extras["solver_failures"])
+                if actuators != "ideal":
+                    max_p = max(max_p, float(env.sim.pressures().max()))
+            take = min(num_envs, episodes - n_total)
+            out = env.last_outcome
+            sel = slice(0, take)
+            n_paper += int(out["success_paper"][sel].sum())
+            n_strict += int(out["success_strict"][sel].sum())
+            for i, name in enumerate(FAILURE_REASONS):
+                counts[name] += int(((out["reason"][sel] == i) & ~out["nan_reset"][sel]).sum())
+            n_total += take
+            if writer is not None and n_total == take:
+                writer.save(replay)
+            if progress:
+                print(f"exudyn oracle ({actuators}): {n_total}/{episodes}, strict {n_strict / n_total:.3f}, paper "
+                      f"{n_paper / n_total:.3f}, {time.time() - t0:.0f} s", file=sys.stderr)
+    finally:
+        env.close()
+    wall = time.time() - t0
+    sim_s = n_total * task.episode_steps * task.control_dt_s
+    return {
+        "episodes": n_total, "seed": seed, "actuators": actuators, "workers": workers, "num_envs": num_envs,
+        "episode_steps": task.episode_steps,
+        "success_rate_paper": n_paper / n_total, "success_rate_strict": n_strict / n_total,
+        "ci95_paper": wilson_interval(n_paper, n_total), "ci95_strict": wilson_interval(n_strict, n_total),
+        "failure_reasons": counts, "solver_failures": n_failed,
+        "peak_chamber_pressure_pa": max_p if actuators != "ideal" else None,
+        "wall_time_s": wall, "simulated_s": sim_s, "real_time_factor_total": sim_s / wall,
+        "machine": machine_info("cpu"),
+    }
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description="Exudyn forwarder: run the scripted oracle and report success.")
+    parser.add_argument("--oracle", action="store_true", help="run the scripted IK oracle (the only mode)")
+    parser.add_argument("--episodes", type=int, default=50)
+    parser.add_argument("--actuators", default="hydraulic", choices=["ideal", "hydraulic", "fmu"])
+    parser.add_argument("--workers", type=int, default=2, help="worker processes (one Exudyn system each)")
+    parser.add_argument("--num-envs", type=int, default=None, help="worlds (default: = workers)")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--episode-steps", type=int, default=None, help="override TaskConfig.episode_steps")
+    parser.add_argument("--json", type=Path, default=None, help="write the result JSON here")
+    parser.add_argument("--replay", type=Path, default=None, help="write the first episode's qpos .npz here")
+    args = parser.parse_args(argv)
+    if not args.oracle:
+        parser.error("nothing to do: pass --oracle")
+    if args.episodes <= 0 or args.workers < 0:
+        parser.error("--episodes must be positive and --workers >= 0")
+    result = run_oracle(args.episodes, args.actuators, args.workers, args.seed, args.num_envs, args.replay,
+                        args.episode_steps)
+    text = json.dumps(result, indent=2)
+    print(text)
+    if args.json:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(text + "\n")
+
+
+if __name__ == "__main__":
+    main()
