@@ -199,6 +199,9 @@ def make_env(num_envs: int, device: str = "cpu", backend: str = "mjwarp", task_c
     """Build a :class:`LogLoadingEnv` on ``mjwarp`` (cpu or cuda) or the C-MuJoCo reference ``mjc`` backend."""
     if num_envs <= 0:
         raise TaskError(f"num_envs must be positive, got {num_envs}")
+    from fidelity.machine import configure_torch_threads
+
+    configure_torch_threads(device)
     options = options or mjcf.SimOptions()
     substeps = round(task_config.control_dt_s / options.timestep_s)
     if backend == "mjwarp":

@@ -27,3 +27,16 @@ def machine_info(device: str = "cpu") -> dict:
         if torch.cuda.is_available():
             info["gpu"] = torch.cuda.get_device_name(0)
     return info
+
+
+def configure_torch_threads(device: str) -> None:
+    """On the CPU, run torch single-threaded unless ``FORWARDER_TORCH_THREADS`` says otherwise.
+
+    Measured on the 2-core CI machine: a 256-256-128 MLP backward pass took ~200 ms with torch's default 2 OpenMP
+    threads and ~2 ms with 1 (thread contention with the simulator); small batched ops gain nothing from threads.
+    """
+    if str(device).startswith("cuda"):
+        return
+    import torch
+
+    torch.set_num_threads(int(os.environ.get("FORWARDER_TORCH_THREADS", "1")))

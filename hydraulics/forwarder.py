@@ -76,12 +76,13 @@ class JointRequirement:
 
 
 JOINT_REQUIREMENTS: tuple[JointRequirement, ...] = (
-    JointRequirement("slew", "j1", "motor", load=12.0e3, speed=25 * _DEG, joint_range=140 * _DEG, gear_ratio=20.0,
-                     note="12 kN·m with the machine inclined 10°; motor + pinion on slew ring, N = 20"),
+    JointRequirement("slew", "j1", "motor", load=12.0e3, speed=25 * _DEG, joint_range=140 * _DEG, gear_ratio=12.0,
+                     note="12 kN·m with the machine inclined 10°; motor + pinion on slew ring, N = 12"),
     JointRequirement("boom_lift", "j2", "cylinder", load=45.0e3, speed=20 * _DEG, joint_range=70 * _DEG, arm_m=0.5,
-                     stroke_m=0.6, load_holding_a=True, note="arm 0.45–0.60 m, 0.5 m used for sizing"),
+                     stroke_m=0.68, load_holding_a=True,
+                     note="arm 0.29–0.74 m over the range, 0.5 m used for sizing; stroke 0.65 m needed by the mounts"),
     JointRequirement("jib_tilt", "j3", "cylinder", load=18.0e3, speed=20 * _DEG, joint_range=70 * _DEG, arm_m=0.4,
-                     stroke_m=0.5, load_holding_a=True),
+                     stroke_m=0.40, load_holding_a=True, note="stroke 0.36 m needed by the mounts"),
     JointRequirement("telescope", "j4", "cylinder", load=6.0e3, speed=0.5, joint_range=1.5, arm_m=None, stroke_m=1.5,
                      min_bore_m=0.05, hose_volume_m3=3.0e-4,
                      note="direct; min bore 50 mm: Ø32 rod, Euler buckling ≈ 12 kN (2× load) at 1.5 m"),

@@ -1,0 +1,45 @@
+"""The environments the trainer and evaluator use, behind the rsl-rl ``VecEnv`` interface (no physics here)."""
+
+from __future__ import annotations
+
+import torch
+from rsl_rl.env import VecEnv
+
+
+def make_training_env(num_envs: int, device: str, task_cfg, seed: int, domain_randomization: bool = False):
+    """The low-fidelity mujoco-warp environment; ``domain_randomization`` enables the DR ranges."""
+    from fidelity.env import Randomization, make_env
+
+    rand = _dr() if domain_randomization else Randomization()
+    return make_env(num_envs, device=device, task_config=task_cfg, seed=seed, randomization=rand)
+
+
+def _dr():
+    from fidelity.env import Randomization
+
+    return Randomization(log_radius_scale=(0.5, 1.5), log_length_scale=(0.8, 1.2), log_density_scale=(0.8, 1.2),
+                         friction_scale=(0.6, 1.3), ground_z_m=(0.0, 1.0), incline_deg=(0.0, 10.0))
+
+
+class RewardScaledEnv(VecEnv):
+    """Passes everything through but multiplies rewards by ``scale`` (PPO value-loss conditioning)."""
+
+    def __init__(self, env: VecEnv, scale: float) -> None:
+        self.env, self.scale = env, scale
+        self.num_envs, self.num_actions = env.num_envs, env.num_actions
+        self.max_episode_length, self.device, self.cfg = env.max_episode_length, env.device, env.cfg
+
+    @property
+    def episode_length_buf(self) -> torch.Tensor:
+        return self.env.episode_length_buf
+
+    @episode_length_buf.setter
+    def episode_length_buf(self, value: torch.Tensor) -> None:
+        self.env.episode_length_buf = value
+
+    def get_observations(self):
+        return self.env.get_observations()
+
+    def step(self, actions):
+        obs, rew, done, extras = self.env.step(actions)
+        return obs, rew * self.scale, done, extras

@@ -1,0 +1,209 @@
+"""PPO training with rsl-rl-lib's OnPolicyRunner through the paper's reward curriculum.
+
+``python -m policies.train --reward r1r2+r3 --w 10 --num-envs 4096 --device cuda --seed S --out runs/NAME``
+
+Each curriculum stage of the reward configuration runs for its number of iterations (``--stage-iterations``);
+stage k+1 starts from stage k's best model (as in the paper) and the switch is logged. Training is resumable: rerun
+the same command after a kill and it continues from ``last.pt`` and ``progress.json`` in ``--out``.
+Logs: TensorBoard events and ``metrics.csv`` in ``--out``, a progress bar, and ``curve.png`` at the end.
+The policy knows no physics: the environment comes from :func:`policies.envs.make_training_env`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import torch
+
+from policies.checkpoint import CheckpointError, save_checkpoint_meta, validate_checkpoint
+from policies.config import PPOConfig
+from policies.envs import RewardScaledEnv, make_training_env
+
+
+def _read_rows(csv_path: Path, first_iteration: int) -> list[dict]:
+    if not csv_path.exists():
+        return []
+    with open(csv_path, newline="") as f:
+        return [r for r in csv.DictReader(f) if int(float(r["iteration"])) >= first_iteration]
+
+
+def _mean(rows: list[dict], key: str) -> float | None:
+    vals = [float(r[key]) for r in rows if r.get(key) not in (None, "")]
+    return sum(vals) / len(vals) if vals else None
+
+
+def plot_curve(out: Path) -> Path | None:
+    """Training curves like the paper's Figures 4–5: reward and success rate vs environment steps."""
+    csv_path = out / "metrics.csv"
+    if not csv_path.exists():
+        return None
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    with open(csv_path, newline="") as f:
+        rows = list(csv.DictReader(f))
+    if not rows:
+        return None
+
+    def col(k):
+        return [(float(r["env_steps"]), float(r[k])) for r in rows if r.get(k) not in (None, "") and r.get("env_steps")]
+
+    fig, ax = plt.subplots(1, 2, figsize=(11, 4))
+    for key, axis, label in (("Train/mean_reward", ax[0], "mean episode return (scaled)"),
+                             ("success_rate_paper", ax[1], "success (paper criterion)"),
+                             ("success_rate_strict", ax[1], "success (strict)")):
+        pts = col(key)
+        if pts:
+            axis.plot([p[0] for p in pts], [p[1] for p in pts], label=label)
+    stages = [(float(r["env_steps"]), r["stage"]) for i, r in enumerate(rows)
+              if i > 0 and r.get("stage") != rows[i - 1].get("stage")]
+    for a in ax:
+        for x, s in stages:
+            a.axvline(x, color="k", ls="--", lw=0.8)
+            a.text(x, a.get_ylim()[1], f" stage {s}", va="top", fontsize=8)
+        a.set_xlabel("environment steps")
+        a.legend(loc="lower right")
+        a.grid(alpha=0.3)
+    ax[0].set_ylabel("return")
+    ax[1].set_ylabel("rate")
+    ax[1].set_ylim(0, 1)
+    fig.tight_layout()
+    path = out / "curve.png"
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def train(args: argparse.Namespace) -> dict:
+    from rsl_rl.runners import OnPolicyRunner
+
+    from fidelity.task import REWARD_STAGES, TaskConfig
+    from policies.logging import CsvTensorboardWriter
+
+    out: Path = args.out
+    out.mkdir(parents=True, exist_ok=True)
+    ppo = PPOConfig()
+    if args.num_steps_per_env:
+        ppo = replace(ppo, num_steps_per_env=args.num_steps_per_env)
+    if args.mini_batches:
+        ppo = replace(ppo, num_mini_batches=args.mini_batches)
+    if args.lr:
+        ppo = replace(ppo, learning_rate=args.lr)
+    ppo = replace(ppo, save_interval=args.chunk)
+    stages = REWARD_STAGES[args.reward]
+    iters = list(args.stage_iterations)
+    if len(iters) == 1:
+        iters = iters * len(stages)
+    if len(iters) != len(stages):
+        raise SystemExit(f"--stage-iterations needs 1 or {len(stages)} values for {args.reward!r}, got {len(iters)}")
+    progress_path = out / "progress.json"
+    progress = json.loads(progress_path.read_text()) if progress_path.exists() else {
+        "stage": 0, "stage_start_iteration": 0, "best": {}, "done": False, "wall_time_s": 0.0}
+    if progress.get("done"):
+        print(f"{out} holds a finished run; nothing to do (use another --out)")
+        return progress
+    task_cfg = TaskConfig(reward=args.reward, stage=progress["stage"], weight_b=args.w)
+    env = make_training_env(args.num_envs, args.device, task_cfg, args.seed, domain_randomization=args.dr)
+    wrapped = RewardScaledEnv(env, ppo.reward_scale)
+    runner = OnPolicyRunner(wrapped, ppo.train_cfg(), log_dir=str(out), device=str(env.device))
+    last = out / "last.pt"
+    if last.exists():
+        validate_checkpoint(last)
+        runner.load(str(last), map_location=str(env.device))
+        print(f"resumed from {last} after {progress.get('iterations_done', 0)} iterations, stage {progress['stage']}")
+    meta = {"reward": args.reward, "w": args.w, "num_envs": args.num_envs, "seed": args.seed, "ppo": ppo.as_dict(),
+            "domain_randomization": args.dr}
+    total = sum(iters)
+    from tqdm import tqdm
+
+    bar = tqdm(total=total, initial=min(total, int(progress.get("iterations_done", 0))), desc="PPO", unit="it")
+    t_start = time.time() - progress.get("wall_time_s", 0.0)
+    done = int(progress.get("iterations_done", 0))
+    per_iteration = ppo.num_steps_per_env * args.num_envs
+    while progress["stage"] < len(stages):
+        s = progress["stage"]
+        env.set_stage(s)
+        stage_end = sum(iters[: s + 1])
+        while done < stage_end:
+            n = min(ppo.save_interval, stage_end - done)
+            CsvTensorboardWriter.default_extra = {"stage": s, "env_steps_per_iteration": per_iteration}
+            runner.current_learning_iteration = done  # rsl-rl starts the next learn() at this index
+            runner.learn(n, init_at_random_ep_len=(done == 0))
+            done += n
+            rows = _read_rows(out / "metrics.csv", done - n)
+            key = "success_rate_paper" if s == len(stages) - 1 else "Train/mean_reward"
+            score = _mean(rows, key)
+            if score is None:
+                score = _mean(rows, "Train/mean_reward") or float("-inf")
+            best = progress["best"].get(str(s))
+            if best is None or score >= best["score"]:
+                path = out / f"best_stage{s}.pt"
+                runner.save(str(path))
+                save_checkpoint_meta(path, {**meta, "stage": s, "iteration": done, "score": score, "score_key": key})
+                progress["best"][str(s)] = {"score": score, "iteration": done, "path": path.name}
+            runner.save(str(last))
+            save_checkpoint_meta(last, {**meta, "stage": s, "iteration": done})
+            progress.update(iterations_done=done, env_steps=done * per_iteration, wall_time_s=time.time() - t_start)
+            progress_path.write_text(json.dumps(progress, indent=2))
+            bar.n = done
+            bar.set_postfix(stage=s, score=f"{score:.3f}")
+            bar.refresh()
+        if s + 1 < len(stages):
+            best_path = out / progress["best"][str(s)]["path"]
+            print(f"\ncurriculum: stage {s} -> {s + 1} ({stages[s]} -> {stages[s + 1]}) from {best_path.name}")
+            runner.load(str(best_path), load_cfg={"actor": True, "critic": True, "optimizer": True,
+                                                  "iteration": False, "rnd": False})
+            progress["stage_switch_env_steps"] = progress.get("stage_switch_env_steps", []) + [done * per_iteration]
+        progress["stage"] = s + 1
+        progress_path.write_text(json.dumps(progress, indent=2))
+    bar.close()
+    progress["done"] = True
+    progress["wall_time_s"] = time.time() - t_start
+    progress_path.write_text(json.dumps(progress, indent=2))
+    plot_curve(out)
+    return progress
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(description="Train the log-loading policy with PPO (rsl-rl-lib) and the curriculum.")
+    p.add_argument("--reward", default="r1r2+r3", help="r1+r2+r3 | r1r2+r3 | r1+r2r3 | r1r2r3")
+    p.add_argument("--w", type=float, default=10.0, help="weighting factor b (= w)")
+    p.add_argument("--num-envs", type=int, default=4096)
+    p.add_argument("--device", default="cuda", choices=["cpu", "cuda"])
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", type=Path, required=True)
+    p.add_argument("--stage-iterations", type=int, nargs="+", default=[150, 250],
+                   help="iterations per curriculum stage (one value = same for all)")
+    p.add_argument("--chunk", type=int, default=25, help="iterations between checkpoints / best-model checks")
+    p.add_argument("--num-steps-per-env", type=int, default=None)
+    p.add_argument("--mini-batches", type=int, default=None)
+    p.add_argument("--lr", type=float, default=None)
+    p.add_argument("--dr", action="store_true", help="domain randomization (log size/mass, friction, ground)")
+    return p
+
+
+def main(argv: list[str] | None = None) -> None:
+    args = build_parser().parse_args(argv)
+    from fidelity.task import REWARD_STAGES
+
+    if args.reward not in REWARD_STAGES:
+        raise SystemExit(f"unknown reward configuration {args.reward!r}; choose one of {list(REWARD_STAGES)}")
+    if args.num_envs <= 0:
+        raise SystemExit("--num-envs must be positive")
+    try:
+        result = train(args)
+    except CheckpointError as exc:
+        raise SystemExit(f"cannot resume: {exc}") from exc
+    print(json.dumps(result, indent=2))
+
+
+if __name__ == "__main__":
+    sys.exit(main())
