@@ -22,8 +22,8 @@ from policies.checkpoint import CheckpointError, meta_path, validate_checkpoint
 SHIPPED = Path(__file__).resolve().parent / "checkpoints" / "policy.pt"
 
 
-def load_policy(checkpoint: Path, env) -> torch.nn.Module:
-    """Validate the checkpoint, rebuild the rsl-rl actor with its training config and return the inference policy."""
+def load_runner(checkpoint: Path, env):
+    """Validate the checkpoint and rebuild an rsl-rl runner with its training config and the checkpoint's weights."""
     from rsl_rl.runners import OnPolicyRunner
 
     from policies.config import PPOConfig
@@ -36,9 +36,14 @@ def load_policy(checkpoint: Path, env) -> torch.nn.Module:
         saved = json.loads(mp.read_text()).get("ppo", {})
         ppo = PPOConfig(**{k: v for k, v in saved.items() if k in PPOConfig.__dataclass_fields__})
     runner = OnPolicyRunner(RewardScaledEnv(env, 1.0), ppo.train_cfg(), log_dir=None, device=str(env.device))
-    runner.load(str(checkpoint), load_cfg={"actor": True, "critic": False, "optimizer": False, "iteration": False,
-                                           "rnd": False}, strict=False, map_location=str(env.device))
-    return runner.get_inference_policy(device=str(env.device))
+    runner.load(str(checkpoint), load_cfg={"actor": True, "critic": True, "optimizer": False, "iteration": False,
+                                           "rnd": False}, map_location=str(env.device))
+    return runner
+
+
+def load_policy(checkpoint: Path, env) -> torch.nn.Module:
+    """The deterministic inference policy (actor mean, with its observation normalizer) of a checkpoint."""
+    return load_runner(checkpoint, env).get_inference_policy(device=str(env.device))
 
 
 def scenario_from_args(args: argparse.Namespace) -> tuple[dict, object, int]:

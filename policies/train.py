@@ -128,11 +128,16 @@ def train(args: argparse.Namespace) -> dict:
     t_start = time.time() - progress.get("wall_time_s", 0.0)
     done = int(progress.get("iterations_done", 0))
     per_iteration = ppo.num_steps_per_env * args.num_envs
+    chunks_run = 0
     while progress["stage"] < len(stages):
+        if args.max_chunks and chunks_run >= args.max_chunks:
+            break
         s = progress["stage"]
         env.set_stage(s)
         stage_end = sum(iters[: s + 1])
         while done < stage_end:
+            if args.max_chunks and chunks_run >= args.max_chunks:
+                break
             n = min(ppo.save_interval, stage_end - done)
             CsvTensorboardWriter.default_extra = {"stage": s, "env_steps_per_iteration": per_iteration}
             runner.current_learning_iteration = done  # rsl-rl starts the next learn() at this index
@@ -153,9 +158,12 @@ def train(args: argparse.Namespace) -> dict:
             save_checkpoint_meta(last, {**meta, "stage": s, "iteration": done})
             progress.update(iterations_done=done, env_steps=done * per_iteration, wall_time_s=time.time() - t_start)
             progress_path.write_text(json.dumps(progress, indent=2))
+            chunks_run += 1
             bar.n = done
             bar.set_postfix(stage=s, score=f"{score:.3f}")
             bar.refresh()
+        if done < stage_end:  # stopped by --max-chunks: resume later
+            break
         if s + 1 < len(stages):
             best_path = out / progress["best"][str(s)]["path"]
             print(f"\ncurriculum: stage {s} -> {s + 1} ({stages[s]} -> {stages[s + 1]}) from {best_path.name}")
@@ -165,6 +173,9 @@ def train(args: argparse.Namespace) -> dict:
         progress["stage"] = s + 1
         progress_path.write_text(json.dumps(progress, indent=2))
     bar.close()
+    if progress["stage"] < len(stages):
+        print(f"paused after {done} iterations (--max-chunks); rerun the same command to continue")
+        return progress
     progress["done"] = True
     progress["wall_time_s"] = time.time() - t_start
     progress_path.write_text(json.dumps(progress, indent=2))
@@ -186,6 +197,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--num-steps-per-env", type=int, default=None)
     p.add_argument("--mini-batches", type=int, default=None)
     p.add_argument("--lr", type=float, default=None)
+    p.add_argument("--max-chunks", type=int, default=0, help="stop after this many chunks (resume later); 0 = no limit")
     p.add_argument("--dr", action="store_true", help="domain randomization (log size/mass, friction, ground)")
     return p
 

@@ -1,0 +1,112 @@
+"""PPO training, checkpoints, resume, evaluation JSON, export parity and bad input (CPU, tiny budgets)."""
+
+import csv
+import json
+from pathlib import Path
+
+import pytest
+import torch
+
+from policies import evaluate as ev
+from policies import train as tr
+from policies.checkpoint import CheckpointError, validate_checkpoint
+
+
+def run_train(out: Path, *extra: str) -> dict:
+    args = tr.build_parser().parse_args(["--device", "cpu", "--num-envs", "32", "--out", str(out), *extra])
+    return tr.train(args)
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("run")
+    run_train(out, "--stage-iterations", "40", "4", "--chunk", "20", "--seed", "1")
+    return out
+
+
+def _col(out: Path, key: str) -> list[float]:
+    with open(out / "metrics.csv", newline="") as f:
+        return [float(r[key]) for r in csv.DictReader(f) if r.get(key) not in (None, "")]
+
+
+def test_short_training_improves_return(trained):
+    ret = _col(trained, "Train/mean_reward")  # mean episode return of the stage-1 reward (r1 + r2)
+    assert len(ret) >= 30
+    assert sum(ret[-5:]) / 5 > 1.3 * sum(ret[:5]) / 5
+    progress = json.loads((trained / "progress.json").read_text())
+    assert progress["done"] and progress["iterations_done"] == 44
+    assert progress["stage_switch_env_steps"] == [40 * 32 * 32]  # switch logged at the stage boundary
+    assert (trained / "curve.png").stat().st_size > 5000
+    assert set(_col(trained, "stage")) == {0.0, 1.0}
+
+
+def test_checkpoint_roundtrip_gives_identical_actions(trained):
+    from fidelity.env import make_env
+
+    env = make_env(4, seed=3)
+    obs = env.get_observations()
+    p1 = ev.load_policy(trained / "last.pt", env)
+    p2 = ev.load_policy(trained / "last.pt", env)
+    with torch.inference_mode():
+        assert torch.equal(p1(obs), p2(obs))
+        assert p1(obs).shape == (4, 6)
+
+
+def test_resume_continues_iteration_count(tmp_path):
+    out = tmp_path / "r"
+    first = run_train(out, "--stage-iterations", "4", "4", "--chunk", "2", "--max-chunks", "1")
+    assert first["iterations_done"] == 2 and not first.get("done")
+    second = run_train(out, "--stage-iterations", "4", "4", "--chunk", "2")
+    assert second["done"] and second["iterations_done"] == 8
+    iters = [int(x) for x in _col(out, "iteration")]
+    assert iters == sorted(set(iters)) and iters[-1] == 7  # continued, no restart from 0
+
+
+def test_evaluate_json_schema(trained, tmp_path):
+    out = tmp_path / "eval.json"
+    ev.main(["--checkpoint", str(trained / "last.pt"), "--episodes", "4", "--json", str(out)])
+    data = json.loads(out.read_text())
+    for key in ("episodes", "success_rate_paper", "success_rate_strict", "ci95_paper", "failure_reasons", "scenario"):
+        assert key in data
+    assert data["episodes"] == 4 and len(data["ci95_paper"]) == 2 and sum(data["failure_reasons"].values()) == 4
+
+
+def test_export_matches_checkpoint(trained, tmp_path):
+    import numpy as np
+    import onnx
+    from onnx.reference import ReferenceEvaluator
+
+    from fidelity.env import make_env
+    from policies.export import export
+
+    jit_path, onnx_path = export(trained / "last.pt", tmp_path)
+    env = make_env(3, seed=4)
+    obs = env.get_observations()
+    with torch.inference_mode():
+        ref = ev.load_policy(trained / "last.pt", env)(obs)
+    jit = torch.jit.load(str(jit_path))
+    assert torch.allclose(jit(obs["policy"]), ref, atol=1e-5)
+    sess = ReferenceEvaluator(onnx.load(str(onnx_path)))
+    name = sess.input_names[0]
+    out = sess.run(None, {name: obs["policy"].numpy().astype(np.float32)})[0]
+    assert np.allclose(out, ref.numpy(), atol=1e-4)
+
+
+def test_bad_inputs(tmp_path, trained):
+    with pytest.raises(SystemExit, match="does not exist"):
+        ev.main(["--checkpoint", str(tmp_path / "missing.pt"), "--episodes", "1"])
+    other = {k: v for k, v in torch.load(trained / "last.pt", weights_only=True).items()}
+    actor = dict(other["actor_state_dict"])
+    first = next(k for k, v in actor.items() if k.endswith("weight") and v.ndim == 2)
+    actor[first] = torch.zeros(actor[first].shape[0], 60)  # a 60-observation layout (the paper code's variant)
+    other["actor_state_dict"] = actor
+    bad = tmp_path / "other_layout.pt"
+    torch.save(other, bad)
+    with pytest.raises(CheckpointError, match="expects 60 observations"):
+        validate_checkpoint(bad)
+    with pytest.raises(SystemExit) as exc:
+        ev.build_parser().parse_args(["--slope", "3"])  # unknown scenario flag
+    assert exc.value.code == 2
+    (tmp_path / "junk.pt").write_bytes(b"not a checkpoint")
+    with pytest.raises(CheckpointError, match="cannot be read"):
+        validate_checkpoint(tmp_path / "junk.pt")
