@@ -89,6 +89,9 @@ class LogLoadingEnv(VecEnv):
         self.generator = torch.Generator(device=self.device)
         self.generator.manual_seed(seed)
         self.episode_length_buf = torch.zeros(self.num_envs, dtype=torch.long, device=self.device)
+        self.bad_check_interval = 1 if self.device.type == "cpu" else 16
+        self._steps = 0
+        self._pending_bad = torch.zeros(self.num_envs, dtype=torch.bool, device=self.device)
         self.goal = torch.zeros(self.num_envs, 7, device=self.device)
         self.nan_resets = 0
         self._rough = len(sim.index.rough_geoms)
@@ -125,6 +128,8 @@ class LogLoadingEnv(VecEnv):
             return self._step(actions)
 
     def _step(self, actions: torch.Tensor):
+        """One control step. Timeouts are known on the host (episode lengths are mirrored there), so the GPU is
+        synchronized only to check for broken worlds every ``bad_check_interval`` steps and at resets."""
         actions = actions.to(self.device)
         self.goal = self.task.action_to_goal(actions, self.goal, self._q)
         self.sim.set_goals(self.goal)
@@ -132,22 +137,28 @@ class LogLoadingEnv(VecEnv):
         state = self.sim.state()
         reward, terms = self.task.update(state)
         self.last_terms = terms
-        self.episode_length_buf += 1
-        bad = self.sim.bad_worlds()
-        time_out = self.episode_length_buf >= self.max_episode_length
-        done = time_out | bad
+        self._episode_length += 1
+        self._len_host += 1
+        self._steps += 1
+        self._pending_bad |= self.sim.bad_worlds()
+        time_out_host = self._len_host >= self.max_episode_length
+        bad_host = torch.zeros_like(time_out_host)
+        if self._steps % self.bad_check_interval == 0 or bool(time_out_host.any()):
+            bad_host = self._pending_bad.cpu()
+        done_host = time_out_host | bad_host
+        to_dev = dict(device=self.device, non_blocking=True)
+        time_out = (time_out_host & ~bad_host).to(**to_dev)
+        bad = self._pending_bad
         reward = torch.where(bad, torch.zeros_like(reward), torch.nan_to_num(reward))
-        extras: dict = {"time_outs": time_out & ~bad, "log": {}}
+        extras: dict = {"time_outs": time_out, "log": {}}
         for k, v in terms.items():
             extras["log"][f"/reward/{k}"] = torch.nan_to_num(v).mean()
-        n_done = int(done.sum())
-        if n_done:
-            ok = done & ~bad
-            if int(ok.sum()):
+        done = done_host.to(**to_dev)
+        if bool(done_host.any()):
+            ok = time_out
+            if bool(ok.any()):
                 extras["log"].update(self.task.episode_log(state, ok))
-            n_bad = int(bad.sum())
-            if n_bad:
-                self.nan_resets += n_bad
+            self.nan_resets += int(bad_host.sum())
             extras["log"]["/nan_resets"] = torch.tensor(float(self.nan_resets), device=self.device)
             # outcome of the episodes that just ended (valid where last_done_mask), for evaluators
             self.last_done_state, self.last_done_mask = state, done
@@ -155,18 +166,30 @@ class LogLoadingEnv(VecEnv):
                 "success_paper": self.task.success_paper(state) & ok,
                 "success_strict": self.task.success_strict(state) & ok,
                 "reason": self.task.failure_reason(state),
-                "nan_reset": bad,
+                "nan_reset": bad_host.to(**to_dev),
             }
-            self._reset_worlds(done)
+            self._reset_worlds(done, done_host)
+            self._pending_bad &= ~done
             state = self.sim.state()
         self._q = state.q
-        self._obs = self.task.observation(state)
+        self._obs = torch.nan_to_num(self.task.observation(state), nan=0.0, posinf=0.0, neginf=0.0)
         obs = self._obs.clone()
         return (TensorDict({"policy": obs, "critic": obs}, batch_size=[self.num_envs], device=self.device),
                 reward, done.long(), extras)
 
+    # ------------------------------------------------------------------ episode lengths (mirrored on the host)
+    @property
+    def episode_length_buf(self) -> torch.Tensor:
+        return self._episode_length
+
+    @episode_length_buf.setter
+    def episode_length_buf(self, value: torch.Tensor) -> None:
+        # rsl-rl assigns random start lengths; keep the host mirror that decides timeouts without a GPU sync
+        self._episode_length = value.to(self.device)
+        self._len_host = value.detach().cpu().clone()
+
     # ------------------------------------------------------------------ reset
-    def _reset_worlds(self, mask: torch.Tensor) -> None:
+    def _reset_worlds(self, mask: torch.Tensor, mask_host: torch.Tensor | None = None) -> None:
         if not self.randomization.is_nominal:
             new = self.randomization.sample(self.spec, self.num_envs, self.device, self.generator, self._rough)
             for f in ("log_radius_m", "log_length_m", "log_density_kg_m3", "friction_scale", "ground_z_m"):
@@ -186,7 +209,8 @@ class LogLoadingEnv(VecEnv):
         self.sim.reset(mask, crane_q, log_pose)
         self.goal = torch.where(mask[:, None], crane_q[:, self.sim.index.active_qpos], self.goal)
         self.task.reset_trackers(mask, log_pose[:, 2])
-        self.episode_length_buf[mask] = 0
+        self._episode_length[mask] = 0
+        self._len_host[mask.cpu() if mask_host is None else mask_host] = 0
 
     def set_stage(self, stage: int) -> None:
         """Switch the curriculum stage (reward terms) of the reward configuration."""

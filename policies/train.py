@@ -128,15 +128,17 @@ def train(args: argparse.Namespace) -> dict:
     t_start = time.time() - progress.get("wall_time_s", 0.0)
     done = int(progress.get("iterations_done", 0))
     per_iteration = ppo.num_steps_per_env * args.num_envs
-    chunks_run = 0
+    chunks_run, t_session = 0, time.time()
     while progress["stage"] < len(stages):
-        if args.max_chunks and chunks_run >= args.max_chunks:
+        if (args.max_chunks and chunks_run >= args.max_chunks) or (
+                args.time_limit_s and time.time() - t_session > args.time_limit_s):
             break
         s = progress["stage"]
         env.set_stage(s)
         stage_end = sum(iters[: s + 1])
         while done < stage_end:
-            if args.max_chunks and chunks_run >= args.max_chunks:
+            if (args.max_chunks and chunks_run >= args.max_chunks) or (
+                    args.time_limit_s and time.time() - t_session > args.time_limit_s):
                 break
             n = min(ppo.save_interval, stage_end - done)
             CsvTensorboardWriter.default_extra = {"stage": s, "env_steps_per_iteration": per_iteration}
@@ -174,7 +176,8 @@ def train(args: argparse.Namespace) -> dict:
         progress_path.write_text(json.dumps(progress, indent=2))
     bar.close()
     if progress["stage"] < len(stages):
-        print(f"paused after {done} iterations (--max-chunks); rerun the same command to continue")
+        print(f"paused after {done} iterations (--max-chunks/--time-limit-s); rerun the same command to continue")
+        plot_curve(out)
         return progress
     progress["done"] = True
     progress["wall_time_s"] = time.time() - t_start
@@ -197,6 +200,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--num-steps-per-env", type=int, default=None)
     p.add_argument("--mini-batches", type=int, default=None)
     p.add_argument("--lr", type=float, default=None)
+    p.add_argument("--time-limit-s", type=float, default=0.0, help="pause at the next chunk after this long")
     p.add_argument("--max-chunks", type=int, default=0, help="stop after this many chunks (resume later); 0 = no limit")
     p.add_argument("--dr", action="store_true", help="domain randomization (log size/mass, friction, ground)")
     return p

@@ -31,7 +31,7 @@ def test_vecenv_contract(env):
 
 
 def test_episode_times_out_and_auto_resets(env):
-    env.episode_length_buf[:] = env.max_episode_length - 1
+    env.episode_length_buf = torch.full((N,), env.max_episode_length - 1)  # assignment, as rsl-rl does
     obs, _, done, extras = env.step(torch.zeros(N, 6))
     assert done.all() and extras["time_outs"].all()
     assert "/success_rate_paper" in extras["log"] and "/outcome/never_reached" in extras["log"]
