@@ -61,8 +61,14 @@ class ActuationConfig:
 
     backend: Literal["ideal", "hydraulic", "fmu"] = "hydraulic"
     servo_time_constant_s: float = 0.15
+    # per function (FUNCTIONS order); None = all servo_time_constant_s. The rotator motor (≈ 2.5 Hz oil-column
+    # resonance with the grapple inertia, little valve damping) limit-cycles at 0.15 s, measured; 0.3 s is steady.
+    servo_time_constants_s: tuple[float, ...] | None = (0.15, 0.25, 0.25, 0.15, 0.3, 0.15)
+    jaw_sync_stiffness_nm_rad: float = 2.0e4  # grapple jaw synchronizing linkage (hydraulic back-ends)
+    jaw_sync_damping_nms_rad: float = 5.0e2
     feedforward_gain: float = 1.0
     hydraulic_substep_s: float = 1.0e-3
+    coupling_step_s: float = 2.0e-3  # the Exudyn step = coupling step (sets the end-stop stability limits)
     fmu_mapping: str | None = None
     fmu_path: str | None = None
 
@@ -71,6 +77,33 @@ class ActuationConfig:
             raise ActuationError(f"unknown actuator back-end {self.backend!r}; choose one of {BACKENDS}")
         if not self.servo_time_constant_s > 0 or not self.hydraulic_substep_s > 0:
             raise ActuationError("servo_time_constant_s and hydraulic_substep_s must be > 0")
+        tc = self.servo_time_constants_s
+        if tc is not None and (len(tc) != len(FUNCTIONS) or min(tc) <= 0):
+            raise ActuationError(f"servo_time_constants_s needs {len(FUNCTIONS)} values > 0 ({FUNCTIONS}), got {tc}")
+
+    def time_constants_s(self) -> np.ndarray:
+        """Servo time constant per active joint (7: j1 j2 j3 j4 j7 j8 j9), s."""
+        tc = self.servo_time_constants_s or (self.servo_time_constant_s,) * len(FUNCTIONS)
+        return np.array([tc[0], tc[1], tc[2], tc[3], tc[4], tc[5], tc[5]], dtype=float)
+
+
+#: Minimal joint-side inertia seen by each function's end stop (kg·m² or kg, at the joint coordinate) and the
+#: joint-per-actuator ratio² (arm² of the cylinder; grapple: 2·lever², both jaws): used to keep the explicitly
+#: coupled end stops stable (slew: armature 2000 + crane; j2/j3 arms ≈ 0.3–0.7 m; telescope: extension + grapple
+#: chain ≈ 150 kg; rotator: armature 20 + grapple/jaws; grapple: jaw 2.5 + armature 20).
+_STOP_INERTIA = {"slew": (3000.0, 1.0), "boom_lift": (3000.0, 0.5), "jib_tilt": (2000.0, 0.5),
+                 "telescope": (150.0, 1.0), "rotator": (30.0, 1.0), "grapple": (22.5, 2 * 0.12 ** 2)}
+
+
+def coupling_stable_end_stop(function: str, stop, step_s: float):
+    """The library's end stop, softened where needed so that, applied explicitly once per coupling step h, it is
+    stable: joint-side ω·h ≤ 0.3 (k·r²·h²/I ≤ 0.09) and c·r²·h/I ≤ 0.3 (r² = joint ratio², I = minimal inertia).
+    Measured: the rotator's library stop (5e7 N·m/rad, 1e6 N·m·s/rad) exploded at h = 2 ms when a slewing log
+    pushed j7 to 0."""
+    inertia, ratio2 = _STOP_INERTIA[function]
+    k_max = 0.09 * inertia / (ratio2 * step_s ** 2)
+    c_max = 0.3 * inertia / (ratio2 * step_s)
+    return replace(stop, stiffness=min(stop.stiffness, k_max), damping=min(stop.damping, c_max))
 
 
 class CylinderKinematics:
@@ -188,6 +221,8 @@ class HydraulicActuation:
                 c = replace(c, gear_ratio=spec.rotator_drive.gear_ratio, angle_min_rad=j7.lower,
                             angle_max_rad=j7.upper)
             cfgs[req.name] = c
+        cfgs = {n: replace(c, end_stop=coupling_stable_end_stop(n, c.end_stop, config.coupling_step_s))
+                for n, c in cfgs.items()}
         self.configs = cfgs
         self.lift = CylinderKinematics(frames, spec.lift_cylinder)
         self.tilt = CylinderKinematics(frames, spec.tilt_cylinder)
@@ -221,6 +256,7 @@ class HydraulicActuation:
             self.circuit = None
             self.actuators = list(natives)
             self._build_fmus(cfgs)
+        self._tau_servo = config.time_constants_s()
         self.max_pressure_pa = 0.0
         self.last: ActuationOutput | None = None
         self.valve_override: np.ndarray | None = None  # (6,) fixed valve commands (tests: closed valves, steps)
@@ -311,7 +347,7 @@ class HydraulicActuation:
         """Servo layer: joint goals (7 active) → valve commands (6 functions) in [−1, 1]."""
         ga, gra = np.asarray(goal), np.asarray(goal_rate)
         qa = q[list(ACTIVE_INDEX)]
-        jrate = self.cfg.feedforward_gain * gra + (ga - qa) / self.cfg.servo_time_constant_s  # wanted joint rates (7)
+        jrate = self.cfg.feedforward_gain * gra + (ga - qa) / self._tau_servo  # wanted joint rates (7)
         want = np.zeros(6)  # wanted actuator rates
         want[0], want[1], want[2], want[3], want[4] = (jrate[0], jrate[1] * arm[1], jrate[2] * arm[2], jrate[3],
                                                        jrate[4])

@@ -38,7 +38,7 @@ def make_sim_config(actuators: str = "hydraulic", contact: bool = True, step_s: 
                     task_config: TaskConfig = TaskConfig(), **actuation) -> ExudynSimConfig:
     """Convenience: an :class:`ExudynSimConfig` for a back-end name (``ideal``/``hydraulic``/``fmu``)."""
     return ExudynSimConfig(model=ExudynModelConfig(step_s=step_s, contact=ContactConfig(enabled=contact)),
-                           actuation=ActuationConfig(backend=actuators, **actuation),
+                           actuation=ActuationConfig(backend=actuators, coupling_step_s=step_s, **actuation),
                            control_dt_s=task_config.control_dt_s)
 
 

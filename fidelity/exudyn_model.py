@@ -48,6 +48,7 @@ import exudyn as exu
 import exudyn.itemInterface as eii
 import numpy as np
 
+from fidelity.exudyn_contact import ContactBox, LogContactModel, PenaltyContactConfig, ground_box
 from fidelity.spec import (
     BOOM_ELEVATION_AT_ZERO_RAD,
     DEFAULT_SPEC,
@@ -264,24 +265,12 @@ def box_distance(point: np.ndarray, box_center: np.ndarray, box_rot: np.ndarray,
 
 @dataclass(frozen=True)
 class ContactConfig:
-    """Log contact. enabled=False removes the log's contact entirely (benchmark 'without contact'; the log then
-    floats in place with gravity off).
-
-    stiffness_n_m / damping_n_s_m: per log sphere (serial/parallel combination with the triangle's in Exudyn);
-    sphere_spacing_m: max axial spacing of the log's spheres; friction_zone_m_s: regularized-Coulomb velocity.
-    """
+    """Log contact. ``enabled=False`` removes the log's contact entirely (benchmark 'without contact'; the log then
+    floats in place with gravity off). ``penalty``: the numpy penalty-contact parameters
+    (:class:`fidelity.exudyn_contact.PenaltyContactConfig`)."""
 
     enabled: bool = True
-    stiffness_n_m: float = 2.0e6
-    damping_n_s_m: float = 4.0e3
-    sphere_spacing_m: float = 0.2
-    friction_zone_m_s: float = 0.01
-    search_cells: tuple[int, int, int] = (24, 24, 8)
-
-    def __post_init__(self) -> None:
-        if self.stiffness_n_m <= 0 or self.damping_n_s_m < 0 or self.sphere_spacing_m <= 0 or self.friction_zone_m_s <= 0:
-            raise ExudynModelError("contact stiffness, spacing and friction zone must be > 0 and damping >= 0, got "
-                                   f"{self}")
+    penalty: PenaltyContactConfig = field(default_factory=PenaltyContactConfig)
 
 
 @dataclass(frozen=True)
@@ -295,7 +284,6 @@ class ExudynModelConfig:
     step_s: float = 1.0e-3
     spectral_radius: float = 0.8
     newton_tolerance: float = 1e-6
-    discontinuous_tolerance: float = 1.0  # PostNewton contact-switching tolerance (Exudyn default)
     contact: ContactConfig = field(default_factory=ContactConfig)
     passive_limit_stiffness: float = 2.0e4
     passive_limit_damping: float = 1.0e3
@@ -393,76 +381,102 @@ class ExudynForwarderModel:
         if contact.enabled:
             mbs.AddLoad(eii.LoadMassProportional(markerNumber=mbs.AddMarker(eii.MarkerBodyMass(bodyNumber=self.oLog)),
                                                  loadVector=grav))
-        # rolling resistance of the log (MuJoCo free-joint damping): force (world) and torque (log frame), set per step
+        # contact + rolling-resistance load of the log: force at its centre and torque, both world, set per step
         mLogBody = mbs.AddMarker(eii.MarkerBodyRigid(bodyNumber=self.oLog, localPosition=[0.0, 0.0, 0.0]))
         self.lLogForce = mbs.AddLoad(eii.LoadForceVector(markerNumber=mLogBody, loadVector=[0.0, 0.0, 0.0],
                                                          bodyFixed=False))
         self.lLogTorque = mbs.AddLoad(eii.LoadTorqueVector(markerNumber=mLogBody, loadVector=[0.0, 0.0, 0.0],
-                                                           bodyFixed=True))
+                                                           bodyFixed=False))
         del mLogCOM
-        half = lg.length_m / 2 - lg.radius_m
-        n_sph = max(2, int(math.ceil(2 * half / contact.sphere_spacing_m)) + 1)
-        self.log_sphere_x_m = np.linspace(-half, half, n_sph)
-        self.log_sphere_markers = [mbs.AddMarker(eii.MarkerBodyRigid(bodyNumber=self.oLog, localPosition=[x, 0.0, 0.0]))
-                                   for x in self.log_sphere_x_m]
         self.jaw_box_geoms = jaw_boxes(spec)
-        self.jaw_sphere_radius_m = 0.01
         gl = spec.link("grapple")
         self.grapple_box = BoxGeom("grapple_body", GRAPPLE_LINK, np.asarray(gl.box_center_m, dtype=float), np.eye(3),
                                    np.asarray(gl.box_half_m, dtype=float))
-        if contact.enabled:
-            self._build_contact()
+        # contact wrench loads on the grapple and jaw links (markers at the link origins, world force/torque)
+        self.contact_links = (GRAPPLE_LINK, *JAW_LINKS)
+        self.mLinks: dict[int, int] = {}
+        self.lLinkForce: dict[int, int] = {}
+        self.lLinkTorque: dict[int, int] = {}
+        for k in self.contact_links:
+            mk = mbs.AddMarker(eii.MarkerKinematicTreeRigid(objectNumber=self.oKT, linkNumber=k,
+                                                            localPosition=[0.0, 0.0, 0.0]))
+            self.mLinks[k] = mk
+            if contact.enabled:
+                self.lLinkForce[k] = mbs.AddLoad(eii.LoadForceVector(markerNumber=mk, loadVector=[0.0, 0.0, 0.0],
+                                                                     bodyFixed=False))
+                self.lLinkTorque[k] = mbs.AddLoad(eii.LoadTorqueVector(markerNumber=mk, loadVector=[0.0, 0.0, 0.0],
+                                                                       bodyFixed=False))
+        self.contact = self._make_contact_model()
+        self.log_sphere_x_m = self.contact.axis_x_m
+        self.last_contact = None
+        self._link_load_set: dict[int, bool] = {}
 
-    def _build_contact(self) -> None:
-        mbs, spec, c = self.mbs, self.spec, self.cfg.contact
-        gc = mbs.AddGeneralContact()
-        self.gc = gc
-        gc.verboseMode = 0
-        gc.frictionProportionalZone = c.friction_zone_m_s
+    def _make_contact_model(self) -> LogContactModel:
+        """The numpy penalty contact (:mod:`fidelity.exudyn_contact`) with this model's boxes. Friction per pair is
+        MuJoCo's rule (max of the two geoms' friction)."""
+        spec = self.spec
         mu_log = spec.log.friction
-        fr = np.zeros((4, 4))
-        fr[MAT_LOG, MAT_JAW] = max(spec.jaw_friction, mu_log)
-        fr[MAT_LOG, MAT_GROUND] = max(spec.ground_friction, mu_log)
-        fr[MAT_LOG, MAT_BUNK] = max(spec.bunk.friction, mu_log)
-        fr[MAT_JAW, MAT_GROUND] = fr[MAT_JAW, MAT_BUNK] = max(spec.jaw_friction, spec.ground_friction)
-        fr = np.maximum(fr, fr.T)
-        gc.SetFrictionPairings(fr)
-        oGround = mbs.AddObject(eii.ObjectGround(referencePosition=[0.0, 0.0, 0.0]))
-        mGround = mbs.AddMarker(eii.MarkerBodyRigid(bodyNumber=oGround, localPosition=[0.0, 0.0, 0.0]))
-        # static triangles first: ground plane (normal +z), chassis, bunk floor, stakes
-        s = 30.0
-        gc.AddTrianglesRigidBodyBased(mGround, c.stiffness_n_m * 10, 0.0, MAT_GROUND,
-                                      [[-s, -s, 0.0], [s, -s, 0.0], [s, s, 0.0], [-s, s, 0.0]],
-                                      [[0, 1, 2], [0, 2, 3]], staticTriangles=True)
-        bunk = [_box_mesh(b.center_m, b.rotation, b.half_m) for b, _ in static_boxes(spec)]
-        pts, trigs = _merge(bunk)
-        gc.AddTrianglesRigidBodyBased(mGround, c.stiffness_n_m * 10, 0.0, MAT_BUNK, pts, trigs, staticTriangles=True)
-        # moving triangles: grapple body and jaw boxes on the tree links
-        for link in (GRAPPLE_LINK, *JAW_LINKS):
-            boxes = [b for b in (self.grapple_box, *self.jaw_box_geoms) if b.link == link]
-            mk = self.mGrapple if link == GRAPPLE_LINK else self.mbs.AddMarker(
-                eii.MarkerKinematicTreeRigid(objectNumber=self.oKT, linkNumber=link, localPosition=[0.0, 0.0, 0.0]))
-            pts, trigs = _merge([_box_mesh(b.center_m, b.rotation, b.half_m) for b in boxes])
-            gc.AddTrianglesRigidBodyBased(mk, c.stiffness_n_m * 10, 0.0, MAT_JAW, pts, trigs)
-        r = spec.log.radius_m
-        for mk in self.log_sphere_markers:
-            gc.AddSphereWithMarker(mk, r, c.stiffness_n_m, c.damping_n_s_m, MAT_LOG)
-        # jaws vs ground/bunk (triangle–triangle is not supported): small spheres just beyond the end face of each
-        # tine tip box (outside the jaw's own boxes), along the tine width
-        rs = self.jaw_sphere_radius_m
+        static = [ground_box(spec)]
+        for b, _ in static_boxes(spec):
+            static.append(ContactBox(b.name, -1, b.center_m, b.rotation, b.half_m, max(spec.bunk.friction, mu_log),
+                                     floor=b.name == "bunk_floor"))
+        mu_jaw = max(spec.jaw_friction, mu_log)
+        moving = [ContactBox(self.grapple_box.name, GRAPPLE_LINK, self.grapple_box.center_m, self.grapple_box.rotation,
+                             self.grapple_box.half_m, mu_jaw)]
+        tines: dict[int, np.ndarray] = {}
         for b in self.jaw_box_geoms:
-            if not b.name.endswith("tip"):
-                continue
-            hx, _, hz = b.half_m
-            for x in (-hx, 0.0, hx):
-                p_loc = b.center_m + b.rotation @ np.array([x, 0.0, -hz - 1.2 * rs])
-                mk = mbs.AddMarker(eii.MarkerKinematicTreeRigid(objectNumber=self.oKT, linkNumber=b.link,
-                                                                localPosition=list(p_loc)))
-                gc.AddSphereWithMarker(mk, rs, c.stiffness_n_m, c.damping_n_s_m, MAT_JAW)
-        # sphere–sphere contact stays on (jaw tip spheres also touch the log spheres): measured in exudyn 1.13.6,
-        # sphereSphereContact = False makes every SolveSteps after the first fail in the discontinuous iteration
-        gc.SetSearchTreeBox([-9.0, -9.0, -0.5], [11.0, 9.0, 7.5])
-        gc.SetSearchTreeCellSize(list(c.search_cells))
+            moving.append(ContactBox(b.name, b.link, b.center_m, b.rotation, b.half_m, mu_jaw,
+                                     jaw=JAW_LINKS.index(b.link)))
+            if b.name.endswith("tip"):
+                hx, hy, hz = b.half_m
+                corners = [b.center_m + b.rotation @ np.array([x, y, -hz]) for x in (-hx, hx) for y in (-hy, hy)]
+                tines[b.link] = np.array(corners)
+        return LogContactModel(spec, static, moving, tines, self.cfg.contact.penalty, grapple_link=GRAPPLE_LINK)
+
+    def log_state(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Log centre (3), rotation body→world (3, 3), linear velocity (3) and angular velocity (3), all world,
+        from the current ODE2 coordinates (Euler parameters: ω_world = 2·G(e)·ė)."""
+        sd = self.mbs.systemData
+        i = self.ode2_log
+        c = np.asarray(sd.GetODE2Coordinates())[i:i + 7]
+        v = np.asarray(sd.GetODE2Coordinates_t())[i:i + 7]
+        e0, e1, e2, e3 = c[3:] + np.array([1.0, 0.0, 0.0, 0.0])
+        g = np.array([[-e1, e0, -e3, e2], [-e2, e3, e0, -e1], [-e3, -e2, e1, e0]])
+        return c[:3].copy(), quat_to_matrix(np.array([e0, e1, e2, e3])), v[:3].copy(), 2.0 * g @ v[3:]
+
+    def link_states(self) -> dict[int, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]]:
+        """Grapple/jaw links: (R body→world, origin, origin velocity, angular velocity), world."""
+        out, ovt, gm = {}, exu.OutputVariableType, self.mbs.GetMarkerOutput
+        for k, mk in self.mLinks.items():
+            out[k] = (np.asarray(gm(mk, ovt.RotationMatrix)).reshape(3, 3), np.asarray(gm(mk, ovt.Position)),
+                      np.asarray(gm(mk, ovt.Velocity)), np.asarray(gm(mk, ovt.AngularVelocity)))
+        return out
+
+    def apply_contact_and_damping(self, dt: float, log_damping: float) -> None:
+        """Evaluate the penalty contact at the current state and set the log/link loads for the next step of
+        ``dt`` s; adds the log's rolling resistance −d·v, −d·ω (the MuJoCo free-joint damping, N·s/m, N·m·s/rad)."""
+        pos, rot, vel, omega = self.log_state()
+        force = -log_damping * vel
+        torque = -log_damping * omega
+        if self.cfg.contact.enabled:
+            gp = np.asarray(self.mbs.GetMarkerOutput(self.mGrapple, exu.OutputVariableType.Position))
+            a = rot[:, 0]
+            s = float(np.clip((gp - pos) @ a, -self.contact.half_axis_m, self.contact.half_axis_m))
+            near = float(np.linalg.norm(gp - pos - s * a)) < self.contact.cfg.near_distance_m
+            low = gp[2] < self.spec.bunk.floor_top_z_m + 1.2  # jaw tines may reach the ground or the bunk floor
+            links = self.link_states() if (near or low) else None
+            res = self.contact.compute(pos, rot, vel, omega, links, dt, grapple_pos=gp)
+            self.last_contact = res
+            force = force + res.log_force
+            torque = torque + res.log_torque
+            for k in self.contact_links:
+                fk, tk = res.link_wrench[k]
+                if self._link_load_set.get(k, True) or fk.any() or tk.any():
+                    self.mbs.SetLoadParameter(self.lLinkForce[k], "loadVector", fk.tolist())
+                    self.mbs.SetLoadParameter(self.lLinkTorque[k], "loadVector", tk.tolist())
+                    self._link_load_set[k] = bool(fk.any() or tk.any())
+        self.mbs.SetLoadParameter(self.lLogForce, "loadVector", force.tolist())
+        self.mbs.SetLoadParameter(self.lLogTorque, "loadVector", torque.tolist())
 
     def _setup_solver(self) -> None:
         self.mbs.Assemble()
@@ -471,18 +485,16 @@ class ExudynForwarderModel:
         ss = exu.SimulationSettings()
         ti = ss.timeIntegration
         ti.verboseMode = 0
-        ti.adaptiveStep = True  # a failed step (contact impact) is retried with a smaller step; the coupling hook
-        ti.automaticStepSize = False  # rolls the actuators back to the last accepted step (see set_prestep)
-        ti.minimumStepSize = self.cfg.step_s / 64
+        ti.adaptiveStep = False  # fixed coupling step: contact and hydraulics are explicit loads (no retries)
+        ti.automaticStepSize = False
         ti.generalizedAlpha.spectralRadius = self.cfg.spectral_radius
         ti.generalizedAlpha.computeInitialAccelerations = True
         ti.newton.useModifiedNewton = True
         ti.newton.relativeTolerance = self.cfg.newton_tolerance
         ti.newton.absoluteTolerance = 1e-8
         ti.newton.maxIterations = 12
-        ti.discontinuous.maxIterations = 2
+        ti.discontinuous.maxIterations = 1  # one Newton pass, no PostNewton re-solve: nothing discontinuous inside
         ti.discontinuous.ignoreMaxIterations = True
-        ti.discontinuous.iterationTolerance = self.cfg.discontinuous_tolerance
         ss.solutionSettings.writeSolutionToFile = False
         ss.solutionSettings.sensorsWritePeriod = 1e9
         ss.displayStatistics = False
@@ -526,6 +538,12 @@ class ExudynForwarderModel:
         self.t_accepted = 0.0
         self._initialized = False
         self.solver_error = ""
+        self.contact.reset()
+        self.last_contact = None
+        for k in self.lLinkForce:
+            self.mbs.SetLoadParameter(self.lLinkForce[k], "loadVector", [0.0, 0.0, 0.0])
+            self.mbs.SetLoadParameter(self.lLinkTorque[k], "loadVector", [0.0, 0.0, 0.0])
+        self._link_load_set = {}
 
     def crane_q(self) -> np.ndarray:
         """Current joint values (9, spec convention)."""
@@ -561,10 +579,33 @@ class ExudynForwarderModel:
         """Generalized joint forces (9, spec convention: N·m about the spec axis / N along the slide)."""
         self.mbs.SetObjectParameter(self.oKT, "jointForceVector", list(self.sign * np.asarray(tau, dtype=float)))
 
-    def set_log_damping(self, force_world: np.ndarray, torque_local: np.ndarray) -> None:
-        """Damping force (N, world) and torque (N·m, log frame) on the log, held over the next step."""
-        self.mbs.SetLoadParameter(self.lLogForce, "loadVector", list(map(float, force_world)))
-        self.mbs.SetLoadParameter(self.lLogTorque, "loadVector", list(map(float, torque_local)))
+    def set_jaw_sync(self, stiffness_nm_rad: float, damping_nms_rad: float) -> None:
+        """Mechanical jaw synchronization (the linkage that makes both jaws of a one-cylinder grapple move
+        mirror-symmetrically): each jaw is pulled towards the mean of j8/j9 by the tree's joint P/D control
+        (implicit in the solver; the mean is refreshed by :meth:`update_jaw_sync` every coupling step), so only the
+        differential mode j8 − j9 is stiffened (N·m/rad, N·m·s/rad per jaw)."""
+        p = [0.0] * 9
+        d = [self.spec.joint(f.joint).damping for f in self.frames]
+        for k in JAW_LINKS:
+            p[k] = float(stiffness_nm_rad)
+            d[k] += float(damping_nms_rad)
+        self.mbs.SetObjectParameter(self.oKT, "jointPControlVector", p)
+        self.mbs.SetObjectParameter(self.oKT, "jointDControlVector", d)
+        self._jaw_sync = stiffness_nm_rad > 0 or damping_nms_rad > 0
+        self._offset = [0.0] * 9
+        self._voffset = [0.0] * 9
+
+    def update_jaw_sync(self, q: np.ndarray, qd: np.ndarray) -> None:
+        """Refresh the synchronization targets (mean jaw angle/rate, spec convention) for the next step."""
+        if not getattr(self, "_jaw_sync", False):
+            return
+        a, b = JAW_LINKS
+        qm, vm = 0.5 * (q[a] + q[b]), 0.5 * (qd[a] + qd[b])
+        for k in JAW_LINKS:
+            self._offset[k] = float(self.sign[k] * qm)
+            self._voffset[k] = float(self.sign[k] * vm)
+        self.mbs.SetObjectParameter(self.oKT, "jointPositionOffsetVector", self._offset)
+        self.mbs.SetObjectParameter(self.oKT, "jointVelocityOffsetVector", self._voffset)
 
     def passive_limit_torque(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
         """Penalty stop torque (9,) for the passive joints beyond their limits (spec convention)."""

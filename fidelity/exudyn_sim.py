@@ -56,14 +56,17 @@ class ExudynWorld:
         self.goal = np.zeros(7)
         self.t0 = 0.0
         self.log_damping = spec.log.damping
-        self._snap, self._snap_t = None, -1.0
-        self._can_snapshot = config.actuation.backend == "hydraulic"  # FMU get/set state = re-initialization
         self.model.set_prestep(self._prestep)
         self.error = ""
         self.max_pressure_pa = 0.0
-        self._clip = None
         if isinstance(self.act, HydraulicActuation):
-            self._clip = {j: self.act.reachable_joint_range(j) for j in ("j2", "j3")}
+            self.model.set_jaw_sync(config.actuation.jaw_sync_stiffness_nm_rad, config.actuation.jaw_sync_damping_nms_rad)
+            for j in ("j2", "j3"):  # the library's strokes must cover the spec's joint range (no clamping)
+                lo, hi = self.act.reachable_joint_range(j)
+                jl = spec.joint(j)
+                if lo > jl.lower + 1e-3 or hi < jl.upper - 1e-3:
+                    raise ValueError(f"{j}: the hydraulics cylinder stroke reaches only [{lo:.3f}, {hi:.3f}] rad of "
+                                     f"the spec range [{jl.lower:.3f}, {jl.upper:.3f}] rad")
 
     # ------------------------------------------------------------------ co-simulation hook
     def _prestep(self, t_start: float, t_end: float) -> bool:
@@ -71,10 +74,6 @@ class ExudynWorld:
         h = t_end - t_start
         if h <= 0.0:
             return True
-        if self._snap_t == t_start and self._snap is not None:
-            self.act.set_state(self._snap)  # retried step: roll the hydraulics back to the accepted state
-        elif self._can_snapshot:
-            self._snap, self._snap_t = self.act.get_state(), t_start
         q, qd = m.crane_q(), m.crane_qd()
         frac = min(max((t_start - self.t0) / self.cfg.control_dt_s, 0.0), 1.0)
         goal = self.goal_prev + frac * (self.goal - self.goal_prev)
@@ -82,27 +81,20 @@ class ExudynWorld:
         out = self.act.step(goal, rate, q, qd, h)
         tau = out.tau + m.passive_limit_torque(q, qd)
         m.set_joint_forces(tau)
-        if self.log_damping:
-            v, w = m.log_velocity()
-            m.set_log_damping(-self.log_damping * v, -self.log_damping * w)
+        m.update_jaw_sync(q, qd)
+        m.apply_contact_and_damping(h, self.log_damping)
         return True
 
     # ------------------------------------------------------------------ API
     def reset(self, crane_q: np.ndarray, log_pose: np.ndarray) -> np.ndarray:
         """Put the crane at ``crane_q`` (9) at rest, the log at ``log_pose`` (7), statically initialize the
-        actuators (pressures that hold gravity) and return the joint values actually used (hydraulic back-ends
-        clamp j2/j3 into the range their cylinder strokes reach)."""
+        actuators (pressures that hold gravity) and return the joint values used (= ``crane_q``)."""
         q = np.asarray(crane_q, dtype=float).copy()
-        if self._clip:
-            for j, (lo, hi) in self._clip.items():
-                k = int(j[1]) - 1
-                q[k] = min(max(q[k], lo + 1e-3), hi - 1e-3)
         self.model.set_state(q, np.zeros(9), np.asarray(log_pose, dtype=float))
         self.model.set_joint_forces(np.zeros(9))
         self.act.reset(q, self.model.gravity_torques(q))
         self.goal_prev = self.goal = q[list(ACTIVE_INDEX)].copy()
         self.t0 = 0.0
-        self._snap, self._snap_t = None, -1.0
         self.error = ""
         return q
 

@@ -1,0 +1,303 @@
+"""Penalty contact of the log (and the jaw tines) computed in numpy once per coupling step.
+
+One job: given the world poses/velocities of the log and of the grapple/jaw links, return the contact forces and
+torques on the log and on those links. The Exudyn model applies them as loads held over the next implicit step
+(explicit co-simulation, like the hydraulics). This replaces Exudyn's GeneralContact, whose discontinuous
+(PostNewton) iteration failed when the jaws closed on the log (see ``fidelity/EXUDYN.md``).
+
+Geometry (world frame, m)
+-------------------------
+* Log: a capsule of radius r whose axis segment lies along the log's local x; it is sampled by ``n`` axis points
+  (spacing ≤ ``point_spacing_m``), each the centre of a sphere of radius r (exact towards a plane, scallop
+  r − sqrt(r² − (s/2)²) ≈ 34 mm between two points at 0.2 m spacing against an edge narrower than s).
+* Obstacles: oriented boxes — the ground (a 200 m × 200 m slab whose top is z = 0), chassis, bunk floor and
+  stakes (static), the grapple body and the two boxes (arm, tip) of each jaw (moving with their tree links, the
+  same boxes as ``fidelity.mjcf._jaw``).
+* Jaw tines vs ground/bunk floor: the 4 end corners of each jaw tip box are contact points (radius 0) against the
+  ground and the bunk floor (MuJoCo collides the jaw boxes with the static geoms).
+
+Force law per (point, box) pair with penetration δ = r − dist > 0, unit normal n (box → point), contact point
+p_c (middle of the overlap) and relative velocity v_rel = v_point(p_c) − v_box(p_c):
+
+* normal: f_n = max(k·δ − c·(v_rel·n), 0)  (compressive only; N);
+* friction: elastic–plastic "stick spring" per pair (tangential displacement u, tangent plane of n):
+  u ← P_t(u) + v_t·h, trial f_t = −k_t·u − c_t·v_t; if |f_t| > μ·f_n the pair slips: f_t is scaled to μ·f_n and
+  u is reset to −f_t/k_t. A log at rest therefore sticks (no creep), as with Coulomb's law.
+* the force +F acts on the log at p_c and −F on the box's link at p_c (none for static boxes).
+
+Stability at the coupling step h (forces from the state at the start of the step, held over it): ω·h and
+c·h/m_eff must stay well below 1. Log vs static boxes: a log lying on the ground (20 points, k = 2e5 N/m) has
+δ_static = m·g/(20·k) ≈ 0.6 mm and ω·h = sqrt(20·k/250 kg)·h = 0.25 at h = 2 ms. Log vs jaws (stiffer, k = 1e6
+N/m, c = 2e3 N·s/m, so that the slewing log stays within a few cm of the cage; jaw inertia about its pivot
+≈ 22.5 kg·m² with the armature, ≈ 90 kg at the tine): ≈ 3 points per jaw box give ω·h = sqrt(3e6/90)·h = 0.37,
+c·h/m = 0.13.
+
+Everything is vectorized over (boxes × points); a step costs tens of µs.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from fidelity.spec import DEFAULT_SPEC, ForwarderSpec
+
+
+class ContactModelError(ValueError):
+    """A penalty-contact configuration or input that cannot be used."""
+
+
+@dataclass(frozen=True)
+class PenaltyContactConfig:
+    """Penalty contact parameters (per contact point; SI units).
+
+    stiffness_n_m / damping_n_s_m: normal spring and damper; tangential_stiffness_n_m / tangential_damping_n_s_m:
+    the friction stick spring and its damper; point_spacing_m: max spacing of the log's axis points;
+    jaw_margin_m: jaw-contact flag distance (the MuJoCo backends use 5 mm); near_distance_m: the grapple/jaw
+    boxes are only tested when the log axis is within this distance of the grapple origin (cheap broad phase).
+    """
+
+    stiffness_n_m: float = 2.0e5
+    damping_n_s_m: float = 1.0e3
+    grapple_stiffness_n_m: float = 1.0e6  # log vs jaw/grapple boxes and jaw tines vs floor
+    grapple_damping_n_s_m: float = 2.0e3
+    tangential_stiffness_n_m: float = 1.0e5
+    tangential_damping_n_s_m: float = 5.0e2
+    point_spacing_m: float = 0.2
+    jaw_margin_m: float = 0.005
+    near_distance_m: float = 1.6
+
+    def __post_init__(self) -> None:
+        if min(self.stiffness_n_m, self.grapple_stiffness_n_m, self.tangential_stiffness_n_m, self.point_spacing_m, self.near_distance_m) <= 0:
+            raise ContactModelError(f"contact stiffnesses, point spacing and near distance must be > 0: {self}")
+        if min(self.damping_n_s_m, self.grapple_damping_n_s_m, self.tangential_damping_n_s_m, self.jaw_margin_m) < 0:
+            raise ContactModelError(f"contact dampings and jaw margin must be >= 0: {self}")
+
+
+@dataclass(frozen=True)
+class ContactBox:
+    """An oriented box obstacle: ``link`` −1 = static (world frame), else the tree link whose frame holds
+    ``center_m``/``rotation`` (box→link); ``friction`` is the pair's μ with the log; ``jaw`` (0/1) marks the
+    jaw boxes (−1 otherwise) for the contact flags."""
+
+    name: str
+    link: int
+    center_m: np.ndarray
+    rotation: np.ndarray
+    half_m: np.ndarray
+    friction: float
+    jaw: int = -1
+    floor: bool = False  # the jaw tines' corner points collide with this box (ground, bunk floor)
+
+
+@dataclass
+class ContactResult:
+    """Forces of one evaluation: on the log (world force at its centre, N; world torque about its centre, N·m),
+    per moving link (dict link → (force, torque about the link origin), world) and the jaw flags."""
+
+    log_force: np.ndarray
+    log_torque: np.ndarray
+    link_wrench: dict[int, tuple[np.ndarray, np.ndarray]]
+    jaw_contact: np.ndarray
+    max_penetration_m: float
+    n_active: int
+
+
+def _sphere_box(centers: np.ndarray, radius: float, bc: np.ndarray, br: np.ndarray, bh: np.ndarray):
+    """Penetration (B, N), unit normal (B, N, 3, world, box→sphere) and contact point (B, N, 3) of spheres of
+    ``radius`` at ``centers`` (N, 3) against boxes (centre (B, 3), rotation box→world (B, 3, 3), half (B, 3))."""
+    local = np.einsum("bnk,bkj->bnj", centers[None, :, :] - bc[:, None, :], br)  # (B, N, 3) in box axes
+    clamped = np.clip(local, -bh[:, None, :], bh[:, None, :])
+    d = local - clamped
+    dist = np.sqrt((d * d).sum(-1))
+    outside = dist > 1e-12
+    n_loc = np.where(outside[..., None], d / np.maximum(dist, 1e-12)[..., None], 0.0)
+    pen = radius - dist
+    inside = ~outside
+    if inside.any():  # centre inside the box: push out through the nearest face
+        gap = bh[:, None, :] - np.abs(local)  # (B, N, 3) ≥ 0 inside
+        ax = np.argmin(gap, axis=-1)
+        sgn = np.where(np.take_along_axis(local, ax[..., None], -1)[..., 0] >= 0, 1.0, -1.0)
+        n_in = np.zeros_like(local)
+        np.put_along_axis(n_in, ax[..., None], sgn[..., None], -1)
+        n_loc = np.where(inside[..., None], n_in, n_loc)
+        pen = np.where(inside, radius + np.take_along_axis(gap, ax[..., None], -1)[..., 0], pen)
+    normal = np.einsum("bij,bnj->bni", br, n_loc)
+    point = centers[None, :, :] - normal * (radius - 0.5 * pen)[..., None]
+    return pen, normal, point
+
+
+class LogContactModel:
+    """Penalty contact of the spec's log with the ground, bunk, grapple and jaws (and jaw tines vs floor)."""
+
+    def __init__(self, spec: ForwarderSpec, static_boxes: list[ContactBox], moving_boxes: list[ContactBox],
+                 tine_points: dict[int, np.ndarray], config: PenaltyContactConfig = PenaltyContactConfig(),
+                 grapple_link: int = 6) -> None:
+        self.spec, self.cfg = spec, config
+        self.radius_m = spec.log.radius_m
+        half = spec.log.length_m / 2 - spec.log.radius_m
+        n = max(2, int(math.ceil(2 * half / config.point_spacing_m)) + 1)
+        self.axis_x_m = np.linspace(-half, half, n)
+        self.half_axis_m = half
+        self.static = static_boxes
+        self.moving = moving_boxes
+        self.grapple_link = grapple_link
+        self.links = sorted({b.link for b in moving_boxes} | set(tine_points))
+        if any(b.link < 0 for b in moving_boxes) or any(b.link >= 0 for b in static_boxes):
+            raise ContactModelError("static boxes need link −1 and moving boxes a tree link")
+        st = static_boxes
+        self.s_c = np.array([b.center_m for b in st], dtype=float).reshape(-1, 3)
+        self.s_r = np.array([b.rotation for b in st], dtype=float).reshape(-1, 3, 3)
+        self.s_h = np.array([b.half_m for b in st], dtype=float).reshape(-1, 3)
+        self.s_mu = np.array([b.friction for b in st], dtype=float)
+        self.m_link = np.array([b.link for b in moving_boxes], dtype=int)
+        self.m_c = np.array([b.center_m for b in moving_boxes], dtype=float).reshape(-1, 3)
+        self.m_r = np.array([b.rotation for b in moving_boxes], dtype=float).reshape(-1, 3, 3)
+        self.m_h = np.array([b.half_m for b in moving_boxes], dtype=float).reshape(-1, 3)
+        self.m_mu = np.array([b.friction for b in moving_boxes], dtype=float)
+        self.m_jaw = np.array([b.jaw for b in moving_boxes], dtype=int)
+        self.floor_idx = [i for i, b in enumerate(st) if b.floor]
+        self.tine_points = {k: np.asarray(v, dtype=float).reshape(-1, 3) for k, v in tine_points.items()}
+        self.tine_mu = float(max(spec.jaw_friction, spec.ground_friction))
+        nb, nm = len(st), len(moving_boxes)
+        self._u_static = np.zeros((nb, n, 3))
+        self._u_moving = np.zeros((nm, n, 3))
+        self._u_tine = {k: np.zeros((len(self.floor_idx), len(v), 3)) for k, v in self.tine_points.items()}
+
+    def reset(self) -> None:
+        """Forget the friction stick displacements (call on a state reset)."""
+        self._u_static[:] = 0.0
+        self._u_moving[:] = 0.0
+        for u in self._u_tine.values():
+            u[:] = 0.0
+
+    def log_points(self, pos: np.ndarray, rot: np.ndarray) -> np.ndarray:
+        """World positions (n, 3) of the log's axis points."""
+        return pos[None, :] + self.axis_x_m[:, None] * rot[:, 0][None, :]
+
+    # ------------------------------------------------------------------ force law
+    def _pair_forces(self, pen, normal, point, v_rel, mu, u, dt, grapple: bool = False):
+        """Forces (k, 3) on the point side of the active pairs, updating the stick displacements ``u`` (k, 3)."""
+        c = self.cfg
+        k, d = (c.grapple_stiffness_n_m, c.grapple_damping_n_s_m) if grapple else (c.stiffness_n_m, c.damping_n_s_m)
+        vn = (v_rel * normal).sum(-1)
+        fn = np.maximum(k * pen - d * vn, 0.0)
+        vt = v_rel - vn[:, None] * normal
+        u = u - (u * normal).sum(-1)[:, None] * normal + vt * dt
+        ft = -c.tangential_stiffness_n_m * u - c.tangential_damping_n_s_m * vt
+        ft_abs = np.sqrt((ft * ft).sum(-1))
+        lim = mu * fn
+        slip = ft_abs > lim
+        if slip.any():
+            scale = np.where(slip, lim / np.maximum(ft_abs, 1e-12), 1.0)
+            ft = ft * scale[:, None]
+            u = np.where(slip[:, None], -ft / c.tangential_stiffness_n_m, u)
+        return fn[:, None] * normal + ft, u
+
+    def compute(self, log_pos: np.ndarray, log_rot: np.ndarray, log_vel: np.ndarray, log_omega: np.ndarray,
+                links: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] | None, dt: float,
+                grapple_pos: np.ndarray | None = None) -> ContactResult:
+        """Contact forces for the state at the start of a step of ``dt`` s.
+
+        log_pos (3), log_rot (3, 3, body→world), log_vel (3, world), log_omega (3, world); ``links``: link →
+        (R body→world, origin (3), velocity of the origin (3), angular velocity (3)), all world, for
+        :attr:`links` — or None when the log is known to be far from the grapple (then only static boxes).
+        """
+        r = self.radius_m
+        pts = self.log_points(log_pos, log_rot)
+        f_log = np.zeros(3)
+        t_log = np.zeros(3)
+        wrench = {k: (np.zeros(3), np.zeros(3)) for k in self.links}
+        jaw_flag = np.zeros(2, dtype=bool)
+        max_pen, n_act = 0.0, 0
+
+        def log_point_velocity(p):
+            return log_vel[None, :] + np.cross(log_omega[None, :], p - log_pos[None, :])
+
+        def apply_log(forces, p):
+            nonlocal f_log, t_log
+            f_log = f_log + forces.sum(0)
+            t_log = t_log + np.cross(p - log_pos[None, :], forces).sum(0)
+
+        # ---- static boxes (ground, chassis, bunk): log side only
+        pen, nrm, pc = _sphere_box(pts, r, self.s_c, self.s_r, self.s_h)
+        act = pen > 0.0
+        if act.any():
+            bi, pi = np.nonzero(act)
+            p = pc[bi, pi]
+            f, u = self._pair_forces(pen[bi, pi], nrm[bi, pi], p, log_point_velocity(p), self.s_mu[bi],
+                                     self._u_static[bi, pi], dt)
+            self._u_static[:] = 0.0
+            self._u_static[bi, pi] = u
+            apply_log(f, p)
+            max_pen, n_act = max(max_pen, float(pen[bi, pi].max())), n_act + len(bi)
+        else:
+            self._u_static[:] = 0.0
+        # ---- grapple and jaw boxes (moving), broad phase on the grapple origin
+        near = links is not None
+        if near and grapple_pos is not None:
+            a = log_rot[:, 0]
+            s = float(np.clip((grapple_pos - log_pos) @ a, -self.half_axis_m, self.half_axis_m))
+            near = float(np.linalg.norm(grapple_pos - log_pos - s * a)) < self.cfg.near_distance_m
+        if near and len(self.moving):
+            rl = np.array([links[k][0] for k in self.m_link])
+            ol = np.array([links[k][1] for k in self.m_link])
+            bc = ol + np.einsum("bij,bj->bi", rl, self.m_c)
+            br = np.einsum("bij,bjk->bik", rl, self.m_r)
+            pen, nrm, pc = _sphere_box(pts, r, bc, br, self.m_h)
+            gap = -pen  # distance of the log surface from the box (m)
+            for jaw in (0, 1):
+                sel = self.m_jaw == jaw
+                jaw_flag[jaw] = bool((gap[sel] <= self.cfg.jaw_margin_m).any())
+            act = pen > 0.0
+            if act.any():
+                bi, pi = np.nonzero(act)
+                p = pc[bi, pi]
+                lk = self.m_link[bi]
+                v_box = np.array([links[k][2] for k in lk]) + np.cross(
+                    np.array([links[k][3] for k in lk]), p - np.array([links[k][1] for k in lk]))
+                f, u = self._pair_forces(pen[bi, pi], nrm[bi, pi], p, log_point_velocity(p) - v_box, self.m_mu[bi],
+                                         self._u_moving[bi, pi], dt, grapple=True)
+                self._u_moving[:] = 0.0
+                self._u_moving[bi, pi] = u
+                apply_log(f, p)
+                for k in np.unique(lk):
+                    sel = lk == k
+                    o = links[int(k)][1]
+                    fk, tk = wrench[int(k)]
+                    wrench[int(k)] = (fk - f[sel].sum(0), tk - np.cross(p[sel] - o[None, :], f[sel]).sum(0))
+                max_pen, n_act = max(max_pen, float(pen[bi, pi].max())), n_act + len(bi)
+            else:
+                self._u_moving[:] = 0.0
+        else:
+            self._u_moving[:] = 0.0
+        # ---- jaw tine corners vs ground / bunk floor (tine side only)
+        if links is not None and self.floor_idx:
+            fi = self.floor_idx
+            for k, loc in self.tine_points.items():
+                rk, ok, vk, wk = links[k]
+                tp = ok[None, :] + loc @ rk.T
+                pen, nrm, pc = _sphere_box(tp, 0.0, self.s_c[fi], self.s_r[fi], self.s_h[fi])
+                act = pen > 0.0
+                if not act.any():
+                    self._u_tine[k][:] = 0.0
+                    continue
+                bi, pi = np.nonzero(act)
+                p = pc[bi, pi]
+                v = vk[None, :] + np.cross(wk[None, :], p - ok[None, :])
+                f, u = self._pair_forces(pen[bi, pi], nrm[bi, pi], p, v, self.tine_mu, self._u_tine[k][bi, pi], dt,
+                                         grapple=True)
+                self._u_tine[k][:] = 0.0
+                self._u_tine[k][bi, pi] = u
+                fk, tk = wrench[k]
+                wrench[k] = (fk + f.sum(0), tk + np.cross(p - ok[None, :], f).sum(0))
+                n_act += len(bi)
+        return ContactResult(f_log, t_log, wrench, jaw_flag, max_pen, n_act)
+
+
+def ground_box(spec: ForwarderSpec = DEFAULT_SPEC) -> ContactBox:
+    """The ground as a 200 m × 200 m × 10 m slab whose top face is z = 0."""
+    return ContactBox("ground", -1, np.array([0.0, 0.0, -5.0]), np.eye(3), np.array([100.0, 100.0, 5.0]),
+                      max(spec.ground_friction, spec.log.friction), floor=True)
