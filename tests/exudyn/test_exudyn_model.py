@@ -146,9 +146,10 @@ def test_peak_pressure_below_relief_under_aggressive_commands():
 
 def test_reachable_range_and_bad_backend_are_clear_errors():
     w = _world("hydraulic")
-    lo, hi = w.act.reachable_joint_range("j2")
-    assert lo == pytest.approx(SPEC.joint("j2").lower)
-    assert hi < SPEC.joint("j2").upper  # lift stroke of the library cylinder limits the boom
+    for j in ("j2", "j3"):  # the library's lift/tilt strokes (0.68 / 0.40 m) cover the spec's joint ranges
+        lo, hi = w.act.reachable_joint_range(j)
+        assert lo == pytest.approx(SPEC.joint(j).lower, abs=1e-3)
+        assert hi == pytest.approx(SPEC.joint(j).upper, abs=1e-3)
     with pytest.raises(ActuationError, match="back-end"):
         ActuationConfig(backend="magic")
     assert math.isfinite(hi)
