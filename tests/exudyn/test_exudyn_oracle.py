@@ -1,0 +1,14 @@
+"""The scripted oracle loads a log in the Exudyn forwarder with the hydraulic crane (grasp, lift, carry, release)."""
+
+from __future__ import annotations
+
+from fidelity.exudyn_env import run_oracle
+
+
+def test_oracle_loads_a_log_with_hydraulic_actuators():
+    res = run_oracle(1, actuators="hydraulic", workers=0, seed=0, progress=False)  # ≈ 15 s on one core
+    assert res["episodes"] == 1
+    assert res["solver_failures"] == 0
+    assert res["success_rate_paper"] == 1.0  # the log centre ends within 0.82 m of the bunk target
+    assert res["failure_reasons"]["never_grasped"] == 0
+    assert res["peak_chamber_pressure_pa"] <= 26.0e6 * (1 + 1e-9)  # relief respected
