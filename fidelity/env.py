@@ -151,8 +151,9 @@ class LogLoadingEnv(VecEnv):
         bad = self._pending_bad
         reward = torch.where(bad, torch.zeros_like(reward), torch.nan_to_num(reward))
         extras: dict = {"time_outs": time_out, "log": {}}
-        for k, v in terms.items():
-            extras["log"][f"/reward/{k}"] = torch.nan_to_num(v).mean()
+        means = torch.nan_to_num(torch.stack(list(terms.values()))).mean(dim=1)
+        for i, k in enumerate(terms):
+            extras["log"][f"/reward/{k}"] = means[i]
         done = done_host.to(**to_dev)
         if bool(done_host.any()):
             ok = time_out

@@ -105,6 +105,13 @@ class ContactResult:
     n_active: int
 
 
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise cross product of (k, 3) arrays (broadcasting; cheaper than ``np.cross`` for small arrays)."""
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
+
+
 def _sphere_box(centers: np.ndarray, radius: float, bc: np.ndarray, br: np.ndarray, bh: np.ndarray):
     """Penetration (B, N), unit normal (B, N, 3, world, box→sphere) and contact point (B, N, 3) of spheres of
     ``radius`` at ``centers`` (N, 3) against boxes (centre (B, 3), rotation box→world (B, 3, 3), half (B, 3))."""
@@ -214,12 +221,12 @@ class LogContactModel:
         max_pen, n_act = 0.0, 0
 
         def log_point_velocity(p):
-            return log_vel[None, :] + np.cross(log_omega[None, :], p - log_pos[None, :])
+            return log_vel[None, :] + _cross(log_omega[None, :], p - log_pos[None, :])
 
         def apply_log(forces, p):
             nonlocal f_log, t_log
             f_log = f_log + forces.sum(0)
-            t_log = t_log + np.cross(p - log_pos[None, :], forces).sum(0)
+            t_log = t_log + _cross(p - log_pos[None, :], forces).sum(0)
 
         # ---- static boxes (ground, chassis, bunk): log side only
         pen, nrm, pc = _sphere_box(pts, r, self.s_c, self.s_r, self.s_h)
@@ -256,7 +263,7 @@ class LogContactModel:
                 bi, pi = np.nonzero(act)
                 p = pc[bi, pi]
                 lk = self.m_link[bi]
-                v_box = np.array([links[k][2] for k in lk]) + np.cross(
+                v_box = np.array([links[k][2] for k in lk]) + _cross(
                     np.array([links[k][3] for k in lk]), p - np.array([links[k][1] for k in lk]))
                 f, u = self._pair_forces(pen[bi, pi], nrm[bi, pi], p, log_point_velocity(p) - v_box, self.m_mu[bi],
                                          self._u_moving[bi, pi], dt, grapple=True)
@@ -267,7 +274,7 @@ class LogContactModel:
                     sel = lk == k
                     o = links[int(k)][1]
                     fk, tk = wrench[int(k)]
-                    wrench[int(k)] = (fk - f[sel].sum(0), tk - np.cross(p[sel] - o[None, :], f[sel]).sum(0))
+                    wrench[int(k)] = (fk - f[sel].sum(0), tk - _cross(p[sel] - o[None, :], f[sel]).sum(0))
                 max_pen, n_act = max(max_pen, float(pen[bi, pi].max())), n_act + len(bi)
             else:
                 self._u_moving[:] = 0.0
@@ -286,13 +293,13 @@ class LogContactModel:
                     continue
                 bi, pi = np.nonzero(act)
                 p = pc[bi, pi]
-                v = vk[None, :] + np.cross(wk[None, :], p - ok[None, :])
+                v = vk[None, :] + _cross(wk[None, :], p - ok[None, :])
                 f, u = self._pair_forces(pen[bi, pi], nrm[bi, pi], p, v, self.tine_mu, self._u_tine[k][bi, pi], dt,
                                          grapple=True)
                 self._u_tine[k][:] = 0.0
                 self._u_tine[k][bi, pi] = u
                 fk, tk = wrench[k]
-                wrench[k] = (fk + f.sum(0), tk + np.cross(p - ok[None, :], f).sum(0))
+                wrench[k] = (fk + f.sum(0), tk + _cross(p - ok[None, :], f).sum(0))
                 n_act += len(bi)
         return ContactResult(f_log, t_log, wrench, jaw_flag, max_pen, n_act)
 

@@ -37,6 +37,41 @@ def _overflow_bits():
 SOLVER_LIMIT_BITS, BUFFER_OVERFLOW_BITS = _overflow_bits()
 
 
+_KERNELS: dict = {}
+
+
+def _jaw_contact_kernel():
+    """Warp kernel counting jaw-geom/log contacts per world and side (built once per process)."""
+    if "jaw" not in _KERNELS:
+        _KERNELS["jaw"] = _jaw_contact_kernel_def()
+    return _KERNELS["jaw"]
+
+
+def _jaw_contact_kernel_def():
+    import warp as wp
+
+    @wp.kernel
+    def jaw_contact(nacon: wp.array(dtype=int), geom: wp.array(dtype=wp.vec2i), worldid: wp.array(dtype=int),
+                    dist: wp.array(dtype=float), side_lut: wp.array(dtype=int), log_geom: int,
+                    count: wp.array2d(dtype=int)):
+        i = wp.tid()
+        if i >= nacon[0] or dist[i] > 0.005:
+            return
+        g = geom[i]
+        other = int(-1)
+        if g[0] == log_geom:
+            other = g[1]
+        elif g[1] == log_geom:
+            other = g[0]
+        if other < 0:
+            return
+        side = side_lut[other]
+        if side > 0:
+            wp.atomic_add(count, worldid[i], side - 1, 1)
+
+    return jaw_contact
+
+
 def _warp():
     import mujoco_warp as mjw
     import warp as wp
@@ -87,6 +122,17 @@ class MjWarpSim:
         self._con_geom, self._con_world, self._con_dist = t(c.geom), t(c.worldid), t(c.dist)
         self._nacon = t(d.nacon)
         self._slot = torch.arange(self._con_dist.shape[0], device=self.device)
+        ix = self.index
+        self._active_qpos_t = torch.tensor(ix.active_qpos, device=self.device)
+        self._active_qvel_t = torch.tensor(ix.active_qvel, device=self.device)
+        lut = torch.zeros(self.mj_model.ngeom, dtype=torch.long, device=self.device)
+        lut[list(ix.jaw_geoms_left)] = 1
+        lut[list(ix.jaw_geoms_right)] = 2
+        self._side_lut = lut
+        with wp.ScopedDevice(self.wp_device):
+            self._side_lut_wp = wp.array(lut.cpu().numpy().astype(np.int32), dtype=int)
+            self._jaw_count_wp = wp.zeros((n, 2), dtype=int)
+        self._jaw_count = wp.to_torch(self._jaw_count_wp)
         self._m_fields = {f: t(getattr(m, f)) for f in BATCHED_FIELDS}
         self._gravity = t(m.opt.gravity)
         self._nominal_inertia = self._m_fields["body_inertia"][0, self.index.log_body].clone()
@@ -108,10 +154,17 @@ class MjWarpSim:
         self._sense()
 
     def _sense(self) -> None:
-        # positions/orientations and com-based velocities that observations read (no collision, no solver)
+        # positions/orientations and com-based velocities that observations read (no collision, no solver),
+        # and the jaw-log contact flags from the last collision pass
+        wp = self._wp
         self._mjw.kinematics(self.m, self.d)
         self._mjw.com_pos(self.m, self.d)
         self._mjw.com_vel(self.m, self.d)
+        self._jaw_count_wp.zero_()
+        c = self.d.contact
+        wp.launch(_jaw_contact_kernel(), dim=c.dist.shape[0],
+                  inputs=[self.d.nacon, c.geom, c.worldid, c.dist, self._side_lut_wp, self.index.log_geom],
+                  outputs=[self._jaw_count_wp])
 
     def _capture(self, fn):
         wp = self._wp
@@ -171,41 +224,31 @@ class MjWarpSim:
         return self._qvel.clone()
 
     def state(self) -> SimState:
+        """Current state. The tensors are views/copies of simulator memory valid until the next ``step``/``reset``
+        (the task reads them at once; observations built from them are fresh tensors)."""
         ix = self.index
         qpos, qvel = self._qpos, self._qvel
-        p_tcp = self._site_xpos[:, ix.tcp_site]
+        site = self._site_xpos
+        p_tcp = site[:, ix.tcp_site]
         cv = self._cvel[:, ix.grapple_body]
         v_tcp = cv[:, 3:] + torch.cross(cv[:, :3], p_tcp - self._subtree_com[:, ix.root_of_grapple], dim=-1)
+        lq, lv = ix.log_qpos, ix.log_qvel
         return SimState(
-            q=qpos[:, ix.active_qpos].clone(), qd=qvel[:, ix.active_qvel].clone(),
-            p_gb=p_tcp.clone(), H_gb=self._xquat[:, ix.grapple_body].clone(), v_gb=v_tcp,
-            p_gl=self._site_xpos[:, ix.jaw_tip_sites[0]].clone(), p_gr=self._site_xpos[:, ix.jaw_tip_sites[1]].clone(),
-            p_l=qpos[:, ix.log_qpos:ix.log_qpos + 3].clone(), H_l=qpos[:, ix.log_qpos + 3:ix.log_qpos + 7].clone(),
-            v_l=qvel[:, ix.log_qvel:ix.log_qvel + 3].clone(), w_l=qvel[:, ix.log_qvel + 3:ix.log_qvel + 6].clone(),
+            q=qpos[:, self._active_qpos_t], qd=qvel[:, self._active_qvel_t],
+            p_gb=p_tcp, H_gb=self._xquat[:, ix.grapple_body], v_gb=v_tcp,
+            p_gl=site[:, ix.jaw_tip_sites[0]], p_gr=site[:, ix.jaw_tip_sites[1]],
+            p_l=qpos[:, lq:lq + 3], H_l=qpos[:, lq + 3:lq + 7], v_l=qvel[:, lv:lv + 3], w_l=qvel[:, lv + 3:lv + 6],
             jaw_contact=self._jaw_contact(),
         )
 
     def _jaw_contact(self) -> torch.Tensor:
-        """(N, 2) bool from the flat contact buffer: a left / right jaw geom touches the log."""
-        ix = self.index
-        g0, g1 = self._con_geom[:, 0], self._con_geom[:, 1]
-        valid = (self._slot < self._nacon[0]) & (self._con_dist <= 0.005)
-        has_log = (g0 == ix.log_geom) | (g1 == ix.log_geom)
-        other = torch.where(g0 == ix.log_geom, g1, g0)
-        world = torch.where(valid, self._con_world, torch.zeros_like(self._con_world)).long()
-        out = []
-        for geoms in (ix.jaw_geoms_left, ix.jaw_geoms_right):
-            hit = valid & has_log & torch.isin(other, torch.tensor(geoms, device=self.device))
-            cnt = torch.zeros(self.num_worlds, device=self.device)
-            cnt.index_add_(0, world, hit.float())
-            out.append(cnt > 0)
-        return torch.stack(out, dim=1)
+        """(N, 2) bool: a left / right jaw geom touches the log (counted in-graph by :func:`_jaw_contact_kernel`)."""
+        return self._jaw_count > 0
 
     def bad_worlds(self) -> torch.Tensor:
         """Worlds with NaN/Inf or exploding state, or a contact/constraint buffer overflow (not solver limits)."""
-        finite = torch.isfinite(self._qpos).all(1) & torch.isfinite(self._qvel).all(1)
-        sane = (self._qvel.abs() < 1e3).all(1)
-        return ~(finite & sane) | ((self._overflow & BUFFER_OVERFLOW_BITS) != 0)
+        ok = torch.isfinite(self._qpos).all(1) & (self._qvel.abs() < 1e3).all(1)  # NaN fails the comparison
+        return ~ok | ((self._overflow & BUFFER_OVERFLOW_BITS) != 0)
 
     def apply_params(self, params: WorldParams) -> None:
         """Write per-world log size/mass, friction, ground height and gravity into the batched model (in place)."""

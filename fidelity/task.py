@@ -201,26 +201,29 @@ class LogLoadingTask:
 
     # ------------------------------------------------------------------ reward
     def reward_terms(self, s: SimState) -> dict[str, torch.Tensor]:
+        return self._terms(s)[0]
+
+    def _terms(self, s: SimState):
         b = self.cfg.weight_b
         x_lgb = distance_score(s.p_l, s.p_gb)
-        x_lunl = distance_score(s.p_l, self.p_unl)
         x_ltgt = distance_score(s.p_l, self.p_tgt)
-        return {
+        terms = {
             "r1": x_lgb,
-            "r2": s.p_l[:, 2] + b * x_lunl,
+            "r2": s.p_l[:, 2] + b * distance_score(s.p_l, self.p_unl),
             "r3": b**3 * x_ltgt**2 / (s.v_l[:, 2].abs() + 1.0),
         }
+        return terms, x_lgb, x_ltgt
 
     def update(self, s: SimState) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
         """Advance the episode trackers with a new state and return (reward (N,), terms)."""
-        terms = self.reward_terms(s)
-        reward = (self._use["r1"] * terms["r1"] + self._use["r2"] * terms["r2"] + self._use["r3"] * terms["r3"]
-                  - self.cfg.step_penalty)
-        x_ltgt = distance_score(s.p_l, self.p_tgt)
-        a_now = x_ltgt * terms["r1"] * distance_score(s.p_gb, self.p_tgt)
+        terms, x_lgb, x_ltgt = self._terms(s)
+        reward = self._use["r1"] * terms["r1"] + self._use["r2"] * terms["r2"] - self.cfg.step_penalty
+        if self._use["r3"]:
+            reward = reward + terms["r3"]
+        a_now = x_ltgt * x_lgb * distance_score(s.p_gb, self.p_tgt)
         torch.maximum(self.a_l, a_now, out=self.a_l)
-        d_lgb = (s.p_l - s.p_gb).norm(dim=-1)
-        self.reached |= d_lgb < self.cfg.reach_distance_m
+        # x_lgb > 1/(1+d²) <=> distance < d: reuse the score instead of a norm
+        self.reached |= x_lgb > 1.0 / (1.0 + self.cfg.reach_distance_m**2)
         self.grasped |= self.holding(s)
         return reward, terms
 
