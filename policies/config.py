@@ -41,7 +41,7 @@ class PPOConfig:
             "num_steps_per_env": self.num_steps_per_env,
             "save_interval": self.save_interval,
             "obs_groups": {"actor": ["policy"], "critic": ["critic"]},
-            "check_for_nan": True,
+            "check_for_nan": False,  # the env resets broken worlds and returns finite obs/rewards; no per-step sync
             "logger": {"class_name": "policies.logging:CsvTensorboardWriter"},
             "algorithm": {
                 "class_name": "PPO", "learning_rate": self.learning_rate, "num_learning_epochs": self.num_learning_epochs,
