@@ -59,7 +59,8 @@ def main(argv: list[str] | None = None) -> None:
         print(f"{r['backend']:9s} contact={r['contact']!s:5s} RTF {r['real_time_factor']:.1f}x"
               f"{'' if r['completed'] else '  (stopped: ' + str(r['error']) + ')'}")
     out = {"cases": rows, "goal_real_time_factor": 20.0, "machine": machine_info("cpu"),
-           "note": "one world, one process (per-core figure); scripted sinusoidal joint goals"}
+           "note": "one world, one process (per-core figure); scripted sinusoidal joint goals; contact = numpy penalty "
+                    "contact (fidelity.exudyn_contact), log lying under the grapple"}
     args.json.parent.mkdir(parents=True, exist_ok=True)
     args.json.write_text(json.dumps(out, indent=2) + "\n")
 
