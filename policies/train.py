@@ -83,13 +83,15 @@ def plot_curve(out: Path) -> Path | None:
 
 
 def train(args: argparse.Namespace) -> dict:
-    from rsl_rl.runners import OnPolicyRunner
-
     from fidelity.task import REWARD_STAGES, TaskConfig
+    from policies.distributed import DistributedOnPolicyRunner, barrier, params_digest, rank_device, world
     from policies.logging import CsvTensorboardWriter
 
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
+    world_size, rank, _ = world()
+    main_rank = rank == 0
+    device = rank_device(args.device)
     ppo = PPOConfig()
     if args.num_steps_per_env:
         ppo = replace(ppo, num_steps_per_env=args.num_steps_per_env)
@@ -111,23 +113,24 @@ def train(args: argparse.Namespace) -> dict:
         print(f"{out} holds a finished run; nothing to do (use another --out)")
         return progress
     task_cfg = TaskConfig(reward=args.reward, stage=progress["stage"], weight_b=args.w)
-    env = make_training_env(args.num_envs, args.device, task_cfg, args.seed, domain_randomization=args.dr)
+    env = make_training_env(args.num_envs, device, task_cfg, args.seed + rank, domain_randomization=args.dr)
     wrapped = RewardScaledEnv(env, ppo.reward_scale)
-    runner = OnPolicyRunner(wrapped, ppo.train_cfg(), log_dir=str(out), device=str(env.device))
+    runner = DistributedOnPolicyRunner(wrapped, ppo.train_cfg(), log_dir=str(out) if main_rank else None,
+                                       device=str(env.device))
     last = out / "last.pt"
     if last.exists():
         validate_checkpoint(last)
         runner.load(str(last), map_location=str(env.device))
         print(f"resumed from {last} after {progress.get('iterations_done', 0)} iterations, stage {progress['stage']}")
     meta = {"reward": args.reward, "w": args.w, "num_envs": args.num_envs, "seed": args.seed, "ppo": ppo.as_dict(),
-            "domain_randomization": args.dr}
+            "domain_randomization": args.dr, "world_size": world_size}
     total = sum(iters)
     from tqdm import tqdm
 
     bar = tqdm(total=total, initial=min(total, int(progress.get("iterations_done", 0))), desc="PPO", unit="it")
     t_start = time.time() - progress.get("wall_time_s", 0.0)
     done = int(progress.get("iterations_done", 0))
-    per_iteration = ppo.num_steps_per_env * args.num_envs
+    per_iteration = ppo.num_steps_per_env * args.num_envs * world_size
     chunks_run, t_session = 0, time.time()
     while progress["stage"] < len(stages):
         if (args.max_chunks and chunks_run >= args.max_chunks) or (
@@ -145,36 +148,48 @@ def train(args: argparse.Namespace) -> dict:
             runner.current_learning_iteration = done  # rsl-rl starts the next learn() at this index
             runner.learn(n, init_at_random_ep_len=(done == 0))
             done += n
-            rows = _read_rows(out / "metrics.csv", done - n)
-            key = "success_rate_paper" if s == len(stages) - 1 else "Train/mean_reward"
-            score = _mean(rows, key)
-            if score is None:
-                score = _mean(rows, "Train/mean_reward") or float("-inf")
-            best = progress["best"].get(str(s))
-            if best is None or score >= best["score"]:
-                path = out / f"best_stage{s}.pt"
-                runner.save(str(path))
-                save_checkpoint_meta(path, {**meta, "stage": s, "iteration": done, "score": score, "score_key": key})
-                progress["best"][str(s)] = {"score": score, "iteration": done, "path": path.name}
-            runner.save(str(last))
-            save_checkpoint_meta(last, {**meta, "stage": s, "iteration": done})
-            progress.update(iterations_done=done, env_steps=done * per_iteration, wall_time_s=time.time() - t_start)
-            progress_path.write_text(json.dumps(progress, indent=2))
+            if main_rank:  # rank 0 logs, scores and writes checkpoints
+                rows = _read_rows(out / "metrics.csv", done - n)
+                key = "success_rate_paper" if s == len(stages) - 1 else "Train/mean_reward"
+                score = _mean(rows, key)
+                if score is None:
+                    score = _mean(rows, "Train/mean_reward") or float("-inf")
+                best = progress["best"].get(str(s))
+                if best is None or score >= best["score"]:
+                    path = out / f"best_stage{s}.pt"
+                    runner.save(str(path))
+                    save_checkpoint_meta(path, {**meta, "stage": s, "iteration": done, "score": score,
+                                                "score_key": key})
+                    progress["best"][str(s)] = {"score": score, "iteration": done, "path": path.name}
+                runner.save(str(last))
+                save_checkpoint_meta(last, {**meta, "stage": s, "iteration": done})
+                progress.update(iterations_done=done, env_steps=done * per_iteration,
+                                wall_time_s=time.time() - t_start)
+                progress_path.write_text(json.dumps(progress, indent=2))
+                bar.set_postfix(stage=s, score=f"{score:.3f}")
+            barrier()
             chunks_run += 1
             bar.n = done
-            bar.set_postfix(stage=s, score=f"{score:.3f}")
             bar.refresh()
         if done < stage_end:  # stopped by --max-chunks: resume later
             break
         if s + 1 < len(stages):
+            barrier()
+            if not main_rank:  # every rank continues from rank 0's best model
+                progress = json.loads(progress_path.read_text())
             best_path = out / progress["best"][str(s)]["path"]
             print(f"\ncurriculum: stage {s} -> {s + 1} ({stages[s]} -> {stages[s + 1]}) from {best_path.name}")
             runner.load(str(best_path), load_cfg={"actor": True, "critic": True, "optimizer": True,
                                                   "iteration": False, "rnd": False})
             progress["stage_switch_env_steps"] = progress.get("stage_switch_env_steps", []) + [done * per_iteration]
         progress["stage"] = s + 1
-        progress_path.write_text(json.dumps(progress, indent=2))
+        if main_rank:
+            progress_path.write_text(json.dumps(progress, indent=2))
     bar.close()
+    digest = params_digest(runner.alg.get_policy())
+    (out / f"rank{rank}_params.sha256").write_text(digest + "\n")  # identical on every rank (all-reduced grads)
+    if not main_rank:
+        return progress
     if progress["stage"] < len(stages):
         print(f"paused after {done} iterations (--max-chunks/--time-limit-s); rerun the same command to continue")
         plot_curve(out)
@@ -202,12 +217,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--lr", type=float, default=None)
     p.add_argument("--time-limit-s", type=float, default=0.0, help="pause at the next chunk after this long")
     p.add_argument("--max-chunks", type=int, default=0, help="stop after this many chunks (resume later); 0 = no limit")
+    p.add_argument("--gpus", type=int, default=0, help="launch N data-parallel processes (torchrun)")
     p.add_argument("--dr", action="store_true", help="domain randomization (log size/mass, friction, ground)")
     return p
 
 
 def main(argv: list[str] | None = None) -> None:
+    argv = list(sys.argv[1:] if argv is None else argv)
     args = build_parser().parse_args(argv)
+    if args.gpus and args.gpus > 1 and int(__import__("os").getenv("WORLD_SIZE", "1")) == 1:
+        from policies.distributed import launch
+
+        i = argv.index("--gpus")
+        return launch(args.gpus, argv[:i] + argv[i + 2:])
     from fidelity.task import REWARD_STAGES
 
     if args.reward not in REWARD_STAGES:
