@@ -159,6 +159,8 @@ class LogLoadingTask:
         self.upper = torch.tensor(spec.active_upper, **f32)
         self.speed = torch.tensor(spec.action_speed, **f32)
         self.goal_lead = torch.tensor(config.goal_lead, **f32)
+        self._step_size = self.speed * config.control_dt_s
+        self._a7 = torch.tensor([0, 1, 2, 3, 4, 5, 5], device=self.device)
         self.p_unl = torch.tensor(spec.unloading_point_m, **f32).expand(num_envs, 3)
         self.p_tgt = torch.tensor(spec.target_point_m, **f32).expand(num_envs, 3)
         self.max_reach_m = spec.max_reach_m
@@ -183,11 +185,10 @@ class LogLoadingTask:
         Like the reference code, the increment is added to the previous goal (adding it to the measured q would let
         a loaded crane sag step by step); the goal is kept within ``goal_lead`` of the measured joint.
         """
-        a = action.clamp(-1.0, 1.0)
-        a7 = torch.cat([a[:, :5], a[:, 5:6], a[:, 5:6]], dim=1)
-        u = goal + a7 * self.speed * self.cfg.control_dt_s
-        u = torch.maximum(torch.minimum(u, q + self.goal_lead), q - self.goal_lead)
-        return torch.maximum(torch.minimum(u, self.upper), self.lower)
+        a7 = action[:, self._a7].clamp(-1.0, 1.0)  # jaw output mirrored onto both jaws
+        u = torch.addcmul(goal, a7, self._step_size)
+        u = torch.clamp(u, q - self.goal_lead, q + self.goal_lead)
+        return torch.clamp(u, self.lower, self.upper)
 
     # ------------------------------------------------------------------ observation
     def observation(self, s: SimState) -> torch.Tensor:
@@ -205,12 +206,14 @@ class LogLoadingTask:
 
     def _terms(self, s: SimState):
         b = self.cfg.weight_b
-        x_lgb = distance_score(s.p_l, s.p_gb)
-        x_ltgt = distance_score(s.p_l, self.p_tgt)
+        # the three log distances in one batched pass: grapple point, unloading point, target
+        pts = torch.stack([s.p_gb, self.p_unl, self.p_tgt], dim=1)
+        x = torch.reciprocal(1.0 + (s.p_l[:, None, :] - pts).square().sum(-1))
+        x_lgb, x_lunl, x_ltgt = x.unbind(1)
         terms = {
             "r1": x_lgb,
-            "r2": s.p_l[:, 2] + b * distance_score(s.p_l, self.p_unl),
-            "r3": b**3 * x_ltgt**2 / (s.v_l[:, 2].abs() + 1.0),
+            "r2": s.p_l[:, 2] + b * x_lunl,
+            "r3": b**3 * x_ltgt.square() / (s.v_l[:, 2].abs() + 1.0),
         }
         return terms, x_lgb, x_ltgt
 
