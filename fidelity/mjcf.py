@@ -285,6 +285,7 @@ def main(argv: list[str] | None = None) -> None:
     xml = build_mjcf(DEFAULT_SPEC, SimOptions(rough_cubes=args.rough_cubes))
     build_model_from = __import__("mujoco").MjModel.from_xml_string
     build_model_from(xml)  # fail here, not in the viewer, if it does not compile
+    args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(xml)
     print(f"wrote {args.out} ({len(xml)} bytes)")
 
