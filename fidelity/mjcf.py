@@ -183,7 +183,7 @@ def build_mjcf(spec: ForwarderSpec = DEFAULT_SPEC, options: SimOptions = SimOpti
     world = _sub(root, "worldbody")
     _sub(world, "light", name="sun", pos=(2, -4, 12), dir=(-0.1, 0.3, -1), directional="true",
          diffuse=".8 .8 .8", castshadow="true")
-    _sub(world, "camera", name="overview", pos=(3.0, -11.5, 7.5), xyaxes=(1, 0, 0, 0, 0.55, 0.835))
+    _sub(world, "camera", name="overview", pos=(2.5, -14.0, 8.5), xyaxes=(1, 0, 0, 0, 0.5, 0.866))
     _sub(world, "geom", name=GROUND_GEOM, type="plane", size=(30, 30, 0.1), material="ground",
          contype=STATIC_BITS[0], conaffinity=STATIC_BITS[1], friction=(spec.ground_friction, 0.02, 0.002))
     for i in range(options.rough_cubes):
