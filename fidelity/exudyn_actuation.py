@@ -71,6 +71,9 @@ class ActuationConfig:
     coupling_step_s: float = 2.0e-3  # the Exudyn step = coupling step (sets the end-stop stability limits)
     fmu_mapping: str | None = None
     fmu_path: str | None = None
+    # hydraulic back-end: step the six functions with the vectorized one-pass circuit step
+    # (fidelity.exudyn_hydraulics_fast, same physics; False = hydraulics.HydraulicCircuit.step)
+    fast_hydraulics: bool = True
 
     def __post_init__(self) -> None:
         if self.backend not in BACKENDS:
@@ -249,9 +252,14 @@ class HydraulicActuation:
         natives = [NativeCylinderActuator(cfgs[n], self.supply) if isinstance(cfgs[n], CylinderConfig)
                    else NativeMotorActuator(cfgs[n], self.supply) for n in FUNCTIONS]
         self.fmus: dict[int, object] = {}
+        self.fast = None
         if config.backend == "hydraulic":
             self.circuit = HydraulicCircuit(natives, self.supply, names=list(FUNCTIONS))
             self.actuators = natives
+            if config.fast_hydraulics:
+                from fidelity.exudyn_hydraulics_fast import FastCircuit
+
+                self.fast = FastCircuit(natives, self.supply)
         else:
             self.circuit = None
             self.actuators = list(natives)
@@ -358,7 +366,9 @@ class HydraulicActuation:
     def step(self, goal: np.ndarray, goal_rate: np.ndarray, q: np.ndarray, qd: np.ndarray, dt: float) -> ActuationOutput:
         pos, vel, arm = self.kinematics(q, qd)
         u = self.valve_commands(goal, goal_rate, q, arm) if self.valve_override is None else self.valve_override
-        if self.circuit is not None:
+        if self.fast is not None:
+            force, pa, pb, power = self.fast.step(u, pos, vel, dt)
+        elif self.circuit is not None:
             out = self.circuit.step(u, pos, vel, dt)
             force, pa, pb, power = out.force, out.pressure_a_pa, out.pressure_b_pa, out.pump_power_w
         else:
