@@ -1,11 +1,13 @@
-"""Vectorized one-pass step of the forwarder's six hydraulic functions (numpy over the functions).
+"""One-pass step of the forwarder's six hydraulic functions (flat, specialized scalar code).
 
 One job: the same physics as :meth:`hydraulics.circuit.HydraulicCircuit.step` over native actuators
 (:mod:`hydraulics.integrator`: spool by backward Euler, chamber pressures by backward Euler with ``newton_iterations``
 Newton iterations on the 2×2 system per sub-step, cavitation floor, ideal port relief, load-check valves, load-holding
 valves = no spool leakage, LS flow sharing ``s = min(1, Q_max/ΣQ_demand)``, pump pressure ``max_i p_req,i``;
 :mod:`hydraulics.actuator`: Stribeck friction, cushioned end stops, motor torque losses), but evaluated for all
-functions at once with arrays of their parameters instead of six Python calls through dataclasses. Only what the
+functions in one call on flat per-function parameter tuples, without the library's dataclasses, validation and
+per-step result objects (a numpy version over the six functions was measured 2× slower than the library: tiny
+arrays). 73 µs vs 185 µs per 2 ms step (library) on the benchmark CPU. Only what the
 co-simulation uses is computed: forces, end-of-step pressures, pump power (no flow/energy bookkeeping beyond that).
 
 The state stays in the library's actuator objects (``_pa, _pb, _xv, _xvd, _t`` of each
@@ -110,134 +112,198 @@ class FastCircuit:
         self._inv_den_sp = 1.0 / (1.0 + 2.0 * self.zeta * self.omega * h + h * h * w2)
         self._inv_deadband = 1.0 / (1.0 - self.deadband)
 
-    def _opening(self, xv: np.ndarray) -> np.ndarray:
-        ax = np.abs(np.clip(xv, -1.0, 1.0)) - self.deadband
-        return np.where(ax > 0.0, np.copysign(ax * self._inv_deadband, xv), 0.0)
+    def step(self, u, position, velocity, dt: float):
+        """Advance all functions by dt. Returns (force (n), p_A (n), p_B (n), pump power W).
 
-    def _valve(self, x, pa, pb, dp_c):
-        """(QvA, dQvA/dpA, QvB, dQvB/dpB, q_in, dp_in, p_fed) for all functions (see integrator._valve)."""
-        pos = x > 0.0
-        ax = np.abs(x)
-        p_in = np.where(pos, pa, pb)
-        p_out = np.where(pos, pb, pa)
-        tr2 = self.tr2
-        b = self.p_relief - p_in
-        d = dp_c - b
-        sq = np.sqrt(d * d + tr2)
-        dpin = 0.5 * (dp_c + b - sq)
-        r_in = dpin * dpin + tr2
-        rr_in = np.sqrt(np.sqrt(r_in))
-        open_in = dpin > 0.0
-        cin = np.where(open_in, self.c_in * ax, 0.0)
-        qin = cin * dpin / rr_in
-        dqin = -cin * (0.5 * dpin * dpin + tr2) / (r_in * rr_in) * 0.5 * (1.0 + d / sq)
-        dpo = p_out - self.pt
-        r_out = dpo * dpo + tr2
-        rr_out = np.sqrt(np.sqrt(r_out))
-        cout = self.c_out * ax
-        qout = cout * dpo / rr_out
-        dqout = cout * (0.5 * dpo * dpo + tr2) / (r_out * rr_out)
-        qva = np.where(pos, qin, -qout)
-        dqva = np.where(pos, dqin, -dqout)
-        qvb = np.where(pos, -qout, qin)
-        dqvb = np.where(pos, -dqout, dqin)
-        return qva, dqva, qvb, dqvb, qin, dpin, p_in
-
-    def _beta(self, p2, vol2, body2):
-        """β_e and dβ_e/dp of the 2n chambers (A then B)."""
-        u = (p2 - self.p_floor2) * self.inv_span2
-        uc = np.clip(u, 0.0, 1.0)
-        phi = self.phi_min2 + self.k_phi2 * uc * uc * (3.0 - 2.0 * uc)
-        mid = (u > 0.0) & (u < 1.0)
-        dphi = np.where(mid, self.k_phi2 * 6.0 * uc * (1.0 - uc) * self.inv_span2, 0.0)
-        bphi = self.beta_oil * phi
-        beta = 1.0 / (1.0 / bphi + (body2 * self.inv_beta_cyl + self.vh_over_beta_hose) / vol2)
-        return beta, beta * beta * dphi / (bphi * phi)
-
-    def step(self, u: np.ndarray, position: np.ndarray, velocity: np.ndarray, dt: float):
-        """Advance all functions by dt. Returns (force (n), p_A (n), p_B (n), pump power W)."""
+        Scalar Python per function on precomputed parameter tuples: for six functions this is faster than numpy
+        over the functions (measured 2× slower: tens of tiny-array calls per Newton iteration)."""
         if dt != self._dt:
             self._prepare(dt)
+            self._rows = list(zip(*[a.tolist() for a in (
+                self.a_a, self.a_b, self.vh[:len(self.actuators)], self.vh[len(self.actuators):],
+                self.body0[:len(self.actuators)], self.body_slope[:len(self.actuators)],
+                self.body0[len(self.actuators):], self.body_slope[len(self.actuators):],
+                self.beta_oil[:len(self.actuators)], self.inv_beta_cyl[:len(self.actuators)],
+                self.vh_over_beta_hose[:len(self.actuators)], self.vh_over_beta_hose[len(self.actuators):],
+                self.p_floor, self.inv_span2[:len(self.actuators)], self.phi_min2[:len(self.actuators)],
+                self.c_in, self.c_out, self.tr2, self.ks_a, self.ks_b, self.k_int, self.deadband,
+                self._hw2, self._inv_den_sp, self.pt, self.p_relief, self.dp_margin, self.ratio, self.demand_coef)]))
+            self._out_rows = list(zip(*[a.tolist() for a in (
+                self.motor.astype(float), self.gear, self.disp, self.eta_loss, self.inv_tanh_speed, self.lower,
+                self.upper, self.f_coulomb, self.f_static_minus_coulomb, self.inv_stribeck, self.inv_tanh,
+                self.f_viscous, self.stop_k, self.stop_c, self.stop_inv_cushion)]))
+        n, h, newton = self._n, self._h, self.newton
+        sqrt, tanh, exp = math.sqrt, math.tanh, math.exp
         acts = self.actuators
-        nf = len(acts)
-        pa = np.array([a._pa for a in acts])
-        pb = np.array([a._pb for a in acts])
-        xv = np.array([a._xv for a in acts])
-        xvd = np.array([a._xvd for a in acts])
-        u = np.asarray(u, dtype=float)
-        position = np.asarray(position, dtype=float)
-        velocity = np.asarray(velocity, dtype=float)
-        n, h = self._n, self._h
-        # spool trajectory (shared by the demand prediction and the integration)
-        xs = []
-        for _ in range(n):
-            xvd = (xvd + self._hw2 * (u - xv)) * self._inv_den_sp
-            xv = xv + h * xvd
-            xs.append(self._opening(xv))
-        total = float((self.demand_coef * np.abs(xs[-1])).sum())
+        u = [float(x) for x in u]
+        position = [float(x) for x in position]
+        velocity = [float(x) for x in velocity]
+        # spool trajectories and flow demand (shared by the sharing prediction and the integration)
+        spool = []
+        total = 0.0
+        for k, a in enumerate(acts):
+            r = self._rows[k]
+            db, hw2, iden = r[21], r[22], r[23]
+            xv, xvd, uk = a._xv, a._xvd, u[k]
+            xs = []
+            for _ in range(n):
+                xvd = (xvd + hw2 * (uk - xv)) * iden
+                xv = xv + h * xvd
+                c = 1.0 if xv > 1.0 else (-1.0 if xv < -1.0 else xv)
+                ax = abs(c) - db
+                xs.append(0.0 if ax <= 0.0 else math.copysign(ax / (1.0 - db), xv))
+            spool.append((xv, xvd, xs))
+            total += r[28] * abs(xs[-1])
         qmax = self.supply.max_flow_m3_s
         s = 1.0 if total <= qmax else qmax / total
-        dp_c = s * s * self.dp_margin
-        s0 = self.ratio * position
-        v = self.ratio * velocity
-        pt, kint, ksa, ksb, aa, ab = self.pt, self.k_int, self.ks_a, self.ks_b, self.a_a, self.a_b
-        av, bv = aa * v, ab * v
-        vol_p = np.zeros(nf)
-        e_pump = np.zeros(nf)
-        req = None
-        for i in range(n):
-            x = xs[i]
-            body2 = np.maximum(self.body0 + self.body_slope * np.tile(s0 + v * ((i + 1) * h), 2), 0.0)
-            vol2 = self.vh + body2
-            va, vb = vol2[:nf], vol2[nf:]
-            pa0, pb0 = pa, pb
-            for _ in range(self.newton):
-                qva, dqva, qvb, dqvb, _, _, _ = self._valve(x, pa, pb, dp_c)
-                qint = kint * (pa - pb)
-                net_a = qva - av - qint - ksa * (pa - pt)
-                net_b = qvb + bv + qint - ksb * (pb - pt)
-                beta, dbeta = self._beta(np.concatenate([pa, pb]), vol2, body2)
-                c2 = beta / vol2
-                ca, cb = c2[:nf], c2[nf:]
-                ga = pa - pa0 - h * ca * net_a
-                gb = pb - pb0 - h * cb * net_b
-                j11 = 1.0 - h * (ca * (dqva - kint - ksa) + dbeta[:nf] / va * net_a)
-                j12 = -h * ca * kint
-                j21 = -h * cb * kint
-                j22 = 1.0 - h * (cb * (dqvb - kint - ksb) + dbeta[nf:] / vb * net_b)
-                det = j11 * j22 - j12 * j21
-                pa = pa - (j22 * ga - j12 * gb) / det
-                pb = pb - (j11 * gb - j21 * ga) / det
-            pa = np.minimum(np.maximum(pa, self.p_floor), self.p_relief)  # floor, then ideal port relief
-            pb = np.minimum(np.maximum(pb, self.p_floor), self.p_relief)
-            _, _, _, _, qin, dpin, pfed = self._valve(x, pa, pb, dp_c)
-            vol_p += qin * h
-            req = pfed + dpin
-            e_pump += (req - pt) * qin * h
-            req = np.where(x != 0.0, req, pt + self.dp_margin)
+        s2 = s * s
+        force, pa_out, pb_out = [], [], []
+        e_pump_sum = 0.0
+        q_in_l, req_l = [], []
         for k, a in enumerate(acts):
-            a._pa, a._pb, a._xv, a._xvd = float(pa[k]), float(pb[k]), float(xv[k]), float(xvd[k])
+            (aa, ab, vha, vhb, ba0, bas, bb0, bbs, boil, ibcyl, vhha, vhhb, pfl, ispan, phimin, cin, cout, tr2, ksa,
+             ksb, kint, _, _, _, pt, prel, dpm, ratio, _) = self._rows[k]
+            kphi = 1.0 - phimin
+            xv, xvd, xs = spool[k]
+            dp_c = s2 * dpm
+            pa, pb = a._pa, a._pb
+            s0, v = ratio * position[k], ratio * velocity[k]
+            av, bv = aa * v, ab * v
+            vol_p = e_pump = 0.0
+            req = pt + dpm
+            for i in range(n):
+                x = xs[i]
+                sp = s0 + v * (i + 1) * h
+                body_a = ba0 + bas * sp
+                if body_a < 0.0:
+                    body_a = 0.0
+                body_b = bb0 + bbs * sp
+                if body_b < 0.0:
+                    body_b = 0.0
+                va, vb = vha + body_a, vhb + body_b
+                sa = body_a * ibcyl + vhha
+                sb = body_b * ibcyl + vhhb
+                pa0, pb0 = pa, pb
+                ax = x if x > 0.0 else -x
+                cinx, coutx = cin * ax, cout * ax
+                for _ in range(newton):
+                    # valve (integrator._valve)
+                    if x != 0.0:
+                        if x > 0.0:
+                            p_in, p_out = pa, pb
+                        else:
+                            p_in, p_out = pb, pa
+                        b = prel - p_in
+                        d = dp_c - b
+                        sq = sqrt(d * d + tr2)
+                        dpin = 0.5 * (dp_c + b - sq)
+                        if dpin > 0.0:
+                            rr = dpin * dpin + tr2
+                            r4 = sqrt(sqrt(rr))
+                            qin = cinx * dpin / r4
+                            dqin = -cinx * (0.5 * dpin * dpin + tr2) / (rr * r4) * 0.5 * (1.0 + d / sq)
+                        else:
+                            qin = dqin = 0.0
+                        dpo = p_out - pt
+                        rr = dpo * dpo + tr2
+                        r4 = sqrt(sqrt(rr))
+                        qout = coutx * dpo / r4
+                        dqout = coutx * (0.5 * dpo * dpo + tr2) / (rr * r4)
+                        if x > 0.0:
+                            qva, dqva, qvb, dqvb = qin, dqin, -qout, -dqout
+                        else:
+                            qva, dqva, qvb, dqvb = -qout, -dqout, qin, dqin
+                    else:
+                        qva = dqva = qvb = dqvb = 0.0
+                    qint = kint * (pa - pb)
+                    net_a = qva - av - qint - ksa * (pa - pt)
+                    net_b = qvb + bv + qint - ksb * (pb - pt)
+                    # effective bulk moduli (integrator._beta)
+                    uu = (pa - pfl) * ispan
+                    if uu >= 1.0:
+                        phi, dphi = 1.0, 0.0
+                    elif uu <= 0.0:
+                        phi, dphi = phimin, 0.0
+                    else:
+                        phi = phimin + kphi * uu * uu * (3.0 - 2.0 * uu)
+                        dphi = kphi * 6.0 * uu * (1.0 - uu) * ispan
+                    bphi = boil * phi
+                    beta_a = 1.0 / (1.0 / bphi + sa / va)
+                    dba = beta_a * beta_a * dphi / (bphi * phi)
+                    uu = (pb - pfl) * ispan
+                    if uu >= 1.0:
+                        phi, dphi = 1.0, 0.0
+                    elif uu <= 0.0:
+                        phi, dphi = phimin, 0.0
+                    else:
+                        phi = phimin + kphi * uu * uu * (3.0 - 2.0 * uu)
+                        dphi = kphi * 6.0 * uu * (1.0 - uu) * ispan
+                    bphi = boil * phi
+                    beta_b = 1.0 / (1.0 / bphi + sb / vb)
+                    dbb = beta_b * beta_b * dphi / (bphi * phi)
+                    ca, cb = beta_a / va, beta_b / vb
+                    ga = pa - pa0 - h * ca * net_a
+                    gb = pb - pb0 - h * cb * net_b
+                    j11 = 1.0 - h * (ca * (dqva - kint - ksa) + dba / va * net_a)
+                    j12 = -h * ca * kint
+                    j21 = -h * cb * kint
+                    j22 = 1.0 - h * (cb * (dqvb - kint - ksb) + dbb / vb * net_b)
+                    det = j11 * j22 - j12 * j21
+                    pa = pa - (j22 * ga - j12 * gb) / det
+                    pb = pb - (j11 * gb - j21 * ga) / det
+                # cavitation floor, then ideal port relief
+                if pa < pfl:
+                    pa = pfl
+                if pb < pfl:
+                    pb = pfl
+                if pa > prel:
+                    pa = prel
+                if pb > prel:
+                    pb = prel
+                # pump-side bookkeeping at the accepted pressures (meter-in flow, required supply pressure)
+                if x != 0.0:
+                    p_in = pa if x > 0.0 else pb
+                    b = prel - p_in
+                    d = dp_c - b
+                    dpin = 0.5 * (dp_c + b - sqrt(d * d + tr2))
+                    qin = cinx * dpin / sqrt(sqrt(dpin * dpin + tr2)) if dpin > 0.0 else 0.0
+                    req = p_in + dpin
+                    vol_p += qin * h
+                    e_pump += (req - pt) * qin * h
+                else:
+                    req = pt + dpm
+            a._pa, a._pb, a._xv, a._xvd = pa, pb, xv, xvd
             a._t += dt
+            e_pump_sum += e_pump
+            q_in_l.append(vol_p / dt)
+            req_l.append(req)
+            # output force (actuator._output_force)
+            (motor, gear, disp, eta_loss, itsp, lower, upper, fc, fsc, istr, itanh, fvisc, sk, sc,
+             sic) = self._out_rows[k]
+            vel = velocity[k]
+            if motor:
+                dp = pa - pb
+                fp = gear * (disp * dp - eta_loss * disp * abs(dp) * tanh(gear * vel * itsp))
+            else:
+                fp = pa * aa - pb * ab
+            rv = vel * istr
+            fric = (fc + fsc * exp(-rv * rv)) * tanh(vel * itanh) + fvisc * vel
+            pe = position[k] + vel * dt
+            if pe > upper:
+                dd = pe - upper
+                stop = min(-(sk * dd + sc * vel * min(dd * sic, 1.0)), 0.0)
+            elif pe < lower:
+                dd = lower - pe
+                stop = max(sk * dd - sc * vel * min(dd * sic, 1.0), 0.0)
+            else:
+                stop = 0.0
+            force.append(fp - fric + stop)
+            pa_out.append(pa)
+            pb_out.append(pb)
         # circuit: pump pressure and compensator throttling (only the pump energy is needed)
-        q_in = vol_p / dt
-        p_pump = min(max(float(req.max()), self.standby), self.supply.relief_pressure_pa)
-        extra = np.where(q_in > 0.0, np.maximum(p_pump - req, 0.0) * q_in * dt, 0.0)
-        power = float(e_pump.sum() + extra.sum()) / dt
-        # output force: pressure force (cylinder) or motor torque with losses, friction, end stop
-        vel = velocity
-        dp = pa - pb
-        f_cyl = pa * aa - pb * ab
-        t_motor = self.disp * dp - self.eta_loss * self.disp * np.abs(dp) * np.tanh(self.gear * vel * self.inv_tanh_speed)
-        f_p = np.where(self.motor, self.gear * t_motor, f_cyl)
-        r = vel * self.inv_stribeck
-        fric = ((self.f_coulomb + self.f_static_minus_coulomb * np.exp(-r * r)) * np.tanh(vel * self.inv_tanh)
-                + self.f_viscous * vel)
-        pe = position + vel * dt
-        d_up = pe - self.upper
-        d_lo = self.lower - pe
-        stop = np.where(d_up > 0.0,
-                        np.minimum(-(self.stop_k * d_up + self.stop_c * vel * np.minimum(d_up * self.stop_inv_cushion, 1.0)), 0.0),
-                        np.where(d_lo > 0.0,
-                                 np.maximum(self.stop_k * d_lo - self.stop_c * vel
-                                            * np.minimum(d_lo * self.stop_inv_cushion, 1.0), 0.0), 0.0))
-        return f_p - fric + stop, pa, pb, power
+        p_pump = min(max(max(req_l), self.standby), self.supply.relief_pressure_pa)
+        extra = 0.0
+        for q_in, req in zip(q_in_l, req_l):
+            if q_in > 0.0 and p_pump > req:
+                extra += (p_pump - req) * q_in * dt
+        return np.array(force), np.array(pa_out), np.array(pb_out), (e_pump_sum + extra) / dt

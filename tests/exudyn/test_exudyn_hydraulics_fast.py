@@ -55,9 +55,9 @@ def test_fast_circuit_matches_library_over_valve_sequence(seed):
         out = ref.circuit.step(u[k], pos[k], vel[k], dt)
         f, pa, pb, power = new.fast.step(u[k], pos[k], vel[k], dt)
         scale_f = np.maximum(np.abs(out.force), 1e3)
-        assert np.all(np.abs(f - out.force) <= 1e-2 * scale_f), (k, f, out.force)
-        np.testing.assert_allclose(pa, out.pressure_a_pa, rtol=1e-6, atol=1.0)
-        np.testing.assert_allclose(pb, out.pressure_b_pa, rtol=1e-6, atol=1.0)
+        assert np.all(np.abs(f - out.force) <= 1e-9 * scale_f), (k, f, out.force)  # measured 4e-13
+        np.testing.assert_allclose(pa, out.pressure_a_pa, rtol=1e-9, atol=1e-3)  # measured 1.3e-13
+        np.testing.assert_allclose(pb, out.pressure_b_pa, rtol=1e-9, atol=1e-3)  # measured 1.3e-13
         assert power == pytest.approx(out.pump_power_w, rel=1e-6, abs=1e-3)
         saturated += out.flow_scale[0] < 1.0
         relief += max(out.pressure_a_pa.max(), out.pressure_b_pa.max()) >= ref.supply.relief_pressure_pa - 1.0
