@@ -23,9 +23,9 @@ from fidelity.machine import machine_info
 from fidelity.spec import BOOM_ELEVATION_AT_ZERO_RAD, DEFAULT_SPEC, JIB_ANGLE_AT_ZERO_RAD
 
 
-def measure(backend: str, contact: bool, seconds: float, step_s: float) -> dict:
+def measure(backend: str, contact: bool, seconds: float, step_s: float, **actuation) -> dict:
     spec = DEFAULT_SPEC
-    world = ExudynWorld(spec, make_sim_config(backend, contact=contact, step_s=step_s))
+    world = ExudynWorld(spec, make_sim_config(backend, contact=contact, step_s=step_s, **actuation))
     q = np.array([0.0, 0.1, 0.1, 0.5, 0.0, 0.0, 1.0, -0.3, -0.3])
     q[4] = -(BOOM_ELEVATION_AT_ZERO_RAD + JIB_ANGLE_AT_ZERO_RAD + q[1] + q[2])
     world.reset(q, np.array([4.0, 0.0, spec.log.radius_m + 0.005, 1.0, 0.0, 0.0, 0.0]))
@@ -45,7 +45,7 @@ def measure(backend: str, contact: bool, seconds: float, step_s: float) -> dict:
     sim = ok_steps * dt
     return {"backend": backend, "contact": contact, "step_s": step_s, "simulated_s": sim, "wall_s": wall,
             "real_time_factor": sim / wall if wall > 0 else None, "completed": ok_steps == n,
-            "error": world.error or None}
+            "error": world.error or None, **actuation}
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -55,8 +55,11 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--json", type=Path, default=Path("benchmarks/results/exudyn_throughput.json"))
     args = ap.parse_args(argv)
     rows = [measure(b, c, args.seconds, args.step) for b in ("ideal", "hydraulic", "fmu") for c in (False, True)]
+    # the library's HydraulicCircuit.step instead of the fast one-pass step (fidelity.exudyn_hydraulics_fast)
+    rows += [measure("hydraulic", c, args.seconds, args.step, fast_hydraulics=False) for c in (False, True)]
     for r in rows:
-        print(f"{r['backend']:9s} contact={r['contact']!s:5s} RTF {r['real_time_factor']:.1f}x"
+        lib = " (library circuit step)" if r.get("fast_hydraulics") is False else ""
+        print(f"{r['backend']:9s}{lib} contact={r['contact']!s:5s} RTF {r['real_time_factor']:.1f}x"
               f"{'' if r['completed'] else '  (stopped: ' + str(r['error']) + ')'}")
     out = {"cases": rows, "goal_real_time_factor": 20.0, "machine": machine_info("cpu"),
            "note": "one world, one process (per-core figure); scripted sinusoidal joint goals; contact = numpy penalty "
