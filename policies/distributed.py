@@ -81,3 +81,48 @@ def launch(gpus: int, argv: list[str]) -> int:
 
 if __name__ == "__main__":
     sys.exit(launch(int(sys.argv[1]), sys.argv[2:]))
+
+
+class SyncFreeLogger:
+    """Mixin for rsl-rl's ``Logger``: per-step episode bookkeeping without a GPU→CPU sync.
+
+    rsl-rl's ``process_env_step`` calls ``nonzero()`` and ``.cpu()`` every environment step, which stalls the GPU
+    pipeline (measured: collection at ~200 k env steps/s against ~720 k env steps/s of the bare environment on an
+    H200). Here finished-episode returns and lengths are summed on the device and moved to the CPU once per
+    iteration; ``Train/mean_reward`` is then the mean over the episodes finished in the last iterations (deque of
+    per-iteration means) instead of over the last 100 episodes.
+    """
+
+    def process_env_step(self, rewards, dones, extras, intrinsic_rewards=None) -> None:  # noqa: D401
+        if self.writer is None:
+            return
+        if "episode" in extras:
+            self.ep_extras.append(extras["episode"])
+        elif "log" in extras:
+            self.ep_extras.append(extras["log"])
+        if not hasattr(self, "_done_sums"):
+            self._done_sums = torch.zeros(3, device=self.device)
+        self.cur_reward_sum += rewards if intrinsic_rewards is None else rewards + intrinsic_rewards
+        self.cur_episode_length += 1
+        d = (dones > 0).float()
+        self._done_sums += torch.stack([(self.cur_reward_sum * d).sum(), (self.cur_episode_length * d).sum(), d.sum()])
+        keep = 1.0 - d
+        self.cur_reward_sum *= keep
+        self.cur_episode_length *= keep
+
+    def log(self, *args, **kwargs):
+        if self.writer is not None and hasattr(self, "_done_sums"):
+            ret, length, n = self._done_sums.tolist()
+            if n > 0:
+                self.rewbuffer.append(ret / n)
+                self.lenbuffer.append(length / n)
+            del self._done_sums  # recreated inside the next rollout (an inference-mode tensor)
+        return super().log(*args, **kwargs)
+
+
+def use_sync_free_logger(runner: OnPolicyRunner) -> None:
+    """Switch a runner's logger to :class:`SyncFreeLogger` bookkeeping (RND's intrinsic buffers not supported)."""
+    if runner.cfg["algorithm"].get("rnd_cfg"):
+        return
+    base = type(runner.logger)
+    runner.logger.__class__ = type("SyncFree" + base.__name__, (SyncFreeLogger, base), {})

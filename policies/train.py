@@ -84,7 +84,8 @@ def plot_curve(out: Path) -> Path | None:
 
 def train(args: argparse.Namespace) -> dict:
     from fidelity.task import REWARD_STAGES, TaskConfig
-    from policies.distributed import DistributedOnPolicyRunner, barrier, params_digest, rank_device, world
+    from policies.distributed import (DistributedOnPolicyRunner, barrier, params_digest, rank_device,
+                                      use_sync_free_logger, world)
     from policies.logging import CsvTensorboardWriter
 
     out: Path = args.out
@@ -117,6 +118,7 @@ def train(args: argparse.Namespace) -> dict:
     wrapped = RewardScaledEnv(env, ppo.reward_scale)
     runner = DistributedOnPolicyRunner(wrapped, ppo.train_cfg(), log_dir=str(out) if main_rank else None,
                                        device=str(env.device))
+    use_sync_free_logger(runner)
     last = out / "last.pt"
     if last.exists():
         validate_checkpoint(last)
