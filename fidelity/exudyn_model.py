@@ -392,24 +392,19 @@ class ExudynForwarderModel:
         gl = spec.link("grapple")
         self.grapple_box = BoxGeom("grapple_body", GRAPPLE_LINK, np.asarray(gl.box_center_m, dtype=float), np.eye(3),
                                    np.asarray(gl.box_half_m, dtype=float))
-        # contact wrench loads on the grapple and jaw links (markers at the link origins, world force/torque)
+        # contact wrenches on the grapple and jaw links are applied as generalized joint forces τ = Jᵀ·(F, T)
+        # (:meth:`contact_joint_forces`, added to the tree's jointForceVector): Exudyn loads on
+        # MarkerKinematicTreeRigid cost a marker Jacobian per residual evaluation (≈ 95 µs per 2 ms step for the six)
         self.contact_links = (GRAPPLE_LINK, *JAW_LINKS)
         self.mLinks: dict[int, int] = {}
-        self.lLinkForce: dict[int, int] = {}
-        self.lLinkTorque: dict[int, int] = {}
         for k in self.contact_links:
-            mk = mbs.AddMarker(eii.MarkerKinematicTreeRigid(objectNumber=self.oKT, linkNumber=k,
-                                                            localPosition=[0.0, 0.0, 0.0]))
-            self.mLinks[k] = mk
-            if contact.enabled:
-                self.lLinkForce[k] = mbs.AddLoad(eii.LoadForceVector(markerNumber=mk, loadVector=[0.0, 0.0, 0.0],
-                                                                     bodyFixed=False))
-                self.lLinkTorque[k] = mbs.AddLoad(eii.LoadTorqueVector(markerNumber=mk, loadVector=[0.0, 0.0, 0.0],
-                                                                       bodyFixed=False))
+            self.mLinks[k] = mbs.AddMarker(eii.MarkerKinematicTreeRigid(objectNumber=self.oKT, linkNumber=k,
+                                                                        localPosition=[0.0, 0.0, 0.0]))
+        self.contact_tau = np.zeros(9)
+        self._axes_local = [np.asarray(f.axis, dtype=float) for f in self.frames]
         self.contact = self._make_contact_model()
         self.log_sphere_x_m = self.contact.axis_x_m
         self.last_contact = None
-        self._link_load_set: dict[int, bool] = {}
 
     def _make_contact_model(self) -> LogContactModel:
         """The numpy penalty contact (:mod:`fidelity.exudyn_contact`) with this model's boxes. Friction per pair is
@@ -469,14 +464,31 @@ class ExudynForwarderModel:
             self.last_contact = res
             force = force + res.log_force
             torque = torque + res.log_torque
-            for k in self.contact_links:
-                fk, tk = res.link_wrench[k]
-                if self._link_load_set.get(k, True) or fk.any() or tk.any():
-                    self.mbs.SetLoadParameter(self.lLinkForce[k], "loadVector", fk.tolist())
-                    self.mbs.SetLoadParameter(self.lLinkTorque[k], "loadVector", tk.tolist())
-                    self._link_load_set[k] = bool(fk.any() or tk.any())
+            self.contact_tau = self.contact_joint_forces(res.link_wrench)
         self.mbs.SetLoadParameter(self.lLogForce, "loadVector", force.tolist())
         self.mbs.SetLoadParameter(self.lLogTorque, "loadVector", torque.tolist())
+
+    def contact_joint_forces(self, link_wrench: dict[int, tuple[np.ndarray, np.ndarray]]) -> np.ndarray:
+        """Generalized joint forces (9, spec convention) of world wrenches (force at the link origin, torque) on
+        tree links: τ_i = a_i·(T + (o_k − p_i)×F) (revolute) or a_i·F (prismatic) for every joint i that moves
+        link k (a_i world axis, p_i joint origin), i.e. Jᵀ(q)·(F, T) at the state of the start of the step."""
+        tau = np.zeros(9)
+        active = [(k, f, t) for k, (f, t) in link_wrench.items() if f.any() or t.any()]
+        if not active:
+            return tau
+        frames = forward_kinematics(self.frames, self.crane_q())
+        axes = [r @ a for (r, _), a in zip(frames, self._axes_local)]
+        for k, fk, tk in active:
+            ok = frames[k][1]
+            for i in self._ancestors[k]:
+                a = axes[i]
+                if self.frames[i].prismatic:
+                    tau[i] += a @ fk
+                else:
+                    d = ok - frames[i][1]
+                    tau[i] += a @ (tk + np.array([d[1] * fk[2] - d[2] * fk[1], d[2] * fk[0] - d[0] * fk[2],
+                                                  d[0] * fk[1] - d[1] * fk[0]]))
+        return tau
 
     def _setup_solver(self) -> None:
         self.mbs.Assemble()
@@ -540,10 +552,7 @@ class ExudynForwarderModel:
         self.solver_error = ""
         self.contact.reset()
         self.last_contact = None
-        for k in self.lLinkForce:
-            self.mbs.SetLoadParameter(self.lLinkForce[k], "loadVector", [0.0, 0.0, 0.0])
-            self.mbs.SetLoadParameter(self.lLinkTorque[k], "loadVector", [0.0, 0.0, 0.0])
-        self._link_load_set = {}
+        self.contact_tau = np.zeros(9)
 
     def crane_q(self) -> np.ndarray:
         """Current joint values (9, spec convention)."""

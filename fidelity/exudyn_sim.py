@@ -79,10 +79,10 @@ class ExudynWorld:
         goal = self.goal_prev + frac * (self.goal - self.goal_prev)
         rate = (self.goal - self.goal_prev) / self.cfg.control_dt_s
         out = self.act.step(goal, rate, q, qd, h)
-        tau = out.tau + m.passive_limit_torque(q, qd)
+        m.apply_contact_and_damping(h, self.log_damping)  # sets m.contact_tau (contact on the grapple/jaw links)
+        tau = out.tau + m.passive_limit_torque(q, qd) + m.contact_tau
         m.set_joint_forces(tau)
         m.update_jaw_sync(q, qd)
-        m.apply_contact_and_damping(h, self.log_damping)
         return True
 
     # ------------------------------------------------------------------ API
