@@ -228,19 +228,28 @@ class LogContactModel:
             f_log = f_log + forces.sum(0)
             t_log = t_log + _cross(p - log_pos[None, :], forces).sum(0)
 
-        # ---- static boxes (ground, chassis, bunk): log side only
-        pen, nrm, pc = _sphere_box(pts, r, self.s_c, self.s_r, self.s_h)
-        act = pen > 0.0
-        if act.any():
-            bi, pi = np.nonzero(act)
-            p = pc[bi, pi]
-            f, u = self._pair_forces(pen[bi, pi], nrm[bi, pi], p, log_point_velocity(p), self.s_mu[bi],
-                                     self._u_static[bi, pi], dt)
-            self._u_static[:] = 0.0
-            self._u_static[bi, pi] = u
-            apply_log(f, p)
-            max_pen, n_act = max(max_pen, float(pen[bi, pi].max())), n_act + len(bi)
-        else:
+        # ---- static boxes (ground, chassis, bunk): log side only. Broad phase (exact, conservative): every axis
+        # point lies within half_axis of the log centre, so a box farther than half_axis + r from the centre
+        # cannot touch the log (its pairs stay inactive, as the narrow phase would find).
+        d = np.einsum("bk,bkj->bj", log_pos[None, :] - self.s_c, self.s_r)
+        d -= np.clip(d, -self.s_h, self.s_h)
+        cand = np.flatnonzero((d * d).sum(-1) < (self.half_axis_m + r + 1e-6) ** 2)
+        hit = False
+        if cand.size:
+            pen, nrm, pc = _sphere_box(pts, r, self.s_c[cand], self.s_r[cand], self.s_h[cand])
+            act = pen > 0.0
+            if act.any():
+                hit = True
+                ci, pi = np.nonzero(act)
+                bi = cand[ci]
+                p = pc[ci, pi]
+                f, u = self._pair_forces(pen[ci, pi], nrm[ci, pi], p, log_point_velocity(p), self.s_mu[bi],
+                                         self._u_static[bi, pi], dt)
+                self._u_static[:] = 0.0
+                self._u_static[bi, pi] = u
+                apply_log(f, p)
+                max_pen, n_act = max(max_pen, float(pen[ci, pi].max())), n_act + len(bi)
+        if not hit:
             self._u_static[:] = 0.0
         # ---- grapple and jaw boxes (moving), broad phase on the grapple origin
         near = links is not None
