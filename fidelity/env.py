@@ -162,7 +162,8 @@ class LogLoadingEnv(VecEnv):
             self.nan_resets += int(bad_host.sum())
             extras["log"]["/nan_resets"] = torch.tensor(float(self.nan_resets), device=self.device)
             # outcome of the episodes that just ended (valid where last_done_mask), for evaluators
-            self.last_done_state, self.last_done_mask = state, done
+            # the backend's state tensors may be views of simulator memory: keep a copy of the final state
+            self.last_done_state, self.last_done_mask = type(state)(*(t.clone() for t in state)), done
             self.last_outcome = {
                 "success_paper": self.task.success_paper(state) & ok,
                 "success_strict": self.task.success_strict(state) & ok,
