@@ -112,26 +112,31 @@ def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
 
 
-def _sphere_box(centers: np.ndarray, radius: float, bc: np.ndarray, br: np.ndarray, bh: np.ndarray):
+def _sphere_box(centers: np.ndarray, radius: float, bc: np.ndarray, br: np.ndarray | None, bh: np.ndarray):
     """Penetration (B, N), unit normal (B, N, 3, world, box→sphere) and contact point (B, N, 3) of spheres of
-    ``radius`` at ``centers`` (N, 3) against boxes (centre (B, 3), rotation box→world (B, 3, 3), half (B, 3))."""
-    local = np.einsum("bnk,bkj->bnj", centers[None, :, :] - bc[:, None, :], br)  # (B, N, 3) in box axes
-    clamped = np.clip(local, -bh[:, None, :], bh[:, None, :])
-    d = local - clamped
+    ``radius`` at ``centers`` (N, 3) against boxes (centre (B, 3), rotation box→world (B, 3, 3) or None for
+    world-aligned boxes, half (B, 3))."""
+    local = centers[None, :, :] - bc[:, None, :]
+    if br is not None:
+        local = np.einsum("bnk,bkj->bnj", local, br)  # (B, N, 3) in box axes
+    hb = bh[:, None, :]
+    d = local - np.minimum(np.maximum(local, -hb), hb)
     dist = np.sqrt((d * d).sum(-1))
     outside = dist > 1e-12
-    n_loc = np.where(outside[..., None], d / np.maximum(dist, 1e-12)[..., None], 0.0)
     pen = radius - dist
-    inside = ~outside
-    if inside.any():  # centre inside the box: push out through the nearest face
-        gap = bh[:, None, :] - np.abs(local)  # (B, N, 3) ≥ 0 inside
+    if outside.all():
+        n_loc = d / dist[..., None]
+    else:  # centre inside the box: push out through the nearest face
+        n_loc = np.where(outside[..., None], d / np.maximum(dist, 1e-12)[..., None], 0.0)
+        inside = ~outside
+        gap = hb - np.abs(local)  # (B, N, 3) ≥ 0 inside
         ax = np.argmin(gap, axis=-1)
         sgn = np.where(np.take_along_axis(local, ax[..., None], -1)[..., 0] >= 0, 1.0, -1.0)
         n_in = np.zeros_like(local)
         np.put_along_axis(n_in, ax[..., None], sgn[..., None], -1)
         n_loc = np.where(inside[..., None], n_in, n_loc)
         pen = np.where(inside, radius + np.take_along_axis(gap, ax[..., None], -1)[..., 0], pen)
-    normal = np.einsum("bij,bnj->bni", br, n_loc)
+    normal = n_loc if br is None else np.einsum("bij,bnj->bni", br, n_loc)
     point = centers[None, :, :] - normal * (radius - 0.5 * pen)[..., None]
     return pen, normal, point
 
@@ -159,6 +164,8 @@ class LogContactModel:
         self.s_r = np.array([b.rotation for b in st], dtype=float).reshape(-1, 3, 3)
         self.s_h = np.array([b.half_m for b in st], dtype=float).reshape(-1, 3)
         self.s_mu = np.array([b.friction for b in st], dtype=float)
+        # static boxes are world-aligned in practice (identity rotation): skip the rotations in the narrow phase
+        self.s_aligned = bool(np.allclose(self.s_r, np.eye(3)[None], rtol=0.0, atol=0.0))
         self.m_link = np.array([b.link for b in moving_boxes], dtype=int)
         self.m_c = np.array([b.center_m for b in moving_boxes], dtype=float).reshape(-1, 3)
         self.m_r = np.array([b.rotation for b in moving_boxes], dtype=float).reshape(-1, 3, 3)
@@ -231,12 +238,15 @@ class LogContactModel:
         # ---- static boxes (ground, chassis, bunk): log side only. Broad phase (exact, conservative): every axis
         # point lies within half_axis of the log centre, so a box farther than half_axis + r from the centre
         # cannot touch the log (its pairs stay inactive, as the narrow phase would find).
-        d = np.einsum("bk,bkj->bj", log_pos[None, :] - self.s_c, self.s_r)
-        d -= np.clip(d, -self.s_h, self.s_h)
+        d = log_pos[None, :] - self.s_c
+        if not self.s_aligned:
+            d = np.einsum("bk,bkj->bj", d, self.s_r)
+        d -= np.minimum(np.maximum(d, -self.s_h), self.s_h)
         cand = np.flatnonzero((d * d).sum(-1) < (self.half_axis_m + r + 1e-6) ** 2)
         hit = False
         if cand.size:
-            pen, nrm, pc = _sphere_box(pts, r, self.s_c[cand], self.s_r[cand], self.s_h[cand])
+            pen, nrm, pc = _sphere_box(pts, r, self.s_c[cand], None if self.s_aligned else self.s_r[cand],
+                                       self.s_h[cand])
             act = pen > 0.0
             if act.any():
                 hit = True
@@ -295,7 +305,8 @@ class LogContactModel:
             for k, loc in self.tine_points.items():
                 rk, ok, vk, wk = links[k]
                 tp = ok[None, :] + loc @ rk.T
-                pen, nrm, pc = _sphere_box(tp, 0.0, self.s_c[fi], self.s_r[fi], self.s_h[fi])
+                pen, nrm, pc = _sphere_box(tp, 0.0, self.s_c[fi], None if self.s_aligned else self.s_r[fi],
+                                           self.s_h[fi])
                 act = pen > 0.0
                 if not act.any():
                     self._u_tine[k][:] = 0.0
