@@ -112,6 +112,22 @@ def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
 
 
+_EPS = np.zeros((3, 3, 3))
+_EPS[0, 1, 2] = _EPS[1, 2, 0] = _EPS[2, 0, 1] = 1.0
+_EPS[0, 2, 1] = _EPS[2, 1, 0] = _EPS[1, 0, 2] = -1.0
+
+
+def _moment_sum(r: np.ndarray, f: np.ndarray) -> np.ndarray:
+    """Σ_k r_k × f_k of (k, 3) arrays (one einsum)."""
+    return np.einsum("ijk,nj,nk->i", _EPS, r, f)
+
+
+def _point_velocity(v: np.ndarray, w: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """v + w × r_k for (k, 3) lever arms r (one matrix product: w × r = r @ skew(w)ᵀ)."""
+    w0, w1, w2 = float(w[0]), float(w[1]), float(w[2])
+    return v + r @ np.array([[0.0, w2, -w1], [-w2, 0.0, w0], [w1, -w0, 0.0]])
+
+
 def _sphere_box(centers: np.ndarray, radius: float, bc: np.ndarray, br: np.ndarray | None, bh: np.ndarray):
     """Penetration (B, N), unit normal (B, N, 3, world, box→sphere) and contact point (B, N, 3) of spheres of
     ``radius`` at ``centers`` (N, 3) against boxes (centre (B, 3), rotation box→world (B, 3, 3) or None for
@@ -228,12 +244,12 @@ class LogContactModel:
         max_pen, n_act = 0.0, 0
 
         def log_point_velocity(p):
-            return log_vel[None, :] + _cross(log_omega[None, :], p - log_pos[None, :])
+            return _point_velocity(log_vel, log_omega, p - log_pos)
 
         def apply_log(forces, p):
             nonlocal f_log, t_log
             f_log = f_log + forces.sum(0)
-            t_log = t_log + _cross(p - log_pos[None, :], forces).sum(0)
+            t_log = t_log + _moment_sum(p - log_pos, forces)
 
         # ---- static boxes (ground, chassis, bunk): log side only. Broad phase (exact, conservative): every axis
         # point lies within half_axis of the log centre, so a box farther than half_axis + r from the centre

@@ -435,9 +435,18 @@ class ExudynForwarderModel:
         i = self.ode2_log
         c = np.asarray(sd.GetODE2Coordinates())[i:i + 7]
         v = np.asarray(sd.GetODE2Coordinates_t())[i:i + 7]
-        e0, e1, e2, e3 = c[3:] + np.array([1.0, 0.0, 0.0, 0.0])
-        g = np.array([[-e1, e0, -e3, e2], [-e2, e3, e0, -e1], [-e3, -e2, e1, e0]])
-        return c[:3].copy(), quat_to_matrix(np.array([e0, e1, e2, e3])), v[:3].copy(), 2.0 * g @ v[3:]
+        e0, e1, e2, e3 = (float(c[3]) + 1.0, float(c[4]), float(c[5]), float(c[6]))
+        n2 = e0 * e0 + e1 * e1 + e2 * e2 + e3 * e3
+        w, x, y, z = (e / math.sqrt(n2) for e in (e0, e1, e2, e3))  # scalar quat_to_matrix (same formula)
+        rot = np.array([
+            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+        ])
+        d0, d1, d2, d3 = (float(t) for t in v[3:])  # ω = 2·G(e)·ė
+        omega = np.array([2.0 * (-e1 * d0 + e0 * d1 - e3 * d2 + e2 * d3), 2.0 * (-e2 * d0 + e3 * d1 + e0 * d2 - e1 * d3),
+                          2.0 * (-e3 * d0 - e2 * d1 + e1 * d2 + e0 * d3)])
+        return c[:3].copy(), rot, v[:3].copy(), omega
 
     def link_states(self) -> dict[int, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]]:
         """Grapple/jaw links: (R body→world, origin, origin velocity, angular velocity), world."""
@@ -464,7 +473,7 @@ class ExudynForwarderModel:
             self.last_contact = res
             force = force + res.log_force
             torque = torque + res.log_torque
-            self.contact_tau = self.contact_joint_forces(res.link_wrench)
+            self.contact_tau = self.contact_joint_forces(res.link_wrench) if links is not None else np.zeros(9)
         self.mbs.SetLoadParameter(self.lLogForce, "loadVector", force.tolist())
         self.mbs.SetLoadParameter(self.lLogTorque, "loadVector", torque.tolist())
 
