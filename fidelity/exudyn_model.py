@@ -155,10 +155,16 @@ def joint_frames(spec: ForwarderSpec = DEFAULT_SPEC) -> tuple[JointFrame, ...]:
     )
 
 
+_AXIS_INDEX_SIGN: dict[tuple, tuple[int, float]] = {}
+
+
 def _axis_rotation(axis: tuple[float, float, float], angle: float) -> np.ndarray:
-    ax = int(np.argmax(np.abs(axis)))
-    a = angle * float(np.sign(axis[ax]))
-    return (rot_x, rot_y, rot_z)[ax](a)
+    key = tuple(float(a) for a in axis)
+    hit = _AXIS_INDEX_SIGN.get(key)
+    if hit is None:
+        ax = int(np.argmax(np.abs(key)))
+        hit = _AXIS_INDEX_SIGN[key] = (ax, float(np.sign(key[ax])))
+    return (rot_x, rot_y, rot_z)[hit[0]](angle * hit[1])
 
 
 def forward_kinematics(frames: tuple[JointFrame, ...], q: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
