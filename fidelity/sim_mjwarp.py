@@ -115,6 +115,7 @@ class MjWarpSim:
         d, m = self.d, self.m
         self._qpos, self._qvel, self._ctrl = t(d.qpos), t(d.qvel), t(d.ctrl)
         self._xquat, self._site_xpos = t(d.xquat), t(d.site_xpos)
+        self._geom_xpos = t(d.geom_xpos)
         self._cvel, self._subtree_com = t(d.cvel), t(d.subtree_com)
         self._overflow = t(d.overflow)
         self._mask = t(self._mask_wp)
@@ -272,6 +273,10 @@ class MjWarpSim:
             f["geom_pos"][:, g, 0] = params.rough_xy_m[..., 0]
             f["geom_pos"][:, g, 1] = params.rough_xy_m[..., 1]
             f["geom_pos"][:, g, 2] = params.rough_top_m - half
+        # geoms of the world body are static: mujoco-warp computes their world pose once (make_data) and its
+        # kinematics never updates it, so the moved ground/terrain geoms' geom_xpos is written here as well
+        static = [ix.ground_geom, *ix.rough_geoms]
+        self._geom_xpos[:, static] = f["geom_pos"][:, static]
         self._gravity.copy_(params.gravity_m_s2)
         with self._wp.ScopedDevice(self.wp_device):
             self._mjw.set_const(self.m, self.d)

@@ -93,6 +93,25 @@ def test_per_world_log_radius_randomization():
     assert (mass.argsort() == radius.argsort()).all()  # heavier logs for larger radii
 
 
+def test_per_world_ground_height_and_terrain_cubes():
+    """Elevated ground per world (static-geom pose written in place): the log rests on its own ground height;
+    with terrain cubes the log lies on the ground or on top of cubes, never inside them."""
+    from fidelity.mjcf import SimOptions
+
+    env = make_env(4, seed=5, randomization=Randomization(ground_z_m=(0.2, 1.0)))
+    for _ in range(15):
+        env.step(torch.zeros(4, 6))
+    z, ground = env.sim.state().p_l[:, 2], env.params.ground_z_m
+    assert ground.unique().numel() == 4
+    assert torch.allclose(z, ground + env.params.log_radius_m, atol=0.01), (z, ground)
+    env = make_env(4, seed=6, randomization=Randomization(rough_height_m=(0.2, 0.4)), options=SimOptions(rough_cubes=24))
+    for _ in range(20):
+        env.step(torch.zeros(4, 6))
+    z = env.sim.state().p_l[:, 2]
+    assert torch.all(z > 0.14) and torch.all(z < 0.4 + 0.15 + 0.02)
+    assert (z > 0.2).any()  # at least one log came to rest on cubes
+
+
 def test_bad_input_errors():
     with pytest.raises(TaskError, match="num_envs must be positive"):
         make_env(0)

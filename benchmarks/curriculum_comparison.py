@@ -1,0 +1,116 @@
+"""The paper's curriculum experiment (Fig. 6): reward configurations × weighting factor w × seeds, same budget.
+
+``python benchmarks/curriculum_comparison.py --device cuda --iterations 300 --seeds 0 1`` trains every combination of
+``--configs`` (default r1+r2+r3, r1r2+r3, r1+r2r3, r1r2r3) and ``--w`` (default 1 5 10) for the same number of PPO
+iterations (split evenly over each configuration's curriculum stages), evaluates the final stage's best model on
+fresh episodes, and writes ``benchmarks/results/curriculum_comparison.json``, a Markdown table and a heatmap PNG of
+the final return and success. Returns are comparable within one w only (b scales the rewards).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from fidelity.machine import machine_info  # noqa: E402
+from fidelity.task import REWARD_STAGES  # noqa: E402
+
+
+def run_one(config: str, w: float, seed: int, args, out_root: Path) -> dict:
+    from policies import evaluate as ev
+    from policies import train as tr
+
+    stages = len(REWARD_STAGES[config])
+    per_stage = max(1, args.iterations // stages)
+    out = out_root / f"{config}_w{w:g}_s{seed}"
+    targs = tr.build_parser().parse_args([
+        "--reward", config, "--w", str(w), "--num-envs", str(args.num_envs), "--device", args.device,
+        "--seed", str(seed), "--out", str(out), "--stage-iterations", *[str(per_stage)] * stages,
+        "--chunk", str(min(args.chunk, per_stage))])
+    t0 = time.time()
+    progress = tr.train(targs)
+    best = progress["best"][str(stages - 1)]
+    ckpt = out / best["path"]
+    eargs = ev.build_parser().parse_args([])
+    result = ev.evaluate(ckpt, args.episodes, 1000 + seed, args.device, eargs, progress=False)
+    rows = tr._read_rows(out / "metrics.csv", 0)
+    final_return = tr._mean(rows[-max(1, len(rows) // 10):], "Train/mean_reward")
+    return {"config": config, "w": w, "seed": seed, "iterations": per_stage * stages,
+            "env_steps": progress.get("env_steps"), "final_return_scaled": final_return,
+            "success_rate_paper": result["success_rate_paper"], "success_rate_strict": result["success_rate_strict"],
+            "ci95_paper": result["ci95_paper"], "wall_time_s": time.time() - t0}
+
+
+def heatmap(rows: list[dict], configs: list[str], ws: list[float], key: str, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    grid = np.full((len(configs), len(ws)), np.nan)
+    for i, c in enumerate(configs):
+        for j, w in enumerate(ws):
+            vals = [r[key] for r in rows if r["config"] == c and r["w"] == w and r[key] is not None]
+            if vals:
+                grid[i, j] = float(np.mean(vals))
+    fig, ax = plt.subplots(figsize=(5, 4))
+    im = ax.imshow(grid, cmap="viridis")
+    ax.set_xticks(range(len(ws)), [f"w={w:g}" for w in ws])
+    ax.set_yticks(range(len(configs)), configs)
+    for i in range(len(configs)):
+        for j in range(len(ws)):
+            if not np.isnan(grid[i, j]):
+                ax.text(j, i, f"{grid[i, j]:.3g}", ha="center", va="center", color="w")
+    ax.set_title(key)
+    fig.colorbar(im)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def main(argv: list[str] | None = None) -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--configs", nargs="+", default=list(REWARD_STAGES))
+    p.add_argument("--w", type=float, nargs="+", default=[1.0, 5.0, 10.0])
+    p.add_argument("--seeds", type=int, nargs="+", default=[0, 1])
+    p.add_argument("--iterations", type=int, default=300, help="PPO iterations per run (same budget for all)")
+    p.add_argument("--num-envs", type=int, default=4096)
+    p.add_argument("--episodes", type=int, default=1024)
+    p.add_argument("--chunk", type=int, default=25)
+    p.add_argument("--device", default="cuda", choices=["cpu", "cuda"])
+    p.add_argument("--runs", type=Path, default=ROOT / "runs" / "curriculum")
+    p.add_argument("--json", type=Path, default=ROOT / "benchmarks" / "results" / "curriculum_comparison.json")
+    args = p.parse_args(argv)
+    for c in args.configs:
+        if c not in REWARD_STAGES:
+            p.error(f"unknown reward configuration {c!r}; choose from {list(REWARD_STAGES)}")
+    rows = [run_one(c, w, s, args, args.runs) for c in args.configs for w in args.w for s in args.seeds]
+    result = {"benchmark": "curriculum_comparison", "machine": machine_info(args.device),
+              "num_envs": args.num_envs, "iterations_per_run": args.iterations, "rows": rows}
+    args.json.parent.mkdir(parents=True, exist_ok=True)
+    args.json.write_text(json.dumps(result, indent=2) + "\n")
+    stem = args.json.with_suffix("")
+    heatmap(rows, args.configs, args.w, "success_rate_paper", Path(f"{stem}_success.png"))
+    heatmap(rows, args.configs, args.w, "final_return_scaled", Path(f"{stem}_return.png"))
+    lines = ["| configuration | w | seeds | success (paper) | success (strict) | final return (scaled) |",
+             "|---|---:|---:|---:|---:|---:|"]
+    for c in args.configs:
+        for w in args.w:
+            rs = [r for r in rows if r["config"] == c and r["w"] == w]
+            mean = lambda k: sum(r[k] for r in rs if r[k] is not None) / max(1, len(rs))  # noqa: E731
+            lines.append(f"| {c} | {w:g} | {len(rs)} | {mean('success_rate_paper'):.3f} | "
+                         f"{mean('success_rate_strict'):.3f} | {mean('final_return_scaled'):.3g} |")
+    table = "\n".join(lines)
+    Path(f"{stem}.md").write_text(table + "\n")
+    print(table)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,75 @@
+"""Generalization table (paper §6): a policy on unseen log radii, elevated ground, rough terrain and inclination.
+
+``python benchmarks/generalization.py --checkpoint PATH --device cuda --episodes 1024`` evaluates the policy (default:
+the shipped one) on each scenario with ``policies.evaluate`` and writes ``benchmarks/results/generalization.json``
+plus a Markdown table with the paper's numbers beside ours (``--tag dr`` for the domain-randomized policy).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from fidelity.machine import machine_info  # noqa: E402
+
+# The paper's best agent (shared/reference/forwarder-spec-facts.md); None where the paper gives no number.
+SCENARIOS: list[tuple[str, list[str], float | None]] = [
+    ("nominal", [], 0.94),
+    ("log radius -50 %", ["--log-radius-scale", "0.5"], 0.18),
+    ("log radius -25 %", ["--log-radius-scale", "0.75"], 0.30),
+    ("log radius -10 %", ["--log-radius-scale", "0.9"], 0.80),
+    ("log radius +10 %", ["--log-radius-scale", "1.1"], 0.94),
+    ("log radius +25 %", ["--log-radius-scale", "1.25"], 0.78),
+    ("log radius +50 %", ["--log-radius-scale", "1.5"], 0.51),
+    *[(f"ground +{h:.1f} m (paper ≈ −13 % per 0.2 m)", ["--ground-height", f"{h:.1f}"], max(0.0, 0.94 - 0.13 * k))
+      for k, h in enumerate((0.2, 0.4, 0.6, 0.8, 1.0), start=1)],
+    ("rough terrain (cubes ≤ 0.3 m)", ["--terrain-roughness", "0.3"], 0.76),
+    ("incline 5°", ["--incline-deg", "5"], None),
+    ("incline 10°", ["--incline-deg", "10"], None),
+]
+
+
+def main(argv: list[str] | None = None) -> None:
+    from policies import evaluate as ev
+
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--checkpoint", type=Path, default=ev.SHIPPED)
+    p.add_argument("--episodes", type=int, default=1024)
+    p.add_argument("--seed", type=int, default=2024)
+    p.add_argument("--device", default="cuda", choices=["cpu", "cuda"])
+    p.add_argument("--only", nargs="*", default=None, help="scenario names to run (default: all)")
+    p.add_argument("--tag", default="paper_policy")
+    p.add_argument("--json", type=Path, default=None)
+    args = p.parse_args(argv)
+    ev.validate_checkpoint(args.checkpoint)
+    rows = []
+    for name, flags, paper in SCENARIOS:
+        if args.only and name not in args.only:
+            continue
+        eargs = ev.build_parser().parse_args(flags)
+        r = ev.evaluate(args.checkpoint, args.episodes, args.seed, args.device, eargs, progress=False)
+        rows.append({"scenario": name, "flags": flags, "paper_success": paper,
+                     "success_rate_paper": r["success_rate_paper"], "success_rate_strict": r["success_rate_strict"],
+                     "ci95_paper": r["ci95_paper"], "episodes": r["episodes"]})
+        print(f"{name:32s} ours {r['success_rate_paper']:.3f} (strict {r['success_rate_strict']:.3f})  paper {paper}")
+    out = args.json or ROOT / "benchmarks" / "results" / f"generalization_{args.tag}.json"
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps({"benchmark": "generalization", "checkpoint": str(args.checkpoint),
+                               "machine": machine_info(args.device), "rows": rows}, indent=2) + "\n")
+    lines = ["| scenario | paper | ours (paper criterion, 95 % CI) | ours (strict) |", "|---|---:|---:|---:|"]
+    for r in rows:
+        paper = "—" if r["paper_success"] is None else f"{r['paper_success']:.2f}"
+        lo, hi = r["ci95_paper"]
+        lines.append(f"| {r['scenario']} | {paper} | {r['success_rate_paper']:.3f} ({lo:.2f}–{hi:.2f}) | "
+                     f"{r['success_rate_strict']:.3f} |")
+    out.with_suffix(".md").write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+
+
+if __name__ == "__main__":
+    main()
