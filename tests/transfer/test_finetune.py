@@ -1,0 +1,101 @@
+"""transfer.finetune end to end on 2 Exudyn envs × few iterations (short episodes), resume, determinism, bad input."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from transfer import finetune as ft
+
+SMALL = ["--num-envs", "2", "--workers", "0", "--episodes", "2", "--episode-steps", "20", "--iterations", "2",
+         "--chunk", "1", "--num-steps-per-env", "8", "--no-progress", "--lowfi-backend", "mjc"]
+
+
+def _args(ckpt: Path, out: Path, *extra: str):
+    return ft.build_parser().parse_args(["--checkpoint", str(ckpt), "--out", str(out), *SMALL, *extra])
+
+
+def test_end_to_end_with_resume(lowfi_checkpoint, tmp_path):
+    out = tmp_path / "ft"
+    first = ft.run(_args(lowfi_checkpoint, out, "--max-chunks", "1"))  # "killed" after one chunk
+    assert first["phase"] == "finetune" and first["iterations_done"] == 1 and not first["done"]
+    assert (out / "last.pt").exists() and not (out / "report.json").exists()
+    before = first["before"]
+    final = ft.run(_args(lowfi_checkpoint, out))  # the same command continues
+    assert final["done"] and final["iterations_done"] == 2
+    assert final["before"] == before  # the zero-shot phase is not redone
+    for name in ("finetuned.pt", "finetuned.json", "report.json", "report.md", "success_vs_iteration.png",
+                 "pressure_traces.png", "grapple_path.png", "metrics.csv"):
+        assert (out / name).stat().st_size > 0, name
+    rep = json.loads((out / "report.json").read_text())
+    for phase in ("before", "after"):
+        m = rep[phase]
+        for key in ("success_rate_paper", "success_rate_strict", "ci95_paper", "episodes", "mean_cycle_time_s",
+                    "failure_reasons", "peak_pressure_pa", "hydraulic_energy_per_loaded_log_j"):
+            assert key in m, (phase, key)
+        assert m["episodes"] == 2 and len(m["ci95_paper"]) == 2
+        assert m["peak_pressure_max_pa"] > 1e5  # hydraulics hold the crane against gravity
+        assert m["hydraulic_energy_j"] is not None  # in-process worlds
+    assert rep["finetune"]["env_steps"] == 2 * 2 * 8
+    assert rep["grapple_path_rmse_vs_lowfi_m"]["before"] is not None
+    for v in rep["videos"].values():  # a video, or the reason why offscreen rendering failed on this machine
+        assert (v["path"] and (out / v["path"]).stat().st_size > 0) or v["error"]
+    from policies.checkpoint import validate_checkpoint
+
+    validate_checkpoint(out / "finetuned.pt")
+    with pytest.raises(ft.TransferError, match="finished run"):
+        ft.run(_args(lowfi_checkpoint, out))
+
+
+def test_zero_shot_evaluation_is_deterministic(lowfi_checkpoint):
+    from policies.evaluate import load_policy
+    from transfer.evaluation import run_episodes
+
+    args = _args(lowfi_checkpoint, Path("/nonexistent"))
+    task = ft.task_config({}, 15)
+    results = []
+    for _ in range(2):
+        env = ft.make_exudyn_env(args, task, 2)
+        try:
+            m, t = run_episodes(env, load_policy(lowfi_checkpoint, env), 2)
+        finally:
+            env.close()
+        results.append((m, t))
+    (m1, t1), (m2, t2) = results
+    for k in ("success_rate_paper", "failure_reasons", "peak_pressure_pa", "hydraulic_energy_j"):
+        assert m1[k] == m2[k]
+    assert np.array_equal(t1["p_gb"], t2["p_gb"]) and np.array_equal(t1["pressures"], t2["pressures"])
+
+
+def _fails(argv, match):
+    with pytest.raises(SystemExit, match=match):
+        ft.main(argv)
+
+
+def test_bad_input(lowfi_checkpoint, tmp_path):
+    if not ft.SHIPPED.exists():  # no arguments: names the missing shipped policy
+        _fails(["--out", str(tmp_path / "a")], "no shipped low-fidelity policy")
+    bad = tmp_path / "bad.pt"  # another observation layout
+    data = torch.load(lowfi_checkpoint, weights_only=True)
+    sd = data["actor_state_dict"]
+    k = next(k for k, v in sd.items() if k.endswith("weight") and v.ndim == 2)
+    sd[k] = torch.zeros(sd[k].shape[0], 40)
+    torch.save(data, bad)
+    _fails(["--checkpoint", str(bad), "--out", str(tmp_path / "b")], "40 observations")
+    _fails(["--checkpoint", str(lowfi_checkpoint), "--out", str(tmp_path / "c"), "--num-envs", "64", "--workers",
+            "2"], "more than 2 worker")
+    _fails(["--checkpoint", str(lowfi_checkpoint), "--out", str(tmp_path / "d"), "--fmu", str(tmp_path / "no.fmu"),
+            "--fmu-map", str(tmp_path / "no.toml")], "FMU .* does not exist")
+    _fails(["--checkpoint", str(lowfi_checkpoint), "--out", str(tmp_path / "d"), "--fmu", str(bad)],
+           "both --fmu")
+    toml = tmp_path / "m.toml"
+    toml.write_text("this is not = [toml\n")
+    _fails(["--checkpoint", str(lowfi_checkpoint), "--out", str(tmp_path / "d"), "--fmu", str(bad),
+            "--fmu-map", str(toml)], "FMU/mapping problem")
+    full = tmp_path / "e"
+    full.mkdir()
+    (full / "something.txt").write_text("x")
+    _fails(["--checkpoint", str(lowfi_checkpoint), "--out", str(full)], "--force")
+    assert not (full / "progress.json").exists()  # nothing started

@@ -1,0 +1,126 @@
+"""Seeded policy evaluation on any :class:`fidelity.env.LogLoadingEnv` (low-fi mujoco-warp / C MuJoCo or Exudyn).
+
+:func:`run_episodes` plays ``episodes`` episodes with the deterministic policy in batches of ``env.num_envs``
+worlds and returns the metrics of the transfer report (both success criteria with Wilson 95 % CIs, cycle time,
+failure reasons, peak chamber pressures, hydraulic energy per loaded log, real-time factor) plus traces of the
+first batch (grapple path of every world, qpos and chamber pressures of world 0) for plots, videos and the
+grapple-path comparison between fidelities.
+
+Hydraulic energy: the vector sim exposes no pump power; with in-process worlds (``workers=0``) the pump power of
+the last coupling step of each control period (``world.act.last.pump_power_w``) times the control period is summed
+(a sampled estimate). With worker processes it is ``None`` (see ``transfer/README.md``).
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import torch
+
+FUNCTIONS = ("slew", "boom_lift", "jib_tilt", "telescope", "rotator", "grapple")
+
+
+def _pump_power_w(env) -> np.ndarray | None:
+    """(N,) pump power of the last coupling step of each in-process Exudyn world, or None."""
+    local = getattr(env.sim, "local", None)
+    if not local:
+        return None
+    out = []
+    for w in local:
+        last = getattr(w.act, "last", None)
+        p = getattr(last, "pump_power_w", None) if last is not None else None
+        if p is None:
+            return None
+        out.append(float(p))
+    return np.asarray(out)
+
+
+def run_episodes(env, policy, episodes: int, hydraulic: bool | None = None, progress=None) -> tuple[dict, dict]:
+    """Play ``episodes`` seeded episodes (the env's generator decides the initial states). Returns
+    ``(metrics, traces)``; ``traces`` holds ``p_gb`` (N, T, 3) of the first batch, ``qpos`` (T, nq) and
+    ``pressures`` (T, 2, 6) Pa of world 0 of the first batch (``None`` without hydraulics), ``dt``."""
+    from fidelity.task import FAILURE_REASONS, wilson_interval
+
+    n_env, T = env.num_envs, env.max_episode_length
+    dt = env.cfg.control_dt_s
+    if hydraulic is None:
+        act = getattr(getattr(env.sim, "cfg", None), "actuation", None)
+        hydraulic = act is not None and act.backend != "ideal"
+    env.set_stage(env.cfg.num_stages - 1)
+    counts = {k: 0 for k in FAILURE_REASONS}
+    n_paper = n_strict = n_total = n_nan = n_solver = 0
+    times: list[float] = []
+    peak = np.zeros((2, 6))
+    energy_j, energy_ok = 0.0, True
+    traces: dict = {"dt": dt}
+    t0 = time.time()
+    with torch.inference_mode():
+        while n_total < episodes:
+            obs = env.reset()
+            first = torch.full((n_env,), -1.0)
+            rec = n_total == 0
+            p_gb, qpos, press = [], [], []
+            take = min(n_env, episodes - n_total)
+            for k in range(T):
+                if rec:
+                    p_gb.append(env.sim.state().p_gb.detach().cpu().numpy().copy())
+                    if hasattr(env.sim, "qpos"):
+                        qpos.append(env.sim.qpos()[0].detach().cpu().numpy().astype(np.float64).copy())
+                obs, _, done, extras = env.step(policy(obs))
+                n_solver += len(extras.get("solver_failures", []))
+                if hydraulic:
+                    p = env.sim.pressures() if k < T - 1 else None
+                    if p is not None:
+                        peak = np.maximum(peak, p[:take].max(axis=0))
+                        if rec:
+                            press.append(p[0].copy())
+                    pw = _pump_power_w(env)
+                    if pw is None:
+                        energy_ok = False
+                    else:
+                        energy_j += float(pw[:take].sum()) * dt
+                if k < T - 1:
+                    ok = env.task.success_paper(env.sim.state()).cpu() & (first < 0)
+                    first = torch.where(ok, torch.full_like(first, (k + 1) * dt), first)
+            out = env.last_outcome
+            paper, strict = out["success_paper"][:take].cpu(), out["success_strict"][:take].cpu()
+            n_paper += int(paper.sum())
+            n_strict += int(strict.sum())
+            nan = out["nan_reset"][:take].cpu()
+            n_nan += int(nan.sum())
+            for i, name in enumerate(FAILURE_REASONS):
+                counts[name] += int(((out["reason"][:take].cpu() == i) & ~nan).sum())
+            f = first[:take]
+            times += f[paper & (f > 0)].tolist()
+            if rec:
+                traces["p_gb"] = np.stack(p_gb, axis=1)  # (N, T, 3)
+                traces["qpos"] = np.stack(qpos) if qpos else None
+                traces["pressures"] = np.stack(press) if press else None
+            n_total += take
+            if progress is not None:
+                progress(n_total, episodes, n_paper / n_total)
+    wall = time.time() - t0
+    sim_s = n_total * T * dt
+    metrics = {
+        "episodes": n_total, "episode_steps": T,
+        "success_rate_paper": n_paper / n_total, "success_rate_strict": n_strict / n_total,
+        "ci95_paper": list(wilson_interval(n_paper, n_total)), "ci95_strict": list(wilson_interval(n_strict, n_total)),
+        "mean_cycle_time_s": sum(times) / len(times) if times else None,
+        "failure_reasons": counts, "nan_resets": n_nan, "solver_failures": n_solver,
+        "peak_pressure_pa": ({f"{fn}_{ch}": float(peak[c, j]) for j, fn in enumerate(FUNCTIONS)
+                              for c, ch in enumerate("AB")} if hydraulic else None),
+        "peak_pressure_max_pa": float(peak.max()) if hydraulic else None,
+        "hydraulic_energy_j": energy_j if hydraulic and energy_ok else None,
+        "hydraulic_energy_per_loaded_log_j": (energy_j / n_paper if hydraulic and energy_ok and n_paper else None),
+        "wall_time_s": wall, "simulated_s": sim_s, "real_time_factor": sim_s / wall if wall > 0 else None,
+    }
+    return metrics, traces
+
+
+def path_rmse(a: np.ndarray, b: np.ndarray) -> float:
+    """Time-aligned RMSE (m) between two grapple paths (…, T, 3) over the common length."""
+    n = min(a.shape[-2], b.shape[-2])
+    m = min(a.shape[0], b.shape[0]) if a.ndim == 3 else None
+    a, b = (a[:m, :n], b[:m, :n]) if m else (a[:n], b[:n])
+    return float(np.sqrt(((a - b) ** 2).sum(-1).mean()))

@@ -1,0 +1,305 @@
+"""Sim-to-sim transfer: zero-shot evaluation of a low-fidelity policy in Exudyn → PPO fine-tuning there → evaluation.
+
+``python -m transfer.finetune [--actuators ideal|hydraulic|fmu] [--fmu PATH --fmu-map MAP.toml] [--iterations N]
+[--num-envs N] [--workers W] [--seed S] [--checkpoint CKPT] [--out DIR] [--episodes E] [--force]``
+
+Phases (each is stored in ``DIR/progress.json``; rerunning the same command after a kill continues where it
+stopped — fine-tuning from ``DIR/last.pt`` at its last chunk):
+
+1. ``before``: the checkpoint's deterministic policy on ``--episodes`` seeded Exudyn episodes;
+2. ``finetune``: rsl-rl-lib PPO on the vectorized Exudyn env (:class:`fidelity.exudyn_env.ExudynVecEnv`),
+   starting from the checkpoint's actor/critic weights and observation normalizers, last curriculum stage;
+3. ``after``: the fine-tuned policy on the same seeded episodes;
+4. report: ``report.json``, ``report.md``, ``finetuned.pt`` (+ ``.json`` metadata), plots
+   (``success_vs_iteration.png``, ``pressure_traces.png``, ``grapple_path.png``) and videos
+   (``video_before.mp4``/``video_after.mp4`` when offscreen rendering works; otherwise the reason is in the report).
+
+See ``transfer/README.md`` for budgets and measured times.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+from policies.checkpoint import CheckpointError, meta_path, save_checkpoint_meta, validate_checkpoint
+
+ROOT = Path(__file__).resolve().parents[1]
+SHIPPED = ROOT / "policies" / "checkpoints" / "policy.pt"
+MAX_WORLDS_PER_WORKER = 8  # beyond this a worker's step time makes the run impractical; raise --workers instead
+CONFIG_KEYS = ("actuators", "fmu", "fmu_map", "iterations", "num_envs", "seed", "checkpoint", "episodes",
+               "episode_steps", "chunk", "lr", "num_steps_per_env")
+
+
+class TransferError(ValueError):
+    """Bad input detected before any simulation."""
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(description="Zero-shot eval → PPO fine-tuning → eval of a policy in the Exudyn model.")
+    p.add_argument("--actuators", default="hydraulic", choices=["ideal", "hydraulic", "fmu"])
+    p.add_argument("--fmu", type=Path, default=None, help="hydraulic cylinder FMU (implies --actuators fmu)")
+    p.add_argument("--fmu-map", type=Path, default=None, help="mapping TOML of the FMU (needed with --fmu)")
+    p.add_argument("--iterations", type=int, default=40, help="PPO fine-tuning iterations")
+    p.add_argument("--num-envs", type=int, default=4, help="Exudyn worlds for fine-tuning and evaluation")
+    p.add_argument("--workers", type=int, default=2, help="worker processes (0 = in this process)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--checkpoint", type=Path, default=None, help=f"low-fi policy (default: shipped {SHIPPED})")
+    p.add_argument("--out", type=Path, default=ROOT / "transfer" / "runs" / "finetune")
+    p.add_argument("--episodes", type=int, default=8, help="evaluation episodes before and after")
+    p.add_argument("--force", action="store_true", help="overwrite a previous (other or finished) run in --out")
+    p.add_argument("--episode-steps", type=int, default=None, help="override TaskConfig.episode_steps (tests)")
+    p.add_argument("--chunk", type=int, default=5, help="iterations between checkpoints (resume granularity)")
+    p.add_argument("--lr", type=float, default=1e-4, help="fine-tuning learning rate")
+    p.add_argument("--num-steps-per-env", type=int, default=None, help="PPO horizon (default: the checkpoint's)")
+    p.add_argument("--max-chunks", type=int, default=0, help="stop after this many chunks (resume later)")
+    p.add_argument("--lowfi-backend", default="mjwarp", choices=["mjwarp", "mjc"],
+                   help="low-fi simulator for the grapple-path comparison")
+    p.add_argument("--no-video", action="store_true")
+    p.add_argument("--no-progress", action="store_true")
+    return p
+
+
+# ---------------------------------------------------------------------------------------------------- validation
+def check_inputs(args: argparse.Namespace) -> tuple[Path, dict]:
+    """All bad-input checks; returns (checkpoint, its metadata). Raises :class:`TransferError`."""
+    if args.fmu is not None or args.fmu_map is not None:
+        if args.actuators == "hydraulic":
+            args.actuators = "fmu"
+        if args.actuators != "fmu":
+            raise TransferError("--fmu/--fmu-map need --actuators fmu")
+        if args.fmu is None or args.fmu_map is None:
+            raise TransferError("pass both --fmu PATH and --fmu-map MAP.toml")
+        if not args.fmu.is_file():
+            raise TransferError(f"FMU {args.fmu} does not exist")
+        if not args.fmu_map.is_file():
+            raise TransferError(f"FMU mapping {args.fmu_map} does not exist")
+        from hydraulics.fmu import FmuError, load_mapping, validate_fmu
+
+        try:
+            mapping = load_mapping(args.fmu_map)
+            validate_fmu(args.fmu, mapping)
+        except FmuError as exc:
+            raise TransferError(f"FMU/mapping problem: {exc}") from exc
+        if mapping.kind != "cylinder":
+            raise TransferError(f"FMU mapping {args.fmu_map} is a {mapping.kind!r}; the crane needs a 'cylinder' FMU")
+    for name in ("iterations", "num_envs", "episodes", "chunk"):
+        if getattr(args, name) <= 0:
+            raise TransferError(f"--{name.replace('_', '-')} must be positive")
+    if args.workers < 0:
+        raise TransferError("--workers must be >= 0")
+    cap = max(1, args.workers) * MAX_WORLDS_PER_WORKER
+    if args.num_envs > cap:
+        raise TransferError(f"--num-envs {args.num_envs} is more than {max(1, args.workers)} worker(s) can hold "
+                            f"({MAX_WORLDS_PER_WORKER} worlds each = {cap}); raise --workers or lower --num-envs")
+    ckpt = args.checkpoint or SHIPPED
+    try:
+        validate_checkpoint(ckpt)
+    except CheckpointError as exc:
+        hint = (f" — no shipped low-fidelity policy yet ({SHIPPED.relative_to(ROOT)}); train one with "
+                "`python -m policies.train` and pass --checkpoint") if args.checkpoint is None else ""
+        raise TransferError(f"{exc}{hint}") from exc
+    mp = meta_path(ckpt)
+    meta = json.loads(mp.read_text()) if mp.exists() else {}
+    return Path(ckpt), meta
+
+
+def _config(args: argparse.Namespace) -> dict:
+    d = {k: getattr(args, k) for k in CONFIG_KEYS}
+    return {k: (str(v) if isinstance(v, Path) else v) for k, v in d.items()}
+
+
+def prepare_out(args: argparse.Namespace) -> dict:
+    """Create ``--out``; return the progress to resume (or a fresh one). Refuses to overwrite without --force."""
+    out: Path = args.out
+    progress_path = out / "progress.json"
+    cfg = _config(args)
+    if out.exists() and any(out.iterdir()):
+        old = json.loads(progress_path.read_text()) if progress_path.exists() else None
+        same = old is not None and old.get("config") == cfg
+        if args.force:
+            shutil.rmtree(out)
+        elif old is None:
+            raise TransferError(f"{out} is not empty and holds no fine-tuning run; pass --force to overwrite it")
+        elif not same:
+            raise TransferError(f"{out} holds a run with other settings ({old.get('config')}); "
+                                "pass --force to overwrite it or use another --out")
+        elif old.get("done"):
+            raise TransferError(f"{out} holds a finished run (report.json); pass --force to run it again")
+        else:
+            return old
+    out.mkdir(parents=True, exist_ok=True)
+    return {"config": cfg, "phase": "before", "iterations_done": 0, "done": False, "wall_time_s": {}}
+
+
+# ---------------------------------------------------------------------------------------------------- envs
+def task_config(meta: dict, episode_steps: int | None):
+    from fidelity.task import REWARD_STAGES, TaskConfig
+
+    reward = meta.get("reward", "r1r2+r3")
+    kw = dict(reward=reward, stage=len(REWARD_STAGES[reward]) - 1, weight_b=float(meta.get("w", 10.0)))
+    if episode_steps:
+        kw["episode_steps"] = episode_steps
+    return TaskConfig(**kw)
+
+
+def make_exudyn_env(args, task, num_envs: int):
+    from fidelity.exudyn_env import ExudynVecEnv, make_sim_config
+
+    extra = {}
+    if args.actuators == "fmu" and args.fmu is not None:
+        extra = dict(fmu_path=str(args.fmu), fmu_mapping=str(args.fmu_map))
+    sim_cfg = make_sim_config(args.actuators, task_config=task, **extra)
+    return ExudynVecEnv(num_envs, sim_cfg, workers=min(args.workers, num_envs), task_config=task, seed=args.seed)
+
+
+def ppo_config(meta: dict, args):
+    from policies.config import PPOConfig
+
+    saved = meta.get("ppo", {})
+    ppo = PPOConfig(**{k: v for k, v in saved.items() if k in PPOConfig.__dataclass_fields__})
+    ppo = replace(ppo, learning_rate=args.lr, save_interval=args.chunk)
+    if args.num_steps_per_env:
+        ppo = replace(ppo, num_steps_per_env=args.num_steps_per_env)
+    return ppo
+
+
+# ---------------------------------------------------------------------------------------------------- phases
+def evaluate_phase(args, task, checkpoint: Path, name: str) -> dict:
+    from policies.evaluate import load_policy
+    from transfer.evaluation import run_episodes
+
+    n = min(args.episodes, args.num_envs)
+    env = make_exudyn_env(args, task, n)
+    try:
+        policy = load_policy(checkpoint, env)
+        msg = (lambda d, t, s: print(f"eval {name}: {d}/{t} episodes, paper {s:.3f}", file=sys.stderr)) \
+            if not args.no_progress else None
+        metrics, traces = run_episodes(env, policy, args.episodes, progress=msg)
+    finally:
+        env.close()
+    np.savez_compressed(args.out / f"traces_{name}.npz", p_gb=traces["p_gb"],
+                        qpos=traces["qpos"] if traces["qpos"] is not None else np.zeros(0),
+                        pressures=traces["pressures"] if traces["pressures"] is not None else np.zeros(0),
+                        dt=traces["dt"])
+    metrics["checkpoint"] = str(checkpoint)
+    return metrics
+
+
+def finetune_phase(args, task, meta: dict, checkpoint: Path, progress: dict) -> None:
+    from policies.distributed import DistributedOnPolicyRunner, use_sync_free_logger
+    from policies.envs import RewardScaledEnv
+    from policies.logging import CsvTensorboardWriter
+
+    out: Path = args.out
+    ppo = ppo_config(meta, args)
+    env = make_exudyn_env(args, task, args.num_envs)
+    try:
+        runner = DistributedOnPolicyRunner(RewardScaledEnv(env, ppo.reward_scale), ppo.train_cfg(), log_dir=str(out),
+                                           device="cpu")
+        use_sync_free_logger(runner)
+        last = out / "last.pt"
+        if last.exists():
+            validate_checkpoint(last)
+            runner.load(str(last), map_location="cpu")
+        else:  # low-fi weights and normalizers; fresh optimizer
+            runner.load(str(checkpoint), load_cfg={"actor": True, "critic": True, "optimizer": False,
+                                                   "iteration": False, "rnd": False}, map_location="cpu")
+        per_it = ppo.num_steps_per_env * args.num_envs
+        done = int(progress["iterations_done"])
+        t0 = time.time() - progress["wall_time_s"].get("finetune", 0.0)
+        bar = None
+        if not args.no_progress:
+            from tqdm import tqdm
+
+            bar = tqdm(total=args.iterations, initial=done, desc="fine-tune PPO (Exudyn)", unit="it")
+        chunks = 0
+        while done < args.iterations:
+            if args.max_chunks and chunks >= args.max_chunks:
+                break
+            n = min(args.chunk, args.iterations - done)
+            CsvTensorboardWriter.default_extra = {"stage": task.stage, "env_steps_per_iteration": per_it}
+            runner.current_learning_iteration = done
+            runner.learn(n, init_at_random_ep_len=(done == 0))
+            done += n
+            chunks += 1
+            runner.save(str(last))
+            save_checkpoint_meta(last, {**meta, "ppo": ppo.as_dict(), "finetuned_from": str(checkpoint),
+                                        "fidelity": f"exudyn-{args.actuators}", "iteration": done,
+                                        "finetune_env_steps": done * per_it})
+            progress.update(iterations_done=done, env_steps=done * per_it)
+            progress["wall_time_s"]["finetune"] = time.time() - t0
+            (out / "progress.json").write_text(json.dumps(progress, indent=2))
+            if bar is not None:
+                bar.n = done
+                bar.refresh()
+        if bar is not None:
+            bar.close()
+    finally:
+        env.close()
+
+
+# ---------------------------------------------------------------------------------------------------- main
+def run(args: argparse.Namespace) -> dict:
+    checkpoint, meta = check_inputs(args)
+    progress = prepare_out(args)
+    out: Path = args.out
+    task = task_config(meta, args.episode_steps)
+    ppath = out / "progress.json"
+
+    def save():
+        ppath.write_text(json.dumps(progress, indent=2))
+
+    save()
+    if progress["phase"] == "before":
+        t = time.time()
+        progress["before"] = evaluate_phase(args, task, checkpoint, "before")
+        progress["wall_time_s"]["before"] = time.time() - t
+        progress["phase"] = "finetune"
+        save()
+    if progress["phase"] == "finetune":
+        finetune_phase(args, task, meta, checkpoint, progress)
+        if progress["iterations_done"] < args.iterations:
+            print(f"paused after {progress['iterations_done']} iterations; rerun the same command to continue")
+            return progress
+        shutil.copyfile(out / "last.pt", out / "finetuned.pt")
+        shutil.copyfile(meta_path(out / "last.pt"), meta_path(out / "finetuned.pt"))
+        progress["phase"] = "after"
+        save()
+    if progress["phase"] == "after":
+        t = time.time()
+        progress["after"] = evaluate_phase(args, task, out / "finetuned.pt", "after")
+        progress["wall_time_s"]["after"] = time.time() - t
+        progress["phase"] = "report"
+        save()
+    if progress["phase"] == "report":
+        from transfer.report import write_report
+
+        t = time.time()
+        write_report(args, task, meta, checkpoint, progress)
+        progress["wall_time_s"]["report"] = time.time() - t
+        progress["phase"] = "done"
+        progress["done"] = True
+        save()
+    return progress
+
+
+def main(argv: list[str] | None = None) -> None:
+    args = build_parser().parse_args(argv)
+    try:
+        progress = run(args)
+    except (TransferError, CheckpointError) as exc:
+        raise SystemExit(f"error: {exc}") from exc
+    if progress.get("done"):
+        print(f"wrote {args.out / 'report.md'}, {args.out / 'report.json'}, {args.out / 'finetuned.pt'}")
+
+
+if __name__ == "__main__":
+    main()

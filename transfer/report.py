@@ -1,0 +1,216 @@
+"""Report of a fine-tuning run: ``report.json``, ``report.md``, plots and before/after videos."""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import numpy as np
+
+from transfer.evaluation import FUNCTIONS, path_rmse
+
+METRIC_ROWS = (("success_rate_paper", "success (paper)"), ("ci95_paper", "95 % CI (paper)"),
+               ("success_rate_strict", "success (strict)"), ("ci95_strict", "95 % CI (strict)"),
+               ("episodes", "episodes"), ("mean_cycle_time_s", "mean cycle time (s)"),
+               ("peak_pressure_max_pa", "peak chamber pressure (MPa)"),
+               ("hydraulic_energy_per_loaded_log_j", "hydraulic energy per loaded log (kJ)"),
+               ("solver_failures", "solver failures"), ("real_time_factor", "real-time factor"))
+
+
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _fmt(key: str, v) -> str:
+    if v is None:
+        return "–"
+    if isinstance(v, (list, tuple)):
+        return f"{v[0]:.2f}–{v[1]:.2f}"
+    if key == "peak_pressure_max_pa":
+        return f"{v / 1e6:.1f}"
+    if key.endswith("_j"):
+        return f"{v / 1e3:.1f}"
+    if isinstance(v, float):
+        return f"{v:.3f}"
+    return str(v)
+
+
+def success_curve(out: Path, before: dict, after: dict, iterations: int, per_it: int) -> Path:
+    rows = []
+    if (out / "metrics.csv").exists():
+        with open(out / "metrics.csv", newline="") as f:
+            rows = list(csv.DictReader(f))
+    key = next((k for k in (rows[0] if rows else {}) if k.endswith("success_rate_paper")), None)
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(6, 4))
+    if key:
+        pts = [(float(r["iteration"]) + 1, float(r[key])) for r in rows if r.get(key) not in (None, "")]
+        if pts:
+            ax.plot(*zip(*pts), ".-", label="training episodes (stochastic policy)")
+    ax.plot([0, iterations], [before["success_rate_paper"], after["success_rate_paper"]], "o--", color="k",
+            label="evaluation (deterministic, seeded)")
+    ax.axhline(0.94, color="r", lw=0.8, ls=":", label="94 % goal")
+    ax.set_xlabel(f"fine-tuning iteration ({per_it} Exudyn env steps each)")
+    ax.set_ylabel("success rate (paper criterion)")
+    ax.set_ylim(-0.02, 1.02)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    path = out / "success_vs_iteration.png"
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
+
+
+def pressure_plot(out: Path) -> Path | None:
+    traces = {n: np.load(out / f"traces_{n}.npz") for n in ("before", "after")}
+    if all(t["pressures"].size == 0 for t in traces.values()):
+        return None
+    plt = _plt()
+    fig, axes = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
+    for ax, (name, t) in zip(axes, traces.items()):
+        p = t["pressures"]
+        if p.size:
+            time = np.arange(1, len(p) + 1) * float(t["dt"])
+            for j, fn in enumerate(FUNCTIONS):
+                line, = ax.plot(time, p[:, 0, j] / 1e6, lw=1, label=f"{fn} A")
+                ax.plot(time, p[:, 1, j] / 1e6, lw=1, ls="--", color=line.get_color())
+        ax.set_title(f"chamber pressures, episode 1, {name} fine-tuning (solid A, dashed B)", fontsize=9)
+        ax.set_ylabel("MPa")
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=7, ncol=3)
+    axes[1].set_xlabel("time (s)")
+    fig.tight_layout()
+    path = out / "pressure_traces.png"
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
+
+
+def lowfi_path(args, task, checkpoint: Path, n: int) -> np.ndarray:
+    """Grapple path (n, T, 3) of the low-fi env on the same seeded initial states (first batch)."""
+    from fidelity.env import make_env
+    from policies.evaluate import load_policy
+    from transfer.evaluation import run_episodes
+
+    env = make_env(n, device="cpu", backend=args.lowfi_backend, task_config=task, seed=args.seed)
+    _, traces = run_episodes(env, load_policy(checkpoint, env), n, hydraulic=False)
+    return traces["p_gb"]
+
+
+def path_plot(out: Path, low: np.ndarray | None) -> tuple[Path, dict]:
+    traces = {n: np.load(out / f"traces_{n}.npz")["p_gb"] for n in ("before", "after")}
+    plt = _plt()
+    fig, ax = plt.subplots(1, 2, figsize=(10, 4))
+    for name, p in (("low-fi (low-fi policy)", low), ("Exudyn before", traces["before"]),
+                    ("Exudyn after", traces["after"])):
+        if p is None:
+            continue
+        ax[0].plot(p[0, :, 0], p[0, :, 1], label=name)
+        ax[1].plot(np.arange(p.shape[1]) * 0.09, p[0, :, 2], label=name)
+    ax[0].set_xlabel("x (m)")
+    ax[0].set_ylabel("y (m)")
+    ax[0].set_aspect("equal", adjustable="datalim")
+    ax[1].set_xlabel("time (s)")
+    ax[1].set_ylabel("grapple height z (m)")
+    for a in ax:
+        a.grid(alpha=0.3)
+        a.legend(fontsize=8)
+    fig.suptitle("grapple tool-centre path, episode 1 (same seeded initial state)", fontsize=9)
+    fig.tight_layout()
+    path = out / "grapple_path.png"
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    rmse = {n: (path_rmse(p, low) if low is not None else None) for n, p in traces.items()}
+    return path, rmse
+
+
+def videos(out: Path) -> dict:
+    from fidelity.mjcf import build_model
+    from fidelity.render import render_qpos, write_video
+
+    result = {}
+    model = build_model()
+    for name in ("before", "after"):
+        t = np.load(out / f"traces_{name}.npz")
+        if t["qpos"].size == 0:
+            result[name] = {"path": None, "error": "no qpos recorded"}
+            continue
+        try:
+            frames = render_qpos(model, t["qpos"], 480, 270)
+            path = out / f"video_{name}.mp4"
+            write_video(frames, path, 1.0 / float(t["dt"]))
+            result[name] = {"path": path.name, "error": None}
+        except Exception as exc:  # noqa: BLE001 - headless GL missing: say so in the report, keep the run
+            result[name] = {"path": None, "error": str(exc).splitlines()[0][:300]}
+    return result
+
+
+def write_report(args, task, meta: dict, checkpoint: Path, progress: dict) -> dict:
+    from fidelity.machine import machine_info
+    from transfer.finetune import ppo_config
+
+    out: Path = args.out
+    before, after = progress["before"], progress["after"]
+    ppo = ppo_config(meta, args)
+    per_it = ppo.num_steps_per_env * args.num_envs
+    ft_steps = progress["iterations_done"] * per_it
+    lowfi_steps = None
+    if meta.get("num_envs") and meta.get("iteration"):
+        lowfi_steps = int(meta["num_envs"]) * int(meta.get("ppo", {}).get("num_steps_per_env", 32)) \
+            * int(meta["iteration"]) * int(meta.get("world_size", 1))
+    plots = {"success_vs_iteration": success_curve(out, before, after, progress["iterations_done"], per_it).name}
+    pp = pressure_plot(out)
+    plots["pressure_traces"] = pp.name if pp else None
+    n = min(args.episodes, args.num_envs)
+    try:
+        low = lowfi_path(args, task, checkpoint, n)
+        low_err = None
+    except Exception as exc:  # noqa: BLE001
+        low, low_err = None, str(exc)[:300]
+    gp, rmse = path_plot(out, low)
+    plots["grapple_path"] = gp.name
+    vids = videos(out) if not args.no_video else {"before": {"path": None, "error": "--no-video"},
+                                                    "after": {"path": None, "error": "--no-video"}}
+    report = {
+        "checkpoint": str(checkpoint), "finetuned_checkpoint": "finetuned.pt",
+        "fidelity": f"exudyn-{args.actuators}", "fmu": str(args.fmu) if args.fmu else None,
+        "config": progress["config"], "task": {"reward": task.reward, "stage": task.stage,
+                                                "episode_steps": task.episode_steps},
+        "before": before, "after": after,
+        "finetune": {"iterations": progress["iterations_done"], "num_envs": args.num_envs, "workers": args.workers,
+                     "env_steps": ft_steps, "lowfi_env_steps": lowfi_steps,
+                     "fraction_of_lowfi_budget": ft_steps / lowfi_steps if lowfi_steps else None,
+                     "learning_rate": ppo.learning_rate, "num_steps_per_env": ppo.num_steps_per_env},
+        "goal_reached": after["success_rate_paper"] >= 0.94,
+        "grapple_path_rmse_vs_lowfi_m": rmse, "lowfi_path_error": low_err,
+        "plots": plots, "videos": vids, "wall_time_s": progress["wall_time_s"], "machine": machine_info("cpu"),
+    }
+    (out / "report.json").write_text(json.dumps(report, indent=2) + "\n")
+    lines = [f"# Sim-to-sim transfer: {report['fidelity']}", "",
+             f"Policy `{checkpoint}` → fine-tuned `finetuned.pt` ({ft_steps} Exudyn env steps, "
+             f"{progress['iterations_done']} PPO iterations × {args.num_envs} envs × {ppo.num_steps_per_env} steps"
+             + (f"; {100 * ft_steps / lowfi_steps:.2f} % of the low-fi budget of {lowfi_steps}" if lowfi_steps else "")
+             + ").", "",
+             f"Episodes: {before['episodes']} seeded (seed {args.seed}), {task.episode_steps} steps each. "
+             f"Goal ≥ 94 % (paper criterion) after fine-tuning: **{'reached' if report['goal_reached'] else 'not reached'}**.",
+             "", "| metric | before (zero-shot) | after fine-tuning |", "|---|---|---|"]
+    for key, label in METRIC_ROWS:
+        lines.append(f"| {label} | {_fmt(key, before.get(key))} | {_fmt(key, after.get(key))} |")
+    fr = lambda d: ", ".join(f"{k} {v}" for k, v in d["failure_reasons"].items() if v)  # noqa: E731
+    lines += [f"| outcomes | {fr(before)} | {fr(after)} |",
+              f"| grapple-path RMSE vs low-fi (m) | {_fmt('', rmse['before'])} | {_fmt('', rmse['after'])} |", "",
+              "Plots: " + ", ".join(f"`{v}`" for v in plots.values() if v) + ".", "",
+              "Videos: " + "; ".join(f"{k}: `{v['path']}`" if v["path"] else f"{k}: not written ({v['error']})"
+                                     for k, v in vids.items()) + ".", "",
+              "Hydraulic energy: pump power of the last coupling step of each control period × 0.09 s (in-process "
+              "worlds only, `--workers 0`; `–` with worker processes).", "",
+              "Wall time (s): " + ", ".join(f"{k} {v:.0f}" for k, v in progress["wall_time_s"].items()) + "."]
+    (out / "report.md").write_text("\n".join(lines) + "\n")
+    return report
