@@ -1,0 +1,215 @@
+"""The same policy on every fidelity, on the same seeded episodes.
+
+``python benchmarks/compare_fidelity.py [--fidelities mjwarp mjc exudyn-ideal exudyn-hydraulic exudyn-fmu]
+[--episodes N] [--seeds S ...] [--checkpoint CKPT] [--hifi-checkpoint CKPT] [--fmu PATH --fmu-map MAP.toml]
+[--workers W] [--num-envs N] [--episode-steps T] [--json OUT] [--force]``
+
+Policies: ``--checkpoint`` (default: the shipped low-fi policy ``policies/checkpoints/policy.pt``) runs on every
+fidelity; ``--hifi-checkpoint`` (default: ``transfer/checkpoints/policy_hydraulic.pt`` when it exists) is run too,
+as a second policy. Metrics per (policy, fidelity): success (paper/strict, Wilson 95 % CI), mean cycle time,
+grapple-path deviation from the mujoco-warp run of the same policy (time-aligned RMSE over the first batch),
+peak chamber pressures, hydraulic energy per loaded log (``--workers 0`` only), real-time factor. Writes
+``benchmarks/results/compare_fidelity.json`` and a Markdown table beside it (``compare_fidelity.md``) plus a
+success plot (``compare_fidelity.png``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+FIDELITIES = ("mjwarp", "mjc", "exudyn-ideal", "exudyn-hydraulic", "exudyn-fmu")
+SHIPPED = ROOT / "policies" / "checkpoints" / "policy.pt"
+HIFI = ROOT / "transfer" / "checkpoints" / "policy_hydraulic.pt"
+METRICS = ("success_rate_paper", "success_rate_strict", "ci95_paper", "ci95_strict", "mean_cycle_time_s",
+           "grapple_path_rmse_m", "peak_pressure_pa", "peak_pressure_max_pa", "hydraulic_energy_per_loaded_log_j",
+           "real_time_factor", "episodes", "failure_reasons", "solver_failures")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(description="Compare one policy across simulator fidelities on the same episodes.")
+    p.add_argument("--fidelities", nargs="+", default=list(FIDELITIES), choices=list(FIDELITIES))
+    p.add_argument("--episodes", type=int, default=16, help="episodes per seed and fidelity")
+    p.add_argument("--seeds", type=int, nargs="+", default=[0])
+    p.add_argument("--checkpoint", type=Path, default=None)
+    p.add_argument("--hifi-checkpoint", type=Path, default=None)
+    p.add_argument("--fmu", type=Path, default=None, help="FMU for exudyn-fmu (default: the reference FMU)")
+    p.add_argument("--fmu-map", type=Path, default=None)
+    p.add_argument("--workers", type=int, default=2)
+    p.add_argument("--num-envs", type=int, default=None, help="worlds per batch (default: min(episodes, 8))")
+    p.add_argument("--episode-steps", type=int, default=None)
+    p.add_argument("--device", default=None, help="mujoco-warp device (default: cuda when present, else cpu)")
+    p.add_argument("--json", type=Path, default=ROOT / "benchmarks" / "results" / "compare_fidelity.json")
+    return p
+
+
+def make_env(fidelity: str, n: int, seed: int, task, args):
+    from fidelity.env import make_env as make_lowfi
+
+    if fidelity == "mjwarp":
+        import torch
+
+        device = args.device or ("cuda" if torch.cuda.is_available() else "cpu")
+        return make_lowfi(n, device=device, task_config=task, seed=seed)
+    if fidelity == "mjc":
+        return make_lowfi(n, device="cpu", backend="mjc", task_config=task, seed=seed)
+    from fidelity.exudyn_env import ExudynVecEnv, make_sim_config
+
+    act = fidelity.split("-", 1)[1]
+    extra = dict(fmu_path=str(args.fmu), fmu_mapping=str(args.fmu_map)) if act == "fmu" and args.fmu else {}
+    return ExudynVecEnv(n, make_sim_config(act, task_config=task, **extra), workers=min(args.workers, n),
+                        task_config=task, seed=seed)
+
+
+def _merge(ms: list[dict]) -> dict:
+    """Pool per-seed metrics (counts added, rates re-derived, maxima taken)."""
+    from fidelity.task import wilson_interval
+
+    if len(ms) == 1:
+        return ms[0]
+    n = sum(m["episodes"] for m in ms)
+    paper = sum(round(m["success_rate_paper"] * m["episodes"]) for m in ms)
+    strict = sum(round(m["success_rate_strict"] * m["episodes"]) for m in ms)
+    out = dict(ms[0])
+    out.update(episodes=n, success_rate_paper=paper / n, success_rate_strict=strict / n,
+               ci95_paper=list(wilson_interval(paper, n)), ci95_strict=list(wilson_interval(strict, n)),
+               failure_reasons={k: sum(m["failure_reasons"][k] for m in ms) for k in ms[0]["failure_reasons"]},
+               solver_failures=sum(m["solver_failures"] for m in ms),
+               wall_time_s=sum(m["wall_time_s"] for m in ms), simulated_s=sum(m["simulated_s"] for m in ms))
+    out["real_time_factor"] = out["simulated_s"] / out["wall_time_s"]
+    cyc = [m["mean_cycle_time_s"] for m in ms if m["mean_cycle_time_s"] is not None]
+    out["mean_cycle_time_s"] = sum(cyc) / len(cyc) if cyc else None
+    rm = [m["grapple_path_rmse_m"] for m in ms if m.get("grapple_path_rmse_m") is not None]
+    out["grapple_path_rmse_m"] = sum(rm) / len(rm) if rm else None
+    if ms[0]["peak_pressure_pa"] is not None:
+        out["peak_pressure_pa"] = {k: max(m["peak_pressure_pa"][k] for m in ms) for k in ms[0]["peak_pressure_pa"]}
+        out["peak_pressure_max_pa"] = max(m["peak_pressure_max_pa"] for m in ms)
+    e = [m["hydraulic_energy_j"] for m in ms]
+    out["hydraulic_energy_j"] = sum(e) if all(x is not None for x in e) and ms[0]["hydraulic_energy_j"] is not None \
+        else None
+    out["hydraulic_energy_per_loaded_log_j"] = out["hydraulic_energy_j"] / paper if out["hydraulic_energy_j"] \
+        is not None and paper else None
+    return out
+
+
+def compare(args: argparse.Namespace) -> dict:
+    from fidelity.machine import machine_info
+    from fidelity.task import TaskConfig
+    from policies.checkpoint import validate_checkpoint
+    from policies.evaluate import load_policy
+    from transfer.evaluation import path_rmse, run_episodes
+
+    policies = {"lowfi": args.checkpoint or SHIPPED}
+    hifi = args.hifi_checkpoint or (HIFI if HIFI.exists() and args.checkpoint is None else None)
+    if hifi:
+        policies["hifi"] = hifi
+    for name, ck in policies.items():
+        validate_checkpoint(ck)
+    kw = {"episode_steps": args.episode_steps} if args.episode_steps else {}
+    task = TaskConfig(stage=1, **kw)
+    n = min(args.episodes, args.num_envs or 8)
+    results: dict = {}
+    for pname, ck in policies.items():
+        results[pname] = {"checkpoint": str(ck), "fidelities": {}}
+        ref_paths: dict[int, object] = {}
+        order = (["mjwarp"] if "mjwarp" in args.fidelities else []) + [f for f in args.fidelities if f != "mjwarp"]
+        for fid in order:
+            per_seed = []
+            for seed in args.seeds:
+                t = time.time()
+                env = make_env(fid, n, seed, task, args)
+                try:
+                    m, tr = run_episodes(env, load_policy(ck, env), args.episodes)
+                finally:
+                    if hasattr(env, "close"):
+                        env.close()
+                if fid == "mjwarp":
+                    ref_paths[seed] = tr["p_gb"]
+                m["grapple_path_rmse_m"] = path_rmse(tr["p_gb"], ref_paths[seed]) if seed in ref_paths else None
+                m["seed"] = seed
+                per_seed.append(m)
+                print(f"{pname} {fid} seed {seed}: paper {m['success_rate_paper']:.3f} strict "
+                      f"{m['success_rate_strict']:.3f}, {time.time() - t:.0f} s", file=sys.stderr)
+            merged = _merge(per_seed)
+            merged["per_seed"] = [{k: v for k, v in m.items() if k in ("seed", "success_rate_paper",
+                                                                       "success_rate_strict")} for m in per_seed]
+            results[pname]["fidelities"][fid] = merged
+    return {"episodes_per_seed": args.episodes, "seeds": args.seeds, "episode_steps": task.episode_steps,
+            "num_envs": n, "workers": args.workers, "policies": results, "machine": machine_info("cpu")}
+
+
+def markdown(res: dict) -> str:
+    lines = ["| policy | fidelity | success paper (95 % CI) | success strict | cycle time (s) | path RMSE vs mjwarp (m) "
+             "| peak pressure (MPa) | energy / log (kJ) | real-time factor |", "|---|---|---|---|---|---|---|---|---|"]
+    f = lambda v, s="{:.2f}": "–" if v is None else s.format(v)  # noqa: E731
+    for pname, p in res["policies"].items():
+        for fid, m in p["fidelities"].items():
+            lines.append(f"| {pname} | {fid} | {m['success_rate_paper']:.2f} ({m['ci95_paper'][0]:.2f}–"
+                         f"{m['ci95_paper'][1]:.2f}) | {m['success_rate_strict']:.2f} | {f(m['mean_cycle_time_s'])} | "
+                         f"{f(m['grapple_path_rmse_m'], '{:.3f}')} | "
+                         f"{f(m['peak_pressure_max_pa'] and m['peak_pressure_max_pa'] / 1e6, '{:.1f}')} | "
+                         f"{f(m['hydraulic_energy_per_loaded_log_j'] and m['hydraulic_energy_per_loaded_log_j'] / 1e3, '{:.1f}')} | "
+                         f"{f(m['real_time_factor'], '{:.1f}')} |")
+    return "\n".join(lines) + "\n"
+
+
+def plot(res: dict, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(8, 4))
+    width = 0.8 / max(1, len(res["policies"]))
+    for i, (pname, p) in enumerate(res["policies"].items()):
+        fids = list(p["fidelities"])
+        vals = [p["fidelities"][f]["success_rate_paper"] for f in fids]
+        lo = [v - p["fidelities"][f]["ci95_paper"][0] for v, f in zip(vals, fids)]
+        hi = [p["fidelities"][f]["ci95_paper"][1] - v for v, f in zip(vals, fids)]
+        ax.bar([x + i * width for x in range(len(fids))], vals, width, yerr=[lo, hi], label=pname, capsize=3)
+        ax.set_xticks([x + 0.4 - width / 2 for x in range(len(fids))], fids)
+    ax.set_ylabel("success (paper), 95 % CI")
+    ax.set_ylim(0, 1.05)
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def main(argv: list[str] | None = None) -> dict:
+    args = build_parser().parse_args(argv)
+    from policies.checkpoint import CheckpointError
+
+    if args.episodes <= 0 or args.workers < 0:
+        raise SystemExit("error: --episodes must be positive and --workers >= 0")
+    if "exudyn-fmu" in args.fidelities and (args.fmu is None) != (args.fmu_map is None):
+        raise SystemExit("error: pass both --fmu and --fmu-map (or neither for the reference FMU)")
+    if args.fmu is not None:
+        from hydraulics.fmu import FmuError, load_mapping, validate_fmu
+
+        try:
+            validate_fmu(args.fmu, load_mapping(args.fmu_map))
+        except (FmuError, OSError) as exc:
+            raise SystemExit(f"error: FMU/mapping problem: {exc}") from exc
+    try:
+        res = compare(args)
+    except CheckpointError as exc:
+        hint = "" if args.checkpoint else " (no shipped low-fidelity policy yet; pass --checkpoint)"
+        raise SystemExit(f"error: {exc}{hint}") from exc
+    args.json.parent.mkdir(parents=True, exist_ok=True)
+    args.json.write_text(json.dumps(res, indent=2) + "\n")
+    md = markdown(res)
+    args.json.with_suffix(".md").write_text(md)
+    plot(res, args.json.with_suffix(".png"))
+    print(md)
+    return res
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,44 @@
+"""benchmarks/compare_fidelity.py on 2 episodes per fidelity: the JSON has every metric for every fidelity."""
+
+import importlib.util
+import json
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _module():
+    spec = importlib.util.spec_from_file_location("compare_fidelity", ROOT / "benchmarks" / "compare_fidelity.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_compare_all_fidelities(lowfi_checkpoint, tmp_path):
+    cf = _module()
+    out = tmp_path / "cmp.json"
+    cf.main(["--checkpoint", str(lowfi_checkpoint), "--episodes", "2", "--episode-steps", "12", "--workers", "0",
+             "--json", str(out)])
+    res = json.loads(out.read_text())
+    fids = res["policies"]["lowfi"]["fidelities"]
+    assert set(fids) == set(cf.FIDELITIES)
+    for name, m in fids.items():
+        for key in cf.METRICS:
+            assert key in m, (name, key)
+        assert m["episodes"] == 2 and m["real_time_factor"] > 0
+        hyd = name in ("exudyn-hydraulic", "exudyn-fmu")
+        assert (m["peak_pressure_max_pa"] is not None) == hyd, name
+    assert fids["mjwarp"]["grapple_path_rmse_m"] == 0.0
+    assert fids["mjc"]["grapple_path_rmse_m"] is not None
+    assert out.with_suffix(".md").read_text().count("| lowfi |") == 5
+    assert out.with_suffix(".png").stat().st_size > 0
+
+
+def test_compare_bad_input(tmp_path):
+    cf = _module()
+    with pytest.raises(SystemExit, match="pass both --fmu"):
+        cf.main(["--fmu", str(tmp_path / "x.fmu"), "--json", str(tmp_path / "a.json")])
+    with pytest.raises(SystemExit, match="does not exist"):
+        cf.main(["--checkpoint", str(tmp_path / "none.pt"), "--fidelities", "mjc", "--json", str(tmp_path / "a.json")])
