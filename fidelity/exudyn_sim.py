@@ -59,6 +59,7 @@ class ExudynWorld:
         self.model.set_prestep(self._prestep)
         self.error = ""
         self.max_pressure_pa = 0.0
+        self.period_energy_j = 0.0  # pump energy of the last control period (J)
         if isinstance(self.act, HydraulicActuation):
             self.model.set_jaw_sync(config.actuation.jaw_sync_stiffness_nm_rad, config.actuation.jaw_sync_damping_nms_rad)
             for j in ("j2", "j3"):  # the library's strokes must cover the spec's joint range (no clamping)
@@ -79,6 +80,7 @@ class ExudynWorld:
         goal = self.goal_prev + frac * (self.goal - self.goal_prev)
         rate = (self.goal - self.goal_prev) / self.cfg.control_dt_s
         out = self.act.step(goal, rate, q, qd, h)
+        self.period_energy_j += getattr(out, "pump_power_w", 0.0) * h  # hydraulic energy drawn from the pump
         m.apply_contact_and_damping(h, self.log_damping)  # sets m.contact_tau (contact on the grapple/jaw links)
         tau = out.tau + m.passive_limit_torque(q, qd) + m.contact_tau
         m.set_joint_forces(tau)
@@ -105,6 +107,7 @@ class ExudynWorld:
     def step(self) -> bool:
         """One control period; False (with :attr:`error`) if the solver failed."""
         self.t0 = self.model.time_s
+        self.period_energy_j = 0.0
         ok = self.model.advance(self.cfg.control_dt_s)
         self.goal_prev = self.goal
         if not ok:
@@ -123,6 +126,7 @@ class ExudynWorld:
             H_gb=matrix_to_quat(m.grapple_rotation()), v_gb=m.marker_velocity(m.mTCP),
             p_gl=m.marker_position(m.mTips[0]), p_gr=m.marker_position(m.mTips[1]), p_l=pose[:3], H_l=pose[3:],
             v_l=v, w_l=w, jaw_contact=m.jaw_contact(), crane_q=q, pressure=self.pressures(),
+            pump_energy_j=np.array(self.period_energy_j),
         )
 
     def pressures(self) -> np.ndarray:
@@ -353,6 +357,10 @@ class ExudynVecSim:
             out[i, ix.log_qpos:ix.log_qpos + 3] = r["p_l"]
             out[i, ix.log_qpos + 3:ix.log_qpos + 7] = r["H_l"]
         return torch.tensor(out)
+
+    def energy(self) -> np.ndarray:
+        """(N,) hydraulic energy drawn from the pump in the last control period (J; 0 for ideal actuators)."""
+        return np.array([float(r.get("pump_energy_j", 0.0)) for r in self._rows])
 
     def pressures(self) -> np.ndarray:
         """(N, 2, 6) last chamber pressures (Pa)."""

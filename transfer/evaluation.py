@@ -6,9 +6,8 @@ failure reasons, peak chamber pressures, hydraulic energy per loaded log, real-t
 first batch (grapple path of every world, qpos and chamber pressures of world 0) for plots, videos and the
 grapple-path comparison between fidelities.
 
-Hydraulic energy: the vector sim exposes no pump power; with in-process worlds (``workers=0``) the pump power of
-the last coupling step of each control period (``world.act.last.pump_power_w``) times the control period is summed
-(a sampled estimate). With worker processes it is ``None`` (see ``transfer/README.md``).
+Hydraulic energy: the pump energy of every coupling step, summed per control period by the Exudyn world
+(``ExudynVecSim.energy()``), summed over the episodes and divided by the number of loaded logs.
 """
 
 from __future__ import annotations
@@ -21,19 +20,10 @@ import torch
 FUNCTIONS = ("slew", "boom_lift", "jib_tilt", "telescope", "rotator", "grapple")
 
 
-def _pump_power_w(env) -> np.ndarray | None:
-    """(N,) pump power of the last coupling step of each in-process Exudyn world, or None."""
-    local = getattr(env.sim, "local", None)
-    if not local:
-        return None
-    out = []
-    for w in local:
-        last = getattr(w.act, "last", None)
-        p = getattr(last, "pump_power_w", None) if last is not None else None
-        if p is None:
-            return None
-        out.append(float(p))
-    return np.asarray(out)
+def _period_energy_j(env) -> np.ndarray | None:
+    """(N,) hydraulic pump energy of the last control period of each Exudyn world (J), or None if not exposed."""
+    energy = getattr(env.sim, "energy", None)
+    return None if energy is None else np.asarray(energy())
 
 
 def run_episodes(env, policy, episodes: int, hydraulic: bool | None = None, progress=None) -> tuple[dict, dict]:
@@ -75,11 +65,11 @@ def run_episodes(env, policy, episodes: int, hydraulic: bool | None = None, prog
                         peak = np.maximum(peak, p[:take].max(axis=0))
                         if rec:
                             press.append(p[0].copy())
-                    pw = _pump_power_w(env)
-                    if pw is None:
+                    ej = _period_energy_j(env)
+                    if ej is None:
                         energy_ok = False
                     else:
-                        energy_j += float(pw[:take].sum()) * dt
+                        energy_j += float(ej[:take].sum())
                 if k < T - 1:
                     ok = env.task.success_paper(env.sim.state()).cpu() & (first < 0)
                     first = torch.where(ok, torch.full_like(first, (k + 1) * dt), first)

@@ -209,8 +209,8 @@ def write_report(args, task, meta: dict, checkpoint: Path, progress: dict) -> di
               "Plots: " + ", ".join(f"`{v}`" for v in plots.values() if v) + ".", "",
               "Videos: " + "; ".join(f"{k}: `{v['path']}`" if v["path"] else f"{k}: not written ({v['error']})"
                                      for k, v in vids.items()) + ".", "",
-              "Hydraulic energy: pump power of the last coupling step of each control period × 0.09 s (in-process "
-              "worlds only, `--workers 0`; `–` with worker processes).", "",
+              "Hydraulic energy: pump energy integrated over every coupling step of the evaluation episodes, per "
+              "loaded log (paper criterion).", "",
               "Wall time (s): " + ", ".join(f"{k} {v:.0f}" for k, v in progress["wall_time_s"].items()) + "."]
     (out / "report.md").write_text("\n".join(lines) + "\n")
     return report

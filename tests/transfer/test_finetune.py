@@ -37,11 +37,11 @@ def test_end_to_end_with_resume(lowfi_checkpoint, tmp_path):
             assert key in m, (phase, key)
         assert m["episodes"] == 2 and len(m["ci95_paper"]) == 2
         assert m["peak_pressure_max_pa"] > 1e5  # hydraulics hold the crane against gravity
-        assert m["hydraulic_energy_j"] is not None  # in-process worlds
+        assert m["hydraulic_energy_j"] > 0  # pump energy integrated over the coupling steps
     assert rep["finetune"]["env_steps"] == 2 * 2 * 8
     assert rep["grapple_path_rmse_vs_lowfi_m"]["before"] is not None
-    for v in rep["videos"].values():  # a video, or the reason why offscreen rendering failed on this machine
-        assert (v["path"] and (out / v["path"]).stat().st_size > 0) or v["error"]
+    for v in rep["videos"].values():  # offscreen rendering works headless (EGL), see tests/fidelity/test_render.py
+        assert v["path"] and (out / v["path"]).stat().st_size > 0, v
     from policies.checkpoint import validate_checkpoint
 
     validate_checkpoint(out / "finetuned.pt")
