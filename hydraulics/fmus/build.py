@@ -1,14 +1,20 @@
-"""Build the reference hydraulic-cylinder FMI 2.0 co-simulation FMU with gcc.
+"""Build the reference hydraulic-cylinder co-simulation FMU (FMI 2.0 or 3.0) with gcc.
 
 Usage::
 
-    python -m hydraulics.fmus.build --out DIR        # writes DIR/hydraulic_cylinder.fmu
+    python -m hydraulics.fmus.build --out DIR                   # FMI 2.0: DIR/hydraulic_cylinder.fmu
+    python -m hydraulics.fmus.build --out DIR --fmi-version 3   # FMI 3.0: DIR/hydraulic_cylinder_fmi3.fmu
+
+Both FMUs compile the same model core (``hydraulic_cylinder/hc_model.h``) with
+their own FMI entry points (``hydraulic_cylinder.c`` for FMI 2.0,
+``hydraulic_cylinder_fmi3.c`` for FMI 3.0); the variable names and value
+references are identical, so one mapping file serves both.
 
 The variable table ``VARIABLES`` below is the single source of truth: it
 generates ``modelDescription.xml`` and the C header ``variables.h`` (value
 references and start values), so the C code and the XML cannot drift apart.
 The build is idempotent: if DIR already holds an FMU built from the same
-sources (hash in the GUID), nothing is recompiled.
+sources (hash in the GUID / instantiationToken), nothing is recompiled.
 """
 
 from __future__ import annotations
@@ -27,6 +33,13 @@ from ..components import EndStopConfig, FluidConfig, FrictionConfig, SupplyConfi
 
 SRC_DIR = pathlib.Path(__file__).resolve().parent / "hydraulic_cylinder"
 MODEL_IDENTIFIER = "hydraulic_cylinder"
+FMI_VERSIONS = (2, 3)
+#: per FMI version: (FMU file name, entry-point C file, FMI declarations, binary folder)
+_FLAVOURS = {
+    2: ("hydraulic_cylinder.fmu", "hydraulic_cylinder.c", "fmi2_min.h", "linux64"),
+    3: ("hydraulic_cylinder_fmi3.fmu", "hydraulic_cylinder_fmi3.c", "fmi3_min.h", "x86_64-linux"),
+}
+_COMMON_SOURCES = ("hc_model.h",)
 
 _fl, _fr, _es, _sp = FluidConfig(), FrictionConfig(), EndStopConfig(), SupplyConfig()
 _va = ValveConfig(rated_flow_m3_s=50.0 / 60000.0)
@@ -90,22 +103,36 @@ VARIABLES: list[tuple[str, str, float | None, str, str]] = [
 ]
 
 
-def _sources() -> list[pathlib.Path]:
-    return sorted(SRC_DIR.glob("*.c")) + sorted(SRC_DIR.glob("*.h"))
+def _check_version(fmi_version: int) -> int:
+    if fmi_version not in FMI_VERSIONS:
+        raise ValueError(f"fmi_version must be one of {FMI_VERSIONS}, got {fmi_version!r}")
+    return int(fmi_version)
 
 
-def source_hash() -> str:
-    """Hash of the C sources and the variable table (defines the GUID)."""
+def fmu_filename(fmi_version: int = 2) -> str:
+    """File name of the built FMU: hydraulic_cylinder.fmu (FMI 2) / hydraulic_cylinder_fmi3.fmu (FMI 3)."""
+    return _FLAVOURS[_check_version(fmi_version)][0]
+
+
+def _sources(fmi_version: int = 2) -> list[pathlib.Path]:
+    _, c_file, decl, _ = _FLAVOURS[_check_version(fmi_version)]
+    return [SRC_DIR / c_file] + [SRC_DIR / n for n in sorted((decl,) + _COMMON_SOURCES)]
+
+
+def source_hash(fmi_version: int = 2) -> str:
+    """Hash of the C sources, the variable table and the FMI version (defines the GUID/token)."""
     h = hashlib.sha256()
-    for p in _sources():
+    if fmi_version != 2:
+        h.update(f"fmi{fmi_version}".encode())
+    for p in _sources(fmi_version):
         h.update(p.name.encode())
         h.update(p.read_bytes())
     h.update(repr(VARIABLES).encode())
     return h.hexdigest()
 
 
-def guid() -> str:
-    d = source_hash()
+def guid(fmi_version: int = 2) -> str:
+    d = source_hash(fmi_version)
     return "{%s-%s-%s-%s-%s}" % (d[:8], d[8:12], d[12:16], d[16:20], d[20:32])
 
 
@@ -113,8 +140,10 @@ def _fmt(x: float) -> str:
     return repr(float(x))
 
 
-def model_description_xml() -> str:
-    """FMI 2.0 modelDescription.xml for the reference FMU."""
+def model_description_xml(fmi_version: int = 2) -> str:
+    """modelDescription.xml (FMI 2.0 or 3.0) for the reference FMU."""
+    if _check_version(fmi_version) == 3:
+        return _model_description_xml3()
     rows = []
     outputs = []
     for i, (name, caus, start, unit, desc) in enumerate(VARIABLES):
@@ -155,10 +184,47 @@ def model_description_xml() -> str:
 """
 
 
-def variables_header() -> str:
-    """C header with value references, start values and the GUID."""
+def _model_description_xml3() -> str:
+    """FMI 3.0 modelDescription.xml: same variables and value references as FMI 2.0, plus the
+    independent variable ``time`` (value reference len(VARIABLES)) that FMI 3.0 requires."""
+    rows = []
+    outputs = []
+    for vr, (name, caus, start, unit, desc) in enumerate(VARIABLES):
+        head = f'    <Float64 name="{name}" valueReference="{vr}" description="{desc} [{unit}]"'
+        if caus == "input":
+            rows.append(f'{head} causality="input" variability="continuous" start="{_fmt(start)}"/>')
+        elif caus == "output":
+            rows.append(f'{head} causality="output" variability="continuous" initial="calculated"/>')
+            outputs.append(vr)
+        else:
+            rows.append(f'{head} causality="parameter" variability="fixed" initial="exact" start="{_fmt(start)}"/>')
+    rows.append(f'    <Float64 name="time" valueReference="{len(VARIABLES)}" description="simulation time [s]" '
+                f'causality="independent" variability="continuous"/>')
+    outs = "\n".join(f'    <Output valueReference="{k}"/>' for k in outputs)
+    inits = "\n".join(f'    <InitialUnknown valueReference="{k}"/>' for k in outputs)
+    return f"""<?xml version="1.0" encoding="UTF-8"?>
+<fmiModelDescription fmiVersion="3.0" modelName="hydraulic_cylinder" instantiationToken="{guid(3)}"
+  description="Valve-controlled double-acting cylinder with LS supply (hydraulics library reference FMU, FMI 3.0)"
+  generationTool="hydraulics.fmus.build" variableNamingConvention="flat">
+  <CoSimulation modelIdentifier="{MODEL_IDENTIFIER}" canHandleVariableCommunicationStepSize="true"
+    canGetAndSetFMUState="true" canSerializeFMUState="true" needsExecutionTool="false"
+    hasEventMode="false" providesIntermediateUpdate="false" canReturnEarlyAfterIntermediateUpdate="false"/>
+  <DefaultExperiment startTime="0.0" stopTime="1.0" stepSize="0.001"/>
+  <ModelVariables>
+{chr(10).join(rows)}
+  </ModelVariables>
+  <ModelStructure>
+{outs}
+{inits}
+  </ModelStructure>
+</fmiModelDescription>
+"""
+
+
+def variables_header(fmi_version: int = 2) -> str:
+    """C header with value references, start values and the GUID (FMI 3: instantiationToken)."""
     lines = ["/* generated by hydraulics/fmus/build.py -- do not edit */", "#ifndef HC_VARIABLES_H",
-             "#define HC_VARIABLES_H", f'#define HC_GUID "{guid()}"', f"#define HC_NVARS {len(VARIABLES)}"]
+             "#define HC_VARIABLES_H", f'#define HC_GUID "{guid(fmi_version)}"', f"#define HC_NVARS {len(VARIABLES)}"]
     for i, (name, caus, start, _, _) in enumerate(VARIABLES):
         lines.append(f"#define VR_{name.upper()} {i}")
     starts = ", ".join(_fmt(s if s is not None else 0.0) for _, _, s, _, _ in VARIABLES)
@@ -175,14 +241,19 @@ class BuildError(RuntimeError):
     """gcc missing or compilation failed."""
 
 
-def build_fmu(out_dir: str | pathlib.Path, force: bool = False, cc: str | None = None) -> pathlib.Path:
-    """Compile and zip ``hydraulic_cylinder.fmu`` into ``out_dir``; returns its path."""
+def build_fmu(out_dir: str | pathlib.Path, force: bool = False, cc: str | None = None,
+              fmi_version: int = 2) -> pathlib.Path:
+    """Compile and zip the FMU into ``out_dir``; returns its path.
+
+    ``fmi_version`` 2 (default) writes ``hydraulic_cylinder.fmu`` (FMI 2.0, binaries/linux64),
+    3 writes ``hydraulic_cylinder_fmi3.fmu`` (FMI 3.0, binaries/x86_64-linux)."""
+    fmu_name, c_file, _, plat = _FLAVOURS[_check_version(fmi_version)]
     if sys.platform != "linux" or platform.machine() not in ("x86_64", "AMD64"):
         raise BuildError(f"the reference FMU is built for Linux x86_64 only (this is {sys.platform}/{platform.machine()})")
     out_dir = pathlib.Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    fmu = out_dir / f"{MODEL_IDENTIFIER}.fmu"
-    g = guid()
+    fmu = out_dir / fmu_name
+    g = guid(fmi_version)
     if fmu.exists() and not force:
         try:
             with zipfile.ZipFile(fmu) as z:
@@ -197,21 +268,21 @@ def build_fmu(out_dir: str | pathlib.Path, force: bool = False, cc: str | None =
         tmp = pathlib.Path(tmp)
         gen = tmp / "gen"
         gen.mkdir()
-        (gen / "variables.h").write_text(variables_header())
+        (gen / "variables.h").write_text(variables_header(fmi_version))
         so = tmp / f"{MODEL_IDENTIFIER}.so"
         cmd = [cc, "-O2", "-std=c99", "-fPIC", "-shared", "-fvisibility=hidden", "-Wall", "-Wextra", "-Werror",
-               "-Wno-unused-parameter", f"-I{gen}", f"-I{SRC_DIR}", str(SRC_DIR / "hydraulic_cylinder.c"),
+               "-Wno-unused-parameter", f"-I{gen}", f"-I{SRC_DIR}", str(SRC_DIR / c_file),
                "-o", str(so), "-lm"]
         res = subprocess.run(cmd, capture_output=True, text=True)
         if res.returncode != 0:
             raise BuildError(f"gcc failed ({' '.join(cmd)}):\n{res.stderr}")
         tmp_fmu = tmp / fmu.name
         with zipfile.ZipFile(tmp_fmu, "w", zipfile.ZIP_DEFLATED) as z:
-            z.writestr("modelDescription.xml", model_description_xml())
-            z.write(so, f"binaries/linux64/{MODEL_IDENTIFIER}.so")
-            for p in _sources():
+            z.writestr("modelDescription.xml", model_description_xml(fmi_version))
+            z.write(so, f"binaries/{plat}/{MODEL_IDENTIFIER}.so")
+            for p in _sources(fmi_version):
                 z.write(p, f"sources/{p.name}")
-            z.writestr("sources/variables.h", variables_header())
+            z.writestr("sources/variables.h", variables_header(fmi_version))
         shutil.move(str(tmp_fmu), fmu)
     return fmu
 
@@ -221,8 +292,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", default=str(pathlib.Path(__file__).resolve().parent / "build"),
                     help="output folder (default hydraulics/fmus/build)")
     ap.add_argument("--force", action="store_true", help="rebuild even if up to date")
+    ap.add_argument("--fmi-version", type=int, choices=FMI_VERSIONS, default=2,
+                    help="FMI version: 2 -> hydraulic_cylinder.fmu (default), 3 -> hydraulic_cylinder_fmi3.fmu")
     args = ap.parse_args(argv)
-    path = build_fmu(args.out, force=args.force)
+    path = build_fmu(args.out, force=args.force, fmi_version=args.fmi_version)
     print(path)
     return 0
 
