@@ -55,6 +55,15 @@ class DistributedOnPolicyRunner(OnPolicyRunner):
             torch.cuda.set_device(local)
 
 
+    def load(self, path: str, load_cfg: dict | None = None, strict: bool = True,
+             map_location: str | None = None) -> dict:
+        """rsl-rl's ``load`` with ``torch.load(..., weights_only=True)`` (it uses ``weights_only=False``)."""
+        loaded = torch.load(path, weights_only=True, map_location=map_location)
+        if self.alg.load(loaded, load_cfg, strict):
+            self.current_learning_iteration = loaded["iter"]
+        return loaded.get("infos")
+
+
 def barrier() -> None:
     if torch.distributed.is_available() and torch.distributed.is_initialized():
         torch.distributed.barrier()

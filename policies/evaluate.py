@@ -24,9 +24,8 @@ SHIPPED = Path(__file__).resolve().parent / "checkpoints" / "policy.pt"
 
 def load_runner(checkpoint: Path, env):
     """Validate the checkpoint and rebuild an rsl-rl runner with its training config and the checkpoint's weights."""
-    from rsl_rl.runners import OnPolicyRunner
-
     from policies.config import PPOConfig
+    from policies.distributed import DistributedOnPolicyRunner
     from policies.envs import RewardScaledEnv
 
     validate_checkpoint(checkpoint)
@@ -35,7 +34,8 @@ def load_runner(checkpoint: Path, env):
     if mp.exists():
         saved = json.loads(mp.read_text()).get("ppo", {})
         ppo = PPOConfig(**{k: v for k, v in saved.items() if k in PPOConfig.__dataclass_fields__})
-    runner = OnPolicyRunner(RewardScaledEnv(env, 1.0), ppo.train_cfg(), log_dir=None, device=str(env.device))
+    runner = DistributedOnPolicyRunner(RewardScaledEnv(env, 1.0), ppo.train_cfg(), log_dir=None,
+                                       device=str(env.device))
     runner.load(str(checkpoint), load_cfg={"actor": True, "critic": True, "optimizer": False, "iteration": False,
                                            "rnd": False}, map_location=str(env.device))
     return runner
