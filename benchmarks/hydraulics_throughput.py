@@ -1,4 +1,4 @@
-"""Actuator throughput: native Python vs reference FMU (fmpy) vs Exudyn actuator object.
+"""Actuator throughput: native Python vs reference FMU (FMI 2.0 and 3.0, fmpy) vs Exudyn actuator object.
 
     python benchmarks/hydraulics_throughput.py [--steps N] [--dt S] [--out PATH]
 
@@ -88,28 +88,35 @@ def main(argv=None) -> int:
     record("native_cylinder", native, args.steps,
            f"pure Python, {math.ceil(args.dt / cfg.max_substep_s)} backward-Euler substeps x "
            f"{cfg.newton_iterations} Newton iterations")
-    fmu_row = {"implementation": "fmu_cylinder (reference FMU via fmpy FMU2Slave)", "available": False}
-    try:
-        from hydraulics.fmu import FmuActuator, reference_cylinder_parameters
-        from hydraulics.fmus.build import build_fmu
-        with tempfile.TemporaryDirectory() as tmp:
-            path = build_fmu(tmp)
-            act = FmuActuator(REPO / "hydraulics" / "fmus" / "hydraulic_cylinder.toml", fmu_path=path,
-                              parameters=reference_cylinder_parameters(cfg, supply))
-            wall = min(run_single(act, args.steps, args.dt) for _ in range(args.repeats))
-            act.close()
-        record("fmu_cylinder (reference FMU via fmpy FMU2Slave)", wall, args.steps,
-               "C model, same integrator; cost dominated by fmpy/ctypes setReal/doStep/getReal")
-        fmu_row = rows[-1]
-    except Exception as exc:  # noqa: BLE001 - report, never fake
-        fmu_row["note"] = f"FMU path failed: {exc}"
-        rows.append(fmu_row)
+    fmu_rows = {}
+    for version in (2, 3):
+        name = ("fmu_cylinder (reference FMU via fmpy FMU2Slave)" if version == 2
+                else "fmu_cylinder_fmi3 (reference FMU FMI 3.0 via fmpy FMU3Slave)")
+        row = {"implementation": name, "available": False}
+        try:
+            from hydraulics.fmu import FmuActuator, reference_cylinder_parameters
+            from hydraulics.fmus.build import build_fmu
+            with tempfile.TemporaryDirectory() as tmp:
+                path = build_fmu(tmp, fmi_version=version)
+                act = FmuActuator(REPO / "hydraulics" / "fmus" / "hydraulic_cylinder.toml", fmu_path=path,
+                                  parameters=reference_cylinder_parameters(cfg, supply))
+                wall = min(run_single(act, args.steps, args.dt) for _ in range(args.repeats))
+                act.close()
+            record(name, wall, args.steps, "C model, same integrator; cost dominated by fmpy/ctypes "
+                   + ("setReal/doStep/getReal" if version == 2 else "setFloat64/doStep/getFloat64"))
+            row = rows[-1]
+        except Exception as exc:  # noqa: BLE001 - report, never fake
+            row["note"] = f"FMU path failed: {exc}"
+            rows.append(row)
+        fmu_rows[version] = row
+    fmu_row = fmu_rows[2]
     circ_steps = max(args.steps // 5, 200)
     wall = min(run_circuit(circ_steps, args.dt) for _ in range(args.repeats))
     record("native_forwarder_circuit (6 functions, shared pump)", wall, circ_steps, "per circuit step (6 actuators)")
     rows.append({"implementation": "exudyn_actuator_object", "available": False,
                  "note": "not available yet: the Exudyn forwarder model is written later; no number is reported"})
     ratio = fmu_row["wall_s_per_simulated_s"] / (native / sim_s) if fmu_row.get("available") else None
+    ratio3 = (fmu_rows[3]["wall_s_per_simulated_s"] / (native / sim_s)) if fmu_rows[3].get("available") else None
     result = {
         "benchmark": "hydraulics_throughput",
         "machine": {"cpu_model": cpu_model(), "cpu_count": os.cpu_count(), "platform": platform.platform(),
@@ -118,6 +125,7 @@ def main(argv=None) -> int:
                    "load": "500 kg mass + 20 kN, valve 0.6 step then 2 Hz sine"},
         "results": rows,
         "fmu_over_native_wall_time_ratio": ratio,
+        "fmu3_over_native_wall_time_ratio": ratio3,
         "goal": "FMU path <= 1.5x native wall time per simulated second",
         "goal_met": (ratio is not None and ratio <= 1.5),
     }

@@ -425,6 +425,9 @@ class FmuActuator(HydraulicActuator):
             res = self._call("doStep", self._fmu.doStep, self._t, dt)
             if res[1]:
                 raise FmuError(f"{self.fmu_path.name}: doStep requested termination at t={self._t:.6g} s")
+            if res[2]:  # instantiated with earlyReturnAllowed=False, so a partial step is an FMU error
+                raise FmuError(f"{self.fmu_path.name}: doStep returned early at t={res[3]:.6g} s "
+                               f"(requested t={self._t + dt:.6g} s)")
         else:
             self._call("doStep", self._fmu.doStep, self._t, dt)
         self._t += dt
