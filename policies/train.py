@@ -120,12 +120,18 @@ def train(args: argparse.Namespace) -> dict:
                                        device=str(env.device))
     use_sync_free_logger(runner)
     last = out / "last.pt"
+    if args.init_from and not last.exists():  # warm start (e.g. behaviour cloning); recorded in the metadata
+        validate_checkpoint(args.init_from)
+        runner.load(str(args.init_from), load_cfg={"actor": True, "critic": False, "optimizer": False,
+                                                   "iteration": False, "rnd": False}, map_location=str(env.device))
+        print(f"actor initialized from {args.init_from}")
     if last.exists():
         validate_checkpoint(last)
         runner.load(str(last), map_location=str(env.device))
         print(f"resumed from {last} after {progress.get('iterations_done', 0)} iterations, stage {progress['stage']}")
     meta = {"reward": args.reward, "w": args.w, "num_envs": args.num_envs, "seed": args.seed, "ppo": ppo.as_dict(),
-            "domain_randomization": args.dr, "world_size": world_size}
+            "domain_randomization": args.dr, "world_size": world_size,
+            "init_from": str(args.init_from) if args.init_from else None}
     total = sum(iters)
     from tqdm import tqdm
 
@@ -220,6 +226,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--time-limit-s", type=float, default=0.0, help="pause at the next chunk after this long")
     p.add_argument("--max-chunks", type=int, default=0, help="stop after this many chunks (resume later); 0 = no limit")
     p.add_argument("--gpus", type=int, default=0, help="launch N data-parallel processes (torchrun)")
+    p.add_argument("--init-from", type=Path, default=None,
+                   help="start the actor from this checkpoint (e.g. policies.pretrain's behaviour clone)")
     p.add_argument("--dr", action="store_true", help="domain randomization (log size/mass, friction, ground)")
     return p
 

@@ -110,3 +110,17 @@ def test_bad_inputs(tmp_path, trained):
     (tmp_path / "junk.pt").write_bytes(b"not a checkpoint")
     with pytest.raises(CheckpointError, match="cannot be read"):
         validate_checkpoint(tmp_path / "junk.pt")
+
+
+def test_behaviour_cloning_warm_start(tmp_path):
+    """The oracle-cloned actor imitates the oracle (loss falls) and PPO can start from it."""
+    from policies import pretrain
+
+    pretrain.main(["--device", "cpu", "--num-envs", "8", "--episodes", "8", "--epochs", "8", "--out", str(tmp_path)])
+    meta = json.loads((tmp_path / "bc.json").read_text())
+    assert meta["samples"] == 8 * 300 and meta["mse_per_epoch"][-1] < 0.7 * meta["mse_per_epoch"][0]
+    validate_checkpoint(tmp_path / "bc.pt")
+    out = tmp_path / "ppo"
+    progress = run_train(out, "--stage-iterations", "1", "1", "--chunk", "1", "--init-from", str(tmp_path / "bc.pt"))
+    assert progress["done"]
+    assert json.loads((out / "last.json").read_text())["init_from"].endswith("bc.pt")
