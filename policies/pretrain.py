@@ -81,6 +81,7 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--reward", default="r1r2+r3")
     p.add_argument("--w", type=float, default=10.0)
+    p.add_argument("--std", type=float, default=0.2, help="initial PPO action std stored with the clone")
     p.add_argument("--out", type=Path, required=True)
     args = p.parse_args(argv)
     if args.episodes <= 0 or args.num_envs <= 0:
@@ -95,10 +96,14 @@ def main(argv: list[str] | None = None) -> None:
                                        device=str(env.device))
     with torch.inference_mode(False):
         losses = behaviour_clone(runner.alg.actor, obs.clone(), act.clone(), epochs=args.epochs, seed=args.seed)
+    # a cloned policy is precise: start PPO's exploration noise small, or the first updates undo the imitation
+    # (measured on CPU with std 0.8: the return fell from 19.6 to 10 in the first 150 PPO iterations)
+    with torch.no_grad():
+        runner.alg.actor.distribution.std_param.fill_(args.std)
     path = args.out / "bc.pt"
     runner.save(str(path))
     meta = {"method": "behaviour cloning of fidelity.oracle", "samples": int(obs.shape[0]), **stats,
-            "epochs": args.epochs, "mse_per_epoch": losses, "ppo": ppo.as_dict(), "reward": args.reward, "w": args.w,
+            "epochs": args.epochs, "mse_per_epoch": losses, "init_std": args.std, "ppo": ppo.as_dict(), "reward": args.reward, "w": args.w,
             "seed": args.seed, "device": str(env.device), "wall_time_s": time.time() - t0,
             "env_steps": int(obs.shape[0])}
     save_checkpoint_meta(path, meta)

@@ -119,7 +119,8 @@ def test_behaviour_cloning_warm_start(tmp_path):
     pretrain.main(["--device", "cpu", "--num-envs", "8", "--episodes", "8", "--epochs", "8", "--out", str(tmp_path)])
     meta = json.loads((tmp_path / "bc.json").read_text())
     assert meta["samples"] == 8 * 300 and meta["mse_per_epoch"][-1] < 0.7 * meta["mse_per_epoch"][0]
-    validate_checkpoint(tmp_path / "bc.pt")
+    data = validate_checkpoint(tmp_path / "bc.pt")
+    assert torch.allclose(data["actor_state_dict"]["distribution.std_param"], torch.full((6,), 0.2))
     out = tmp_path / "ppo"
     progress = run_train(out, "--stage-iterations", "1", "1", "--chunk", "1", "--init-from", str(tmp_path / "bc.pt"))
     assert progress["done"]
