@@ -152,6 +152,12 @@ def train(args: argparse.Namespace) -> dict:
                     args.time_limit_s and time.time() - t_session > args.time_limit_s):
                 break
             n = min(ppo.save_interval, stage_end - done)
+            if args.critic_warmup and done < args.critic_warmup:
+                n = min(n, args.critic_warmup - done)  # end the warm-up exactly at its iteration count
+            # critic warm-up (after a warm start): only the value function learns, the actor stays as initialized
+            warm = bool(args.critic_warmup) and done < args.critic_warmup
+            for prm in runner.alg.actor.parameters():
+                prm.requires_grad_(not warm)
             CsvTensorboardWriter.default_extra = {"stage": s, "env_steps_per_iteration": per_iteration}
             runner.current_learning_iteration = done  # rsl-rl starts the next learn() at this index
             runner.learn(n, init_at_random_ep_len=(done == 0))
@@ -226,6 +232,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--time-limit-s", type=float, default=0.0, help="pause at the next chunk after this long")
     p.add_argument("--max-chunks", type=int, default=0, help="stop after this many chunks (resume later); 0 = no limit")
     p.add_argument("--gpus", type=int, default=0, help="launch N data-parallel processes (torchrun)")
+    p.add_argument("--critic-warmup", type=int, default=0,
+                   help="first N iterations train only the critic (use with --init-from; the actor weights stay, its observation normalizer keeps adapting)")
     p.add_argument("--init-from", type=Path, default=None,
                    help="start the actor from this checkpoint (e.g. policies.pretrain's behaviour clone)")
     p.add_argument("--dr", action="store_true", help="domain randomization (log size/mass, friction, ground)")

@@ -122,6 +122,13 @@ def test_behaviour_cloning_warm_start(tmp_path):
     data = validate_checkpoint(tmp_path / "bc.pt")
     assert torch.allclose(data["actor_state_dict"]["distribution.std_param"], torch.full((6,), 0.2))
     out = tmp_path / "ppo"
-    progress = run_train(out, "--stage-iterations", "1", "1", "--chunk", "1", "--init-from", str(tmp_path / "bc.pt"))
+    progress = run_train(out, "--stage-iterations", "2", "1", "--chunk", "1", "--init-from", str(tmp_path / "bc.pt"),
+                         "--critic-warmup", "2")
     assert progress["done"]
+    # during the 2 warm-up iterations only the critic learnt: the stage-0 checkpoint still holds the cloned actor
+    bc = torch.load(tmp_path / "bc.pt", weights_only=True)
+    warm = torch.load(out / "best_stage0.pt", weights_only=True)
+    assert all(torch.equal(bc["actor_state_dict"][k], v) for k, v in warm["actor_state_dict"].items()
+               if "normalizer" not in k)
+    assert not all(torch.equal(bc["critic_state_dict"][k], v) for k, v in warm["critic_state_dict"].items())
     assert json.loads((out / "last.json").read_text())["init_from"].endswith("bc.pt")
