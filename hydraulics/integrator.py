@@ -192,40 +192,35 @@ def _dq(dp: float, tr: float) -> float:
     return (0.5 * dp * dp + tr * tr) / (r * math.sqrt(math.sqrt(r)))
 
 
+
+def _metering(prm, ax: float, p_fed: float, p_drained: float, dp_c: float):
+    """Meter-in (P -> fed chamber, compensated Δp capped by the relief) and meter-out (drained chamber -> T) flows
+    for an opening ``ax`` > 0. Returns (q_in, dq_in/dp_fed, Δp_in, q_out, dq_out/dp_drained)."""
+    tr = prm.dp_tr
+    b = prm.p_relief - p_fed
+    d = dp_c - b
+    sq = math.sqrt(d * d + tr * tr)
+    dpin = 0.5 * (dp_c + b - sq)  # smooth min(dp_c, p_relief - p_fed)
+    if dpin > 0.0:
+        qin = prm.c_in * ax * _q(dpin, tr)
+        dqin = -prm.c_in * ax * _dq(dpin, tr) * 0.5 * (1.0 + d / sq)
+    else:
+        qin = dqin = 0.0
+    qout = prm.c_out * ax * _q(p_drained - prm.p_tank, tr)
+    dqout = prm.c_out * ax * _dq(p_drained - prm.p_tank, tr)
+    return qin, dqin, dpin, qout, dqout
+
 def _valve(prm: ChamberParams, x: float, pa: float, pb: float, dp_c: float):
     """Valve flows into A and B, their self-derivatives, and edge data.
 
     Returns (QvA, dQvA/dpA, QvB, dQvB/dpB, q_in, dp_in, p_fed, q_out, p_out)."""
     tr = prm.dp_tr
     pt = prm.p_tank
-    if x > 0.0:
-        b = prm.p_relief - pa
-        d = dp_c - b
-        sq = math.sqrt(d * d + tr * tr)
-        dpin = 0.5 * (dp_c + b - sq)
-        if dpin > 0.0:
-            qin = prm.c_in * x * _q(dpin, tr)
-            dqin = -prm.c_in * x * _dq(dpin, tr) * 0.5 * (1.0 + d / sq)
-        else:
-            qin = 0.0
-            dqin = 0.0
-        qout = prm.c_out * x * _q(pb - pt, tr)
-        dqout = prm.c_out * x * _dq(pb - pt, tr)
+    if x > 0.0:  # P -> A, B -> T
+        qin, dqin, dpin, qout, dqout = _metering(prm, x, pa, pb, dp_c)
         return qin, dqin, -qout, -dqout, qin, dpin, pa, qout, pb
-    if x < 0.0:
-        ax = -x
-        b = prm.p_relief - pb
-        d = dp_c - b
-        sq = math.sqrt(d * d + tr * tr)
-        dpin = 0.5 * (dp_c + b - sq)
-        if dpin > 0.0:
-            qin = prm.c_in * ax * _q(dpin, tr)
-            dqin = -prm.c_in * ax * _dq(dpin, tr) * 0.5 * (1.0 + d / sq)
-        else:
-            qin = 0.0
-            dqin = 0.0
-        qout = prm.c_out * ax * _q(pa - pt, tr)
-        dqout = prm.c_out * ax * _dq(pa - pt, tr)
+    if x < 0.0:  # P -> B, A -> T
+        qin, dqin, dpin, qout, dqout = _metering(prm, -x, pb, pa, dp_c)
         return -qout, -dqout, qin, dqin, qin, dpin, pb, qout, pa
     return 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, pt, 0.0, pt
 
