@@ -18,7 +18,6 @@ Oracle CLI::
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 from pathlib import Path
@@ -188,11 +187,9 @@ def main(argv: list[str] | None = None) -> None:
         parser.error("--episodes must be positive and --workers >= 0")
     result = run_oracle(args.episodes, args.actuators, args.workers, args.seed, args.num_envs, args.replay,
                         args.episode_steps)
-    text = json.dumps(result, indent=2)
-    print(text)
-    if args.json:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(text + "\n")
+    from fidelity.machine import emit_json
+
+    emit_json(result, args.json)
 
 
 if __name__ == "__main__":

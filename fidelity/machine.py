@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import json
 import os
 import platform
+from pathlib import Path
 
 
 def cpu_model() -> str:
@@ -40,3 +42,12 @@ def configure_torch_threads(device: str) -> None:
     import torch
 
     torch.set_num_threads(int(os.environ.get("FORWARDER_TORCH_THREADS", "1")))
+
+
+def emit_json(result: dict, path: Path | None = None) -> None:
+    """Print a result as JSON and, if ``path`` is given, write it there (creating the folder)."""
+    text = json.dumps(result, indent=2)
+    print(text)
+    if path:
+        Path(path).parent.mkdir(parents=True, exist_ok=True)
+        Path(path).write_text(text + "\n")

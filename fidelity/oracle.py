@@ -13,7 +13,6 @@ CLI: ``python -m fidelity.oracle --episodes N --seed S --device cpu|cuda --json 
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import sys
 import time
@@ -261,11 +260,9 @@ def main(argv: list[str] | None = None) -> None:
     if args.episodes <= 0:
         parser.error("--episodes must be positive")
     result = run_oracle(args.episodes, args.seed, args.device, args.num_envs, args.backend)
-    text = json.dumps(result, indent=2)
-    print(text)
-    if args.json:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(text + "\n")
+    from fidelity.machine import emit_json
+
+    emit_json(result, args.json)
 
 
 if __name__ == "__main__":

@@ -146,11 +146,9 @@ def main(argv: list[str] | None = None) -> None:
         hint = "" if args.checkpoint else " (no shipped policy found; pass --checkpoint)"
         raise SystemExit(f"error: {exc}{hint}") from exc
     result = evaluate(checkpoint, args.episodes, args.seed, args.device, args, args.num_envs)
-    text = json.dumps(result, indent=2)
-    print(text)
-    if args.json:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(text + "\n")
+    from fidelity.machine import emit_json
+
+    emit_json(result, args.json)
 
 
 if __name__ == "__main__":
