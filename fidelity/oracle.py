@@ -7,7 +7,12 @@ Phases: APPROACH (hook above the log, jaws open, rotator aligned with the log ax
 while lifting slightly, so the tips scoop under the log) → LIFT → CARRY (through the unloading point) → LOWER
 (into the bunk) → OPEN → RETRACT.
 
-CLI: ``python -m fidelity.oracle --episodes N --seed S --device cpu|cuda --json OUT.json``.
+``memoryless=True`` infers the phase from the current state alone (jaw opening, grapple–log geometry, log in the
+bunk) instead of a phase register with timers: its action is then a function of the observation, which is what an
+imitation learner (DAgger in :mod:`policies.pretrain`) can reproduce. The jaw angle serves as the memory that the
+timers provide otherwise (a closing grapple keeps closing while it lifts a little).
+
+CLI: ``python -m fidelity.oracle --episodes N --seed S --device cpu|cuda --json OUT.json [--memoryless]``.
 """
 
 from __future__ import annotations
@@ -25,6 +30,12 @@ from fidelity.task import FAILURE_REASONS, SimState, wilson_interval
 
 APPROACH, DESCEND, CLOSE, LIFT, CARRY, LOWER, OPEN, RETRACT = range(8)
 PHASES = ("approach", "descend", "close", "lift", "carry", "lower", "open", "retract")
+
+
+def log_axis(H_l: torch.Tensor) -> torch.Tensor:
+    """Unit vector of the log axis (log-local x) in the machine frame, (N, 3), from quaternions (w, x, y, z)."""
+    w, x, y, z = H_l.unbind(-1)
+    return torch.stack([1 - 2 * (y * y + z * z), 2 * (x * y + w * z), 2 * (x * z - w * y)], dim=-1)
 
 
 def log_yaw(H_l: torch.Tensor) -> torch.Tensor:
@@ -84,8 +95,8 @@ class Oracle:
     """Batched scripted controller; call :meth:`act` with the current :class:`SimState` every control step."""
 
     def __init__(self, num_envs: int, device: torch.device | str, spec: ForwarderSpec = DEFAULT_SPEC,
-                 control_dt_s: float = 0.09) -> None:
-        self.spec, self.n, self.dt = spec, num_envs, control_dt_s
+                 control_dt_s: float = 0.09, memoryless: bool = False) -> None:
+        self.spec, self.n, self.dt, self.memoryless = spec, num_envs, control_dt_s, memoryless
         self.device = torch.device(device)
         self.ik = CraneIK(spec, self.device)
         self.speed = torch.tensor(spec.action_speed, device=self.device, dtype=torch.float32)
@@ -113,15 +124,58 @@ class Oracle:
         want = wrap_half_turn(yaw_target - s.q[:, 0])  # j7 = yaw - j1, inside [0, π)
         return want.clamp(self.rot_lo + 0.01, self.rot_hi - 0.01)
 
-    def act(self, s: SimState) -> torch.Tensor:
-        n, dev = self.n, self.device
-        ph = self.phase
-        self.timer += self.dt
+    def jaw_fraction(self, s: SimState) -> torch.Tensor:
+        """Jaw closure, 0 = open (the oracle's open goal) … 1 = fully closed."""
+        return (s.q[:, 5] - self.jaw_open) / (self.jaw_closed - self.jaw_open)
+
+    def infer_phase(self, s: SimState) -> torch.Tensor:
+        """The phase a memoryless operator would pick from this state alone (see the module docstring)."""
         p_l, p_gb = s.p_l, s.p_gb
         d_xy = (p_gb[:, :2] - p_l[:, :2]).norm(dim=1)
-        lyaw = log_yaw(s.H_l)
-        # ------------------------------------------------------------ transitions
-        rot_goal_log = self._rotator_goal(s, lyaw)
+        dz = p_gb[:, 2] - p_l[:, 2]
+        jaw = self.jaw_fraction(s)
+        yaw_err = (s.q[:, 4] - self._rotator_goal(s, log_yaw(s.H_l))).abs()
+        calm = s.v_gb.norm(dim=1) < 0.35
+        b = self.spec.bunk
+        in_bunk_xy = (p_l[:, 0] > b.x_min_m) & (p_l[:, 0] < b.x_max_m) & (p_l[:, 1].abs() < b.inner_half_width_m)
+        log_rests = s.v_l.norm(dim=1) < 0.1
+        down = in_bunk_xy & ((p_l[:, 2] - self.tgt[2] < 0.08) | ((p_l[:, 2] - self.tgt[2] < 0.4) & log_rests & calm))
+        # held: jaws closed around the log's axis line (a gripped log may slide along its axis, it stays held)
+        rel = p_gb - p_l
+        along = (rel * log_axis(s.H_l)).sum(dim=1)
+        off_axis = (rel.square().sum(dim=1) - along.square()).clamp(min=0.0).sqrt()
+        in_grip = (off_axis < 0.25) & (along.abs() < 1.5) & (jaw > 0.85)
+        near_unl = (p_l[:, :2] - self.unl[:2]).norm(dim=1) < 0.25
+        low_hold = p_l[:, 2] < self.safe_z - self.hook_to_tcp - 0.3
+        ph = torch.full_like(self.phase, APPROACH)
+        ph = torch.where((d_xy < 0.22) & (yaw_err < 0.12) & (jaw < 0.04), DESCEND, ph)
+        # close when down at the log, or when the descent has stalled on it (the stateful oracle's 4 s timeout)
+        stalled = (dz < 0.25) & (s.v_gb.norm(dim=1) < 0.03)
+        # once the jaws have started to close (≥ 4 %) keep closing while the grapple lifts a little
+        ph = torch.where((d_xy < 0.22) & (jaw < 0.85) & ((dz < 0.07) | stalled | ((jaw >= 0.04) & (dz < 0.25))),
+                         CLOSE, ph)
+        # lowering: start calm over the unloading point; once below it, a swinging log still counts as lowering
+        lowering = (near_unl & calm) | (in_bunk_xy & ((p_l[:, :2] - self.unl[:2]).norm(dim=1) < 0.8)
+                                        & (p_l[:, 2] < self.unl[2] - 0.1))
+        ph = torch.where(in_grip, torch.where(lowering, LOWER, torch.where(low_hold & ~near_unl, LIFT, CARRY)), ph)
+        ph = torch.where(down & (jaw >= 0.15) & (off_axis < 0.4) & (along.abs() < 1.5), OPEN, ph)
+        ph = torch.where(in_bunk_xy & (p_l[:, 2] - self.tgt[2] < 0.4) & (jaw < 0.15), RETRACT, ph)
+        return ph
+
+    def act(self, s: SimState) -> torch.Tensor:
+        """The 6 normalized actions for state ``s`` (advances the phase register unless memoryless)."""
+        self.timer += self.dt
+        d_xy = (s.p_gb[:, :2] - s.p_l[:, :2]).norm(dim=1)
+        rot_goal_log = self._rotator_goal(s, log_yaw(s.H_l))
+        if self.memoryless:
+            self.phase = self.infer_phase(s)
+        else:
+            self._transitions(s, d_xy, rot_goal_log)
+        return self._targets(s, d_xy, rot_goal_log)
+
+    def _transitions(self, s: SimState, d_xy: torch.Tensor, rot_goal_log: torch.Tensor) -> None:
+        """Phase register update of the (default) stateful oracle."""
+        ph, p_l, p_gb = self.phase, s.p_l, s.p_gb
         yaw_err = (s.q[:, 4] - rot_goal_log).abs()
         calm = s.v_gb.norm(dim=1) < 0.35
         go = (ph == APPROACH) & (d_xy < 0.18) & (yaw_err < 0.08) & calm & (self.timer > 1.0)
@@ -142,7 +196,10 @@ class Oracle:
         self._switch(go, OPEN)
         go = (ph == OPEN) & (self.timer > 1.5)
         self._switch(go, RETRACT)
-        ph = self.phase
+
+    def _targets(self, s: SimState, d_xy: torch.Tensor, rot_goal_log: torch.Tensor) -> torch.Tensor:
+        """Joint-goal tracking actions for the current phases."""
+        n, dev, ph, p_l, p_gb = self.n, self.device, self.phase, s.p_l, s.p_gb
         # ------------------------------------------------------------ hook targets per phase
         up = torch.tensor([0.0, 0.0, 1.0], device=dev)
         hook = torch.zeros(n, 3, device=dev)
@@ -161,7 +218,10 @@ class Oracle:
         approach = torch.where(low[:, None], lift_first, torch.where(over_trailer[:, None], keep_high, above_log))
         hook = torch.where((ph == APPROACH)[:, None], approach, hook)
         hook = torch.where((ph == DESCEND)[:, None], descend, hook)
-        close_lift = torch.clamp(self.timer - 0.4, 0.0, 1.0)[:, None] * 0.10
+        if self.memoryless:  # the jaw closure stands in for the time spent closing
+            close_lift = torch.clamp((self.jaw_fraction(s) - 0.3) / 0.6, 0.0, 1.0)[:, None] * 0.10
+        else:
+            close_lift = torch.clamp(self.timer - 0.4, 0.0, 1.0)[:, None] * 0.10
         hook = torch.where((ph == CLOSE)[:, None], descend + up * close_lift, hook)
         lift = over_log + up * self.safe_z
         hook = torch.where((ph == LIFT)[:, None], lift, hook)
@@ -191,13 +251,13 @@ class Oracle:
 
 
 def run_oracle(episodes: int, seed: int = 0, device: str = "cpu", num_envs: int | None = None,
-               backend: str = "mjwarp", progress: bool = True) -> dict:
+               backend: str = "mjwarp", progress: bool = True, memoryless: bool = False) -> dict:
     """Run the oracle for ``episodes`` randomized episodes; return the success statistics."""
     from fidelity.env import make_env
 
     num_envs = min(episodes, num_envs or (64 if device == "cpu" else 1024))
     env = make_env(num_envs, device=device, backend=backend, seed=seed)
-    oracle = Oracle(num_envs, env.device, env.spec, env.cfg.control_dt_s)
+    oracle = Oracle(num_envs, env.device, env.spec, env.cfg.control_dt_s, memoryless=memoryless)
     counts = {k: 0 for k in FAILURE_REASONS}
     n_paper = n_strict = n_total = 0
     times: list[float] = []
@@ -238,6 +298,7 @@ def run_oracle(episodes: int, seed: int = 0, device: str = "cpu", num_envs: int 
         "device": str(env.device),
         "machine": machine_info(str(env.device)),
         "backend": backend,
+        "memoryless": memoryless,
         "success_rate_paper": n_paper / n_total,
         "success_rate_strict": n_strict / n_total,
         "ci95_paper": wilson_interval(n_paper, n_total),
@@ -256,10 +317,12 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--num-envs", type=int, default=None, help="worlds run in parallel")
     parser.add_argument("--backend", default="mjwarp", choices=["mjwarp", "mjc"])
     parser.add_argument("--json", type=Path, default=None, help="write the result JSON here")
+    parser.add_argument("--memoryless", action="store_true", help="phase inferred from the state (DAgger expert)")
     args = parser.parse_args(argv)
     if args.episodes <= 0:
         parser.error("--episodes must be positive")
-    result = run_oracle(args.episodes, args.seed, args.device, args.num_envs, args.backend)
+    result = run_oracle(args.episodes, args.seed, args.device, args.num_envs, args.backend,
+                        memoryless=args.memoryless)
     from fidelity.machine import emit_json
 
     emit_json(result, args.json)

@@ -1,10 +1,19 @@
-"""Optional behaviour-cloning warm start from the scripted oracle (a sample-efficiency aid, not the paper's method).
+"""Optional imitation warm start from the scripted oracle (a sample-efficiency aid, not the paper's method).
 
-``python -m policies.pretrain --device cuda --num-envs 1024 --episodes 4096 --out runs/bc`` runs the oracle
-(:mod:`fidelity.oracle`) in the low-fidelity environment, records (observation, action) pairs, fits the PPO actor's
-observation normalizer and regresses its mean action on the oracle's (MSE), and saves an rsl-rl checkpoint
-``runs/bc/bc.pt`` (+ metadata). ``python -m policies.train ... --init-from runs/bc/bc.pt`` then starts PPO from it.
-Results from a warm-started policy must say so (the metadata records ``"init_from"``).
+``python -m policies.pretrain --device cuda --num-envs 4096 --episodes 4096 --dagger-rounds 6 --out runs/bc`` runs
+the oracle (:mod:`fidelity.oracle`) in the low-fidelity environment, records (observation, action) pairs, fits the
+PPO actor's observation normalizer and regresses its mean action on the oracle's (MSE). With ``--dagger-rounds R``
+it then runs DAgger (Ross et al. 2011): R rounds in which the *learner* drives (each world is handed to the oracle
+with probability β = ``beta0``·½^round), the oracle labels the very states the learner reaches, and the actor is
+refit on the growing data set. Plain cloning only sees the oracle's own states and compounds its errors (measured
+on CPU: 44.5 % paper success from 1024 episodes). The expert is the oracle's *memoryless* mode (phase inferred from
+the state): the default oracle's phase register and timers make its label depend on the trajectory, and DAgger
+with it got worse every round (measured: 38 → 15 → 2 % learner success), because a learner state off the oracle's
+own path gets a label from a phase that does not fit the state.
+
+Saves an rsl-rl checkpoint ``runs/bc/bc.pt`` (+ metadata with the per-round learner success).
+``python -m policies.train ... --init-from runs/bc/bc.pt`` then starts PPO from it. Results from a warm-started
+policy must say so (the metadata records ``"init_from"``).
 """
 
 from __future__ import annotations
@@ -22,7 +31,7 @@ def collect_demonstrations(env, episodes: int, progress: bool = True) -> tuple[t
     """Oracle rollouts: observations (M, 53), actions (M, 6) and the oracle's success statistics."""
     from fidelity.oracle import Oracle
 
-    oracle = Oracle(env.num_envs, env.device, env.spec, env.cfg.control_dt_s)
+    oracle = Oracle(env.num_envs, env.device, env.spec, env.cfg.control_dt_s, memoryless=True)
     obs_l, act_l = [], []
     n, ok = 0, 0
     while n < episodes:
@@ -40,14 +49,60 @@ def collect_demonstrations(env, episodes: int, progress: bool = True) -> tuple[t
     return torch.cat(obs_l), torch.cat(act_l), {"episodes": n, "oracle_success_strict": ok / n}
 
 
-def behaviour_clone(actor, obs: torch.Tensor, act: torch.Tensor, epochs: int = 20, batch: int = 4096,
-                    lr: float = 1e-3, seed: int = 0) -> list[float]:
-    """Fit the rsl-rl MLP actor's normalizer and mean action to (obs, act); returns the loss per epoch."""
-    gen = torch.Generator(device=obs.device).manual_seed(seed)
+def rollout_labelled(env, actor, episodes: int, beta: float, generator: torch.Generator,
+                     progress: bool = True) -> tuple[torch.Tensor, torch.Tensor, dict]:
+    """DAgger data: each world is driven by the oracle (probability ``beta``, per episode) or by the actor's mean
+    action; every visited state is labelled with the shadow oracle's action. Returns (obs, labels, stats) where
+    stats has the learner-driven worlds' paper/strict success (an on-policy evaluation for free)."""
+    from fidelity.oracle import Oracle
+
+    oracle = Oracle(env.num_envs, env.device, env.spec, env.cfg.control_dt_s, memoryless=True)
+    obs_l, act_l = [], []
+    n = n_learner = ok_paper = ok_strict = 0
+    everyone = torch.ones(env.num_envs, dtype=torch.bool, device=env.device)
+    while n < episodes:
+        obs = env.reset()["policy"]
+        oracle.reset(everyone)
+        expert = torch.rand(env.num_envs, generator=generator, device=env.device) < beta
+        for _ in range(env.max_episode_length):
+            label = oracle.act(env.sim.state())
+            with torch.no_grad():
+                mine = actor(TensorDict({"policy": obs}, batch_size=[env.num_envs]))
+            obs_l.append(obs.clone())
+            act_l.append(label.clone())
+            obs = env.step(torch.where(expert[:, None], label, mine))[0]["policy"]
+        learner = ~expert
+        n_learner += int(learner.sum())
+        ok_paper += int((env.last_outcome["success_paper"] & learner).sum())
+        ok_strict += int((env.last_outcome["success_strict"] & learner).sum())
+        n += env.num_envs
+        if progress:
+            print(f"dagger rollouts: {n}/{episodes} episodes (beta {beta:.2f}), learner success paper "
+                  f"{ok_paper / max(n_learner, 1):.3f} strict {ok_strict / max(n_learner, 1):.3f}", flush=True)
+    stats = {"episodes": n, "beta": beta, "learner_episodes": n_learner,
+             "learner_success_paper": ok_paper / max(n_learner, 1),
+             "learner_success_strict": ok_strict / max(n_learner, 1)}
+    return torch.cat(obs_l), torch.cat(act_l), stats
+
+
+def fit_normalizer(actor, obs: torch.Tensor, batch: int = 4096) -> None:
+    """Feed observations to the actor's running observation normalizer (new samples only: it accumulates)."""
     for i in range(0, obs.shape[0], batch):
         actor.update_normalization(TensorDict({"policy": obs[i:i + batch]}, batch_size=[min(batch, obs.shape[0] - i)]))
+
+
+def behaviour_clone(actor, obs: torch.Tensor, act: torch.Tensor, epochs: int = 20, batch: int = 4096,
+                    lr: float = 1e-3, seed: int = 0, normalize: bool = True) -> list[float]:
+    """Fit the rsl-rl MLP actor's normalizer (unless ``normalize`` is False) and mean action to (obs, act);
+    returns the loss per epoch."""
+    gen = torch.Generator(device=obs.device).manual_seed(seed)
+    if normalize:
+        fit_normalizer(actor, obs, batch)
     params = [p for n, p in actor.named_parameters() if "distribution" not in n]
     opt = torch.optim.Adam(params, lr=lr)
+    steps = epochs * -(-obs.shape[0] // batch)
+    # cosine decay to lr/20: the oracle's actions are sharp functions of the state, the last steps refine them
+    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=steps, eta_min=lr / 20)
     losses = []
     for _ in range(epochs):
         perm = torch.randperm(obs.shape[0], generator=gen, device=obs.device)
@@ -59,6 +114,7 @@ def behaviour_clone(actor, obs: torch.Tensor, act: torch.Tensor, epochs: int = 2
             opt.zero_grad()
             loss.backward()
             opt.step()
+            sched.step()
             total += float(loss.detach()) * idx.numel()
             count += idx.numel()
         losses.append(total / count)
@@ -68,6 +124,7 @@ def behaviour_clone(actor, obs: torch.Tensor, act: torch.Tensor, epochs: int = 2
 def main(argv: list[str] | None = None) -> None:
     from fidelity.env import make_env
     from fidelity.task import TaskConfig
+    from fidelity.machine import machine_info
     from policies.checkpoint import save_checkpoint_meta
     from policies.config import PPOConfig
     from policies.distributed import DistributedOnPolicyRunner
@@ -82,10 +139,19 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--reward", default="r1r2+r3")
     p.add_argument("--w", type=float, default=10.0)
     p.add_argument("--std", type=float, default=0.2, help="initial PPO action std stored with the clone")
+    p.add_argument("--dagger-rounds", type=int, default=0, help="DAgger rounds after the initial clone")
+    p.add_argument("--dagger-episodes", type=int, default=None, help="episodes per DAgger round (default --episodes)")
+    p.add_argument("--dagger-epochs", type=int, default=10, help="refit epochs over the aggregate per round")
+    p.add_argument("--beta0", type=float, default=0.5, help="oracle share in the first DAgger round (halves per round)")
+    p.add_argument("--max-samples", type=int, default=12_000_000,
+                   help="aggregate cap (oldest oracle-only samples dropped first); bounds memory")
+    p.add_argument("--batch", type=int, default=4096, help="regression mini-batch")
     p.add_argument("--out", type=Path, required=True)
     args = p.parse_args(argv)
     if args.episodes <= 0 or args.num_envs <= 0:
         p.error("--episodes and --num-envs must be positive")
+    if args.dagger_rounds < 0 or not 0.0 <= args.beta0 <= 1.0:
+        p.error("--dagger-rounds must be >= 0 and --beta0 in [0, 1]")
     args.out.mkdir(parents=True, exist_ok=True)
     t0 = time.time()
     env = make_env(min(args.num_envs, args.episodes), device=args.device, seed=args.seed,
@@ -94,18 +160,37 @@ def main(argv: list[str] | None = None) -> None:
     ppo = PPOConfig()
     runner = DistributedOnPolicyRunner(RewardScaledEnv(env, ppo.reward_scale), ppo.train_cfg(), log_dir=None,
                                        device=str(env.device))
+    actor = runner.alg.actor
+    rounds: list[dict] = []
     with torch.inference_mode(False):
-        losses = behaviour_clone(runner.alg.actor, obs.clone(), act.clone(), epochs=args.epochs, seed=args.seed)
+        obs, act = obs.clone(), act.clone()
+        losses = behaviour_clone(actor, obs, act, epochs=args.epochs, seed=args.seed, batch=args.batch)
+        env_steps = int(obs.shape[0])
+        gen = torch.Generator(device=env.device).manual_seed(args.seed + 1)
+        for k in range(args.dagger_rounds):
+            beta = args.beta0 * 0.5**k
+            new_obs, new_act, r_stats = rollout_labelled(env, actor, args.dagger_episodes or args.episodes, beta, gen)
+            env_steps += int(new_obs.shape[0])
+            fit_normalizer(actor, new_obs, args.batch)
+            obs, act = torch.cat([obs, new_obs])[-args.max_samples:], torch.cat([act, new_act])[-args.max_samples:]
+            del new_obs, new_act
+            r_losses = behaviour_clone(actor, obs, act, epochs=args.dagger_epochs, seed=args.seed + k + 1,
+                                       batch=args.batch, normalize=False)
+            rounds.append({**r_stats, "samples": int(obs.shape[0]), "mse_last_epoch": r_losses[-1],
+                           "wall_time_s": time.time() - t0})
+            print(json.dumps(rounds[-1]), flush=True)
     # a cloned policy is precise: start PPO's exploration noise small, or the first updates undo the imitation
     # (measured on CPU with std 0.8: the return fell from 19.6 to 10 in the first 150 PPO iterations)
     with torch.no_grad():
         runner.alg.actor.distribution.std_param.fill_(args.std)
     path = args.out / "bc.pt"
     runner.save(str(path))
-    meta = {"method": "behaviour cloning of fidelity.oracle", "samples": int(obs.shape[0]), **stats,
-            "epochs": args.epochs, "mse_per_epoch": losses, "init_std": args.std, "ppo": ppo.as_dict(), "reward": args.reward, "w": args.w,
-            "seed": args.seed, "device": str(env.device), "wall_time_s": time.time() - t0,
-            "env_steps": int(obs.shape[0])}
+    method = "DAgger on fidelity.oracle" if args.dagger_rounds else "behaviour cloning of fidelity.oracle"
+    meta = {"method": method, "samples": int(obs.shape[0]), **stats,
+            "epochs": args.epochs, "mse_per_epoch": losses, "dagger_rounds": rounds, "beta0": args.beta0,
+            "init_std": args.std, "ppo": ppo.as_dict(), "reward": args.reward, "w": args.w,
+            "seed": args.seed, "device": str(env.device), "machine": machine_info(str(env.device)),
+            "wall_time_s": time.time() - t0, "env_steps": env_steps}
     save_checkpoint_meta(path, meta)
     print(json.dumps({k: v for k, v in meta.items() if k != "ppo"}, indent=2))
 

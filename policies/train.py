@@ -100,6 +100,12 @@ def train(args: argparse.Namespace) -> dict:
         ppo = replace(ppo, num_mini_batches=args.mini_batches)
     if args.lr:
         ppo = replace(ppo, learning_rate=args.lr)
+    if args.schedule:
+        ppo = replace(ppo, schedule=args.schedule)
+    if args.desired_kl:
+        ppo = replace(ppo, desired_kl=args.desired_kl)
+    if args.entropy_coef is not None:
+        ppo = replace(ppo, entropy_coef=args.entropy_coef)
     ppo = replace(ppo, save_interval=args.chunk)
     stages = REWARD_STAGES[args.reward]
     iters = list(args.stage_iterations)
@@ -107,9 +113,14 @@ def train(args: argparse.Namespace) -> dict:
         iters = iters * len(stages)
     if len(iters) != len(stages):
         raise SystemExit(f"--stage-iterations needs 1 or {len(stages)} values for {args.reward!r}, got {len(iters)}")
+    if not 0 <= args.start_stage < len(stages):
+        raise SystemExit(f"--start-stage must be in 0..{len(stages) - 1} for {args.reward!r}")
+    if args.start_stage and not args.init_from:
+        raise SystemExit("--start-stage skips curriculum stages; it needs a warm start (--init-from)")
+    iters = [0 if k < args.start_stage else n for k, n in enumerate(iters)]  # skipped stages run no iterations
     progress_path = out / "progress.json"
     progress = json.loads(progress_path.read_text()) if progress_path.exists() else {
-        "stage": 0, "stage_start_iteration": 0, "best": {}, "done": False, "wall_time_s": 0.0}
+        "stage": args.start_stage, "stage_start_iteration": 0, "best": {}, "done": False, "wall_time_s": 0.0}
     if progress.get("done"):
         print(f"{out} holds a finished run; nothing to do (use another --out)")
         return progress
@@ -130,7 +141,7 @@ def train(args: argparse.Namespace) -> dict:
         runner.load(str(last), map_location=str(env.device))
         print(f"resumed from {last} after {progress.get('iterations_done', 0)} iterations, stage {progress['stage']}")
     meta = {"reward": args.reward, "w": args.w, "num_envs": args.num_envs, "seed": args.seed, "ppo": ppo.as_dict(),
-            "domain_randomization": args.dr, "world_size": world_size,
+            "domain_randomization": args.dr, "world_size": world_size, "start_stage": args.start_stage,
             "init_from": str(args.init_from) if args.init_from else None}
     total = sum(iters)
     from tqdm import tqdm
@@ -229,6 +240,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--num-steps-per-env", type=int, default=None)
     p.add_argument("--mini-batches", type=int, default=None)
     p.add_argument("--lr", type=float, default=None)
+    p.add_argument("--schedule", choices=["adaptive", "fixed"], default=None,
+                   help="learning-rate schedule (adaptive: KL-targeted, may raise lr to 1e-2; fixed for fine-tuning)")
+    p.add_argument("--desired-kl", type=float, default=None)
+    p.add_argument("--entropy-coef", type=float, default=None)
+    p.add_argument("--start-stage", type=int, default=0,
+                   help="begin at this curriculum stage (only with --init-from: the warm start stands in for the "
+                        "skipped stages)")
     p.add_argument("--time-limit-s", type=float, default=0.0, help="pause at the next chunk after this long")
     p.add_argument("--max-chunks", type=int, default=0, help="stop after this many chunks (resume later); 0 = no limit")
     p.add_argument("--gpus", type=int, default=0, help="launch N data-parallel processes (torchrun)")
