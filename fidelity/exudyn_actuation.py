@@ -30,6 +30,7 @@ retracting; motors Q_rated/(D·N)). Stroke-direction sign is taken from dL/dq, s
 
 from __future__ import annotations
 
+import ctypes
 import math
 import pathlib
 from dataclasses import dataclass, replace
@@ -74,6 +75,10 @@ class ActuationConfig:
     # hydraulic back-end: step the six functions with the vectorized one-pass circuit step
     # (fidelity.exudyn_hydraulics_fast, same physics; False = hydraulics.HydraulicCircuit.step)
     fast_hydraulics: bool = True
+    # hydraulic back-end with fast_hydraulics: kinematics + servo + circuit step in compiled C
+    # (fidelity/native/hydraulics.c, same equations; falls back to the Python FastCircuit, with one warning, when
+    # no C compiler is found). False forces the Python reference path.
+    native: bool = True
 
     def __post_init__(self) -> None:
         if self.backend not in BACKENDS:
@@ -253,18 +258,20 @@ class HydraulicActuation:
                    else NativeMotorActuator(cfgs[n], self.supply) for n in FUNCTIONS]
         self.fmus: dict[int, object] = {}
         self.fast = None
+        self.native: _NativeActuation | None = None
+        self._tau_servo = config.time_constants_s()
         if config.backend == "hydraulic":
             self.circuit = HydraulicCircuit(natives, self.supply, names=list(FUNCTIONS))
             self.actuators = natives
             if config.fast_hydraulics:
                 from fidelity.exudyn_hydraulics_fast import FastCircuit
 
-                self.fast = FastCircuit(natives, self.supply)
+                self.fast = FastCircuit(natives, self.supply)  # the Python reference (and the fallback)
+                self.native = _native_actuation(self, natives) if config.native else None
         else:
             self.circuit = None
             self.actuators = list(natives)
             self._build_fmus(cfgs)
-        self._tau_servo = config.time_constants_s()
         self.max_pressure_pa = 0.0
         self.last: ActuationOutput | None = None
         self.valve_override: np.ndarray | None = None  # (6,) fixed valve commands (tests: closed valves, steps)
@@ -330,6 +337,8 @@ class HydraulicActuation:
         loads = self.holding_loads(q, gravity_tau)
         for a, f, p in zip(self.actuators, loads, pos):
             a.reset(a.equilibrium_state(float(f), float(p)))
+        if self.native is not None:
+            self.native.circuit.pull()
         self.max_pressure_pa = 0.0
 
     def reachable_joint_range(self, joint: str, n: int = 721) -> tuple[float, float]:
@@ -344,11 +353,15 @@ class HydraulicActuation:
         return float(ok.min()), float(ok.max())
 
     def get_state(self) -> list:
+        if self.native is not None:
+            self.native.circuit.push()  # the compiled path keeps the state; bring the actuator objects up to date
         return [a.get_state() for a in self.actuators]
 
     def set_state(self, states: list) -> None:
         for a, st in zip(self.actuators, states):
             a.set_state(st)
+        if self.native is not None:
+            self.native.circuit.pull()
 
     # ------------------------------------------------------------------ servo + step
     def valve_commands(self, goal: np.ndarray, goal_rate: np.ndarray, q: np.ndarray, arm: np.ndarray) -> np.ndarray:
@@ -364,6 +377,10 @@ class HydraulicActuation:
         return np.clip(want / speed, -1.0, 1.0)
 
     def step(self, goal: np.ndarray, goal_rate: np.ndarray, q: np.ndarray, qd: np.ndarray, dt: float) -> ActuationOutput:
+        if self.native is not None:
+            self.last = self.native.step(goal, goal_rate, q, qd, dt, self.valve_override)
+            self.max_pressure_pa = max(self.max_pressure_pa, self.native.max_pressure_pa)
+            return self.last
         pos, vel, arm = self.kinematics(q, qd)
         u = self.valve_commands(goal, goal_rate, q, arm) if self.valve_override is None else self.valve_override
         if self.fast is not None:
@@ -386,6 +403,66 @@ class HydraulicActuation:
         for a in self.fmus.values():
             a.close()
         self.fmus.clear()
+
+
+class _NativeActuation:
+    """Kinematics + servo layer + circuit step of :class:`HydraulicActuation` in one compiled call
+    (``fwd_actuation_step`` in ``fidelity/native/hydraulics.c``; the Python methods are the reference). The circuit
+    state lives in :attr:`circuit` ``.state`` between reset/get_state/set_state (see
+    :class:`fidelity.exudyn_hydraulics_fast.NativeCircuit`)."""
+
+    def __init__(self, act: HydraulicActuation, natives: list, lib) -> None:
+        from fidelity.exudyn_hydraulics_fast import NativeCircuit
+        from fidelity.native import build
+
+        self.lib = lib
+        self.circuit = NativeCircuit(natives, act.supply, lib=lib)
+
+        def geom(k: CylinderKinematics) -> np.ndarray:
+            ax = int(np.argmax(np.abs(k.frame.axis)))
+            return np.ascontiguousarray(np.concatenate([
+                np.asarray(k.frame.rotation, dtype=float).reshape(9), [ax, float(np.sign(k.frame.axis[ax]))],
+                k.rod, k.offset - k.base, k.axis_parent]), dtype=float)
+
+        self._keep = [geom(act.lift), geom(act.tilt), np.ascontiguousarray(act.jaw_lower, dtype=float),
+                      np.ascontiguousarray(act._tau_servo, dtype=float), np.ascontiguousarray(act.speed_ext),
+                      np.ascontiguousarray(act.speed_ret)]
+        dp = build._dp
+        lift, tilt, jl, ts, se, sr = (a.ctypes.data_as(dp) for a in self._keep)
+        self.s = build.FwdActuation(self.circuit.c, lift, tilt, act.lift.mount.dead_length_m,
+                                    act.tilt.mount.dead_length_m, act.lever, act.cfg.feedforward_gain, jl, ts, se, sr)
+        self.buf = np.zeros((6, 9))  # goal, rate, q, qd, valve override, spare
+        self.out = np.zeros(35)
+        b = self.buf
+        self._p = (ctypes.byref(self.s), self.circuit.state.ctypes.data, b[0].ctypes.data, b[1].ctypes.data,
+                   b[2].ctypes.data, b[3].ctypes.data, self.out.ctypes.data)
+        self._override = b[4].ctypes.data
+        self.max_pressure_pa = 0.0
+
+    def step(self, goal, goal_rate, q, qd, dt: float, valve_override=None) -> ActuationOutput:
+        """One coupling step of dt (s): joint goals (7), rates (7), q/qd (9) → joint forces and readings."""
+        b = self.buf
+        b[0, :7], b[1, :7], b[2], b[3] = goal, goal_rate, q, qd
+        ov = None
+        if valve_override is not None:
+            b[4, :6] = valve_override
+            ov = self._override
+        s, st, pg, pr, pq, pqd, po = self._p
+        if self.lib.fwd_actuation_step(s, st, pg, pr, pq, pqd, ov, dt, po):
+            raise ActuationError(f"dt = {dt} s needs more than the compiled hydraulic sub-step limit")
+        self.circuit._t_run += dt
+        o = self.out
+        self.max_pressure_pa = float(o[34])
+        return ActuationOutput(tau=o[:9].copy(), pressure_a_pa=o[15:21].copy(), pressure_b_pa=o[21:27].copy(),
+                               pump_power_w=float(o[27]), valve=o[28:34].copy())
+
+
+def _native_actuation(act: HydraulicActuation, natives: list) -> _NativeActuation | None:
+    """The compiled actuation step, or None (the Python reference path) when the C library cannot be built."""
+    from fidelity.native import build
+
+    lib = build.load()
+    return None if lib is None else _NativeActuation(act, natives, lib)
 
 
 def make_actuation(spec: ForwarderSpec, frames: tuple[JointFrame, ...], config: ActuationConfig):

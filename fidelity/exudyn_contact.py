@@ -37,6 +37,7 @@ Everything is vectorized over (boxes × points); a step costs tens of µs.
 
 from __future__ import annotations
 
+import ctypes
 import math
 from dataclasses import dataclass
 
@@ -68,6 +69,9 @@ class PenaltyContactConfig:
     point_spacing_m: float = 0.2
     jaw_margin_m: float = 0.005
     near_distance_m: float = 1.6
+    # evaluate in compiled C (fidelity/native/contact.c, same model and friction state); False = the numpy
+    # reference. Falls back to numpy (one warning) when no C compiler is found.
+    native: bool = True
 
     def __post_init__(self) -> None:
         if min(self.stiffness_n_m, self.grapple_stiffness_n_m, self.tangential_stiffness_n_m, self.point_spacing_m, self.near_distance_m) <= 0:
@@ -194,7 +198,15 @@ class LogContactModel:
         nb, nm = len(st), len(moving_boxes)
         self._u_static = np.zeros((nb, n, 3))
         self._u_moving = np.zeros((nm, n, 3))
-        self._u_tine = {k: np.zeros((len(self.floor_idx), len(v), 3)) for k, v in self.tine_points.items()}
+        # one buffer for all tine stick displacements (the compiled path reads it), a (floor, point, 3) view per link
+        nf, counts = len(self.floor_idx), [len(v) for v in self.tine_points.values()]
+        self._u_tine_buf = np.zeros(nf * sum(counts) * 3)
+        starts = np.cumsum([0, *counts])
+        self._u_tine = {k: self._u_tine_buf[nf * 3 * s0:nf * 3 * s1].reshape(nf, s1 - s0, 3)
+                        for k, s0, s1 in zip(self.tine_points, starts[:-1], starts[1:])}
+        self.native = _NativeContact(self) if config.native else None
+        if self.native is not None and self.native.lib is None:
+            self.native = None
 
     def reset(self) -> None:
         """Forget the friction stick displacements (call on a state reset)."""
@@ -235,6 +247,8 @@ class LogContactModel:
         (R body→world, origin (3), velocity of the origin (3), angular velocity (3)), all world, for
         :attr:`links` — or None when the log is known to be far from the grapple (then only static boxes).
         """
+        if self.native is not None:
+            return self.native.compute(log_pos, log_rot, log_vel, log_omega, links, dt, grapple_pos)
         r = self.radius_m
         pts = self.log_points(log_pos, log_rot)
         f_log = np.zeros(3)
@@ -338,6 +352,113 @@ class LogContactModel:
                 wrench[k] = (fk + f.sum(0), tk + _cross(p - ok[None, :], f).sum(0))
                 n_act += len(bi)
         return ContactResult(f_log, t_log, wrench, jaw_flag, max_pen, n_act)
+
+
+class NativeContactResult:
+    """A :class:`ContactResult` read lazily from one output buffer of the compiled contact (a copy of it): the
+    per-step hot path stores this instead of building the arrays and the dict."""
+
+    __slots__ = ("_o", "_links")
+
+    def __init__(self, out: np.ndarray, links: list[int]) -> None:
+        self._o, self._links = out, links
+
+    @property
+    def log_force(self) -> np.ndarray:
+        return self._o[0:3].copy()
+
+    @property
+    def log_torque(self) -> np.ndarray:
+        return self._o[3:6].copy()
+
+    @property
+    def link_wrench(self) -> dict[int, tuple[np.ndarray, np.ndarray]]:
+        o = self._o
+        return {k: (o[10 + 6 * i:13 + 6 * i].copy(), o[13 + 6 * i:16 + 6 * i].copy())
+                for i, k in enumerate(self._links)}
+
+    @property
+    def jaw_contact(self) -> np.ndarray:
+        return self._o[6:8] > 0.5
+
+    @property
+    def max_penetration_m(self) -> float:
+        return float(self._o[8])
+
+    @property
+    def n_active(self) -> int:
+        return int(self._o[9])
+
+
+class _NativeContact:
+    """:meth:`LogContactModel.compute` in compiled C (``fwd_contact`` in ``fidelity/native/contact.c``), on the
+    model's own friction-state arrays (the two paths can be swapped at any step). ``lib`` is None when the library
+    cannot be built (the model then keeps numpy)."""
+
+    def __init__(self, model: LogContactModel) -> None:
+        from fidelity.native import build
+
+        self.lib = build.load() if len(model.axis_x_m) <= 64 else None
+        if self.lib is None:
+            return
+        m, c = model, model.cfg
+        i32 = np.int32
+        slot = {k: i for i, k in enumerate(m.links)}
+        self.n_links = len(m.links)
+        self._keep = keep = dict(
+            axis_x=np.ascontiguousarray(m.axis_x_m, dtype=float), s_c=np.ascontiguousarray(m.s_c),
+            s_r=np.ascontiguousarray(m.s_r), s_h=np.ascontiguousarray(m.s_h), s_mu=np.ascontiguousarray(m.s_mu),
+            m_slot=np.array([slot[k] for k in m.m_link], dtype=i32), m_jaw=np.ascontiguousarray(m.m_jaw, dtype=i32),
+            m_c=np.ascontiguousarray(m.m_c), m_r=np.ascontiguousarray(m.m_r), m_h=np.ascontiguousarray(m.m_h),
+            m_mu=np.ascontiguousarray(m.m_mu), floor_idx=np.array(m.floor_idx, dtype=i32),
+            t_slot=np.array([slot[k] for k in m.tine_points], dtype=i32),
+            t_count=np.array([len(v) for v in m.tine_points.values()], dtype=i32),
+            t_loc=np.ascontiguousarray(np.concatenate([*m.tine_points.values(), np.zeros((0, 3))]), dtype=float))
+        dp, ip = build._dp, build._ip
+
+        def p(name, kind=dp):
+            return keep[name].ctypes.data_as(kind)
+
+        self.s = build.FwdContact(
+            c.stiffness_n_m, c.damping_n_s_m, c.grapple_stiffness_n_m, c.grapple_damping_n_s_m,
+            c.tangential_stiffness_n_m, c.tangential_damping_n_s_m, m.radius_m, m.half_axis_m, c.near_distance_m,
+            c.jaw_margin_m, m.tine_mu, len(m.axis_x_m), p("axis_x"), len(m.static), int(m.s_aligned), p("s_c"),
+            p("s_r"), p("s_h"), p("s_mu"), len(m.moving), p("m_slot", ip), p("m_jaw", ip), p("m_c"), p("m_r"),
+            p("m_h"), p("m_mu"), len(m.floor_idx), p("floor_idx", ip), len(m.tine_points), p("t_slot", ip),
+            p("t_count", ip), p("t_loc"), self.n_links, m._u_static.ctypes.data_as(dp),
+            m._u_moving.ctypes.data_as(dp), m._u_tine_buf.ctypes.data_as(dp))
+        self.links = m.links
+        #: inputs: log pos (3), rot (9), vel (3), omega (3), grapple origin (3); links (n_links, 18)
+        self.inp = np.zeros(21)
+        self.link_buf = np.zeros((self.n_links, 18))
+        self.out = np.zeros(10 + 6 * self.n_links)
+        self._p = (ctypes.byref(self.s), self.inp.ctypes.data, self.link_buf.ctypes.data, self.out.ctypes.data)
+
+    def run(self, with_links: bool, have_gp: bool, dt: float) -> np.ndarray:
+        """Evaluate on :attr:`inp` / :attr:`link_buf` (filled by the caller); returns :attr:`out` (overwritten by
+        the next call): log force (3), torque (3), jaw flags (2), max penetration, n active, link wrenches."""
+        s, pi, pl, po = self._p
+        self.lib.fwd_contact(s, pi, pl if with_links else None, int(have_gp), dt, po)
+        return self.out
+
+    def compute(self, log_pos, log_rot, log_vel, log_omega, links, dt, grapple_pos) -> ContactResult:
+        inp = self.inp
+        inp[0:3], inp[3:12], inp[12:15], inp[15:18] = log_pos, np.asarray(log_rot).reshape(9), log_vel, log_omega
+        if grapple_pos is not None:
+            inp[18:21] = grapple_pos
+        if links is not None:
+            for i, k in enumerate(self.links):
+                r, o, v, w = links[k]
+                lb = self.link_buf[i]
+                lb[0:9], lb[9:12], lb[12:15], lb[15:18] = np.asarray(r).reshape(9), o, v, w
+        o = self.run(links is not None, grapple_pos is not None, dt)
+        return self.result(o)
+
+    def result(self, o: np.ndarray) -> ContactResult:
+        """A :class:`ContactResult` (copies) of an output buffer of :meth:`run`."""
+        wrench = {k: (o[10 + 6 * i:13 + 6 * i].copy(), o[13 + 6 * i:16 + 6 * i].copy())
+                  for i, k in enumerate(self.links)}
+        return ContactResult(o[0:3].copy(), o[3:6].copy(), wrench, o[6:8] > 0.5, float(o[8]), int(o[9]))
 
 
 def ground_box(spec: ForwarderSpec = DEFAULT_SPEC) -> ContactBox:

@@ -19,6 +19,7 @@ library step by step (incl. flow saturation, relief, end stops).
 
 from __future__ import annotations
 
+import ctypes
 import math
 
 import numpy as np
@@ -307,3 +308,78 @@ class FastCircuit:
             if q_in > 0.0 and p_pump > req:
                 extra += (p_pump - req) * q_in * dt
         return np.array(force), np.array(pa_out), np.array(pb_out), (e_pump_sum + extra) / dt
+
+
+# per-function parameter row of the compiled step (enum P_* in fidelity/native/forwarder_native.h, same order)
+NATIVE_PARAMS = ("a_a", "a_b", "vh_a", "vh_b", "body_a0", "body_a_slope", "body_b0", "body_b_slope", "beta_oil",
+                 "inv_beta_cyl", "vh_over_beta_hose_a", "vh_over_beta_hose_b", "p_floor", "inv_span", "phi_min",
+                 "c_in", "c_out", "tr2", "ks_a", "ks_b", "k_int", "deadband", "omega", "zeta", "pt", "p_relief",
+                 "dp_margin", "ratio", "demand_coef", "motor", "gear", "disp", "eta_loss", "inv_tanh_speed", "lower",
+                 "upper", "f_coulomb", "f_static_minus_coulomb", "inv_stribeck", "inv_tanh", "f_viscous", "stop_k",
+                 "stop_c", "stop_inv_cushion")
+
+
+def native_param_table(fc: FastCircuit) -> np.ndarray:
+    """(n, len(NATIVE_PARAMS)) C-contiguous parameter rows of the compiled step, from the reference's arrays."""
+    n = len(fc.actuators)
+    cols = {"vh_a": fc.vh[:n], "vh_b": fc.vh[n:], "body_a0": fc.body0[:n], "body_b0": fc.body0[n:],
+            "body_a_slope": fc.body_slope[:n], "body_b_slope": fc.body_slope[n:], "beta_oil": fc.beta_oil[:n],
+            "inv_beta_cyl": fc.inv_beta_cyl[:n], "vh_over_beta_hose_a": fc.vh_over_beta_hose[:n],
+            "vh_over_beta_hose_b": fc.vh_over_beta_hose[n:], "inv_span": fc.inv_span2[:n], "phi_min": fc.phi_min2[:n],
+            "pt": fc.pt, "motor": fc.motor.astype(float)}
+    return np.ascontiguousarray(np.stack([np.asarray(cols[k] if k in cols else getattr(fc, k), dtype=float)
+                                          for k in NATIVE_PARAMS], axis=1))
+
+
+class NativeCircuit:
+    """:class:`FastCircuit` in compiled C (``fidelity/native/hydraulics.c``): same equations, same state.
+
+    Drop-in for :meth:`FastCircuit.step`: the state is read from and written back to the library's actuator
+    objects on every call. :class:`fidelity.exudyn_actuation.HydraulicActuation` instead keeps it in
+    :attr:`state` ((n, 4): p_A, p_B, x_v, x_v' per function) and syncs only on reset/get/set (:meth:`pull`,
+    :meth:`push`). Raises :class:`FastCircuitError` when the library cannot be loaded."""
+
+    def __init__(self, actuators: list[_NativeBase], supply: SupplyConfig, lib=None) -> None:
+        from fidelity.native import build
+
+        self.lib = lib or build.load()
+        if self.lib is None:
+            raise FastCircuitError("the compiled hydraulics step is unavailable (no C compiler)")
+        self.reference = FastCircuit(actuators, supply)
+        self.actuators = self.reference.actuators
+        n = len(self.actuators)
+        self.params = native_param_table(self.reference)
+        self.c = build.FwdCircuit(n, self.reference.newton, self.reference.max_substep, supply.max_flow_m3_s,
+                                  self.reference.standby, supply.relief_pressure_pa,
+                                  self.params.ctypes.data_as(build._dp))
+        self.state = np.zeros((n, 4))
+        self._in = np.zeros((3, n))
+        self._out = np.zeros(3 * n + 1)
+        self._t_run = 0.0  # time advanced since the last pull (added to each actuator's clock on push)
+        self._p = (ctypes.byref(self.c), self.state.ctypes.data, self._in[0].ctypes.data, self._in[1].ctypes.data,
+                   self._in[2].ctypes.data, self._out.ctypes.data)
+
+    def pull(self) -> None:
+        """Load the state from the actuator objects."""
+        self.state[:] = [(a._pa, a._pb, a._xv, a._xvd) for a in self.actuators]
+        self._t_run = 0.0
+
+    def push(self) -> None:
+        """Write the state back into the actuator objects (their clocks advanced by the time stepped since pull)."""
+        for a, (pa, pb, xv, xvd) in zip(self.actuators, self.state.tolist()):
+            a._pa, a._pb, a._xv, a._xvd = pa, pb, xv, xvd
+            a._t += self._t_run
+        self._t_run = 0.0
+
+    def step(self, u, position, velocity, dt: float):
+        """Advance all functions by dt (s). Returns (force (n), p_A (n), p_B (n), pump power W), as FastCircuit."""
+        self.pull()
+        self._in[0], self._in[1], self._in[2] = u, position, velocity
+        cs, st, pu, pp, pv, po = self._p
+        if self.lib.fwd_circuit_step(cs, st, pu, pp, pv, dt, po):
+            raise FastCircuitError(f"dt = {dt} s needs more than the compiled sub-step limit")
+        self._t_run = dt
+        self.push()
+        n = len(self.actuators)
+        o = self._out
+        return o[:n].copy(), o[n:2 * n].copy(), o[2 * n:3 * n].copy(), float(o[3 * n])

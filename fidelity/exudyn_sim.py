@@ -18,13 +18,14 @@ from __future__ import annotations
 
 import multiprocessing as mp
 import traceback
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 import torch
 
 from fidelity import mjcf
 from fidelity.exudyn_actuation import ACTIVE_INDEX, ActuationConfig, HydraulicActuation, make_actuation
+from fidelity.exudyn_contact import NativeContactResult
 from fidelity.exudyn_model import ExudynForwarderModel, ExudynModelConfig, matrix_to_quat
 from fidelity.sim import ModelIndex, WorldParams
 from fidelity.spec import DEFAULT_SPEC, ForwarderSpec
@@ -33,11 +34,23 @@ from fidelity.task import SimState
 
 @dataclass(frozen=True)
 class ExudynSimConfig:
-    """Everything a world needs: model/solver, actuation, control period (s)."""
+    """Everything a world needs: model/solver, actuation, control period (s). ``native``: the per-step coupling
+    glue (joint/log state, contact, link loads, passive stops, jaw sync) in one compiled call
+    (:mod:`fidelity.native.coupling`); False = the model's numpy reference methods. The hydraulics and the contact
+    have their own flags (``ActuationConfig.native``, ``PenaltyContactConfig.native``); :func:`with_native` sets
+    all three."""
 
     model: ExudynModelConfig = field(default_factory=ExudynModelConfig)
     actuation: ActuationConfig = field(default_factory=ActuationConfig)
     control_dt_s: float = 0.09
+    native: bool = True
+
+
+def with_native(config: ExudynSimConfig, native: bool) -> ExudynSimConfig:
+    """``config`` with the compiled hot path on (default) or off everywhere (numpy/Python reference code)."""
+    c = config.model.contact
+    model = replace(config.model, contact=replace(c, penalty=replace(c.penalty, native=native)))
+    return replace(config, model=model, actuation=replace(config.actuation, native=native), native=native)
 
 
 class ExudynWorld:
@@ -56,7 +69,6 @@ class ExudynWorld:
         self.goal = np.zeros(7)
         self.t0 = 0.0
         self.log_damping = spec.log.damping
-        self.model.set_prestep(self._prestep)
         self.error = ""
         self.max_pressure_pa = 0.0
         self.period_energy_j = 0.0  # pump energy of the last control period (J)
@@ -68,6 +80,12 @@ class ExudynWorld:
                 if lo > jl.lower + 1e-3 or hi < jl.upper - 1e-3:
                     raise ValueError(f"{j}: the hydraulics cylinder stroke reaches only [{lo:.3f}, {hi:.3f}] rad of "
                                      f"the spec range [{jl.lower:.3f}, {jl.upper:.3f}] rad")
+        self.coupling = None
+        if config.native:
+            from fidelity.native.coupling import make_native_coupling
+
+            self.coupling = make_native_coupling(self.model, self.log_damping, getattr(self.model, "_jaw_sync", False))
+        self.model.set_prestep(self._prestep if self.coupling is None else self._prestep_native)
 
     # ------------------------------------------------------------------ co-simulation hook
     def _prestep(self, t_start: float, t_end: float) -> bool:
@@ -85,6 +103,31 @@ class ExudynWorld:
         tau = out.tau + m.passive_limit_torque(q, qd) + m.contact_tau
         m.set_joint_forces(tau)
         m.update_jaw_sync(q, qd)
+        return True
+
+    def _prestep_native(self, t_start: float, t_end: float) -> bool:
+        """:meth:`_prestep` with the coupling glue in one compiled call (:mod:`fidelity.native.coupling`)."""
+        h = t_end - t_start
+        if h <= 0.0:
+            return True
+        m, cp = self.model, self.coupling
+        mbs = m.mbs
+        sd = mbs.systemData
+        cp.evaluate(np.ascontiguousarray(sd.GetODE2Coordinates(), dtype=float),
+                    np.ascontiguousarray(sd.GetODE2Coordinates_t(), dtype=float), h)
+        frac = min(max((t_start - self.t0) / self.cfg.control_dt_s, 0.0), 1.0)
+        gp, g = self.goal_prev, self.goal
+        out = self.act.step(gp + frac * (g - gp), (g - gp) / self.cfg.control_dt_s, cp.q, cp.qd, h)
+        self.period_energy_j += out.pump_power_w * h  # hydraulic energy drawn from the pump
+        if cp.contact_evaluated():
+            m.last_contact = NativeContactResult(cp.contact_out.copy(), cp.model.contact.links)
+            m.contact_tau = cp.contact_tau.copy()
+        mbs.SetLoadParameter(m.lLogForce, "loadVector", cp.log_force.tolist())
+        mbs.SetLoadParameter(m.lLogTorque, "loadVector", cp.log_torque.tolist())
+        mbs.SetObjectParameter(m.oKT, "jointForceVector", (m.sign * (out.tau + cp.passive_tau + cp.contact_tau)).tolist())
+        if cp.s.jaw_a >= 0:
+            mbs.SetObjectParameter(m.oKT, "jointPositionOffsetVector", cp.offset.tolist())
+            mbs.SetObjectParameter(m.oKT, "jointVelocityOffsetVector", cp.voffset.tolist())
         return True
 
     # ------------------------------------------------------------------ API

@@ -142,6 +142,7 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--dagger-rounds", type=int, default=0, help="DAgger rounds after the initial clone")
     p.add_argument("--dagger-episodes", type=int, default=None, help="episodes per DAgger round (default --episodes)")
     p.add_argument("--dagger-epochs", type=int, default=10, help="refit epochs over the aggregate per round")
+    p.add_argument("--dagger-lr", type=float, default=3e-4, help="refit learning rate (cosine-decayed)")
     p.add_argument("--beta0", type=float, default=0.5, help="oracle share in the first DAgger round (halves per round)")
     p.add_argument("--max-samples", type=int, default=12_000_000,
                    help="aggregate cap (oldest oracle-only samples dropped first); bounds memory")
@@ -167,18 +168,35 @@ def main(argv: list[str] | None = None) -> None:
         losses = behaviour_clone(actor, obs, act, epochs=args.epochs, seed=args.seed, batch=args.batch)
         env_steps = int(obs.shape[0])
         gen = torch.Generator(device=env.device).manual_seed(args.seed + 1)
-        for k in range(args.dagger_rounds):
-            beta = args.beta0 * 0.5**k
+        # Each round's rollout also measures the policy that drove it (learner worlds); the best measured policy
+        # is kept (a last rollout with beta = 0 measures the final refit). Measured on CPU: refits can lose
+        # success (78 -> 51 %), so the result is the best round, not the last.
+        best = None
+        for k in range(args.dagger_rounds + 1 if args.dagger_rounds else 0):
+            last = k == args.dagger_rounds
+            beta = 0.0 if last else args.beta0 * 0.5**k
             new_obs, new_act, r_stats = rollout_labelled(env, actor, args.dagger_episodes or args.episodes, beta, gen)
             env_steps += int(new_obs.shape[0])
+            score = r_stats["learner_success_paper"] + r_stats["learner_success_strict"]
+            if best is None or score > best[0]:
+                best = (score, k, {n: v.detach().clone() for n, v in actor.state_dict().items()})
+            if last:
+                rounds.append({**r_stats, "measure_only": True, "wall_time_s": time.time() - t0})
+                print(json.dumps(rounds[-1]), flush=True)
+                break
             fit_normalizer(actor, new_obs, args.batch)
             obs, act = torch.cat([obs, new_obs])[-args.max_samples:], torch.cat([act, new_act])[-args.max_samples:]
             del new_obs, new_act
             r_losses = behaviour_clone(actor, obs, act, epochs=args.dagger_epochs, seed=args.seed + k + 1,
-                                       batch=args.batch, normalize=False)
+                                       batch=args.batch, normalize=False, lr=args.dagger_lr)
             rounds.append({**r_stats, "samples": int(obs.shape[0]), "mse_last_epoch": r_losses[-1],
                            "wall_time_s": time.time() - t0})
             print(json.dumps(rounds[-1]), flush=True)
+        if best is not None:
+            actor.load_state_dict(best[2])
+            selected = best[1]  # policy that drove round `selected` (0 = the initial clone)
+        else:
+            selected = None
     # a cloned policy is precise: start PPO's exploration noise small, or the first updates undo the imitation
     # (measured on CPU with std 0.8: the return fell from 19.6 to 10 in the first 150 PPO iterations)
     with torch.no_grad():
@@ -188,6 +206,7 @@ def main(argv: list[str] | None = None) -> None:
     method = "DAgger on fidelity.oracle" if args.dagger_rounds else "behaviour cloning of fidelity.oracle"
     meta = {"method": method, "samples": int(obs.shape[0]), **stats,
             "epochs": args.epochs, "mse_per_epoch": losses, "dagger_rounds": rounds, "beta0": args.beta0,
+            "dagger_lr": args.dagger_lr, "selected_round": selected,
             "init_std": args.std, "ppo": ppo.as_dict(), "reward": args.reward, "w": args.w,
             "seed": args.seed, "device": str(env.device), "machine": machine_info(str(env.device)),
             "wall_time_s": time.time() - t0, "env_steps": env_steps}

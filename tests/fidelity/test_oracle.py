@@ -20,3 +20,32 @@ def test_oracle_cli_writes_json(tmp_path):
     for key in ("episodes", "success_rate_paper", "success_rate_strict", "failure_reasons"):
         assert key in data
     assert 0.0 <= data["success_rate_strict"] <= 1.0 and data["episodes"] == 4
+
+
+def test_memoryless_oracle_loads_logs():
+    """The state-only variant (DAgger's expert) loads logs as well as the stateful one on a fixed seed set."""
+    result = oracle.run_oracle(episodes=32, seed=123, device="cpu", num_envs=32, progress=False, memoryless=True)
+    assert result["memoryless"] is True
+    assert result["success_rate_strict"] >= 0.85, result
+    assert result["success_rate_paper"] >= 0.8, result
+
+
+def test_memoryless_phase_depends_on_the_state_only():
+    """Same state, different history (phase register and timers scrambled) -> same phase and action."""
+    import torch
+
+    from fidelity.env import make_env
+
+    env = make_env(16, device="cpu", seed=4)
+    o = oracle.Oracle(16, env.device, env.spec, env.cfg.control_dt_s, memoryless=True)
+    env.reset()
+    o.reset(torch.ones(16, dtype=torch.bool))
+    for _ in range(60):  # reach a mix of phases
+        env.step(o.act(env.sim.state()))
+    s = env.sim.state()
+    a1, ph1 = o.act(s), o.phase.clone()
+    o.phase = torch.randint(0, 8, (16,))
+    o.timer = torch.rand(16) * 10
+    a2 = o.act(s)
+    assert torch.equal(ph1, o.phase) and torch.equal(a1, a2)
+    assert len(set(ph1.tolist())) > 1  # more than one phase visited: the check is not vacuous

@@ -132,3 +132,28 @@ def test_behaviour_cloning_warm_start(tmp_path):
                if "normalizer" not in k)
     assert not all(torch.equal(bc["critic_state_dict"][k], v) for k, v in warm["critic_state_dict"].items())
     assert json.loads((out / "last.json").read_text())["init_from"].endswith("bc.pt")
+
+
+def test_dagger_rounds_and_start_stage(tmp_path):
+    """DAgger rounds add learner-visited, oracle-labelled samples; PPO can then start at the final stage."""
+    from policies import pretrain
+
+    pretrain.main(["--device", "cpu", "--num-envs", "8", "--episodes", "8", "--epochs", "4", "--dagger-rounds", "2",
+                   "--dagger-episodes", "8", "--out", str(tmp_path)])
+    meta = json.loads((tmp_path / "bc.json").read_text())
+    assert meta["method"].startswith("DAgger")
+    assert [r.get("samples") for r in meta["dagger_rounds"]] == [16 * 300, 24 * 300, None]
+    assert meta["env_steps"] == 32 * 300  # demonstrations + 2 rounds + the final measuring rollout
+    assert [r["beta"] for r in meta["dagger_rounds"]] == [0.5, 0.25, 0.0]
+    assert meta["dagger_rounds"][-1]["learner_episodes"] == 8 and meta["selected_round"] in (0, 1, 2)
+    for r in meta["dagger_rounds"]:
+        assert 0.0 <= r["learner_success_paper"] <= 1.0 and r["learner_episodes"] <= 8
+    out = tmp_path / "ppo"
+    progress = run_train(out, "--stage-iterations", "3", "2", "--chunk", "1", "--init-from", str(tmp_path / "bc.pt"),
+                         "--start-stage", "1", "--schedule", "fixed", "--lr", "1e-4", "--entropy-coef", "0")
+    assert progress["done"] and progress["iterations_done"] == 2  # stage 0 skipped, only stage 1's 2 iterations
+    assert set(progress["best"]) == {"1"}
+    last = json.loads((out / "last.json").read_text())
+    assert last["start_stage"] == 1 and last["ppo"]["schedule"] == "fixed" and last["ppo"]["entropy_coef"] == 0.0
+    with pytest.raises(SystemExit, match="needs a warm start"):
+        run_train(tmp_path / "bad", "--start-stage", "1")

@@ -1,0 +1,88 @@
+/* Compiled co-simulation glue of one Exudyn coupling step: joint/log state from the ODE2 coordinates, link
+ * states, penalty contact, the contact's generalized joint forces, the log's rolling resistance, the passive
+ * joint stops and the jaw synchronization targets.  Same formulas as ExudynForwarderModel.log_state /
+ * apply_contact_and_damping / contact_joint_forces / passive_limit_torque / update_jaw_sync (the reference).
+ */
+#include "forwarder_native.h"
+
+#include <math.h>
+#include <string.h>
+
+void fwd_coupling(const FwdCoupling *k, const double *c, const double *v, double dt, double *ls, double *out) {
+    double *q = out, *qd = out + 9, *lf = out + 18, *lt = out + 21, *ctau = out + 24, *ptau = out + 33;
+    double *off = out + 42, *voff = out + 51, *flags = out + 60, *cres = out + 64;
+    const int n = k->tree->n;
+    for (int i = 0; i < n; ++i) {
+        q[i] = k->sign[i] * c[k->ltg[i]];
+        qd[i] = k->sign[i] * v[k->ltg[i]];
+    }
+    /* log: centre, rotation from the Euler parameters, omega_world = 2 G(e) e' (log_state) */
+    const double *lc = c + k->ode2_log, *lv = v + k->ode2_log;
+    const double e0 = lc[3] + 1.0, e1 = lc[4], e2 = lc[5], e3 = lc[6];
+    const double nrm = sqrt(e0 * e0 + e1 * e1 + e2 * e2 + e3 * e3);
+    const double w = e0 / nrm, x = e1 / nrm, y = e2 / nrm, z = e3 / nrm;
+    double in[21];
+    const double rot[9] = {1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y),
+                           2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x),
+                           2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)};
+    const double d0 = lv[3], d1 = lv[4], d2 = lv[5], d3 = lv[6];
+    const double om[3] = {2.0 * (-e1 * d0 + e0 * d1 - e3 * d2 + e2 * d3), 2.0 * (-e2 * d0 + e3 * d1 + e0 * d2 - e1 * d3),
+                          2.0 * (-e3 * d0 - e2 * d1 + e1 * d2 + e0 * d3)};
+    for (int j = 0; j < 3; ++j) {
+        in[j] = lc[j];
+        in[12 + j] = lv[j];
+        in[15 + j] = om[j];
+        lf[j] = -k->log_damping * lv[j];
+        lt[j] = -k->log_damping * om[j];
+    }
+    memcpy(in + 3, rot, sizeof rot);
+    for (int i = 0; i < 9; ++i) ctau[i] = 0.0;
+    flags[0] = flags[1] = 0.0;
+    if (k->contact) {
+        FwdContact *m = k->contact;
+        fwd_link_states(k->tree, q, qd, ls);
+        const double *gp = ls + 18 * k->grapple_link + 9;
+        for (int j = 0; j < 3; ++j) in[18 + j] = gp[j];
+        /* broad phase of apply_contact_and_damping: links only when the log axis is near the grapple, or the
+         * grapple is low (jaw tines may reach the ground or the bunk floor) */
+        double a[3] = {rot[0], rot[3], rot[6]}, dg[3] = {gp[0] - lc[0], gp[1] - lc[1], gp[2] - lc[2]};
+        double s = dg[0] * a[0] + dg[1] * a[1] + dg[2] * a[2];
+        s = s < -m->half_axis ? -m->half_axis : (s > m->half_axis ? m->half_axis : s);
+        const double f0 = dg[0] - s * a[0], f1 = dg[1] - s * a[1], f2 = dg[2] - s * a[2];
+        const int near = sqrt(f0 * f0 + f1 * f1 + f2 * f2) < m->near_distance, low = gp[2] < k->low_z;
+        const int with_links = near || low;
+        double links[18 * 8];
+        for (int i = 0; i < k->n_contact_links; ++i) memcpy(links + 18 * i, ls + 18 * k->contact_links[i], 18 * sizeof(double));
+        fwd_contact(m, in, with_links ? links : 0, 1, dt, cres);
+        for (int j = 0; j < 3; ++j) {
+            lf[j] += cres[j];
+            lt[j] += cres[3 + j];
+        }
+        if (with_links) fwd_joint_forces(k->tree, ls, k->n_contact_links, k->contact_links, cres + 10, ctau);
+        flags[0] = 1.0;
+        flags[1] = with_links;
+    }
+    /* passive joints beyond their limits: one-sided penalty stop */
+    for (int i = 0; i < n; ++i) {
+        double t = 0.0;
+        if (k->passive[i]) {
+            if (q[i] > k->upper[i]) {
+                t = -k->k_limit * (q[i] - k->upper[i]) - k->d_limit * qd[i];
+                if (t > 0.0) t = 0.0;
+            } else if (q[i] < k->lower[i]) {
+                t = k->k_limit * (k->lower[i] - q[i]) - k->d_limit * qd[i];
+                if (t < 0.0) t = 0.0;
+            }
+        }
+        ptau[i] = t;
+        off[i] = voff[i] = 0.0;
+    }
+    /* jaw synchronization targets: the mean jaw angle / rate (Exudyn sign) */
+    if (k->jaw_a >= 0) {
+        const double qm = 0.5 * (q[k->jaw_a] + q[k->jaw_b]), vm = 0.5 * (qd[k->jaw_a] + qd[k->jaw_b]);
+        off[k->jaw_a] = k->sign[k->jaw_a] * qm;
+        off[k->jaw_b] = k->sign[k->jaw_b] * qm;
+        voff[k->jaw_a] = k->sign[k->jaw_a] * vm;
+        voff[k->jaw_b] = k->sign[k->jaw_b] * vm;
+    }
+}

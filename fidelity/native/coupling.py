@@ -1,0 +1,90 @@
+"""The per-step co-simulation glue of an Exudyn forwarder world in one compiled call (``fwd_coupling``).
+
+One job: from the solver's current ODE2 coordinates, compute everything the pre-step hook needs besides the
+actuators — joint values/rates (spec convention), the log's contact + rolling-resistance load, the contact's
+generalized joint forces on the grapple/jaw links, the passive joint stops and the jaw synchronization targets —
+with the same formulas as the reference methods of :class:`fidelity.exudyn_model.ExudynForwarderModel`
+(``crane_q``, ``log_state``, ``link_states``, ``apply_contact_and_damping``, ``contact_joint_forces``,
+``passive_limit_torque``, ``update_jaw_sync``). Link poses/velocities come from the compiled forward kinematics of
+the tree (``fwd_link_states``, the frames of :func:`fidelity.exudyn_model.forward_kinematics`) instead of four
+Exudyn marker reads per link.
+"""
+
+from __future__ import annotations
+
+import ctypes
+
+import numpy as np
+
+from fidelity.native import build
+
+
+class NativeCoupling:
+    """Compiled coupling of one :class:`~fidelity.exudyn_model.ExudynForwarderModel` (its contact model must
+    have the compiled path, ``LogContactModel.native``, when contact is enabled)."""
+
+    def __init__(self, model, log_damping: float, jaw_sync: bool, lib) -> None:
+        from fidelity.exudyn_model import GRAPPLE_LINK, JAW_LINKS
+
+        self.lib, self.model = lib, model
+        frames, spec, cfg = model.frames, model.spec, model.cfg
+        i32 = np.int32
+        axis = np.array([f.axis for f in frames], dtype=float)
+        ax_index = np.argmax(np.abs(axis), axis=1)
+        self._keep = keep = dict(
+            parent=np.array([f.parent for f in frames], dtype=i32),
+            prismatic=np.array([f.prismatic for f in frames], dtype=i32),
+            axis_index=ax_index.astype(i32), axis_sign=np.sign(axis[np.arange(len(frames)), ax_index]),
+            axis=np.ascontiguousarray(axis), rot=np.ascontiguousarray([np.asarray(f.rotation, float).reshape(9)
+                                                                       for f in frames]),
+            offset=np.ascontiguousarray([f.offset_m for f in frames], dtype=float),
+            ltg=np.ascontiguousarray(model.ltg_kt, dtype=i32), sign=np.ascontiguousarray(model.sign, dtype=float),
+            passive=np.array([not spec.joint(f.joint).active for f in frames], dtype=i32),
+            lower=np.array([spec.joint(f.joint).lower for f in frames], dtype=float),
+            upper=np.array([spec.joint(f.joint).upper for f in frames], dtype=float))
+        dp, ip = build._dp, build._ip
+        self.tree = build.FwdTree(len(frames), *(keep[k].ctypes.data_as(ip) for k in ("parent", "prismatic",
+                                                                                      "axis_index")),
+                                  *(keep[k].ctypes.data_as(dp) for k in ("axis_sign", "axis", "rot", "offset")))
+        contact = model.contact.native if cfg.contact.enabled else None
+        if cfg.contact.enabled and contact is None:
+            raise ValueError("NativeCoupling needs the compiled contact (LogContactModel.native)")
+        links = list(model.contact.links)
+        keep["contact_links"] = np.array(links, dtype=i32)
+        ja, jb = JAW_LINKS if jaw_sync else (-1, -1)
+        self.s = build.FwdCoupling(
+            ctypes.pointer(self.tree), ctypes.pointer(contact.s) if contact is not None else None,
+            keep["ltg"].ctypes.data_as(ip), keep["sign"].ctypes.data_as(dp), int(model.ode2_log), GRAPPLE_LINK,
+            len(links), keep["contact_links"].ctypes.data_as(ip), float(log_damping),
+            spec.bunk.floor_top_z_m + 1.2, keep["passive"].ctypes.data_as(ip), keep["lower"].ctypes.data_as(dp),
+            keep["upper"].ctypes.data_as(dp), cfg.passive_limit_stiffness, cfg.passive_limit_damping, ja, jb)
+        self.contact = contact
+        self.link_states = np.zeros((len(frames), 18))
+        self.out = np.zeros(build.COUPLING_HEAD + 10 + 6 * len(links))
+        self._p = (ctypes.byref(self.s), self.link_states.ctypes.data, self.out.ctypes.data)
+        # views of the output (overwritten every call)
+        o = self.out
+        self.q, self.qd, self.log_force, self.log_torque = o[0:9], o[9:18], o[18:21], o[21:24]
+        self.contact_tau, self.passive_tau, self.offset, self.voffset = o[24:33], o[33:42], o[42:51], o[51:60]
+        self.contact_out = o[build.COUPLING_HEAD:]
+
+    def evaluate(self, coords: np.ndarray, coords_t: np.ndarray, dt: float) -> np.ndarray:
+        """Run the coupling on the ODE2 coordinates / velocities (float64, C-contiguous, Exudyn layout) for a
+        step of ``dt`` s; returns :attr:`out` (see the views :attr:`q` … :attr:`contact_out`)."""
+        s, pl, po = self._p
+        self.lib.fwd_coupling(s, coords.ctypes.data, coords_t.ctypes.data, dt, pl, po)
+        return self.out
+
+    def contact_evaluated(self) -> bool:
+        return bool(self.out[60])
+
+    def links_tested(self) -> bool:
+        return bool(self.out[61])
+
+
+def make_native_coupling(model, log_damping: float, jaw_sync: bool) -> NativeCoupling | None:
+    """The compiled coupling, or None when the library or the compiled contact is unavailable."""
+    lib = build.load()
+    if lib is None or (model.cfg.contact.enabled and model.contact.native is None):
+        return None
+    return NativeCoupling(model, log_damping, jaw_sync, lib)

@@ -1,0 +1,124 @@
+/* Compiled hot path of the Exudyn forwarder (fidelity/native): shared declarations.
+ *
+ * The structs hold pointers into numpy arrays owned by the Python wrappers (fidelity/native/build.py mirrors
+ * them as ctypes Structures field by field: keep both in the same order).  All arrays are C-contiguous float64
+ * (int32 for the index arrays).  Units: SI.
+ */
+#ifndef FORWARDER_NATIVE_H
+#define FORWARDER_NATIVE_H
+
+#define FWD_MAX_FUNCTIONS 8
+
+/* per-function hydraulic parameters, row layout of FwdCircuit.params (FastCircuit._rows + _out_rows) */
+enum {
+    P_AA, P_AB, P_VHA, P_VHB, P_BA0, P_BAS, P_BB0, P_BBS, P_BOIL, P_IBCYL, P_VHHA, P_VHHB, P_PFL, P_ISPAN,
+    P_PHIMIN, P_CIN, P_COUT, P_TR2, P_KSA, P_KSB, P_KINT, P_DB, P_OMEGA, P_ZETA, P_PT, P_PREL, P_DPM, P_RATIO,
+    P_DEMAND, P_MOTOR, P_GEAR, P_DISP, P_ETA_LOSS, P_ITSP, P_LOWER, P_UPPER, P_FC, P_FSC, P_ISTR, P_ITANH,
+    P_FVISC, P_SK, P_SC, P_SIC, FWD_NP
+};
+
+typedef struct {
+    int n;              /* functions */
+    int newton;         /* Newton iterations per pressure sub-step */
+    double max_substep; /* s */
+    double max_flow;    /* pump Q_max, m^3/s */
+    double standby;     /* tank + margin pressure, Pa */
+    double relief;      /* pump relief pressure, Pa */
+    const double *params; /* (n, FWD_NP) */
+} FwdCircuit;
+
+typedef struct {
+    FwdCircuit circuit;
+    const double *lift;      /* cylinder geometry (20): R (9), axis index, axis sign, rod (3), off-base (3), axis (3) */
+    const double *tilt;
+    double lift_dead, tilt_dead, lever, ff_gain;
+    const double *jaw_lower; /* (2) rad */
+    const double *tau_servo; /* (7) s */
+    const double *speed_ext; /* (6) full-opening actuator speeds */
+    const double *speed_ret;
+} FwdActuation;
+
+/* state: (n, 4) = p_A, p_B, spool x_v, spool x_v' per function.  out: force (n), p_A (n), p_B (n), pump power.
+ * Returns 0, or -1 when the step needs more sub-steps / functions than compiled for. */
+int fwd_circuit_step(const FwdCircuit *c, double *state, const double *u, const double *position,
+                     const double *velocity, double dt, double *out);
+
+/* kinematics + servo + circuit + joint torques; out (35): tau (9), force (6), p_A (6), p_B (6), pump power,
+ * valve (6), max chamber pressure.  valve_override NULL = servo layer. */
+int fwd_actuation_step(const FwdActuation *a, double *state, const double *goal, const double *goal_rate,
+                       const double *q, const double *qd, const double *valve_override, double dt, double *out);
+
+typedef struct {
+    /* force law */
+    double k, c, k_grapple, c_grapple, k_t, c_t, radius, half_axis, near_distance, jaw_margin, tine_mu;
+    int n_pts;               /* log axis points */
+    const double *axis_x;    /* (n_pts) m */
+    int nb, aligned;         /* static boxes; 1 = all world-aligned */
+    const double *s_c, *s_r, *s_h, *s_mu; /* (nb,3) (nb,3,3) (nb,3) (nb) */
+    int nm;                  /* moving boxes */
+    const int *m_slot;       /* (nm) link slot (index into the links input) */
+    const int *m_jaw;        /* (nm) 0/1 jaw, -1 none */
+    const double *m_c, *m_r, *m_h, *m_mu;
+    int nf;                  /* floor boxes (tines collide with them) */
+    const int *floor_idx;    /* (nf) */
+    int nt;                  /* links carrying tine points */
+    const int *t_slot;       /* (nt) link slot */
+    const int *t_count;      /* (nt) points per link */
+    const double *t_loc;     /* (sum t_count, 3) in the link frame */
+    int n_links;             /* link slots (the ContactResult link_wrench keys, sorted) */
+    /* friction stick displacements (state) */
+    double *u_static;        /* (nb, n_pts, 3) */
+    double *u_moving;        /* (nm, n_pts, 3) */
+    double *u_tine;          /* (nf, sum t_count, 3) per tine link block: link j at offset nf*start_j*3 */
+} FwdContact;
+
+/* in: log pos (3), rot (9, body->world row-major), vel (3), omega (3), grapple origin (3);
+ * links: (n_links, 18) = R (9), origin (3), v (3), w (3) or NULL (far: static boxes only).
+ * out (10 + 6 n_links): log force (3), log torque (3), jaw flags (2), max penetration, n_active, then per link
+ * force (3) and torque about its origin (3).  have_gp = 0: no grapple broad phase. */
+void fwd_contact(FwdContact *m, const double *in, const double *links, int have_gp, double dt, double *out);
+
+typedef struct {
+    int n;                   /* links (9) */
+    const int *parent;       /* (n) */
+    const int *prismatic;    /* (n) */
+    const int *axis_index;   /* (n) index of the rotation axis (0 x, 1 y, 2 z) */
+    const double *axis_sign; /* (n) */
+    const double *axis;      /* (n, 3) local unit axis (spec convention) */
+    const double *rot;       /* (n, 9) fixed rotation parent->joint frame */
+    const double *offset;    /* (n, 3) */
+} FwdTree;
+
+/* World (R, origin, origin velocity, angular velocity) of every link: out (n, 18), same layout as the links
+ * input of fwd_contact. */
+void fwd_link_states(const FwdTree *t, const double *q, const double *qd, double *out);
+
+/* Generalized joint forces of world wrenches (force at the link origin, torque) on tree links (J^T (F, T)):
+ * link_states from fwd_link_states; links (nw) link index per wrench; wrench (nw, 6); tau (n) is overwritten. */
+void fwd_joint_forces(const FwdTree *t, const double *link_states, int nw, const int *links, const double *wrench,
+                      double *tau);
+
+typedef struct {
+    const FwdTree *tree;
+    FwdContact *contact;     /* NULL: contact disabled (only the log damping) */
+    const int *ltg;          /* (9) ODE2 index of each tree coordinate */
+    const double *sign;      /* (9) q_exudyn = sign q_spec */
+    int ode2_log;            /* first ODE2 index of the log node (x y z, Euler parameters - reference) */
+    int grapple_link;        /* link whose origin is the grapple broad-phase point */
+    int n_contact_links;
+    const int *contact_links; /* (n_contact_links) tree link of each contact link slot */
+    double log_damping;      /* N s/m, N m s/rad */
+    double low_z;            /* grapple origin below this z: the tines are tested even when the log is far */
+    const int *passive;      /* (9) 1 = passive joint with a penalty stop */
+    const double *lower, *upper; /* (9) rad */
+    double k_limit, d_limit; /* penalty stop, N m/rad, N m s/rad */
+    int jaw_a, jaw_b;        /* jaw links (synchronization offsets); -1 = off */
+} FwdCoupling;
+
+/* One coupling step's state-dependent loads from the ODE2 coordinates c / velocities v (Exudyn layout):
+ * out (CPL_OUT = 64 + 10 + 6 n_contact_links): q (9), qd (9), log force (3), log torque (3), contact joint forces
+ * (9), passive stop torques (9), jaw sync position offsets (9, Exudyn sign), velocity offsets (9), flags (2:
+ * contact evaluated, links tested), spare (2), then the fwd_contact output. */
+void fwd_coupling(const FwdCoupling *k, const double *c, const double *v, double dt, double *link_states,
+                  double *out);
+#endif

@@ -1,0 +1,242 @@
+"""The compiled hot path (fidelity/native) against the numpy/Python reference implementations."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from fidelity.exudyn_actuation import ActuationConfig, HydraulicActuation
+from fidelity.exudyn_env import make_sim_config
+from fidelity.exudyn_hydraulics_fast import NativeCircuit
+from fidelity.exudyn_model import ExudynForwarderModel, forward_kinematics, joint_frames, quat_to_matrix
+from fidelity.exudyn_sim import ExudynWorld, with_native
+from fidelity.native import build
+from fidelity.spec import BOOM_ELEVATION_AT_ZERO_RAD, DEFAULT_SPEC, JIB_ANGLE_AT_ZERO_RAD
+
+SPEC = DEFAULT_SPEC
+RTOL = 1e-9
+Q0 = np.array([0.0, 0.1, 0.1, 0.5, 0.0, 0.0, 1.0, -0.3, -0.3])
+
+pytestmark = pytest.mark.skipif(build.load() is None, reason="no C compiler: the compiled path is not built")
+
+
+def _close(a, b, scale_floor: float = 1.0) -> float:
+    """Max |a − b| relative to max(|a|, floor) (elementwise)."""
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    return float(np.max(np.abs(a - b) / np.maximum(np.abs(a), scale_floor))) if a.size else 0.0
+
+
+def _hydraulic_pair():
+    frames = joint_frames(SPEC)
+    ref = HydraulicActuation(SPEC, frames, ActuationConfig(native=False))
+    nat = HydraulicActuation(SPEC, frames, ActuationConfig())
+    assert ref.native is None and nat.native is not None
+    return ref, nat
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_compiled_circuit_step_matches_python_fast_step(seed):
+    """Random states and commands, several steps each, incl. relief, cavitation, end stops, saturated flow."""
+    ref, nat = _hydraulic_pair()
+    circ = NativeCircuit(ref.actuators, ref.supply)  # drop-in mode: the state lives in the actuator objects
+    rng = np.random.default_rng(seed)
+    stroke = np.array([0.0, 0.68, 0.40, 1.2, 0.0, 0.12])
+    seen = dict(relief=0, floor=0, stop=0, saturated=0)
+    for trial in range(60):
+        for a in ref.actuators:
+            a.reset()
+            a._pa, a._pb = (float(x) for x in rng.uniform(1e3, 2.7e7, 2))  # incl. near the floor, beyond relief
+            a._xv, a._xvd = rng.uniform(-1, 1), rng.uniform(-5, 5)
+        u = np.clip(rng.uniform(-1.5, 1.5, 6), -1, 1) * (rng.random(6) > 0.2)
+        pos = rng.uniform(-0.05, 1.1, 6) * np.where(np.isfinite(stroke) & (stroke > 0), stroke, 1.0)
+        vel = rng.normal(0, 0.3, 6)
+        for _ in range(4):
+            states = [a.get_state() for a in ref.actuators]
+            f0, pa0, pb0, p0 = ref.fast.step(u, pos, vel, 2e-3)
+            after = [a.get_state() for a in ref.actuators]
+            for a, s in zip(ref.actuators, states):
+                a.set_state(s)
+            f1, pa1, pb1, p1 = circ.step(u, pos, vel, 2e-3)
+            assert _close(f0, f1, 1e3) <= RTOL and _close(pa0, pa1) <= RTOL and _close(pb0, pb1) <= RTOL
+            assert abs(p0 - p1) <= RTOL * max(abs(p0), 1.0)
+            for s0, s1 in zip(after, [a.get_state() for a in ref.actuators]):
+                assert _close([s0.pressure_a_pa, s0.pressure_b_pa, s0.spool_position, s0.spool_velocity_1_s,
+                               s0.time_s], [s1.pressure_a_pa, s1.pressure_b_pa, s1.spool_position,
+                                            s1.spool_velocity_1_s, s1.time_s]) <= RTOL
+            seen["relief"] += int(np.any(np.isclose(np.r_[pa0, pb0], [a.chamber_params.p_relief for a in
+                                                                       ref.actuators] * 2)))
+            seen["floor"] += int(np.any(np.isclose(np.r_[pa0, pb0], [a.chamber_params.p_floor for a in
+                                                                      ref.actuators] * 2)))
+            seen["stop"] += int(np.any((pos + vel * 2e-3 > stroke) & (stroke > 0)) or np.any(pos + vel * 2e-3 < 0))
+            seen["saturated"] += int(np.sum(np.abs(u) > 0.9) >= 4)
+            pos = pos + vel * 2e-3
+    assert all(v > 0 for v in seen.values()), seen  # the cases the test is meant to cover were exercised
+
+
+def test_compiled_actuation_step_matches_python_servo_and_circuit():
+    """Kinematics + servo + circuit + joint torques (HydraulicActuation.step) over random poses/goals."""
+    ref, nat = _hydraulic_pair()
+    model = ExudynForwarderModel(SPEC)
+    g = model.gravity_torques(Q0)
+    ref.reset(Q0, g)
+    nat.reset(Q0, g)
+    rng = np.random.default_rng(3)
+    for k in range(300):
+        q = Q0 + 0.2 * rng.standard_normal(9)
+        qd = rng.standard_normal(9)
+        goal = q[[0, 1, 2, 3, 6, 7, 8]] + 0.3 * rng.standard_normal(7)
+        rate = rng.standard_normal(7)
+        if k % 50 == 25:  # fixed valve commands (tests drive the actuators this way)
+            ref.valve_override = nat.valve_override = rng.uniform(-1, 1, 6)
+        elif k % 50 == 30:
+            ref.valve_override = nat.valve_override = None
+        a, b = ref.step(goal, rate, q, qd, 2e-3), nat.step(goal, rate, q, qd, 2e-3)
+        assert _close(a.tau, b.tau) <= RTOL and _close(a.valve, b.valve) <= RTOL
+        assert _close(a.pressure_a_pa, b.pressure_a_pa) <= RTOL and _close(a.pressure_b_pa, b.pressure_b_pa) <= RTOL
+        assert abs(a.pump_power_w - b.pump_power_w) <= RTOL * max(1.0, abs(a.pump_power_w))
+    assert ref.max_pressure_pa == pytest.approx(nat.max_pressure_pa, rel=RTOL)
+    for s0, s1 in zip(ref.get_state(), nat.get_state()):  # get_state brings the actuator objects up to date
+        assert s0.pressure_a_pa == pytest.approx(s1.pressure_a_pa, rel=RTOL) and s0.time_s == pytest.approx(s1.time_s)
+
+
+def _contact_inputs(model, rng, kind: str):
+    q = Q0 + 0.3 * rng.standard_normal(9)
+    fr = forward_kinematics(model.frames, q)
+    gp = fr[6][1]
+    links = {k: (fr[k][0], fr[k][1], rng.standard_normal(3), rng.standard_normal(3)) for k in model.contact.links}
+    r = SPEC.log.radius_m
+    if kind == "grapple":  # log in / around the jaws: moving boxes, jaw flags
+        pos = gp + np.array([0.0, 0.0, -0.5]) + 0.25 * rng.standard_normal(3)
+    elif kind == "ground":  # lying on the ground, some points penetrating
+        pos = np.array([rng.uniform(-3, 5), rng.uniform(-3, 3), r - rng.uniform(-0.01, 0.02)])
+    elif kind == "bunk":  # in the bunk: floor, stakes
+        pos = np.array([rng.uniform(2.5, 4.0), rng.uniform(-1.2, 1.2), SPEC.bunk.floor_top_z_m + r - 0.01])
+    else:  # in the air: contact off
+        pos = np.array([rng.uniform(2, 4), rng.uniform(-1, 1), rng.uniform(4.0, 6.0)])
+    return pos, quat_to_matrix(rng.standard_normal(4)), rng.standard_normal(3), rng.standard_normal(3), links, gp
+
+
+@pytest.mark.parametrize("kind", ["grapple", "ground", "bunk", "free"])
+def test_compiled_contact_matches_numpy_reference(kind):
+    """Contact forces, link wrenches, flags and the friction stick state vs the numpy code, over sequences of
+    random states (stick and slip), with and without the grapple/jaw links (links=None: far from the grapple)."""
+    model = ExudynForwarderModel(SPEC)
+    cm = model.contact
+    nat = cm.native
+    assert nat is not None
+    rng = np.random.default_rng({"grapple": 0, "ground": 1, "bunk": 2, "free": 3}[kind])
+    active = jaw = 0
+    state = lambda: [cm._u_static.copy(), cm._u_moving.copy(), cm._u_tine_buf.copy()]  # noqa: E731
+    for trial in range(400):
+        pos, rot, vel, om, links, gp = _contact_inputs(model, rng, kind)
+        if trial % 5 == 4 or kind == "free":  # far from the grapple: static boxes only
+            links = None
+        before = state()
+        cm.native = None
+        a = cm.compute(pos, rot, vel, om, links, 2e-3, grapple_pos=gp)
+        ua = state()
+        cm._u_static[:], cm._u_moving[:], cm._u_tine_buf[:] = before
+        cm.native = nat
+        b = cm.compute(pos, rot, vel, om, links, 2e-3, grapple_pos=gp)
+        scale = max(1.0, float(np.abs(a.log_force).max()))
+        assert np.abs(a.log_force - b.log_force).max() <= RTOL * scale
+        assert np.abs(a.log_torque - b.log_torque).max() <= RTOL * max(1.0, float(np.abs(a.log_torque).max()))
+        for k in a.link_wrench:
+            for x, y in zip(a.link_wrench[k], b.link_wrench[k]):
+                assert np.abs(x - y).max() <= RTOL * max(1.0, float(np.abs(x).max()))
+        assert a.n_active == b.n_active and (a.jaw_contact == b.jaw_contact).all()
+        assert a.max_penetration_m == pytest.approx(b.max_penetration_m, rel=RTOL, abs=1e-15)
+        for x, y in zip(ua, state()):
+            assert np.abs(x - y).max() <= RTOL * max(1e-6, float(np.abs(x).max()))
+        active += a.n_active > 0
+        jaw += bool(a.jaw_contact.any())
+    if kind == "free":
+        assert active == 0
+    else:
+        assert active > 50
+    if kind == "grapple":
+        assert jaw > 20
+
+
+def _world(backend: str, contact: bool, native: bool) -> ExudynWorld:
+    w = ExudynWorld(SPEC, with_native(make_sim_config(backend, contact=contact), native))
+    assert (w.coupling is not None) == native
+    return w
+
+
+def test_compiled_link_states_and_joint_forces_match_exudyn_and_numpy():
+    """fwd_link_states vs Exudyn's marker outputs; fwd_joint_forces vs ExudynForwarderModel.contact_joint_forces."""
+    w = _world("hydraulic", True, True)
+    m, cp = w.model, w.coupling
+    rng = np.random.default_rng(5)
+    for _ in range(20):
+        q, qd = Q0 + 0.3 * rng.standard_normal(9), rng.standard_normal(9)
+        m.set_state(q, qd, np.array([4.0, 0.0, 0.3, 1.0, 0.0, 0.0, 0.0]))
+        sd = m.mbs.systemData
+        cp.evaluate(np.asarray(sd.GetODE2Coordinates(), dtype=float),
+                    np.asarray(sd.GetODE2Coordinates_t(), dtype=float), 2e-3)
+        np.testing.assert_allclose(cp.q, m.crane_q(), rtol=1e-12, atol=1e-14)
+        for k, (r, o, v, om) in m.link_states().items():
+            ls = cp.link_states[k]
+            for x, y in ((ls[:9], r.reshape(9)), (ls[9:12], o), (ls[12:15], v), (ls[15:18], om)):
+                np.testing.assert_allclose(x, y, rtol=1e-9, atol=1e-12)
+        wrench = {k: (rng.standard_normal(3) * 1e3, rng.standard_normal(3) * 1e2) for k in m.contact.links}
+        ref = m.contact_joint_forces(wrench)
+        got = np.zeros(9)
+        lib = build.load()
+        links = np.array(list(wrench), dtype=np.int32)
+        wr = np.ascontiguousarray([np.r_[f, t] for f, t in wrench.values()])
+        import ctypes
+
+        lib.fwd_joint_forces(ctypes.byref(cp.tree), cp.link_states.ctypes.data, len(links), links.ctypes.data,
+                             wr.ctypes.data, got.ctypes.data)
+        np.testing.assert_allclose(got, ref, rtol=1e-9, atol=1e-9 * np.abs(ref).max())
+        np.testing.assert_allclose(cp.passive_tau, m.passive_limit_torque(m.crane_q(), m.crane_qd()), rtol=1e-12)
+
+
+def _run(backend: str, contact: bool, native: bool, grasp: bool, n: int = 6) -> np.ndarray:
+    w = _world(backend, contact, native)
+    q = Q0.copy()
+    q[4] = -(BOOM_ELEVATION_AT_ZERO_RAD + JIB_ANGLE_AT_ZERO_RAD + q[1] + q[2])
+    w.reset(q, np.array([4.0, 0.0, SPEC.log.radius_m + 0.005, 1.0, 0.0, 0.0, 0.0]))
+    if grasp:
+        tcp = w.state_row()["p_gb"]
+        c = np.cos(np.pi / 4)
+        w.reset(q, np.array([tcp[0], tcp[1], tcp[2] - 0.4, c, 0.0, 0.0, c]))
+    amp = np.array([0.3, 0.15, 0.15, 0.3, 0.5, 0.3, 0.3])
+    rows = []
+    for k in range(n):
+        goal = q[[0, 1, 2, 3, 6, 7, 8]] + (0.2 if grasp else 1.0) * amp * np.sin(2 * np.pi * 0.3 * k * 0.09)
+        goal[5:] = -0.3 + 0.03 * k
+        w.set_goal(goal)
+        assert w.step(), w.error
+        r = w.state_row()
+        rows.append(np.concatenate([r["crane_q"], r["p_l"], r["H_l"], r["v_l"], r["pressure"].ravel() * 1e-7,
+                                    [r["pump_energy_j"] * 1e-3], r["jaw_contact"]]))
+    if contact:
+        assert w.model.last_contact is not None and w.model.last_contact.max_penetration_m >= 0.0
+    return np.array(rows)
+
+
+@pytest.mark.parametrize("backend,contact,grasp", [("hydraulic", True, False), ("hydraulic", True, True),
+                                                   ("hydraulic", False, False), ("ideal", True, True)])
+def test_world_with_compiled_path_follows_reference_trajectory(backend, contact, grasp):
+    """Whole worlds, compiled vs reference path: the same trajectory to round-off (measured ≤ 3e-12 over 0.54 s)."""
+    a, b = _run(backend, contact, False, grasp), _run(backend, contact, True, grasp)
+    np.testing.assert_allclose(b, a, rtol=1e-9, atol=1e-9)
+
+
+def test_missing_compiler_falls_back_to_numpy_with_one_warning(monkeypatch, tmp_path):
+    monkeypatch.setattr(build, "_LIB", None)
+    monkeypatch.setattr(build, "_TRIED", False)
+    monkeypatch.setenv("FORWARDER_NATIVE_CACHE", str(tmp_path))
+    monkeypatch.setattr(build, "find_compiler", lambda: None)
+    with pytest.warns(RuntimeWarning, match="numpy reference"):
+        w = ExudynWorld(SPEC, make_sim_config("hydraulic", contact=True))
+    assert w.coupling is None and w.act.native is None and w.model.contact.native is None
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RuntimeWarning)
+        ExudynWorld(SPEC, make_sim_config("hydraulic", contact=True))  # no second warning
+    assert not list(tmp_path.iterdir())
