@@ -337,8 +337,6 @@ class HydraulicActuation:
         loads = self.holding_loads(q, gravity_tau)
         for a, f, p in zip(self.actuators, loads, pos):
             a.reset(a.equilibrium_state(float(f), float(p)))
-        if self.native is not None:
-            self.native.circuit.pull()
         self.max_pressure_pa = 0.0
 
     def reachable_joint_range(self, joint: str, n: int = 721) -> tuple[float, float]:
@@ -353,15 +351,11 @@ class HydraulicActuation:
         return float(ok.min()), float(ok.max())
 
     def get_state(self) -> list:
-        if self.native is not None:
-            self.native.circuit.push()  # the compiled path keeps the state; bring the actuator objects up to date
         return [a.get_state() for a in self.actuators]
 
     def set_state(self, states: list) -> None:
         for a, st in zip(self.actuators, states):
             a.set_state(st)
-        if self.native is not None:
-            self.native.circuit.pull()
 
     # ------------------------------------------------------------------ servo + step
     def valve_commands(self, goal: np.ndarray, goal_rate: np.ndarray, q: np.ndarray, arm: np.ndarray) -> np.ndarray:
@@ -407,9 +401,9 @@ class HydraulicActuation:
 
 class _NativeActuation:
     """Kinematics + servo layer + circuit step of :class:`HydraulicActuation` in one compiled call
-    (``fwd_actuation_step`` in ``fidelity/native/hydraulics.c``; the Python methods are the reference). The circuit
-    state lives in :attr:`circuit` ``.state`` between reset/get_state/set_state (see
-    :class:`fidelity.exudyn_hydraulics_fast.NativeCircuit`)."""
+    (``fwd_actuation_step`` in ``fidelity/native/hydraulics.c``; the Python methods are the reference). The state
+    stays in the library's actuator objects (read before, written back after each step, as ``FastCircuit``), so
+    resetting or setting an actuator directly keeps working."""
 
     def __init__(self, act: HydraulicActuation, natives: list, lib) -> None:
         from fidelity.exudyn_hydraulics_fast import NativeCircuit
@@ -448,9 +442,11 @@ class _NativeActuation:
             b[4, :6] = valve_override
             ov = self._override
         s, st, pg, pr, pq, pqd, po = self._p
+        self.circuit.pull()
         if self.lib.fwd_actuation_step(s, st, pg, pr, pq, pqd, ov, dt, po):
             raise ActuationError(f"dt = {dt} s needs more than the compiled hydraulic sub-step limit")
-        self.circuit._t_run += dt
+        self.circuit._t_run = dt
+        self.circuit.push()
         o = self.out
         self.max_pressure_pa = float(o[34])
         return ActuationOutput(tau=o[:9].copy(), pressure_a_pa=o[15:21].copy(), pressure_b_pa=o[21:27].copy(),

@@ -334,10 +334,9 @@ def native_param_table(fc: FastCircuit) -> np.ndarray:
 class NativeCircuit:
     """:class:`FastCircuit` in compiled C (``fidelity/native/hydraulics.c``): same equations, same state.
 
-    Drop-in for :meth:`FastCircuit.step`: the state is read from and written back to the library's actuator
-    objects on every call. :class:`fidelity.exudyn_actuation.HydraulicActuation` instead keeps it in
-    :attr:`state` ((n, 4): p_A, p_B, x_v, x_v' per function) and syncs only on reset/get/set (:meth:`pull`,
-    :meth:`push`). Raises :class:`FastCircuitError` when the library cannot be loaded."""
+    Drop-in for :meth:`FastCircuit.step`: the state is read from the library's actuator objects into
+    :attr:`state` ((n, 4): p_A, p_B, x_v, x_v' per function) and written back on every call (:meth:`pull`,
+    :meth:`push`; ``HydraulicActuation``'s compiled step does the same around ``fwd_actuation_step``). Raises :class:`FastCircuitError` when the library cannot be loaded."""
 
     def __init__(self, actuators: list[_NativeBase], supply: SupplyConfig, lib=None) -> None:
         from fidelity.native import build

@@ -112,8 +112,8 @@ class Oracle:
         b = spec.bunk
         self.clear_z = b.stake_top_z_m + g.hanging_length_m + 0.15  # hook height whose grapple clears the stakes
         self.safe_z = self.clear_z + 0.3  # travel height over the trailer
-        self.unl = torch.tensor(spec.unloading_point_m, device=self.device)
-        self.tgt = torch.tensor(spec.target_point_m, device=self.device)
+        self.unl = torch.tensor(spec.unloading_point_m, device=self.device, dtype=torch.float32)
+        self.tgt = torch.tensor(spec.target_point_m, device=self.device, dtype=torch.float32)
 
     def reset(self, mask: torch.Tensor) -> None:
         self.phase[mask] = APPROACH

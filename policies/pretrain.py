@@ -40,7 +40,7 @@ def collect_demonstrations(env, episodes: int, progress: bool = True) -> tuple[t
         for _ in range(env.max_episode_length):
             a = oracle.act(env.sim.state())
             obs_l.append(obs.clone())
-            act_l.append(a.clone())
+            act_l.append(a.float())
             obs = env.step(a)[0]["policy"]
         ok += int(env.last_outcome["success_strict"].sum())
         n += env.num_envs
@@ -69,7 +69,7 @@ def rollout_labelled(env, actor, episodes: int, beta: float, generator: torch.Ge
             with torch.no_grad():
                 mine = actor(TensorDict({"policy": obs}, batch_size=[env.num_envs]))
             obs_l.append(obs.clone())
-            act_l.append(label.clone())
+            act_l.append(label.float())
             obs = env.step(torch.where(expert[:, None], label, mine))[0]["policy"]
         learner = ~expert
         n_learner += int(learner.sum())

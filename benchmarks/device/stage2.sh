@@ -11,5 +11,6 @@ if [ -f .device/cache/warpcache.tar.gz ] && [ ! -d /root/.cache/warp ]; then
   mkdir -p /root/.cache && tar -xzf .device/cache/warpcache.tar.gz -C /root/.cache
 fi
 export PYTHONPATH=/tmp/site:$PWD
+export MUJOCO_GL=${MUJOCO_GL:-disable}  # no EGL on the GPU image; training never renders
 export NCCL_NVLS_ENABLE=0 TORCH_SYMM_MEM_DISABLE_MULTICAST=1 NVSHMEM_DISABLE_NVLS=1
 python3 -c "import warp, mujoco, mujoco_warp, rsl_rl, tensordict; print('stack ok', warp.__version__, mujoco.__version__)"
