@@ -129,6 +129,18 @@ class SyncFreeLogger:
         return super().log(*args, **kwargs)
 
 
+def freeze_actor_normalizer(runner) -> None:
+    """Stop the actor's running observation statistics from adapting (for fine-tuning a trained actor).
+
+    Measured on an H100: letting them adapt to the noisy first rollouts of PPO turned an 84 % behaviour clone into
+    a 0.3 % policy within 20 critic-only iterations — observations that hardly vary on the training path change
+    scale a lot. The critic's normalizer keeps adapting.
+    """
+    norm = runner.alg.actor.obs_normalizer
+    if hasattr(norm, "until"):
+        norm.until = int(norm.count)
+
+
 def use_sync_free_logger(runner: OnPolicyRunner) -> None:
     """Switch a runner's logger to :class:`SyncFreeLogger` bookkeeping (RND's intrinsic buffers not supported)."""
     if runner.cfg["algorithm"].get("rnd_cfg"):

@@ -84,8 +84,8 @@ def plot_curve(out: Path) -> Path | None:
 
 def train(args: argparse.Namespace) -> dict:
     from fidelity.task import REWARD_STAGES, TaskConfig
-    from policies.distributed import (DistributedOnPolicyRunner, barrier, params_digest, rank_device,
-                                      use_sync_free_logger, world)
+    from policies.distributed import (DistributedOnPolicyRunner, barrier, freeze_actor_normalizer, params_digest,
+                                      rank_device, use_sync_free_logger, world)
     from policies.logging import CsvTensorboardWriter
 
     out: Path = args.out
@@ -140,12 +140,7 @@ def train(args: argparse.Namespace) -> dict:
             with torch.no_grad():
                 runner.alg.actor.distribution.std_param.fill_(args.init_std)
     if args.init_from and not args.adapt_actor_normalizer:
-        # Keep the warm-started actor's observation statistics: measured on an H100, letting them adapt to the
-        # noisy early rollouts turned an 84 % behaviour clone into a 0.3 % policy within the 20 critic-only
-        # warm-up iterations (some observations hardly vary on the oracle's path, so their scale changed a lot).
-        norm = runner.alg.actor.obs_normalizer
-        if hasattr(norm, "until"):
-            norm.until = int(norm.count)
+        freeze_actor_normalizer(runner)  # the warm-started actor keeps its observation statistics
     if last.exists():
         validate_checkpoint(last)
         runner.load(str(last), map_location=str(env.device))

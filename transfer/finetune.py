@@ -59,6 +59,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--chunk", type=int, default=10, help="iterations between checkpoints (resume granularity)")
     p.add_argument("--lr", type=float, default=1e-4, help="fine-tuning learning rate")
     p.add_argument("--num-steps-per-env", type=int, default=None, help="PPO horizon (default: the checkpoint's)")
+    p.add_argument("--adapt-actor-normalizer", action="store_true",
+                   help="let the actor's observation normalizer adapt to Exudyn states (default: frozen)")
     p.add_argument("--max-chunks", type=int, default=0, help="stop after this many chunks (resume later)")
     p.add_argument("--lowfi-backend", default="mjwarp", choices=["mjwarp", "mjc"],
                    help="low-fi simulator for the grapple-path comparison")
@@ -194,7 +196,7 @@ def evaluate_phase(args, task, checkpoint: Path, name: str) -> dict:
 
 
 def finetune_phase(args, task, meta: dict, checkpoint: Path, progress: dict) -> None:
-    from policies.distributed import DistributedOnPolicyRunner, use_sync_free_logger
+    from policies.distributed import DistributedOnPolicyRunner, freeze_actor_normalizer, use_sync_free_logger
     from policies.envs import RewardScaledEnv
     from policies.logging import CsvTensorboardWriter
 
@@ -212,6 +214,8 @@ def finetune_phase(args, task, meta: dict, checkpoint: Path, progress: dict) -> 
         else:  # low-fi weights and normalizers; fresh optimizer
             runner.load(str(checkpoint), load_cfg={"actor": True, "critic": True, "optimizer": False,
                                                    "iteration": False, "rnd": False}, map_location="cpu")
+        if not args.adapt_actor_normalizer:
+            freeze_actor_normalizer(runner)  # the low-fi statistics stay (see policies.distributed)
         per_it = ppo.num_steps_per_env * args.num_envs
         done = int(progress["iterations_done"])
         t0 = time.time() - progress["wall_time_s"].get("finetune", 0.0)

@@ -155,5 +155,11 @@ def test_dagger_rounds_and_start_stage(tmp_path):
     assert set(progress["best"]) == {"1"}
     last = json.loads((out / "last.json").read_text())
     assert last["start_stage"] == 1 and last["ppo"]["schedule"] == "fixed" and last["ppo"]["entropy_coef"] == 0.0
+    # the warm-started actor's observation statistics are frozen; the fresh critic's adapt
+    bc = torch.load(tmp_path / "bc.pt", weights_only=True)
+    ft = torch.load(out / "last.pt", weights_only=True)
+    norm_keys = [k for k in bc["actor_state_dict"] if "normalizer" in k]
+    assert norm_keys and all(torch.equal(bc["actor_state_dict"][k], ft["actor_state_dict"][k]) for k in norm_keys)
+    assert int(ft["critic_state_dict"]["obs_normalizer.count"]) > 0
     with pytest.raises(SystemExit, match="needs a warm start"):
         run_train(tmp_path / "bad", "--start-stage", "1")
