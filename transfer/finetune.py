@@ -35,7 +35,7 @@ ROOT = Path(__file__).resolve().parents[1]
 SHIPPED = ROOT / "policies" / "checkpoints" / "policy.pt"
 MAX_WORLDS_PER_WORKER = 8  # beyond this a worker's step time makes the run impractical; raise --workers instead
 CONFIG_KEYS = ("actuators", "fmu", "fmu_map", "iterations", "num_envs", "seed", "checkpoint", "episodes",
-               "episode_steps", "chunk", "lr", "num_steps_per_env")
+               "episode_steps", "chunk", "lr", "num_steps_per_env", "critic_warmup", "mini_batches")
 
 
 class TransferError(ValueError):
@@ -57,8 +57,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--force", action="store_true", help="overwrite a previous (other or finished) run in --out")
     p.add_argument("--episode-steps", type=int, default=None, help="override TaskConfig.episode_steps (tests)")
     p.add_argument("--chunk", type=int, default=10, help="iterations between checkpoints (resume granularity)")
-    p.add_argument("--lr", type=float, default=1e-4, help="fine-tuning learning rate")
-    p.add_argument("--num-steps-per-env", type=int, default=None, help="PPO horizon (default: the checkpoint's)")
+    p.add_argument("--lr", type=float, default=2e-5, help="fine-tuning learning rate (fixed)")
+    p.add_argument("--critic-warmup", type=int, default=20,
+                   help="first N iterations train only the critic (the hydraulic machine's values differ)")
+    p.add_argument("--mini-batches", type=int, default=1, help="PPO mini-batches per epoch")
+    p.add_argument("--num-steps-per-env", type=int, default=64, help="PPO horizon per iteration (control steps)")
     p.add_argument("--adapt-actor-normalizer", action="store_true",
                    help="let the actor's observation normalizer adapt to Exudyn states (default: frozen)")
     p.add_argument("--max-chunks", type=int, default=0, help="stop after this many chunks (resume later)")
@@ -167,10 +170,26 @@ def ppo_config(meta: dict, args):
 
     saved = meta.get("ppo", {})
     ppo = PPOConfig(**{k: v for k, v in saved.items() if k in PPOConfig.__dataclass_fields__})
-    ppo = replace(ppo, learning_rate=args.lr, save_interval=args.chunk)
+    # Few worlds give small, noisy batches: a fixed small learning rate and one mini-batch (measured on CPU with the
+    # earlier defaults — lr 1e-4, 4 mini-batches of 32 samples — 300 iterations took the shipped policy from
+    # 6/16 to 0/16 successes in the hydraulic model).
+    ppo = replace(ppo, learning_rate=args.lr, save_interval=args.chunk, schedule="fixed",
+                  num_mini_batches=args.mini_batches)
     if args.num_steps_per_env:
         ppo = replace(ppo, num_steps_per_env=args.num_steps_per_env)
     return ppo
+
+
+def chunk_success(metrics_csv: Path, first_iteration: int) -> float | None:
+    """Mean training success (paper criterion) of the iterations from ``first_iteration`` on, or None."""
+    import csv
+
+    if not metrics_csv.exists():
+        return None
+    with open(metrics_csv, newline="") as f:
+        vals = [float(r["success_rate_paper"]) for r in csv.DictReader(f)
+                if r.get("success_rate_paper") not in (None, "") and int(float(r["iteration"])) >= first_iteration]
+    return sum(vals) / len(vals) if vals else None
 
 
 # ---------------------------------------------------------------------------------------------------- phases
@@ -229,12 +248,26 @@ def finetune_phase(args, task, meta: dict, checkpoint: Path, progress: dict) -> 
             if args.max_chunks and chunks >= args.max_chunks:
                 break
             n = min(args.chunk, args.iterations - done)
+            if done < args.critic_warmup:
+                n = min(n, args.critic_warmup - done)
+            warm = done < args.critic_warmup  # critic-only iterations: the actor stays the low-fi one
+            for prm in runner.alg.actor.parameters():
+                prm.requires_grad_(not warm)
             CsvTensorboardWriter.default_extra = {"stage": task.stage, "env_steps_per_iteration": per_it}
             runner.current_learning_iteration = done
             runner.learn(n, init_at_random_ep_len=(done == 0))
             done += n
             chunks += 1
             runner.save(str(last))
+            # keep the chunk whose training episodes (exploring policy) succeeded most; ties go to the later one
+            score = chunk_success(out / "metrics.csv", done - n)
+            best = progress.get("best")
+            if score is not None and (best is None or score >= best["score"]):
+                runner.save(str(out / "best.pt"))
+                save_checkpoint_meta(out / "best.pt", {**meta, "ppo": ppo.as_dict(), "finetuned_from": str(checkpoint),
+                                                       "fidelity": f"exudyn-{args.actuators}", "iteration": done,
+                                                       "training_success_paper": score})
+                progress["best"] = {"iteration": done, "score": score}
             save_checkpoint_meta(last, {**meta, "ppo": ppo.as_dict(), "finetuned_from": str(checkpoint),
                                         "fidelity": f"exudyn-{args.actuators}", "iteration": done,
                                         "finetune_env_steps": done * per_it})
@@ -273,8 +306,10 @@ def run(args: argparse.Namespace) -> dict:
         if progress["iterations_done"] < args.iterations:
             print(f"paused after {progress['iterations_done']} iterations; rerun the same command to continue")
             return progress
-        shutil.copyfile(out / "last.pt", out / "finetuned.pt")
-        shutil.copyfile(meta_path(out / "last.pt"), meta_path(out / "finetuned.pt"))
+        chosen = out / ("best.pt" if (out / "best.pt").exists() else "last.pt")
+        shutil.copyfile(chosen, out / "finetuned.pt")
+        shutil.copyfile(meta_path(chosen), meta_path(out / "finetuned.pt"))
+        progress["finetuned_from_file"] = chosen.name
         progress["phase"] = "after"
         save()
     if progress["phase"] == "after":

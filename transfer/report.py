@@ -165,6 +165,8 @@ def write_report(args, task, meta: dict, checkpoint: Path, progress: dict) -> di
     if meta.get("num_envs") and meta.get("iteration"):
         lowfi_steps = int(meta["num_envs"]) * int(meta.get("ppo", {}).get("num_steps_per_env", 32)) \
             * int(meta["iteration"]) * int(meta.get("world_size", 1))
+        # a warm-started policy's budget includes the imitation rollouts
+        lowfi_steps += int(meta.get("provenance", {}).get("warm_start_env_steps", 0))
     plots = {"success_vs_iteration": success_curve(out, before, after, progress["iterations_done"], per_it).name}
     pp = pressure_plot(out)
     plots["pressure_traces"] = pp.name if pp else None
@@ -187,7 +189,9 @@ def write_report(args, task, meta: dict, checkpoint: Path, progress: dict) -> di
         "finetune": {"iterations": progress["iterations_done"], "num_envs": args.num_envs, "workers": args.workers,
                      "env_steps": ft_steps, "lowfi_env_steps": lowfi_steps,
                      "fraction_of_lowfi_budget": ft_steps / lowfi_steps if lowfi_steps else None,
-                     "learning_rate": ppo.learning_rate, "num_steps_per_env": ppo.num_steps_per_env},
+                     "learning_rate": ppo.learning_rate, "num_steps_per_env": ppo.num_steps_per_env,
+                     "critic_warmup_iterations": getattr(args, "critic_warmup", 0),
+                     "selected": {"file": progress.get("finetuned_from_file", "last.pt"), **(progress.get("best") or {})}},
         "goal_reached": after["success_rate_paper"] >= 0.94,
         "grapple_path_rmse_vs_lowfi_m": rmse, "lowfi_path_error": low_err,
         "plots": plots, "videos": vids, "wall_time_s": progress["wall_time_s"], "machine": machine_info("cpu"),
@@ -197,7 +201,8 @@ def write_report(args, task, meta: dict, checkpoint: Path, progress: dict) -> di
              f"Policy `{checkpoint}` → fine-tuned `finetuned.pt` ({ft_steps} Exudyn env steps, "
              f"{progress['iterations_done']} PPO iterations × {args.num_envs} envs × {ppo.num_steps_per_env} steps"
              + (f"; {100 * ft_steps / lowfi_steps:.2f} % of the low-fi budget of {lowfi_steps}" if lowfi_steps else "")
-             + ").", "",
+             + ")." + (f" Deployed: the chunk ending at iteration {progress['best']['iteration']} (highest training "
+                       f"success, {progress['best']['score']:.3f})." if progress.get("best") else ""), "",
              f"Episodes: {before['episodes']} seeded (seed {args.seed}), {task.episode_steps} steps each. "
              f"Goal ≥ 94 % (paper criterion) after fine-tuning: **{'reached' if report['goal_reached'] else 'not reached'}**.",
              "", "| metric | before (zero-shot) | after fine-tuning |", "|---|---|---|"]
