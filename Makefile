@@ -24,12 +24,11 @@ gl:
 fmu: install
 	$(PY) -m hydraulics.fmus.build --out hydraulics/fmus/build
 
-# Main job on embedded defaults. Until transfer.finetune exists: the scripted oracle on 256 randomized episodes,
-# a video of one loading cycle and the generated MJCF.
+# Main job on embedded defaults: the shipped low-fidelity policy, zero-shot in the Exudyn model with the native
+# hydraulics, fine-tuned there, evaluated again, report + plots + videos in out/transfer (≈ 10 min on 2 cores).
 demo: install
 	$(PY) -m fidelity.mjcf --out out/forwarder.xml
-	$(PY) -m fidelity.oracle --episodes 256 --seed 0 --json out/oracle.json
-	MUJOCO_GL=egl $(PY) -m fidelity.render --out out/oracle_episode.mp4 --every 2
+	MUJOCO_GL=egl $(PY) -m transfer.finetune --out out/transfer --force
 
 test: install
 	$(PY) -m pytest -q
