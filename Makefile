@@ -25,10 +25,12 @@ fmu: install
 	$(PY) -m hydraulics.fmus.build --out hydraulics/fmus/build
 
 # Main job on embedded defaults: the shipped low-fidelity policy, zero-shot in the Exudyn model with the native
-# hydraulics, fine-tuned there, evaluated again, report + plots + videos in out/transfer (≈ 10 min on 2 cores).
+# hydraulics, fine-tuned there, evaluated again, report + plots + videos in out/transfer (≈ 8 min on 2 cores).
 demo: install
 	$(PY) -m fidelity.mjcf --out out/forwarder.xml
-	MUJOCO_GL=egl $(PY) -m transfer.finetune --out out/transfer --force
+	@# an interrupted demo resumes where it stopped; a finished one is kept (nothing is overwritten)
+	@if [ -f out/transfer/report.json ]; then echo "out/transfer/report.md is from a finished run; rm -r out/transfer to run it again"; \
+	else MUJOCO_GL=egl $(PY) -m transfer.finetune --out out/transfer; fi
 
 test: install
 	$(PY) -m pytest -q
