@@ -8,7 +8,7 @@ returns fresh observation tensors.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import torch
 from rsl_rl.env import VecEnv
@@ -39,7 +39,8 @@ class Randomization:
 
     @property
     def is_nominal(self) -> bool:
-        return all(getattr(self, f) in ((1.0, 1.0), (0.0, 0.0)) for f in self.__dataclass_fields__)
+        """Every field at its default (scales 1, offsets 0). Compared per field: a ground at 1.0 m is not nominal."""
+        return all(getattr(self, f.name) == f.default for f in fields(self))
 
     def sample(self, spec: ForwarderSpec, n: int, device: torch.device, gen: torch.Generator,
                rough_cubes: int, log_xy: torch.Tensor | None = None) -> WorldParams:

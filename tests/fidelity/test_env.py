@@ -119,3 +119,14 @@ def test_bad_input_errors():
         make_env(1, backend="physx")
     with pytest.raises(SimError, match="no CUDA GPU"):
         make_env(1, device="cuda")
+
+
+def test_randomization_nominal_is_per_field():
+    """A 1.0 m ground (or a 0 scale) is not the nominal scene: each field is compared with its own default."""
+    from fidelity.env import Randomization
+
+    assert Randomization().is_nominal
+    assert not Randomization(ground_z_m=(1.0, 1.0)).is_nominal  # was taken for a nominal "scale" of 1
+    assert not Randomization(incline_deg=(1.0, 1.0)).is_nominal
+    assert not Randomization(log_radius_scale=(0.0, 0.0)).is_nominal
+    assert not Randomization(friction_scale=(0.6, 1.3)).is_nominal
