@@ -176,7 +176,10 @@ def train(args: argparse.Namespace) -> dict:
                 prm.requires_grad_(not warm)
             CsvTensorboardWriter.default_extra = {"stage": s, "env_steps_per_iteration": per_iteration}
             runner.current_learning_iteration = done  # rsl-rl starts the next learn() at this index
-            runner.learn(n, init_at_random_ep_len=(done == 0))
+            # Spread the episode phases at the first learn() of every process, a resumed one included: the envs
+            # start afresh, and with all episodes in step the 32-step batches each hold one task phase only
+            # (two resumed runs lost 2–8 points of training success while the fresh run kept rising; likely cause).
+            runner.learn(n, init_at_random_ep_len=(chunks_run == 0))
             done += n
             if main_rank:  # rank 0 logs, scores and writes checkpoints
                 rows = _read_rows(out / "metrics.csv", done - n)

@@ -255,7 +255,7 @@ def finetune_phase(args, task, meta: dict, checkpoint: Path, progress: dict) -> 
                 prm.requires_grad_(not warm)
             CsvTensorboardWriter.default_extra = {"stage": task.stage, "env_steps_per_iteration": per_it}
             runner.current_learning_iteration = done
-            runner.learn(n, init_at_random_ep_len=(done == 0))
+            runner.learn(n, init_at_random_ep_len=(chunks == 0))  # spread episode phases, on resume too
             done += n
             chunks += 1
             runner.save(str(last))
