@@ -128,13 +128,17 @@ class Oracle:
         """Jaw closure, 0 = open (the oracle's open goal) … 1 = fully closed."""
         return (s.q[:, 5] - self.jaw_open) / (self.jaw_closed - self.jaw_open)
 
-    def infer_phase(self, s: SimState) -> torch.Tensor:
-        """The phase a memoryless operator would pick from this state alone (see the module docstring)."""
+    def infer_phase(self, s: SimState, rot_goal_log: torch.Tensor | None = None) -> torch.Tensor:
+        """The phase a memoryless operator would pick from this state alone (see the module docstring).
+
+        ``rot_goal_log``: the rotator goal aligned with the log (``act`` passes the one it has computed)."""
         p_l, p_gb = s.p_l, s.p_gb
         d_xy = (p_gb[:, :2] - p_l[:, :2]).norm(dim=1)
         dz = p_gb[:, 2] - p_l[:, 2]
         jaw = self.jaw_fraction(s)
-        yaw_err = (s.q[:, 4] - self._rotator_goal(s, log_yaw(s.H_l))).abs()
+        if rot_goal_log is None:
+            rot_goal_log = self._rotator_goal(s, log_yaw(s.H_l))
+        yaw_err = (s.q[:, 4] - rot_goal_log).abs()
         calm = s.v_gb.norm(dim=1) < 0.35
         b = self.spec.bunk
         in_bunk_xy = (p_l[:, 0] > b.x_min_m) & (p_l[:, 0] < b.x_max_m) & (p_l[:, 1].abs() < b.inner_half_width_m)
@@ -168,7 +172,7 @@ class Oracle:
         d_xy = (s.p_gb[:, :2] - s.p_l[:, :2]).norm(dim=1)
         rot_goal_log = self._rotator_goal(s, log_yaw(s.H_l))
         if self.memoryless:
-            self.phase = self.infer_phase(s)
+            self.phase = self.infer_phase(s, rot_goal_log)
         else:
             self._transitions(s, d_xy, rot_goal_log)
         return self._targets(s, d_xy, rot_goal_log)

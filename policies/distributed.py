@@ -141,6 +141,12 @@ def freeze_actor_normalizer(runner) -> None:
         norm.until = int(norm.count)
 
 
+def set_actor_trainable(runner, trainable: bool) -> None:
+    """Freeze (critic-only warm-up iterations) or unfreeze the actor's weights, action std included."""
+    for prm in runner.alg.actor.parameters():
+        prm.requires_grad_(trainable)
+
+
 def use_sync_free_logger(runner: OnPolicyRunner) -> None:
     """Switch a runner's logger to :class:`SyncFreeLogger` bookkeeping (RND's intrinsic buffers not supported)."""
     if runner.cfg["algorithm"].get("rnd_cfg"):

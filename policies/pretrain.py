@@ -29,59 +29,50 @@ from tensordict import TensorDict
 
 def collect_demonstrations(env, episodes: int, progress: bool = True) -> tuple[torch.Tensor, torch.Tensor, dict]:
     """Oracle rollouts: observations (M, 53), actions (M, 6) and the oracle's success statistics."""
-    from fidelity.oracle import Oracle
-
-    oracle = Oracle(env.num_envs, env.device, env.spec, env.cfg.control_dt_s, memoryless=True)
-    obs_l, act_l = [], []
-    n, ok = 0, 0
-    while n < episodes:
-        obs = env.reset()["policy"]
-        oracle.reset(torch.ones(env.num_envs, dtype=torch.bool, device=env.device))
-        for _ in range(env.max_episode_length):
-            a = oracle.act(env.sim.state())
-            obs_l.append(obs.clone())
-            act_l.append(a.float())
-            obs = env.step(a)[0]["policy"]
-        ok += int(env.last_outcome["success_strict"].sum())
-        n += env.num_envs
-        if progress:
-            print(f"demonstrations: {n}/{episodes} episodes, oracle strict success {ok / n:.3f}", flush=True)
-    return torch.cat(obs_l), torch.cat(act_l), {"episodes": n, "oracle_success_strict": ok / n}
+    obs, act, stats = rollout_labelled(env, None, episodes, 1.0, None, progress)
+    return obs, act, {"episodes": stats["episodes"], "oracle_success_strict": stats["oracle_success_strict"]}
 
 
-def rollout_labelled(env, actor, episodes: int, beta: float, generator: torch.Generator,
+def rollout_labelled(env, actor, episodes: int, beta: float, generator: torch.Generator | None,
                      progress: bool = True) -> tuple[torch.Tensor, torch.Tensor, dict]:
     """DAgger data: each world is driven by the oracle (probability ``beta``, per episode) or by the actor's mean
-    action; every visited state is labelled with the shadow oracle's action. Returns (obs, labels, stats) where
-    stats has the learner-driven worlds' paper/strict success (an on-policy evaluation for free)."""
+    action; every visited state is labelled with the (memoryless) oracle's action. ``beta = 1``: plain oracle
+    demonstrations (``actor`` unused). Returns (obs, labels, stats) where stats has the learner-driven worlds'
+    paper/strict success (an on-policy evaluation for free) and the oracle-driven worlds' strict success."""
     from fidelity.oracle import Oracle
 
     oracle = Oracle(env.num_envs, env.device, env.spec, env.cfg.control_dt_s, memoryless=True)
     obs_l, act_l = [], []
-    n = n_learner = ok_paper = ok_strict = 0
+    n = n_learner = ok_paper = ok_strict = ok_oracle = 0
     everyone = torch.ones(env.num_envs, dtype=torch.bool, device=env.device)
     while n < episodes:
         obs = env.reset()["policy"]
         oracle.reset(everyone)
-        expert = torch.rand(env.num_envs, generator=generator, device=env.device) < beta
+        expert = everyone if beta >= 1.0 else torch.rand(env.num_envs, generator=generator, device=env.device) < beta
         for _ in range(env.max_episode_length):
             label = oracle.act(env.sim.state())
-            with torch.no_grad():
-                mine = actor(TensorDict({"policy": obs}, batch_size=[env.num_envs]))
             obs_l.append(obs.clone())
             act_l.append(label.float())
-            obs = env.step(torch.where(expert[:, None], label, mine))[0]["policy"]
+            if beta < 1.0:
+                with torch.no_grad():
+                    mine = actor(TensorDict({"policy": obs}, batch_size=[env.num_envs]))
+                label = torch.where(expert[:, None], label, mine)
+            obs = env.step(label)[0]["policy"]
         learner = ~expert
         n_learner += int(learner.sum())
         ok_paper += int((env.last_outcome["success_paper"] & learner).sum())
         ok_strict += int((env.last_outcome["success_strict"] & learner).sum())
+        ok_oracle += int((env.last_outcome["success_strict"] & expert).sum())
         n += env.num_envs
-        if progress:
+        if progress and beta >= 1.0:
+            print(f"demonstrations: {n}/{episodes} episodes, oracle strict success {ok_oracle / n:.3f}", flush=True)
+        elif progress:
             print(f"dagger rollouts: {n}/{episodes} episodes (beta {beta:.2f}), learner success paper "
                   f"{ok_paper / max(n_learner, 1):.3f} strict {ok_strict / max(n_learner, 1):.3f}", flush=True)
     stats = {"episodes": n, "beta": beta, "learner_episodes": n_learner,
              "learner_success_paper": ok_paper / max(n_learner, 1),
-             "learner_success_strict": ok_strict / max(n_learner, 1)}
+             "learner_success_strict": ok_strict / max(n_learner, 1),
+             "oracle_success_strict": ok_oracle / max(n - n_learner, 1)}
     return torch.cat(obs_l), torch.cat(act_l), stats
 
 

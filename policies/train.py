@@ -85,7 +85,7 @@ def plot_curve(out: Path) -> Path | None:
 def train(args: argparse.Namespace) -> dict:
     from fidelity.task import REWARD_STAGES, TaskConfig
     from policies.distributed import (DistributedOnPolicyRunner, barrier, freeze_actor_normalizer, params_digest,
-                                      rank_device, use_sync_free_logger, world)
+                                      rank_device, set_actor_trainable, use_sync_free_logger, world)
     from policies.logging import CsvTensorboardWriter
 
     out: Path = args.out
@@ -172,8 +172,7 @@ def train(args: argparse.Namespace) -> dict:
                 n = min(n, args.critic_warmup - done)  # end the warm-up exactly at its iteration count
             # critic warm-up (after a warm start): only the value function learns, the actor stays as initialized
             warm = bool(args.critic_warmup) and done < args.critic_warmup
-            for prm in runner.alg.actor.parameters():
-                prm.requires_grad_(not warm)
+            set_actor_trainable(runner, not warm)
             CsvTensorboardWriter.default_extra = {"stage": s, "env_steps_per_iteration": per_iteration}
             runner.current_learning_iteration = done  # rsl-rl starts the next learn() at this index
             # Spread the episode phases at the first learn() of every process, a resumed one included: the envs

@@ -215,7 +215,8 @@ def evaluate_phase(args, task, checkpoint: Path, name: str) -> dict:
 
 
 def finetune_phase(args, task, meta: dict, checkpoint: Path, progress: dict) -> None:
-    from policies.distributed import DistributedOnPolicyRunner, freeze_actor_normalizer, use_sync_free_logger
+    from policies.distributed import (DistributedOnPolicyRunner, freeze_actor_normalizer, set_actor_trainable,
+                                      use_sync_free_logger)
     from policies.envs import RewardScaledEnv
     from policies.logging import CsvTensorboardWriter
 
@@ -251,8 +252,7 @@ def finetune_phase(args, task, meta: dict, checkpoint: Path, progress: dict) -> 
             if done < args.critic_warmup:
                 n = min(n, args.critic_warmup - done)
             warm = done < args.critic_warmup  # critic-only iterations: the actor stays the low-fi one
-            for prm in runner.alg.actor.parameters():
-                prm.requires_grad_(not warm)
+            set_actor_trainable(runner, not warm)
             CsvTensorboardWriter.default_extra = {"stage": task.stage, "env_steps_per_iteration": per_it}
             runner.current_learning_iteration = done
             runner.learn(n, init_at_random_ep_len=(chunks == 0))  # spread episode phases, on resume too

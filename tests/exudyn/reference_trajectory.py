@@ -24,18 +24,27 @@ CASES = {"hydraulic_contact": ("hydraulic", True), "ideal_contact": ("ideal", Tr
 N_CONTROL = 20  # 1.8 s at 0.09 s
 
 
-def run(backend: str, contact: bool, grasp: bool = False, n_control: int = N_CONTROL, **actuation) -> dict[str, list]:
-    """The benchmark's scripted sinusoidal goals with closing jaws; ``grasp``: the log starts 0.4 m under the
-    grapple, across the jaws, and falls into them (log vs grapple/jaw boxes), the crane slewing slowly."""
-    spec = DEFAULT_SPEC
-    world = ExudynWorld(spec, make_sim_config(backend, contact=contact, **actuation))
-    q = np.array([0.0, 0.1, 0.1, 0.5, 0.0, 0.0, 1.0, -0.3, -0.3])
+Q0 = np.array([0.0, 0.1, 0.1, 0.5, 0.0, 0.0, 1.0, -0.3, -0.3])  # crane joints of the scripted scenario
+
+
+def reset_scenario(world: ExudynWorld, grasp: bool) -> np.ndarray:
+    """Reset ``world`` to the scripted scenario (hanging grapple, log on the ground 4 m out, or — ``grasp`` —
+    0.4 m under the grapple across the jaws); returns the 9 crane joints used."""
+    q = Q0.copy()
     q[4] = -(BOOM_ELEVATION_AT_ZERO_RAD + JIB_ANGLE_AT_ZERO_RAD + q[1] + q[2])
-    world.reset(q, np.array([4.0, 0.0, spec.log.radius_m + 0.005, 1.0, 0.0, 0.0, 0.0]))
+    world.reset(q, np.array([4.0, 0.0, DEFAULT_SPEC.log.radius_m + 0.005, 1.0, 0.0, 0.0, 0.0]))
     if grasp:
         tcp = world.state_row()["p_gb"]
         c = np.cos(np.pi / 4)
         world.reset(q, np.array([tcp[0], tcp[1], tcp[2] - 0.4, c, 0.0, 0.0, c]))
+    return q
+
+
+def run(backend: str, contact: bool, grasp: bool = False, n_control: int = N_CONTROL, **actuation) -> dict[str, list]:
+    """The benchmark's scripted sinusoidal goals with closing jaws; ``grasp``: the log starts 0.4 m under the
+    grapple, across the jaws, and falls into them (log vs grapple/jaw boxes), the crane slewing slowly."""
+    world = ExudynWorld(DEFAULT_SPEC, make_sim_config(backend, contact=contact, **actuation))
+    q = reset_scenario(world, grasp)
     dt = world.cfg.control_dt_s
     amp = np.array([0.3, 0.15, 0.15, 0.3, 0.5, 0.3, 0.3])
     q0 = q[list(ACTIVE_INDEX)]

@@ -11,11 +11,11 @@ from fidelity.exudyn_hydraulics_fast import NativeCircuit
 from fidelity.exudyn_model import ExudynForwarderModel, forward_kinematics, joint_frames, quat_to_matrix
 from fidelity.exudyn_sim import ExudynWorld, with_native
 from fidelity.native import build
-from fidelity.spec import BOOM_ELEVATION_AT_ZERO_RAD, DEFAULT_SPEC, JIB_ANGLE_AT_ZERO_RAD
+from fidelity.spec import DEFAULT_SPEC
+from tests.exudyn.reference_trajectory import Q0, reset_scenario  # the shared scripted scenario
 
 SPEC = DEFAULT_SPEC
 RTOL = 1e-9
-Q0 = np.array([0.0, 0.1, 0.1, 0.5, 0.0, 0.0, 1.0, -0.3, -0.3])
 
 pytestmark = pytest.mark.skipif(build.load() is None, reason="no C compiler: the compiled path is not built")
 
@@ -196,13 +196,7 @@ def test_compiled_link_states_and_joint_forces_match_exudyn_and_numpy():
 
 def _run(backend: str, contact: bool, native: bool, grasp: bool, n: int = 6) -> np.ndarray:
     w = _world(backend, contact, native)
-    q = Q0.copy()
-    q[4] = -(BOOM_ELEVATION_AT_ZERO_RAD + JIB_ANGLE_AT_ZERO_RAD + q[1] + q[2])
-    w.reset(q, np.array([4.0, 0.0, SPEC.log.radius_m + 0.005, 1.0, 0.0, 0.0, 0.0]))
-    if grasp:
-        tcp = w.state_row()["p_gb"]
-        c = np.cos(np.pi / 4)
-        w.reset(q, np.array([tcp[0], tcp[1], tcp[2] - 0.4, c, 0.0, 0.0, c]))
+    q = reset_scenario(w, grasp)
     amp = np.array([0.3, 0.15, 0.15, 0.3, 0.5, 0.3, 0.3])
     rows = []
     for k in range(n):
