@@ -87,23 +87,42 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--device", default="cuda", choices=["cpu", "cuda"])
     p.add_argument("--runs", type=Path, default=ROOT / "runs" / "curriculum")
     p.add_argument("--json", type=Path, default=ROOT / "benchmarks" / "results" / "curriculum_comparison.json")
+    p.add_argument("--merge", nargs="+", default=None, metavar="JSON",
+                   help="only combine these result files (one per parallel process) into --json, table and heatmaps")
     args = p.parse_args(argv)
     for c in args.configs:
         if c not in REWARD_STAGES:
             p.error(f"unknown reward configuration {c!r}; choose from {list(REWARD_STAGES)}")
-    rows = [run_one(c, w, s, args, args.runs) for c in args.configs for w in args.w for s in args.seeds]
-    result = {"benchmark": "curriculum_comparison", "machine": machine_info(args.device),
-              "num_envs": args.num_envs, "iterations_per_run": args.iterations, "rows": rows}
-    args.json.parent.mkdir(parents=True, exist_ok=True)
-    args.json.write_text(json.dumps(result, indent=2) + "\n")
-    stem = args.json.with_suffix("")
-    heatmap(rows, args.configs, args.w, "success_rate_paper", Path(f"{stem}_success.png"))
-    heatmap(rows, args.configs, args.w, "final_return_scaled", Path(f"{stem}_return.png"))
+    if args.merge:  # combine per-process result files (configurations trained in parallel processes)
+        parts = [json.loads(Path(m).read_text()) for m in args.merge]
+        rows = [r for part in parts for r in part["rows"]]
+        configs = [c for c in REWARD_STAGES if any(r["config"] == c for r in rows)]
+        ws = sorted({float(r["w"]) for r in rows})
+        result = {**{k: v for k, v in parts[0].items() if k != "rows"}, "rows": rows, "merged_from": args.merge}
+    else:
+        rows = [run_one(c, w, s, args, args.runs) for c in args.configs for w in args.w for s in args.seeds]
+        configs, ws = args.configs, args.w
+        result = {"benchmark": "curriculum_comparison", "machine": machine_info(args.device),
+                  "num_envs": args.num_envs, "iterations_per_run": args.iterations,
+                  "env_steps_per_run": rows[0]["env_steps"] if rows else None, "rows": rows}
+    write_outputs(result, configs, ws, args.json)
+
+
+def write_outputs(result: dict, configs: list[str], ws: list[float], json_path: Path) -> None:
+    """The JSON, the two heatmaps (success, final return) and the Markdown table."""
+    rows = result["rows"]
+    json_path.parent.mkdir(parents=True, exist_ok=True)
+    json_path.write_text(json.dumps(result, indent=2) + "\n")
+    stem = json_path.with_suffix("")
+    heatmap(rows, configs, ws, "success_rate_paper", Path(f"{stem}_success.png"))
+    heatmap(rows, configs, ws, "final_return_scaled", Path(f"{stem}_return.png"))
     lines = ["| configuration | w | seeds | success (paper) | success (strict) | final return (scaled) |",
              "|---|---:|---:|---:|---:|---:|"]
-    for c in args.configs:
-        for w in args.w:
-            rs = [r for r in rows if r["config"] == c and r["w"] == w]
+    for c in configs:
+        for w in ws:
+            rs = [r for r in rows if r["config"] == c and float(r["w"]) == float(w)]
+            if not rs:
+                continue
             mean = lambda k: sum(r[k] for r in rs if r[k] is not None) / max(1, len(rs))  # noqa: E731
             lines.append(f"| {c} | {w:g} | {len(rs)} | {mean('success_rate_paper'):.3f} | "
                          f"{mean('success_rate_strict'):.3f} | {mean('final_return_scaled'):.3g} |")

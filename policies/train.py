@@ -133,7 +133,7 @@ def train(args: argparse.Namespace) -> dict:
     last = out / "last.pt"
     if args.init_from and not last.exists():  # warm start (e.g. behaviour cloning); recorded in the metadata
         validate_checkpoint(args.init_from)
-        runner.load(str(args.init_from), load_cfg={"actor": True, "critic": False, "optimizer": False,
+        runner.load(str(args.init_from), load_cfg={"actor": True, "critic": args.init_critic, "optimizer": False,
                                                    "iteration": False, "rnd": False}, map_location=str(env.device))
         print(f"actor initialized from {args.init_from}")
         if args.init_std:
@@ -147,7 +147,7 @@ def train(args: argparse.Namespace) -> dict:
         print(f"resumed from {last} after {progress.get('iterations_done', 0)} iterations, stage {progress['stage']}")
     meta = {"reward": args.reward, "w": args.w, "num_envs": args.num_envs, "seed": args.seed, "ppo": ppo.as_dict(),
             "domain_randomization": args.dr, "world_size": world_size, "start_stage": args.start_stage,
-            "init_from": str(args.init_from) if args.init_from else None}
+            "init_from": str(args.init_from) if args.init_from else None, "init_critic": args.init_critic}
     total = sum(iters)
     from tqdm import tqdm
 
@@ -261,6 +261,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="first N iterations train only the critic (use with --init-from; the actor weights stay, its observation normalizer keeps adapting)")
     p.add_argument("--init-from", type=Path, default=None,
                    help="start the actor from this checkpoint (e.g. policies.pretrain's behaviour clone)")
+    p.add_argument("--init-critic", action="store_true",
+                   help="with --init-from: also take the critic (and its normalizer) from that checkpoint, e.g. when "
+                        "continuing a PPO policy on the same reward")
     p.add_argument("--init-std", type=float, default=None, help="with --init-from: reset the action std to this")
     p.add_argument("--adapt-actor-normalizer", action="store_true",
                    help="with --init-from: let the actor's observation normalizer keep adapting (default: frozen)")

@@ -20,6 +20,15 @@ def test_curriculum_comparison_and_generalization(tmp_path):
     (row,) = data["rows"]
     assert row["config"] == "r1r2r3" and row["w"] == 10 and 0 <= row["success_rate_paper"] <= 1
     assert (tmp_path / "cc_success.png").stat().st_size > 3000 and "r1r2r3" in (tmp_path / "cc.md").read_text()
+    # configurations trained in parallel processes are merged into one table
+    other = json.loads(out.read_text())
+    other["rows"] = [{**row, "config": "r1+r2+r3", "w": 5.0, "success_rate_paper": 0.5}]
+    (tmp_path / "part2.json").write_text(json.dumps(other))
+    curriculum_comparison.main(["--merge", str(out), str(tmp_path / "part2.json"), "--json", str(tmp_path / "m.json")])
+    merged = json.loads((tmp_path / "m.json").read_text())
+    assert len(merged["rows"]) == 2 and merged["merged_from"] == [str(out), str(tmp_path / "part2.json")]
+    table = (tmp_path / "m.md").read_text()
+    assert "| r1+r2+r3 | 5 | 1 | 0.500 |" in table and "| r1r2r3 | 10 | 1 |" in table
     ckpt = tmp_path / "runs" / "r1r2r3_w10_s0" / "best_stage0.pt"
     gout = tmp_path / "gen.json"
     generalization.main(["--checkpoint", str(ckpt), "--episodes", "4", "--device", "cpu", "--json", str(gout),

@@ -163,3 +163,46 @@ def test_dagger_rounds_and_start_stage(tmp_path):
     assert int(ft["critic_state_dict"]["obs_normalizer.count"]) > 0
     with pytest.raises(SystemExit, match="needs a warm start"):
         run_train(tmp_path / "bad", "--start-stage", "1")
+
+
+def test_select_validates_chunk_checkpoints(trained, tmp_path):
+    """policies.select evaluates the top chunk checkpoints on validation episodes and copies the winner."""
+    from policies import select
+
+    select.main(["--run", str(trained), "--top", "2", "--episodes", "4", "--seed", "5", "--device", "cpu"])
+    summary = json.loads((trained / "selection.json").read_text())
+    names = [r["checkpoint"] for r in summary["results"]]
+    assert names[2:] == ["best_stage0.pt", "best_stage1.pt", "last.pt"]
+    assert all(n.startswith("model_") for n in names[:2])
+    scores = [r["train_score"] for r in summary["results"][:2]]
+    assert scores[0] >= scores[1]  # ranked by their chunk's training score
+    win = summary["winner"]
+    assert win["success_rate_paper"] == max(r["success_rate_paper"] for r in summary["results"])
+    assert torch.equal(torch.load(trained / "validated.pt", weights_only=True)["actor_state_dict"]["mlp.0.weight"],
+                       torch.load(trained / win["checkpoint"], weights_only=True)["actor_state_dict"]["mlp.0.weight"])
+    assert json.loads((trained / "validated.json").read_text())["validation"]["episodes"] == 4
+    with pytest.raises(SystemExit, match="not a policies.train run"):
+        select.main(["--run", str(tmp_path)])
+
+
+def test_init_critic_takes_the_critic(trained, tmp_path):
+    """--init-critic continues a PPO policy with its value function (a negligible lr keeps both unchanged)."""
+    src = torch.load(trained / "last.pt", weights_only=True)
+    for flag, same in ((["--init-critic"], True), ([], False)):
+        out = tmp_path / f"c{len(flag)}"
+        run_train(out, "--stage-iterations", "1", "1", "--chunk", "1", "--init-from", str(trained / "last.pt"),
+                  "--start-stage", "1", "--schedule", "fixed", "--lr", "1e-12", *flag)
+        got = torch.load(out / "last.pt", weights_only=True)["critic_state_dict"]
+        w = [k for k in got if k.endswith("weight")]
+        assert all(torch.allclose(src["critic_state_dict"][k], got[k], atol=1e-6) for k in w) is same
+        assert json.loads((out / "last.json").read_text())["init_critic"] is same
+
+
+def test_domain_randomization_env_has_rough_ground():
+    from policies.envs import ROUGH_TERRAIN_CUBES, make_training_env
+    from fidelity.task import TaskConfig
+
+    env = make_training_env(8, "cpu", TaskConfig(), 0, domain_randomization=True)
+    assert len(env.sim.index.rough_geoms) == ROUGH_TERRAIN_CUBES
+    r = env.randomization
+    assert r.rough_height_m == (0.0, 0.3) and r.incline_deg == (0.0, 10.0) and r.log_radius_scale == (0.5, 1.5)

@@ -1,0 +1,62 @@
+#!/usr/bin/env bash
+# Session-3 device jobs, run after `. benchmarks/device/stage2.sh` on the GPU machine. Every job is resumable and
+# detached (setsid), so it keeps running between calls while the machine stays warm; each call ends with `pack`.
+#   bash benchmarks/device/jobs.sh start        launch the jobs that are not running
+#   bash benchmarks/device/jobs.sh wait SECONDS  show progress every minute for SECONDS
+#   bash benchmarks/device/jobs.sh pack          copy the small results into $OUT
+#   bash benchmarks/device/jobs.sh stop NAME...  stop jobs (by name)
+set -o pipefail
+J=/tmp/jobs; R=/tmp/runs; mkdir -p "$J" "$R"
+SHIPPED=$PWD/policies/checkpoints/policy.pt
+export OMP_NUM_THREADS=2 MKL_NUM_THREADS=2 PYTHONUNBUFFERED=1
+
+job() {  # job NAME command...: start unless running
+  local name=$1; shift
+  if [ -f "$J/$name.pid" ] && kill -0 "$(cat "$J/$name.pid")" 2>/dev/null; then echo "$name running"; return; fi
+  setsid nohup bash -c "$*" >"$J/$name.log" 2>&1 < /dev/null &
+  echo $! >"$J/$name.pid"; echo "$name started (pid $!)"
+}
+
+cont() {  # PPO continuation of the shipped policy on the final stage: cont NAME [policies.train args...]
+  local name=$1; shift
+  job "$name" python3 -m policies.train --device cuda --out "$R/$name" --init-from "$SHIPPED" --init-critic \
+    --start-stage 1 --stage-iterations 5000 --chunk 10 --schedule fixed --entropy-coef 0 --seed 3 "$@"
+}
+
+case "$1" in
+  start)
+    cont A8k --num-envs 8192 --lr 5e-5
+    cont A4k64 --num-envs 4096 --num-steps-per-env 64 --lr 3e-5
+    cont DR --num-envs 4096 --lr 5e-5 --dr
+    for c in r1+r2+r3 r1r2+r3 r1+r2r3 r1r2r3; do
+      job "cur_$c" python3 benchmarks/curriculum_comparison.py --device cuda --configs "$c" --iterations 120 \
+        --num-envs 2048 --chunk 20 --runs "$R/curriculum" --json "$R/curriculum/curriculum_$c.json"
+    done
+    if python3 -c "import exudyn" 2>/dev/null; then
+      job FT python3 -m transfer.finetune --actuators hydraulic --workers 8 --num-envs 32 --iterations 300 --chunk 5 \
+        --episodes 64 --out "$R/ft_hydraulic" --no-video --no-progress
+    fi
+    ;;
+  wait)
+    end=$(( $(date +%s) + $2 ))
+    while [ "$(date +%s)" -lt "$end" ]; do
+      sleep $(( end - $(date +%s) < 60 ? end - $(date +%s) : 60 ))
+      echo "--- $(date +%T)"; for f in "$J"/*.log; do
+        n=$(basename "$f" .log); alive=dead
+        kill -0 "$(cat "$J/$n.pid")" 2>/dev/null && alive=up
+        printf '%-14s %-4s %s\n' "$n" "$alive" "$(tr '\r' '\n' < "$f" | grep -v -E '^\s*$|^Module ' | tail -1 | cut -c1-150)"
+      done
+    done
+    nvidia-smi --query-gpu=utilization.gpu,memory.used --format=csv,noheader
+    ;;
+  stop)
+    shift; for n in "$@"; do [ -f "$J/$n.pid" ] && kill -- -"$(cat "$J/$n.pid")" 2>/dev/null; echo "stopped $n"; done
+    ;;
+  pack)
+    mkdir -p "$OUT"
+    tar -czf "$OUT/runs.tar.gz" -C "$R" --exclude='model_*.pt' --exclude='events.*' --exclude='git' \
+      --exclude='curriculum/*/*/*.pt' --exclude='*.mp4' . 2>/dev/null
+    tar -czf "$OUT/logs.tar.gz" -C "$J" . 2>/dev/null
+    ls -la "$OUT"
+    ;;
+esac

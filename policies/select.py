@@ -1,0 +1,111 @@
+"""Pick a run's deployed checkpoint on held-out validation episodes instead of the noisy training success.
+
+``python -m policies.select --run runs/ppo --top 8 --episodes 4096 --seed 4242 --device cuda``
+
+During PPO the best model of a stage is the chunk with the highest *training* success (stochastic actions, ≈ 100
+episodes per chunk for 4096 envs, a few points of noise). This ranks the run's chunk checkpoints (``model_N.pt`` written
+by rsl-rl at every chunk, plus ``best_stage*.pt`` and ``last.pt``) by their chunk's training success, evaluates the
+``--top`` of them with the deterministic policy on ``--episodes`` validation episodes of seed ``--seed``, and copies the
+winner to ``<run>/validated.pt`` (+ ``validated.json``) with every result in ``<run>/selection.json``.
+Report the winner on *other* (fresh) episodes: the validation score of the winner is biased upwards by the choice.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import re
+import shutil
+import sys
+from pathlib import Path
+
+from policies.checkpoint import CheckpointError, meta_path, validate_checkpoint
+
+
+def chunk_scores(run: Path, key: str = "success_rate_paper") -> dict[int, float]:
+    """Mean training ``key`` of the chunk that ends at each saved iteration (from ``metrics.csv``)."""
+    from policies.train import _mean, _read_rows
+
+    rows = _read_rows(run / "metrics.csv", 0)
+    by_it = {int(float(r["iteration"])): r for r in rows}
+    chunk = int(json.loads(meta_path(run / "last.pt").read_text())["ppo"]["save_interval"]) \
+        if meta_path(run / "last.pt").exists() else 25
+    scores = {}
+    for it in by_it:
+        window = [by_it[i] for i in range(max(0, it - chunk + 1), it + 1) if i in by_it]
+        score = _mean(window, key)
+        if score is not None:
+            scores[it] = score
+    return scores
+
+
+def candidates(run: Path, top: int, min_iteration: int = 0) -> list[tuple[Path, int | None, float | None]]:
+    """The ``top`` chunk checkpoints by training score (distinct iterations), plus best_stage*/last if present."""
+    scores = chunk_scores(run)
+    chunks = []
+    for p in run.glob("model_*.pt"):
+        m = re.fullmatch(r"model_(\d+)\.pt", p.name)
+        if m and int(m.group(1)) >= min_iteration:
+            it = int(m.group(1))
+            chunks.append((p, it, scores.get(it)))
+    chunks.sort(key=lambda c: -1e9 if c[2] is None else c[2], reverse=True)
+    out = chunks[:top]
+    for name in sorted(run.glob("best_stage*.pt")) + [run / "last.pt"]:
+        if name.exists():
+            meta = json.loads(meta_path(name).read_text()) if meta_path(name).exists() else {}
+            out.append((name, meta.get("iteration"), meta.get("score")))
+    return out
+
+
+def main(argv: list[str] | None = None) -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--run", type=Path, required=True, help="a policies.train output folder")
+    p.add_argument("--top", type=int, default=8, help="chunk checkpoints to validate (by training success)")
+    p.add_argument("--min-iteration", type=int, default=0, help="ignore chunk checkpoints before this iteration")
+    p.add_argument("--episodes", type=int, default=4096)
+    p.add_argument("--seed", type=int, default=4242, help="validation seed (use another one for the final report)")
+    p.add_argument("--device", default="cpu", choices=["cpu", "cuda"])
+    p.add_argument("--num-envs", type=int, default=None)
+    args = p.parse_args(argv)
+    from policies import evaluate as ev
+
+    if not (args.run / "metrics.csv").exists() or not (args.run / "last.pt").exists():
+        raise SystemExit(f"error: {args.run} is not a policies.train run (needs metrics.csv and last.pt)")
+    if args.top < 1 or args.episodes < 1:
+        raise SystemExit("--top and --episodes must be positive")
+    run_meta = json.loads(meta_path(args.run / "last.pt").read_text()) if meta_path(args.run / "last.pt").exists() \
+        else {}
+    cands = candidates(args.run, args.top, args.min_iteration)
+    for path, _, _ in cands:  # all of them readable and of this task's layout before any evaluation starts
+        try:
+            validate_checkpoint(path)
+        except CheckpointError as exc:
+            raise SystemExit(f"error: {exc}") from exc
+    scen = ev.build_parser().parse_args([])
+    results = []
+    for path, it, train_score in cands:
+        if not meta_path(path).exists():  # rsl-rl's model_N.pt: same run, same network and PPO settings as last.pt
+            meta_path(path).write_text(json.dumps({**run_meta, "iteration": it}, indent=2) + "\n")
+        r = ev.evaluate(path, args.episodes, args.seed, args.device, scen, args.num_envs, progress=False)
+        results.append({"checkpoint": path.name, "iteration": it, "train_score": train_score,
+                        "success_rate_paper": r["success_rate_paper"], "success_rate_strict": r["success_rate_strict"],
+                        "ci95_paper": r["ci95_paper"]})
+        print(f"select: {path.name:>18} it {it}  train {train_score if train_score is None else round(train_score, 3)}"
+              f"  validation paper {r['success_rate_paper']:.4f} strict {r['success_rate_strict']:.4f}",
+              file=sys.stderr)
+    win = max(results, key=lambda r: (r["success_rate_paper"], r["success_rate_strict"]))
+    src = args.run / win["checkpoint"]
+    shutil.copyfile(src, args.run / "validated.pt")
+    meta = json.loads(meta_path(src).read_text())
+    meta["validation"] = {"episodes": args.episodes, "seed": args.seed, "device": args.device, **win}
+    meta_path(args.run / "validated.pt").write_text(json.dumps(meta, indent=2) + "\n")
+    from fidelity.machine import machine_info
+
+    summary = {"run": str(args.run), "episodes": args.episodes, "seed": args.seed, "winner": win,
+               "results": results, "machine": machine_info(args.device)}
+    (args.run / "selection.json").write_text(json.dumps(summary, indent=2) + "\n")
+    print(json.dumps({"winner": win}))
+
+
+if __name__ == "__main__":
+    main()
