@@ -12,8 +12,9 @@ export OMP_NUM_THREADS=2 MKL_NUM_THREADS=2 PYTHONUNBUFFERED=1
 
 job() {  # job NAME command...: start unless running
   local name=$1; shift
+  if [ -f "$J/$name.done" ]; then echo "$name finished"; return; fi
   if [ -f "$J/$name.pid" ] && kill -0 "$(cat "$J/$name.pid")" 2>/dev/null; then echo "$name running"; return; fi
-  setsid nohup bash -c "$*" >"$J/$name.log" 2>&1 < /dev/null &
+  setsid nohup bash -c "$* && touch $J/$name.done" >>"$J/$name.log" 2>&1 < /dev/null &
   echo $! >"$J/$name.pid"; echo "$name started (pid $!)"
 }
 
@@ -51,6 +52,21 @@ case "$1" in
     ;;
   stop)
     shift; for n in "$@"; do [ -f "$J/$n.pid" ] && kill -- -"$(cat "$J/$n.pid")" 2>/dev/null; echo "stopped $n"; done
+    ;;
+  final)  # stop the PPO runs, choose their checkpoints on validation episodes, report on fresh ones
+    bash "$0" stop A8k A4k64 DR; sleep 5
+    for n in A8k A4k64 DR; do
+      [ -f "$R/$n/last.pt" ] || continue
+      python3 -m policies.select --run "$R/$n" --top 6 --episodes 4096 --seed 4242 --device cuda 2>&1 | grep -E "select:|winner|rror"
+      python3 -m policies.evaluate --checkpoint "$R/$n/validated.pt" --episodes 1024 --seed 777 --device cuda \
+        --json "$R/$n/eval_1024_seed777.json" 2>&1 | grep -E "1024/1024|rror"
+    done
+    for n in A8k A4k64 DR; do
+      [ -f "$R/$n/validated.pt" ] && job "gen_$n" python3 benchmarks/generalization.py --checkpoint "$R/$n/validated.pt" \
+        --episodes 1024 --seed 2024 --device cuda --tag "$n" --json "$R/$n/generalization_1024.json"
+    done
+    [ -f "$R/gen_shipped.json" ] || job gen_shipped python3 benchmarks/generalization.py --checkpoint "$SHIPPED" \
+      --episodes 1024 --seed 2024 --device cuda --tag shipped --json "$R/gen_shipped.json"
     ;;
   pack)
     mkdir -p "$OUT"
