@@ -30,11 +30,11 @@ case "$1" in
     cont A4k64 --num-envs 4096 --num-steps-per-env 64 --lr 3e-5
     cont DR --num-envs 4096 --lr 5e-5 --dr
     for c in r1+r2+r3 r1r2+r3 r1+r2r3 r1r2r3; do
-      job "cur_$c" python3 benchmarks/curriculum_comparison.py --device cuda --configs "$c" --iterations 120 \
+      job "cur_$c" python3 benchmarks/curriculum_comparison.py --device cuda --configs "$c" --iterations 80 \
         --num-envs 2048 --chunk 20 --runs "$R/curriculum" --json "$R/curriculum/curriculum_$c.json"
     done
     if python3 -c "import exudyn" 2>/dev/null; then
-      job FT python3 -m transfer.finetune --actuators hydraulic --workers 8 --num-envs 32 --iterations 300 --chunk 5 \
+      job FT python3 -m transfer.finetune --actuators hydraulic --workers 8 --num-envs 32 --iterations 200 --chunk 5 \
         --episodes 64 --out "$R/ft_hydraulic" --no-video --no-progress
     fi
     ;;
