@@ -30,8 +30,8 @@ case "$1" in
     cont A4k64 --num-envs 4096 --num-steps-per-env 64 --lr 3e-5
     cont DR --num-envs 4096 --lr 5e-5 --dr
     for c in r1+r2+r3 r1r2+r3 r1+r2r3 r1r2r3; do
-      job "cur_$c" python3 benchmarks/curriculum_comparison.py --device cuda --configs "$c" --iterations 80 \
-        --num-envs 2048 --chunk 20 --runs "$R/curriculum" --json "$R/curriculum/curriculum_$c.json"
+      job "cur_$c" python3 benchmarks/curriculum_comparison.py --device cuda --configs "$c" --iterations "${CUR_ITERS:-80}" \
+        --num-envs "${CUR_ENVS:-2048}" --chunk 20 --runs "$R/curriculum" --json "$R/curriculum/curriculum_$c.json"
     done
     if python3 -c "import exudyn" 2>/dev/null; then
       job FT python3 -m transfer.finetune --actuators hydraulic --workers 8 --num-envs 32 --iterations 200 --chunk 5 \
@@ -61,6 +61,7 @@ case "$1" in
       python3 -m policies.evaluate --checkpoint "$R/$n/validated.pt" --episodes 1024 --seed 777 --device cuda \
         --json "$R/$n/eval_1024_seed777.json" 2>&1 | grep -E "1024/1024|rror"
     done
+    [ -n "$NOGEN" ] && exit 0
     for n in A8k A4k64 DR; do
       [ -f "$R/$n/validated.pt" ] && job "gen_$n" python3 benchmarks/generalization.py --checkpoint "$R/$n/validated.pt" \
         --episodes 1024 --seed 2024 --device cuda --tag "$n" --json "$R/$n/generalization_1024.json"
