@@ -28,13 +28,13 @@ case "$1" in
   start)
     cont A8k --num-envs 8192 --lr 5e-5
     cont A4k64 --num-envs 4096 --num-steps-per-env 64 --lr 3e-5
-    cont DR --num-envs 4096 --lr 5e-5 --dr
+    [ -n "$NODR" ] || cont DR --num-envs 4096 --lr 5e-5 --dr
     for c in r1+r2+r3 r1r2+r3 r1+r2r3 r1r2r3; do
       job "cur_$c" python3 benchmarks/curriculum_comparison.py --device cuda --configs "$c" --iterations "${CUR_ITERS:-80}" \
         --num-envs "${CUR_ENVS:-2048}" --chunk 20 --runs "$R/curriculum" --json "$R/curriculum/curriculum_$c.json"
     done
     if python3 -c "import exudyn" 2>/dev/null; then
-      job FT python3 -m transfer.finetune --actuators hydraulic --workers 8 --num-envs 32 --iterations 200 --chunk 5 \
+      job FT python3 -m transfer.finetune --actuators hydraulic --workers 8 --num-envs 32 --iterations "${FT_ITERS:-200}" --chunk 5 \
         --episodes 64 --out "$R/ft_hydraulic" --no-video --no-progress
     fi
     ;;
@@ -57,7 +57,7 @@ case "$1" in
     bash "$0" stop A8k A4k64 DR; sleep 5
     for n in A8k A4k64 DR; do
       [ -f "$R/$n/last.pt" ] || continue
-      python3 -m policies.select --run "$R/$n" --top 6 --episodes 4096 --seed 4242 --device cuda 2>&1 | grep -E "select:|winner|rror"
+      python3 -m policies.select --run "$R/$n" --top "${SEL_TOP:-6}" --episodes "${SEL_EPISODES:-4096}" --seed 4242 --device cuda 2>&1 | grep -E "select:|winner|rror"
       python3 -m policies.evaluate --checkpoint "$R/$n/validated.pt" --episodes 1024 --seed 777 --device cuda \
         --json "$R/$n/eval_1024_seed777.json" 2>&1 | grep -E "1024/1024|rror"
     done
