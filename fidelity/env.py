@@ -26,7 +26,8 @@ class Randomization:
 
     Scales are uniform ranges around the spec value; ``ground_z_m`` the height of the ground the log lies on;
     ``rough_height_m`` the top height range of terrain cubes (needs a model built with ``rough_cubes`` > 0);
-    ``incline_deg`` the machine roll/pitch range (applied as tilted gravity).
+    ``incline_deg`` the machine roll/pitch range (applied as tilted gravity); ``nominal_fraction`` the share of
+    worlds reset to the nominal scene instead (flat ground, spec log), so a randomized policy keeps seeing it.
     """
 
     log_radius_scale: tuple[float, float] = (1.0, 1.0)
@@ -36,6 +37,7 @@ class Randomization:
     ground_z_m: tuple[float, float] = (0.0, 0.0)
     rough_height_m: tuple[float, float] = (0.0, 0.0)
     incline_deg: tuple[float, float] = (0.0, 0.0)
+    nominal_fraction: float = 0.0
 
     @property
     def is_nominal(self) -> bool:
@@ -66,6 +68,14 @@ class Randomization:
             y = side * uni((2.6, 5.4), (n, rough_cubes))
             p.rough_xy_m = torch.stack([x, y], dim=-1)
             p.rough_top_m = p.ground_z_m[:, None] + uni(self.rough_height_m, (n, rough_cubes))
+        if self.nominal_fraction > 0:
+            keep = torch.rand((n,), generator=gen, device=device) < self.nominal_fraction
+            nom = WorldParams.nominal(spec, n, device)
+            for f in ("log_radius_m", "log_length_m", "log_density_kg_m3", "friction_scale", "ground_z_m"):
+                setattr(p, f, torch.where(keep, getattr(nom, f), getattr(p, f)))
+            p.gravity_m_s2 = torch.where(keep[:, None], nom.gravity_m_s2, p.gravity_m_s2)
+            if rough_cubes:  # cubes flush with the (nominal) ground: flat terrain
+                p.rough_top_m = torch.where(keep[:, None], nom.ground_z_m[:, None], p.rough_top_m)
         return p
 
 

@@ -25,7 +25,7 @@ def _dr():
 
     return Randomization(log_radius_scale=(0.5, 1.5), log_length_scale=(0.8, 1.2), log_density_scale=(0.8, 1.2),
                          friction_scale=(0.6, 1.3), ground_z_m=(0.0, 1.0), incline_deg=(0.0, 10.0),
-                         rough_height_m=(0.0, 0.3))
+                         rough_height_m=(0.0, 0.3), nominal_fraction=0.3)
 
 
 class RewardScaledEnv(VecEnv):

@@ -206,3 +206,9 @@ def test_domain_randomization_env_has_rough_ground():
     assert len(env.sim.index.rough_geoms) == ROUGH_TERRAIN_CUBES
     r = env.randomization
     assert r.rough_height_m == (0.0, 0.3) and r.incline_deg == (0.0, 10.0) and r.log_radius_scale == (0.5, 1.5)
+    # a share of the worlds keeps the nominal scene: spec log, flat ground (cubes flush), upright gravity
+    p = r.sample(env.spec, 4000, "cpu", torch.Generator().manual_seed(0), ROUGH_TERRAIN_CUBES)
+    nominal = (p.log_radius_m == env.spec.log.radius_m) & (p.ground_z_m == 0) & (p.gravity_m_s2[:, 2] == -9.81) \
+        & (p.rough_top_m == 0).all(dim=1)
+    assert abs(nominal.float().mean().item() - r.nominal_fraction) < 0.03
+    assert (p.rough_top_m[~nominal] > 0).all() and (p.log_radius_m[~nominal] != env.spec.log.radius_m).all()
