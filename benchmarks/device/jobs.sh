@@ -29,7 +29,7 @@ case "$1" in
     cont A8k --num-envs 8192 --lr 5e-5
     cont A4k64 --num-envs 4096 --num-steps-per-env 64 --lr 3e-5
     [ -n "$NODR" ] || cont DR --num-envs 4096 --lr 5e-5 --dr
-    for c in r1+r2+r3 r1r2+r3 r1+r2r3 r1r2r3; do
+    [ -n "$NOCUR" ] || for c in r1+r2+r3 r1r2+r3 r1+r2r3 r1r2r3; do
       job "cur_$c" python3 benchmarks/curriculum_comparison.py --device cuda --configs "$c" --iterations "${CUR_ITERS:-80}" \
         --num-envs "${CUR_ENVS:-2048}" --chunk 20 --runs "$R/curriculum" --json "$R/curriculum/curriculum_$c.json"
     done
