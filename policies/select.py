@@ -57,6 +57,17 @@ def candidates(run: Path, top: int, min_iteration: int = 0) -> list[tuple[Path, 
     return out
 
 
+def actor_digest(actor_state: dict) -> str:
+    """SHA-256 over the actor's tensors (names and values): equal digests = the same deployed policy."""
+    import hashlib
+
+    h = hashlib.sha256()
+    for k in sorted(actor_state):
+        h.update(k.encode())
+        h.update(actor_state[k].detach().cpu().contiguous().numpy().tobytes())
+    return h.hexdigest()
+
+
 def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--run", type=Path, required=True, help="a policies.train output folder")
@@ -75,12 +86,19 @@ def main(argv: list[str] | None = None) -> None:
         raise SystemExit("--top and --episodes must be positive")
     run_meta = json.loads(meta_path(args.run / "last.pt").read_text()) if meta_path(args.run / "last.pt").exists() \
         else {}
-    cands = candidates(args.run, args.top, args.min_iteration)
-    for path, _, _ in cands:  # all of them readable and of this task's layout before any evaluation starts
-        try:
-            validate_checkpoint(path)
+    unique, seen = [], {}
+    for path, it, score in candidates(args.run, args.top, args.min_iteration):
+        try:  # all of them readable and of this task's layout before any evaluation starts
+            data = validate_checkpoint(path)
         except CheckpointError as exc:
             raise SystemExit(f"error: {exc}") from exc
+        digest = actor_digest(data["actor_state_dict"])
+        if digest in seen:  # e.g. best_stage1.pt is a copy of a chunk checkpoint: evaluate the weights once
+            print(f"select: {path.name} has the weights of {seen[digest]}; skipped", file=sys.stderr)
+            continue
+        seen[digest] = path.name
+        unique.append((path, it, score))
+    cands = unique
     scen = ev.build_parser().parse_args([])
     results = []
     for path, it, train_score in cands:

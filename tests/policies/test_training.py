@@ -172,10 +172,16 @@ def test_select_validates_chunk_checkpoints(trained, tmp_path):
     select.main(["--run", str(trained), "--top", "2", "--episodes", "4", "--seed", "5", "--device", "cpu"])
     summary = json.loads((trained / "selection.json").read_text())
     names = [r["checkpoint"] for r in summary["results"]]
-    assert names[2:] == ["best_stage0.pt", "best_stage1.pt", "last.pt"]
     assert all(n.startswith("model_") for n in names[:2])
     scores = [r["train_score"] for r in summary["results"][:2]]
     assert scores[0] >= scores[1]  # ranked by their chunk's training score
+    # every candidate is a different policy (best_stage1/last duplicate the final chunk checkpoint: skipped)
+    def digest(path):
+        return select.actor_digest(torch.load(path, weights_only=True)["actor_state_dict"])
+
+    digests = {digest(trained / n) for n in names}
+    assert len(digests) == len(names)
+    assert digests == {digest(p) for p, _, _ in select.candidates(trained, 2)}  # no distinct policy left out
     win = summary["winner"]
     assert win["success_rate_paper"] == max(r["success_rate_paper"] for r in summary["results"])
     assert torch.equal(torch.load(trained / "validated.pt", weights_only=True)["actor_state_dict"]["mlp.0.weight"],
