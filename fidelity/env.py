@@ -20,6 +20,9 @@ from fidelity.spec import DEFAULT_SPEC, ForwarderSpec
 from fidelity.task import FAILURE_REASONS, OBS_DIM, LogLoadingTask, TaskConfig, TaskError
 
 
+ROUGH_TERRAIN_CUBES = 24  # terrain cubes of a rough-ground model (DR training and the rough-terrain test)
+
+
 @dataclass(frozen=True)
 class Randomization:
     """Per-world physical randomization sampled at every reset (all off = the paper's nominal scene).
@@ -71,9 +74,10 @@ class Randomization:
         if self.nominal_fraction > 0:
             keep = torch.rand((n,), generator=gen, device=device) < self.nominal_fraction
             nom = WorldParams.nominal(spec, n, device)
-            for f in ("log_radius_m", "log_length_m", "log_density_kg_m3", "friction_scale", "ground_z_m"):
-                setattr(p, f, torch.where(keep, getattr(nom, f), getattr(p, f)))
-            p.gravity_m_s2 = torch.where(keep[:, None], nom.gravity_m_s2, p.gravity_m_s2)
+            for f in fields(nom):  # every per-world parameter the nominal scene defines
+                v = getattr(nom, f.name)
+                if v is not None:
+                    setattr(p, f.name, torch.where(keep.view(-1, *[1] * (v.dim() - 1)), v, getattr(p, f.name)))
             if rough_cubes:  # cubes flush with the (nominal) ground: flat terrain
                 p.rough_top_m = torch.where(keep[:, None], nom.ground_z_m[:, None], p.rough_top_m)
         return p

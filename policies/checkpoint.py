@@ -14,6 +14,17 @@ class CheckpointError(ValueError):
     """A checkpoint that is missing, unreadable or made for another observation/action layout."""
 
 
+def state_digest(state: dict) -> str:
+    """SHA-256 over a state dict's names and tensors: equal digests = the same weights."""
+    import hashlib
+
+    h = hashlib.sha256()
+    for k in sorted(state):
+        h.update(k.encode())
+        h.update(state[k].detach().cpu().contiguous().numpy().tobytes())
+    return h.hexdigest()
+
+
 def meta_path(path: Path) -> Path:
     return Path(path).with_suffix(".json")
 

@@ -9,7 +9,6 @@ for CPU processes (used by the tests and CPU-only machines).
 
 from __future__ import annotations
 
-import hashlib
 import os
 import sys
 
@@ -71,10 +70,9 @@ def barrier() -> None:
 
 def params_digest(module: torch.nn.Module) -> str:
     """SHA-256 of a module's parameters (to check that ranks hold identical weights)."""
-    h = hashlib.sha256()
-    for p in module.state_dict().values():
-        h.update(p.detach().cpu().contiguous().numpy().tobytes())
-    return h.hexdigest()
+    from policies.checkpoint import state_digest
+
+    return state_digest(module.state_dict())
 
 
 def launch(gpus: int, argv: list[str]) -> int:

@@ -8,16 +8,13 @@ from rsl_rl.env import VecEnv
 
 def make_training_env(num_envs: int, device: str, task_cfg, seed: int, domain_randomization: bool = False):
     """The low-fidelity mujoco-warp environment; ``domain_randomization`` enables the DR ranges."""
-    from fidelity.env import Randomization, make_env
+    from fidelity.env import ROUGH_TERRAIN_CUBES, Randomization, make_env
     from fidelity.mjcf import SimOptions
 
     rand = _dr() if domain_randomization else Randomization()
     # DR trains on rough ground too: the model then carries terrain cubes (same count as the rough-terrain test)
     options = SimOptions(rough_cubes=ROUGH_TERRAIN_CUBES) if domain_randomization else None
     return make_env(num_envs, device=device, task_config=task_cfg, seed=seed, randomization=rand, options=options)
-
-
-ROUGH_TERRAIN_CUBES = 24  # terrain cubes of a rough-ground model (DR training and the rough-terrain test)
 
 
 def _dr():

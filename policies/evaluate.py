@@ -65,7 +65,7 @@ def scenario_from_args(args: argparse.Namespace) -> tuple[dict, object, int]:
         rough_height_m=(0.0, args.terrain_roughness) if args.terrain_roughness else (0.0, 0.0),
         incline_deg=(args.incline_deg,) * 2 if args.incline_deg else (0.0, 0.0),
     )
-    from policies.envs import ROUGH_TERRAIN_CUBES
+    from fidelity.env import ROUGH_TERRAIN_CUBES
 
     cubes = ROUGH_TERRAIN_CUBES if args.terrain_roughness else 0
     return {k: v for k, v in scen.items() if v is not None} or {"nominal": True}, r, cubes

@@ -19,17 +19,22 @@ import shutil
 import sys
 from pathlib import Path
 
-from policies.checkpoint import CheckpointError, meta_path, validate_checkpoint
+from policies.checkpoint import CheckpointError, meta_path, state_digest, validate_checkpoint
+
+
+def run_meta(run: Path) -> dict:
+    """The run's training metadata (``last.json``: PPO settings, layout); model_N.pt of the same run share it."""
+    return json.loads(meta_path(run / "last.pt").read_text()) if meta_path(run / "last.pt").exists() else {}
 
 
 def chunk_scores(run: Path, key: str = "success_rate_paper") -> dict[int, float]:
     """Mean training ``key`` of the chunk that ends at each saved iteration (from ``metrics.csv``)."""
+    from policies.config import PPOConfig
     from policies.train import _mean, _read_rows
 
     rows = _read_rows(run / "metrics.csv", 0)
     by_it = {int(float(r["iteration"])): r for r in rows}
-    chunk = int(json.loads(meta_path(run / "last.pt").read_text())["ppo"]["save_interval"]) \
-        if meta_path(run / "last.pt").exists() else 25
+    chunk = int(run_meta(run).get("ppo", {}).get("save_interval", PPOConfig.save_interval))
     scores = {}
     for it in by_it:
         window = [by_it[i] for i in range(max(0, it - chunk + 1), it + 1) if i in by_it]
@@ -57,17 +62,6 @@ def candidates(run: Path, top: int, min_iteration: int = 0) -> list[tuple[Path, 
     return out
 
 
-def actor_digest(actor_state: dict) -> str:
-    """SHA-256 over the actor's tensors (names and values): equal digests = the same deployed policy."""
-    import hashlib
-
-    h = hashlib.sha256()
-    for k in sorted(actor_state):
-        h.update(k.encode())
-        h.update(actor_state[k].detach().cpu().contiguous().numpy().tobytes())
-    return h.hexdigest()
-
-
 def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--run", type=Path, required=True, help="a policies.train output folder")
@@ -84,15 +78,14 @@ def main(argv: list[str] | None = None) -> None:
         raise SystemExit(f"error: {args.run} is not a policies.train run (needs metrics.csv and last.pt)")
     if args.top < 1 or args.episodes < 1:
         raise SystemExit("--top and --episodes must be positive")
-    run_meta = json.loads(meta_path(args.run / "last.pt").read_text()) if meta_path(args.run / "last.pt").exists() \
-        else {}
+    shared_meta = run_meta(args.run)
     unique, seen = [], {}
     for path, it, score in candidates(args.run, args.top, args.min_iteration):
         try:  # all of them readable and of this task's layout before any evaluation starts
             data = validate_checkpoint(path)
         except CheckpointError as exc:
             raise SystemExit(f"error: {exc}") from exc
-        digest = actor_digest(data["actor_state_dict"])
+        digest = state_digest(data["actor_state_dict"])
         if digest in seen:  # e.g. best_stage1.pt is a copy of a chunk checkpoint: evaluate the weights once
             print(f"select: {path.name} has the weights of {seen[digest]}; skipped", file=sys.stderr)
             continue
@@ -103,7 +96,7 @@ def main(argv: list[str] | None = None) -> None:
     results = []
     for path, it, train_score in cands:
         if not meta_path(path).exists():  # rsl-rl's model_N.pt: same run, same network and PPO settings as last.pt
-            meta_path(path).write_text(json.dumps({**run_meta, "iteration": it}, indent=2) + "\n")
+            meta_path(path).write_text(json.dumps({**shared_meta, "iteration": it}, indent=2) + "\n")
         r = ev.evaluate(path, args.episodes, args.seed, args.device, scen, args.num_envs, progress=False)
         results.append({"checkpoint": path.name, "iteration": it, "train_score": train_score,
                         "success_rate_paper": r["success_rate_paper"], "success_rate_strict": r["success_rate_strict"],

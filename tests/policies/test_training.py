@@ -168,6 +168,7 @@ def test_dagger_rounds_and_start_stage(tmp_path):
 def test_select_validates_chunk_checkpoints(trained, tmp_path):
     """policies.select evaluates the top chunk checkpoints on validation episodes and copies the winner."""
     from policies import select
+    from policies.checkpoint import state_digest
 
     select.main(["--run", str(trained), "--top", "2", "--episodes", "4", "--seed", "5", "--device", "cpu"])
     summary = json.loads((trained / "selection.json").read_text())
@@ -177,7 +178,7 @@ def test_select_validates_chunk_checkpoints(trained, tmp_path):
     assert scores[0] >= scores[1]  # ranked by their chunk's training score
     # every candidate is a different policy (best_stage1/last duplicate the final chunk checkpoint: skipped)
     def digest(path):
-        return select.actor_digest(torch.load(path, weights_only=True)["actor_state_dict"])
+        return state_digest(torch.load(path, weights_only=True)["actor_state_dict"])
 
     digests = {digest(trained / n) for n in names}
     assert len(digests) == len(names)
@@ -205,7 +206,8 @@ def test_init_critic_takes_the_critic(trained, tmp_path):
 
 
 def test_domain_randomization_env_has_rough_ground():
-    from policies.envs import ROUGH_TERRAIN_CUBES, make_training_env
+    from fidelity.env import ROUGH_TERRAIN_CUBES
+    from policies.envs import make_training_env
     from fidelity.task import TaskConfig
 
     env = make_training_env(8, "cpu", TaskConfig(), 0, domain_randomization=True)
