@@ -31,6 +31,10 @@ SCENARIOS: list[tuple[str, list[str], float | None]] = [
     ("rough terrain (cubes ≤ 0.3 m)", ["--terrain-roughness", "0.3"], 0.76),
     ("incline 5°", ["--incline-deg", "5"], None),
     ("incline 10°", ["--incline-deg", "10"], None),
+    # not in the paper: slow, flow-limited actuators (set-point speed share; the hydraulic model's typical gap)
+    ("slow actuators 70 %", ["--actuator-rate-scale", "0.7"], None),
+    ("slow actuators 50 %", ["--actuator-rate-scale", "0.5"], None),
+    ("slow actuators 50 % + 0.15 s lag", ["--actuator-rate-scale", "0.5", "--actuator-lag-s", "0.15"], None),
 ]
 
 

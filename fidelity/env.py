@@ -40,7 +40,19 @@ class Randomization:
     ground_z_m: tuple[float, float] = (0.0, 0.0)
     rough_height_m: tuple[float, float] = (0.0, 0.0)
     incline_deg: tuple[float, float] = (0.0, 0.0)
+    actuator_rate_scale: tuple[float, float] = (1.0, 1.0)
+    actuator_lag_s: tuple[float, float] = (0.0, 0.0)
     nominal_fraction: float = 0.0
+
+    def __post_init__(self) -> None:
+        lo, hi = self.actuator_rate_scale
+        if not 0.0 < lo <= hi <= 1.0:
+            raise TaskError(f"actuator_rate_scale {self.actuator_rate_scale} must satisfy 0 < low <= high <= 1")
+        lo, hi = self.actuator_lag_s
+        if not 0.0 <= lo <= hi <= 2.0:
+            raise TaskError(f"actuator_lag_s {self.actuator_lag_s} must satisfy 0 <= low <= high <= 2 s")
+        if not 0.0 <= self.nominal_fraction <= 1.0:
+            raise TaskError(f"nominal_fraction {self.nominal_fraction} must lie in [0, 1]")
 
     @property
     def is_nominal(self) -> bool:
@@ -64,6 +76,10 @@ class Randomization:
         g = 9.81
         p.gravity_m_s2 = torch.stack([g * torch.sin(pitch), -g * torch.sin(roll) * torch.cos(pitch),
                                       -g * torch.cos(roll) * torch.cos(pitch)], dim=1)
+        # one draw per crane function; the two jaws (j8, j9) are one grapple function
+        fn = (0, 1, 2, 3, 4, 5, 5)
+        p.actuator_rate_scale = uni(self.actuator_rate_scale, (n, 6))[:, fn]
+        p.actuator_lag_s = uni(self.actuator_lag_s, (n, 6))[:, fn]
         if rough_cubes:
             # cubes scattered over both log areas: heights above the ground, the log lies on top of them
             side = torch.where(torch.rand((n, rough_cubes), generator=gen, device=device) < 0.5, -1.0, 1.0)
@@ -108,6 +124,7 @@ class LogLoadingEnv(VecEnv):
         self._steps = 0
         self._pending_bad = torch.zeros(self.num_envs, dtype=torch.bool, device=self.device)
         self.goal = torch.zeros(self.num_envs, 7, device=self.device)
+        self.servo_goal = torch.zeros(self.num_envs, 7, device=self.device)  # what the simulator's servos track
         self.nan_resets = 0
         self._rough = len(sim.index.rough_geoms)
         self.params = WorldParams.nominal(spec, self.num_envs, self.device)
@@ -147,7 +164,8 @@ class LogLoadingEnv(VecEnv):
         synchronized only to check for broken worlds every ``bad_check_interval`` steps and at resets."""
         actions = actions.to(self.device)
         self.goal = self.task.action_to_goal(actions, self.goal, self._q)
-        self.sim.set_goals(self.goal)
+        self.servo_goal = self._actuated(self.goal)
+        self.sim.set_goals(self.servo_goal)
         self.sim.step()
         state = self.sim.state()
         reward, terms = self.task.update(state)
@@ -194,6 +212,17 @@ class LogLoadingEnv(VecEnv):
         return (TensorDict({"policy": obs, "critic": obs}, batch_size=[self.num_envs], device=self.device),
                 reward, done.long(), extras)
 
+    def _actuated(self, goal: torch.Tensor) -> torch.Tensor:
+        """The servo set-point: the goal itself, or — in worlds with actuator randomization — the goal seen through a
+        rate limit (``actuator_rate_scale`` × the spec's action speed) and a first-order lag (``actuator_lag_s``)."""
+        if self._ideal_actuators_everywhere:
+            return goal
+        p = self.params
+        alpha = 1.0 - torch.exp(-self.cfg.control_dt_s / p.actuator_lag_s.clamp_min(1e-6))  # lag 0 → alpha 1
+        step = p.actuator_rate_scale * self.task._step_size.abs()
+        moved = self.servo_goal + torch.clamp((goal - self.servo_goal) * alpha, -step, step)
+        return torch.where(self._ideal_actuators[:, None], goal, moved)
+
     # ------------------------------------------------------------------ episode lengths (mirrored on the host)
     @property
     def episode_length_buf(self) -> torch.Tensor:
@@ -211,6 +240,8 @@ class LogLoadingEnv(VecEnv):
             new = self.randomization.sample(self.spec, self.num_envs, self.device, self.generator, self._rough)
             for f in ("log_radius_m", "log_length_m", "log_density_kg_m3", "friction_scale", "ground_z_m"):
                 setattr(self.params, f, torch.where(mask, getattr(new, f), getattr(self.params, f)))
+            for f in ("actuator_rate_scale", "actuator_lag_s"):
+                setattr(self.params, f, torch.where(mask[:, None], getattr(new, f), getattr(self.params, f)))
             self.params.gravity_m_s2 = torch.where(mask[:, None], new.gravity_m_s2, self.params.gravity_m_s2)
             if new.rough_top_m is not None:
                 old_xy = self.params.rough_xy_m if self.params.rough_xy_m is not None else new.rough_xy_m
@@ -225,6 +256,11 @@ class LogLoadingEnv(VecEnv):
         crane_q, log_pose = self.task.sample_reset(self.generator, self.params.log_radius_m, ground)
         self.sim.reset(mask, crane_q, log_pose)
         self.goal = torch.where(mask[:, None], crane_q[:, self.sim.index.active_qpos], self.goal)
+        self.servo_goal = torch.where(mask[:, None], self.goal, self.servo_goal)
+        p = self.params
+        self._ideal_actuators = (p.actuator_rate_scale == 1.0).all(dim=1) & (p.actuator_lag_s == 0.0).all(dim=1)
+        self._ideal_actuators_everywhere = (self.randomization.actuator_rate_scale == (1.0, 1.0)
+                                            and self.randomization.actuator_lag_s == (0.0, 0.0))
         self.task.reset_trackers(mask, log_pose[:, 2])
         self._episode_length[mask] = 0
         self._len_host[mask.cpu() if mask_host is None else mask_host] = 0

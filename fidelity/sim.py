@@ -72,7 +72,10 @@ class WorldParams:
 
     log_radius_m, log_length_m, log_density_kg_m3: the log; friction_scale: multiplies log friction;
     ground_z_m: height of the ground plane the log lies on; gravity_m_s2: (N, 3) gravity in the machine frame
-    (a tilted machine = tilted gravity); rough_heights_m: (N, n_cubes) top heights of terrain cubes (or None).
+    (a tilted machine = tilted gravity); rough_heights_m: (N, n_cubes) top heights of terrain cubes (or None);
+    actuator_rate_scale (N, 7, share of the spec's action speed a joint's set-point may move at) and
+    actuator_lag_s (N, 7, first-order lag of the set-point, s) per active joint: the low-fidelity stand-in for
+    slow, flow-limited hydraulic functions (applied by the environment, not the simulator).
     """
 
     log_radius_m: torch.Tensor
@@ -83,6 +86,8 @@ class WorldParams:
     gravity_m_s2: torch.Tensor
     rough_xy_m: torch.Tensor | None = None  # (N, n_cubes, 2)
     rough_top_m: torch.Tensor | None = None  # (N, n_cubes)
+    actuator_rate_scale: torch.Tensor | None = None  # (N, 7); None = 1 (the ideal servo)
+    actuator_lag_s: torch.Tensor | None = None  # (N, 7); None = 0
 
     @staticmethod
     def nominal(spec: ForwarderSpec, n: int, device: torch.device | str) -> "WorldParams":
@@ -93,6 +98,7 @@ class WorldParams:
             log_radius_m=full(spec.log.radius_m), log_length_m=full(spec.log.length_m),
             log_density_kg_m3=full(spec.log.density_kg_m3), friction_scale=full(1.0), ground_z_m=full(0.0),
             gravity_m_s2=torch.tensor([0.0, 0.0, -9.81], device=device).repeat(n, 1),
+            actuator_rate_scale=torch.ones((n, 7), device=device), actuator_lag_s=torch.zeros((n, 7), device=device),
         )
 
 

@@ -6,15 +6,29 @@ import torch
 from rsl_rl.env import VecEnv
 
 
-def make_training_env(num_envs: int, device: str, task_cfg, seed: int, domain_randomization: bool = False):
-    """The low-fidelity mujoco-warp environment; ``domain_randomization`` enables the DR ranges."""
+def make_training_env(num_envs: int, device: str, task_cfg, seed: int, domain_randomization: bool = False,
+                      actuator_randomization: bool = False):
+    """The low-fidelity mujoco-warp environment; ``domain_randomization`` enables the DR ranges (scene),
+    ``actuator_randomization`` the slow-actuator ranges (:data:`ACTUATOR_DR`); both may be combined."""
+    from dataclasses import replace
+
     from fidelity.env import ROUGH_TERRAIN_CUBES, Randomization, make_env
     from fidelity.mjcf import SimOptions
 
     rand = _dr() if domain_randomization else Randomization()
+    if actuator_randomization:
+        rand = replace(rand, nominal_fraction=max(rand.nominal_fraction, ACTUATOR_DR["nominal_fraction"]),
+                       **{k: v for k, v in ACTUATOR_DR.items() if k != "nominal_fraction"})
     # DR trains on rough ground too: the model then carries terrain cubes (same count as the rough-terrain test)
     options = SimOptions(rough_cubes=ROUGH_TERRAIN_CUBES) if domain_randomization else None
     return make_env(num_envs, device=device, task_config=task_cfg, seed=seed, randomization=rand, options=options)
+
+
+#: Slow-actuator randomization for hydraulic transfer. Measured on the CPU (shipped policy, 128 episodes, seed 777):
+#: set-point rate at 70 % / 50 % of the action speed → 64 % / 56 % success (nominal 93 %), close to the 52–56 %
+#: zero-shot in the hydraulic Exudyn model, while a 0.15 s lag alone changed nothing (96 %) — speed, not lag, is
+#: what the flow-limited hydraulics take away. 30 % of the worlds keep the ideal servo.
+ACTUATOR_DR = {"actuator_rate_scale": (0.35, 1.0), "actuator_lag_s": (0.0, 0.2), "nominal_fraction": 0.3}
 
 
 def _dr():

@@ -51,9 +51,14 @@ def scenario_from_args(args: argparse.Namespace) -> tuple[dict, object, int]:
 
     scen = {"log_radius_scale": args.log_radius_scale, "log_length_scale": args.log_length_scale,
             "ground_height_m": args.ground_height, "terrain_roughness_m": args.terrain_roughness,
-            "incline_deg": args.incline_deg}
+            "incline_deg": args.incline_deg, "actuator_rate_scale": args.actuator_rate_scale,
+            "actuator_lag_s": args.actuator_lag_s}
     for k, v in scen.items():
         if v is None:
+            continue
+        if k.startswith("actuator"):
+            if (k == "actuator_rate_scale" and not 0.05 <= v <= 1.0) or (k == "actuator_lag_s" and not 0 <= v <= 2.0):
+                raise SystemExit(f"scenario value {k}={v} is outside the supported range")
             continue
         if ("scale" in k and not 0.2 <= v <= 3.0) or (k != "incline_deg" and "scale" not in k and not 0 <= v <= 2.0) \
                 or (k == "incline_deg" and not 0 <= v <= 30):
@@ -64,6 +69,8 @@ def scenario_from_args(args: argparse.Namespace) -> tuple[dict, object, int]:
         ground_z_m=(args.ground_height,) * 2 if args.ground_height else (0.0, 0.0),
         rough_height_m=(0.0, args.terrain_roughness) if args.terrain_roughness else (0.0, 0.0),
         incline_deg=(args.incline_deg,) * 2 if args.incline_deg else (0.0, 0.0),
+        actuator_rate_scale=(args.actuator_rate_scale,) * 2 if args.actuator_rate_scale else (1.0, 1.0),
+        actuator_lag_s=(args.actuator_lag_s,) * 2 if args.actuator_lag_s else (0.0, 0.0),
     )
     from fidelity.env import ROUGH_TERRAIN_CUBES
 
@@ -134,6 +141,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--ground-height", type=float, default=None, help="ground under the log raised by this (m)")
     p.add_argument("--terrain-roughness", type=float, default=None, help="max height of terrain cubes (m)")
     p.add_argument("--incline-deg", type=float, default=None, help="machine roll/pitch magnitude (deg)")
+    p.add_argument("--actuator-rate-scale", type=float, default=None,
+                   help="slow actuators: servo set-point speed as a share of the action speed (0.05–1)")
+    p.add_argument("--actuator-lag-s", type=float, default=None, help="slow actuators: set-point lag (s)")
     return p
 
 

@@ -125,7 +125,8 @@ def train(args: argparse.Namespace) -> dict:
         print(f"{out} holds a finished run; nothing to do (use another --out)")
         return progress
     task_cfg = TaskConfig(reward=args.reward, stage=progress["stage"], weight_b=args.w)
-    env = make_training_env(args.num_envs, device, task_cfg, args.seed + rank, domain_randomization=args.dr)
+    env = make_training_env(args.num_envs, device, task_cfg, args.seed + rank, domain_randomization=args.dr,
+                            actuator_randomization=args.actuator_dr)
     wrapped = RewardScaledEnv(env, ppo.reward_scale)
     runner = DistributedOnPolicyRunner(wrapped, ppo.train_cfg(), log_dir=str(out) if main_rank else None,
                                        device=str(env.device))
@@ -146,7 +147,8 @@ def train(args: argparse.Namespace) -> dict:
         runner.load(str(last), map_location=str(env.device))
         print(f"resumed from {last} after {progress.get('iterations_done', 0)} iterations, stage {progress['stage']}")
     meta = {"reward": args.reward, "w": args.w, "num_envs": args.num_envs, "seed": args.seed, "ppo": ppo.as_dict(),
-            "domain_randomization": args.dr, "world_size": world_size, "start_stage": args.start_stage,
+            "domain_randomization": args.dr, "actuator_randomization": args.actuator_dr,
+            "world_size": world_size, "start_stage": args.start_stage,
             "init_from": str(args.init_from) if args.init_from else None, "init_critic": args.init_critic}
     total = sum(iters)
     from tqdm import tqdm
@@ -268,6 +270,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--adapt-actor-normalizer", action="store_true",
                    help="with --init-from: let the actor's observation normalizer keep adapting (default: frozen)")
     p.add_argument("--dr", action="store_true", help="domain randomization (log size/mass, friction, ground)")
+    p.add_argument("--actuator-dr", action="store_true",
+                   help="slow-actuator randomization (set-point rate limit and lag per crane function, for hydraulics)")
     return p
 
 

@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
-# Session-3 device jobs, run after `. benchmarks/device/stage2.sh` on the GPU machine. Every job is resumable and
+# Device jobs, run after `. benchmarks/device/stage2.sh` on the GPU machine. Every job is resumable and
 # detached (setsid), so it keeps running between calls while the machine stays warm; each call ends with `pack`.
 #   bash benchmarks/device/jobs.sh start        launch the jobs that are not running
+#   bash benchmarks/device/jobs.sh ft_adr       fine-tune the slow-actuator policy (ADR) in Exudyn, as it is now
 #   bash benchmarks/device/jobs.sh wait SECONDS  show progress every minute for SECONDS
 #   bash benchmarks/device/jobs.sh pack          copy the small results into $OUT
 #   bash benchmarks/device/jobs.sh stop NAME...  stop jobs (by name)
@@ -24,19 +25,28 @@ cont() {  # PPO continuation of the shipped policy on the final stage: cont NAME
     --start-stage 1 --stage-iterations 5000 --chunk 10 --schedule fixed --entropy-coef 0 --seed 3 "$@"
 }
 
+ft() {  # Exudyn fine-tune on the CPU cores: ft NAME CHECKPOINT
+  python3 -c "import exudyn" 2>/dev/null || { echo "no exudyn: $1 not started"; return; }
+  job "$1" python3 -m transfer.finetune --actuators hydraulic --checkpoint "$2" --workers "${FT_WORKERS:-10}" \
+    --num-envs "${FT_ENVS:-80}" --iterations "${FT_ITERS:-240}" --chunk 10 --episodes "${FT_EPISODES:-128}" \
+    --out "$R/$1" --no-video --no-progress
+}
+
 case "$1" in
   start)
     cont A8k --num-envs 8192 --lr 5e-5
-    cont A4k64 --num-envs 4096 --num-steps-per-env 64 --lr 3e-5
+    cont ADR --num-envs 4096 --lr 5e-5 --actuator-dr
     [ -n "$NODR" ] || cont DR --num-envs 4096 --lr 5e-5 --dr
-    [ -n "$NOCUR" ] || for c in r1+r2+r3 r1r2+r3 r1+r2r3 r1r2r3; do
+    [ -z "$CUR" ] || for c in r1+r2+r3 r1r2+r3 r1+r2r3 r1r2r3; do
       job "cur_$c" python3 benchmarks/curriculum_comparison.py --device cuda --configs "$c" --iterations "${CUR_ITERS:-80}" \
         --num-envs "${CUR_ENVS:-2048}" --chunk 20 --runs "$R/curriculum" --json "$R/curriculum/curriculum_$c.json"
     done
-    if python3 -c "import exudyn" 2>/dev/null; then
-      job FT python3 -m transfer.finetune --actuators hydraulic --workers 8 --num-envs 32 --iterations "${FT_ITERS:-200}" --chunk 5 \
-        --episodes 64 --out "$R/ft_hydraulic" --no-video --no-progress
-    fi
+    [ -n "$NOFT" ] || ft FT "$SHIPPED"
+    ;;
+  ft_adr)  # fine-tune the slow-actuator policy as it is now: its best chunk on validation episodes → Exudyn
+    python3 -m policies.select --run "$R/ADR" --top 3 --episodes 1024 --seed 4242 --device cuda 2>&1 | grep -E "winner|rror"
+    cp "$R/ADR/validated.pt" "$R/adr_ft_start.pt" && cp "$R/ADR/validated.json" "$R/adr_ft_start.json"
+    ft FTA "$R/adr_ft_start.pt"
     ;;
   wait)
     end=$(( $(date +%s) + $2 ))
@@ -54,15 +64,15 @@ case "$1" in
     shift; for n in "$@"; do [ -f "$J/$n.pid" ] && kill -- -"$(cat "$J/$n.pid")" 2>/dev/null; echo "stopped $n"; done
     ;;
   final)  # stop the PPO runs, choose their checkpoints on validation episodes, report on fresh ones
-    bash "$0" stop A8k A4k64 DR; sleep 5
-    for n in A8k A4k64 DR; do
+    bash "$0" stop A8k ADR DR; sleep 5
+    for n in A8k ADR DR; do
       [ -f "$R/$n/last.pt" ] || continue
       python3 -m policies.select --run "$R/$n" --top "${SEL_TOP:-6}" --episodes "${SEL_EPISODES:-4096}" --seed 4242 --device cuda 2>&1 | grep -E "select:|winner|rror"
       python3 -m policies.evaluate --checkpoint "$R/$n/validated.pt" --episodes 1024 --seed 777 --device cuda \
         --json "$R/$n/eval_1024_seed777.json" 2>&1 | grep -E "1024/1024|rror"
     done
     [ -n "$NOGEN" ] && exit 0
-    for n in A8k A4k64 DR; do
+    for n in A8k ADR DR; do
       [ -f "$R/$n/validated.pt" ] && job "gen_$n" python3 benchmarks/generalization.py --checkpoint "$R/$n/validated.pt" \
         --episodes 1024 --seed 2024 --device cuda --tag "$n" --json "$R/$n/generalization_1024.json"
     done

@@ -130,3 +130,47 @@ def test_randomization_nominal_is_per_field():
     assert not Randomization(incline_deg=(1.0, 1.0)).is_nominal
     assert not Randomization(log_radius_scale=(0.0, 0.0)).is_nominal
     assert not Randomization(friction_scale=(0.6, 1.3)).is_nominal
+
+
+def test_slow_actuators_rate_limit_the_servo_set_point_and_the_joint():
+    """Actuator randomization (hydraulics-aware DR): with a rate scale of 0.4 the set-point moves at most 0.4 × the
+    action step per control step, so under a full slew command the slew joint cannot pass 0.4 × the commanded angle
+    and lags the ideal-servo env clearly; the ideal env is untouched (servo set-point = goal)."""
+    n, steps = 4, 24
+    fast = make_env(n, seed=3)
+    slow = make_env(n, seed=3, randomization=Randomization(actuator_rate_scale=(0.4, 0.4)))
+    assert torch.equal(fast.params.actuator_rate_scale, torch.ones(n, 7))
+    assert torch.allclose(slow.params.actuator_rate_scale, torch.full((n, 7), 0.4))
+    q0_fast, q0_slow = fast.sim.state().q[:, 0].clone(), slow.sim.state().q[:, 0].clone()
+    mid = 0.5 * (fast.task.lower[0] + fast.task.upper[0])
+    a_fast, a_slow = torch.zeros(n, 6), torch.zeros(n, 6)  # slew at full speed, away from the nearer joint limit
+    a_fast[:, 0] = torch.where(q0_fast < mid, 1.0, -1.0)
+    a_slow[:, 0] = torch.where(q0_slow < mid, 1.0, -1.0)
+    step = slow.task._step_size[0].item()
+    for _ in range(steps):
+        prev = slow.servo_goal.clone()
+        fast.step(a_fast)
+        slow.step(a_slow)
+        assert torch.all((slow.servo_goal - prev).abs() <= 0.4 * slow.task._step_size.abs() + 1e-6)
+        assert torch.equal(fast.servo_goal, fast.goal)
+    moved_fast = (fast.sim.state().q[:, 0] - q0_fast).abs()
+    moved_slow = (slow.sim.state().q[:, 0] - q0_slow).abs()
+    assert torch.all(moved_fast > 0.5 * steps * step), moved_fast
+    assert torch.all(moved_slow <= 0.4 * steps * step + 0.01), moved_slow
+    assert torch.all((moved_slow > 0.2 * steps * step) & (moved_slow < 0.75 * moved_fast)), (moved_slow, moved_fast)
+
+
+def test_actuator_randomization_is_per_function_and_validated():
+    gen = torch.Generator().manual_seed(0)
+    from fidelity.spec import DEFAULT_SPEC
+
+    r = Randomization(actuator_rate_scale=(0.3, 1.0), actuator_lag_s=(0.0, 0.2), nominal_fraction=0.5)
+    p = r.sample(DEFAULT_SPEC, 256, torch.device("cpu"), gen, rough_cubes=0)
+    assert torch.equal(p.actuator_rate_scale[:, 5], p.actuator_rate_scale[:, 6])  # both jaws: one grapple function
+    assert p.actuator_rate_scale.min() >= 0.3 and p.actuator_lag_s.max() <= 0.2
+    ideal = (p.actuator_rate_scale == 1).all(1) & (p.actuator_lag_s == 0).all(1)
+    assert 0.35 < ideal.float().mean() < 0.65  # the nominal share keeps the ideal servo
+    for bad in (dict(actuator_rate_scale=(0.0, 1.0)), dict(actuator_rate_scale=(0.5, 1.5)),
+                dict(actuator_lag_s=(-0.1, 0.1)), dict(nominal_fraction=1.5)):
+        with pytest.raises(TaskError):
+            Randomization(**bad)

@@ -220,3 +220,20 @@ def test_domain_randomization_env_has_rough_ground():
         & (p.rough_top_m == 0).all(dim=1)
     assert abs(nominal.float().mean().item() - r.nominal_fraction) < 0.03
     assert (p.rough_top_m[~nominal] > 0).all() and (p.log_radius_m[~nominal] != env.spec.log.radius_m).all()
+
+
+def test_actuator_randomization_training_env_and_scenario_flags():
+    """--actuator-dr adds the slow-actuator ranges to the (scene) DR or to the nominal scene; the evaluator's
+    slow-actuator scenario flags map to fixed ranges and reject values outside (0.05–1, 0–2 s)."""
+    from fidelity.task import TaskConfig
+    from policies.envs import ACTUATOR_DR, make_training_env
+
+    env = make_training_env(4, "cpu", TaskConfig(), 0, actuator_randomization=True)
+    r = env.randomization
+    assert r.actuator_rate_scale == ACTUATOR_DR["actuator_rate_scale"] and r.log_radius_scale == (1.0, 1.0)
+    both = make_training_env(4, "cpu", TaskConfig(), 0, domain_randomization=True, actuator_randomization=True)
+    assert both.randomization.rough_height_m == (0.0, 0.3) and both.randomization.actuator_lag_s == ACTUATOR_DR["actuator_lag_s"]
+    scen, rand, _ = ev.scenario_from_args(ev.build_parser().parse_args(["--actuator-rate-scale", "0.5"]))
+    assert scen == {"actuator_rate_scale": 0.5} and rand.actuator_rate_scale == (0.5, 0.5)
+    with pytest.raises(SystemExit, match="outside the supported range"):
+        ev.scenario_from_args(ev.build_parser().parse_args(["--actuator-rate-scale", "1.5"]))
