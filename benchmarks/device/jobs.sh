@@ -35,8 +35,9 @@ ft() {  # Exudyn fine-tune on the CPU cores: ft NAME CHECKPOINT
 case "$1" in
   start)
     cont A8k --num-envs 8192 --lr 5e-5
-    cont ADR --num-envs 4096 --lr 5e-5 --actuator-dr
-    [ -n "$NODR" ] || cont DR --num-envs 4096 --lr 5e-5 --dr
+    cont A4k64 --num-envs 4096 --num-steps-per-env 64 --lr 3e-5
+    [ -z "$ADR" ] || cont ADR --num-envs 4096 --lr 5e-5 --actuator-dr
+    [ -z "$DR" ] || cont DR --num-envs 4096 --lr 5e-5 --dr
     [ -z "$CUR" ] || for c in r1+r2+r3 r1r2+r3 r1+r2r3 r1r2r3; do
       job "cur_$c" python3 benchmarks/curriculum_comparison.py --device cuda --configs "$c" --iterations "${CUR_ITERS:-80}" \
         --num-envs "${CUR_ENVS:-2048}" --chunk 20 --runs "$R/curriculum" --json "$R/curriculum/curriculum_$c.json"
@@ -64,15 +65,15 @@ case "$1" in
     shift; for n in "$@"; do [ -f "$J/$n.pid" ] && kill -- -"$(cat "$J/$n.pid")" 2>/dev/null; echo "stopped $n"; done
     ;;
   final)  # stop the PPO runs, choose their checkpoints on validation episodes, report on fresh ones
-    bash "$0" stop A8k ADR DR; sleep 5
-    for n in A8k ADR DR; do
+    bash "$0" stop A8k A4k64 ADR DR; sleep 5
+    for n in A8k A4k64 ADR DR; do
       [ -f "$R/$n/last.pt" ] || continue
       python3 -m policies.select --run "$R/$n" --top "${SEL_TOP:-6}" --episodes "${SEL_EPISODES:-4096}" --seed 4242 --device cuda 2>&1 | grep -E "select:|winner|rror"
       python3 -m policies.evaluate --checkpoint "$R/$n/validated.pt" --episodes 1024 --seed 777 --device cuda \
         --json "$R/$n/eval_1024_seed777.json" 2>&1 | grep -E "1024/1024|rror"
     done
     [ -n "$NOGEN" ] && exit 0
-    for n in A8k ADR DR; do
+    for n in A8k A4k64 ADR DR; do
       [ -f "$R/$n/validated.pt" ] && job "gen_$n" python3 benchmarks/generalization.py --checkpoint "$R/$n/validated.pt" \
         --episodes 1024 --seed 2024 --device cuda --tag "$n" --json "$R/$n/generalization_1024.json"
     done
