@@ -57,7 +57,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--force", action="store_true", help="overwrite a previous (other or finished) run in --out")
     p.add_argument("--episode-steps", type=int, default=None, help="override TaskConfig.episode_steps (tests)")
     p.add_argument("--chunk", type=int, default=10, help="iterations between checkpoints (resume granularity)")
-    p.add_argument("--lr", type=float, default=2e-5, help="fine-tuning learning rate (fixed)")
+    p.add_argument("--lr", type=float, default=5e-6, help="fine-tuning learning rate (fixed)")
     p.add_argument("--critic-warmup", type=int, default=20,
                    help="first N iterations train only the critic (the hydraulic machine's values differ)")
     p.add_argument("--mini-batches", type=int, default=1, help="PPO mini-batches per epoch")
@@ -67,6 +67,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--max-chunks", type=int, default=0, help="stop after this many chunks (resume later)")
     p.add_argument("--lowfi-backend", default="mjwarp", choices=["mjwarp", "mjc"],
                    help="low-fi simulator for the grapple-path comparison")
+    p.add_argument("--eval-only", action="store_true",
+                   help="only evaluate --checkpoint on the seeded episodes (the same ones as a fine-tuning run with "
+                        "the same --num-envs/--seed/--episodes) and write --out/eval.json")
     p.add_argument("--no-video", action="store_true")
     p.add_argument("--no-progress", action="store_true")
     return p
@@ -172,7 +175,8 @@ def ppo_config(meta: dict, args):
     ppo = PPOConfig(**{k: v for k, v in saved.items() if k in PPOConfig.__dataclass_fields__})
     # Few worlds give small, noisy batches: a fixed small learning rate and one mini-batch (measured on CPU with the
     # earlier defaults — lr 1e-4, 4 mini-batches of 32 samples — 300 iterations took the shipped policy from
-    # 6/16 to 0/16 successes in the hydraulic model).
+    # 6/16 to 0/16 successes in the hydraulic model; with lr 2e-5 and 16 worlds the training success fell from 0.61
+    # to 0.34 over 240 iterations, with 5e-6 it rose to 0.68 and the deployed chunk went 51.6 % → 70.3 %).
     ppo = replace(ppo, learning_rate=args.lr, save_interval=args.chunk, schedule="fixed",
                   num_mini_batches=args.mini_batches)
     if args.num_steps_per_env:
@@ -330,8 +334,29 @@ def run(args: argparse.Namespace) -> dict:
     return progress
 
 
+def eval_only(args: argparse.Namespace) -> dict:
+    """Evaluate ``--checkpoint`` (or the shipped policy) in Exudyn; writes ``--out/eval.json`` and returns it."""
+    checkpoint, meta = check_inputs(args)
+    args.out.mkdir(parents=True, exist_ok=True)
+    metrics = evaluate_phase(args, task_config(meta, args.episode_steps), checkpoint, "eval")
+    from fidelity.machine import machine_info
+
+    result = {"fidelity": f"exudyn-{args.actuators}", "seed": args.seed, "num_envs": args.num_envs,
+              "metrics": metrics, "machine": machine_info("cpu")}
+    (args.out / "eval.json").write_text(json.dumps(result, indent=2, default=float) + "\n")
+    return result
+
+
 def main(argv: list[str] | None = None) -> None:
     args = build_parser().parse_args(argv)
+    if args.eval_only:
+        try:
+            m = eval_only(args)["metrics"]
+        except (TransferError, CheckpointError) as exc:
+            raise SystemExit(f"error: {exc}") from exc
+        print(f"{m['episodes']} episodes: paper {m['success_rate_paper']:.3f}, strict {m['success_rate_strict']:.3f}, "
+              f"{m['failure_reasons']}; wrote {args.out / 'eval.json'}")
+        return
     try:
         progress = run(args)
     except (TransferError, CheckpointError) as exc:

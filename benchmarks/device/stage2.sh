@@ -1,10 +1,11 @@
 #!/usr/bin/env bash
-# Device bootstrap, call 2 of 2 (carry .device/w2 .device/wheels [.device/cache]): unpack warp-lang, install the
+# Device bootstrap, call 3 of 3 (carry .device/wheels [.device/cache]; stage1.sh ran with .device/w1, then .device/w2):
+# unpack warp-lang, install the
 # py3.12 wheels into /tmp/site, restore the warp kernel cache. Source it: `. benchmarks/device/stage2.sh`.
 set -eo pipefail
 if [ ! -d /tmp/site/warp ]; then
   mkdir -p /tmp/site
-  cat /tmp/dev/warp.part.aa .device/w2/warp.part.ab | tar -xJ -C /tmp/site
+  cat /tmp/dev/warp.part.* | tar -xJ -C /tmp/site
   python3 -m pip install -q --no-deps --target /tmp/site .device/wheels/*.whl
 fi
 if [ -f .device/cache/warpcache.tar.gz ] && [ ! -d /root/.cache/warp ]; then

@@ -99,3 +99,15 @@ def test_bad_input(lowfi_checkpoint, tmp_path):
     (full / "something.txt").write_text("x")
     _fails(["--checkpoint", str(lowfi_checkpoint), "--out", str(full)], "--force")
     assert not (full / "progress.json").exists()  # nothing started
+
+
+def test_eval_only_writes_the_zero_shot_metrics(lowfi_checkpoint, tmp_path):
+    """--eval-only plays the same seeded episodes as a fine-tuning run's zero-shot phase and trains nothing."""
+    out = tmp_path / "ev"
+    ft.main(["--checkpoint", str(lowfi_checkpoint), "--out", str(out), "--eval-only", *SMALL])
+    rep = json.loads((out / "eval.json").read_text())
+    assert rep["fidelity"] == "exudyn-hydraulic" and rep["metrics"]["episodes"] == 2
+    assert rep["metrics"]["peak_pressure_max_pa"] > 1e5 and not (out / "last.pt").exists()
+    ref = ft.run(_args(lowfi_checkpoint, tmp_path / "ft", "--max-chunks", "1"))["before"]
+    for k in ("success_rate_paper", "failure_reasons", "peak_pressure_pa", "hydraulic_energy_j"):
+        assert rep["metrics"][k] == ref[k], k
