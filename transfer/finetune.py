@@ -158,14 +158,20 @@ def task_config(meta: dict, episode_steps: int | None):
     return TaskConfig(**kw)
 
 
-def make_exudyn_env(args, task, num_envs: int):
+#: The fine-tuning worlds draw their episodes from seed + this offset, so they never replay the evaluation episodes
+#: (which come from ``--seed``): with the same seed the first batch of training episodes was the evaluation's first batch.
+TRAIN_SEED_OFFSET = 10_000
+
+
+def make_exudyn_env(args, task, num_envs: int, seed_offset: int = 0):
     from fidelity.exudyn_env import ExudynVecEnv, make_sim_config
 
     extra = {}
     if args.actuators == "fmu" and args.fmu is not None:
         extra = dict(fmu_path=str(args.fmu), fmu_mapping=str(args.fmu_map))
     sim_cfg = make_sim_config(args.actuators, task_config=task, **extra)
-    return ExudynVecEnv(num_envs, sim_cfg, workers=min(args.workers, num_envs), task_config=task, seed=args.seed)
+    return ExudynVecEnv(num_envs, sim_cfg, workers=min(args.workers, num_envs), task_config=task,
+                        seed=args.seed + seed_offset)
 
 
 def ppo_config(meta: dict, args):
@@ -226,7 +232,7 @@ def finetune_phase(args, task, meta: dict, checkpoint: Path, progress: dict) -> 
 
     out: Path = args.out
     ppo = ppo_config(meta, args)
-    env = make_exudyn_env(args, task, args.num_envs)
+    env = make_exudyn_env(args, task, args.num_envs, seed_offset=TRAIN_SEED_OFFSET)
     try:
         runner = DistributedOnPolicyRunner(RewardScaledEnv(env, ppo.reward_scale), ppo.train_cfg(), log_dir=str(out),
                                            device="cpu")

@@ -111,3 +111,17 @@ def test_eval_only_writes_the_zero_shot_metrics(lowfi_checkpoint, tmp_path):
     ref = ft.run(_args(lowfi_checkpoint, tmp_path / "ft", "--max-chunks", "1"))["before"]
     for k in ("success_rate_paper", "failure_reasons", "peak_pressure_pa", "hydraulic_energy_j"):
         assert rep["metrics"][k] == ref[k], k
+
+
+def test_finetuning_worlds_do_not_replay_the_evaluation_episodes(lowfi_checkpoint):
+    """The evaluation draws its initial states from --seed, the fine-tuning worlds from --seed + TRAIN_SEED_OFFSET."""
+    args = _args(lowfi_checkpoint, Path("/nonexistent"))
+    task = ft.task_config({}, 15)
+    starts = []
+    for off in (0, ft.TRAIN_SEED_OFFSET):
+        env = ft.make_exudyn_env(args, task, 2, seed_offset=off)
+        try:
+            starts.append(env.sim.state().p_l.clone())
+        finally:
+            env.close()
+    assert not torch.allclose(starts[0], starts[1], atol=1e-3)
