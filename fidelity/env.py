@@ -125,6 +125,8 @@ class LogLoadingEnv(VecEnv):
         self._pending_bad = torch.zeros(self.num_envs, dtype=torch.bool, device=self.device)
         self.goal = torch.zeros(self.num_envs, 7, device=self.device)
         self.servo_goal = torch.zeros(self.num_envs, 7, device=self.device)  # what the simulator's servos track
+        self._ideal_actuators_everywhere = (randomization.actuator_rate_scale == (1.0, 1.0)
+                                            and randomization.actuator_lag_s == (0.0, 0.0))
         self.nan_resets = 0
         self._rough = len(sim.index.rough_geoms)
         self.params = WorldParams.nominal(spec, self.num_envs, self.device)
@@ -217,10 +219,8 @@ class LogLoadingEnv(VecEnv):
         rate limit (``actuator_rate_scale`` × the spec's action speed) and a first-order lag (``actuator_lag_s``)."""
         if self._ideal_actuators_everywhere:
             return goal
-        p = self.params
-        alpha = 1.0 - torch.exp(-self.cfg.control_dt_s / p.actuator_lag_s.clamp_min(1e-6))  # lag 0 → alpha 1
-        step = p.actuator_rate_scale * self.task._step_size.abs()
-        moved = self.servo_goal + torch.clamp((goal - self.servo_goal) * alpha, -step, step)
+        step = self._servo_step_max
+        moved = self.servo_goal + torch.clamp((goal - self.servo_goal) * self._servo_alpha, -step, step)
         return torch.where(self._ideal_actuators[:, None], goal, moved)
 
     # ------------------------------------------------------------------ episode lengths (mirrored on the host)
@@ -257,10 +257,11 @@ class LogLoadingEnv(VecEnv):
         self.sim.reset(mask, crane_q, log_pose)
         self.goal = torch.where(mask[:, None], crane_q[:, self.sim.index.active_qpos], self.goal)
         self.servo_goal = torch.where(mask[:, None], self.goal, self.servo_goal)
-        p = self.params
-        self._ideal_actuators = (p.actuator_rate_scale == 1.0).all(dim=1) & (p.actuator_lag_s == 0.0).all(dim=1)
-        self._ideal_actuators_everywhere = (self.randomization.actuator_rate_scale == (1.0, 1.0)
-                                            and self.randomization.actuator_lag_s == (0.0, 0.0))
+        if not self._ideal_actuators_everywhere:  # the actuator parameters change only here: derive them once
+            p = self.params
+            self._ideal_actuators = (p.actuator_rate_scale == 1.0).all(dim=1) & (p.actuator_lag_s == 0.0).all(dim=1)
+            self._servo_alpha = 1.0 - torch.exp(-self.cfg.control_dt_s / p.actuator_lag_s.clamp_min(1e-6))  # lag 0 → 1
+            self._servo_step_max = p.actuator_rate_scale * self.task._step_size.abs()
         self.task.reset_trackers(mask, log_pose[:, 2])
         self._episode_length[mask] = 0
         self._len_host[mask.cpu() if mask_host is None else mask_host] = 0

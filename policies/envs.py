@@ -24,10 +24,11 @@ def make_training_env(num_envs: int, device: str, task_cfg, seed: int, domain_ra
     return make_env(num_envs, device=device, task_config=task_cfg, seed=seed, randomization=rand, options=options)
 
 
-#: Slow-actuator randomization for hydraulic transfer. Measured on the CPU (shipped policy, 128 episodes, seed 777):
-#: set-point rate at 70 % / 50 % of the action speed → 64 % / 56 % success (nominal 93 %), close to the 52–56 %
-#: zero-shot in the hydraulic Exudyn model, while a 0.15 s lag alone changed nothing (96 %) — speed, not lag, is
-#: what the flow-limited hydraulics take away. 30 % of the worlds keep the ideal servo.
+#: Slow-actuator randomization for hydraulic transfer. Measured on the CPU: at 70 % / 50 % set-point speed the shipped
+#: policy scores 69.9 % / 55.1 % (nominal 92.6 %; benchmarks/results/generalization_shipped_slow_actuators_cpu256),
+#: the size of its zero-shot gap in Exudyn-hydraulic, while a 0.15 s lag alone costs little (90.0 % vs 91.6 %,
+#: benchmarks/results/training/shipped_setpoint_*_val512_cpu.json) — speed is what the flow-limited hydraulics take
+#: away. 30 % of the worlds keep the ideal servo.
 ACTUATOR_DR = {"actuator_rate_scale": (0.35, 1.0), "actuator_lag_s": (0.0, 0.2), "nominal_fraction": 0.3}
 
 

@@ -232,7 +232,8 @@ def test_actuator_randomization_training_env_and_scenario_flags():
     r = env.randomization
     assert r.actuator_rate_scale == ACTUATOR_DR["actuator_rate_scale"] and r.log_radius_scale == (1.0, 1.0)
     both = make_training_env(4, "cpu", TaskConfig(), 0, domain_randomization=True, actuator_randomization=True)
-    assert both.randomization.rough_height_m == (0.0, 0.3) and both.randomization.actuator_lag_s == ACTUATOR_DR["actuator_lag_s"]
+    assert both.randomization.rough_height_m == (0.0, 0.3)
+    assert both.randomization.actuator_lag_s == ACTUATOR_DR["actuator_lag_s"]
     scen, rand, _ = ev.scenario_from_args(ev.build_parser().parse_args(["--actuator-rate-scale", "0.5"]))
     assert scen == {"actuator_rate_scale": 0.5} and rand.actuator_rate_scale == (0.5, 0.5)
     with pytest.raises(SystemExit, match="outside the supported range"):
