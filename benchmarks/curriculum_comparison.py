@@ -39,12 +39,31 @@ def run_one(config: str, w: float, seed: int, args, out_root: Path) -> dict:
     ckpt = out / best["path"]
     eargs = ev.build_parser().parse_args([])
     result = ev.evaluate(ckpt, args.episodes, 1000 + seed, args.device, eargs, progress=False)
-    rows = tr._read_rows(out / "metrics.csv", 0)
-    final_return = tr._mean(rows[-max(1, len(rows) // 10):], "Train/mean_reward")
     return {"config": config, "w": w, "seed": seed, "iterations": per_stage * stages,
-            "env_steps": progress.get("env_steps"), "final_return_scaled": final_return,
+            "env_steps": progress.get("env_steps"), **learning_progress(out / "metrics.csv"),
             "success_rate_paper": result["success_rate_paper"], "success_rate_strict": result["success_rate_strict"],
             "ci95_paper": result["ci95_paper"], "wall_time_s": time.time() - t0}
+
+
+def learning_progress(metrics_csv: Path) -> dict:
+    """How far a run got, from its training log (mean over the last 10 % of iterations, final stage).
+
+    With a budget far below the paper's, success is 0 everywhere; the share of training episodes that reached the
+    log (tool point within ``reach_distance_m`` once) and that grasped it (both jaws, lifted) still tell the
+    configurations apart. Outcomes are exclusive, so reach = 1 − never_reached and grasp = reach − never_grasped −
+    pushed_out_of_reach (a log pushed away ungrasped after it was reached).
+    """
+    from policies import train as tr
+
+    rows = tr._read_rows(metrics_csv, 0)
+    last = rows[-max(1, len(rows) // 10):]
+    mean = lambda k: tr._mean(last, k)  # noqa: E731
+    never_reached, never_grasped, pushed = (mean(f"outcome/{k}") for k in
+                                            ("never_reached", "never_grasped", "pushed_out_of_reach"))
+    reach = None if never_reached is None else 1.0 - never_reached
+    grasp = None if None in (reach, never_grasped, pushed) else reach - never_grasped - pushed
+    return {"final_return_scaled": mean("Train/mean_reward"), "train_reach_rate": reach,
+            "train_grasp_rate": grasp, "train_a_l": mean("a_l")}
 
 
 def heatmap(rows: list[dict], configs: list[str], ws: list[float], key: str, path: Path) -> None:
@@ -57,7 +76,7 @@ def heatmap(rows: list[dict], configs: list[str], ws: list[float], key: str, pat
     grid = np.full((len(configs), len(ws)), np.nan)
     for i, c in enumerate(configs):
         for j, w in enumerate(ws):
-            vals = [r[key] for r in rows if r["config"] == c and r["w"] == w and r[key] is not None]
+            vals = [r[key] for r in rows if r["config"] == c and r["w"] == w and r.get(key) is not None]
             if vals:
                 grid[i, j] = float(np.mean(vals))
     fig, ax = plt.subplots(figsize=(5, 4))
@@ -89,6 +108,8 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--json", type=Path, default=ROOT / "benchmarks" / "results" / "curriculum_comparison.json")
     p.add_argument("--merge", nargs="+", default=None, metavar="JSON",
                    help="only combine these result files (one per parallel process) into --json, table and heatmaps")
+    p.add_argument("--refresh-from-runs", action="store_true",
+                   help="with --merge: recompute the training-log columns from each row's run folder under --runs")
     args = p.parse_args(argv)
     for c in args.configs:
         if c not in REWARD_STAGES:
@@ -96,6 +117,12 @@ def main(argv: list[str] | None = None) -> None:
     if args.merge:  # combine per-process result files (configurations trained in parallel processes)
         parts = [json.loads(Path(m).read_text()) for m in args.merge]
         rows = [r for part in parts for r in part["rows"]]
+        if args.refresh_from_runs:
+            for r in rows:
+                csv_path = args.runs / f"{r['config']}_w{float(r['w']):g}_s{r['seed']}" / "metrics.csv"
+                if not csv_path.exists():
+                    p.error(f"--refresh-from-runs: {csv_path} does not exist")
+                r.update(learning_progress(csv_path))
         configs = [c for c in REWARD_STAGES if any(r["config"] == c for r in rows)]
         ws = sorted({float(r["w"]) for r in rows})
         result = {**{k: v for k, v in parts[0].items() if k != "rows"}, "rows": rows, "merged_from": args.merge}
@@ -109,23 +136,28 @@ def main(argv: list[str] | None = None) -> None:
 
 
 def write_outputs(result: dict, configs: list[str], ws: list[float], json_path: Path) -> None:
-    """The JSON, the two heatmaps (success, final return) and the Markdown table."""
+    """The JSON, the three heatmaps (success, final return, training grasp rate) and the Markdown table."""
     rows = result["rows"]
     json_path.parent.mkdir(parents=True, exist_ok=True)
     json_path.write_text(json.dumps(result, indent=2) + "\n")
     stem = json_path.with_suffix("")
     heatmap(rows, configs, ws, "success_rate_paper", Path(f"{stem}_success.png"))
     heatmap(rows, configs, ws, "final_return_scaled", Path(f"{stem}_return.png"))
-    lines = ["| configuration | w | seeds | success (paper) | success (strict) | final return (scaled) |",
-             "|---|---:|---:|---:|---:|---:|"]
+    heatmap(rows, configs, ws, "train_grasp_rate", Path(f"{stem}_grasp.png"))
+    lines = ["| configuration | w | seeds | success (paper) | success (strict) | final return (scaled) "
+             "| reached (train) | grasped (train) |",
+             "|---|---:|---:|---:|---:|---:|---:|---:|"]
     for c in configs:
         for w in ws:
             rs = [r for r in rows if r["config"] == c and float(r["w"]) == float(w)]
             if not rs:
                 continue
-            mean = lambda k: sum(r[k] for r in rs if r[k] is not None) / max(1, len(rs))  # noqa: E731
-            lines.append(f"| {c} | {w:g} | {len(rs)} | {mean('success_rate_paper'):.3f} | "
-                         f"{mean('success_rate_strict'):.3f} | {mean('final_return_scaled'):.3g} |")
+            def mean(k: str, fmt: str = ".3f") -> str:
+                vals = [r[k] for r in rs if r.get(k) is not None]
+                return format(sum(vals) / len(vals), fmt) if vals else "—"
+
+            lines.append(f"| {c} | {w:g} | {len(rs)} | {mean('success_rate_paper')} | {mean('success_rate_strict')} | "
+                         f"{mean('final_return_scaled', '.3g')} | {mean('train_reach_rate')} | {mean('train_grasp_rate')} |")
     table = "\n".join(lines)
     Path(f"{stem}.md").write_text(table + "\n")
     print(table)

@@ -26,7 +26,7 @@ cont() {  # PPO continuation of the shipped policy on the final stage: cont NAME
 }
 
 ft() {  # Exudyn fine-tune on the CPU cores: ft NAME CHECKPOINT
-  python3 -c "import exudyn" 2>/dev/null || { echo "no exudyn: $1 not started"; return; }
+  python3 -c "import exudyn" || { echo "no exudyn (error above): $1 not started"; return; }
   job "$1" python3 -m transfer.finetune --actuators hydraulic --checkpoint "$2" --workers "${FT_WORKERS:-10}" \
     --num-envs "${FT_ENVS:-80}" --iterations "${FT_ITERS:-240}" ${FT_LR:+--lr "$FT_LR"} --chunk 10 \
     --episodes "${FT_EPISODES:-128}" --out "$R/$1" --no-video --no-progress

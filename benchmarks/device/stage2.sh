@@ -7,11 +7,15 @@ if [ ! -d /tmp/site/warp ]; then
   mkdir -p /tmp/site
   cat /tmp/dev/warp.part.* | tar -xJ -C /tmp/site
   python3 -m pip install -q --no-deps --target /tmp/site .device/wheels/*.whl
+  # Exudyn's extension links libGL.so.1 (its renderer), which the GPU image lacks: carried from a Debian 12 host
+  [ -d .device/wheels/gl ] && cp -r .device/wheels/gl /tmp/site/gl
 fi
 if [ -f .device/cache/warpcache.tar.gz ] && [ ! -d /root/.cache/warp ]; then
   mkdir -p /root/.cache && tar -xzf .device/cache/warpcache.tar.gz -C /root/.cache
 fi
 export PYTHONPATH=/tmp/site:$PWD
+export LD_LIBRARY_PATH=/tmp/site/gl${LD_LIBRARY_PATH:+:$LD_LIBRARY_PATH}
 export MUJOCO_GL=${MUJOCO_GL:-disable}  # no EGL on the GPU image; training never renders
 export NCCL_NVLS_ENABLE=0 TORCH_SYMM_MEM_DISABLE_MULTICAST=1 NVSHMEM_DISABLE_NVLS=1
 python3 -c "import warp, mujoco, mujoco_warp, rsl_rl, tensordict; print('stack ok', warp.__version__, mujoco.__version__)"
+python3 -c "import exudyn; print('exudyn', exudyn.__version__)" 2>&1 | tail -1  # fine-tunes need it; say why if not

@@ -4,6 +4,8 @@ import json
 import sys
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
@@ -20,6 +22,9 @@ def test_curriculum_comparison_and_generalization(tmp_path):
     (row,) = data["rows"]
     assert row["config"] == "r1r2r3" and row["w"] == 10 and 0 <= row["success_rate_paper"] <= 1
     assert (tmp_path / "cc_success.png").stat().st_size > 3000 and "r1r2r3" in (tmp_path / "cc.md").read_text()
+    # 2 iterations may end no episode (random episode-phase spread): then there is no outcome to average
+    assert row["train_reach_rate"] is None or 0 <= row["train_grasp_rate"] <= row["train_reach_rate"] <= 1
+    assert (tmp_path / "cc_grasp.png").exists()
     # configurations trained in parallel processes are merged into one table
     other = json.loads(out.read_text())
     other["rows"] = [{**row, "config": "r1+r2+r3", "w": 5.0, "success_rate_paper": 0.5}]
@@ -36,3 +41,36 @@ def test_curriculum_comparison_and_generalization(tmp_path):
     rows = json.loads(gout.read_text())["rows"]
     assert [r["scenario"] for r in rows] == ["nominal", "log radius -50 %", "rough terrain (cubes ≤ 0.3 m)"]
     assert rows[1]["paper_success"] == 0.18 and all(r["episodes"] == 4 for r in rows)
+
+
+def test_curriculum_learning_progress_from_training_log(tmp_path):
+    """Reach and grasp shares come from the exclusive outcome columns of the last 10 % of iterations."""
+    import csv
+
+    cols = ["iteration", "Train/mean_reward", "a_l", "outcome/never_reached", "outcome/never_grasped",
+            "outcome/pushed_out_of_reach"]
+    run = tmp_path / "runs" / "r1r2+r3_w5_s1"
+    run.mkdir(parents=True)
+    with open(run / "metrics.csv", "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(cols)
+        for i in range(20):  # the last 2 rows count: never_reached 0.2/0.4, never_grasped 0.3, pushed 0.1
+            late = i >= 18
+            w.writerow([i, 100.0 if late else 0.0, 0.5 if late else 0.0, (0.2 if i == 18 else 0.4) if late else 1.0,
+                        0.3 if late else 0.0, 0.1 if late else 0.0])
+    prog = curriculum_comparison.learning_progress(run / "metrics.csv")
+    assert prog["train_reach_rate"] == pytest.approx(0.7) and prog["train_grasp_rate"] == pytest.approx(0.3)
+    assert prog["final_return_scaled"] == pytest.approx(100.0) and prog["train_a_l"] == pytest.approx(0.5)
+    part = tmp_path / "part.json"
+    part.write_text(json.dumps({"benchmark": "curriculum_comparison", "rows": [
+        {"config": "r1r2+r3", "w": 5.0, "seed": 1, "success_rate_paper": 0.0, "success_rate_strict": 0.0,
+         "final_return_scaled": 1.0}]}))
+    out = tmp_path / "m.json"
+    curriculum_comparison.main(["--merge", str(part), "--refresh-from-runs", "--runs", str(tmp_path / "runs"),
+                                "--json", str(out)])
+    (row,) = json.loads(out.read_text())["rows"]
+    assert row["train_grasp_rate"] == pytest.approx(0.3) and row["final_return_scaled"] == pytest.approx(100.0)
+    assert "| r1r2+r3 | 5 | 1 | 0.000 | 0.000 | 100 | 0.700 | 0.300 |" in (tmp_path / "m.md").read_text()
+    with pytest.raises(SystemExit):  # a row whose run folder is missing is an error, not a silent blank
+        curriculum_comparison.main(["--merge", str(part), "--refresh-from-runs", "--runs", str(tmp_path / "none"),
+                                    "--json", str(out)])
