@@ -7,6 +7,8 @@
 #   bash benchmarks/device/jobs.sh pack          copy the small results into $OUT
 #   bash benchmarks/device/jobs.sh stop NAME...  stop jobs (by name)
 set -o pipefail
+# environment variables do not survive between device calls: without stage2.sh the jobs would run without the stack
+python3 -c "import rsl_rl, mujoco_warp" 2>/dev/null || { echo "jobs.sh: source benchmarks/device/stage2.sh in this call first"; exit 2; }
 J=/tmp/jobs; R=/tmp/runs; mkdir -p "$J" "$R"
 SHIPPED=$PWD/policies/checkpoints/policy.pt
 export OMP_NUM_THREADS=2 MKL_NUM_THREADS=2 PYTHONUNBUFFERED=1
@@ -34,6 +36,11 @@ ft() {  # Exudyn fine-tune on the CPU cores: ft NAME CHECKPOINT
 
 case "$1" in
   start)
+    # a run carried in .device/ckpt/NAME (last.pt + progress.json + metrics.csv) resumes where it stopped
+    for d in .device/ckpt/*/; do
+      [ -f "$d/last.pt" ] || continue; n=$(basename "$d")
+      [ -e "$R/$n/last.pt" ] || { mkdir -p "$R/$n" && cp "$d"/* "$R/$n/" && echo "$n restored from $d"; }
+    done
     cont A8k --num-envs 8192 --lr 5e-5
     cont A4k64 --num-envs 4096 --num-steps-per-env 64 --lr 3e-5
     [ -z "$ADR" ] || cont ADR --num-envs 4096 --lr 5e-5 --actuator-dr

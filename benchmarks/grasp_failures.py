@@ -1,0 +1,218 @@
+"""Why grasps fail in the hydraulic model: the same seeded episodes in Exudyn with ideal and hydraulic actuators.
+
+The shipped policy's main loss in Exudyn-hydraulic is "never grasped" (reached the log, never lifted it). This
+script plays the same episodes (same seed → same initial states) with both back-ends and, per episode, measures the
+grasp attempt from the trajectory:
+
+* ``offset_at_contact_m`` — tool point minus log centre (vertical ``dz``, horizontal ``dxy``) at the first step
+  with both jaws on the log: how high above the log the jaws closed;
+* ``pinch_steps`` — control steps with both jaws on the log, the jaw goal ``pinch_gap_rad`` or more beyond the
+  jaw angle (commanded closed, blocked) and the log not lifted ``lift_height_m`` above its start: the jaws squeeze
+  the log from above instead of closing under it; ``pinched`` if that lasts ``pinch_min_steps`` or more;
+* ``tracking_error_before_contact`` — max |goal − q| of the crane joints j1–j4 (rad; telescope m) over the
+  ``TRACK_WINDOW`` control steps before that contact: whether the servo follows the policy on the final approach;
+* ``jaw_misalignment_at_contact_deg`` — at that step, how far the jaw-tip line is from crossing the log axis at
+  right angles (0° = straddling it);
+* ``jaw_angle_at_pinch_rad`` (mean of j8/j9 over the pinch), ``grapple_pressure_at_pinch_pa`` (grapple piston side,
+  hydraulic only) and ``boom_rod_pressure_at_pinch_pa`` (the boom pressing down).
+
+    python benchmarks/grasp_failures.py [--episodes 64] [--seed 1] [--num-envs 16] [--workers 2]
+        [--checkpoint PATH] [--json benchmarks/results/grasp_failures.json]
+
+Writes the JSON (per-episode rows + a summary per back-end) and a Markdown table next to it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import sys
+from pathlib import Path
+
+import numpy as np
+import torch
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+JAWS = (5, 6)  # j8, j9 in the 7 active joints
+GRAPPLE, BOOM = 5, 1  # hydraulic function index (fidelity.exudyn_actuation.FUNCTIONS)
+TRACK_WINDOW = 20  # control steps (1.8 s) before the first two-jaw contact
+
+
+def play(backend: str, episodes: int, seed: int, num_envs: int, workers: int, checkpoint: Path | None,
+         pinch_gap_rad: float, pinch_min_steps: int) -> list[dict]:
+    """Per-episode grasp measurements of ``episodes`` seeded episodes with one actuator back-end."""
+    from fidelity.exudyn_env import ExudynVecEnv, make_sim_config
+    from fidelity.task import FAILURE_REASONS, TaskConfig, REWARD_STAGES
+    from policies.evaluate import SHIPPED, load_policy
+
+    task = TaskConfig(reward="r1r2+r3", stage=len(REWARD_STAGES["r1r2+r3"]) - 1, weight_b=10.0)
+    env = ExudynVecEnv(num_envs, make_sim_config(backend, task_config=task), workers=min(workers, num_envs),
+                       task_config=task, seed=seed)
+    rows: list[dict] = []
+    try:
+        policy = load_policy(checkpoint or SHIPPED, env)
+        lift_m = task.lift_height_m
+        hydraulic = backend != "ideal"
+        with torch.inference_mode():
+            while len(rows) < episodes:
+                obs = env.reset()
+                take = min(num_envs, episodes - len(rows))
+                first_both = np.full(num_envs, -1)
+                offset = np.full((num_envs, 2), np.nan)
+                misalign = np.full(num_envs, np.nan)
+                track = np.zeros((env.max_episode_length, num_envs))  # max |goal − q| of j1–j4 per step
+                pinch = np.zeros(num_envs, dtype=int)
+                jaw_sum, grapple_sum, boom_sum = np.zeros(num_envs), np.zeros(num_envs), np.zeros(num_envs)
+                for k in range(env.max_episode_length):
+                    obs, _, _, _ = env.step(policy(obs))
+                    if k == 0:
+                        z0 = env.task.start_z.cpu().numpy().copy()  # the log's rest height this episode
+                    if k == env.max_episode_length - 1:
+                        break  # the worlds were reset inside this step: the state is a new episode's
+                    s = env.sim.state()
+                    track[k] = (env.goal[:, :4] - s.q[:, :4]).abs().amax(dim=1).numpy()
+                    both = s.jaw_contact.all(dim=1).numpy()
+                    err = (s.p_gb - s.p_l).numpy()
+                    new = both & (first_both < 0)
+                    first_both[new] = k + 1
+                    offset[new] = np.stack([err[new, 2], np.linalg.norm(err[new, :2], axis=1)], axis=1)
+                    misalign[new] = jaw_misalignment_deg(s.p_gl.numpy(), s.p_gr.numpy(), s.H_l.numpy())[new]
+                    jaw = s.q[:, list(JAWS)].numpy().mean(axis=1)
+                    gap = env.goal[:, list(JAWS)].numpy().mean(axis=1) - jaw
+                    lifted = s.p_l[:, 2].numpy() > z0 + lift_m
+                    pinching = both & (gap >= pinch_gap_rad) & ~lifted
+                    pinch += pinching
+                    jaw_sum += np.where(pinching, jaw, 0.0)
+                    if hydraulic:
+                        p = env.sim.pressures()  # (N, 2, 6) Pa: A / B chambers
+                        grapple_sum += np.where(pinching, p[:, 0, GRAPPLE], 0.0)
+                        boom_sum += np.where(pinching, p[:, 1, BOOM], 0.0)
+                reason = env.last_outcome["reason"].cpu().numpy()
+                paper = env.last_outcome["success_paper"].cpu().numpy()
+                for i in range(take):
+                    n = max(int(pinch[i]), 1)
+                    rows.append({
+                        "episode": len(rows), "outcome": FAILURE_REASONS[int(reason[i])], "success_paper": bool(paper[i]),
+                        "first_two_jaw_contact_step": int(first_both[i]),
+                        "offset_at_contact_m": None if first_both[i] < 0 else
+                        {"dz": float(offset[i, 0]), "dxy": float(offset[i, 1])},
+                        "jaw_misalignment_at_contact_deg": None if first_both[i] < 0 else float(misalign[i]),
+                        "tracking_error_before_contact": None if first_both[i] < 1 else
+                        float(track[max(0, first_both[i] - 1 - TRACK_WINDOW):first_both[i] - 1, i].max(initial=0.0)),
+                        "pinch_steps": int(pinch[i]), "pinched": bool(pinch[i] >= pinch_min_steps),
+                        "jaw_angle_at_pinch_rad": float(jaw_sum[i] / n) if pinch[i] else None,
+                        "grapple_pressure_at_pinch_pa": float(grapple_sum[i] / n) if hydraulic and pinch[i] else None,
+                        "boom_rod_pressure_at_pinch_pa": float(boom_sum[i] / n) if hydraulic and pinch[i] else None,
+                    })
+    finally:
+        env.close()
+    return rows
+
+
+def jaw_misalignment_deg(p_left: np.ndarray, p_right: np.ndarray, log_quat: np.ndarray) -> np.ndarray:
+    """(N,) how far the jaws are from straddling the log, deg: 90° minus the angle between the jaw-tip line
+    (left → right tip) and the log axis (its local x, quaternion w, x, y, z), both projected on the ground plane.
+    0° = jaws close across the log, 90° = along it."""
+    w, x, y, z = log_quat.T
+    axis = np.stack([1 - 2 * (y * y + z * z), 2 * (x * y + w * z)], axis=1)  # R·e_x, horizontal part
+    jaw = (p_right - p_left)[:, :2]
+    cos = np.abs((axis * jaw).sum(1)) / np.maximum(np.linalg.norm(axis, axis=1) * np.linalg.norm(jaw, axis=1), 1e-9)
+    return np.degrees(np.arcsin(np.clip(cos, 0.0, 1.0)))
+
+
+def summarize(rows: list[dict]) -> dict:
+    """Outcome counts, pinch shares and the median closing height by outcome group."""
+    def med(vals):
+        vals = [v for v in vals if v is not None]
+        return statistics.median(vals) if vals else None
+
+    counts: dict[str, int] = {}
+    for r in rows:
+        counts[r["outcome"]] = counts.get(r["outcome"], 0) + 1
+    ng = [r for r in rows if r["outcome"] == "never_grasped"]
+    ok = [r for r in rows if r["outcome"] == "success"]
+    dz = lambda group: med([r["offset_at_contact_m"]["dz"] for r in group if r["offset_at_contact_m"]])  # noqa: E731
+    pinched_ng = [r for r in ng if r["pinched"]]
+    return {
+        "episodes": len(rows), "outcomes": counts,
+        "success_rate_paper": sum(r["success_paper"] for r in rows) / max(1, len(rows)),
+        "never_grasped": len(ng), "never_grasped_pinched": len(pinched_ng),
+        "pinched_any_outcome": sum(r["pinched"] for r in rows),
+        "median_dz_at_contact_m": {"success": dz(ok), "never_grasped": dz(ng)},
+        "median_jaw_misalignment_at_contact_deg": {
+            g: med([r.get("jaw_misalignment_at_contact_deg") for r in group]) for g, group in
+            (("success", ok), ("never_grasped", ng))},
+        "median_tracking_error_before_contact": {
+            g: med([r.get("tracking_error_before_contact") for r in group]) for g, group in
+            (("success", ok), ("never_grasped", ng))},
+        "median_jaw_angle_at_pinch_rad": med([r["jaw_angle_at_pinch_rad"] for r in pinched_ng]),
+        "median_grapple_pressure_at_pinch_pa": med([r["grapple_pressure_at_pinch_pa"] for r in pinched_ng]),
+        "median_boom_rod_pressure_at_pinch_pa": med([r["boom_rod_pressure_at_pinch_pa"] for r in pinched_ng]),
+    }
+
+
+def table(summaries: dict[str, dict]) -> str:
+    def f(v, scale=1.0, fmt=".2f"):
+        return "–" if v is None else format(v * scale, fmt)
+
+    lines = ["| back-end | episodes | success (paper) | never grasped | of which pinched | pinched (any outcome) "
+             "| median dz at contact: success / never grasped (m) | jaw misalignment at contact: success / never grasped (°) "
+             "| j1–j4 goal tracking before contact: success / never grasped "
+             "| jaw angle at pinch (rad) "
+             "| grapple / boom-rod pressure at pinch (MPa) |",
+             "|---|---:|---:|---:|---:|---:|---|---|---|---:|---|"]
+    for name, s in summaries.items():
+        dz, mis = s["median_dz_at_contact_m"], s["median_jaw_misalignment_at_contact_deg"]
+        trk = s["median_tracking_error_before_contact"]
+        lines.append(f"| {name} | {s['episodes']} | {s['success_rate_paper']:.3f} | {s['never_grasped']} | "
+                     f"{s['never_grasped_pinched']} | {s['pinched_any_outcome']} | {f(dz['success'])} / "
+                     f"{f(dz['never_grasped'])} | {f(mis['success'], fmt='.0f')} / {f(mis['never_grasped'], fmt='.0f')} | "
+                     f"{f(trk['success'], fmt='.3f')} / {f(trk['never_grasped'], fmt='.3f')} | "
+                     f"{f(s['median_jaw_angle_at_pinch_rad'])} | "
+                     f"{f(s['median_grapple_pressure_at_pinch_pa'], 1e-6, '.1f')} / "
+                     f"{f(s['median_boom_rod_pressure_at_pinch_pa'], 1e-6, '.1f')} |")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> dict:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--episodes", type=int, default=64)
+    p.add_argument("--seed", type=int, default=1)
+    p.add_argument("--num-envs", type=int, default=16)
+    p.add_argument("--workers", type=int, default=2)
+    p.add_argument("--checkpoint", type=Path, default=None, help="default: the shipped low-fidelity policy")
+    p.add_argument("--backends", nargs="+", default=["ideal", "hydraulic"], choices=["ideal", "hydraulic"])
+    p.add_argument("--pinch-gap-rad", type=float, default=0.2)
+    p.add_argument("--pinch-min-steps", type=int, default=20, help="20 control steps = 1.8 s")
+    p.add_argument("--json", type=Path, default=ROOT / "benchmarks" / "results" / "grasp_failures.json")
+    args = p.parse_args(argv)
+    if args.episodes <= 0 or args.num_envs <= 0 or args.pinch_min_steps <= 0:
+        p.error("--episodes, --num-envs and --pinch-min-steps must be positive")
+    if args.checkpoint is not None:
+        from policies.checkpoint import CheckpointError, validate_checkpoint
+
+        try:
+            validate_checkpoint(args.checkpoint)
+        except CheckpointError as exc:
+            p.error(str(exc))
+    from fidelity.machine import machine_info
+
+    per_backend = {b: play(b, args.episodes, args.seed, args.num_envs, args.workers, args.checkpoint,
+                           args.pinch_gap_rad, args.pinch_min_steps) for b in args.backends}
+    summaries = {b: summarize(rows) for b, rows in per_backend.items()}
+    result = {"benchmark": "grasp_failures", "machine": machine_info("cpu"), "seed": args.seed,
+              "checkpoint": str(args.checkpoint or "shipped"), "pinch_gap_rad": args.pinch_gap_rad,
+              "pinch_min_steps": args.pinch_min_steps, "summary": summaries, "episodes": per_backend}
+    args.json.parent.mkdir(parents=True, exist_ok=True)
+    args.json.write_text(json.dumps(result, indent=2) + "\n")
+    md = table(summaries)
+    args.json.with_suffix(".md").write_text(md + "\n")
+    print(md)
+    return result
+
+
+if __name__ == "__main__":
+    main()
