@@ -19,6 +19,23 @@ from rsl_rl.runners import OnPolicyRunner
 MULTICAST_OFF = {"NCCL_NVLS_ENABLE": "0", "TORCH_SYMM_MEM_DISABLE_MULTICAST": "1", "NVSHMEM_DISABLE_NVLS": "1"}
 
 
+def seed_everything(seed: int) -> None:
+    """Seed torch (CPU and CUDA), numpy and ``random`` for this process.
+
+    rsl-rl-lib does not seed anything itself: without this the initial weights, the PPO action noise, the
+    minibatch shuffling and the random episode-length start differ between runs of the same ``--seed``
+    (measured: two CPU runs of ``--seed 0`` differed from the first iteration on). The envs have their own
+    generator (``LogLoadingEnv.generator``).
+    """
+    import random
+
+    import numpy as np
+
+    random.seed(seed)
+    np.random.seed(seed % 2**32)
+    torch.manual_seed(seed)  # also seeds every CUDA device
+
+
 def world() -> tuple[int, int, int]:
     """(world_size, global rank, local rank) from the torchrun environment."""
     return int(os.getenv("WORLD_SIZE", "1")), int(os.getenv("RANK", "0")), int(os.getenv("LOCAL_RANK", "0"))

@@ -85,7 +85,8 @@ def plot_curve(out: Path) -> Path | None:
 def train(args: argparse.Namespace) -> dict:
     from fidelity.task import REWARD_STAGES, TaskConfig
     from policies.distributed import (DistributedOnPolicyRunner, barrier, freeze_actor_normalizer, params_digest,
-                                      rank_device, set_actor_trainable, use_sync_free_logger, world)
+                                      rank_device, seed_everything, set_actor_trainable, use_sync_free_logger,
+                                      world)
     from policies.logging import CsvTensorboardWriter
 
     out: Path = args.out
@@ -125,6 +126,7 @@ def train(args: argparse.Namespace) -> dict:
         print(f"{out} holds a finished run; nothing to do (use another --out)")
         return progress
     task_cfg = TaskConfig(reward=args.reward, stage=progress["stage"], weight_b=args.w)
+    seed_everything(args.seed + rank)  # weights, action noise, minibatches, episode-phase spread
     env = make_training_env(args.num_envs, device, task_cfg, args.seed + rank, domain_randomization=args.dr,
                             actuator_randomization=args.actuator_dr)
     wrapped = RewardScaledEnv(env, ppo.reward_scale)

@@ -225,13 +225,14 @@ def evaluate_phase(args, task, checkpoint: Path, name: str) -> dict:
 
 
 def finetune_phase(args, task, meta: dict, checkpoint: Path, progress: dict) -> None:
-    from policies.distributed import (DistributedOnPolicyRunner, freeze_actor_normalizer, set_actor_trainable,
-                                      use_sync_free_logger)
+    from policies.distributed import (DistributedOnPolicyRunner, freeze_actor_normalizer, seed_everything,
+                                      set_actor_trainable, use_sync_free_logger)
     from policies.envs import RewardScaledEnv
     from policies.logging import CsvTensorboardWriter
 
     out: Path = args.out
     ppo = ppo_config(meta, args)
+    seed_everything(args.seed + TRAIN_SEED_OFFSET)  # PPO action noise and minibatches (rsl-rl seeds nothing)
     env = make_exudyn_env(args, task, args.num_envs, seed_offset=TRAIN_SEED_OFFSET)
     try:
         runner = DistributedOnPolicyRunner(RewardScaledEnv(env, ppo.reward_scale), ppo.train_cfg(), log_dir=str(out),

@@ -22,8 +22,9 @@ def test_curriculum_comparison_and_generalization(tmp_path):
     (row,) = data["rows"]
     assert row["config"] == "r1r2r3" and row["w"] == 10 and 0 <= row["success_rate_paper"] <= 1
     assert (tmp_path / "cc_success.png").stat().st_size > 3000 and "r1r2r3" in (tmp_path / "cc.md").read_text()
-    # 2 iterations may end no episode (random episode-phase spread): then there is no outcome to average
-    assert row["train_reach_rate"] is None or 0 <= row["train_grasp_rate"] <= row["train_reach_rate"] <= 1
+    # with this seed the 2 iterations end no episode (training is seeded, so always the same): no outcome → None,
+    # not a made-up 0 (the numbers are tested on a written log below)
+    assert row["train_reach_rate"] is None and row["train_grasp_rate"] is None
     assert (tmp_path / "cc_grasp.png").exists()
     # configurations trained in parallel processes are merged into one table
     other = json.loads(out.read_text())

@@ -62,6 +62,19 @@ def test_resume_continues_iteration_count(tmp_path):
     assert iters == sorted(set(iters)) and iters[-1] == 7  # continued, no restart from 0
 
 
+def test_same_seed_same_training(tmp_path):
+    """CPU training is reproducible: same --seed → identical logged rewards and weights; another seed differs."""
+    def run(name: str, seed: str) -> tuple[list[float], dict]:
+        out = tmp_path / name
+        run_train(out, "--num-envs", "8", "--stage-iterations", "3", "3", "--chunk", "3", "--seed", seed)
+        return _col(out, "reward/r1"), torch.load(out / "last.pt", weights_only=True)["actor_state_dict"]
+
+    (r_a, w_a), (r_b, w_b), (r_c, w_c) = run("a", "5"), run("b", "5"), run("c", "6")
+    assert r_a == r_b and len(r_a) == 6
+    assert all(torch.equal(w_a[k], w_b[k]) for k in w_a)
+    assert r_a != r_c and not all(torch.equal(w_a[k], w_c[k]) for k in w_a)
+
+
 def test_evaluate_json_schema(trained, tmp_path):
     out = tmp_path / "eval.json"
     ev.main(["--checkpoint", str(trained / "last.pt"), "--episodes", "4", "--json", str(out)])
