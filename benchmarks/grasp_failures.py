@@ -1,5 +1,7 @@
 """Why grasps fail in the hydraulic model: the same seeded episodes in Exudyn with ideal and hydraulic actuators.
 
+(``--backends`` also takes ``mjwarp`` and ``mjwarp-slow50``: the low-fi env as trained and at half set-point speed.)
+
 The shipped policy's main loss in Exudyn-hydraulic is "never grasped" (reached the log, never lifted it). This
 script plays the same episodes (same seed → same initial states) with both back-ends and, per episode, measures the
 grasp attempt from the trajectory:
@@ -41,21 +43,37 @@ GRAPPLE, BOOM = 5, 1  # hydraulic function index (fidelity.exudyn_actuation.FUNC
 TRACK_WINDOW = 20  # control steps (1.8 s) before the first two-jaw contact
 
 
+BACKENDS = ("ideal", "hydraulic", "mjwarp", "mjwarp-slow50")
+
+
+def make_backend_env(backend: str, num_envs: int, workers: int, task, seed: int):
+    """Exudyn with ``ideal``/``hydraulic`` actuators, or the low-fi mujoco-warp env (CPU) as trained
+    (``mjwarp``) or with every function's set-point at half speed (``mjwarp-slow50``,
+    ``Randomization.actuator_rate_scale``). The same seed gives the same initial states in all four."""
+    if backend in ("ideal", "hydraulic"):
+        from fidelity.exudyn_env import ExudynVecEnv, make_sim_config
+
+        return ExudynVecEnv(num_envs, make_sim_config(backend, task_config=task), workers=min(workers, num_envs),
+                            task_config=task, seed=seed)
+    from fidelity.env import Randomization, make_env
+
+    slow = Randomization(actuator_rate_scale=(0.5, 0.5)) if backend == "mjwarp-slow50" else Randomization()
+    return make_env(num_envs, device="cpu", task_config=task, seed=seed, randomization=slow)
+
+
 def play(backend: str, episodes: int, seed: int, num_envs: int, workers: int, checkpoint: Path | None,
          pinch_gap_rad: float, pinch_min_steps: int) -> list[dict]:
     """Per-episode grasp measurements of ``episodes`` seeded episodes with one actuator back-end."""
-    from fidelity.exudyn_env import ExudynVecEnv, make_sim_config
     from fidelity.task import FAILURE_REASONS, TaskConfig, REWARD_STAGES
     from policies.evaluate import SHIPPED, load_policy
 
     task = TaskConfig(reward="r1r2+r3", stage=len(REWARD_STAGES["r1r2+r3"]) - 1, weight_b=10.0)
-    env = ExudynVecEnv(num_envs, make_sim_config(backend, task_config=task), workers=min(workers, num_envs),
-                       task_config=task, seed=seed)
+    env = make_backend_env(backend, num_envs, workers, task, seed)
     rows: list[dict] = []
     try:
         policy = load_policy(checkpoint or SHIPPED, env)
         lift_m = task.lift_height_m
-        hydraulic = backend != "ideal"
+        hydraulic = backend == "hydraulic"
         with torch.inference_mode():
             while len(rows) < episodes:
                 obs = env.reset()
@@ -108,7 +126,8 @@ def play(backend: str, episodes: int, seed: int, num_envs: int, workers: int, ch
                         "boom_rod_pressure_at_pinch_pa": float(boom_sum[i] / n) if hydraulic and pinch[i] else None,
                     })
     finally:
-        env.close()
+        if hasattr(env, "close"):  # Exudyn worker processes
+            env.close()
     return rows
 
 
@@ -184,7 +203,7 @@ def main(argv: list[str] | None = None) -> dict:
     p.add_argument("--num-envs", type=int, default=16)
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--checkpoint", type=Path, default=None, help="default: the shipped low-fidelity policy")
-    p.add_argument("--backends", nargs="+", default=["ideal", "hydraulic"], choices=["ideal", "hydraulic"])
+    p.add_argument("--backends", nargs="+", default=["ideal", "hydraulic"], choices=BACKENDS)
     p.add_argument("--pinch-gap-rad", type=float, default=0.2)
     p.add_argument("--pinch-min-steps", type=int, default=20, help="20 control steps = 1.8 s")
     p.add_argument("--json", type=Path, default=ROOT / "benchmarks" / "results" / "grasp_failures.json")

@@ -50,7 +50,7 @@ def test_jaw_misalignment_geometry():
 def test_runs_on_two_hydraulic_episodes(tmp_path):
     out = tmp_path / "gf.json"
     result = gf.main(["--episodes", "2", "--num-envs", "2", "--workers", "0", "--backends", "hydraulic",
-                      "--json", str(out)])
+                      "mjwarp-slow50", "--json", str(out)])
     data = json.loads(out.read_text())
     assert data["summary"]["hydraulic"]["episodes"] == 2 and result["seed"] == 1
     relief_pa = 26.0e6
@@ -62,6 +62,8 @@ def test_runs_on_two_hydraulic_episodes(tmp_path):
         if r["pinch_steps"]:
             assert 0.0 < r["grapple_pressure_at_pinch_pa"] <= relief_pa * 1.001
     assert (tmp_path / "gf.md").read_text().startswith("| back-end |")
+    low = data["episodes"]["mjwarp-slow50"]  # the low-fi env: same seeded episodes, no hydraulics to report
+    assert len(low) == 2 and all(r["grapple_pressure_at_pinch_pa"] is None for r in low)
 
 
 def test_bad_input_is_refused(tmp_path):
