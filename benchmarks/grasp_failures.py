@@ -38,11 +38,12 @@ import torch
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-JAWS = (5, 6)  # j8, j9 in the 7 active joints
-GRAPPLE, BOOM = 5, 1  # hydraulic function index (fidelity.exudyn_actuation.FUNCTIONS)
+from fidelity.exudyn_actuation import FUNCTIONS  # noqa: E402
+from fidelity.spec import ACTIVE_JOINT_NAMES  # noqa: E402
+
+JAWS = [ACTIVE_JOINT_NAMES.index(j) for j in ("j8", "j9")]  # in the 7 active joints
+GRAPPLE, BOOM = FUNCTIONS.index("grapple"), FUNCTIONS.index("boom_lift")  # hydraulic function index
 TRACK_WINDOW = 20  # control steps (1.8 s) before the first two-jaw contact
-
-
 BACKENDS = ("ideal", "hydraulic", "mjwarp", "mjwarp-slow50")
 
 
@@ -64,10 +65,10 @@ def make_backend_env(backend: str, num_envs: int, workers: int, task, seed: int)
 def play(backend: str, episodes: int, seed: int, num_envs: int, workers: int, checkpoint: Path | None,
          pinch_gap_rad: float, pinch_min_steps: int) -> list[dict]:
     """Per-episode grasp measurements of ``episodes`` seeded episodes with one actuator back-end."""
-    from fidelity.task import FAILURE_REASONS, TaskConfig, REWARD_STAGES
+    from fidelity.task import FAILURE_REASONS, TaskConfig
     from policies.evaluate import SHIPPED, load_policy
 
-    task = TaskConfig(reward="r1r2+r3", stage=len(REWARD_STAGES["r1r2+r3"]) - 1, weight_b=10.0)
+    task = TaskConfig()  # the paper's r1r2+r3, w 10 (rewards are not used here)
     env = make_backend_env(backend, num_envs, workers, task, seed)
     rows: list[dict] = []
     try:
@@ -77,6 +78,7 @@ def play(backend: str, episodes: int, seed: int, num_envs: int, workers: int, ch
         with torch.inference_mode():
             while len(rows) < episodes:
                 obs = env.reset()
+                z0 = env.task.start_z.cpu().numpy().copy()  # the log's rest height this episode
                 take = min(num_envs, episodes - len(rows))
                 first_both = np.full(num_envs, -1)
                 offset = np.full((num_envs, 2), np.nan)
@@ -86,8 +88,6 @@ def play(backend: str, episodes: int, seed: int, num_envs: int, workers: int, ch
                 jaw_sum, grapple_sum, boom_sum = np.zeros(num_envs), np.zeros(num_envs), np.zeros(num_envs)
                 for k in range(env.max_episode_length):
                     obs, _, _, _ = env.step(policy(obs))
-                    if k == 0:
-                        z0 = env.task.start_z.cpu().numpy().copy()  # the log's rest height this episode
                     if k == env.max_episode_length - 1:
                         break  # the worlds were reset inside this step: the state is a new episode's
                     s = env.sim.state()
@@ -98,8 +98,8 @@ def play(backend: str, episodes: int, seed: int, num_envs: int, workers: int, ch
                     first_both[new] = k + 1
                     offset[new] = np.stack([err[new, 2], np.linalg.norm(err[new, :2], axis=1)], axis=1)
                     misalign[new] = jaw_misalignment_deg(s.p_gl.numpy(), s.p_gr.numpy(), s.H_l.numpy())[new]
-                    jaw = s.q[:, list(JAWS)].numpy().mean(axis=1)
-                    gap = env.goal[:, list(JAWS)].numpy().mean(axis=1) - jaw
+                    jaw = s.q[:, JAWS].numpy().mean(axis=1)
+                    gap = env.goal[:, JAWS].numpy().mean(axis=1) - jaw
                     lifted = s.p_l[:, 2].numpy() > z0 + lift_m
                     pinching = both & (gap >= pinch_gap_rad) & ~lifted
                     pinch += pinching
@@ -152,21 +152,20 @@ def summarize(rows: list[dict]) -> dict:
     for r in rows:
         counts[r["outcome"]] = counts.get(r["outcome"], 0) + 1
     ng = [r for r in rows if r["outcome"] == "never_grasped"]
-    ok = [r for r in rows if r["outcome"] == "success"]
-    dz = lambda group: med([r["offset_at_contact_m"]["dz"] for r in group if r["offset_at_contact_m"]])  # noqa: E731
+    groups = {"success": [r for r in rows if r["outcome"] == "success"], "never_grasped": ng}
+
+    def by_group(value) -> dict:  # median of value(row) among the successes and among the never-grasped
+        return {g: med([value(r) for r in group]) for g, group in groups.items()}
+
     pinched_ng = [r for r in ng if r["pinched"]]
     return {
         "episodes": len(rows), "outcomes": counts,
         "success_rate_paper": sum(r["success_paper"] for r in rows) / max(1, len(rows)),
         "never_grasped": len(ng), "never_grasped_pinched": len(pinched_ng),
         "pinched_any_outcome": sum(r["pinched"] for r in rows),
-        "median_dz_at_contact_m": {"success": dz(ok), "never_grasped": dz(ng)},
-        "median_jaw_misalignment_at_contact_deg": {
-            g: med([r.get("jaw_misalignment_at_contact_deg") for r in group]) for g, group in
-            (("success", ok), ("never_grasped", ng))},
-        "median_tracking_error_before_contact": {
-            g: med([r.get("tracking_error_before_contact") for r in group]) for g, group in
-            (("success", ok), ("never_grasped", ng))},
+        "median_dz_at_contact_m": by_group(lambda r: r["offset_at_contact_m"] and r["offset_at_contact_m"]["dz"]),
+        "median_jaw_misalignment_at_contact_deg": by_group(lambda r: r.get("jaw_misalignment_at_contact_deg")),
+        "median_tracking_error_before_contact": by_group(lambda r: r.get("tracking_error_before_contact")),
         "median_jaw_angle_at_pinch_rad": med([r["jaw_angle_at_pinch_rad"] for r in pinched_ng]),
         "median_grapple_pressure_at_pinch_pa": med([r["grapple_pressure_at_pinch_pa"] for r in pinched_ng]),
         "median_boom_rod_pressure_at_pinch_pa": med([r["boom_rod_pressure_at_pinch_pa"] for r in pinched_ng]),

@@ -90,10 +90,7 @@ class Randomization:
         if self.nominal_fraction > 0:
             keep = torch.rand((n,), generator=gen, device=device) < self.nominal_fraction
             nom = WorldParams.nominal(spec, n, device)
-            for f in fields(nom):  # every per-world parameter the nominal scene defines
-                v = getattr(nom, f.name)
-                if v is not None:
-                    setattr(p, f.name, torch.where(keep.view(-1, *[1] * (v.dim() - 1)), v, getattr(p, f.name)))
+            p = nom.where(keep, p)  # every per-world parameter the nominal scene defines (it has no cubes)
             if rough_cubes:  # cubes flush with the (nominal) ground: flat terrain
                 p.rough_top_m = torch.where(keep[:, None], nom.ground_z_m[:, None], p.rough_top_m)
         return p
@@ -238,16 +235,7 @@ class LogLoadingEnv(VecEnv):
     def _reset_worlds(self, mask: torch.Tensor, mask_host: torch.Tensor | None = None) -> None:
         if not self.randomization.is_nominal:
             new = self.randomization.sample(self.spec, self.num_envs, self.device, self.generator, self._rough)
-            for f in ("log_radius_m", "log_length_m", "log_density_kg_m3", "friction_scale", "ground_z_m"):
-                setattr(self.params, f, torch.where(mask, getattr(new, f), getattr(self.params, f)))
-            for f in ("actuator_rate_scale", "actuator_lag_s"):
-                setattr(self.params, f, torch.where(mask[:, None], getattr(new, f), getattr(self.params, f)))
-            self.params.gravity_m_s2 = torch.where(mask[:, None], new.gravity_m_s2, self.params.gravity_m_s2)
-            if new.rough_top_m is not None:
-                old_xy = self.params.rough_xy_m if self.params.rough_xy_m is not None else new.rough_xy_m
-                old_top = self.params.rough_top_m if self.params.rough_top_m is not None else new.rough_top_m
-                self.params.rough_xy_m = torch.where(mask[:, None, None], new.rough_xy_m, old_xy)
-                self.params.rough_top_m = torch.where(mask[:, None], new.rough_top_m, old_top)
+            self.params = new.where(mask, self.params)  # the reset worlds get their new draw
             self.sim.apply_params(self.params)
         ground = self.params.ground_z_m
         if self.params.rough_top_m is not None:

@@ -7,7 +7,7 @@ period, reset a masked subset of worlds to given states, report a :class:`fideli
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from typing import Protocol
 
 import mujoco
@@ -88,6 +88,16 @@ class WorldParams:
     rough_top_m: torch.Tensor | None = None  # (N, n_cubes)
     actuator_rate_scale: torch.Tensor | None = None  # (N, 7); None = 1 (the ideal servo)
     actuator_lag_s: torch.Tensor | None = None  # (N, 7); None = 0
+
+    def where(self, mask: torch.Tensor, other: "WorldParams") -> "WorldParams":
+        """Per world: this object's parameters where ``mask`` (N,) is set, ``other``'s elsewhere. A field that is
+        None on one side takes the other side's value everywhere (e.g. no terrain cubes in one of them)."""
+        out = {}
+        for f in fields(self):
+            a, b = getattr(self, f.name), getattr(other, f.name)
+            out[f.name] = b if a is None else a if b is None else \
+                torch.where(mask.view(-1, *[1] * (a.dim() - 1)), a, b)
+        return WorldParams(**out)
 
     @staticmethod
     def nominal(spec: ForwarderSpec, n: int, device: torch.device | str) -> "WorldParams":
