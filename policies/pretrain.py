@@ -27,20 +27,33 @@ import torch
 from tensordict import TensorDict
 
 
-def collect_demonstrations(env, episodes: int, progress: bool = True) -> tuple[torch.Tensor, torch.Tensor, dict]:
-    """Oracle rollouts: observations (M, 53), actions (M, 6) and the oracle's success statistics."""
-    obs, act, stats = rollout_labelled(env, None, episodes, 1.0, None, progress)
-    return obs, act, {"episodes": stats["episodes"], "oracle_success_strict": stats["oracle_success_strict"]}
+def collect_demonstrations(env, episodes: int, progress: bool = True, noise_std: float = 0.0,
+                           generator: torch.Generator | None = None,
+                           noise_until_phase: int | None = None) -> tuple[torch.Tensor, torch.Tensor, dict]:
+    """Oracle rollouts: observations (M, 53), actions (M, 6) and the oracle's success statistics.
+
+    ``noise_std`` > 0: DART (Laskey et al. 2017) — the executed action is the oracle's plus Gaussian noise, the label
+    stays the clean oracle action, so the data covers the states just off the oracle's path and what it does there
+    (plain cloning only sees the path itself and compounds its errors). ``noise_until_phase``: see
+    :func:`rollout_labelled`."""
+    obs, act, stats = rollout_labelled(env, None, episodes, 1.0, generator, progress, noise_std, noise_until_phase)
+    return obs, act, {"episodes": stats["episodes"], "oracle_success_strict": stats["oracle_success_strict"],
+                      "noise_std": noise_std}
 
 
 def rollout_labelled(env, actor, episodes: int, beta: float, generator: torch.Generator | None,
-                     progress: bool = True) -> tuple[torch.Tensor, torch.Tensor, dict]:
+                     progress: bool = True, noise_std: float = 0.0,
+                     noise_until_phase: int | None = None) -> tuple[torch.Tensor, torch.Tensor, dict]:
     """DAgger data: each world is driven by the oracle (probability ``beta``, per episode) or by the actor's mean
     action; every visited state is labelled with the (memoryless) oracle's action. ``beta = 1``: plain oracle
-    demonstrations (``actor`` unused). Returns (obs, labels, stats) where stats has the learner-driven worlds'
-    paper/strict success (an on-policy evaluation for free) and the oracle-driven worlds' strict success."""
-    from fidelity.oracle import Oracle
+    demonstrations (``actor`` unused). ``noise_std``: Gaussian noise (normalized action units, per step) added to
+    the executed crane-function actions (not the grapple) of oracle-driven worlds only (DART), in the oracle phases
+    up to ``noise_until_phase`` (default: CLOSE, i.e. until the log is gripped); labels are never noisy. Returns (obs, labels, stats)
+    where stats has the learner-driven worlds' paper/strict success (an on-policy evaluation for free) and the
+    oracle-driven worlds' strict success."""
+    from fidelity.oracle import CLOSE, Oracle
 
+    noise_until_phase = CLOSE if noise_until_phase is None else noise_until_phase
     oracle = Oracle(env.num_envs, env.device, env.spec, env.cfg.control_dt_s, memoryless=True)
     obs_l, act_l = [], []
     n = n_learner = ok_paper = ok_strict = ok_oracle = 0
@@ -53,11 +66,22 @@ def rollout_labelled(env, actor, episodes: int, beta: float, generator: torch.Ge
             label = oracle.act(env.sim.state())
             obs_l.append(obs.clone())
             act_l.append(label.float())
+            drive = label
+            if noise_std > 0.0:
+                noise = torch.randn(label.shape, generator=generator, device=env.device) * noise_std
+                # crane functions only: the jaw angle is the memoryless oracle's memory (how far the grasp or the
+                # release has gone); noise on it makes the oracle's labels contradict themselves
+                noise[:, 5] = 0.0
+                # and only until the log is gripped (approach, descent, closing: where cloned policies fail to
+                # grasp). Measured on CPU (1024 demonstrations): noise in every phase lifts paper success from
+                # 44.5 to 86.3 % but the clone never releases the log (0 % strict, 221/256 not released)
+                noise = noise * (oracle.phase <= noise_until_phase)[:, None]
+                drive = (label + noise).clamp(-1.0, 1.0)
             if beta < 1.0:
                 with torch.no_grad():
                     mine = actor(TensorDict({"policy": obs}, batch_size=[env.num_envs]))
-                label = torch.where(expert[:, None], label, mine)
-            obs = env.step(label)[0]["policy"]
+                drive = torch.where(expert[:, None], drive, mine)
+            obs = env.step(drive)[0]["policy"]
         learner = ~expert
         n_learner += int(learner.sum())
         ok_paper += int((env.last_outcome["success_paper"] & learner).sum())
@@ -113,13 +137,12 @@ def behaviour_clone(actor, obs: torch.Tensor, act: torch.Tensor, epochs: int = 2
 
 
 def main(argv: list[str] | None = None) -> None:
-    from fidelity.env import make_env
     from fidelity.task import TaskConfig
     from fidelity.machine import machine_info
     from policies.checkpoint import save_checkpoint_meta
     from policies.config import PPOConfig
     from policies.distributed import DistributedOnPolicyRunner
-    from policies.envs import RewardScaledEnv
+    from policies.envs import RewardScaledEnv, make_training_env
 
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--device", default="cuda", choices=["cpu", "cuda"])
@@ -138,17 +161,31 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--max-samples", type=int, default=12_000_000,
                    help="aggregate cap (oldest oracle-only samples dropped first); bounds memory")
     p.add_argument("--batch", type=int, default=4096, help="regression mini-batch")
+    p.add_argument("--noise-std", type=float, default=0.0,
+                   help="DART: Gaussian noise on the oracle's executed actions (labels stay clean), e.g. 0.3")
+    p.add_argument("--noise-phases", choices=["grasp", "all"], default="grasp",
+                   help="DART noise until the log is gripped (grasp, default) or in every phase (all)")
+    p.add_argument("--actuator-dr", action="store_true",
+                   help="demonstrations with the slow-actuator randomization (policies.envs.ACTUATOR_DR)")
     p.add_argument("--out", type=Path, required=True)
     args = p.parse_args(argv)
     if args.episodes <= 0 or args.num_envs <= 0:
         p.error("--episodes and --num-envs must be positive")
     if args.dagger_rounds < 0 or not 0.0 <= args.beta0 <= 1.0:
         p.error("--dagger-rounds must be >= 0 and --beta0 in [0, 1]")
+    if not 0.0 <= args.noise_std <= 1.0:
+        p.error("--noise-std must lie in [0, 1] (normalized action units)")
     args.out.mkdir(parents=True, exist_ok=True)
     t0 = time.time()
-    env = make_env(min(args.num_envs, args.episodes), device=args.device, seed=args.seed,
-                   task_config=TaskConfig(reward=args.reward, weight_b=args.w))
-    obs, act, stats = collect_demonstrations(env, args.episodes)
+    env = make_training_env(min(args.num_envs, args.episodes), args.device,
+                            TaskConfig(reward=args.reward, weight_b=args.w), args.seed,
+                            actuator_randomization=args.actuator_dr)
+    noise_gen = torch.Generator(device=env.device).manual_seed(args.seed + 7)
+    from fidelity.oracle import CLOSE, RETRACT
+
+    obs, act, stats = collect_demonstrations(env, args.episodes, noise_std=args.noise_std, generator=noise_gen,
+                                             noise_until_phase=CLOSE if args.noise_phases == "grasp" else RETRACT)
+    stats["noise_phases"] = args.noise_phases
     ppo = PPOConfig()
     runner = DistributedOnPolicyRunner(RewardScaledEnv(env, ppo.reward_scale), ppo.train_cfg(), log_dir=None,
                                        device=str(env.device))
@@ -199,7 +236,7 @@ def main(argv: list[str] | None = None) -> None:
             "epochs": args.epochs, "mse_per_epoch": losses, "dagger_rounds": rounds, "beta0": args.beta0,
             "dagger_lr": args.dagger_lr, "selected_round": selected,
             "init_std": args.std, "ppo": ppo.as_dict(), "reward": args.reward, "w": args.w,
-            "seed": args.seed, "device": str(env.device), "machine": machine_info(str(env.device)),
+            "actuator_randomization": args.actuator_dr, "seed": args.seed, "device": str(env.device), "machine": machine_info(str(env.device)),
             "wall_time_s": time.time() - t0, "env_steps": env_steps}
     save_checkpoint_meta(path, meta)
     print(json.dumps({k: v for k, v in meta.items() if k != "ppo"}, indent=2))

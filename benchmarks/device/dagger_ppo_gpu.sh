@@ -2,7 +2,9 @@
 # On the GPU machine after stage2.sh: oracle-DAgger warm start → evaluate → PPO on the final curriculum stage
 # (rsl-rl, from the warm start, critic warm-up) → evaluate → pack everything into $OUT/NAME.tar.gz.
 # Usage: bash benchmarks/device/dagger_ppo_gpu.sh NAME PPO_TIME_LIMIT_S [extra policies.train args...]
-# Env: EPISODES (demonstrations and per DAgger round, default 8192), ROUNDS (default 6), ENVS (default 4096).
+# Env: EPISODES (demonstrations and per DAgger round, default 8192), ROUNDS (default 6), ENVS (default 4096),
+# NOISE (DART action noise on the demonstrations, policies.pretrain --noise-std), ADRBC=1 (demonstrations with the
+# slow-actuator randomization, --actuator-dr; PPO gets the same randomization only if --actuator-dr is passed).
 set -eo pipefail
 name=$1; limit=$2; shift 2
 run=/tmp/runs/$name
@@ -10,7 +12,8 @@ mkdir -p "$run" "$OUT"
 filt() { grep -v -E "^(Module|\s*$)" | grep -E "$1" | tail -${2:-30} || true; }
 if [ ! -f "$run/bc/bc.pt" ]; then
   python3 -m policies.pretrain --device cuda --num-envs "${ENVS:-4096}" --episodes "${EPISODES:-8192}" --epochs "${EPOCHS:-100}" \
-    --dagger-rounds "${ROUNDS:-6}" --batch 16384 --out "$run/bc" 2>&1 | filt '^\{"episodes|demonstrations: .*(8192|16384)|Error|Traceback|File'
+    --dagger-rounds "${ROUNDS:-6}" --batch 16384 ${NOISE:+--noise-std "$NOISE"} ${ADRBC:+--actuator-dr} \
+    --seed "${SEED:-0}" --out "$run/bc" 2>&1 | filt '^\{"episodes|demonstrations: .*(8192|16384)|Error|Traceback|File'
   python3 -m policies.evaluate --checkpoint "$run/bc/bc.pt" --episodes 1024 --device cuda --seed 777 \
     --json "$run/bc/eval_1024.json" 2>&1 | filt "evaluate:|Error|error" 3
 fi

@@ -1,7 +1,9 @@
 #!/usr/bin/env bash
 # Device jobs, run after `. benchmarks/device/stage2.sh` on the GPU machine. Every job is resumable and
 # detached (setsid), so it keeps running between calls while the machine stays warm; each call ends with `pack`.
-#   bash benchmarks/device/jobs.sh start        launch the jobs that are not running
+#   bash benchmarks/device/jobs.sh start        launch the jobs that are not running (opt-in: A8K=1 A4K=1 ADR=1 DR=1
+#                                               CUR=1 continuations/comparisons; the Exudyn fine-tune FT unless NOFT=1)
+#   bash benchmarks/device/jobs.sh dart NAME [policies.train args]   DART clone → PPO → evaluation (NOISE, ADRBC)
 #   bash benchmarks/device/jobs.sh ft_adr       fine-tune the slow-actuator policy (ADR) in Exudyn, as it is now
 #   bash benchmarks/device/jobs.sh wait SECONDS  show progress every minute for SECONDS
 #   bash benchmarks/device/jobs.sh pack          copy the small results into $OUT
@@ -41,8 +43,8 @@ case "$1" in
       [ -f "$d/last.pt" ] || continue; n=$(basename "$d")
       [ -e "$R/$n/last.pt" ] || { mkdir -p "$R/$n" && cp "$d"/* "$R/$n/" && echo "$n restored from $d"; }
     done
-    cont A8k --num-envs 8192 --lr 5e-5
-    cont A4k64 --num-envs 4096 --num-steps-per-env 64 --lr 3e-5
+    [ -z "$A8K" ] || cont A8k --num-envs 8192 --lr 5e-5
+    [ -z "$A4K" ] || cont A4k64 --num-envs 4096 --num-steps-per-env 64 --lr 3e-5
     [ -z "$ADR" ] || cont ADR --num-envs 4096 --lr 5e-5 --actuator-dr
     [ -z "$DR" ] || cont DR --num-envs 4096 --lr 5e-5 --dr
     [ -z "$CUR" ] || for c in r1+r2+r3 r1r2+r3 r1+r2r3 r1r2r3; do
@@ -50,6 +52,11 @@ case "$1" in
         --num-envs "${CUR_ENVS:-2048}" --chunk 20 --runs "$R/curriculum" --json "$R/curriculum/curriculum_$c.json"
     done
     [ -n "$NOFT" ] || ft FT "$SHIPPED"
+    ;;
+  dart)  # DART clone of the memoryless oracle → PPO (the shipped recipe) → evaluation: dart NAME [train args]
+    shift; n=$1; shift
+    job "$n" bash benchmarks/device/dagger_ppo_gpu.sh "$n" "${PPO_S:-420}" --init-std 0.05 --num-envs 4096 \
+      --stage-iterations 400 --chunk 20 --critic-warmup 20 --schedule fixed --lr 5e-5 --entropy-coef 0 --seed 0 "$@"
     ;;
   ft_adr)  # fine-tune the slow-actuator policy as it is now: its best chunk on validation episodes → Exudyn
     python3 -m policies.select --run "$R/ADR" --top 3 --episodes 1024 --seed 4242 --device cuda 2>&1 | grep -E "winner|rror"

@@ -8,6 +8,10 @@ numpy/Python reference code (``fidelity.exudyn_hydraulics_fast.FastCircuit``,
 
 Cache: ``$FORWARDER_NATIVE_CACHE`` or ``$XDG_CACHE_HOME/forwarder-native`` (default ``~/.cache/forwarder-native``),
 one ``<hash>/libforwarder_native.so`` per source version (nothing is written into the repository).
+
+Machines without a compiler (the GPU image): ``python -m fidelity.native.build --export DIR`` on a machine with gcc
+writes ``DIR/<sources hash>/libforwarder_native.so``; with ``$FORWARDER_NATIVE_PREBUILT=DIR`` a compiler-less
+machine loads that library — only if it was built from exactly these sources and flags (the hash is the key).
 """
 
 from __future__ import annotations
@@ -92,20 +96,44 @@ def find_compiler() -> str | None:
     return shutil.which("gcc") or shutil.which("cc")
 
 
-def source_hash(cc: str) -> str:
-    """Hash of the sources, the header, the flags and the compiler path (the cache key)."""
+def source_hash(cc: str | None) -> str:
+    """Hash of the sources, the header, the flags and the compiler path (the cache key); ``cc=None``: the
+    compiler-independent key of an exported (prebuilt) library."""
     h = hashlib.sha256()
     for name in (HEADER, *SOURCES):
         h.update(name.encode() + b"\0" + (SRC_DIR / name).read_bytes())
-    h.update(" ".join((cc, *CFLAGS)).encode())
+    h.update(" ".join(((cc,) if cc else ()) + CFLAGS).encode())
     return h.hexdigest()[:16]
 
 
+def prebuilt() -> pathlib.Path | None:
+    """The exported library for these sources under ``$FORWARDER_NATIVE_PREBUILT``, if there is one."""
+    root = os.environ.get("FORWARDER_NATIVE_PREBUILT")
+    if not root:
+        return None
+    path = pathlib.Path(root) / source_hash(None) / "libforwarder_native.so"
+    return path if path.is_file() else None
+
+
+def export(directory: pathlib.Path, cc: str | None = None) -> pathlib.Path:
+    """Compile here and copy the library to ``directory/<sources hash>/`` for a machine without a compiler."""
+    lib = build(cc)
+    out = pathlib.Path(directory) / source_hash(None) / "libforwarder_native.so"
+    out.parent.mkdir(parents=True, exist_ok=True)
+    shutil.copyfile(lib, out)
+    return out
+
+
 def build(cc: str | None = None) -> pathlib.Path:
-    """Compile the library into the cache (if not there yet) and return its path."""
+    """Compile the library into the cache (if not there yet) and return its path; without a compiler, the
+    matching prebuilt library (``$FORWARDER_NATIVE_PREBUILT``) if there is one."""
     cc = cc or find_compiler()
     if not cc:
-        raise NativeBuildError("no C compiler (gcc/cc) found")
+        pre = prebuilt()
+        if pre is not None:
+            return pre
+        raise NativeBuildError("no C compiler (gcc/cc) found and no prebuilt library for these sources "
+                               "($FORWARDER_NATIVE_PREBUILT)")
     out = cache_dir() / source_hash(cc) / "libforwarder_native.so"
     if out.exists():
         return out
@@ -162,3 +190,13 @@ def ptr(a) -> int:
     if not a.flags["C_CONTIGUOUS"]:
         raise ValueError("native buffers must be C-contiguous")
     return a.ctypes.data
+
+
+if __name__ == "__main__":
+    import argparse
+
+    parser = argparse.ArgumentParser(description="Build the native hot path; --export copies it for a "
+                                                 "compiler-less machine ($FORWARDER_NATIVE_PREBUILT).")
+    parser.add_argument("--export", type=pathlib.Path, default=None, metavar="DIR")
+    args = parser.parse_args()
+    print(export(args.export) if args.export else build())

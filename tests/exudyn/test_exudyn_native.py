@@ -234,3 +234,21 @@ def test_missing_compiler_falls_back_to_numpy_with_one_warning(monkeypatch, tmp_
         warnings.simplefilter("error", RuntimeWarning)
         ExudynWorld(SPEC, make_sim_config("hydraulic", contact=True))  # no second warning
     assert not list(tmp_path.iterdir())
+
+
+def test_prebuilt_library_is_used_without_compiler_only_for_these_sources(monkeypatch, tmp_path):
+    """A compiler-less machine loads an exported library keyed by the source hash, and nothing else."""
+    exported = build.export(tmp_path / "pre")
+    assert exported.parent.name == build.source_hash(None)
+    monkeypatch.setenv("FORWARDER_NATIVE_CACHE", str(tmp_path / "cache"))
+    monkeypatch.setattr(build, "find_compiler", lambda: None)
+    monkeypatch.setenv("FORWARDER_NATIVE_PREBUILT", str(tmp_path / "pre"))
+    assert build.build() == exported
+    monkeypatch.setattr(build, "_LIB", None)
+    monkeypatch.setattr(build, "_TRIED", False)
+    w = ExudynWorld(SPEC, make_sim_config("hydraulic", contact=True))
+    assert w.coupling is not None
+    # a library exported from other sources sits under another hash: not picked up
+    exported.parent.rename(tmp_path / "pre" / "0000000000000000")
+    with pytest.raises(build.NativeBuildError, match="no prebuilt library"):
+        build.build()

@@ -251,3 +251,39 @@ def test_actuator_randomization_training_env_and_scenario_flags():
     assert scen == {"actuator_rate_scale": 0.5} and rand.actuator_rate_scale == (0.5, 0.5)
     with pytest.raises(SystemExit, match="outside the supported range"):
         ev.scenario_from_args(ev.build_parser().parse_args(["--actuator-rate-scale", "1.5"]))
+
+
+def test_dart_noise_perturbs_crane_functions_only_and_labels_stay_clean():
+    """DART demonstrations: the executed action is the oracle's label + N(0, σ²) on the five crane functions (the
+    grapple is not perturbed) while the oracle is grasping (phases up to CLOSE) and clean afterwards; the recorded
+    label is the clean oracle action for the state actually visited."""
+    from fidelity.env import make_env
+    from fidelity.oracle import CLOSE, Oracle
+    from policies import pretrain
+
+    env = make_env(8, device="cpu", seed=3)
+    executed: list[torch.Tensor] = []
+    relabel: list[torch.Tensor] = []
+    phases: list[torch.Tensor] = []
+    shadow = Oracle(env.num_envs, env.device, env.spec, env.cfg.control_dt_s, memoryless=True)
+    step = env.step
+
+    def spy(action):
+        relabel.append(shadow.act(env.sim.state()).float())  # the memoryless oracle's label for this state
+        phases.append(shadow.phase.clone())
+        executed.append(action.clone())
+        return step(action)
+
+    env.step = spy
+    gen = torch.Generator().manual_seed(0)
+    obs, labels, stats = pretrain.collect_demonstrations(env, 8, progress=False, noise_std=0.3, generator=gen)
+    assert stats["noise_std"] == 0.3 and labels.shape == (8 * 300, 6)
+    torch.testing.assert_close(labels, torch.cat(relabel))  # labels: clean oracle actions of the visited states
+    diff, grasping = torch.cat(executed) - labels, torch.cat(phases) <= CLOSE
+    assert 1000 < int(grasping.sum()) < 8 * 300 - 300  # both kinds of steps occur
+    inside = (torch.cat(executed).abs() < 0.999)  # clamping at ±1 shrinks the noise; measure where it did not
+    for k in range(5):
+        d = diff[inside[:, k] & grasping, k]
+        assert d.numel() > 500 and abs(float(d.std()) - 0.3) < 0.03 and abs(float(d.mean())) < 0.03
+    assert torch.equal(diff[~grasping], torch.zeros_like(diff[~grasping]))  # gripped, carrying, releasing: clean
+    assert torch.equal(diff[:, 5], torch.zeros_like(diff[:, 5]))
