@@ -143,7 +143,10 @@ class Oracle:
         b = self.spec.bunk
         in_bunk_xy = (p_l[:, 0] > b.x_min_m) & (p_l[:, 0] < b.x_max_m) & (p_l[:, 1].abs() < b.inner_half_width_m)
         log_rests = s.v_l.norm(dim=1) < 0.1
-        down = in_bunk_xy & ((p_l[:, 2] - self.tgt[2] < 0.08) | ((p_l[:, 2] - self.tgt[2] < 0.4) & log_rests & calm))
+        # "set down": the log within 12 cm of its resting height (the stateful oracle's 8 cm was the memoryless one's
+        # too: a clone that stops lowering a few cm short of the oracle's goal, 2 cm above rest, then sat on the
+        # boundary and never opened; measured on CPU, 256 episodes seed 1: memoryless paper success 96.9 → 98.8 %)
+        down = in_bunk_xy & ((p_l[:, 2] - self.tgt[2] < 0.12) | ((p_l[:, 2] - self.tgt[2] < 0.4) & log_rests & calm))
         # held: jaws closed around the log's axis line (a gripped log may slide along its axis, it stays held)
         rel = p_gb - p_l
         along = (rel * log_axis(s.H_l)).sum(dim=1)

@@ -55,8 +55,13 @@ case "$1" in
     ;;
   dart)  # DART clone of the memoryless oracle → PPO (the shipped recipe) → evaluation: dart NAME [train args]
     shift; n=$1; shift
-    job "$n" bash benchmarks/device/dagger_ppo_gpu.sh "$n" "${PPO_S:-420}" --init-std 0.05 --num-envs 4096 \
+    export ROUNDS=${ROUNDS:-0}; job "$n" bash benchmarks/device/dagger_ppo_gpu.sh "$n" "${PPO_S:-420}" --init-std 0.05 --num-envs 4096 \
       --stage-iterations 400 --chunk 20 --critic-warmup 20 --schedule fixed --lr 5e-5 --entropy-coef 0 --seed 0 "$@"
+    ;;
+  exeval)  # zero-shot in Exudyn-hydraulic on the episodes of the committed comparisons (128, seed 1, 16 envs)
+    python3 -c "import exudyn" || exit 1
+    job "exeval_$2" python3 -m transfer.finetune --eval-only --actuators hydraulic --checkpoint "$3" \
+      --workers "${EV_WORKERS:-8}" --num-envs 16 --episodes 128 --seed 1 --out "$R/exeval_$2" --no-progress
     ;;
   ft_adr)  # fine-tune the slow-actuator policy as it is now: its best chunk on validation episodes → Exudyn
     python3 -m policies.select --run "$R/ADR" --top 3 --episodes 1024 --seed 4242 --device cuda 2>&1 | grep -E "winner|rror"
