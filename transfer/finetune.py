@@ -35,7 +35,7 @@ ROOT = Path(__file__).resolve().parents[1]
 SHIPPED = ROOT / "policies" / "checkpoints" / "policy.pt"
 MAX_WORLDS_PER_WORKER = 8  # beyond this a worker's step time makes the run impractical; raise --workers instead
 CONFIG_KEYS = ("actuators", "fmu", "fmu_map", "iterations", "num_envs", "seed", "checkpoint", "episodes",
-               "episode_steps", "chunk", "lr", "num_steps_per_env", "critic_warmup", "mini_batches")
+               "episode_steps", "chunk", "lr", "num_steps_per_env", "critic_warmup", "mini_batches", "init_std")
 
 
 class TransferError(ValueError):
@@ -61,6 +61,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--critic-warmup", type=int, default=20,
                    help="first N iterations train only the critic (the hydraulic machine's values differ)")
     p.add_argument("--mini-batches", type=int, default=1, help="PPO mini-batches per epoch")
+    p.add_argument("--init-std", type=float, default=None,
+                   help="reset the action std of the starting policy to this (e.g. 0.05 for a clone saved with the "
+                        "imitation's 0.2; default: keep the checkpoint's)")
     p.add_argument("--num-steps-per-env", type=int, default=64, help="PPO horizon per iteration (control steps)")
     p.add_argument("--adapt-actor-normalizer", action="store_true",
                    help="let the actor's observation normalizer adapt to Exudyn states (default: frozen)")
@@ -98,6 +101,8 @@ def check_inputs(args: argparse.Namespace) -> tuple[Path, dict]:
             raise TransferError(f"FMU/mapping problem: {exc}") from exc
         if mapping.kind != "cylinder":
             raise TransferError(f"FMU mapping {args.fmu_map} is a {mapping.kind!r}; the crane needs a 'cylinder' FMU")
+    if args.init_std is not None and not 0.0 < args.init_std <= 2.0:
+        raise TransferError(f"--init-std {args.init_std} must lie in (0, 2]")
     for name in ("iterations", "num_envs", "episodes", "chunk"):
         if getattr(args, name) <= 0:
             raise TransferError(f"--{name.replace('_', '-')} must be positive")
@@ -131,7 +136,8 @@ def prepare_out(args: argparse.Namespace) -> dict:
     cfg = _config(args)
     if out.exists() and any(out.iterdir()):
         old = json.loads(progress_path.read_text()) if progress_path.exists() else None
-        same = old is not None and old.get("config") == cfg
+        # a setting added since the run started counts as its default (None)
+        same = old is not None and {**dict.fromkeys(CONFIG_KEYS), **old.get("config", {})} == cfg
         if args.force:
             shutil.rmtree(out)
         elif old is None:
@@ -245,6 +251,11 @@ def finetune_phase(args, task, meta: dict, checkpoint: Path, progress: dict) -> 
         else:  # low-fi weights and normalizers; fresh optimizer
             runner.load(str(checkpoint), load_cfg={"actor": True, "critic": True, "optimizer": False,
                                                    "iteration": False, "rnd": False}, map_location="cpu")
+            if args.init_std is not None:
+                import torch
+
+                with torch.no_grad():
+                    runner.alg.actor.distribution.std_param.fill_(args.init_std)
         if not args.adapt_actor_normalizer:
             freeze_actor_normalizer(runner)  # the low-fi statistics stay (see policies.distributed)
         per_it = ppo.num_steps_per_env * args.num_envs

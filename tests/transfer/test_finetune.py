@@ -125,3 +125,15 @@ def test_finetuning_worlds_do_not_replay_the_evaluation_episodes(lowfi_checkpoin
         finally:
             env.close()
     assert not torch.allclose(starts[0], starts[1], atol=1e-3)
+
+
+def test_init_std_resets_the_starting_action_std(lowfi_checkpoint, tmp_path):
+    """A clone arrives with the imitation's std; --init-std sets the exploration noise the fine-tune starts from
+    (critic-only iterations leave it untouched, so it is still exactly there afterwards)."""
+    before = torch.load(lowfi_checkpoint, weights_only=True)["actor_state_dict"]["distribution.std_param"]
+    assert not torch.allclose(before, torch.full_like(before, 0.3))
+    out = tmp_path / "std"
+    ft.run(_args(lowfi_checkpoint, out, "--init-std", "0.3", "--critic-warmup", "2", "--no-video"))
+    std = torch.load(out / "last.pt", weights_only=True)["actor_state_dict"]["distribution.std_param"]
+    torch.testing.assert_close(std, torch.full_like(std, 0.3))
+    _fails(["--checkpoint", str(lowfi_checkpoint), "--out", str(tmp_path / "bad"), "--init-std", "0"], "--init-std")
