@@ -24,8 +24,9 @@ def make_training_env(num_envs: int, device: str, task_cfg, seed: int, domain_ra
     return make_env(num_envs, device=device, task_config=task_cfg, seed=seed, randomization=rand, options=options)
 
 
-#: Slow-actuator randomization for hydraulic transfer. Measured on the CPU: at 70 % / 50 % set-point speed the shipped
-#: policy scores 69.9 % / 55.1 % (nominal 92.6 %; benchmarks/results/generalization_shipped_slow_actuators_cpu256),
+#: Slow-actuator randomization for hydraulic transfer. Measured on the CPU: at 70 % / 50 % set-point speed the
+#: session-5 policy scores 69.9 % / 55.1 % (nominal 92.6 %;
+#: benchmarks/results/generalization_shipped_session5_slow_actuators_cpu256),
 #: the size of its zero-shot gap in Exudyn-hydraulic, while a 0.15 s lag alone costs little (90.0 % vs 91.6 %,
 #: benchmarks/results/training/shipped_setpoint_*_val512_cpu.json) — speed is what the flow-limited hydraulics take
 #: away. 30 % of the worlds keep the ideal servo.

@@ -152,6 +152,18 @@ def videos(out: Path) -> dict:
     return result
 
 
+def lowfi_env_steps(meta: dict) -> int | None:
+    """Low-fidelity env steps that produced a checkpoint, from its metadata (None when it does not say)."""
+    if meta.get("num_envs") and meta.get("iteration"):
+        steps = int(meta["num_envs"]) * int(meta.get("ppo", {}).get("num_steps_per_env", 32)) \
+            * int(meta["iteration"]) * int(meta.get("world_size", 1))
+        # a warm-started policy's budget includes the imitation rollouts
+        return steps + int(meta.get("provenance", {}).get("warm_start_env_steps", 0))
+    if meta.get("env_steps"):  # an imitation clone (policies.pretrain) records its demonstration steps
+        return int(meta["env_steps"])
+    return None
+
+
 def write_report(args, task, meta: dict, checkpoint: Path, progress: dict) -> dict:
     from fidelity.machine import machine_info
     from transfer.finetune import ppo_config
@@ -161,12 +173,7 @@ def write_report(args, task, meta: dict, checkpoint: Path, progress: dict) -> di
     ppo = ppo_config(meta, args)
     per_it = ppo.num_steps_per_env * args.num_envs
     ft_steps = progress["iterations_done"] * per_it
-    lowfi_steps = None
-    if meta.get("num_envs") and meta.get("iteration"):
-        lowfi_steps = int(meta["num_envs"]) * int(meta.get("ppo", {}).get("num_steps_per_env", 32)) \
-            * int(meta["iteration"]) * int(meta.get("world_size", 1))
-        # a warm-started policy's budget includes the imitation rollouts
-        lowfi_steps += int(meta.get("provenance", {}).get("warm_start_env_steps", 0))
+    lowfi_steps = lowfi_env_steps(meta)
     plots = {"success_vs_iteration": success_curve(out, before, after, progress["iterations_done"], per_it).name}
     pp = pressure_plot(out)
     plots["pressure_traces"] = pp.name if pp else None

@@ -137,3 +137,14 @@ def test_init_std_resets_the_starting_action_std(lowfi_checkpoint, tmp_path):
     std = torch.load(out / "last.pt", weights_only=True)["actor_state_dict"]["distribution.std_param"]
     torch.testing.assert_close(std, torch.full_like(std, 0.3))
     _fails(["--checkpoint", str(lowfi_checkpoint), "--out", str(tmp_path / "bad"), "--init-std", "0"], "--init-std")
+
+
+def test_lowfi_budget_from_checkpoint_metadata():
+    """The 10 % budget is measured against what made the checkpoint: PPO steps (+ a warm start's), or a clone's."""
+    from transfer.report import lowfi_env_steps
+
+    ppo = {"num_envs": 1024, "iteration": 19, "ppo": {"num_steps_per_env": 32}}
+    assert lowfi_env_steps(ppo) == 1024 * 32 * 19
+    assert lowfi_env_steps({**ppo, "provenance": {"warm_start_env_steps": 1_228_800}}) == 1024 * 32 * 19 + 1_228_800
+    assert lowfi_env_steps({"method": "behaviour cloning of fidelity.oracle", "env_steps": 1_228_800}) == 1_228_800
+    assert lowfi_env_steps({}) is None
