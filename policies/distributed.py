@@ -156,6 +156,13 @@ def freeze_actor_normalizer(runner) -> None:
         norm.until = int(norm.count)
 
 
+def set_action_std(runner, std: float) -> None:
+    """Set the actor's Gaussian action std (normalized action units) of a loaded runner, e.g. a clone's or a
+    warm start's exploration noise before PPO."""
+    with torch.no_grad():
+        runner.alg.actor.distribution.std_param.fill_(std)
+
+
 def set_actor_trainable(runner, trainable: bool) -> None:
     """Freeze (critic-only warm-up iterations) or unfreeze the actor's weights, action std included."""
     for prm in runner.alg.actor.parameters():

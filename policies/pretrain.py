@@ -48,9 +48,9 @@ def rollout_labelled(env, actor, episodes: int, beta: float, generator: torch.Ge
     action; every visited state is labelled with the (memoryless) oracle's action. ``beta = 1``: plain oracle
     demonstrations (``actor`` unused). ``noise_std``: Gaussian noise (normalized action units, per step) added to
     the executed crane-function actions (not the grapple) of oracle-driven worlds only (DART), in the oracle phases
-    up to ``noise_until_phase`` (default: CLOSE, i.e. until the log is gripped); labels are never noisy. Returns (obs, labels, stats)
-    where stats has the learner-driven worlds' paper/strict success (an on-policy evaluation for free) and the
-    oracle-driven worlds' strict success."""
+    up to ``noise_until_phase`` (default: CLOSE, i.e. until the log is gripped); labels are never noisy. Returns
+    (obs, labels, stats) where stats has the learner-driven worlds' paper/strict success (an on-policy evaluation
+    for free) and the oracle-driven worlds' strict success."""
     from fidelity.oracle import CLOSE, Oracle
 
     noise_until_phase = CLOSE if noise_until_phase is None else noise_until_phase
@@ -141,7 +141,8 @@ def main(argv: list[str] | None = None) -> None:
     from fidelity.machine import machine_info
     from policies.checkpoint import save_checkpoint_meta
     from policies.config import PPOConfig
-    from policies.distributed import DistributedOnPolicyRunner
+    from fidelity.oracle import CLOSE, RETRACT
+    from policies.distributed import DistributedOnPolicyRunner, set_action_std
     from policies.envs import RewardScaledEnv, make_training_env
 
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -181,8 +182,6 @@ def main(argv: list[str] | None = None) -> None:
                             TaskConfig(reward=args.reward, weight_b=args.w), args.seed,
                             actuator_randomization=args.actuator_dr)
     noise_gen = torch.Generator(device=env.device).manual_seed(args.seed + 7)
-    from fidelity.oracle import CLOSE, RETRACT
-
     obs, act, stats = collect_demonstrations(env, args.episodes, noise_std=args.noise_std, generator=noise_gen,
                                              noise_until_phase=CLOSE if args.noise_phases == "grasp" else RETRACT)
     stats["noise_phases"] = args.noise_phases
@@ -227,8 +226,7 @@ def main(argv: list[str] | None = None) -> None:
             selected = None
     # a cloned policy is precise: start PPO's exploration noise small, or the first updates undo the imitation
     # (measured on CPU with std 0.8: the return fell from 19.6 to 10 in the first 150 PPO iterations)
-    with torch.no_grad():
-        runner.alg.actor.distribution.std_param.fill_(args.std)
+    set_action_std(runner, args.std)
     path = args.out / "bc.pt"
     runner.save(str(path))
     method = "DAgger on fidelity.oracle" if args.dagger_rounds else "behaviour cloning of fidelity.oracle"
@@ -236,7 +234,8 @@ def main(argv: list[str] | None = None) -> None:
             "epochs": args.epochs, "mse_per_epoch": losses, "dagger_rounds": rounds, "beta0": args.beta0,
             "dagger_lr": args.dagger_lr, "selected_round": selected,
             "init_std": args.std, "ppo": ppo.as_dict(), "reward": args.reward, "w": args.w,
-            "actuator_randomization": args.actuator_dr, "seed": args.seed, "device": str(env.device), "machine": machine_info(str(env.device)),
+            "actuator_randomization": args.actuator_dr, "seed": args.seed, "device": str(env.device),
+            "machine": machine_info(str(env.device)),
             "wall_time_s": time.time() - t0, "env_steps": env_steps}
     save_checkpoint_meta(path, meta)
     print(json.dumps({k: v for k, v in meta.items() if k != "ppo"}, indent=2))

@@ -85,8 +85,8 @@ def plot_curve(out: Path) -> Path | None:
 def train(args: argparse.Namespace) -> dict:
     from fidelity.task import REWARD_STAGES, TaskConfig
     from policies.distributed import (DistributedOnPolicyRunner, barrier, freeze_actor_normalizer, params_digest,
-                                      rank_device, seed_everything, set_actor_trainable, use_sync_free_logger,
-                                      world)
+                                      rank_device, seed_everything, set_action_std, set_actor_trainable,
+                                      use_sync_free_logger, world)
     from policies.logging import CsvTensorboardWriter
 
     out: Path = args.out
@@ -140,8 +140,7 @@ def train(args: argparse.Namespace) -> dict:
                                                    "iteration": False, "rnd": False}, map_location=str(env.device))
         print(f"actor initialized from {args.init_from}")
         if args.init_std:
-            with torch.no_grad():
-                runner.alg.actor.distribution.std_param.fill_(args.init_std)
+            set_action_std(runner, args.init_std)
     if args.init_from and not args.adapt_actor_normalizer:
         freeze_actor_normalizer(runner)  # the warm-started actor keeps its observation statistics
     if last.exists():

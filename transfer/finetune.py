@@ -232,7 +232,7 @@ def evaluate_phase(args, task, checkpoint: Path, name: str) -> dict:
 
 def finetune_phase(args, task, meta: dict, checkpoint: Path, progress: dict) -> None:
     from policies.distributed import (DistributedOnPolicyRunner, freeze_actor_normalizer, seed_everything,
-                                      set_actor_trainable, use_sync_free_logger)
+                                      set_action_std, set_actor_trainable, use_sync_free_logger)
     from policies.envs import RewardScaledEnv
     from policies.logging import CsvTensorboardWriter
 
@@ -252,10 +252,7 @@ def finetune_phase(args, task, meta: dict, checkpoint: Path, progress: dict) -> 
             runner.load(str(checkpoint), load_cfg={"actor": True, "critic": True, "optimizer": False,
                                                    "iteration": False, "rnd": False}, map_location="cpu")
             if args.init_std is not None:
-                import torch
-
-                with torch.no_grad():
-                    runner.alg.actor.distribution.std_param.fill_(args.init_std)
+                set_action_std(runner, args.init_std)
         if not args.adapt_actor_normalizer:
             freeze_actor_normalizer(runner)  # the low-fi statistics stay (see policies.distributed)
         per_it = ppo.num_steps_per_env * args.num_envs
