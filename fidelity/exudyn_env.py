@@ -114,8 +114,9 @@ class ReplayWriter:
 
 def run_oracle(episodes: int, actuators: str = "hydraulic", workers: int = 2, seed: int = 0,
                num_envs: int | None = None, replay: Path | None = None, episode_steps: int | None = None,
-               progress: bool = True) -> dict:
-    """Run the scripted oracle (:class:`fidelity.oracle.Oracle`) on the Exudyn env; return success statistics."""
+               progress: bool = True, memoryless: bool = False) -> dict:
+    """Run the scripted oracle (:class:`fidelity.oracle.Oracle`; ``memoryless``: its state-only mode, the
+    imitation expert) on the Exudyn env; return success statistics."""
     from fidelity.oracle import Oracle
     from fidelity.machine import machine_info
 
@@ -123,7 +124,7 @@ def run_oracle(episodes: int, actuators: str = "hydraulic", workers: int = 2, se
     num_envs = min(episodes, num_envs or max(1, workers))
     env = ExudynVecEnv(num_envs, make_sim_config(actuators, task_config=task), workers=workers, task_config=task,
                        seed=seed)
-    oracle = Oracle(num_envs, env.device, env.spec, env.cfg.control_dt_s)
+    oracle = Oracle(num_envs, env.device, env.spec, env.cfg.control_dt_s, memoryless=memoryless)
     counts = {k: 0 for k in FAILURE_REASONS}
     n_paper = n_strict = n_total = n_failed = 0
     writer = ReplayWriter(env.sim) if replay else None
@@ -158,8 +159,8 @@ def run_oracle(episodes: int, actuators: str = "hydraulic", workers: int = 2, se
     wall = time.time() - t0
     sim_s = n_total * task.episode_steps * task.control_dt_s
     return {
-        "episodes": n_total, "seed": seed, "actuators": actuators, "workers": workers, "num_envs": num_envs,
-        "episode_steps": task.episode_steps,
+        "episodes": n_total, "seed": seed, "actuators": actuators, "memoryless": memoryless, "workers": workers,
+        "num_envs": num_envs, "episode_steps": task.episode_steps,
         "success_rate_paper": n_paper / n_total, "success_rate_strict": n_strict / n_total,
         "ci95_paper": wilson_interval(n_paper, n_total), "ci95_strict": wilson_interval(n_strict, n_total),
         "failure_reasons": counts, "solver_failures": n_failed,
@@ -180,13 +181,14 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--episode-steps", type=int, default=None, help="override TaskConfig.episode_steps")
     parser.add_argument("--json", type=Path, default=None, help="write the result JSON here")
     parser.add_argument("--replay", type=Path, default=None, help="write the first episode's qpos .npz here")
+    parser.add_argument("--memoryless", action="store_true", help="the oracle's state-only mode (imitation expert)")
     args = parser.parse_args(argv)
     if not args.oracle:
         parser.error("nothing to do: pass --oracle")
     if args.episodes <= 0 or args.workers < 0:
         parser.error("--episodes must be positive and --workers >= 0")
     result = run_oracle(args.episodes, args.actuators, args.workers, args.seed, args.num_envs, args.replay,
-                        args.episode_steps)
+                        args.episode_steps, memoryless=args.memoryless)
     from fidelity.machine import emit_json
 
     emit_json(result, args.json)

@@ -155,7 +155,14 @@ class Oracle:
         near_unl = (p_l[:, :2] - self.unl[:2]).norm(dim=1) < 0.25
         low_hold = p_l[:, 2] < self.safe_z - self.hook_to_tcp - 0.3
         ph = torch.full_like(self.phase, APPROACH)
-        ph = torch.where((d_xy < 0.22) & (yaw_err < 0.12) & (jaw < 0.04), DESCEND, ph)
+        # descend when aligned over the log; once below the approach height (0.7 m above the log) keep descending
+        # with looser tolerances, a state-only hysteresis: on the hydraulic machine the rotator and the hanging
+        # grapple swing while the crane moves, the strict test flipped back to APPROACH and the grapple bobbed
+        # ~0.5 m above the log until the timeout (measured in Exudyn-hydraulic, 64 episodes seed 1: 40.6 % paper,
+        # 38 never grasped; the stateful oracle's phase register does not flip back)
+        aligned = (d_xy < 0.22) & (yaw_err < 0.12)
+        on_the_way_down = (dz < 0.6) & (d_xy < 0.3) & (yaw_err < 0.35)
+        ph = torch.where((aligned | on_the_way_down) & (jaw < 0.04), DESCEND, ph)
         # close when down at the log, or when the descent has stalled on it (the stateful oracle's 4 s timeout)
         stalled = (dz < 0.25) & (s.v_gb.norm(dim=1) < 0.03)
         # once the jaws have started to close (≥ 4 %) keep closing while the grapple lifts a little

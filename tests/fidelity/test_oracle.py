@@ -49,3 +49,29 @@ def test_memoryless_phase_depends_on_the_state_only():
     a2 = o.act(s)
     assert torch.equal(ph1, o.phase) and torch.equal(a1, a2)
     assert len(set(ph1.tolist())) > 1  # more than one phase visited: the check is not vacuous
+
+
+def test_memoryless_descent_has_state_hysteresis():
+    """Over the log with the jaws open: a grapple still at the approach height (0.7 m above the log) descends only
+    when tightly aligned, one already below 0.6 m keeps descending with looser tolerances (else a swinging
+    hydraulic rotator flips it back to APPROACH and it bobs above the log, as measured in Exudyn)."""
+    import torch
+
+    from fidelity.env import make_env
+
+    env = make_env(2, device="cpu", seed=4)
+    env.reset()
+    o = oracle.Oracle(2, env.device, env.spec, env.cfg.control_dt_s, memoryless=True)
+    s = env.sim.state()
+    q = s.q.clone()
+    q[:, 5] = o.jaw_open  # jaws open
+    s = s._replace(q=q)
+    goal = o._rotator_goal(s, oracle.log_yaw(s.H_l))
+    q[:, 4] = goal + 0.2  # 0.2 rad rotator error: outside the strict 0.12, inside the loose 0.35
+    offset = torch.tensor([0.25, 0.0, 0.0])  # 25 cm off in xy: outside the strict 0.22 m, inside the loose 0.3 m
+    p_gb = s.p_l + offset + torch.tensor([[0.0, 0.0, 0.45], [0.0, 0.0, 0.75]])  # world 0 low, world 1 high
+    s = s._replace(q=q, p_gb=p_gb, v_gb=torch.zeros_like(s.v_gb))
+    ph = o.infer_phase(s)
+    assert ph.tolist() == [oracle.DESCEND, oracle.APPROACH]
+    q[:, 4] = goal + 0.5  # too far off even for the loose test
+    assert o.infer_phase(s._replace(q=q)).tolist() == [oracle.APPROACH, oracle.APPROACH]
