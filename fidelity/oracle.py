@@ -151,7 +151,10 @@ class Oracle:
         rel = p_gb - p_l
         along = (rel * log_axis(s.H_l)).sum(dim=1)
         off_axis = (rel.square().sum(dim=1) - along.square()).clamp(min=0.0).sqrt()
-        in_grip = (off_axis < 0.25) & (along.abs() < 1.5) & (jaw > 0.85)
+        # a thick log stops the jaws short of 85 % closure: jaws at rest past 45 % also hold it (measured on CPU,
+        # log radius +50 %, 64 episodes: 0 % paper success, the oracle kept closing and lifted the log it held)
+        jaws_stopped_on_log = (jaw > 0.45) & (s.qd[:, 5].abs() < 0.05)
+        in_grip = (off_axis < 0.25) & (along.abs() < 1.5) & ((jaw > 0.85) | jaws_stopped_on_log)
         near_unl = (p_l[:, :2] - self.unl[:2]).norm(dim=1) < 0.25
         low_hold = p_l[:, 2] < self.safe_z - self.hook_to_tcp - 0.3
         ph = torch.full_like(self.phase, APPROACH)

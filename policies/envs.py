@@ -7,15 +7,20 @@ from rsl_rl.env import VecEnv
 
 
 def make_training_env(num_envs: int, device: str, task_cfg, seed: int, domain_randomization: bool = False,
-                      actuator_randomization: bool = False):
+                      actuator_randomization: bool = False, dr_max_incline_deg: float | None = None):
     """The low-fidelity mujoco-warp environment; ``domain_randomization`` enables the DR ranges (scene),
-    ``actuator_randomization`` the slow-actuator ranges (:data:`ACTUATOR_DR`); both may be combined."""
+    ``actuator_randomization`` the slow-actuator ranges (:data:`ACTUATOR_DR`); both may be combined.
+    ``dr_max_incline_deg`` narrows the DR's machine inclination range to [0, this] (0: level machine)."""
     from dataclasses import replace
 
     from fidelity.env import ROUGH_TERRAIN_CUBES, Randomization, make_env
     from fidelity.mjcf import SimOptions
 
     rand = _dr() if domain_randomization else Randomization()
+    if domain_randomization and dr_max_incline_deg is not None:
+        if not 0.0 <= dr_max_incline_deg <= rand.incline_deg[1]:
+            raise ValueError(f"dr_max_incline_deg {dr_max_incline_deg} outside [0, {rand.incline_deg[1]}]")
+        rand = replace(rand, incline_deg=(0.0, dr_max_incline_deg))
     if actuator_randomization:
         rand = replace(rand, nominal_fraction=max(rand.nominal_fraction, ACTUATOR_DR["nominal_fraction"]),
                        **{k: v for k, v in ACTUATOR_DR.items() if k != "nominal_fraction"})

@@ -168,19 +168,27 @@ def main(argv: list[str] | None = None) -> None:
                    help="DART noise until the log is gripped (grasp, default) or in every phase (all)")
     p.add_argument("--actuator-dr", action="store_true",
                    help="demonstrations with the slow-actuator randomization (policies.envs.ACTUATOR_DR)")
+    p.add_argument("--dr", action="store_true",
+                   help="demonstrations under the scene domain randomization (policies.envs, as policies.train --dr)")
+    p.add_argument("--dr-max-incline-deg", type=float, default=None,
+                   help="with --dr: machine inclination drawn from [0, this] (0 = level; the oracle loads only "
+                        "3-17 %% of the logs at 5-10 deg, measured on CPU)")
     p.add_argument("--out", type=Path, required=True)
     args = p.parse_args(argv)
     if args.episodes <= 0 or args.num_envs <= 0:
         p.error("--episodes and --num-envs must be positive")
     if args.dagger_rounds < 0 or not 0.0 <= args.beta0 <= 1.0:
         p.error("--dagger-rounds must be >= 0 and --beta0 in [0, 1]")
+    if args.dr_max_incline_deg is not None and not args.dr:
+        p.error("--dr-max-incline-deg needs --dr")
     if not 0.0 <= args.noise_std <= 1.0:
         p.error("--noise-std must lie in [0, 1] (normalized action units)")
     args.out.mkdir(parents=True, exist_ok=True)
     t0 = time.time()
     env = make_training_env(min(args.num_envs, args.episodes), args.device,
                             TaskConfig(reward=args.reward, weight_b=args.w), args.seed,
-                            actuator_randomization=args.actuator_dr)
+                            domain_randomization=args.dr, actuator_randomization=args.actuator_dr,
+                            dr_max_incline_deg=args.dr_max_incline_deg)
     noise_gen = torch.Generator(device=env.device).manual_seed(args.seed + 7)
     obs, act, stats = collect_demonstrations(env, args.episodes, noise_std=args.noise_std, generator=noise_gen,
                                              noise_until_phase=CLOSE if args.noise_phases == "grasp" else RETRACT)
@@ -234,7 +242,8 @@ def main(argv: list[str] | None = None) -> None:
             "epochs": args.epochs, "mse_per_epoch": losses, "dagger_rounds": rounds, "beta0": args.beta0,
             "dagger_lr": args.dagger_lr, "selected_round": selected,
             "init_std": args.std, "ppo": ppo.as_dict(), "reward": args.reward, "w": args.w,
-            "actuator_randomization": args.actuator_dr, "seed": args.seed, "device": str(env.device),
+            "actuator_randomization": args.actuator_dr, "domain_randomization": args.dr,
+            "dr_max_incline_deg": args.dr_max_incline_deg, "seed": args.seed, "device": str(env.device),
             "machine": machine_info(str(env.device)),
             "wall_time_s": time.time() - t0, "env_steps": env_steps}
     save_checkpoint_meta(path, meta)

@@ -287,3 +287,20 @@ def test_dart_noise_perturbs_crane_functions_only_and_labels_stay_clean():
         assert d.numel() > 500 and abs(float(d.std()) - 0.3) < 0.03 and abs(float(d.mean())) < 0.03
     assert torch.equal(diff[~grasping], torch.zeros_like(diff[~grasping]))  # gripped, carrying, releasing: clean
     assert torch.equal(diff[:, 5], torch.zeros_like(diff[:, 5]))
+
+
+def test_dr_demonstrations_on_a_level_machine():
+    """pretrain --dr --dr-max-incline-deg 0: the scene DR ranges with the inclination range narrowed to level
+    (the oracle cannot load on an inclined machine); out-of-range values and the flag without --dr are refused."""
+    from fidelity.task import TaskConfig
+    from policies import pretrain
+    from policies.envs import make_training_env
+
+    env = make_training_env(2, "cpu", TaskConfig(), 0, domain_randomization=True, dr_max_incline_deg=0.0)
+    r = env.randomization
+    assert r.incline_deg == (0.0, 0.0) and r.log_radius_scale == (0.5, 1.5) and r.ground_z_m == (0.0, 1.0)
+    assert make_training_env(2, "cpu", TaskConfig(), 0, domain_randomization=True).randomization.incline_deg[1] > 0
+    with pytest.raises(ValueError, match="dr_max_incline_deg"):
+        make_training_env(2, "cpu", TaskConfig(), 0, domain_randomization=True, dr_max_incline_deg=45.0)
+    with pytest.raises(SystemExit):
+        pretrain.main(["--device", "cpu", "--dr-max-incline-deg", "0", "--out", "/nonexistent/x"])
