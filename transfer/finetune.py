@@ -1,14 +1,16 @@
-"""Sim-to-sim transfer: zero-shot evaluation of a low-fidelity policy in Exudyn → PPO fine-tuning there → evaluation.
+"""Sim-to-sim transfer: zero-shot evaluation of a low-fidelity policy in Exudyn → fine-tuning there → evaluation.
 
-``python -m transfer.finetune [--actuators ideal|hydraulic|fmu] [--fmu PATH --fmu-map MAP.toml] [--iterations N]
-[--num-envs N] [--workers W] [--seed S] [--checkpoint CKPT] [--out DIR] [--episodes E] [--force]``
+``python -m transfer.finetune [--actuators ideal|hydraulic|fmu] [--fmu PATH --fmu-map MAP.toml] [--method dagger|ppo]
+[--iterations N] [--num-envs N] [--workers W] [--seed S] [--checkpoint CKPT] [--out DIR] [--episodes E] [--force]``
 
 Phases (each is stored in ``DIR/progress.json``; rerunning the same command after a kill continues where it
 stopped — fine-tuning from ``DIR/last.pt`` at its last chunk):
 
 1. ``before``: the checkpoint's deterministic policy on ``--episodes`` seeded Exudyn episodes;
-2. ``finetune``: rsl-rl-lib PPO on the vectorized Exudyn env (:class:`fidelity.exudyn_env.ExudynVecEnv`),
-   starting from the checkpoint's actor/critic weights and observation normalizers, last curriculum stage;
+2. ``finetune`` on the vectorized Exudyn env (:class:`fidelity.exudyn_env.ExudynVecEnv`), starting from the
+   checkpoint's actor/critic weights and observation normalizers, last curriculum stage: ``--method dagger``
+   (default; :mod:`transfer.dagger`: the scripted oracle labels the states the policy reaches in Exudyn, the actor
+   is refit) or ``--method ppo`` (rsl-rl-lib PPO; measured: it does not close the gap, see transfer/README.md);
 3. ``after``: the fine-tuned policy on the same seeded episodes;
 4. report: ``report.json``, ``report.md``, ``finetuned.pt`` (+ ``.json`` metadata), plots
    (``success_vs_iteration.png``, ``pressure_traces.png``, ``grapple_path.png``) and videos
@@ -35,7 +37,9 @@ ROOT = Path(__file__).resolve().parents[1]
 SHIPPED = ROOT / "policies" / "checkpoints" / "policy.pt"
 MAX_WORLDS_PER_WORKER = 8  # beyond this a worker's step time makes the run impractical; raise --workers instead
 CONFIG_KEYS = ("actuators", "fmu", "fmu_map", "iterations", "num_envs", "seed", "checkpoint", "episodes",
-               "episode_steps", "chunk", "lr", "num_steps_per_env", "critic_warmup", "mini_batches", "init_std")
+               "episode_steps", "chunk", "lr", "num_steps_per_env", "critic_warmup", "mini_batches", "init_std",
+               "method", "dagger_rounds", "dagger_episodes", "dagger_epochs", "dagger_lr", "beta0", "anchor_episodes",
+               "dagger_repeat")
 
 
 class TransferError(ValueError):
@@ -43,17 +47,19 @@ class TransferError(ValueError):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(description="Zero-shot eval → PPO fine-tuning → eval of a policy in the Exudyn model.")
+    p = argparse.ArgumentParser(description="Zero-shot eval → fine-tuning → eval of a policy in the Exudyn model.")
     p.add_argument("--actuators", default="hydraulic", choices=["ideal", "hydraulic", "fmu"])
     p.add_argument("--fmu", type=Path, default=None, help="hydraulic cylinder FMU (implies --actuators fmu)")
     p.add_argument("--fmu-map", type=Path, default=None, help="mapping TOML of the FMU (needed with --fmu)")
-    p.add_argument("--iterations", type=int, default=300, help="PPO fine-tuning iterations")
-    p.add_argument("--num-envs", type=int, default=4, help="Exudyn worlds for fine-tuning and evaluation")
+    p.add_argument("--method", default="dagger", choices=["dagger", "ppo"],
+                   help="dagger: oracle-labelled refits (transfer.dagger, default); ppo: rsl-rl PPO")
+    p.add_argument("--iterations", type=int, default=300, help="PPO fine-tuning iterations (--method ppo)")
+    p.add_argument("--num-envs", type=int, default=16, help="Exudyn worlds for fine-tuning and evaluation")
     p.add_argument("--workers", type=int, default=2, help="worker processes (0 = in this process)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--checkpoint", type=Path, default=None, help=f"low-fi policy (default: shipped {SHIPPED})")
     p.add_argument("--out", type=Path, default=ROOT / "transfer" / "runs" / "finetune")
-    p.add_argument("--episodes", type=int, default=16, help="evaluation episodes before and after")
+    p.add_argument("--episodes", type=int, default=64, help="evaluation episodes before and after")
     p.add_argument("--force", action="store_true", help="overwrite a previous (other or finished) run in --out")
     p.add_argument("--episode-steps", type=int, default=None, help="override TaskConfig.episode_steps (tests)")
     p.add_argument("--chunk", type=int, default=10, help="iterations between checkpoints (resume granularity)")
@@ -65,6 +71,15 @@ def build_parser() -> argparse.ArgumentParser:
                    help="reset the action std of the starting policy to this (e.g. 0.05 for a clone saved with the "
                         "imitation's 0.2; default: keep the checkpoint's)")
     p.add_argument("--num-steps-per-env", type=int, default=64, help="PPO horizon per iteration (control steps)")
+    g = p.add_argument_group("--method dagger (transfer.dagger)")
+    g.add_argument("--dagger-rounds", type=int, default=5, help="refit rounds (plus one measuring round)")
+    g.add_argument("--dagger-episodes", type=int, default=64, help="Exudyn episodes per round")
+    g.add_argument("--dagger-epochs", type=int, default=5, help="refit epochs over the aggregate per round")
+    g.add_argument("--dagger-lr", type=float, default=1e-4, help="refit learning rate (cosine-decayed per round)")
+    g.add_argument("--beta0", type=float, default=0.5, help="oracle-driven share of round 0 (halves per round)")
+    g.add_argument("--anchor-episodes", type=int, default=1024,
+                   help="low-fi oracle demonstrations kept in the refit data (what the policy knew)")
+    g.add_argument("--dagger-repeat", type=int, default=4, help="weight (repetitions) of the Exudyn samples")
     p.add_argument("--adapt-actor-normalizer", action="store_true",
                    help="let the actor's observation normalizer adapt to Exudyn states (default: frozen)")
     p.add_argument("--max-chunks", type=int, default=0, help="stop after this many chunks (resume later)")
@@ -103,9 +118,12 @@ def check_inputs(args: argparse.Namespace) -> tuple[Path, dict]:
             raise TransferError(f"FMU mapping {args.fmu_map} is a {mapping.kind!r}; the crane needs a 'cylinder' FMU")
     if args.init_std is not None and not 0.0 < args.init_std <= 2.0:
         raise TransferError(f"--init-std {args.init_std} must lie in (0, 2]")
-    for name in ("iterations", "num_envs", "episodes", "chunk"):
+    for name in ("iterations", "num_envs", "episodes", "chunk", "dagger_rounds", "dagger_episodes", "dagger_epochs",
+                 "anchor_episodes", "dagger_repeat"):
         if getattr(args, name) <= 0:
             raise TransferError(f"--{name.replace('_', '-')} must be positive")
+    if not 0.0 <= args.beta0 <= 1.0 or not 0.0 < args.dagger_lr < 1.0:
+        raise TransferError(f"--beta0 {args.beta0} must lie in [0, 1] and --dagger-lr {args.dagger_lr} in (0, 1)")
     if args.workers < 0:
         raise TransferError("--workers must be >= 0")
     cap = max(1, args.workers) * MAX_WORLDS_PER_WORKER
@@ -321,9 +339,17 @@ def run(args: argparse.Namespace) -> dict:
         progress["phase"] = "finetune"
         save()
     if progress["phase"] == "finetune":
-        finetune_phase(args, task, meta, checkpoint, progress)
-        if progress["iterations_done"] < args.iterations:
-            print(f"paused after {progress['iterations_done']} iterations; rerun the same command to continue")
+        if args.method == "dagger":
+            from transfer.dagger import dagger_phase
+
+            dagger_phase(args, task, meta, checkpoint, progress, make_exudyn_env, ppo_config(meta, args),
+                         TRAIN_SEED_OFFSET)
+            total, unit = args.dagger_rounds + 1, "rounds"
+        else:
+            finetune_phase(args, task, meta, checkpoint, progress)
+            total, unit = args.iterations, "iterations"
+        if progress["iterations_done"] < total:
+            print(f"paused after {progress['iterations_done']} {unit}; rerun the same command to continue")
             return progress
         chosen = out / ("best.pt" if (out / "best.pt").exists() else "last.pt")
         shutil.copyfile(chosen, out / "finetuned.pt")

@@ -41,7 +41,7 @@ def _fmt(key: str, v) -> str:
     return str(v)
 
 
-def success_curve(out: Path, before: dict, after: dict, iterations: int, per_it: int) -> Path:
+def success_curve(out: Path, before: dict, after: dict, iterations: int, per_it: int, dagger: bool = False) -> Path:
     rows = []
     if (out / "metrics.csv").exists():
         with open(out / "metrics.csv", newline="") as f:
@@ -52,11 +52,13 @@ def success_curve(out: Path, before: dict, after: dict, iterations: int, per_it:
     if key:
         pts = [(float(r["iteration"]) + 1, float(r[key])) for r in rows if r.get(key) not in (None, "")]
         if pts:
-            ax.plot(*zip(*pts), ".-", label="training episodes (stochastic policy)")
+            ax.plot(*zip(*pts), ".-", label="learner-driven DAgger episodes (mean action) of the policy before "
+                    "each refit" if dagger else "training episodes (stochastic policy)")
     ax.plot([0, iterations], [before["success_rate_paper"], after["success_rate_paper"]], "o--", color="k",
             label="evaluation (deterministic, seeded)")
     ax.axhline(0.94, color="r", lw=0.8, ls=":", label="94 % goal")
-    ax.set_xlabel(f"fine-tuning iteration ({per_it} Exudyn env steps each)")
+    ax.set_xlabel(f"DAgger round ({per_it} Exudyn env steps each)" if dagger
+                  else f"fine-tuning iteration ({per_it} Exudyn env steps each)")
     ax.set_ylabel("success rate (paper criterion)")
     ax.set_ylim(-0.02, 1.02)
     ax.grid(alpha=0.3)
@@ -171,10 +173,16 @@ def write_report(args, task, meta: dict, checkpoint: Path, progress: dict) -> di
     out: Path = args.out
     before, after = progress["before"], progress["after"]
     ppo = ppo_config(meta, args)
-    per_it = ppo.num_steps_per_env * args.num_envs
-    ft_steps = progress["iterations_done"] * per_it
+    dagger = getattr(args, "method", "ppo") == "dagger"
+    if dagger:  # rounds of --dagger-episodes episodes (the rounds add up to progress["env_steps"])
+        per_it = args.dagger_episodes * task.episode_steps
+        ft_steps = int(progress.get("env_steps", 0))
+    else:
+        per_it = ppo.num_steps_per_env * args.num_envs
+        ft_steps = progress["iterations_done"] * per_it
     lowfi_steps = lowfi_env_steps(meta)
-    plots = {"success_vs_iteration": success_curve(out, before, after, progress["iterations_done"], per_it).name}
+    plots = {"success_vs_iteration": success_curve(out, before, after, progress["iterations_done"], per_it,
+                                                   dagger).name}
     pp = pressure_plot(out)
     plots["pressure_traces"] = pp.name if pp else None
     n = min(args.episodes, args.num_envs)
@@ -193,23 +201,37 @@ def write_report(args, task, meta: dict, checkpoint: Path, progress: dict) -> di
         "config": progress["config"], "task": {"reward": task.reward, "stage": task.stage,
                                                 "episode_steps": task.episode_steps},
         "before": before, "after": after,
-        "finetune": {"iterations": progress["iterations_done"], "num_envs": args.num_envs, "workers": args.workers,
+        "finetune": {"method": "dagger" if dagger else "ppo",
+                     "iterations": progress["iterations_done"], "num_envs": args.num_envs, "workers": args.workers,
                      "env_steps": ft_steps, "lowfi_env_steps": lowfi_steps,
                      "fraction_of_lowfi_budget": ft_steps / lowfi_steps if lowfi_steps else None,
-                     "learning_rate": ppo.learning_rate, "num_steps_per_env": ppo.num_steps_per_env,
-                     "critic_warmup_iterations": getattr(args, "critic_warmup", 0),
+                     **({"rounds": progress.get("dagger_rounds", []), "anchor": progress.get("anchor"),
+                         "anchor_lowfi_env_steps": (progress.get("anchor") or {}).get("env_steps"),
+                         "dagger_lr": args.dagger_lr, "dagger_epochs": args.dagger_epochs, "beta0": args.beta0,
+                         "dagger_episodes": args.dagger_episodes, "dagger_repeat": args.dagger_repeat} if dagger else
+                        {"learning_rate": ppo.learning_rate, "num_steps_per_env": ppo.num_steps_per_env,
+                         "critic_warmup_iterations": getattr(args, "critic_warmup", 0)}),
                      "selected": {"file": progress.get("finetuned_from_file", "last.pt"), **(progress.get("best") or {})}},
         "goal_reached": after["success_rate_paper"] >= 0.94,
         "grapple_path_rmse_vs_lowfi_m": rmse, "lowfi_path_error": low_err,
         "plots": plots, "videos": vids, "wall_time_s": progress["wall_time_s"], "machine": machine_info("cpu"),
     }
     (out / "report.json").write_text(json.dumps(report, indent=2) + "\n")
+    if dagger:
+        a_steps = report["finetune"]["anchor_lowfi_env_steps"]
+        how = (f"{progress['iterations_done']} DAgger rounds (the last one only measures) × {args.dagger_episodes} "
+               f"episodes, oracle-labelled, refit on them plus {args.anchor_episodes} low-fi oracle demonstrations "
+               f"({a_steps} low-fi steps)")
+        chosen = (f" Deployed: the policy measured in round {progress['best']['iteration']} (highest learner "
+                  f"success, paper + strict {progress['best']['score']:.3f})." if progress.get("best") else "")
+    else:
+        how = f"{progress['iterations_done']} PPO iterations × {args.num_envs} envs × {ppo.num_steps_per_env} steps"
+        chosen = (f" Deployed: the chunk ending at iteration {progress['best']['iteration']} (highest training "
+                  f"success, {progress['best']['score']:.3f})." if progress.get("best") else "")
     lines = [f"# Sim-to-sim transfer: {report['fidelity']}", "",
-             f"Policy `{checkpoint}` → fine-tuned `finetuned.pt` ({ft_steps} Exudyn env steps, "
-             f"{progress['iterations_done']} PPO iterations × {args.num_envs} envs × {ppo.num_steps_per_env} steps"
+             f"Policy `{checkpoint}` → fine-tuned `finetuned.pt` ({ft_steps} Exudyn env steps, {how}"
              + (f"; {100 * ft_steps / lowfi_steps:.2f} % of the low-fi budget of {lowfi_steps}" if lowfi_steps else "")
-             + ")." + (f" Deployed: the chunk ending at iteration {progress['best']['iteration']} (highest training "
-                       f"success, {progress['best']['score']:.3f})." if progress.get("best") else ""), "",
+             + ")." + chosen, "",
              f"Episodes: {before['episodes']} seeded (seed {args.seed}), {task.episode_steps} steps each. "
              f"Goal ≥ 94 % (paper criterion) after fine-tuning: **{'reached' if report['goal_reached'] else 'not reached'}**.",
              "", "| metric | before (zero-shot) | after fine-tuning |", "|---|---|---|"]

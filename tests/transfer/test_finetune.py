@@ -10,7 +10,10 @@ import torch
 from transfer import finetune as ft
 
 SMALL = ["--num-envs", "2", "--workers", "0", "--episodes", "2", "--episode-steps", "20", "--iterations", "2",
-         "--chunk", "1", "--num-steps-per-env", "8", "--no-progress", "--lowfi-backend", "mjc"]
+         "--chunk", "1", "--num-steps-per-env", "8", "--no-progress", "--lowfi-backend", "mjc", "--method", "ppo"]
+# --method dagger: 2 refit rounds + 1 measuring round of 2 episodes each, an anchor of 2 low-fi demonstrations
+DAGGER = [*SMALL[:-2], "--method", "dagger", "--dagger-rounds", "2", "--dagger-episodes", "2", "--anchor-episodes",
+          "2", "--dagger-epochs", "2", "--no-video"]
 
 
 def _args(ckpt: Path, out: Path, *extra: str):
@@ -148,3 +151,34 @@ def test_lowfi_budget_from_checkpoint_metadata():
     assert lowfi_env_steps({**ppo, "provenance": {"warm_start_env_steps": 1_228_800}}) == 1024 * 32 * 19 + 1_228_800
     assert lowfi_env_steps({"method": "behaviour cloning of fidelity.oracle", "env_steps": 1_228_800}) == 1_228_800
     assert lowfi_env_steps({}) is None
+
+
+def test_dagger_end_to_end_with_resume(lowfi_checkpoint, tmp_path):
+    """--method dagger: oracle-labelled Exudyn rounds with halving beta, refits on anchor + Exudyn samples, a last
+    measuring round; resumable per round; the report counts the Exudyn steps against the low-fi budget."""
+    out = tmp_path / "dg"
+    args = lambda *extra: ft.build_parser().parse_args(  # noqa: E731
+        ["--checkpoint", str(lowfi_checkpoint), "--out", str(out), *DAGGER, *extra])
+    first = ft.run(args("--max-chunks", "1"))  # "killed" after one round
+    assert first["phase"] == "finetune" and first["iterations_done"] == 1 and (out / "dagger_data.pt").exists()
+    round0 = first["dagger_rounds"][0]
+    final = ft.run(args())
+    assert final["done"] and final["iterations_done"] == 3 and final["dagger_rounds"][0] == round0
+    rounds = final["dagger_rounds"]
+    assert [r["beta"] for r in rounds] == [0.5, 0.25, 0.0]
+    assert [r["env_steps"] for r in rounds] == [40, 80, 120]  # 2 episodes x 20 steps per round
+    assert [r.get("samples") for r in rounds] == [40, 80, None]  # the measuring round adds nothing
+    assert rounds[-1]["learner_episodes"] == 2  # beta 0: the refit policy drives every world
+    data = torch.load(out / "dagger_data.pt", weights_only=True)
+    assert data["anchor_obs"].shape == (40, 53) and data["obs"].shape == (80, 53)
+    assert data["act"].abs().max() <= 1.0  # oracle labels are normalized actions
+    rep = json.loads((out / "report.json").read_text())
+    f = rep["finetune"]
+    assert f["method"] == "dagger" and f["env_steps"] == 120 and f["anchor_lowfi_env_steps"] == 40
+    assert f["fraction_of_lowfi_budget"] == pytest.approx(120 / f["lowfi_env_steps"])
+    assert rep["after"]["episodes"] == 2 and "dagger round" in (out / "report.md").read_text().lower()
+    start = torch.load(lowfi_checkpoint, weights_only=True)["actor_state_dict"]
+    tuned = torch.load(out / "finetuned.pt", weights_only=True)["actor_state_dict"]
+    changed = [k for k in start if "mlp" in k and not torch.equal(start[k], tuned[k])]
+    norm = [k for k in start if "normalizer" in k and not torch.equal(start[k], tuned[k])]
+    assert changed and not norm  # the refit moved the actor; the low-fi observation normalizer stayed frozen
