@@ -41,7 +41,11 @@ def _fmt(key: str, v) -> str:
     return str(v)
 
 
-def success_curve(out: Path, before: dict, after: dict, iterations: int, per_it: int, dagger: bool = False) -> Path:
+def success_curve(out: Path, before: dict, after: dict, iterations: int, per_it: int, dagger: bool = False,
+                  deployed_at: int | None = None) -> Path:
+    """Training success per iteration (PPO: rsl-rl's episodes of iteration i are plotted at i + 1; DAgger: round k
+    measures the policy after k refits, plotted at k) and the seeded evaluation before (0) and after
+    (``deployed_at``: the deployed checkpoint's iteration/round; default the last)."""
     rows = []
     if (out / "metrics.csv").exists():
         with open(out / "metrics.csv", newline="") as f:
@@ -50,11 +54,13 @@ def success_curve(out: Path, before: dict, after: dict, iterations: int, per_it:
     plt = _plt()
     fig, ax = plt.subplots(figsize=(6, 4))
     if key:
-        pts = [(float(r["iteration"]) + 1, float(r[key])) for r in rows if r.get(key) not in (None, "")]
+        pts = [(float(r["iteration"]) + (0 if dagger else 1), float(r[key])) for r in rows
+               if r.get(key) not in (None, "")]
         if pts:
-            ax.plot(*zip(*pts), ".-", label="learner-driven DAgger episodes (mean action) of the policy before "
-                    "each refit" if dagger else "training episodes (stochastic policy)")
-    ax.plot([0, iterations], [before["success_rate_paper"], after["success_rate_paper"]], "o--", color="k",
+            ax.plot(*zip(*pts), ".-", label="learner-driven episodes of round k (mean action of the "
+                    "policy after k refits)" if dagger else "training episodes (stochastic policy)")
+    ax.plot([0, iterations if deployed_at is None else deployed_at],
+            [before["success_rate_paper"], after["success_rate_paper"]], "o--", color="k",
             label="evaluation (deterministic, seeded)")
     ax.axhline(0.94, color="r", lw=0.8, ls=":", label="94 % goal")
     ax.set_xlabel(f"DAgger round ({per_it} Exudyn env steps each)" if dagger
@@ -181,8 +187,11 @@ def write_report(args, task, meta: dict, checkpoint: Path, progress: dict) -> di
         per_it = ppo.num_steps_per_env * args.num_envs
         ft_steps = progress["iterations_done"] * per_it
     lowfi_steps = lowfi_env_steps(meta)
+    best_at = (progress.get("best") or {}).get("iteration")
+    if best_at is not None and progress.get("finetuned_from_file") == "last.pt":
+        best_at = None
     plots = {"success_vs_iteration": success_curve(out, before, after, progress["iterations_done"], per_it,
-                                                   dagger).name}
+                                                   dagger, best_at).name}
     pp = pressure_plot(out)
     plots["pressure_traces"] = pp.name if pp else None
     n = min(args.episodes, args.num_envs)
