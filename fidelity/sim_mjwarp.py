@@ -85,8 +85,8 @@ class MjWarpSim:
     """N worlds of the forwarder in mujoco-warp."""
 
     def __init__(self, num_worlds: int, device: str = "cpu", spec: ForwarderSpec = DEFAULT_SPEC,
-                 options: mjcf.SimOptions = mjcf.SimOptions(), substeps: int = 3, nconmax: int = 32,
-                 njmax: int = 160, use_graphs: bool = True) -> None:
+                 options: mjcf.SimOptions = mjcf.SimOptions(), substeps: int = 3, nconmax: int | None = None,
+                 njmax: int | None = None, use_graphs: bool = True) -> None:
         if num_worlds <= 0:
             raise SimError(f"num_worlds must be positive, got {num_worlds}")
         wp, mjw = _warp()
@@ -100,6 +100,13 @@ class MjWarpSim:
         self.wp_device = wp.get_device(device)
         self.device = torch.device("cuda", self.wp_device.ordinal) if self.wp_device.is_cuda else torch.device("cpu")
         n = num_worlds
+        # per-world contact and constraint-row capacity (hard limits in mujoco-warp). Flat ground: 32 / 160. Terrain
+        # cubes under the log and the grapple add contacts: with 160 rows the DR demonstrations overflowed ("nefc
+        # overflow", 17 times in the first minute of 4096 DR episodes on CPU) and the overflowing constraints of
+        # that step were dropped
+        rough = options.rough_cubes > 0
+        nconmax = nconmax or (64 if rough else 32)
+        njmax = njmax or (400 if rough else 160)
         with wp.ScopedDevice(self.wp_device):
             self.m = mjw.put_model(self.mj_model, batch_sizes={f: n for f in BATCHED_FIELDS})
             self.d = mjw.make_data(self.mj_model, nworld=n, nconmax=nconmax, njmax=njmax)
