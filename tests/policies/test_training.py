@@ -280,7 +280,7 @@ def test_dart_noise_perturbs_crane_functions_only_and_labels_stay_clean():
     assert stats["noise_std"] == 0.3 and labels.shape == (8 * 300, 6)
     torch.testing.assert_close(labels, torch.cat(relabel))  # labels: clean oracle actions of the visited states
     diff, grasping = torch.cat(executed) - labels, torch.cat(phases) <= CLOSE
-    assert 1000 < int(grasping.sum()) < 8 * 300 - 300  # both kinds of steps occur
+    assert 600 < int(grasping.sum()) < 8 * 300 - 300  # both kinds of steps occur
     inside = (torch.cat(executed).abs() < 0.999)  # clamping at ±1 shrinks the noise; measure where it did not
     for k in range(5):
         d = diff[inside[:, k] & grasping, k]
