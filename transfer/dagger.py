@@ -31,10 +31,6 @@ from pathlib import Path
 import torch
 
 
-def _state_copy(actor) -> dict:
-    return {k: v.detach().clone() for k, v in actor.state_dict().items()}
-
-
 def anchor_data(meta: dict, task, episodes: int, seed: int) -> tuple[torch.Tensor, torch.Tensor, dict]:
     """Oracle DART demonstrations (noise 0.3 until the grasp, clean labels) in the low-fi mujoco-warp env on the CPU,
     with the randomization the checkpoint was trained under (its metadata)."""

@@ -180,12 +180,9 @@ def write_report(args, task, meta: dict, checkpoint: Path, progress: dict) -> di
     before, after = progress["before"], progress["after"]
     ppo = ppo_config(meta, args)
     dagger = getattr(args, "method", "ppo") == "dagger"
-    if dagger:  # rounds of --dagger-episodes episodes (the rounds add up to progress["env_steps"])
-        per_it = args.dagger_episodes * task.episode_steps
-        ft_steps = int(progress.get("env_steps", 0))
-    else:
-        per_it = ppo.num_steps_per_env * args.num_envs
-        ft_steps = progress["iterations_done"] * per_it
+    # env steps per plotted point: a DAgger round of --dagger-episodes episodes, or a PPO iteration
+    per_it = args.dagger_episodes * task.episode_steps if dagger else ppo.num_steps_per_env * args.num_envs
+    ft_steps = int(progress.get("env_steps", 0))  # both fine-tuning phases keep the running total there
     lowfi_steps = lowfi_env_steps(meta)
     best_at = (progress.get("best") or {}).get("iteration")
     if best_at is not None and progress.get("finetuned_from_file") == "last.pt":
