@@ -128,6 +128,9 @@ class LogLoadingEnv(VecEnv):
         self._rough = len(sim.index.rough_geoms)
         self.params = WorldParams.nominal(spec, self.num_envs, self.device)
         self.last_terms: dict[str, torch.Tensor] = {}
+        self.start_states = None  # see use_start_states
+        self.start_state_fraction = 0.0
+        self.from_start_state = torch.zeros(self.num_envs, dtype=torch.bool, device=self.device)
         with self._stream():
             self._reset_worlds(torch.ones(self.num_envs, dtype=torch.bool, device=self.device))
             state = self.sim.state()
@@ -189,7 +192,17 @@ class LogLoadingEnv(VecEnv):
         done = done_host.to(**to_dev)
         if bool(done_host.any()):
             ok = time_out
-            if bool(ok.any()):
+            if self.start_states is not None:
+                # training statistics describe the paper's start distribution; restarts from recorded states
+                # are reported on their own
+                from_state = ok & self.from_start_state
+                ok_paper_start = ok & ~self.from_start_state
+                n_state = from_state.sum()
+                extras["log"]["/start_state/success_rate_paper"] = \
+                    (self.task.success_paper(state) & from_state).sum() / n_state.clamp(min=1)
+                if bool(ok_paper_start.any()):
+                    extras["log"].update(self.task.episode_log(state, ok_paper_start))
+            elif bool(ok.any()):
                 extras["log"].update(self.task.episode_log(state, ok))
             self.nan_resets += int(bad_host.sum())
             extras["log"]["/nan_resets"] = torch.tensor(float(self.nan_resets), device=self.device)
@@ -251,8 +264,44 @@ class LogLoadingEnv(VecEnv):
             self._servo_alpha = 1.0 - torch.exp(-self.cfg.control_dt_s / p.actuator_lag_s.clamp_min(1e-6))  # lag 0 → 1
             self._servo_step_max = p.actuator_rate_scale * self.task._step_size.abs()
         self.task.reset_trackers(mask, log_pose[:, 2])
+        if self.start_states is not None:
+            self._restart_from_states(mask)
         self._episode_length[mask] = 0
         self._len_host[mask.cpu() if mask_host is None else mask_host] = 0
+
+    # ------------------------------------------------------------------ restarts from recorded states
+    def use_start_states(self, states, fraction: float) -> None:
+        """From the next reset on, restart each ending episode with probability ``fraction`` from a state drawn
+        uniformly from ``states`` (:class:`fidelity.start_states.StartStates`) instead of the paper's reset; the
+        restarted episode runs the full episode length. ``states=None`` or ``fraction=0`` turns this off."""
+        if states is None or fraction == 0.0:
+            self.start_states, self.start_state_fraction = None, 0.0
+            self.from_start_state.zero_()
+            return
+        if not 0.0 < fraction <= 1.0:
+            raise TaskError(f"start-state fraction {fraction} must lie in (0, 1]")
+        if not self.randomization.is_nominal:
+            raise TaskError("restarts from recorded states need the nominal scene (no randomization): a state "
+                            "recorded with one log and ground does not fit another")
+        m = self.sim.mj_model
+        states.check_model(m.nq, m.nv)
+        self.start_states, self.start_state_fraction = states.to(self.device), float(fraction)
+
+    def _restart_from_states(self, mask: torch.Tensor) -> None:
+        n, dev = self.num_envs, self.device
+        pick = mask & (torch.rand(n, generator=self.generator, device=dev) < self.start_state_fraction)
+        idx = torch.randint(0, len(self.start_states), (n,), generator=self.generator, device=dev)
+        st = self.start_states.select(idx)
+        self.sim.set_state(pick, st.qpos, st.qvel, st.goal)
+        p1 = pick[:, None]
+        self.goal = torch.where(p1, st.goal, self.goal)
+        self.servo_goal = torch.where(p1, st.goal, self.servo_goal)
+        t = self.task
+        t.a_l.copy_(torch.where(pick, st.a_l, t.a_l))
+        t.reached.copy_(torch.where(pick, st.reached, t.reached))
+        t.grasped.copy_(torch.where(pick, st.grasped, t.grasped))
+        t.start_z.copy_(torch.where(pick, st.start_z, t.start_z))
+        self.from_start_state.copy_(torch.where(mask, pick, self.from_start_state))
 
     def set_stage(self, stage: int) -> None:
         """Switch the curriculum stage (reward terms) of the reward configuration."""

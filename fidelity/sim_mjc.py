@@ -57,6 +57,15 @@ class MjCSim:
             d.ctrl[:] = q[i, ix.active_qpos]
             mujoco.mj_forward(m, d)
 
+    def set_state(self, mask: torch.Tensor, qpos: torch.Tensor, qvel: torch.Tensor, ctrl: torch.Tensor) -> None:
+        """Put the worlds in ``mask`` into full recorded states (qpos (N, nq), qvel (N, nv), joint goals (N, 7))."""
+        qp, qv, u = (t.detach().cpu().double().numpy() for t in (qpos, qvel, ctrl))
+        for i in np.flatnonzero(mask.cpu().numpy()):
+            m, d = self.models[i], self.datas[i]
+            mujoco.mj_resetData(m, d)
+            d.qpos[:], d.qvel[:], d.ctrl[:] = qp[i], qv[i], u[i]
+            mujoco.mj_forward(m, d)
+
     def qpos(self) -> torch.Tensor:
         return torch.tensor(np.stack([d.qpos for d in self.datas]), dtype=torch.float32)
 

@@ -225,6 +225,17 @@ class MjWarpSim:
         self._ctrl.copy_(torch.where(mk, crane_q[:, ix.active_qpos], self._ctrl))
         self._run("sense", self._sense)
 
+    def set_state(self, mask: torch.Tensor, qpos: torch.Tensor, qvel: torch.Tensor, ctrl: torch.Tensor) -> None:
+        """Put the worlds in ``mask`` into full recorded states (qpos (N, nq), qvel (N, nv), joint goals (N, 7));
+        solver warm-start and other derived data are cleared as at a reset."""
+        self._mask.copy_(mask)
+        self._run("reset", lambda: self._mjw.reset_data(self.m, self.d, self._mask_wp))
+        mk = mask[:, None]
+        self._qpos.copy_(torch.where(mk, qpos, self._qpos))
+        self._qvel.copy_(torch.where(mk, qvel, self._qvel))
+        self._ctrl.copy_(torch.where(mk, ctrl, self._ctrl))
+        self._run("sense", self._sense)
+
     def qpos(self) -> torch.Tensor:
         return self._qpos.clone()
 

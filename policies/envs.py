@@ -46,6 +46,25 @@ def _dr():
                          rough_height_m=(0.0, 0.3), nominal_fraction=0.3)
 
 
+def attach_start_states(env, episodes: int, fraction: float, path) -> dict:
+    """Restart ``fraction`` of ``env``'s episodes from scripted-oracle states (:mod:`fidelity.start_states`):
+    recorded in ``episodes`` nominal episodes and saved to ``path``, or read from ``path`` when it exists (a
+    resumed run keeps its states). Returns what was recorded, for the run's metadata."""
+    from pathlib import Path
+
+    from fidelity.start_states import StartStates, record_start_states
+
+    path = Path(path)
+    if path.exists():
+        states, info = StartStates.load(path), {"loaded_from": path.name}
+    else:
+        states, info = record_start_states(env, episodes)
+        states.save(path)
+    env.use_start_states(states, fraction)
+    env.reset()  # the first episodes follow the mixture too
+    return {**info, "states": len(states), "fraction": fraction, "requested_episodes": episodes}
+
+
 class RewardScaledEnv(VecEnv):
     """Passes everything through but multiplies rewards by ``scale`` (PPO value-loss conditioning)."""
 

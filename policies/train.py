@@ -23,7 +23,7 @@ import torch
 
 from policies.checkpoint import CheckpointError, save_checkpoint_meta, validate_checkpoint
 from policies.config import PPOConfig
-from policies.envs import RewardScaledEnv, make_training_env
+from policies.envs import RewardScaledEnv, attach_start_states, make_training_env
 
 
 def _read_rows(csv_path: Path, first_iteration: int) -> list[dict]:
@@ -129,6 +129,10 @@ def train(args: argparse.Namespace) -> dict:
     seed_everything(args.seed + rank)  # weights, action noise, minibatches, episode-phase spread
     env = make_training_env(args.num_envs, device, task_cfg, args.seed + rank, domain_randomization=args.dr,
                             actuator_randomization=args.actuator_dr)
+    start_info = None
+    if args.start_state_episodes:  # before the runner: it reads the first observations
+        start_info = attach_start_states(env, args.start_state_episodes, args.start_state_fraction,
+                                         out / f"start_states_rank{rank}.pt")
     wrapped = RewardScaledEnv(env, ppo.reward_scale)
     runner = DistributedOnPolicyRunner(wrapped, ppo.train_cfg(), log_dir=str(out) if main_rank else None,
                                        device=str(env.device))
@@ -150,7 +154,8 @@ def train(args: argparse.Namespace) -> dict:
     meta = {"reward": args.reward, "w": args.w, "num_envs": args.num_envs, "seed": args.seed, "ppo": ppo.as_dict(),
             "domain_randomization": args.dr, "actuator_randomization": args.actuator_dr,
             "world_size": world_size, "start_stage": args.start_stage,
-            "init_from": str(args.init_from) if args.init_from else None, "init_critic": args.init_critic}
+            "init_from": str(args.init_from) if args.init_from else None, "init_critic": args.init_critic,
+            "start_states": start_info}
     total = sum(iters)
     from tqdm import tqdm
 
@@ -270,6 +275,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--init-std", type=float, default=None, help="with --init-from: reset the action std to this")
     p.add_argument("--adapt-actor-normalizer", action="store_true",
                    help="with --init-from: let the actor's observation normalizer keep adapting (default: frozen)")
+    p.add_argument("--start-state-episodes", type=int, default=0,
+                   help="record the scripted oracle's states in this many nominal episodes and restart a share of "
+                        "the training episodes from them (exploration aid; 0 = the paper's resets only)")
+    p.add_argument("--start-state-fraction", type=float, default=0.5,
+                   help="with --start-state-episodes: share of the episodes restarted from a recorded state")
     p.add_argument("--dr", action="store_true", help="domain randomization (log size/mass, friction, ground)")
     p.add_argument("--actuator-dr", action="store_true",
                    help="slow-actuator randomization (set-point rate limit and lag per crane function, for hydraulics)")
@@ -290,6 +300,10 @@ def main(argv: list[str] | None = None) -> None:
         raise SystemExit(f"unknown reward configuration {args.reward!r}; choose one of {list(REWARD_STAGES)}")
     if args.num_envs <= 0:
         raise SystemExit("--num-envs must be positive")
+    if args.start_state_episodes < 0 or not 0.0 < args.start_state_fraction <= 1.0:
+        raise SystemExit("--start-state-episodes must be >= 0 and --start-state-fraction in (0, 1]")
+    if args.start_state_episodes and (args.dr or args.actuator_dr):
+        raise SystemExit("--start-state-episodes needs the nominal scene: drop --dr/--actuator-dr")
     try:
         result = train(args)
     except CheckpointError as exc:
