@@ -58,6 +58,16 @@ class StartStates:
     def select(self, index: torch.Tensor) -> "StartStates":
         return StartStates(**{f.name: getattr(self, f.name)[index] for f in fields(self)})
 
+    def phase(self, name: str) -> "StartStates":
+        """The states of one task phase: ``all``, or ``grasp`` — the tool point has come within the task's reach
+        distance of the log but the log is not lifted yet (descending, aligning, closing: where PPO from random
+        weights stalls, hovering over the log with open jaws)."""
+        if name == "all":
+            return self
+        if name == "grasp":
+            return self.select(self.reached & ~self.grasped)
+        raise TaskError(f"unknown start-state phase {name!r}; choose 'all' or 'grasp'")
+
     def check_model(self, nq: int, nv: int) -> None:
         if self.qpos.shape[1] != nq or self.qvel.shape[1] != nv:
             raise TaskError(f"start states were recorded on a model with nq={self.qpos.shape[1]}, "

@@ -46,10 +46,11 @@ def _dr():
                          rough_height_m=(0.0, 0.3), nominal_fraction=0.3)
 
 
-def attach_start_states(env, episodes: int, fraction: float, path) -> dict:
-    """Restart ``fraction`` of ``env``'s episodes from scripted-oracle states (:mod:`fidelity.start_states`):
-    recorded in ``episodes`` nominal episodes and saved to ``path``, or read from ``path`` when it exists (a
-    resumed run keeps its states). Returns what was recorded, for the run's metadata."""
+def attach_start_states(env, episodes: int, fraction: float, path, phase: str = "grasp") -> dict:
+    """Restart ``fraction`` of ``env``'s episodes from scripted-oracle states (:mod:`fidelity.start_states`) of
+    ``phase`` (``grasp``: at the log, not yet lifted; ``all``): recorded in ``episodes`` nominal episodes and saved
+    to ``path``, or read from ``path`` when it exists (a resumed run keeps its states). Returns what was recorded,
+    for the run's metadata."""
     from pathlib import Path
 
     from fidelity.start_states import StartStates, record_start_states
@@ -60,9 +61,12 @@ def attach_start_states(env, episodes: int, fraction: float, path) -> dict:
     else:
         states, info = record_start_states(env, episodes)
         states.save(path)
+    recorded = len(states)
+    states = states.phase(phase)
     env.use_start_states(states, fraction)
     env.reset()  # the first episodes follow the mixture too
-    return {**info, "states": len(states), "fraction": fraction, "requested_episodes": episodes}
+    return {**info, "recorded_states": recorded, "states": len(states), "phase": phase, "fraction": fraction,
+            "requested_episodes": episodes}
 
 
 class RewardScaledEnv(VecEnv):

@@ -132,7 +132,7 @@ def train(args: argparse.Namespace) -> dict:
     start_info = None
     if args.start_state_episodes:  # before the runner: it reads the first observations
         start_info = attach_start_states(env, args.start_state_episodes, args.start_state_fraction,
-                                         out / f"start_states_rank{rank}.pt")
+                                         out / f"start_states_rank{rank}.pt", args.start_state_phase)
     wrapped = RewardScaledEnv(env, ppo.reward_scale)
     runner = DistributedOnPolicyRunner(wrapped, ppo.train_cfg(), log_dir=str(out) if main_rank else None,
                                        device=str(env.device))
@@ -278,8 +278,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--start-state-episodes", type=int, default=0,
                    help="record the scripted oracle's states in this many nominal episodes and restart a share of "
                         "the training episodes from them (exploration aid; 0 = the paper's resets only)")
-    p.add_argument("--start-state-fraction", type=float, default=0.5,
+    p.add_argument("--start-state-fraction", type=float, default=0.3,
                    help="with --start-state-episodes: share of the episodes restarted from a recorded state")
+    p.add_argument("--start-state-phase", choices=["grasp", "all"], default="grasp",
+                   help="restart from the oracle's states at the log before the lift (grasp), or from any of them")
     p.add_argument("--dr", action="store_true", help="domain randomization (log size/mass, friction, ground)")
     p.add_argument("--actuator-dr", action="store_true",
                    help="slow-actuator randomization (set-point rate limit and lag per crane function, for hydraulics)")

@@ -1,28 +1,30 @@
 #!/usr/bin/env bash
 # On the GPU machine after stage2.sh: PPO from random weights through the paper's curriculum, with a share of the
-# training episodes restarted from scripted-oracle states (policies.train --start-state-episodes), SEEDS runs side
+# training episodes restarted from scripted-oracle states (policies.train --start-state-episodes), RUNS side
 # by side on the one GPU; then every run's best final-stage model and its last model are evaluated on 1024 fresh
 # paper episodes (seed 777) and the runs are packed into $OUT/NAME.tar.gz. Rerun the same command to resume.
 # Usage: bash benchmarks/device/start_state_ppo_gpu.sh NAME TIME_LIMIT_S [extra policies.train args...]
-# Env: SEEDS (default "0 1"), ENVS (per run, default 8192), REWARD (default r1r2+r3), W (default 10),
-# STAGES (iterations per stage, default "120 380"), EPISODES (oracle episodes recorded, default 2048),
-# FRACTION (restart share, default 0.5), EVAL (0: skip the evaluation), DEVICE (cpu for a local dry run).
+# Env: RUNS (runs side by side, each SEED:PHASE:FRACTION — policies.train --seed/--start-state-phase/
+# --start-state-fraction; default "0:grasp:0.3 1:grasp:0.3"), ENVS (per run, default 8192), REWARD (default r1r2+r3),
+# W (default 10), STAGES (iterations per stage, default "120 380"), EPISODES (oracle episodes recorded, default 2048),
+# EVAL (0: skip the evaluation), DEVICE (cpu for a local dry run). Run folders are named sSEED_PHASE_FRACTION.
 set -eo pipefail
 name=$1; limit=$2; shift 2
 mkdir -p "/tmp/runs/$name" "$OUT"
 filt() { grep -v -E "^(Module|\s*$)" | grep -E "$1" | tail -${2:-30} || true; }
-pids=()
-for s in ${SEEDS:-0 1}; do
+pids=(); tags=()
+for r in ${RUNS:-0:grasp:0.3 1:grasp:0.3}; do
+  IFS=: read -r seed phase frac <<< "$r"; t="s${seed}_${phase}_${frac}"; tags+=("$t")
   python3 -m policies.train --device "${DEVICE:-cuda}" --reward "${REWARD:-r1r2+r3}" --w "${W:-10}" \
-    --num-envs "${ENVS:-8192}" --seed "$s" --stage-iterations ${STAGES:-120 380} --chunk 10 \
-    --start-state-episodes "${EPISODES:-2048}" --start-state-fraction "${FRACTION:-0.5}" \
-    --time-limit-s "$limit" --out "/tmp/runs/$name/s$s" "$@" > "/tmp/runs/$name/s$s.log" 2>&1 &
+    --num-envs "${ENVS:-8192}" --seed "$seed" --stage-iterations ${STAGES:-120 380} --chunk 10 \
+    --start-state-episodes "${EPISODES:-2048}" --start-state-phase "$phase" --start-state-fraction "$frac" \
+    --time-limit-s "$limit" --out "/tmp/runs/$name/$t" "$@" > "/tmp/runs/$name/$t.log" 2>&1 &
   pids+=($!)
 done
 for p in "${pids[@]}"; do wait "$p" || true; done
-for s in ${SEEDS:-0 1}; do
-  echo "== seed $s"; filt "curriculum|resumed|paused|Error|error|Traceback|File" 8 < "/tmp/runs/$name/s$s.log"
-  python3 - "/tmp/runs/$name/s$s" <<'PY' || true
+for t in "${tags[@]}"; do
+  echo "== $t"; filt "curriculum|resumed|paused|Error|error|Traceback|File" 8 < "/tmp/runs/$name/$t.log"
+  python3 - "/tmp/runs/$name/$t" <<'PY' || true
 import csv, json, sys
 run = sys.argv[1]
 p = json.load(open(f"{run}/progress.json"))
@@ -37,8 +39,8 @@ for r in rows[::max(1, len(rows) // 12)] + rows[-1:]:
 PY
 done
 if [ "${EVAL:-1}" != 0 ]; then
-  for s in ${SEEDS:-0 1}; do
-    run=/tmp/runs/$name/s$s
+  for t in "${tags[@]}"; do
+    run=/tmp/runs/$name/$t
     [ -f "$run/progress.json" ] || continue
     best=$(python3 -c "import json; p=json.load(open('$run/progress.json')); b=p['best']; print(b[max(b, key=int)]['path'])")
     for ck in "$best" last.pt; do
