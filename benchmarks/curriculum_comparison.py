@@ -32,7 +32,10 @@ def run_one(config: str, w: float, seed: int, args, out_root: Path) -> dict:
     targs = tr.build_parser().parse_args([
         "--reward", config, "--w", str(w), "--num-envs", str(args.num_envs), "--device", args.device,
         "--seed", str(seed), "--out", str(out), "--stage-iterations", *[str(per_stage)] * stages,
-        "--chunk", str(min(args.chunk, per_stage))])
+        "--chunk", str(min(args.chunk, per_stage)),
+        *(["--start-state-episodes", str(args.start_state_episodes), "--start-state-fraction",
+           str(args.start_state_fraction), "--start-state-phase", args.start_state_phase]
+          if args.start_state_episodes else [])])
     t0 = time.time()
     progress = tr.train(targs)
     best = progress["best"][str(stages - 1)]
@@ -104,6 +107,11 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--episodes", type=int, default=1024)
     p.add_argument("--chunk", type=int, default=25)
     p.add_argument("--device", default="cuda", choices=["cpu", "cuda"])
+    p.add_argument("--start-state-episodes", type=int, default=0,
+                   help="every run restarts a share of its episodes from scripted-oracle states (policies.train "
+                        "--start-state-episodes; 0 = the paper's resets only)")
+    p.add_argument("--start-state-fraction", type=float, default=0.3)
+    p.add_argument("--start-state-phase", choices=["grasp", "all"], default="grasp")
     p.add_argument("--runs", type=Path, default=ROOT / "runs" / "curriculum")
     p.add_argument("--json", type=Path, default=ROOT / "benchmarks" / "results" / "curriculum_comparison.json")
     p.add_argument("--merge", nargs="+", default=None, metavar="JSON",
@@ -131,6 +139,8 @@ def main(argv: list[str] | None = None) -> None:
         configs, ws = args.configs, args.w
         result = {"benchmark": "curriculum_comparison", "machine": machine_info(args.device),
                   "num_envs": args.num_envs, "iterations_per_run": args.iterations,
+                  "start_states": ({"episodes": args.start_state_episodes, "fraction": args.start_state_fraction,
+                                    "phase": args.start_state_phase} if args.start_state_episodes else None),
                   "env_steps_per_run": rows[0]["env_steps"] if rows else None, "rows": rows}
     write_outputs(result, configs, ws, args.json)
 

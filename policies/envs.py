@@ -55,12 +55,17 @@ def attach_start_states(env, episodes: int, fraction: float, path, phase: str = 
 
     from fidelity.start_states import StartStates, record_start_states
 
+    import json
+
     path = Path(path)
+    info_path = path.with_suffix(".json")
     if path.exists():
-        states, info = StartStates.load(path), {"loaded_from": path.name}
+        states = StartStates.load(path)
+        info = {**(json.loads(info_path.read_text()) if info_path.exists() else {}), "loaded_from": path.name}
     else:
         states, info = record_start_states(env, episodes)
         states.save(path)
+        info_path.write_text(json.dumps(info, indent=2))
     recorded = len(states)
     states = states.phase(phase)
     env.use_start_states(states, fraction)

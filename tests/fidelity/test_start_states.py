@@ -136,5 +136,6 @@ def test_training_with_restarts_records_once_and_resumes(tmp_path):
     assert progress["done"] and progress["iterations_done"] == 2
     meta = json.loads((out / "last.json").read_text())
     assert meta["start_states"]["loaded_from"] == "start_states_rank0.pt"
+    assert meta["start_states"]["oracle_success_strict"] > 0.5  # the recording statistics are kept
     with pytest.raises(SystemExit, match="nominal scene"):
         tr.main(["--device", "cpu", "--out", str(tmp_path / "x"), "--start-state-episodes", "8", "--dr"])

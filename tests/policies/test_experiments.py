@@ -75,3 +75,16 @@ def test_curriculum_learning_progress_from_training_log(tmp_path):
     with pytest.raises(SystemExit):  # a row whose run folder is missing is an error, not a silent blank
         curriculum_comparison.main(["--merge", str(part), "--refresh-from-runs", "--runs", str(tmp_path / "none"),
                                     "--json", str(out)])
+
+
+def test_curriculum_comparison_passes_start_states_to_every_run(tmp_path):
+    out = tmp_path / "cc.json"
+    curriculum_comparison.main(["--configs", "r1r2+r3", "--w", "10", "--seeds", "0", "--iterations", "2",
+                                "--num-envs", "8", "--episodes", "4", "--chunk", "1", "--device", "cpu",
+                                "--start-state-episodes", "8", "--start-state-fraction", "0.4",
+                                "--runs", str(tmp_path / "runs"), "--json", str(out)])
+    data = json.loads(out.read_text())
+    assert data["start_states"] == {"episodes": 8, "fraction": 0.4, "phase": "grasp"}
+    meta = json.loads((tmp_path / "runs" / "r1r2+r3_w10_s0" / "last.json").read_text())
+    assert meta["start_states"]["fraction"] == 0.4 and meta["start_states"]["phase"] == "grasp"
+    assert meta["start_states"]["states"] < meta["start_states"]["recorded_states"]  # grasp phase only
