@@ -152,8 +152,10 @@ class Oracle:
         along = (rel * log_axis(s.H_l)).sum(dim=1)
         off_axis = (rel.square().sum(dim=1) - along.square()).clamp(min=0.0).sqrt()
         # a thick log stops the jaws short of 85 % closure: jaws at rest past 45 % also hold it (measured on CPU,
-        # log radius +50 %, 64 episodes: 0 % paper success, the oracle kept closing and lifted the log it held)
-        jaws_stopped_on_log = (jaw > 0.45) & (s.qd[:, 5].abs() < 0.05)
+        # log radius +50 %, 64 episodes: 0 % paper success, the oracle kept closing and lifted the log it held),
+        # and so do jaws past 45 % that both touch the log: while the crane lifts they creep, and the rest test
+        # alone sent the oracle back to CLOSE, lowering the grapple again (+50 %: 21 → 43 %, 256 episodes seed 1)
+        jaws_stopped_on_log = (jaw > 0.45) & ((s.qd[:, 5].abs() < 0.05) | s.jaw_contact.all(dim=1))
         in_grip = (off_axis < 0.25) & (along.abs() < 1.5) & ((jaw > 0.85) | jaws_stopped_on_log)
         near_unl = (p_l[:, :2] - self.unl[:2]).norm(dim=1) < 0.25
         low_hold = p_l[:, 2] < self.safe_z - self.hook_to_tcp - 0.3
@@ -268,12 +270,17 @@ class Oracle:
 
 
 def run_oracle(episodes: int, seed: int = 0, device: str = "cpu", num_envs: int | None = None,
-               backend: str = "mjwarp", progress: bool = True, memoryless: bool = False) -> dict:
-    """Run the oracle for ``episodes`` randomized episodes; return the success statistics."""
-    from fidelity.env import make_env
+               backend: str = "mjwarp", progress: bool = True, memoryless: bool = False,
+               log_radius_scale: float = 1.0) -> dict:
+    """Run the oracle for ``episodes`` randomized episodes (log radius × ``log_radius_scale``); return the success
+    statistics."""
+    from fidelity.env import Randomization, make_env
 
+    if log_radius_scale <= 0:
+        raise ValueError(f"log_radius_scale must be positive, got {log_radius_scale}")
     num_envs = min(episodes, num_envs or (64 if device == "cpu" else 1024))
-    env = make_env(num_envs, device=device, backend=backend, seed=seed)
+    rand = Randomization(log_radius_scale=(log_radius_scale, log_radius_scale))
+    env = make_env(num_envs, device=device, backend=backend, seed=seed, randomization=rand)
     oracle = Oracle(num_envs, env.device, env.spec, env.cfg.control_dt_s, memoryless=memoryless)
     counts = {k: 0 for k in FAILURE_REASONS}
     n_paper = n_strict = n_total = 0
@@ -316,6 +323,7 @@ def run_oracle(episodes: int, seed: int = 0, device: str = "cpu", num_envs: int 
         "machine": machine_info(str(env.device)),
         "backend": backend,
         "memoryless": memoryless,
+        "log_radius_scale": log_radius_scale,
         "success_rate_paper": n_paper / n_total,
         "success_rate_strict": n_strict / n_total,
         "ci95_paper": wilson_interval(n_paper, n_total),
@@ -335,11 +343,14 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--backend", default="mjwarp", choices=["mjwarp", "mjc"])
     parser.add_argument("--json", type=Path, default=None, help="write the result JSON here")
     parser.add_argument("--memoryless", action="store_true", help="phase inferred from the state (DAgger expert)")
+    parser.add_argument("--log-radius-scale", type=float, default=1.0, help="log radius × this (generalization rows)")
     args = parser.parse_args(argv)
     if args.episodes <= 0:
         parser.error("--episodes must be positive")
+    if args.log_radius_scale <= 0:
+        parser.error("--log-radius-scale must be positive")
     result = run_oracle(args.episodes, args.seed, args.device, args.num_envs, args.backend,
-                        memoryless=args.memoryless)
+                        memoryless=args.memoryless, log_radius_scale=args.log_radius_scale)
     from fidelity.machine import emit_json
 
     emit_json(result, args.json)

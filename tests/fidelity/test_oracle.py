@@ -75,3 +75,26 @@ def test_memoryless_descent_has_state_hysteresis():
     assert ph.tolist() == [oracle.DESCEND, oracle.APPROACH]
     q[:, 4] = goal + 0.5  # too far off even for the loose test
     assert o.infer_phase(s._replace(q=q)).tolist() == [oracle.APPROACH, oracle.APPROACH]
+
+
+def test_memoryless_thick_log_grip_counts_jaw_contact():
+    """Jaws stopped short of full closure on a thick log still creep while the crane lifts; with both jaws touching
+    the log the memoryless oracle counts it as held (was: only jaws at rest, so it fell back to CLOSE and lowered
+    the grapple again — log radius +50 %, CPU, 256 episodes seed 1: 21 → 43 % paper success, nominal 256 episodes
+    still 100 % strict)."""
+    import torch
+
+    from fidelity.env import make_env
+
+    env = make_env(3, device="cpu", seed=4)
+    env.reset()
+    o = oracle.Oracle(3, env.device, env.spec, env.cfg.control_dt_s, memoryless=True)
+    s = env.sim.state()
+    q, qd = s.q.clone(), s.qd.clone()
+    q[:, 5] = o.jaw_open + 0.55 * (o.jaw_closed - o.jaw_open)  # 55 % closed: stopped on a thick log
+    qd[:, 5] = 0.2  # still creeping
+    p_gb = s.p_l + torch.tensor([0.0, 0.0, 0.05])  # on the log axis, just above its centre
+    contact = torch.tensor([[True, True], [True, False], [False, False]])
+    s = s._replace(q=q, qd=qd, p_gb=p_gb, v_gb=torch.zeros_like(s.v_gb), jaw_contact=contact)
+    ph = o.infer_phase(s).tolist()
+    assert ph[0] in (oracle.LIFT, oracle.CARRY) and ph[1] == oracle.CLOSE and ph[2] == oracle.CLOSE
