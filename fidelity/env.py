@@ -197,10 +197,11 @@ class LogLoadingEnv(VecEnv):
                 # are reported on their own
                 from_state = ok & self.from_start_state
                 ok_paper_start = ok & ~self.from_start_state
-                n_state = from_state.sum()
-                extras["log"]["/start_state/success_rate_paper"] = \
-                    (self.task.success_paper(state) & from_state).sum() / n_state.clamp(min=1)
-                if bool(ok_paper_start.any()):
+                n_state, n_paper = torch.stack([from_state.sum(), ok_paper_start.sum()]).tolist()  # one sync
+                if n_state:  # logged only when such episodes ended: a step without them must not count as 0
+                    extras["log"]["/start_state/success_rate_paper"] = \
+                        (self.task.success_paper(state) & from_state).sum() / n_state
+                if n_paper:
                     extras["log"].update(self.task.episode_log(state, ok_paper_start))
             elif bool(ok.any()):
                 extras["log"].update(self.task.episode_log(state, ok))

@@ -8,7 +8,7 @@ import torch
 from fidelity.env import Randomization, make_env
 from fidelity.oracle import Oracle
 from fidelity.start_states import StartStates, record_start_states
-from fidelity.task import TaskError
+from fidelity.task import FAILURE_REASONS, TaskError
 
 
 @pytest.fixture(scope="module")
@@ -79,10 +79,14 @@ def test_mixture_and_statistics_keep_to_the_paper_starts(recorded):
     zero = torch.zeros(64, 6)
     for _ in range(env.max_episode_length - 1):
         env.step(zero)
-    extras = env.step(zero)[3]
-    log = extras["log"]
-    assert "/start_state/success_rate_paper" in log and "/success_rate_paper" in log
-    assert 0.0 <= float(log["/start_state/success_rate_paper"]) <= 1.0
+    flags = env.from_start_state.clone()  # the last step resets the worlds and draws new flags
+    log = env.step(zero)[3]["log"]
+    ok = env.last_outcome["success_paper"]
+    assert float(log["/success_rate_paper"]) == pytest.approx(float((ok & ~flags).sum() / (~flags).sum()))
+    assert float(log["/start_state/success_rate_paper"]) == pytest.approx(float((ok & flags).sum() / flags.sum()))
+    reason = env.last_outcome["reason"]
+    never_reached = float(((reason == FAILURE_REASONS.index("never_reached")) & ~flags).sum() / (~flags).sum())
+    assert float(log["/outcome/never_reached"]) == pytest.approx(never_reached)
     # fraction 1: no paper start ends, so no paper statistics are reported
     env.use_start_states(states, 1.0)
     env.reset()
