@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import json
+from pathlib import Path
+
 import torch
 from rsl_rl.env import VecEnv
 
@@ -51,11 +54,7 @@ def attach_start_states(env, episodes: int, fraction: float, path, phase: str = 
     ``phase`` (``grasp``: at the log, not yet lifted; ``all``): recorded in ``episodes`` nominal episodes and saved
     to ``path``, or read from ``path`` when it exists (a resumed run keeps its states). Returns what was recorded,
     for the run's metadata."""
-    from pathlib import Path
-
     from fidelity.start_states import StartStates, record_start_states
-
-    import json
 
     path = Path(path)
     info_path = path.with_suffix(".json")
