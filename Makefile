@@ -27,7 +27,7 @@ fmu: install
 # Main job on embedded defaults: the shipped low-fidelity policy, zero-shot in the Exudyn model with the native
 # hydraulics, fine-tuned there, evaluated again, report + plots + videos in out/transfer (≈ 8 min on 2 cores).
 demo: install
-	$(PY) -m fidelity.mjcf --out out/forwarder.xml
+	$(PY) -m fidelity.lowfi.mjcf --out out/forwarder.xml
 	@# an interrupted demo resumes where it stopped; a finished one is kept (nothing is overwritten)
 	@if [ -f out/transfer/report.json ]; then echo "out/transfer/report.md is from a finished run; rm -r out/transfer to run it again"; \
 	else MUJOCO_GL=egl $(PY) -m transfer.finetune --out out/transfer; fi

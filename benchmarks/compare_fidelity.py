@@ -21,8 +21,19 @@ import sys
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
+import torch
+
+from fidelity.exudyn.env import ExudynVecEnv, make_sim_config
+from fidelity.lowfi.env import make_env as make_lowfi
+from fidelity.machine import machine_info
+from fidelity.task import TaskConfig, wilson_interval
+from hydraulics.fmu import FmuError, load_mapping, validate_fmu
+from policies.checkpoint import CheckpointError, validate_checkpoint
+from policies.evaluate import load_policy
+from transfer.evaluation import path_rmse, run_episodes
+
+ROOT = Path(__file__).resolve().parents[1]  # the checkout (default paths)
+
 
 FIDELITIES = ("mjwarp", "mjc", "exudyn-ideal", "exudyn-hydraulic", "exudyn-fmu")
 SHIPPED = ROOT / "policies" / "checkpoints" / "policy.pt"
@@ -50,27 +61,20 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def make_env(fidelity: str, n: int, seed: int, task, args):
-    from fidelity.env import make_env as make_lowfi
-
     if fidelity == "mjwarp":
-        import torch
-
         device = args.device or ("cuda" if torch.cuda.is_available() else "cpu")
         return make_lowfi(n, device=device, task_config=task, seed=seed)
     if fidelity == "mjc":
         return make_lowfi(n, device="cpu", backend="mjc", task_config=task, seed=seed)
-    from fidelity.exudyn_env import ExudynVecEnv, make_sim_config
 
     act = fidelity.split("-", 1)[1]
     extra = dict(fmu_path=str(args.fmu), fmu_mapping=str(args.fmu_map)) if act == "fmu" and args.fmu else {}
-    return ExudynVecEnv(n, make_sim_config(act, task_config=task, **extra), workers=min(args.workers, n),
+    return ExudynVecEnv(n, make_sim_config(act, **extra), workers=min(args.workers, n),
                         task_config=task, seed=seed)
 
 
 def _merge(ms: list[dict]) -> dict:
     """Pool per-seed metrics (counts added, rates re-derived, maxima taken)."""
-    from fidelity.task import wilson_interval
-
     if len(ms) == 1:
         return ms[0]
     n = sum(m["episodes"] for m in ms)
@@ -99,12 +103,6 @@ def _merge(ms: list[dict]) -> dict:
 
 
 def compare(args: argparse.Namespace) -> dict:
-    from fidelity.machine import machine_info
-    from fidelity.task import TaskConfig
-    from policies.checkpoint import validate_checkpoint
-    from policies.evaluate import load_policy
-    from transfer.evaluation import path_rmse, run_episodes
-
     policies = {"lowfi": args.checkpoint or SHIPPED}
     hifi = args.hifi_checkpoint or (HIFI if HIFI.exists() and args.checkpoint is None else None)
     if hifi:
@@ -184,15 +182,12 @@ def plot(res: dict, path: Path) -> None:
 
 def main(argv: list[str] | None = None) -> dict:
     args = build_parser().parse_args(argv)
-    from policies.checkpoint import CheckpointError
 
     if args.episodes <= 0 or args.workers < 0:
         raise SystemExit("error: --episodes must be positive and --workers >= 0")
     if "exudyn-fmu" in args.fidelities and (args.fmu is None) != (args.fmu_map is None):
         raise SystemExit("error: pass both --fmu and --fmu-map (or neither for the reference FMU)")
     if args.fmu is not None:
-        from hydraulics.fmu import FmuError, load_mapping, validate_fmu
-
         try:
             validate_fmu(args.fmu, load_mapping(args.fmu_map))
         except (FmuError, OSError) as exc:

@@ -11,21 +11,20 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
+import numpy as np
 
-from fidelity.machine import machine_info  # noqa: E402
-from fidelity.task import REWARD_STAGES  # noqa: E402
+from fidelity.machine import machine_info
+from fidelity.task import REWARD_STAGES
+from policies import evaluate as ev
+from policies import train as tr
+
+ROOT = Path(__file__).resolve().parents[1]  # the checkout (default paths)
 
 
 def run_one(config: str, w: float, seed: int, args, out_root: Path) -> dict:
-    from policies import evaluate as ev
-    from policies import train as tr
-
     stages = len(REWARD_STAGES[config])
     per_stage = max(1, args.iterations // stages)
     out = out_root / f"{config}_w{w:g}_s{seed}"
@@ -56,8 +55,6 @@ def learning_progress(metrics_csv: Path) -> dict:
     configurations apart. Outcomes are exclusive, so reach = 1 − never_reached and grasp = reach − never_grasped −
     pushed_out_of_reach (a log pushed away ungrasped after it was reached).
     """
-    from policies import train as tr
-
     rows = tr._read_rows(metrics_csv, 0)
     last = rows[-max(1, len(rows) // 10):]
     mean = lambda k: tr._mean(last, k)  # noqa: E731
@@ -74,7 +71,6 @@ def heatmap(rows: list[dict], configs: list[str], ws: list[float], key: str, pat
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    import numpy as np
 
     grid = np.full((len(configs), len(ws)), np.nan)
     for i, c in enumerate(configs):

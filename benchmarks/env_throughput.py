@@ -15,18 +15,16 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 import time
 from pathlib import Path
 
 import torch
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
+from fidelity.lowfi.env import make_env
+from fidelity.machine import machine_info
+from fidelity.task import OBS_DIM
 
-from fidelity.env import make_env  # noqa: E402
-from fidelity.machine import machine_info  # noqa: E402
-from fidelity.task import OBS_DIM  # noqa: E402
+ROOT = Path(__file__).resolve().parents[1]  # the checkout (default paths)
 
 
 def _sync(device: torch.device) -> None:

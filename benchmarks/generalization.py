@@ -9,13 +9,12 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
+from fidelity.machine import machine_info
+from policies import evaluate as ev
 
-from fidelity.machine import machine_info  # noqa: E402
+ROOT = Path(__file__).resolve().parents[1]  # the checkout (default paths)
 
 # The paper's best agent (shared/reference/forwarder-spec-facts.md); None where the paper gives no number.
 SCENARIOS: list[tuple[str, list[str], float | None]] = [
@@ -39,8 +38,6 @@ SCENARIOS: list[tuple[str, list[str], float | None]] = [
 
 
 def main(argv: list[str] | None = None) -> None:
-    from policies import evaluate as ev
-
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--checkpoint", type=Path, default=ev.SHIPPED)
     p.add_argument("--episodes", type=int, default=1024)

@@ -29,17 +29,22 @@ from __future__ import annotations
 import argparse
 import json
 import statistics
-import sys
 from pathlib import Path
 
 import numpy as np
 import torch
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
+from fidelity.env import Randomization
+from fidelity.exudyn.actuation import FUNCTIONS
+from fidelity.exudyn.env import ExudynVecEnv, make_sim_config
+from fidelity.lowfi.env import make_env
+from fidelity.machine import machine_info
+from fidelity.spec import ACTIVE_JOINT_NAMES
+from fidelity.task import FAILURE_REASONS, TaskConfig
+from policies.checkpoint import CheckpointError, validate_checkpoint
+from policies.evaluate import SHIPPED, load_policy
 
-from fidelity.exudyn_actuation import FUNCTIONS  # noqa: E402
-from fidelity.spec import ACTIVE_JOINT_NAMES  # noqa: E402
+ROOT = Path(__file__).resolve().parents[1]  # the checkout (default paths)
 
 JAWS = [ACTIVE_JOINT_NAMES.index(j) for j in ("j8", "j9")]  # in the 7 active joints
 GRAPPLE, BOOM = FUNCTIONS.index("grapple"), FUNCTIONS.index("boom_lift")  # hydraulic function index
@@ -52,12 +57,8 @@ def make_backend_env(backend: str, num_envs: int, workers: int, task, seed: int)
     (``mjwarp``) or with every function's set-point at half speed (``mjwarp-slow50``,
     ``Randomization.actuator_rate_scale``). The same seed gives the same initial states in all four."""
     if backend in ("ideal", "hydraulic"):
-        from fidelity.exudyn_env import ExudynVecEnv, make_sim_config
-
-        return ExudynVecEnv(num_envs, make_sim_config(backend, task_config=task), workers=min(workers, num_envs),
+        return ExudynVecEnv(num_envs, make_sim_config(backend), workers=min(workers, num_envs),
                             task_config=task, seed=seed)
-    from fidelity.env import Randomization, make_env
-
     slow = Randomization(actuator_rate_scale=(0.5, 0.5)) if backend == "mjwarp-slow50" else Randomization()
     return make_env(num_envs, device="cpu", task_config=task, seed=seed, randomization=slow)
 
@@ -65,9 +66,6 @@ def make_backend_env(backend: str, num_envs: int, workers: int, task, seed: int)
 def play(backend: str, episodes: int, seed: int, num_envs: int, workers: int, checkpoint: Path | None,
          pinch_gap_rad: float, pinch_min_steps: int) -> list[dict]:
     """Per-episode grasp measurements of ``episodes`` seeded episodes with one actuator back-end."""
-    from fidelity.task import FAILURE_REASONS, TaskConfig
-    from policies.evaluate import SHIPPED, load_policy
-
     task = TaskConfig()  # the paper's r1r2+r3, w 10 (rewards are not used here)
     env = make_backend_env(backend, num_envs, workers, task, seed)
     rows: list[dict] = []
@@ -210,13 +208,10 @@ def main(argv: list[str] | None = None) -> dict:
     if args.episodes <= 0 or args.num_envs <= 0 or args.pinch_min_steps <= 0:
         p.error("--episodes, --num-envs and --pinch-min-steps must be positive")
     if args.checkpoint is not None:
-        from policies.checkpoint import CheckpointError, validate_checkpoint
-
         try:
             validate_checkpoint(args.checkpoint)
         except CheckpointError as exc:
             p.error(str(exc))
-    from fidelity.machine import machine_info
 
     per_backend = {b: play(b, args.episodes, args.seed, args.num_envs, args.workers, args.checkpoint,
                            args.pinch_gap_rad, args.pinch_min_steps) for b in args.backends}

@@ -20,13 +20,14 @@ import sys
 import tempfile
 import time
 
-REPO = pathlib.Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO))
+import numpy as np
 
-import numpy as np  # noqa: E402
+from hydraulics import CylinderConfig, ModelCylinderActuator, SupplyConfig, ValveConfig
+from hydraulics.fmu import FmuActuator, reference_cylinder_parameters
+from hydraulics.fmus.build import build_fmu
+from hydraulics.forwarder import build_forwarder_circuit
 
-from hydraulics import CylinderConfig, NativeCylinderActuator, SupplyConfig, ValveConfig  # noqa: E402
-from hydraulics.forwarder import build_forwarder_circuit  # noqa: E402
+REPO = pathlib.Path(__file__).resolve().parents[1]  # the checkout (default paths)
 
 
 def cpu_model() -> str:
@@ -84,7 +85,7 @@ def main(argv=None) -> int:
                      "wall_s": wall, "steps_per_s": steps / wall, "us_per_step": 1e6 * wall / steps,
                      "wall_s_per_simulated_s": wall / (steps * args.dt), "note": note})
 
-    native = min(run_single(NativeCylinderActuator(cfg, supply), args.steps, args.dt) for _ in range(args.repeats))
+    native = min(run_single(ModelCylinderActuator(cfg, supply), args.steps, args.dt) for _ in range(args.repeats))
     record("native_cylinder", native, args.steps,
            f"pure Python, {math.ceil(args.dt / cfg.max_substep_s)} backward-Euler substeps x "
            f"{cfg.newton_iterations} Newton iterations")
@@ -94,8 +95,6 @@ def main(argv=None) -> int:
                 else "fmu_cylinder_fmi3 (reference FMU FMI 3.0 via fmpy FMU3Slave)")
         row = {"implementation": name, "available": False}
         try:
-            from hydraulics.fmu import FmuActuator, reference_cylinder_parameters
-            from hydraulics.fmus.build import build_fmu
             with tempfile.TemporaryDirectory() as tmp:
                 path = build_fmu(tmp, fmi_version=version)
                 act = FmuActuator(REPO / "hydraulics" / "fmus" / "hydraulic_cylinder.toml", fmu_path=path,

@@ -8,17 +8,16 @@ returns fresh observation tensors.
 from __future__ import annotations
 
 import math
+from contextlib import nullcontext
 from dataclasses import dataclass, fields
 
 import torch
 from rsl_rl.env import VecEnv
 from tensordict import TensorDict
 
-from fidelity import mjcf
-from fidelity.sim import SimBackend, WorldParams
+from fidelity.backend import SimBackend, WorldParams
 from fidelity.spec import DEFAULT_SPEC, ForwarderSpec
 from fidelity.task import FAILURE_REASONS, OBS_DIM, LogLoadingTask, TaskConfig, TaskError
-
 
 ROUGH_TERRAIN_CUBES = 24  # terrain cubes of a rough-ground model (DR training and the rough-terrain test)
 
@@ -101,10 +100,6 @@ class LogLoadingEnv(VecEnv):
 
     def __init__(self, sim: SimBackend, task_config: TaskConfig = TaskConfig(), seed: int = 0,
                  randomization: Randomization = Randomization(), spec: ForwarderSpec = DEFAULT_SPEC) -> None:
-        physics_dt = sim.mj_model.opt.timestep
-        if abs(physics_dt * sim.physics_steps_per_control - task_config.control_dt_s) > 1e-6:
-            raise TaskError(f"{sim.physics_steps_per_control} physics steps of {physics_dt} s do not make the "
-                            f"control period of {task_config.control_dt_s} s")
         self.sim, self.spec = sim, spec
         self.num_envs = sim.num_worlds
         self.num_actions = 6
@@ -140,7 +135,6 @@ class LogLoadingEnv(VecEnv):
     def _stream(self):
         on_stream = getattr(self.sim, "on_stream", None)
         if on_stream is None:
-            from contextlib import nullcontext
             return nullcontext()
         return on_stream()
 
@@ -309,30 +303,4 @@ class LogLoadingEnv(VecEnv):
         self.task.set_stage(stage)
 
 
-def make_env(num_envs: int, device: str = "cpu", backend: str = "mjwarp", task_config: TaskConfig = TaskConfig(),
-             seed: int = 0, randomization: Randomization = Randomization(), spec: ForwarderSpec = DEFAULT_SPEC,
-             options: mjcf.SimOptions | None = None) -> LogLoadingEnv:
-    """Build a :class:`LogLoadingEnv` on ``mjwarp`` (cpu or cuda) or the C-MuJoCo reference ``mjc`` backend."""
-    if num_envs <= 0:
-        raise TaskError(f"num_envs must be positive, got {num_envs}")
-    from fidelity.machine import configure_torch_threads
-
-    configure_torch_threads(device)
-    options = options or mjcf.SimOptions()
-    substeps = round(task_config.control_dt_s / options.timestep_s)
-    if backend == "mjwarp":
-        from fidelity.sim_mjwarp import MjWarpSim
-
-        sim = MjWarpSim(num_envs, device=device, spec=spec, options=options, substeps=substeps)
-    elif backend == "mjc":
-        if device != "cpu":
-            raise TaskError("the C-MuJoCo backend runs on the CPU only (device='cpu')")
-        from fidelity.sim_mjc import MjCSim
-
-        sim = MjCSim(num_envs, spec=spec, options=options, substeps=substeps)
-    else:
-        raise TaskError(f"unknown backend {backend!r}; choose 'mjwarp' or 'mjc'")
-    return LogLoadingEnv(sim, task_config, seed=seed, randomization=randomization, spec=spec)
-
-
-__all__ = ["LogLoadingEnv", "Randomization", "make_env", "FAILURE_REASONS"]
+__all__ = ["LogLoadingEnv", "Randomization", "FAILURE_REASONS"]

@@ -7,6 +7,8 @@ import os
 import platform
 from pathlib import Path
 
+import torch
+
 
 def cpu_model() -> str:
     try:
@@ -24,8 +26,6 @@ def machine_info(device: str = "cpu") -> dict:
     info = {"cpu": cpu_model(), "cpu_cores": os.cpu_count(), "gpu": None, "device": device,
             "python": platform.python_version()}
     if str(device).startswith("cuda"):
-        import torch
-
         if torch.cuda.is_available():
             info["gpu"] = torch.cuda.get_device_name(0)
     return info
@@ -39,7 +39,6 @@ def configure_torch_threads(device: str) -> None:
     """
     if str(device).startswith("cuda"):
         return
-    import torch
 
     torch.set_num_threads(int(os.environ.get("FORWARDER_TORCH_THREADS", "1")))
 

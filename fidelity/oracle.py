@@ -25,8 +25,10 @@ from pathlib import Path
 
 import torch
 
+from fidelity.env import Randomization
+from fidelity.machine import emit_json, machine_info
 from fidelity.spec import BOOM_ELEVATION_AT_ZERO_RAD, DEFAULT_SPEC, JIB_ANGLE_AT_ZERO_RAD, ForwarderSpec
-from fidelity.task import FAILURE_REASONS, SimState, wilson_interval
+from fidelity.task import FAILURE_REASONS, SimState, TaskConfig, wilson_interval
 
 APPROACH, DESCEND, CLOSE, LIFT, CARRY, LOWER, OPEN, RETRACT = range(8)
 PHASES = ("approach", "descend", "close", "lift", "carry", "lower", "open", "retract")
@@ -95,7 +97,7 @@ class Oracle:
     """Batched scripted controller; call :meth:`act` with the current :class:`SimState` every control step."""
 
     def __init__(self, num_envs: int, device: torch.device | str, spec: ForwarderSpec = DEFAULT_SPEC,
-                 control_dt_s: float = 0.09, memoryless: bool = False) -> None:
+                 control_dt_s: float = TaskConfig().control_dt_s, memoryless: bool = False) -> None:
         self.spec, self.n, self.dt, self.memoryless = spec, num_envs, control_dt_s, memoryless
         self.device = torch.device(device)
         self.ik = CraneIK(spec, self.device)
@@ -274,7 +276,8 @@ def run_oracle(episodes: int, seed: int = 0, device: str = "cpu", num_envs: int 
                log_radius_scale: float = 1.0) -> dict:
     """Run the oracle for ``episodes`` randomized episodes (log radius × ``log_radius_scale``); return the success
     statistics."""
-    from fidelity.env import Randomization, make_env
+    # here, not at the top: importing mujoco_warp costs seconds, and the Exudyn side imports Oracle without it
+    from fidelity.lowfi.env import make_env
 
     if log_radius_scale <= 0:
         raise ValueError(f"log_radius_scale must be positive, got {log_radius_scale}")
@@ -314,7 +317,6 @@ def run_oracle(episodes: int, seed: int = 0, device: str = "cpu", num_envs: int 
             print(f"oracle: {n_total}/{episodes} episodes, strict {n_strict / n_total:.3f}, "
                   f"paper {n_paper / n_total:.3f}", file=sys.stderr)
         del s, mask
-    from fidelity.machine import machine_info
 
     return {
         "episodes": n_total,
@@ -351,7 +353,6 @@ def main(argv: list[str] | None = None) -> None:
         parser.error("--log-radius-scale must be positive")
     result = run_oracle(args.episodes, args.seed, args.device, args.num_envs, args.backend,
                         memoryless=args.memoryless, log_radius_scale=args.log_radius_scale)
-    from fidelity.machine import emit_json
 
     emit_json(result, args.json)
 

@@ -1,6 +1,6 @@
 """The one machine spec of the trailer forwarder, its bunk and the log.
 
-Every number that describes the machine lives here; :mod:`fidelity.mjcf` generates the MuJoCo model from it
+Every number that describes the machine lives here; :mod:`fidelity.lowfi.mjcf` generates the MuJoCo model from it
 and the Exudyn model is built from it too. Sources are the paper's tables (joint limits, masses) and the
 paper's URDF (link lengths), see ``shared/reference/forwarder-spec-facts.md``.
 

@@ -20,6 +20,7 @@ from pathlib import Path
 
 import torch
 
+from fidelity.oracle import Oracle
 from fidelity.task import TaskError
 
 
@@ -95,8 +96,6 @@ def record_start_states(env, episodes: int, every: int = 3, successful_only: boo
     ``episodes`` episodes and keep the state of every ``every``-th control step of the episodes that ended in
     strict success (all of them with ``successful_only=False``), up to the step the log first reaches the target
     (paper criterion). Returns the states and recording statistics."""
-    from fidelity.oracle import Oracle
-
     if not env.randomization.is_nominal:
         raise TaskError("start states are recorded (and restored) on the nominal scene only")
     if every <= 0 or episodes <= 0:

@@ -95,7 +95,9 @@ class ResetConfig:
 class TaskConfig:
     """The paper's task: timing, reward configuration, success thresholds.
 
-    control_dt_s: action period (paper: 0.09 s = 3 physics steps of 0.03 s); episode_steps: 300 (27 s).
+    physics_dt_s: physics step of the low-fidelity model (paper: 0.03 s); physics_steps_per_control: physics steps
+    per action (paper: 3). The action period :attr:`control_dt_s` is derived from the two (paper: 0.09 s) and every
+    fidelity takes it from here. episode_steps: 300 control periods (27 s).
     reward: one of :data:`REWARD_STAGES`; stage: index of the curriculum stage; weight_b: b (= w).
     goal_lead_m: the joint goal may lead the measured joint by at most this much (rad / m, per active
     joint): hydraulic-like anti-windup so a blocked joint does not store a far-away goal. The jaws get more, so
@@ -106,7 +108,8 @@ class TaskConfig:
     stage: int = 0
     weight_b: float = 10.0
     step_penalty: float = 0.1
-    control_dt_s: float = 0.09
+    physics_dt_s: float = 0.03
+    physics_steps_per_control: int = 3
     episode_steps: int = 300
     success_x_ltgt: float = 0.6  # paper: x_ltgt > 0.6  <=>  log centre within 0.8165 m of the target
     reach_distance_m: float = 0.5  # "reached": tool point this close to the log centre at least once
@@ -121,10 +124,15 @@ class TaskConfig:
             raise TaskError(f"unknown reward configuration {self.reward!r}; choose one of {list(REWARD_STAGES)}")
         if not 0 <= self.stage < len(REWARD_STAGES[self.reward]):
             raise TaskError(f"reward {self.reward!r} has stages 0..{len(REWARD_STAGES[self.reward]) - 1}, got {self.stage}")
-        if self.episode_steps <= 0 or self.control_dt_s <= 0:
-            raise TaskError("episode_steps and control_dt_s must be positive")
+        if self.episode_steps <= 0 or self.physics_steps_per_control <= 0 or not self.physics_dt_s > 0:
+            raise TaskError("episode_steps, physics_steps_per_control and physics_dt_s must be positive")
         if len(self.goal_lead) != 7:
             raise TaskError("goal_lead needs 7 values (active joints)")
+
+    @property
+    def control_dt_s(self) -> float:
+        """Action period (s) = physics step × physics steps per action."""
+        return self.physics_dt_s * self.physics_steps_per_control
 
     @property
     def num_stages(self) -> int:

@@ -17,16 +17,21 @@ import abc
 import math
 from dataclasses import dataclass
 
-from .components import (CylinderConfig, MotorConfig, SupplyConfig, end_stop_force, stribeck_friction)
-from .integrator import (ChamberParams, chamber_params_from_cylinder, chamber_params_from_motor, integrate_step,
-                         predict_opening)
+from .components import CylinderConfig, MotorConfig, SupplyConfig, end_stop_force, stribeck_friction
+from .integrator import (
+    ChamberParams,
+    chamber_params_from_cylinder,
+    chamber_params_from_motor,
+    integrate_step,
+    predict_opening,
+)
 
 __all__ = [
     "ActuatorState",
     "ActuatorOutput",
     "HydraulicActuator",
-    "NativeCylinderActuator",
-    "NativeMotorActuator",
+    "ModelCylinderActuator",
+    "ModelMotorActuator",
     "DEFAULT_BACK_PRESSURE_PA",
 ]
 
@@ -136,7 +141,7 @@ class HydraulicActuator(abc.ABC):
         """Closed-valve state whose pressures produce ``load`` (N or N·m) at rest."""
 
 
-class _NativeBase(HydraulicActuator):
+class _ModelActuatorBase(HydraulicActuator):
     """Shared logic of the native actuators (two chambers + valve + own supply)."""
 
     def __init__(self, params: ChamberParams, supply: SupplyConfig, coordinate_ratio: float) -> None:
@@ -219,7 +224,7 @@ class _NativeBase(HydraulicActuator):
         return ActuatorState(pa, pb)
 
 
-class NativeCylinderActuator(_NativeBase):
+class ModelCylinderActuator(_ModelActuatorBase):
     """Valve-controlled double-acting cylinder (position = stroke s in m, 0 … L)."""
 
     rotary = False
@@ -265,7 +270,7 @@ class NativeCylinderActuator(_NativeBase):
         return self._check_equilibrium(pa, pb, load)
 
 
-class NativeMotorActuator(_NativeBase):
+class ModelMotorActuator(_ModelActuatorBase):
     """Valve-controlled hydraulic motor with gear (position = joint angle in rad)."""
 
     rotary = True

@@ -28,7 +28,7 @@ from typing import Sequence
 
 import numpy as np
 
-from .actuator import ActuatorOutput, ActuatorState, _NativeBase
+from .actuator import ActuatorOutput, ActuatorState, _ModelActuatorBase
 from .components import SupplyConfig
 
 __all__ = ["CircuitOutput", "HydraulicCircuit"]
@@ -57,13 +57,13 @@ class CircuitOutput:
 class HydraulicCircuit:
     """A set of native actuators fed by one load-sensing pump (:class:`SupplyConfig`)."""
 
-    def __init__(self, actuators: Sequence[_NativeBase], supply: SupplyConfig | None = None,
+    def __init__(self, actuators: Sequence[_ModelActuatorBase], supply: SupplyConfig | None = None,
                  names: Sequence[str] | None = None) -> None:
         if len(actuators) == 0:
             raise ValueError("a HydraulicCircuit needs at least one actuator")
         for i, a in enumerate(actuators):
-            if not isinstance(a, _NativeBase):
-                raise TypeError(f"actuator {i} must be a native actuator (NativeCylinderActuator/NativeMotorActuator),"
+            if not isinstance(a, _ModelActuatorBase):
+                raise TypeError(f"actuator {i} must be a native actuator (ModelCylinderActuator/ModelMotorActuator),"
                                 f" got {type(a).__name__}")
         self.actuators = list(actuators)
         self.supply = supply or actuators[0].supply

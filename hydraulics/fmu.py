@@ -38,6 +38,7 @@ Mapping file (TOML, see ``hydraulics/fmus/hydraulic_cylinder.toml``)::
 
 from __future__ import annotations
 
+import json
 import math
 import os
 import pathlib
@@ -47,6 +48,10 @@ import tomllib
 import zipfile
 from dataclasses import dataclass, field
 from typing import Any
+
+from fmpy import extract, read_model_description
+from fmpy.fmi2 import FMU2Slave
+from fmpy.fmi3 import FMU3Slave
 
 from .actuator import DEFAULT_BACK_PRESSURE_PA, ActuatorOutput, ActuatorState, HydraulicActuator, _check_inputs
 
@@ -135,7 +140,6 @@ def load_mapping(path: str | os.PathLike) -> FmuMapping:
         raise FmuError(f"mapping file not found: {path}")
     try:
         if path.suffix.lower() == ".json":
-            import json
             data = json.loads(path.read_text())
         else:
             data = tomllib.loads(path.read_text())
@@ -201,8 +205,6 @@ def validate_fmu(fmu_path: str | os.PathLike, mapping: FmuMapping | None = None)
     not a zip, invalid modelDescription, no co-simulation interface, unsupported
     FMI version, missing Linux x86_64 binary, mapped variables missing or with
     wrong causality/type."""
-    from fmpy import read_model_description
-
     fmu_path = pathlib.Path(fmu_path)
     if not fmu_path.is_file():
         raise FmuError(f"FMU file not found: {fmu_path}")
@@ -316,7 +318,6 @@ class FmuActuator(HydraulicActuator):
         self._unzip = tempfile.mkdtemp(prefix="hyd_fmu_")
         self._fmu = None
         try:
-            from fmpy import extract
             extract(str(self.fmu_path), self._unzip)
             self._instantiate(instance_name)
         except FmuError:
@@ -344,13 +345,11 @@ class FmuActuator(HydraulicActuator):
         md = self.model_description
         mi = md.coSimulation.modelIdentifier
         if self._fmi3:
-            from fmpy.fmi3 import FMU3Slave
             token = getattr(md, "instantiationToken", None) or md.guid
             self._fmu = FMU3Slave(guid=token, unzipDirectory=self._unzip, modelIdentifier=mi,
                                   instanceName=instance_name)
             self._fmu.instantiate()
         else:
-            from fmpy.fmi2 import FMU2Slave
             self._fmu = FMU2Slave(guid=md.guid, unzipDirectory=self._unzip, modelIdentifier=mi,
                                   instanceName=instance_name)
             self._fmu.instantiate()

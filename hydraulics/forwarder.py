@@ -22,7 +22,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, replace
 
-from .actuator import NativeCylinderActuator, NativeMotorActuator
+from .actuator import ModelCylinderActuator, ModelMotorActuator
 from .circuit import HydraulicCircuit
 from .components import CylinderConfig, MotorConfig, SupplyConfig, ValveConfig
 
@@ -183,12 +183,12 @@ def forwarder_actuator_configs(supply: SupplyConfig = FORWARDER_SUPPLY, **valve_
 
 
 def build_forwarder_actuators(supply: SupplyConfig = FORWARDER_SUPPLY
-                              ) -> dict[str, NativeCylinderActuator | NativeMotorActuator]:
+                              ) -> dict[str, ModelCylinderActuator | ModelMotorActuator]:
     """Native actuators keyed by joint name (slew, boom_lift, jib_tilt, telescope, rotator, grapple)."""
     acts = {}
     for req, _, cfg in forwarder_actuator_configs(supply):
-        acts[req.name] = (NativeCylinderActuator(cfg, supply) if isinstance(cfg, CylinderConfig)
-                          else NativeMotorActuator(cfg, supply))
+        acts[req.name] = (ModelCylinderActuator(cfg, supply) if isinstance(cfg, CylinderConfig)
+                          else ModelMotorActuator(cfg, supply))
     return acts
 
 

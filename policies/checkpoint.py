@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
+import hashlib
 import json
 from pathlib import Path
 
 import torch
+
+from fidelity.task import NUM_ACTIONS, OBS_DIM, OBSERVATION_LAYOUT
 
 REQUIRED_KEYS = ("actor_state_dict", "critic_state_dict")
 
@@ -16,8 +19,6 @@ class CheckpointError(ValueError):
 
 def state_digest(state: dict) -> str:
     """SHA-256 over a state dict's names and tensors: equal digests = the same weights."""
-    import hashlib
-
     h = hashlib.sha256()
     for k in sorted(state):
         h.update(k.encode())
@@ -31,8 +32,6 @@ def meta_path(path: Path) -> Path:
 
 def save_checkpoint_meta(path: Path | str, meta: dict) -> None:
     """Write ``<checkpoint>.json`` beside the checkpoint (training settings and the observation layout)."""
-    from fidelity.task import NUM_ACTIONS, OBS_DIM, OBSERVATION_LAYOUT
-
     meta = {**meta, "obs_dim": OBS_DIM, "num_actions": NUM_ACTIONS,
             "observation_layout": [list(x) for x in OBSERVATION_LAYOUT]}
     meta_path(Path(path)).write_text(json.dumps(meta, indent=2) + "\n")
@@ -50,8 +49,6 @@ def _last_linear_out_features(state: dict) -> int | None:
 
 def validate_checkpoint(path: Path | str, obs_dim: int | None = None, num_actions: int | None = None) -> dict:
     """Load a checkpoint safely (``torch.load(weights_only=True)``) and check it fits this task's layout."""
-    from fidelity.task import NUM_ACTIONS, OBS_DIM
-
     obs_dim = obs_dim or OBS_DIM
     num_actions = num_actions or NUM_ACTIONS
     path = Path(path)

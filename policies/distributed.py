@@ -10,10 +10,14 @@ for CPU processes (used by the tests and CPU-only machines).
 from __future__ import annotations
 
 import os
+import random
 import sys
 
+import numpy as np
 import torch
 from rsl_rl.runners import OnPolicyRunner
+
+from policies.checkpoint import state_digest
 
 # NVLink multicast stays off on the shared GPU hosts (see the device notes)
 MULTICAST_OFF = {"NCCL_NVLS_ENABLE": "0", "TORCH_SYMM_MEM_DISABLE_MULTICAST": "1", "NVSHMEM_DISABLE_NVLS": "1"}
@@ -27,10 +31,6 @@ def seed_everything(seed: int) -> None:
     (measured: two CPU runs of ``--seed 0`` differed from the first iteration on). The envs have their own
     generator (``LogLoadingEnv.generator``).
     """
-    import random
-
-    import numpy as np
-
     random.seed(seed)
     np.random.seed(seed % 2**32)
     torch.manual_seed(seed)  # also seeds every CUDA device
@@ -87,8 +87,6 @@ def barrier() -> None:
 
 def params_digest(module: torch.nn.Module) -> str:
     """SHA-256 of a module's parameters (to check that ranks hold identical weights)."""
-    from policies.checkpoint import state_digest
-
     return state_digest(module.state_dict())
 
 

@@ -3,10 +3,16 @@
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 from pathlib import Path
 
 import torch
 from rsl_rl.env import VecEnv
+
+from fidelity.env import ROUGH_TERRAIN_CUBES, Randomization
+from fidelity.lowfi.env import make_env
+from fidelity.lowfi.mjcf import SimOptions
+from fidelity.start_states import StartStates, record_start_states
 
 
 def make_training_env(num_envs: int, device: str, task_cfg, seed: int, domain_randomization: bool = False,
@@ -14,11 +20,6 @@ def make_training_env(num_envs: int, device: str, task_cfg, seed: int, domain_ra
     """The low-fidelity mujoco-warp environment; ``domain_randomization`` enables the DR ranges (scene),
     ``actuator_randomization`` the slow-actuator ranges (:data:`ACTUATOR_DR`); both may be combined.
     ``dr_max_incline_deg`` narrows the DR's machine inclination range to [0, this] (0: level machine)."""
-    from dataclasses import replace
-
-    from fidelity.env import ROUGH_TERRAIN_CUBES, Randomization, make_env
-    from fidelity.mjcf import SimOptions
-
     rand = _dr() if domain_randomization else Randomization()
     if domain_randomization and dr_max_incline_deg is not None:
         if not 0.0 <= dr_max_incline_deg <= rand.incline_deg[1]:
@@ -42,8 +43,6 @@ ACTUATOR_DR = {"actuator_rate_scale": (0.35, 1.0), "actuator_lag_s": (0.0, 0.2),
 
 
 def _dr():
-    from fidelity.env import Randomization
-
     return Randomization(log_radius_scale=(0.5, 1.5), log_length_scale=(0.8, 1.2), log_density_scale=(0.8, 1.2),
                          friction_scale=(0.6, 1.3), ground_z_m=(0.0, 1.0), incline_deg=(0.0, 10.0),
                          rough_height_m=(0.0, 0.3), nominal_fraction=0.3)
@@ -54,8 +53,6 @@ def attach_start_states(env, episodes: int, fraction: float, path, phase: str = 
     ``phase`` (``grasp``: at the log, not yet lifted; ``all``): recorded in ``episodes`` nominal episodes and saved
     to ``path``, or read from ``path`` when it exists (a resumed run keeps its states). Returns what was recorded,
     for the run's metadata."""
-    from fidelity.start_states import StartStates, record_start_states
-
     path = Path(path)
     info_path = path.with_suffix(".json")
     if path.exists():

@@ -17,17 +17,21 @@ from pathlib import Path
 
 import torch
 
+from fidelity.env import ROUGH_TERRAIN_CUBES, Randomization
+from fidelity.lowfi.env import make_env
+from fidelity.lowfi.mjcf import SimOptions
+from fidelity.machine import emit_json, machine_info
+from fidelity.task import FAILURE_REASONS, wilson_interval
 from policies.checkpoint import CheckpointError, meta_path, validate_checkpoint
+from policies.config import PPOConfig
+from policies.distributed import DistributedOnPolicyRunner
+from policies.envs import RewardScaledEnv
 
 SHIPPED = Path(__file__).resolve().parent / "checkpoints" / "policy.pt"
 
 
 def load_runner(checkpoint: Path, env):
     """Validate the checkpoint and rebuild an rsl-rl runner with its training config and the checkpoint's weights."""
-    from policies.config import PPOConfig
-    from policies.distributed import DistributedOnPolicyRunner
-    from policies.envs import RewardScaledEnv
-
     validate_checkpoint(checkpoint)
     ppo = PPOConfig()
     mp = meta_path(checkpoint)
@@ -47,8 +51,6 @@ def load_policy(checkpoint: Path, env) -> torch.nn.Module:
 
 
 def scenario_from_args(args: argparse.Namespace) -> tuple[dict, object, int]:
-    from fidelity.env import Randomization
-
     scen = {"log_radius_scale": args.log_radius_scale, "log_length_scale": args.log_length_scale,
             "ground_height_m": args.ground_height, "terrain_roughness_m": args.terrain_roughness,
             "incline_deg": args.incline_deg, "actuator_rate_scale": args.actuator_rate_scale,
@@ -72,7 +74,6 @@ def scenario_from_args(args: argparse.Namespace) -> tuple[dict, object, int]:
         actuator_rate_scale=(args.actuator_rate_scale,) * 2 if args.actuator_rate_scale else (1.0, 1.0),
         actuator_lag_s=(args.actuator_lag_s,) * 2 if args.actuator_lag_s else (0.0, 0.0),
     )
-    from fidelity.env import ROUGH_TERRAIN_CUBES
 
     cubes = ROUGH_TERRAIN_CUBES if args.terrain_roughness else 0
     return {k: v for k, v in scen.items() if v is not None} or {"nominal": True}, r, cubes
@@ -80,11 +81,6 @@ def scenario_from_args(args: argparse.Namespace) -> tuple[dict, object, int]:
 
 def evaluate(checkpoint: Path, episodes: int, seed: int, device: str, scenario_args: argparse.Namespace,
              num_envs: int | None = None, progress: bool = True) -> dict:
-    from fidelity.env import make_env
-    from fidelity.machine import machine_info
-    from fidelity.mjcf import SimOptions
-    from fidelity.task import FAILURE_REASONS, wilson_interval
-
     scenario, randomization, cubes = scenario_from_args(scenario_args)
     num_envs = min(episodes, num_envs or (64 if device == "cpu" else 1024))
     env = make_env(num_envs, device=device, seed=seed, randomization=randomization,
@@ -158,7 +154,6 @@ def main(argv: list[str] | None = None) -> None:
         hint = "" if args.checkpoint else " (no shipped policy found; pass --checkpoint)"
         raise SystemExit(f"error: {exc}{hint}") from exc
     result = evaluate(checkpoint, args.episodes, args.seed, args.device, args, args.num_envs)
-    from fidelity.machine import emit_json
 
     emit_json(result, args.json)
 

@@ -9,13 +9,12 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from fidelity.lowfi.env import make_env
 from policies.checkpoint import CheckpointError
 from policies.evaluate import SHIPPED, load_runner
 
 
 def export(checkpoint: Path, out: Path) -> tuple[Path, Path]:
-    from fidelity.env import make_env
-
     env = make_env(1, backend="mjc", seed=0)
     runner = load_runner(checkpoint, env)
     out.mkdir(parents=True, exist_ok=True)

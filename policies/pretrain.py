@@ -26,6 +26,14 @@ from pathlib import Path
 import torch
 from tensordict import TensorDict
 
+from fidelity.machine import machine_info
+from fidelity.oracle import CLOSE, RETRACT, Oracle
+from fidelity.task import TaskConfig
+from policies.checkpoint import save_checkpoint_meta
+from policies.config import PPOConfig
+from policies.distributed import DistributedOnPolicyRunner, set_action_std
+from policies.envs import RewardScaledEnv, make_training_env
+
 
 def collect_demonstrations(env, episodes: int, progress: bool = True, noise_std: float = 0.0,
                            generator: torch.Generator | None = None,
@@ -51,8 +59,6 @@ def rollout_labelled(env, actor, episodes: int, beta: float, generator: torch.Ge
     up to ``noise_until_phase`` (default: CLOSE, i.e. until the log is gripped); labels are never noisy. Returns
     (obs, labels, stats) where stats has the learner-driven worlds' paper/strict success (an on-policy evaluation
     for free) and the oracle-driven worlds' strict success."""
-    from fidelity.oracle import CLOSE, Oracle
-
     noise_until_phase = CLOSE if noise_until_phase is None else noise_until_phase
     oracle = Oracle(env.num_envs, env.device, env.spec, env.cfg.control_dt_s, memoryless=True)
     obs_l, act_l = [], []
@@ -137,14 +143,6 @@ def behaviour_clone(actor, obs: torch.Tensor, act: torch.Tensor, epochs: int = 2
 
 
 def main(argv: list[str] | None = None) -> None:
-    from fidelity.task import TaskConfig
-    from fidelity.machine import machine_info
-    from policies.checkpoint import save_checkpoint_meta
-    from policies.config import PPOConfig
-    from fidelity.oracle import CLOSE, RETRACT
-    from policies.distributed import DistributedOnPolicyRunner, set_action_std
-    from policies.envs import RewardScaledEnv, make_training_env
-
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--device", default="cuda", choices=["cpu", "cuda"])
     p.add_argument("--num-envs", type=int, default=1024)

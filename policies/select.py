@@ -19,7 +19,11 @@ import shutil
 import sys
 from pathlib import Path
 
+from fidelity.machine import machine_info
+from policies import evaluate as ev
 from policies.checkpoint import CheckpointError, meta_path, state_digest, validate_checkpoint
+from policies.config import PPOConfig
+from policies.train import _mean, _read_rows
 
 
 def run_meta(run: Path) -> dict:
@@ -29,9 +33,6 @@ def run_meta(run: Path) -> dict:
 
 def chunk_scores(run: Path, key: str = "success_rate_paper") -> dict[int, float]:
     """Mean training ``key`` of the chunk that ends at each saved iteration (from ``metrics.csv``)."""
-    from policies.config import PPOConfig
-    from policies.train import _mean, _read_rows
-
     rows = _read_rows(run / "metrics.csv", 0)
     by_it = {int(float(r["iteration"])): r for r in rows}
     chunk = int(run_meta(run).get("ppo", {}).get("save_interval", PPOConfig.save_interval))
@@ -72,7 +73,6 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--device", default="cpu", choices=["cpu", "cuda"])
     p.add_argument("--num-envs", type=int, default=None)
     args = p.parse_args(argv)
-    from policies import evaluate as ev
 
     if not (args.run / "metrics.csv").exists() or not (args.run / "last.pt").exists():
         raise SystemExit(f"error: {args.run} is not a policies.train run (needs metrics.csv and last.pt)")
@@ -110,7 +110,6 @@ def main(argv: list[str] | None = None) -> None:
     meta = json.loads(meta_path(src).read_text())
     meta["validation"] = {"episodes": args.episodes, "seed": args.seed, "device": args.device, **win}
     meta_path(args.run / "validated.pt").write_text(json.dumps(meta, indent=2) + "\n")
-    from fidelity.machine import machine_info
 
     summary = {"run": str(args.run), "episodes": args.episodes, "seed": args.seed, "winner": win,
                "results": results, "machine": machine_info(args.device)}

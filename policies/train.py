@@ -19,11 +19,26 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
-import torch
+from tqdm import tqdm
 
+from fidelity.task import REWARD_STAGES, TaskConfig
 from policies.checkpoint import CheckpointError, save_checkpoint_meta, validate_checkpoint
 from policies.config import PPOConfig
+from policies.distributed import (
+    DistributedOnPolicyRunner,
+    barrier,
+    freeze_actor_normalizer,
+    launch,
+    params_digest,
+    rank_device,
+    seed_everything,
+    set_action_std,
+    set_actor_trainable,
+    use_sync_free_logger,
+    world,
+)
 from policies.envs import RewardScaledEnv, attach_start_states, make_training_env
+from policies.logging import CsvTensorboardWriter
 
 
 def _read_rows(csv_path: Path, first_iteration: int) -> list[dict]:
@@ -83,12 +98,6 @@ def plot_curve(out: Path) -> Path | None:
 
 
 def train(args: argparse.Namespace) -> dict:
-    from fidelity.task import REWARD_STAGES, TaskConfig
-    from policies.distributed import (DistributedOnPolicyRunner, barrier, freeze_actor_normalizer, params_digest,
-                                      rank_device, seed_everything, set_action_std, set_actor_trainable,
-                                      use_sync_free_logger, world)
-    from policies.logging import CsvTensorboardWriter
-
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
     world_size, rank, _ = world()
@@ -157,7 +166,6 @@ def train(args: argparse.Namespace) -> dict:
             "init_from": str(args.init_from) if args.init_from else None, "init_critic": args.init_critic,
             "start_states": start_info}
     total = sum(iters)
-    from tqdm import tqdm
 
     bar = tqdm(total=total, initial=min(total, int(progress.get("iterations_done", 0))), desc="PPO", unit="it")
     t_start = time.time() - progress.get("wall_time_s", 0.0)
@@ -292,11 +300,8 @@ def main(argv: list[str] | None = None) -> None:
     argv = list(sys.argv[1:] if argv is None else argv)
     args = build_parser().parse_args(argv)
     if args.gpus and args.gpus > 1 and int(__import__("os").getenv("WORLD_SIZE", "1")) == 1:
-        from policies.distributed import launch
-
         i = argv.index("--gpus")
         return launch(args.gpus, argv[:i] + argv[i + 2:])
-    from fidelity.task import REWARD_STAGES
 
     if args.reward not in REWARD_STAGES:
         raise SystemExit(f"unknown reward configuration {args.reward!r}; choose one of {list(REWARD_STAGES)}")

@@ -29,14 +29,17 @@ import time
 from pathlib import Path
 
 import torch
+from tqdm import tqdm
+
+from policies.checkpoint import save_checkpoint_meta, validate_checkpoint
+from policies.distributed import DistributedOnPolicyRunner, freeze_actor_normalizer, seed_everything
+from policies.envs import RewardScaledEnv, make_training_env
+from policies.pretrain import behaviour_clone, collect_demonstrations, rollout_labelled
 
 
 def anchor_data(meta: dict, task, episodes: int, seed: int) -> tuple[torch.Tensor, torch.Tensor, dict]:
     """Oracle DART demonstrations (noise 0.3 until the grasp, clean labels) in the low-fi mujoco-warp env on the CPU,
     with the randomization the checkpoint was trained under (its metadata)."""
-    from policies.envs import make_training_env
-    from policies.pretrain import collect_demonstrations
-
     env = make_training_env(min(256, episodes), "cpu", task, seed,
                             domain_randomization=bool(meta.get("domain_randomization")),
                             actuator_randomization=bool(meta.get("actuator_randomization")),
@@ -60,11 +63,6 @@ def _write_round_csv(path: Path, rounds: list[dict]) -> None:
 def dagger_phase(args, task, meta: dict, checkpoint: Path, progress: dict, make_env, ppo, train_seed_offset: int):
     """Run (or resume) the DAgger rounds; writes ``last.pt``/``best.pt`` (+ metadata), ``metrics.csv`` and
     ``dagger_data.pt`` (the aggregate, for resuming) in ``args.out`` and updates ``progress``."""
-    from policies.checkpoint import save_checkpoint_meta, validate_checkpoint
-    from policies.distributed import DistributedOnPolicyRunner, freeze_actor_normalizer, seed_everything
-    from policies.envs import RewardScaledEnv
-    from policies.pretrain import behaviour_clone, rollout_labelled
-
     out: Path = args.out
     data_path, last, best_path = out / "dagger_data.pt", out / "last.pt", out / "best.pt"
     rounds: list[dict] = progress.setdefault("dagger_rounds", [])
@@ -97,8 +95,6 @@ def dagger_phase(args, task, meta: dict, checkpoint: Path, progress: dict, make_
                     "finetune_method": "dagger (fidelity.oracle, memoryless) in Exudyn"}
         bar = None
         if not args.no_progress:
-            from tqdm import tqdm
-
             bar = tqdm(total=args.dagger_rounds + 1, initial=len(rounds), desc="fine-tune DAgger (Exudyn)",
                        unit="round")
         done_here = 0

@@ -17,6 +17,8 @@ import time
 import numpy as np
 import torch
 
+from fidelity.task import FAILURE_REASONS, wilson_interval
+
 FUNCTIONS = ("slew", "boom_lift", "jib_tilt", "telescope", "rotator", "grapple")
 
 
@@ -30,8 +32,6 @@ def run_episodes(env, policy, episodes: int, hydraulic: bool | None = None, prog
     """Play ``episodes`` seeded episodes (the env's generator decides the initial states). Returns
     ``(metrics, traces)``; ``traces`` holds ``p_gb`` (N, T, 3) of the first batch, ``qpos`` (T, nq) and
     ``pressures`` (T, 2, 6) Pa of world 0 of the first batch (``None`` without hydraulics), ``dt``."""
-    from fidelity.task import FAILURE_REASONS, wilson_interval
-
     n_env, T = env.num_envs, env.max_episode_length
     dt = env.cfg.control_dt_s
     if hydraulic is None:

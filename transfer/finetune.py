@@ -7,7 +7,7 @@ Phases (each is stored in ``DIR/progress.json``; rerunning the same command afte
 stopped — fine-tuning from ``DIR/last.pt`` at its last chunk):
 
 1. ``before``: the checkpoint's deterministic policy on ``--episodes`` seeded Exudyn episodes;
-2. ``finetune`` on the vectorized Exudyn env (:class:`fidelity.exudyn_env.ExudynVecEnv`), starting from the
+2. ``finetune`` on the vectorized Exudyn env (:class:`fidelity.exudyn.env.ExudynVecEnv`), starting from the
    checkpoint's actor/critic weights and observation normalizers, last curriculum stage: ``--method dagger``
    (default; :mod:`transfer.dagger`: the scripted oracle labels the states the policy reaches in Exudyn, the actor
    is refit) or ``--method ppo`` (rsl-rl-lib PPO; measured: it does not close the gap, see transfer/README.md);
@@ -22,16 +22,36 @@ See ``transfer/README.md`` for budgets and measured times.
 from __future__ import annotations
 
 import argparse
+import csv
 import json
 import shutil
 import sys
 import time
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
+from tqdm import tqdm
 
+from fidelity.exudyn.env import ExudynVecEnv, make_sim_config
+from fidelity.machine import machine_info
+from fidelity.task import REWARD_STAGES, TaskConfig
+from hydraulics.fmu import FmuError, load_mapping, validate_fmu
 from policies.checkpoint import CheckpointError, meta_path, save_checkpoint_meta, validate_checkpoint
+from policies.distributed import (
+    DistributedOnPolicyRunner,
+    freeze_actor_normalizer,
+    seed_everything,
+    set_action_std,
+    set_actor_trainable,
+    use_sync_free_logger,
+)
+from policies.envs import RewardScaledEnv
+from policies.evaluate import load_policy
+from policies.logging import CsvTensorboardWriter
+from transfer.config import ppo_config
+from transfer.dagger import dagger_phase
+from transfer.evaluation import run_episodes
+from transfer.report import write_report
 
 ROOT = Path(__file__).resolve().parents[1]
 SHIPPED = ROOT / "policies" / "checkpoints" / "policy.pt"
@@ -107,7 +127,6 @@ def check_inputs(args: argparse.Namespace) -> tuple[Path, dict]:
             raise TransferError(f"FMU {args.fmu} does not exist")
         if not args.fmu_map.is_file():
             raise TransferError(f"FMU mapping {args.fmu_map} does not exist")
-        from hydraulics.fmu import FmuError, load_mapping, validate_fmu
 
         try:
             mapping = load_mapping(args.fmu_map)
@@ -173,8 +192,6 @@ def prepare_out(args: argparse.Namespace) -> dict:
 
 # ---------------------------------------------------------------------------------------------------- envs
 def task_config(meta: dict, episode_steps: int | None):
-    from fidelity.task import REWARD_STAGES, TaskConfig
-
     reward = meta.get("reward", "r1r2+r3")
     kw = dict(reward=reward, stage=len(REWARD_STAGES[reward]) - 1, weight_b=float(meta.get("w", 10.0)))
     if episode_steps:
@@ -188,36 +205,16 @@ TRAIN_SEED_OFFSET = 10_000
 
 
 def make_exudyn_env(args, task, num_envs: int, seed_offset: int = 0):
-    from fidelity.exudyn_env import ExudynVecEnv, make_sim_config
-
     extra = {}
     if args.actuators == "fmu" and args.fmu is not None:
         extra = dict(fmu_path=str(args.fmu), fmu_mapping=str(args.fmu_map))
-    sim_cfg = make_sim_config(args.actuators, task_config=task, **extra)
+    sim_cfg = make_sim_config(args.actuators, **extra)
     return ExudynVecEnv(num_envs, sim_cfg, workers=min(args.workers, num_envs), task_config=task,
                         seed=args.seed + seed_offset)
 
 
-def ppo_config(meta: dict, args):
-    from policies.config import PPOConfig
-
-    saved = meta.get("ppo", {})
-    ppo = PPOConfig(**{k: v for k, v in saved.items() if k in PPOConfig.__dataclass_fields__})
-    # Few worlds give small, noisy batches: a fixed small learning rate and one mini-batch (measured on CPU with the
-    # earlier defaults — lr 1e-4, 4 mini-batches of 32 samples — 300 iterations took the shipped policy from
-    # 6/16 to 0/16 successes in the hydraulic model; with lr 2e-5 and 16 worlds the training success fell from 0.61
-    # to 0.34 over 240 iterations, with 5e-6 it rose to 0.68 and the deployed chunk went 51.6 % → 70.3 %).
-    ppo = replace(ppo, learning_rate=args.lr, save_interval=args.chunk, schedule="fixed",
-                  num_mini_batches=args.mini_batches)
-    if args.num_steps_per_env:
-        ppo = replace(ppo, num_steps_per_env=args.num_steps_per_env)
-    return ppo
-
-
 def chunk_success(metrics_csv: Path, first_iteration: int) -> float | None:
     """Mean training success (paper criterion) of the iterations from ``first_iteration`` on, or None."""
-    import csv
-
     if not metrics_csv.exists():
         return None
     with open(metrics_csv, newline="") as f:
@@ -228,9 +225,6 @@ def chunk_success(metrics_csv: Path, first_iteration: int) -> float | None:
 
 # ---------------------------------------------------------------------------------------------------- phases
 def evaluate_phase(args, task, checkpoint: Path, name: str) -> dict:
-    from policies.evaluate import load_policy
-    from transfer.evaluation import run_episodes
-
     n = min(args.episodes, args.num_envs)
     env = make_exudyn_env(args, task, n)
     try:
@@ -249,11 +243,6 @@ def evaluate_phase(args, task, checkpoint: Path, name: str) -> dict:
 
 
 def finetune_phase(args, task, meta: dict, checkpoint: Path, progress: dict) -> None:
-    from policies.distributed import (DistributedOnPolicyRunner, freeze_actor_normalizer, seed_everything,
-                                      set_action_std, set_actor_trainable, use_sync_free_logger)
-    from policies.envs import RewardScaledEnv
-    from policies.logging import CsvTensorboardWriter
-
     out: Path = args.out
     ppo = ppo_config(meta, args)
     seed_everything(args.seed + TRAIN_SEED_OFFSET)  # PPO action noise and minibatches (rsl-rl seeds nothing)
@@ -278,8 +267,6 @@ def finetune_phase(args, task, meta: dict, checkpoint: Path, progress: dict) -> 
         t0 = time.time() - progress["wall_time_s"].get("finetune", 0.0)
         bar = None
         if not args.no_progress:
-            from tqdm import tqdm
-
             bar = tqdm(total=args.iterations, initial=done, desc="fine-tune PPO (Exudyn)", unit="it")
         chunks = 0
         while done < args.iterations:
@@ -340,8 +327,6 @@ def run(args: argparse.Namespace) -> dict:
         save()
     if progress["phase"] == "finetune":
         if args.method == "dagger":
-            from transfer.dagger import dagger_phase
-
             dagger_phase(args, task, meta, checkpoint, progress, make_exudyn_env, ppo_config(meta, args),
                          TRAIN_SEED_OFFSET)
             total, unit = args.dagger_rounds + 1, "rounds"
@@ -364,8 +349,6 @@ def run(args: argparse.Namespace) -> dict:
         progress["phase"] = "report"
         save()
     if progress["phase"] == "report":
-        from transfer.report import write_report
-
         t = time.time()
         write_report(args, task, meta, checkpoint, progress)
         progress["wall_time_s"]["report"] = time.time() - t
@@ -380,7 +363,6 @@ def eval_only(args: argparse.Namespace) -> dict:
     checkpoint, meta = check_inputs(args)
     args.out.mkdir(parents=True, exist_ok=True)
     metrics = evaluate_phase(args, task_config(meta, args.episode_steps), checkpoint, "eval")
-    from fidelity.machine import machine_info
 
     result = {"fidelity": f"exudyn-{args.actuators}", "seed": args.seed, "num_envs": args.num_envs,
               "metrics": metrics, "machine": machine_info("cpu")}

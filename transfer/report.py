@@ -8,7 +8,13 @@ from pathlib import Path
 
 import numpy as np
 
-from transfer.evaluation import FUNCTIONS, path_rmse
+from fidelity.lowfi.env import make_env
+from fidelity.lowfi.mjcf import build_model
+from fidelity.lowfi.render import render_qpos, write_video
+from fidelity.machine import machine_info
+from policies.evaluate import load_policy
+from transfer.config import ppo_config
+from transfer.evaluation import FUNCTIONS, path_rmse, run_episodes
 
 METRIC_ROWS = (("success_rate_paper", "success (paper)"), ("ci95_paper", "95 % CI (paper)"),
                ("success_rate_strict", "success (strict)"), ("ci95_strict", "95 % CI (strict)"),
@@ -103,10 +109,6 @@ def pressure_plot(out: Path) -> Path | None:
 
 def lowfi_path(args, task, checkpoint: Path, n: int) -> np.ndarray:
     """Grapple path (n, T, 3) of the low-fi env on the same seeded initial states (first batch)."""
-    from fidelity.env import make_env
-    from policies.evaluate import load_policy
-    from transfer.evaluation import run_episodes
-
     env = make_env(n, device="cpu", backend=args.lowfi_backend, task_config=task, seed=args.seed)
     _, traces = run_episodes(env, load_policy(checkpoint, env), n, hydraulic=False)
     return traces["p_gb"]
@@ -140,9 +142,6 @@ def path_plot(out: Path, low: np.ndarray | None) -> tuple[Path, dict]:
 
 
 def videos(out: Path) -> dict:
-    from fidelity.mjcf import build_model
-    from fidelity.render import render_qpos, write_video
-
     result = {}
     model = build_model()
     for name in ("before", "after"):
@@ -173,9 +172,6 @@ def lowfi_env_steps(meta: dict) -> int | None:
 
 
 def write_report(args, task, meta: dict, checkpoint: Path, progress: dict) -> dict:
-    from fidelity.machine import machine_info
-    from transfer.finetune import ppo_config
-
     out: Path = args.out
     before, after = progress["before"], progress["after"]
     ppo = ppo_config(meta, args)

@@ -12,9 +12,9 @@ import pathlib
 
 import numpy as np
 
-from fidelity.exudyn_actuation import ACTIVE_INDEX
-from fidelity.exudyn_env import make_sim_config
-from fidelity.exudyn_sim import ExudynWorld
+from fidelity.exudyn.actuation import ACTIVE_INDEX
+from fidelity.exudyn.env import make_sim_config
+from fidelity.exudyn.sim import ExudynWorld
 from fidelity.spec import BOOM_ELEVATION_AT_ZERO_RAD, DEFAULT_SPEC, JIB_ANGLE_AT_ZERO_RAD
 
 PATH = pathlib.Path(__file__).parent / "data" / "reference_trajectory.json"
@@ -45,7 +45,7 @@ def run(backend: str, contact: bool, grasp: bool = False, n_control: int = N_CON
     grapple, across the jaws, and falls into them (log vs grapple/jaw boxes), the crane slewing slowly."""
     world = ExudynWorld(DEFAULT_SPEC, make_sim_config(backend, contact=contact, **actuation))
     q = reset_scenario(world, grasp)
-    dt = world.cfg.control_dt_s
+    dt = world.control_dt_s
     amp = np.array([0.3, 0.15, 0.15, 0.3, 0.5, 0.3, 0.3])
     q0 = q[list(ACTIVE_INDEX)]
     rows: dict[str, list] = {"p_gb": [], "p_l": [], "H_l": [], "q": [], "pressure": [], "jaw_contact": []}

@@ -7,10 +7,10 @@ import math
 import numpy as np
 import pytest
 
-from fidelity.exudyn_contact import ContactModelError, LogContactModel, PenaltyContactConfig, ground_box
-from fidelity.exudyn_env import make_sim_config
-from fidelity.exudyn_model import JAW_LINKS, forward_kinematics, matrix_to_quat, rot_z
-from fidelity.exudyn_sim import ExudynWorld
+from fidelity.exudyn.contact import ContactModelError, LogContactModel, PenaltyContactConfig, ground_box
+from fidelity.exudyn.env import make_sim_config
+from fidelity.exudyn.model import JAW_LINKS, forward_kinematics, matrix_to_quat, rot_z
+from fidelity.exudyn.sim import ExudynWorld
 from fidelity.spec import BOOM_ELEVATION_AT_ZERO_RAD, DEFAULT_SPEC, JIB_ANGLE_AT_ZERO_RAD
 
 SPEC = DEFAULT_SPEC
@@ -75,7 +75,7 @@ def test_closed_grapple_holds_log_while_lifting_and_slewing():
     yaw = q[0] + q[6]  # hanging grapple: jaw-closing plane yaw = j1 + j7, log along grapple x
     w.reset(q, np.array([tcp[0], tcp[1], tcp[2] + 0.05, *matrix_to_quat(rot_z(yaw))]))
     goal = q[ACTIVE].copy()
-    dt = w.cfg.control_dt_s
+    dt = w.control_dt_s
     speed = np.array(SPEC.action_speed)
     q_lift = _pose_with_tcp(np.r_[xy, 1.8], q[3], q[6], j8_closed)
     for k in range(30):

@@ -4,13 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
-from fidelity.exudyn_actuation import ActuationConfig
-from fidelity.exudyn_model import ContactConfig, ExudynModelConfig
-from fidelity.exudyn_sim import ExudynSimConfig, ExudynWorld
-from fidelity.spec import DEFAULT_SPEC
-
 from test_exudyn_model import LOG_AWAY, Q_HOLD
+
+from fidelity.exudyn.actuation import ActuationConfig
+from fidelity.exudyn.model import ContactConfig, ExudynModelConfig
+from fidelity.exudyn.sim import ExudynSimConfig, ExudynWorld
+from fidelity.spec import DEFAULT_SPEC
 
 
 def _world(backend: str, **act) -> ExudynWorld:

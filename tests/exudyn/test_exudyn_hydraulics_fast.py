@@ -1,21 +1,21 @@
-"""The vectorized circuit step (fidelity.exudyn_hydraulics_fast) against hydraulics.HydraulicCircuit."""
+"""The vectorized circuit step (fidelity.exudyn.hydraulics_fast) against hydraulics.HydraulicCircuit."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from fidelity.exudyn_actuation import ActuationConfig, HydraulicActuation
-from fidelity.exudyn_hydraulics_fast import FastCircuit
-from fidelity.exudyn_model import joint_frames
+from fidelity.exudyn.actuation import ActuationConfig, HydraulicActuation
+from fidelity.exudyn.hydraulics_fast import FastCircuit
+from fidelity.exudyn.model import joint_frames
 from fidelity.spec import DEFAULT_SPEC
 
 
 def _pair():
     frames = joint_frames(DEFAULT_SPEC)
-    ref = HydraulicActuation(DEFAULT_SPEC, frames, ActuationConfig(fast_hydraulics=False))
-    new = HydraulicActuation(DEFAULT_SPEC, frames, ActuationConfig(fast_hydraulics=True))
-    assert ref.fast is None and isinstance(new.fast, FastCircuit)
+    ref = HydraulicActuation(DEFAULT_SPEC, frames, ActuationConfig(), compiled=False)  # its library circuit
+    new = HydraulicActuation(DEFAULT_SPEC, frames, ActuationConfig(), compiled=False)  # its vectorized step
+    assert isinstance(new.fast, FastCircuit)
     return ref, new
 
 

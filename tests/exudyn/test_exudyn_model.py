@@ -8,11 +8,11 @@ import mujoco
 import numpy as np
 import pytest
 
-from fidelity import mjcf
-from fidelity.exudyn_actuation import ActuationConfig, ActuationError, CylinderKinematics
-from fidelity.exudyn_model import ContactConfig, ExudynForwarderModel, ExudynModelConfig, joint_frames
-from fidelity.exudyn_sim import ExudynSimConfig, ExudynWorld
-from fidelity.sim import ModelIndex
+from fidelity.backend import ModelIndex
+from fidelity.exudyn.actuation import ActuationConfig, ActuationError, CylinderKinematics
+from fidelity.exudyn.model import ContactConfig, ExudynForwarderModel, ExudynModelConfig, joint_frames
+from fidelity.exudyn.sim import ExudynSimConfig, ExudynWorld
+from fidelity.lowfi import mjcf
 from fidelity.spec import DEFAULT_SPEC, cylinder_length_m
 
 SPEC = DEFAULT_SPEC

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from fidelity.exudyn_env import run_oracle
+from fidelity.exudyn.env import run_oracle
 
 
 def test_oracle_loads_a_log_with_hydraulic_actuators():

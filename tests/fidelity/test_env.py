@@ -5,8 +5,9 @@ import pytest
 import torch
 from tensordict import TensorDict
 
-from fidelity.env import LogLoadingEnv, Randomization, make_env
-from fidelity.sim import SimError
+from fidelity.backend import SimError
+from fidelity.env import LogLoadingEnv, Randomization
+from fidelity.lowfi.env import make_env
 from fidelity.task import OBS_DIM, TaskError
 
 N = 16
@@ -96,7 +97,7 @@ def test_per_world_log_radius_randomization():
 def test_per_world_ground_height_and_terrain_cubes():
     """Elevated ground per world (static-geom pose written in place): the log rests on its own ground height;
     with terrain cubes the log lies on the ground or on top of cubes, never inside them."""
-    from fidelity.mjcf import SimOptions
+    from fidelity.lowfi.mjcf import SimOptions
 
     env = make_env(4, seed=5, randomization=Randomization(ground_z_m=(0.2, 1.0)))
     for _ in range(15):

@@ -5,7 +5,7 @@ import pytest
 
 mujoco = pytest.importorskip("mujoco")
 
-from fidelity import mjcf
+from fidelity.lowfi import mjcf
 from fidelity.spec import DEFAULT_SPEC, hook_position_m
 
 

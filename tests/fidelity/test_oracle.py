@@ -34,7 +34,7 @@ def test_memoryless_phase_depends_on_the_state_only():
     """Same state, different history (phase register and timers scrambled) -> same phase and action."""
     import torch
 
-    from fidelity.env import make_env
+    from fidelity.lowfi.env import make_env
 
     env = make_env(16, device="cpu", seed=4)
     o = oracle.Oracle(16, env.device, env.spec, env.cfg.control_dt_s, memoryless=True)
@@ -57,7 +57,7 @@ def test_memoryless_descent_has_state_hysteresis():
     hydraulic rotator flips it back to APPROACH and it bobs above the log, as measured in Exudyn)."""
     import torch
 
-    from fidelity.env import make_env
+    from fidelity.lowfi.env import make_env
 
     env = make_env(2, device="cpu", seed=4)
     env.reset()
@@ -84,7 +84,7 @@ def test_memoryless_thick_log_grip_counts_jaw_contact():
     still 100 % strict)."""
     import torch
 
-    from fidelity.env import make_env
+    from fidelity.lowfi.env import make_env
 
     env = make_env(3, device="cpu", seed=4)
     env.reset()

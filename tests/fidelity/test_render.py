@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from fidelity import mjcf
-from fidelity.render import render_qpos, write_video
+from fidelity.lowfi import mjcf
+from fidelity.lowfi.render import render_qpos, write_video
 
 
 def test_render_a_frame_and_write_video(tmp_path):

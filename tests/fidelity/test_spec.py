@@ -5,7 +5,7 @@ from dataclasses import replace
 
 import pytest
 
-from fidelity.spec import DEFAULT_SPEC, JointSpec, SpecError, ForwarderSpec, hook_position_m
+from fidelity.spec import DEFAULT_SPEC, ForwarderSpec, JointSpec, SpecError, hook_position_m
 
 PAPER_LIMITS_DEG = {  # paper table "fwdJoints" (j4 in metres)
     "j1": (-70, 70), "j2": (-30, 40), "j3": (-30, 40), "j4": (0.0, 1.5), "j5": (-90, 120),

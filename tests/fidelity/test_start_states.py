@@ -5,7 +5,8 @@ import json
 import pytest
 import torch
 
-from fidelity.env import Randomization, make_env
+from fidelity.env import Randomization
+from fidelity.lowfi.env import make_env
 from fidelity.oracle import Oracle
 from fidelity.start_states import StartStates, record_start_states
 from fidelity.task import FAILURE_REASONS, TaskError

@@ -7,7 +7,14 @@ import torch
 
 from fidelity.spec import DEFAULT_SPEC
 from fidelity.task import (
-    FAILURE_REASONS, OBS_DIM, OBSERVATION_LAYOUT, LogLoadingTask, SimState, TaskConfig, TaskError, wilson_interval,
+    FAILURE_REASONS,
+    OBS_DIM,
+    OBSERVATION_LAYOUT,
+    LogLoadingTask,
+    SimState,
+    TaskConfig,
+    TaskError,
+    wilson_interval,
 )
 
 

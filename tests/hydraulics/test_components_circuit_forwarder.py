@@ -7,12 +7,29 @@ import math
 import numpy as np
 import pytest
 
-from hydraulics import (CylinderConfig, FluidConfig, FrictionConfig, NativeCylinderActuator, SupplyConfig,
-                        ValveConfig, effective_bulk_modulus, orifice_flow, stribeck_friction, valve_opening)
+from hydraulics import (
+    CylinderConfig,
+    FluidConfig,
+    FrictionConfig,
+    ModelCylinderActuator,
+    SupplyConfig,
+    ValveConfig,
+    effective_bulk_modulus,
+    orifice_flow,
+    stribeck_friction,
+    valve_opening,
+)
 from hydraulics.circuit import HydraulicCircuit
 from hydraulics.components import orifice_flow_derivative, valve_flow_coefficient
-from hydraulics.forwarder import (FORWARDER_SUPPLY, ISO3320_BORES_M, JOINT_REQUIREMENTS, build_forwarder_actuators,
-                                  build_forwarder_circuit, forwarder_sizing, sizing_table_markdown)
+from hydraulics.forwarder import (
+    FORWARDER_SUPPLY,
+    ISO3320_BORES_M,
+    JOINT_REQUIREMENTS,
+    build_forwarder_actuators,
+    build_forwarder_circuit,
+    forwarder_sizing,
+    sizing_table_markdown,
+)
 
 
 def test_orifice_turbulent_and_laminar_limits():
@@ -73,7 +90,7 @@ def test_bad_parameters_raise(kw, match):
 
 
 def test_bad_step_inputs_raise():
-    act = NativeCylinderActuator(CylinderConfig(bore_m=0.08, rod_m=0.05, stroke_m=0.6,
+    act = ModelCylinderActuator(CylinderConfig(bore_m=0.08, rod_m=0.05, stroke_m=0.6,
                                                 valve=ValveConfig(rated_flow_m3_s=1e-3)))
     for args, match in [((1.5, 0.3, 0.0, 1e-3), "valve command"), ((float("nan"), 0.3, 0.0, 1e-3), "valve command"),
                         ((0.0, float("inf"), 0.0, 1e-3), "position"), ((0.0, 0.3, float("nan"), 1e-3), "velocity"),
@@ -89,7 +106,7 @@ def test_shared_pump_proportional_share():
     supply = SupplyConfig(max_flow_m3_s=60 / 60000.0)
     cfg1 = CylinderConfig(bore_m=0.08, rod_m=0.05, stroke_m=0.6, valve=ValveConfig(rated_flow_m3_s=50 / 60000))
     cfg2 = CylinderConfig(bore_m=0.063, rod_m=0.04, stroke_m=0.5, valve=ValveConfig(rated_flow_m3_s=30 / 60000))
-    a1, a2 = NativeCylinderActuator(cfg1, supply), NativeCylinderActuator(cfg2, supply)
+    a1, a2 = ModelCylinderActuator(cfg1, supply), ModelCylinderActuator(cfg2, supply)
     circ = HydraulicCircuit([a1, a2], supply)
     loads = np.array([30e3, 5e3])
     circ.reset(circ.equilibrium_states(loads, [0.1, 0.1]))
@@ -114,7 +131,7 @@ def test_shared_pump_proportional_share():
 def test_unsaturated_pump_pressure_is_load_plus_margin():
     supply = SupplyConfig()
     cfg = CylinderConfig(bore_m=0.08, rod_m=0.05, stroke_m=0.6, valve=ValveConfig(rated_flow_m3_s=50 / 60000))
-    a1, a2 = NativeCylinderActuator(cfg, supply), NativeCylinderActuator(cfg, supply)
+    a1, a2 = ModelCylinderActuator(cfg, supply), ModelCylinderActuator(cfg, supply)
     circ = HydraulicCircuit([a1, a2], supply)
     loads = np.array([40e3, 10e3])
     circ.reset(circ.equilibrium_states(loads, [0.2, 0.2]))

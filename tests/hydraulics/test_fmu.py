@@ -9,7 +9,7 @@ import zipfile
 import numpy as np
 import pytest
 
-from hydraulics import CylinderConfig, NativeCylinderActuator, SupplyConfig, ValveConfig
+from hydraulics import CylinderConfig, ModelCylinderActuator, SupplyConfig, ValveConfig
 from hydraulics.fmu import FmuActuator, FmuError, load_mapping, reference_cylinder_parameters, validate_fmu
 
 MAPPING = pathlib.Path(__file__).resolve().parents[2] / "hydraulics" / "fmus" / "hydraulic_cylinder.toml"
@@ -69,7 +69,7 @@ def _run(act, dt=1e-3, duration=1.5):
 
 
 def test_native_and_fmu_agree_within_one_percent(fmu_act):
-    nat = _run(NativeCylinderActuator(CFG, SUPPLY))
+    nat = _run(ModelCylinderActuator(CFG, SUPPLY))
     fmu = _run(fmu_act)
     for col in range(3):
         scale = np.max(np.abs(nat[:, col]))

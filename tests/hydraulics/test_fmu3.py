@@ -6,10 +6,10 @@ import zipfile
 
 import numpy as np
 import pytest
-
-from hydraulics import NativeCylinderActuator
-from hydraulics.fmu import FmuActuator, FmuError, load_mapping, reference_cylinder_parameters, validate_fmu
 from test_fmu import CFG, MAPPING, SUPPLY, _mapping, _rewrite, _run  # same valve test and helpers as FMI 2.0
+
+from hydraulics import ModelCylinderActuator
+from hydraulics.fmu import FmuActuator, FmuError, load_mapping, reference_cylinder_parameters, validate_fmu
 
 
 @pytest.fixture(scope="session")
@@ -64,7 +64,7 @@ def test_fmu3_loaded_through_fmi3_path(fmu3_act):
 
 
 def test_native_and_fmu3_agree_within_one_percent(fmu3_act, reference_fmu):
-    nat = _run(NativeCylinderActuator(CFG, SUPPLY))
+    nat = _run(ModelCylinderActuator(CFG, SUPPLY))
     fmu = _run(fmu3_act)
     for col in range(3):
         scale = np.max(np.abs(nat[:, col]))

@@ -41,7 +41,7 @@ def test_short_training_improves_return(trained):
 
 
 def test_checkpoint_roundtrip_gives_identical_actions(trained):
-    from fidelity.env import make_env
+    from fidelity.lowfi.env import make_env
 
     env = make_env(4, seed=3)
     obs = env.get_observations()
@@ -89,7 +89,7 @@ def test_export_matches_checkpoint(trained, tmp_path):
     import onnx
     from onnx.reference import ReferenceEvaluator
 
-    from fidelity.env import make_env
+    from fidelity.lowfi.env import make_env
     from policies.export import export
 
     jit_path, onnx_path = export(trained / "last.pt", tmp_path)
@@ -220,8 +220,8 @@ def test_init_critic_takes_the_critic(trained, tmp_path):
 
 def test_domain_randomization_env_has_rough_ground():
     from fidelity.env import ROUGH_TERRAIN_CUBES
-    from policies.envs import make_training_env
     from fidelity.task import TaskConfig
+    from policies.envs import make_training_env
 
     env = make_training_env(8, "cpu", TaskConfig(), 0, domain_randomization=True)
     assert len(env.sim.index.rough_geoms) == ROUGH_TERRAIN_CUBES
@@ -257,7 +257,7 @@ def test_dart_noise_perturbs_crane_functions_only_and_labels_stay_clean():
     """DART demonstrations: the executed action is the oracle's label + N(0, σ²) on the five crane functions (the
     grapple is not perturbed) while the oracle is grasping (phases up to CLOSE) and clean afterwards; the recorded
     label is the clean oracle action for the state actually visited."""
-    from fidelity.env import make_env
+    from fidelity.lowfi.env import make_env
     from fidelity.oracle import CLOSE, Oracle
     from policies import pretrain
 

@@ -1,7 +1,7 @@
 """C-MuJoCo reference backend: N independent ``MjData`` stepped with ``mj_step`` (float64, CPU).
 
 For debugging, rendering and for cross-checking mujoco-warp trajectories; same interface as
-:class:`fidelity.sim_mjwarp.MjWarpSim`.
+:class:`fidelity.lowfi.mjwarp.MjWarpSim`.
 """
 
 from __future__ import annotations
@@ -10,25 +10,28 @@ import mujoco
 import numpy as np
 import torch
 
-from fidelity import mjcf
-from fidelity.sim import ModelIndex, SimError, WorldParams, capsule_mass_inertia
+from fidelity.backend import ModelIndex, SimError, WorldParams, capsule_mass_inertia
+from fidelity.lowfi import mjcf
 from fidelity.spec import DEFAULT_SPEC, ForwarderSpec
-from fidelity.task import SimState
+from fidelity.task import SimState, TaskConfig
+
+_TIMING = TaskConfig()  # default physics step and steps per action (the task owns the timing)
 
 
 class MjCSim:
     """N worlds of the forwarder in C MuJoCo (one model per world so parameters can differ)."""
 
     def __init__(self, num_worlds: int = 1, spec: ForwarderSpec = DEFAULT_SPEC,
-                 options: mjcf.SimOptions = mjcf.SimOptions(), substeps: int = 3) -> None:
+                 options: mjcf.SimOptions = mjcf.SimOptions(), physics_dt_s: float = _TIMING.physics_dt_s,
+                 substeps: int = _TIMING.physics_steps_per_control) -> None:
         if num_worlds <= 0:
             raise SimError(f"num_worlds must be positive, got {num_worlds}")
         self.num_worlds, self.physics_steps_per_control = num_worlds, substeps
         self.spec, self.options = spec, options
-        self.mj_model = mjcf.build_model(spec, options)
+        self.mj_model = mjcf.build_model(spec, options, physics_dt_s)
         self.index = ModelIndex.of(self.mj_model)
         self.device = torch.device("cpu")
-        self.models = [mjcf.build_model(spec, options) for _ in range(num_worlds)]
+        self.models = [mjcf.build_model(spec, options, physics_dt_s) for _ in range(num_worlds)]
         self.datas = [mujoco.MjData(m) for m in self.models]
         for m, d in zip(self.models, self.datas):
             mujoco.mj_forward(m, d)

@@ -1,5 +1,5 @@
 /* Compiled forward kinematics of the crane's kinematic tree (link poses and velocities) and the generalized joint
- * forces of link wrenches: the same frames as fidelity.exudyn_model.forward_kinematics and
+ * forces of link wrenches: the same frames as fidelity.exudyn.model.forward_kinematics and
  * ExudynForwarderModel.contact_joint_forces (spec convention: q_spec, spec axes).  Units: m, rad, s, N, N m.
  */
 #include "forwarder_native.h"
@@ -21,7 +21,7 @@ static void cross3(const double *a, const double *b, double *o) {
     o[2] = a[0] * b[1] - a[1] * b[0];
 }
 
-/* rot_x / rot_y / rot_z of fidelity.exudyn_model */
+/* rot_x / rot_y / rot_z of fidelity.exudyn.model */
 static void axis_rotation(int ax, double a, double *m) {
     const double c = cos(a), s = sin(a);
     for (int i = 0; i < 9; ++i) m[i] = 0.0;

@@ -1,16 +1,18 @@
-"""The compiled hot path (fidelity/native) against the numpy/Python reference implementations."""
+"""The compiled hot path (fidelity/exudyn/_compiled) against the numpy/Python reference implementations."""
 
 from __future__ import annotations
+
+from dataclasses import replace
 
 import numpy as np
 import pytest
 
-from fidelity.exudyn_actuation import ActuationConfig, HydraulicActuation
-from fidelity.exudyn_env import make_sim_config
-from fidelity.exudyn_hydraulics_fast import NativeCircuit
-from fidelity.exudyn_model import ExudynForwarderModel, forward_kinematics, joint_frames, quat_to_matrix
-from fidelity.exudyn_sim import ExudynWorld, with_native
-from fidelity.native import build
+from fidelity.exudyn._compiled import build
+from fidelity.exudyn.actuation import ActuationConfig, HydraulicActuation
+from fidelity.exudyn.env import make_sim_config
+from fidelity.exudyn.hydraulics_fast import CompiledCircuit
+from fidelity.exudyn.model import ExudynForwarderModel, forward_kinematics, joint_frames, quat_to_matrix
+from fidelity.exudyn.sim import ExudynWorld
 from fidelity.spec import DEFAULT_SPEC
 from tests.exudyn.reference_trajectory import Q0, reset_scenario  # the shared scripted scenario
 
@@ -28,9 +30,9 @@ def _close(a, b, scale_floor: float = 1.0) -> float:
 
 def _hydraulic_pair():
     frames = joint_frames(SPEC)
-    ref = HydraulicActuation(SPEC, frames, ActuationConfig(native=False))
+    ref = HydraulicActuation(SPEC, frames, ActuationConfig(), compiled=False)
     nat = HydraulicActuation(SPEC, frames, ActuationConfig())
-    assert ref.native is None and nat.native is not None
+    assert ref.compiled_step is None and nat.compiled_step is not None
     return ref, nat
 
 
@@ -38,7 +40,7 @@ def _hydraulic_pair():
 def test_compiled_circuit_step_matches_python_fast_step(seed):
     """Random states and commands, several steps each, incl. relief, cavitation, end stops, saturated flow."""
     ref, nat = _hydraulic_pair()
-    circ = NativeCircuit(ref.actuators, ref.supply)  # drop-in mode: the state lives in the actuator objects
+    circ = CompiledCircuit(ref.actuators, ref.supply)  # drop-in mode: the state lives in the actuator objects
     rng = np.random.default_rng(seed)
     stroke = np.array([0.0, 0.68, 0.40, 1.2, 0.0, 0.12])
     seen = dict(relief=0, floor=0, stop=0, saturated=0)
@@ -122,7 +124,7 @@ def test_compiled_contact_matches_numpy_reference(kind):
     random states (stick and slip), with and without the grapple/jaw links (links=None: far from the grapple)."""
     model = ExudynForwarderModel(SPEC)
     cm = model.contact
-    nat = cm.native
+    nat = cm.compiled_step
     assert nat is not None
     rng = np.random.default_rng({"grapple": 0, "ground": 1, "bunk": 2, "free": 3}[kind])
     active = jaw = 0
@@ -132,11 +134,11 @@ def test_compiled_contact_matches_numpy_reference(kind):
         if trial % 5 == 4 or kind == "free":  # far from the grapple: static boxes only
             links = None
         before = state()
-        cm.native = None
+        cm.compiled_step = None
         a = cm.compute(pos, rot, vel, om, links, 2e-3, grapple_pos=gp)
         ua = state()
         cm._u_static[:], cm._u_moving[:], cm._u_tine_buf[:] = before
-        cm.native = nat
+        cm.compiled_step = nat
         b = cm.compute(pos, rot, vel, om, links, 2e-3, grapple_pos=gp)
         scale = max(1.0, float(np.abs(a.log_force).max()))
         assert np.abs(a.log_force - b.log_force).max() <= RTOL * scale
@@ -159,7 +161,7 @@ def test_compiled_contact_matches_numpy_reference(kind):
 
 
 def _world(backend: str, contact: bool, native: bool) -> ExudynWorld:
-    w = ExudynWorld(SPEC, with_native(make_sim_config(backend, contact=contact), native))
+    w = ExudynWorld(SPEC, replace(make_sim_config(backend, contact=contact), hot_path="compiled" if native else "reference"))
     assert (w.coupling is not None) == native
     return w
 
@@ -223,11 +225,11 @@ def test_world_with_compiled_path_follows_reference_trajectory(backend, contact,
 def test_missing_compiler_falls_back_to_numpy_with_one_warning(monkeypatch, tmp_path):
     monkeypatch.setattr(build, "_LIB", None)
     monkeypatch.setattr(build, "_TRIED", False)
-    monkeypatch.setenv("FORWARDER_NATIVE_CACHE", str(tmp_path))
+    monkeypatch.setenv("FORWARDER_COMPILED_CACHE", str(tmp_path))
     monkeypatch.setattr(build, "find_compiler", lambda: None)
     with pytest.warns(RuntimeWarning, match="numpy reference"):
         w = ExudynWorld(SPEC, make_sim_config("hydraulic", contact=True))
-    assert w.coupling is None and w.act.native is None and w.model.contact.native is None
+    assert w.coupling is None and w.act.compiled_step is None and w.model.contact.compiled_step is None
     import warnings
 
     with warnings.catch_warnings():
@@ -240,9 +242,9 @@ def test_prebuilt_library_is_used_without_compiler_only_for_these_sources(monkey
     """A compiler-less machine loads an exported library keyed by the source hash, and nothing else."""
     exported = build.export(tmp_path / "pre")
     assert exported.parent.name == build.source_hash(None)
-    monkeypatch.setenv("FORWARDER_NATIVE_CACHE", str(tmp_path / "cache"))
+    monkeypatch.setenv("FORWARDER_COMPILED_CACHE", str(tmp_path / "cache"))
     monkeypatch.setattr(build, "find_compiler", lambda: None)
-    monkeypatch.setenv("FORWARDER_NATIVE_PREBUILT", str(tmp_path / "pre"))
+    monkeypatch.setenv("FORWARDER_COMPILED_PREBUILT", str(tmp_path / "pre"))
     assert build.build() == exported
     monkeypatch.setattr(build, "_LIB", None)
     monkeypatch.setattr(build, "_TRIED", False)
@@ -250,5 +252,5 @@ def test_prebuilt_library_is_used_without_compiler_only_for_these_sources(monkey
     assert w.coupling is not None
     # a library exported from other sources sits under another hash: not picked up
     exported.parent.rename(tmp_path / "pre" / "0000000000000000")
-    with pytest.raises(build.NativeBuildError, match="no prebuilt library"):
+    with pytest.raises(build.CompiledBuildError, match="no prebuilt library"):
         build.build()

@@ -10,14 +10,15 @@ from __future__ import annotations
 import gc
 from contextlib import contextmanager
 
-import mujoco
 import numpy as np
 import torch
 
-from fidelity import mjcf
-from fidelity.sim import ModelIndex, SimError, WorldParams, capsule_mass_inertia
+from fidelity.backend import ModelIndex, SimError, WorldParams, capsule_mass_inertia
+from fidelity.lowfi import mjcf
 from fidelity.spec import DEFAULT_SPEC, ForwarderSpec
-from fidelity.task import SimState
+from fidelity.task import SimState, TaskConfig
+
+_TIMING = TaskConfig()  # default physics step and steps per action (the task owns the timing)
 
 # Model fields made per-world so logs, friction and ground can be randomized; derived fields are batched with them
 # so that set_const writes per-world values (see shared notes §1.5).
@@ -85,7 +86,8 @@ class MjWarpSim:
     """N worlds of the forwarder in mujoco-warp."""
 
     def __init__(self, num_worlds: int, device: str = "cpu", spec: ForwarderSpec = DEFAULT_SPEC,
-                 options: mjcf.SimOptions = mjcf.SimOptions(), substeps: int = 3, nconmax: int | None = None,
+                 options: mjcf.SimOptions = mjcf.SimOptions(), physics_dt_s: float = _TIMING.physics_dt_s,
+                 substeps: int = _TIMING.physics_steps_per_control, nconmax: int | None = None,
                  njmax: int | None = None, use_graphs: bool = True) -> None:
         if num_worlds <= 0:
             raise SimError(f"num_worlds must be positive, got {num_worlds}")
@@ -95,7 +97,7 @@ class MjWarpSim:
             raise SimError("device 'cuda' was asked for, but warp finds no CUDA GPU on this machine; use --device cpu")
         self.num_worlds, self.physics_steps_per_control = num_worlds, substeps
         self.spec, self.options = spec, options
-        self.mj_model = mjcf.build_model(spec, options)
+        self.mj_model = mjcf.build_model(spec, options, physics_dt_s)
         self.index = ModelIndex.of(self.mj_model)
         self.wp_device = wp.get_device(device)
         self.device = torch.device("cuda", self.wp_device.ordinal) if self.wp_device.is_cuda else torch.device("cpu")

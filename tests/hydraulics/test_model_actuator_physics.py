@@ -7,8 +7,15 @@ import math
 import numpy as np
 import pytest
 
-from hydraulics import (CylinderConfig, FrictionConfig, MotorConfig, NativeCylinderActuator, NativeMotorActuator,
-                        SupplyConfig, ValveConfig)
+from hydraulics import (
+    CylinderConfig,
+    FrictionConfig,
+    ModelCylinderActuator,
+    ModelMotorActuator,
+    MotorConfig,
+    SupplyConfig,
+    ValveConfig,
+)
 
 SUPPLY = SupplyConfig()  # 24 MPa, relief 26 MPa, margin 2 MPa, 180 l/min, tank 0.1 MPa
 B_OIL, B_CYL, B_HOSE = 1.65e9, 2.1e11, 7.0e8
@@ -29,7 +36,7 @@ def beta_closed_form(v_total: float, v_hose: float) -> float:
 def test_steady_velocity_equals_q_over_a(mass_load, u):
     """Constant opening: steady rod velocity = Q/A, Q = C_v·x·sqrt(Δp_margin) (compensated LS valve)."""
     cfg = cylinder()
-    act = NativeCylinderActuator(cfg, SUPPLY)
+    act = ModelCylinderActuator(cfg, SUPPLY)
     load = math.copysign(15e3, u)  # N, always resisting the motion (no overrunning load)
     act.reset(act.equilibrium_state(load, 0.3))
     sim = mass_load(act, 400.0, load=load, position=0.3).run(u, 1.0, 1e-3)
@@ -45,7 +52,7 @@ def test_hydraulic_natural_frequency(mass_load):
     """Closed valve, step in load force: oscillation at ω_h = sqrt(β_e(A_A²/V_A + A_B²/V_B)/m)."""
     cfg = cylinder(friction=FrictionConfig(coulomb=0.0, static=0.0, viscous=0.0), internal_leakage_m3_s_pa=0.0,
                    valve=ValveConfig(rated_flow_m3_s=50 / 60000.0, spool_leakage_m3_s_pa=0.0))
-    act = NativeCylinderActuator(cfg, SUPPLY)
+    act = ModelCylinderActuator(cfg, SUPPLY)
     s0, load0, mass = 0.2, 30e3, 800.0
     act.reset(act.equilibrium_state(load0, s0, back_pressure_pa=3e6))
     sim = mass_load(act, mass, load=load0 + 3e3, position=s0).run(0.0, 0.1, 2e-5)
@@ -64,7 +71,7 @@ def test_hydraulic_natural_frequency(mass_load):
 def test_energy_balance_over_cycle(mass_load):
     """Pump energy = hydraulic work + throttling + leakage + stored compression (closed form C·p²/2), 2 %."""
     cfg = cylinder()
-    act = NativeCylinderActuator(cfg, SUPPLY)
+    act = ModelCylinderActuator(cfg, SUPPLY)
     load, s0 = 5e3, 0.2
     act.reset(act.equilibrium_state(load, s0))
     st0 = act.get_state()
@@ -102,7 +109,7 @@ def test_energy_balance_over_cycle(mass_load):
 @pytest.mark.parametrize("u,limit", [(1.0, 0.6), (-1.0, 0.0)])
 def test_end_stop_finite_and_stops(mass_load, u, limit):
     cfg = cylinder()
-    act = NativeCylinderActuator(cfg, SUPPLY)
+    act = ModelCylinderActuator(cfg, SUPPLY)
     s0 = 0.5 if u > 0 else 0.1
     sim = mass_load(act, 500.0, load=0.0, position=s0).run(u, 1.5, 1e-3)
     s = np.array([r[1] for r in sim.log])
@@ -125,10 +132,11 @@ def test_end_stop_finite_and_stops(mass_load, u, limit):
 def test_against_scipy_radau():
     """Backward-Euler substeps at dt = 5 ms track scipy Radau on the same ODE (spool + pressures)."""
     from scipy.integrate import solve_ivp
+
     from hydraulics.integrator import pressure_rates
 
     cfg = cylinder()
-    act = NativeCylinderActuator(cfg, SUPPLY)
+    act = ModelCylinderActuator(cfg, SUPPLY)
     prm = act.chamber_params
     st = act.equilibrium_state(10e3, 0.3)
     act.reset(st)
@@ -162,7 +170,7 @@ def test_large_step_stable_and_consistent(mass_load):
     """dt = 5 ms (coarsest Exudyn step) stays stable and close to dt = 1 ms."""
     res = {}
     for dt in (1e-3, 5e-3):
-        act = NativeCylinderActuator(cylinder(), SUPPLY)
+        act = ModelCylinderActuator(cylinder(), SUPPLY)
         act.reset(act.equilibrium_state(20e3, 0.2))
         sim = mass_load(act, 2000.0, load=20e3, position=0.2).run(lambda t: 0.8 * math.sin(2 * math.pi * t), 2.0, dt)
         res[dt] = sim.s
@@ -172,7 +180,7 @@ def test_large_step_stable_and_consistent(mass_load):
 
 def test_cavitation_floor_no_negative_pressure():
     cfg = cylinder()
-    act = NativeCylinderActuator(cfg, SUPPLY)
+    act = ModelCylinderActuator(cfg, SUPPLY)
     act.reset(act.equilibrium_state(0.0, 0.3))
     s = 0.3
     for _ in range(500):  # pull the rod out fast with the valve closed
@@ -186,7 +194,7 @@ def test_cavitation_floor_no_negative_pressure():
 
 def test_equilibrium_state_balances_load(mass_load):
     cfg = cylinder(load_holding_a=True)
-    act = NativeCylinderActuator(cfg, SUPPLY)
+    act = ModelCylinderActuator(cfg, SUPPLY)
     for load in (40e3, 0.0, -10e3):
         st = act.equilibrium_state(load, 0.3)
         assert st.pressure_a_pa * cfg.area_a_m2 - st.pressure_b_pa * cfg.area_b_m2 == pytest.approx(load, abs=1e-6)
@@ -200,7 +208,7 @@ def test_equilibrium_state_balances_load(mass_load):
 
 
 def test_state_save_restore_is_exact():
-    act = NativeCylinderActuator(cylinder(), SUPPLY)
+    act = ModelCylinderActuator(cylinder(), SUPPLY)
     for k in range(50):
         act.step(0.5, 0.3 + k * 1e-4, 0.1, 1e-3)
     st = act.get_state()
@@ -218,7 +226,7 @@ def test_motor_steady_speed_and_stall_torque(mass_load):
     d = 250e-6 / (2 * math.pi)
     cfg = MotorConfig(displacement_m3_rad=d, gear_ratio=20.0, valve=ValveConfig(rated_flow_m3_s=20 / 60000.0),
                       rated_speed_rad_s=8.7, angle_min_rad=-1.2, angle_max_rad=1.2)
-    act = NativeMotorActuator(cfg, SUPPLY)
+    act = ModelMotorActuator(cfg, SUPPLY)
     inertia, load = 2.0e4, 5e3  # kg·m², N·m at the joint
     act.reset(act.equilibrium_state(load, -1.0))
     sim = mass_load(act, inertia, load=load, position=-1.0).run(1.0, 1.5, 1e-3)

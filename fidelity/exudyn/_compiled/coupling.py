@@ -3,10 +3,10 @@
 One job: from the solver's current ODE2 coordinates, compute everything the pre-step hook needs besides the
 actuators — joint values/rates (spec convention), the log's contact + rolling-resistance load, the contact's
 generalized joint forces on the grapple/jaw links, the passive joint stops and the jaw synchronization targets —
-with the same formulas as the reference methods of :class:`fidelity.exudyn_model.ExudynForwarderModel`
+with the same formulas as the reference methods of :class:`fidelity.exudyn.model.ExudynForwarderModel`
 (``crane_q``, ``log_state``, ``link_states``, ``apply_contact_and_damping``, ``contact_joint_forces``,
 ``passive_limit_torque``, ``update_jaw_sync``). Link poses/velocities come from the compiled forward kinematics of
-the tree (``fwd_link_states``, the frames of :func:`fidelity.exudyn_model.forward_kinematics`) instead of four
+the tree (``fwd_link_states``, the frames of :func:`fidelity.exudyn.model.forward_kinematics`) instead of four
 Exudyn marker reads per link.
 """
 
@@ -16,16 +16,15 @@ import ctypes
 
 import numpy as np
 
-from fidelity.native import build
+from fidelity.exudyn._compiled import build
+from fidelity.exudyn.model import GRAPPLE_LINK, JAW_LINKS
 
 
-class NativeCoupling:
-    """Compiled coupling of one :class:`~fidelity.exudyn_model.ExudynForwarderModel` (its contact model must
-    have the compiled path, ``LogContactModel.native``, when contact is enabled)."""
+class CompiledCoupling:
+    """Compiled coupling of one :class:`~fidelity.exudyn.model.ExudynForwarderModel` (its contact model must
+    have the compiled path, ``LogContactModel.compiled_step``, when contact is enabled)."""
 
     def __init__(self, model, log_damping: float, jaw_sync: bool, lib) -> None:
-        from fidelity.exudyn_model import GRAPPLE_LINK, JAW_LINKS
-
         self.lib, self.model = lib, model
         frames, spec, cfg = model.frames, model.spec, model.cfg
         i32 = np.int32
@@ -46,9 +45,9 @@ class NativeCoupling:
         self.tree = build.FwdTree(len(frames), *(keep[k].ctypes.data_as(ip) for k in ("parent", "prismatic",
                                                                                       "axis_index")),
                                   *(keep[k].ctypes.data_as(dp) for k in ("axis_sign", "axis", "rot", "offset")))
-        contact = model.contact.native if cfg.contact.enabled else None
+        contact = model.contact.compiled_step if cfg.contact.enabled else None
         if cfg.contact.enabled and contact is None:
-            raise ValueError("NativeCoupling needs the compiled contact (LogContactModel.native)")
+            raise ValueError("CompiledCoupling needs the compiled contact (LogContactModel.compiled_step)")
         links = list(model.contact.links)
         keep["contact_links"] = np.array(links, dtype=i32)
         ja, jb = JAW_LINKS if jaw_sync else (-1, -1)
@@ -82,9 +81,9 @@ class NativeCoupling:
         return bool(self.out[61])
 
 
-def make_native_coupling(model, log_damping: float, jaw_sync: bool) -> NativeCoupling | None:
+def make_compiled_coupling(model, log_damping: float, jaw_sync: bool) -> CompiledCoupling | None:
     """The compiled coupling, or None when the library or the compiled contact is unavailable."""
     lib = build.load()
-    if lib is None or (model.cfg.contact.enabled and model.contact.native is None):
+    if lib is None or (model.cfg.contact.enabled and model.contact.compiled_step is None):
         return None
-    return NativeCoupling(model, log_damping, jaw_sync, lib)
+    return CompiledCoupling(model, log_damping, jaw_sync, lib)

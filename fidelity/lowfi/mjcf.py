@@ -29,6 +29,7 @@ import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from pathlib import Path
 
+import mujoco
 import numpy as np
 
 from fidelity.spec import (
@@ -38,6 +39,7 @@ from fidelity.spec import (
     JIB_ANGLE_AT_ZERO_RAD,
     ForwarderSpec,
 )
+from fidelity.task import TaskConfig
 
 # Collision bit masks (see module docstring).
 STATIC_BITS = (1, 0)
@@ -59,12 +61,12 @@ ROUGH_GEOM_PREFIX = "rough"
 class SimOptions:
     """Physics settings of the low-fidelity model.
 
-    timestep_s: physics step (paper: 0.03 s). iterations/ls_iterations: Newton solver budget.
+    iterations/ls_iterations: Newton solver budget (the physics step comes from
+    :attr:`fidelity.task.TaskConfig.physics_dt_s`).
     rough_cubes: number of terrain cubes reserved for the rough-ground scenario (0 = flat ground only);
     their heights are set per world at reset (hidden below ground when unused).
     """
 
-    timestep_s: float = 0.03
     iterations: int = 12
     ls_iterations: int = 6
     cone: str = "pyramidal"
@@ -156,12 +158,13 @@ def _bunk(base: ET.Element, spec: ForwarderSpec) -> None:
                  conaffinity=STATIC_BITS[1], friction=(b.friction, 0.02, 0.002), material="bunk")
 
 
-def build_mjcf(spec: ForwarderSpec = DEFAULT_SPEC, options: SimOptions = SimOptions()) -> str:
-    """Return the MJCF XML string of the forwarder scene."""
+def build_mjcf(spec: ForwarderSpec = DEFAULT_SPEC, options: SimOptions = SimOptions(),
+               timestep_s: float = TaskConfig().physics_dt_s) -> str:
+    """Return the MJCF XML string of the forwarder scene with physics step ``timestep_s`` (s)."""
     g = spec.geometry
     root = ET.Element("mujoco", model="forwarder")
     _sub(root, "compiler", angle="radian", autolimits="true")
-    opt = _sub(root, "option", timestep=options.timestep_s, integrator="implicitfast", cone=options.cone,
+    opt = _sub(root, "option", timestep=timestep_s, integrator="implicitfast", cone=options.cone,
                impratio=options.impratio, solver="Newton", iterations=str(options.iterations),
                ls_iterations=str(options.ls_iterations))
     _sub(opt, "flag", nativeccd="disable")
@@ -270,11 +273,10 @@ def build_mjcf(spec: ForwarderSpec = DEFAULT_SPEC, options: SimOptions = SimOpti
     return ET.tostring(root, encoding="unicode")
 
 
-def build_model(spec: ForwarderSpec = DEFAULT_SPEC, options: SimOptions = SimOptions()):
+def build_model(spec: ForwarderSpec = DEFAULT_SPEC, options: SimOptions = SimOptions(),
+                timestep_s: float = TaskConfig().physics_dt_s) -> mujoco.MjModel:
     """Compile the generated MJCF into a ``mujoco.MjModel``."""
-    import mujoco
-
-    return mujoco.MjModel.from_xml_string(build_mjcf(spec, options))
+    return mujoco.MjModel.from_xml_string(build_mjcf(spec, options, timestep_s))
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -283,8 +285,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--rough-cubes", type=int, default=0, help="terrain cubes reserved for rough ground")
     args = parser.parse_args(argv)
     xml = build_mjcf(DEFAULT_SPEC, SimOptions(rough_cubes=args.rough_cubes))
-    build_model_from = __import__("mujoco").MjModel.from_xml_string
-    build_model_from(xml)  # fail here, not in the viewer, if it does not compile
+    mujoco.MjModel.from_xml_string(xml)  # fail here, not in the viewer, if it does not compile
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(xml)
     print(f"wrote {args.out} ({len(xml)} bytes)")

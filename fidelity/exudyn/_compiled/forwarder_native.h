@@ -1,6 +1,6 @@
-/* Compiled hot path of the Exudyn forwarder (fidelity/native): shared declarations.
+/* Compiled hot path of the Exudyn forwarder (fidelity/exudyn/_compiled): shared declarations.
  *
- * The structs hold pointers into numpy arrays owned by the Python wrappers (fidelity/native/build.py mirrors
+ * The structs hold pointers into numpy arrays owned by the Python wrappers (fidelity/exudyn/_compiled/build.py mirrors
  * them as ctypes Structures field by field: keep both in the same order).  All arrays are C-contiguous float64
  * (int32 for the index arrays).  Units: SI.
  */

@@ -12,7 +12,7 @@ Geometry (world frame, m)
   r − sqrt(r² − (s/2)²) ≈ 34 mm between two points at 0.2 m spacing against an edge narrower than s).
 * Obstacles: oriented boxes — the ground (a 200 m × 200 m slab whose top is z = 0), chassis, bunk floor and
   stakes (static), the grapple body and the two boxes (arm, tip) of each jaw (moving with their tree links, the
-  same boxes as ``fidelity.mjcf._jaw``).
+  same boxes as ``fidelity.lowfi.mjcf._jaw``).
 * Jaw tines vs ground/bunk floor: the 4 end corners of each jaw tip box are contact points (radius 0) against the
   ground and the bunk floor (MuJoCo collides the jaw boxes with the static geoms).
 
@@ -43,6 +43,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from fidelity.exudyn._compiled import build
 from fidelity.spec import DEFAULT_SPEC, ForwarderSpec
 
 
@@ -69,9 +70,6 @@ class PenaltyContactConfig:
     point_spacing_m: float = 0.2
     jaw_margin_m: float = 0.005
     near_distance_m: float = 1.6
-    # evaluate in compiled C (fidelity/native/contact.c, same model and friction state); False = the numpy
-    # reference. Falls back to numpy (one warning) when no C compiler is found.
-    native: bool = True
 
     def __post_init__(self) -> None:
         if min(self.stiffness_n_m, self.grapple_stiffness_n_m, self.tangential_stiffness_n_m, self.point_spacing_m, self.near_distance_m) <= 0:
@@ -166,7 +164,9 @@ class LogContactModel:
 
     def __init__(self, spec: ForwarderSpec, static_boxes: list[ContactBox], moving_boxes: list[ContactBox],
                  tine_points: dict[int, np.ndarray], config: PenaltyContactConfig = PenaltyContactConfig(),
-                 grapple_link: int = 6) -> None:
+                 grapple_link: int = 6, compiled: bool = True) -> None:
+        """``compiled``: evaluate in C (``_compiled/contact.c``, same model and friction state); False = the numpy
+        reference. Falls back to numpy (one warning) when no C compiler is found."""
         self.spec, self.cfg = spec, config
         self.radius_m = spec.log.radius_m
         half = spec.log.length_m / 2 - spec.log.radius_m
@@ -204,9 +204,9 @@ class LogContactModel:
         starts = np.cumsum([0, *counts])
         self._u_tine = {k: self._u_tine_buf[nf * 3 * s0:nf * 3 * s1].reshape(nf, s1 - s0, 3)
                         for k, s0, s1 in zip(self.tine_points, starts[:-1], starts[1:])}
-        self.native = _NativeContact(self) if config.native else None
-        if self.native is not None and self.native.lib is None:
-            self.native = None
+        self.compiled_step = _CompiledContact(self) if compiled else None
+        if self.compiled_step is not None and self.compiled_step.lib is None:
+            self.compiled_step = None
 
     def reset(self) -> None:
         """Forget the friction stick displacements (call on a state reset)."""
@@ -247,8 +247,8 @@ class LogContactModel:
         (R body→world, origin (3), velocity of the origin (3), angular velocity (3)), all world, for
         :attr:`links` — or None when the log is known to be far from the grapple (then only static boxes).
         """
-        if self.native is not None:
-            return self.native.compute(log_pos, log_rot, log_vel, log_omega, links, dt, grapple_pos)
+        if self.compiled_step is not None:
+            return self.compiled_step.compute(log_pos, log_rot, log_vel, log_omega, links, dt, grapple_pos)
         r = self.radius_m
         pts = self.log_points(log_pos, log_rot)
         f_log = np.zeros(3)
@@ -354,7 +354,7 @@ class LogContactModel:
         return ContactResult(f_log, t_log, wrench, jaw_flag, max_pen, n_act)
 
 
-class NativeContactResult:
+class CompiledContactResult:
     """A :class:`ContactResult` read lazily from one output buffer of the compiled contact (a copy of it): the
     per-step hot path stores this instead of building the arrays and the dict."""
 
@@ -390,14 +390,12 @@ class NativeContactResult:
         return int(self._o[9])
 
 
-class _NativeContact:
-    """:meth:`LogContactModel.compute` in compiled C (``fwd_contact`` in ``fidelity/native/contact.c``), on the
+class _CompiledContact:
+    """:meth:`LogContactModel.compute` in compiled C (``fwd_contact`` in ``fidelity/exudyn/_compiled/contact.c``), on the
     model's own friction-state arrays (the two paths can be swapped at any step). ``lib`` is None when the library
     cannot be built (the model then keeps numpy)."""
 
     def __init__(self, model: LogContactModel) -> None:
-        from fidelity.native import build
-
         self.lib = build.load() if len(model.axis_x_m) <= 64 else None
         if self.lib is None:
             return

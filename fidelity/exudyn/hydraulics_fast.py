@@ -11,7 +11,7 @@ arrays). 73 µs vs 185 µs per 2 ms step (library) on the benchmark CPU. Only wh
 co-simulation uses is computed: forces, end-of-step pressures, pump power (no flow/energy bookkeeping beyond that).
 
 The state stays in the library's actuator objects (``_pa, _pb, _xv, _xvd, _t`` of each
-:class:`hydraulics.actuator._NativeBase`): it is read before and written back after every step, so ``reset``,
+:class:`hydraulics.actuator._ModelActuatorBase`): it is read before and written back after every step, so ``reset``,
 ``get_state``/``set_state`` and equilibrium initialization of the library keep working unchanged, and the fast and
 the library path can be swapped at any step. ``tests/exudyn/test_exudyn_hydraulics_fast.py`` checks it against the
 library step by step (incl. flow saturation, relief, end stops).
@@ -24,7 +24,8 @@ import math
 
 import numpy as np
 
-from hydraulics.actuator import NativeMotorActuator, _NativeBase
+from fidelity.exudyn._compiled import build
+from hydraulics.actuator import ModelMotorActuator, _ModelActuatorBase
 from hydraulics.components import SupplyConfig
 
 
@@ -35,7 +36,7 @@ class FastCircuitError(ValueError):
 class FastCircuit:
     """All functions of one :class:`~hydraulics.circuit.HydraulicCircuit` (same actuator objects) in one pass."""
 
-    def __init__(self, actuators: list[_NativeBase], supply: SupplyConfig) -> None:
+    def __init__(self, actuators: list[_ModelActuatorBase], supply: SupplyConfig) -> None:
         self.actuators = list(actuators)
         self.supply = supply
         prms = [a.chamber_params for a in self.actuators]
@@ -72,7 +73,7 @@ class FastCircuit:
         self.demand_coef = self.c_in * dm / np.sqrt(np.sqrt(dm * dm + self.tr2))
         # output force
         n = len(self.actuators)
-        self.motor = np.array([isinstance(a, NativeMotorActuator) for a in self.actuators])
+        self.motor = np.array([isinstance(a, ModelMotorActuator) for a in self.actuators])
         self.gear = np.ones(n)
         self.disp = np.zeros(n)
         self.eta_loss = np.zeros(n)
@@ -310,7 +311,7 @@ class FastCircuit:
         return np.array(force), np.array(pa_out), np.array(pb_out), (e_pump_sum + extra) / dt
 
 
-# per-function parameter row of the compiled step (enum P_* in fidelity/native/forwarder_native.h, same order)
+# per-function parameter row of the compiled step (enum P_* in fidelity/exudyn/_compiled/forwarder_native.h, same order)
 NATIVE_PARAMS = ("a_a", "a_b", "vh_a", "vh_b", "body_a0", "body_a_slope", "body_b0", "body_b_slope", "beta_oil",
                  "inv_beta_cyl", "vh_over_beta_hose_a", "vh_over_beta_hose_b", "p_floor", "inv_span", "phi_min",
                  "c_in", "c_out", "tr2", "ks_a", "ks_b", "k_int", "deadband", "omega", "zeta", "pt", "p_relief",
@@ -319,7 +320,7 @@ NATIVE_PARAMS = ("a_a", "a_b", "vh_a", "vh_b", "body_a0", "body_a_slope", "body_
                  "stop_c", "stop_inv_cushion")
 
 
-def native_param_table(fc: FastCircuit) -> np.ndarray:
+def compiled_param_table(fc: FastCircuit) -> np.ndarray:
     """(n, len(NATIVE_PARAMS)) C-contiguous parameter rows of the compiled step, from the reference's arrays."""
     n = len(fc.actuators)
     cols = {"vh_a": fc.vh[:n], "vh_b": fc.vh[n:], "body_a0": fc.body0[:n], "body_b0": fc.body0[n:],
@@ -331,23 +332,21 @@ def native_param_table(fc: FastCircuit) -> np.ndarray:
                                           for k in NATIVE_PARAMS], axis=1))
 
 
-class NativeCircuit:
-    """:class:`FastCircuit` in compiled C (``fidelity/native/hydraulics.c``): same equations, same state.
+class CompiledCircuit:
+    """:class:`FastCircuit` in compiled C (``fidelity/exudyn/_compiled/hydraulics.c``): same equations, same state.
 
     Drop-in for :meth:`FastCircuit.step`: the state is read from the library's actuator objects into
     :attr:`state` ((n, 4): p_A, p_B, x_v, x_v' per function) and written back on every call (:meth:`pull`,
     :meth:`push`; ``HydraulicActuation``'s compiled step does the same around ``fwd_actuation_step``). Raises :class:`FastCircuitError` when the library cannot be loaded."""
 
-    def __init__(self, actuators: list[_NativeBase], supply: SupplyConfig, lib=None) -> None:
-        from fidelity.native import build
-
+    def __init__(self, actuators: list[_ModelActuatorBase], supply: SupplyConfig, lib=None) -> None:
         self.lib = lib or build.load()
         if self.lib is None:
             raise FastCircuitError("the compiled hydraulics step is unavailable (no C compiler)")
         self.reference = FastCircuit(actuators, supply)
         self.actuators = self.reference.actuators
         n = len(self.actuators)
-        self.params = native_param_table(self.reference)
+        self.params = compiled_param_table(self.reference)
         self.c = build.FwdCircuit(n, self.reference.newton, self.reference.max_substep, supply.max_flow_m3_s,
                                   self.reference.standby, supply.relief_pressure_pa,
                                   self.params.ctypes.data_as(build._dp))

@@ -1,6 +1,6 @@
 """Offscreen rendering of episodes with MuJoCo's renderer (EGL on GPU or Mesa on CPU, OSMesa as fallback).
 
-``python -m fidelity.render --out episode.mp4`` runs one oracle episode in C MuJoCo and writes a video (MP4, or GIF
+``python -m fidelity.lowfi.render --out episode.mp4`` runs one oracle episode in C MuJoCo and writes a video (MP4, or GIF
 by extension). :func:`render_qpos` renders any trajectory given in the MuJoCo model's qpos layout, e.g. a replay
 recorded in the Exudyn model, so both fidelities are seen with the same geometry.
 """
@@ -12,7 +12,14 @@ import os
 import sys
 from pathlib import Path
 
+import imageio.v2 as imageio
+import mujoco
 import numpy as np
+import torch
+
+from fidelity.lowfi.env import make_env
+from fidelity.lowfi.mjcf import build_model
+from fidelity.oracle import Oracle
 
 
 def _ensure_gl_backend() -> None:
@@ -26,7 +33,6 @@ def _ensure_gl_backend() -> None:
 def make_renderer(model, width: int = 640, height: int = 360):
     """A ``mujoco.Renderer``; raises RuntimeError naming the missing system library if no GL backend works."""
     _ensure_gl_backend()
-    import mujoco
 
     try:
         return mujoco.Renderer(model, height, width)
@@ -40,8 +46,6 @@ def make_renderer(model, width: int = 640, height: int = 360):
 def render_qpos(model, qpos: np.ndarray, width: int = 640, height: int = 360, camera: str = "overview",
                 every: int = 1) -> list[np.ndarray]:
     """Render frames (H, W, 3 uint8) of a qpos trajectory (T, nq) of the generated forwarder model."""
-    import mujoco
-
     renderer = make_renderer(model, width, height)
     data = mujoco.MjData(model)
     frames = []
@@ -55,8 +59,6 @@ def render_qpos(model, qpos: np.ndarray, width: int = 640, height: int = 360, ca
 
 
 def write_video(frames: list[np.ndarray], path: Path, fps: float) -> None:
-    import imageio.v2 as imageio
-
     path.parent.mkdir(parents=True, exist_ok=True)
     if path.suffix.lower() == ".gif":
         imageio.mimsave(path, frames, duration=1.0 / fps, loop=0)
@@ -66,11 +68,6 @@ def write_video(frames: list[np.ndarray], path: Path, fps: float) -> None:
 
 def record_oracle_episode(seed: int = 0) -> tuple[object, np.ndarray]:
     """Run one oracle episode on the C-MuJoCo backend; return (MjModel, qpos trajectory (T, nq))."""
-    import torch
-
-    from fidelity.env import make_env
-    from fidelity.oracle import Oracle
-
     env = make_env(1, backend="mjc", seed=seed)
     oracle = Oracle(1, "cpu", env.spec, env.cfg.control_dt_s)
     oracle.reset(torch.ones(1, dtype=torch.bool))
@@ -92,8 +89,6 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--every", type=int, default=1, help="render every n-th control step")
     args = parser.parse_args(argv)
     if args.replay is not None:
-        from fidelity.mjcf import build_model
-
         if not args.replay.is_file():
             sys.exit(f"replay file {args.replay} does not exist")
         qpos = np.load(args.replay)["qpos"]

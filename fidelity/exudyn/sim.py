@@ -1,4 +1,4 @@
-"""Exudyn worlds as a low-fidelity-compatible simulator backend (:class:`fidelity.sim.SimBackend` protocol).
+"""Exudyn worlds as a low-fidelity-compatible simulator backend (:class:`fidelity.backend.SimBackend` protocol).
 
 :class:`ExudynWorld` is one Exudyn system (model + actuation back-end) with the co-simulation loop;
 :class:`ExudynVecSim` holds N worlds, either in this process (``workers=0``) or spread over worker processes
@@ -17,53 +17,57 @@ constant over the implicit step.
 from __future__ import annotations
 
 import multiprocessing as mp
+import os
 import traceback
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
+from typing import Literal
 
 import numpy as np
 import torch
 
-from fidelity import mjcf
-from fidelity.exudyn_actuation import ACTIVE_INDEX, ActuationConfig, HydraulicActuation, make_actuation
-from fidelity.exudyn_contact import NativeContactResult
-from fidelity.exudyn_model import ExudynForwarderModel, ExudynModelConfig, matrix_to_quat
-from fidelity.sim import ModelIndex, WorldParams
+from fidelity.backend import ModelIndex, WorldParams
+from fidelity.exudyn._compiled.coupling import make_compiled_coupling
+from fidelity.exudyn.actuation import ACTIVE_INDEX, ActuationConfig, HydraulicActuation, make_actuation
+from fidelity.exudyn.contact import CompiledContactResult
+from fidelity.exudyn.model import ExudynForwarderModel, ExudynModelConfig, matrix_to_quat
+from fidelity.lowfi import mjcf
 from fidelity.spec import DEFAULT_SPEC, ForwarderSpec
-from fidelity.task import SimState
+from fidelity.task import SimState, TaskConfig
+
+HotPath = Literal["compiled", "reference"]
+HOT_PATHS: tuple[str, ...] = ("compiled", "reference")
 
 
 @dataclass(frozen=True)
 class ExudynSimConfig:
-    """Everything a world needs: model/solver, actuation, control period (s). ``native``: the per-step coupling
-    glue (joint/log state, contact, link loads, passive stops, jaw sync) in one compiled call
-    (:mod:`fidelity.native.coupling`); False = the model's numpy reference methods. The hydraulics and the contact
-    have their own flags (``ActuationConfig.native``, ``PenaltyContactConfig.native``); :func:`with_native` sets
-    all three."""
+    """Everything a world needs but the control period (which comes from :class:`fidelity.task.TaskConfig`)."""
 
     model: ExudynModelConfig = field(default_factory=ExudynModelConfig)
+    """Multibody model, solver step and contact."""
     actuation: ActuationConfig = field(default_factory=ActuationConfig)
-    control_dt_s: float = 0.09
-    native: bool = True
+    """Actuator back-end (ideal servos, the hydraulic model or FMUs) and its servo layer."""
+    hot_path: HotPath = "compiled"
+    """``"compiled"``: the per-step work (coupling glue, penalty contact, hydraulic circuit step) in C
+    (:mod:`fidelity.exudyn._compiled`); ``"reference"``: the numpy/Python reference code of the same equations."""
 
-
-def with_native(config: ExudynSimConfig, native: bool) -> ExudynSimConfig:
-    """``config`` with the compiled hot path on (default) or off everywhere (numpy/Python reference code)."""
-    c = config.model.contact
-    model = replace(config.model, contact=replace(c, penalty=replace(c.penalty, native=native)))
-    return replace(config, model=model, actuation=replace(config.actuation, native=native), native=native)
+    def __post_init__(self) -> None:
+        if self.hot_path not in HOT_PATHS:
+            raise ValueError(f"unknown hot_path {self.hot_path!r}; choose one of {HOT_PATHS}")
 
 
 class ExudynWorld:
     """One Exudyn forwarder with its actuators; ``step`` advances one control period."""
 
-    def __init__(self, spec: ForwarderSpec = DEFAULT_SPEC, config: ExudynSimConfig = ExudynSimConfig()) -> None:
-        self.spec, self.cfg = spec, config
-        self.model = ExudynForwarderModel(spec, config.model)
-        self.act = make_actuation(spec, self.model.frames, config.actuation)
+    def __init__(self, spec: ForwarderSpec = DEFAULT_SPEC, config: ExudynSimConfig = ExudynSimConfig(),
+                 control_dt_s: float = TaskConfig().control_dt_s) -> None:
+        self.spec, self.cfg, self.control_dt_s = spec, config, control_dt_s
+        compiled = config.hot_path == "compiled"
+        self.model = ExudynForwarderModel(spec, config.model, compiled=compiled)
+        self.act = make_actuation(spec, self.model.frames, config.actuation, compiled=compiled)
         h = config.model.step_s
-        n = round(config.control_dt_s / h)
-        if abs(n * h - config.control_dt_s) > 1e-9:
-            raise ValueError(f"control period {config.control_dt_s} s is not a multiple of the step {h} s")
+        n = round(control_dt_s / h)
+        if abs(n * h - control_dt_s) > 1e-9:
+            raise ValueError(f"control period {control_dt_s} s is not a multiple of the step {h} s")
         self.n_sub = n
         self.goal_prev = np.zeros(7)
         self.goal = np.zeros(7)
@@ -81,10 +85,8 @@ class ExudynWorld:
                     raise ValueError(f"{j}: the hydraulics cylinder stroke reaches only [{lo:.3f}, {hi:.3f}] rad of "
                                      f"the spec range [{jl.lower:.3f}, {jl.upper:.3f}] rad")
         self.coupling = None
-        if config.native:
-            from fidelity.native.coupling import make_native_coupling
-
-            self.coupling = make_native_coupling(self.model, self.log_damping, getattr(self.model, "_jaw_sync", False))
+        if compiled:
+            self.coupling = make_compiled_coupling(self.model, self.log_damping, getattr(self.model, "_jaw_sync", False))
         self.model.set_prestep(self._prestep if self.coupling is None else self._prestep_native)
 
     # ------------------------------------------------------------------ co-simulation hook
@@ -94,9 +96,9 @@ class ExudynWorld:
         if h <= 0.0:
             return True
         q, qd = m.crane_q(), m.crane_qd()
-        frac = min(max((t_start - self.t0) / self.cfg.control_dt_s, 0.0), 1.0)
+        frac = min(max((t_start - self.t0) / self.control_dt_s, 0.0), 1.0)
         goal = self.goal_prev + frac * (self.goal - self.goal_prev)
-        rate = (self.goal - self.goal_prev) / self.cfg.control_dt_s
+        rate = (self.goal - self.goal_prev) / self.control_dt_s
         out = self.act.step(goal, rate, q, qd, h)
         self.period_energy_j += getattr(out, "pump_power_w", 0.0) * h  # hydraulic energy drawn from the pump
         m.apply_contact_and_damping(h, self.log_damping)  # sets m.contact_tau (contact on the grapple/jaw links)
@@ -106,7 +108,7 @@ class ExudynWorld:
         return True
 
     def _prestep_native(self, t_start: float, t_end: float) -> bool:
-        """:meth:`_prestep` with the coupling glue in one compiled call (:mod:`fidelity.native.coupling`)."""
+        """:meth:`_prestep` with the coupling glue in one compiled call (:mod:`fidelity.exudyn._compiled.coupling`)."""
         h = t_end - t_start
         if h <= 0.0:
             return True
@@ -115,12 +117,12 @@ class ExudynWorld:
         sd = mbs.systemData
         cp.evaluate(np.ascontiguousarray(sd.GetODE2Coordinates(), dtype=float),
                     np.ascontiguousarray(sd.GetODE2Coordinates_t(), dtype=float), h)
-        frac = min(max((t_start - self.t0) / self.cfg.control_dt_s, 0.0), 1.0)
+        frac = min(max((t_start - self.t0) / self.control_dt_s, 0.0), 1.0)
         gp, g = self.goal_prev, self.goal
-        out = self.act.step(gp + frac * (g - gp), (g - gp) / self.cfg.control_dt_s, cp.q, cp.qd, h)
+        out = self.act.step(gp + frac * (g - gp), (g - gp) / self.control_dt_s, cp.q, cp.qd, h)
         self.period_energy_j += out.pump_power_w * h  # hydraulic energy drawn from the pump
         if cp.contact_evaluated():
-            m.last_contact = NativeContactResult(cp.contact_out.copy(), cp.model.contact.links)
+            m.last_contact = CompiledContactResult(cp.contact_out.copy(), cp.model.contact.links)
             m.contact_tau = cp.contact_tau.copy()
         mbs.SetLoadParameter(m.lLogForce, "loadVector", cp.log_force.tolist())
         mbs.SetLoadParameter(m.lLogTorque, "loadVector", cp.log_torque.tolist())
@@ -151,7 +153,7 @@ class ExudynWorld:
         """One control period; False (with :attr:`error`) if the solver failed."""
         self.t0 = self.model.time_s
         self.period_energy_j = 0.0
-        ok = self.model.advance(self.cfg.control_dt_s)
+        ok = self.model.advance(self.control_dt_s)
         self.goal_prev = self.goal
         if not ok:
             self.error = self.model.solver_error
@@ -191,17 +193,15 @@ def _rows_to_state(rows: list[dict[str, np.ndarray]]) -> SimState:
     return SimState(**out)
 
 
-def _worker(conn, spec: ForwarderSpec, config: ExudynSimConfig, n: int) -> None:
+def _worker(conn, spec: ForwarderSpec, config: ExudynSimConfig, control_dt_s: float, n: int) -> None:
     """Worker process loop: owns ``n`` worlds; commands (name, payload) → reply."""
-    import os
-
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     torch.set_num_threads(1)
     worlds: list[ExudynWorld | None] = [None] * n
 
     def world(i: int) -> ExudynWorld:
         if worlds[i] is None:
-            worlds[i] = ExudynWorld(spec, config)
+            worlds[i] = ExudynWorld(spec, config, control_dt_s)
         return worlds[i]
 
     while True:
@@ -248,18 +248,18 @@ def _worker(conn, spec: ForwarderSpec, config: ExudynSimConfig, n: int) -> None:
 
 
 class ExudynVecSim:
-    """N Exudyn worlds behind the :class:`fidelity.sim.SimBackend` protocol (CPU tensors)."""
+    """N Exudyn worlds behind the :class:`fidelity.backend.SimBackend` protocol (CPU tensors)."""
 
     def __init__(self, num_worlds: int, spec: ForwarderSpec = DEFAULT_SPEC, config: ExudynSimConfig = ExudynSimConfig(),
-                 workers: int = 0) -> None:
+                 workers: int = 0, control_dt_s: float = TaskConfig().control_dt_s) -> None:
         if num_worlds <= 0:
             raise ValueError(f"num_worlds must be positive, got {num_worlds}")
         if workers < 0:
             raise ValueError(f"workers must be >= 0, got {workers}")
-        self.num_worlds, self.spec, self.cfg = num_worlds, spec, config
+        self.num_worlds, self.spec, self.cfg, self.control_dt_s = num_worlds, spec, config, control_dt_s
         self.device = torch.device("cpu")
         # MuJoCo model: index/qpos layout for the shared env and the replay; its timestep = one control period
-        self.mj_model = mjcf.build_model(spec, mjcf.SimOptions(timestep_s=config.control_dt_s))
+        self.mj_model = mjcf.build_model(spec, mjcf.SimOptions(), timestep_s=control_dt_s)
         self.index = ModelIndex.of(self.mj_model)
         self.physics_steps_per_control = 1
         self.workers = min(workers, num_worlds)
@@ -269,7 +269,7 @@ class ExudynVecSim:
         self.failure_log: list[tuple[int, str]] = []
         self._rows: list[dict | None] = [None] * num_worlds
         if self.workers == 0:
-            self.local = [ExudynWorld(spec, config) for _ in range(num_worlds)]
+            self.local = [ExudynWorld(spec, config, control_dt_s) for _ in range(num_worlds)]
         else:
             self.local = None
             self.split = np.array_split(np.arange(num_worlds), self.workers)
@@ -287,7 +287,7 @@ class ExudynVecSim:
     # ------------------------------------------------------------------ workers
     def _start(self, k: int) -> None:
         parent, child = self.ctx.Pipe()
-        p = self.ctx.Process(target=_worker, args=(child, self.spec, self.cfg, len(self.split[k])), daemon=True)
+        p = self.ctx.Process(target=_worker, args=(child, self.spec, self.cfg, self.control_dt_s, len(self.split[k])), daemon=True)
         p.start()
         child.close()
         self.procs[k], self.conns[k] = p, parent
@@ -363,7 +363,7 @@ class ExudynVecSim:
             for i in idx:
                 if self.local[i].error:
                     self.local[i].close()
-                    self.local[i] = ExudynWorld(self.spec, self.cfg)
+                    self.local[i] = ExudynWorld(self.spec, self.cfg, self.control_dt_s)
                 self.local[i].reset(q[i], pose[i])
                 self._rows[i] = self.local[i].state_row()
         else:

@@ -1,16 +1,16 @@
-"""Compile (at first use) and load the C hot path of the Exudyn forwarder (``fidelity/native/*.c``) with ctypes.
+"""Compile (at first use) and load the C hot path of the Exudyn forwarder (``fidelity/exudyn/_compiled/*.c``) with ctypes.
 
 One job: turn the C sources into a shared library in a per-user cache directory keyed by a hash of the sources
 and the compiler command, load it once per process and declare the function signatures. ``load()`` returns None
 (with one warning per process) when no C compiler is found or compilation fails; the callers then keep the
-numpy/Python reference code (``fidelity.exudyn_hydraulics_fast.FastCircuit``,
-``fidelity.exudyn_contact.LogContactModel``).
+numpy/Python reference code (``fidelity.exudyn.hydraulics_fast.FastCircuit``,
+``fidelity.exudyn.contact.LogContactModel``).
 
-Cache: ``$FORWARDER_NATIVE_CACHE`` or ``$XDG_CACHE_HOME/forwarder-native`` (default ``~/.cache/forwarder-native``),
-one ``<hash>/libforwarder_native.so`` per source version (nothing is written into the repository).
+Cache: ``$FORWARDER_COMPILED_CACHE`` or ``$XDG_CACHE_HOME/forwarder-compiled`` (default ``~/.cache/forwarder-compiled``),
+one ``<hash>/libforwarder_compiled.so`` per source version (nothing is written into the repository).
 
-Machines without a compiler (the GPU image): ``python -m fidelity.native.build --export DIR`` on a machine with gcc
-writes ``DIR/<sources hash>/libforwarder_native.so``; with ``$FORWARDER_NATIVE_PREBUILT=DIR`` a compiler-less
+Machines without a compiler (the GPU image): ``python -m fidelity.exudyn._compiled.build --export DIR`` on a machine with gcc
+writes ``DIR/<sources hash>/libforwarder_compiled.so``; with ``$FORWARDER_COMPILED_PREBUILT=DIR`` a compiler-less
 machine loads that library — only if it was built from exactly these sources and flags (the hash is the key).
 """
 
@@ -34,7 +34,7 @@ _dp = ctypes.POINTER(ctypes.c_double)
 _ip = ctypes.POINTER(ctypes.c_int)
 
 
-class NativeBuildError(RuntimeError):
+class CompiledBuildError(RuntimeError):
     """No C compiler, or the compilation failed."""
 
 
@@ -81,11 +81,11 @@ COUPLING_HEAD = 64
 
 def cache_dir() -> pathlib.Path:
     """Per-user cache root of the compiled libraries."""
-    env = os.environ.get("FORWARDER_NATIVE_CACHE")
+    env = os.environ.get("FORWARDER_COMPILED_CACHE")
     if env:
         return pathlib.Path(env)
     base = os.environ.get("XDG_CACHE_HOME") or str(pathlib.Path.home() / ".cache")
-    return pathlib.Path(base) / "forwarder-native"
+    return pathlib.Path(base) / "forwarder-compiled"
 
 
 def find_compiler() -> str | None:
@@ -107,18 +107,18 @@ def source_hash(cc: str | None) -> str:
 
 
 def prebuilt() -> pathlib.Path | None:
-    """The exported library for these sources under ``$FORWARDER_NATIVE_PREBUILT``, if there is one."""
-    root = os.environ.get("FORWARDER_NATIVE_PREBUILT")
+    """The exported library for these sources under ``$FORWARDER_COMPILED_PREBUILT``, if there is one."""
+    root = os.environ.get("FORWARDER_COMPILED_PREBUILT")
     if not root:
         return None
-    path = pathlib.Path(root) / source_hash(None) / "libforwarder_native.so"
+    path = pathlib.Path(root) / source_hash(None) / "libforwarder_compiled.so"
     return path if path.is_file() else None
 
 
 def export(directory: pathlib.Path, cc: str | None = None) -> pathlib.Path:
     """Compile here and copy the library to ``directory/<sources hash>/`` for a machine without a compiler."""
     lib = build(cc)
-    out = pathlib.Path(directory) / source_hash(None) / "libforwarder_native.so"
+    out = pathlib.Path(directory) / source_hash(None) / "libforwarder_compiled.so"
     out.parent.mkdir(parents=True, exist_ok=True)
     shutil.copyfile(lib, out)
     return out
@@ -126,15 +126,15 @@ def export(directory: pathlib.Path, cc: str | None = None) -> pathlib.Path:
 
 def build(cc: str | None = None) -> pathlib.Path:
     """Compile the library into the cache (if not there yet) and return its path; without a compiler, the
-    matching prebuilt library (``$FORWARDER_NATIVE_PREBUILT``) if there is one."""
+    matching prebuilt library (``$FORWARDER_COMPILED_PREBUILT``) if there is one."""
     cc = cc or find_compiler()
     if not cc:
         pre = prebuilt()
         if pre is not None:
             return pre
-        raise NativeBuildError("no C compiler (gcc/cc) found and no prebuilt library for these sources "
-                               "($FORWARDER_NATIVE_PREBUILT)")
-    out = cache_dir() / source_hash(cc) / "libforwarder_native.so"
+        raise CompiledBuildError("no C compiler (gcc/cc) found and no prebuilt library for these sources "
+                               "($FORWARDER_COMPILED_PREBUILT)")
+    out = cache_dir() / source_hash(cc) / "libforwarder_compiled.so"
     if out.exists():
         return out
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -145,7 +145,7 @@ def build(cc: str | None = None) -> pathlib.Path:
     res = subprocess.run(cmd, capture_output=True, text=True)
     if res.returncode != 0:
         os.unlink(tmp)
-        raise NativeBuildError(f"compilation failed ({' '.join(cmd)}):\n{res.stderr}")
+        raise CompiledBuildError(f"compilation failed ({' '.join(cmd)}):\n{res.stderr}")
     os.replace(tmp, out)
     return out
 
@@ -178,8 +178,8 @@ def load() -> ctypes.CDLL | None:
         _TRIED = True
         try:
             _LIB = _declare(ctypes.CDLL(str(build())))
-        except (NativeBuildError, OSError) as exc:
-            warnings.warn(f"fidelity.native: compiled hot path unavailable, using the numpy reference code ({exc})",
+        except (CompiledBuildError, OSError) as exc:
+            warnings.warn(f"fidelity.exudyn._compiled: compiled hot path unavailable, using the numpy reference code ({exc})",
                           RuntimeWarning, stacklevel=2)
             _LIB = None
     return _LIB
@@ -196,7 +196,7 @@ if __name__ == "__main__":
     import argparse
 
     parser = argparse.ArgumentParser(description="Build the native hot path; --export copies it for a "
-                                                 "compiler-less machine ($FORWARDER_NATIVE_PREBUILT).")
+                                                 "compiler-less machine ($FORWARDER_COMPILED_PREBUILT).")
     parser.add_argument("--export", type=pathlib.Path, default=None, metavar="DIR")
     args = parser.parse_args()
     print(export(args.export) if args.export else build())

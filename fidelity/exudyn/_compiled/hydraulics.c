@@ -1,8 +1,8 @@
 /* Compiled per-step hot path of the Exudyn forwarder: hydraulic circuit step + joint servo layer.
  *
- * Same equations, integrator and state layout as fidelity/exudyn_hydraulics_fast.py (FastCircuit.step, the
- * Python reference) and fidelity/exudyn_actuation.py (HydraulicActuation.kinematics / valve_commands /
- * _to_joint).  Units: SI (Pa, m, m^3/s, N, N m, rad, s).  Built by fidelity/native/build.py.
+ * Same equations, integrator and state layout as fidelity/exudyn/hydraulics_fast.py (FastCircuit.step, the
+ * Python reference) and fidelity/exudyn/actuation.py (HydraulicActuation.kinematics / valve_commands /
+ * _to_joint).  Units: SI (Pa, m, m^3/s, N, N m, rad, s).  Built by fidelity/exudyn/_compiled/build.py.
  */
 #include "forwarder_native.h"
 
@@ -188,7 +188,7 @@ static void cylinder_length(const double *g, double q, double *length, double *a
     const int ax = (int)g[9];
     const double a = q * g[10], cs = cos(a), sn = sin(a);
     double ra[9];
-    /* rot_x / rot_y / rot_z of fidelity.exudyn_model */
+    /* rot_x / rot_y / rot_z of fidelity.exudyn.model */
     if (ax == 0) {
         const double m[9] = {1, 0, 0, 0, cs, -sn, 0, sn, cs};
         for (int i = 0; i < 9; ++i) ra[i] = m[i];

@@ -1,10 +1,10 @@
 """The high-fidelity Exudyn model of the forwarder, bunk and log, built from :mod:`fidelity.spec`.
 
 One job: own one Exudyn ``MainSystem`` (crane + log + contact), set its state, apply joint forces and advance it.
-Actuators (ideal PD, hydraulics, FMU) live in :mod:`fidelity.exudyn_actuation`; the task/env in
-:mod:`fidelity.exudyn_env`.
+Actuators (ideal PD, hydraulics, FMU) live in :mod:`fidelity.exudyn.actuation`; the task/env in
+:mod:`fidelity.exudyn.env`.
 
-Kinematics (identical to :mod:`fidelity.mjcf`)
+Kinematics (identical to :mod:`fidelity.lowfi.mjcf`)
 ----------------------------------------------
 The crane is one minimal-coordinate ``ObjectKinematicTree`` with the nine joints j1…j9 (link i is moved by joint
 ``JOINT_NAMES[i]``). Link frames, joint offsets and the fixed frame rotations (boom −BOOM_ELEVATION_AT_ZERO about
@@ -47,13 +47,14 @@ from dataclasses import dataclass, field
 import exudyn as exu
 import exudyn.itemInterface as eii
 import numpy as np
+import torch
 
-from fidelity.exudyn_contact import ContactBox, LogContactModel, PenaltyContactConfig, ground_box
+from fidelity.backend import capsule_mass_inertia
+from fidelity.exudyn.contact import ContactBox, LogContactModel, PenaltyContactConfig, ground_box
 from fidelity.spec import (
     BOOM_ELEVATION_AT_ZERO_RAD,
     DEFAULT_SPEC,
     JIB_ANGLE_AT_ZERO_RAD,
-    JOINT_NAMES,
     CylinderMount,
     ForwarderSpec,
 )
@@ -135,7 +136,7 @@ class JointFrame:
 
 
 def joint_frames(spec: ForwarderSpec = DEFAULT_SPEC) -> tuple[JointFrame, ...]:
-    """The nine link placements of :func:`fidelity.mjcf.build_mjcf`'s body tree, in :data:`LINK_NAMES` order."""
+    """The nine link placements of :func:`fidelity.lowfi.mjcf.build_mjcf`'s body tree, in :data:`LINK_NAMES` order."""
     g = spec.geometry
     eye = np.eye(3)
     return (
@@ -220,7 +221,7 @@ class BoxGeom:
 
 
 def jaw_boxes(spec: ForwarderSpec = DEFAULT_SPEC) -> list[BoxGeom]:
-    """The two boxes (arm, tip) of each jaw in its link frame, as :func:`fidelity.mjcf._jaw` places them."""
+    """The two boxes (arm, tip) of each jaw in its link frame, as :func:`fidelity.lowfi.mjcf._jaw` places them."""
     g = spec.geometry
     half_w, thick = g.jaw_width_m / 2 + 0.025, 0.03  # same tine width/thickness as the MJCF
     out = []
@@ -273,7 +274,7 @@ def box_distance(point: np.ndarray, box_center: np.ndarray, box_rot: np.ndarray,
 class ContactConfig:
     """Log contact. ``enabled=False`` removes the log's contact entirely (benchmark 'without contact'; the log then
     floats in place with gravity off). ``penalty``: the numpy penalty-contact parameters
-    (:class:`fidelity.exudyn_contact.PenaltyContactConfig`)."""
+    (:class:`fidelity.exudyn.contact.PenaltyContactConfig`)."""
 
     enabled: bool = True
     penalty: PenaltyContactConfig = field(default_factory=PenaltyContactConfig)
@@ -304,10 +305,6 @@ class ExudynModelConfig:
 
 def log_mass_inertia(spec: ForwarderSpec) -> tuple[float, float, float]:
     """Mass (kg), axial and transverse inertia (kg·m²) of the spec's log capsule (same formula as the MuJoCo side)."""
-    import torch
-
-    from fidelity.sim import capsule_mass_inertia
-
     lg = spec.log
     m, ax, tr = capsule_mass_inertia(torch.tensor(lg.radius_m, dtype=torch.float64),
                                      torch.tensor(lg.length_m, dtype=torch.float64),
@@ -318,8 +315,10 @@ def log_mass_inertia(spec: ForwarderSpec) -> tuple[float, float, float]:
 class ExudynForwarderModel:
     """One Exudyn system of crane + log (+ contact). All joint values in the spec convention (9 joints)."""
 
-    def __init__(self, spec: ForwarderSpec = DEFAULT_SPEC, config: ExudynModelConfig = ExudynModelConfig()) -> None:
-        self.spec, self.cfg = spec, config
+    def __init__(self, spec: ForwarderSpec = DEFAULT_SPEC, config: ExudynModelConfig = ExudynModelConfig(),
+                 compiled: bool = True) -> None:
+        """``compiled``: the penalty contact in C (False: the numpy reference)."""
+        self.spec, self.cfg, self.compiled = spec, config, compiled
         self.frames = joint_frames(spec)
         self.sign = np.array([f.sign for f in self.frames])
         self._ancestors = []
@@ -413,7 +412,7 @@ class ExudynForwarderModel:
         self.last_contact = None
 
     def _make_contact_model(self) -> LogContactModel:
-        """The numpy penalty contact (:mod:`fidelity.exudyn_contact`) with this model's boxes. Friction per pair is
+        """The numpy penalty contact (:mod:`fidelity.exudyn.contact`) with this model's boxes. Friction per pair is
         MuJoCo's rule (max of the two geoms' friction)."""
         spec = self.spec
         mu_log = spec.log.friction
@@ -432,7 +431,8 @@ class ExudynForwarderModel:
                 hx, hy, hz = b.half_m
                 corners = [b.center_m + b.rotation @ np.array([x, y, -hz]) for x in (-hx, hx) for y in (-hy, hy)]
                 tines[b.link] = np.array(corners)
-        return LogContactModel(spec, static, moving, tines, self.cfg.contact.penalty, grapple_link=GRAPPLE_LINK)
+        return LogContactModel(spec, static, moving, tines, self.cfg.contact.penalty, grapple_link=GRAPPLE_LINK,
+                               compiled=self.compiled)
 
     def log_state(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Log centre (3), rotation body→world (3, 3), linear velocity (3) and angular velocity (3), all world,

@@ -38,8 +38,17 @@ from typing import Literal
 
 import numpy as np
 
-from fidelity.exudyn_model import JointFrame, _axis_rotation
+import hydraulics.fmus as fmus_pkg
+from fidelity.exudyn._compiled import build
+from fidelity.exudyn.hydraulics_fast import CompiledCircuit, FastCircuit
+from fidelity.exudyn.model import JointFrame, _axis_rotation
 from fidelity.spec import ACTIVE_JOINT_NAMES, DEFAULT_SPEC, JOINT_NAMES, CylinderMount, ForwarderSpec
+from hydraulics.actuator import ModelCylinderActuator, ModelMotorActuator
+from hydraulics.circuit import HydraulicCircuit
+from hydraulics.components import CylinderConfig
+from hydraulics.fmu import FmuActuator, load_mapping, reference_cylinder_parameters
+from hydraulics.fmus.build import build_fmu
+from hydraulics.forwarder import FORWARDER_SUPPLY, forwarder_actuator_configs
 
 BACKENDS = ("ideal", "hydraulic", "fmu")
 FUNCTIONS = ("slew", "boom_lift", "jib_tilt", "telescope", "rotator", "grapple")  # hydraulics JOINT_REQUIREMENTS order
@@ -72,13 +81,6 @@ class ActuationConfig:
     coupling_step_s: float = 2.0e-3  # the Exudyn step = coupling step (sets the end-stop stability limits)
     fmu_mapping: str | None = None
     fmu_path: str | None = None
-    # hydraulic back-end: step the six functions with the vectorized one-pass circuit step
-    # (fidelity.exudyn_hydraulics_fast, same physics; False = hydraulics.HydraulicCircuit.step)
-    fast_hydraulics: bool = True
-    # hydraulic back-end with fast_hydraulics: kinematics + servo + circuit step in compiled C
-    # (fidelity/native/hydraulics.c, same equations; falls back to the Python FastCircuit, with one warning, when
-    # no C compiler is found). False forces the Python reference path.
-    native: bool = True
 
     def __post_init__(self) -> None:
         if self.backend not in BACKENDS:
@@ -193,13 +195,10 @@ class IdealActuation:
 
 def default_fmu_paths(config: ActuationConfig) -> tuple[pathlib.Path, pathlib.Path]:
     """The mapping file and FMU to use; builds the reference FMU when the default is asked for."""
-    import hydraulics.fmus as fmus_pkg
-
     pkg = pathlib.Path(fmus_pkg.__file__).resolve().parent
     mapping = pathlib.Path(config.fmu_mapping) if config.fmu_mapping else pkg / "hydraulic_cylinder.toml"
     if config.fmu_path:
         return mapping, pathlib.Path(config.fmu_path)
-    from hydraulics.fmus.build import build_fmu
 
     return mapping, pathlib.Path(build_fmu(pkg / "build"))
 
@@ -207,12 +206,11 @@ def default_fmu_paths(config: ActuationConfig) -> tuple[pathlib.Path, pathlib.Pa
 class HydraulicActuation:
     """The six hydraulic functions of the crane (native library or FMU cylinders) + the joint servo layer."""
 
-    def __init__(self, spec: ForwarderSpec, frames: tuple[JointFrame, ...], config: ActuationConfig) -> None:
-        from hydraulics.actuator import NativeCylinderActuator, NativeMotorActuator
-        from hydraulics.circuit import HydraulicCircuit
-        from hydraulics.components import CylinderConfig
-        from hydraulics.forwarder import FORWARDER_SUPPLY, forwarder_actuator_configs
-
+    def __init__(self, spec: ForwarderSpec, frames: tuple[JointFrame, ...], config: ActuationConfig,
+                 compiled: bool = True) -> None:
+        """``compiled``: kinematics + servo + circuit step in C (``_compiled/hydraulics.c``, same equations; falls back
+        to the vectorized Python step :class:`~fidelity.exudyn.hydraulics_fast.FastCircuit`, with one warning, when no
+        C compiler is found). False: the Python step."""
         self.spec, self.cfg, self.backend = spec, config, config.backend
         self.supply = FORWARDER_SUPPLY
         rows = forwarder_actuator_configs(self.supply)
@@ -254,20 +252,17 @@ class HydraulicActuation:
             else:
                 self.speed_ext[k] = self.speed_ret[k] = q_rated / (c.displacement_m3_rad * c.gear_ratio)
         self.stroke_max = np.array([getattr(cfgs[n], "stroke_m", math.inf) for n in FUNCTIONS])
-        natives = [NativeCylinderActuator(cfgs[n], self.supply) if isinstance(cfgs[n], CylinderConfig)
-                   else NativeMotorActuator(cfgs[n], self.supply) for n in FUNCTIONS]
+        natives = [ModelCylinderActuator(cfgs[n], self.supply) if isinstance(cfgs[n], CylinderConfig)
+                   else ModelMotorActuator(cfgs[n], self.supply) for n in FUNCTIONS]
         self.fmus: dict[int, object] = {}
         self.fast = None
-        self.native: _NativeActuation | None = None
+        self.compiled_step: _CompiledActuation | None = None
         self._tau_servo = config.time_constants_s()
         if config.backend == "hydraulic":
             self.circuit = HydraulicCircuit(natives, self.supply, names=list(FUNCTIONS))
             self.actuators = natives
-            if config.fast_hydraulics:
-                from fidelity.exudyn_hydraulics_fast import FastCircuit
-
-                self.fast = FastCircuit(natives, self.supply)  # the Python reference (and the fallback)
-                self.native = _native_actuation(self, natives) if config.native else None
+            self.fast = FastCircuit(natives, self.supply)  # the Python reference (and the fallback)
+            self.compiled_step = _compiled_actuation(self, natives) if compiled else None
         else:
             self.circuit = None
             self.actuators = list(natives)
@@ -277,9 +272,6 @@ class HydraulicActuation:
         self.valve_override: np.ndarray | None = None  # (6,) fixed valve commands (tests: closed valves, steps)
 
     def _build_fmus(self, cfgs) -> None:
-        from hydraulics.components import CylinderConfig
-        from hydraulics.fmu import FmuActuator, load_mapping, reference_cylinder_parameters
-
         mapping_path, fmu_path = default_fmu_paths(self.cfg)
         base = load_mapping(mapping_path)  # raises FmuError on a bad mapping, before anything runs
         for k, n in enumerate(FUNCTIONS):
@@ -371,9 +363,9 @@ class HydraulicActuation:
         return np.clip(want / speed, -1.0, 1.0)
 
     def step(self, goal: np.ndarray, goal_rate: np.ndarray, q: np.ndarray, qd: np.ndarray, dt: float) -> ActuationOutput:
-        if self.native is not None:
-            self.last = self.native.step(goal, goal_rate, q, qd, dt, self.valve_override)
-            self.max_pressure_pa = max(self.max_pressure_pa, self.native.max_pressure_pa)
+        if self.compiled_step is not None:
+            self.last = self.compiled_step.step(goal, goal_rate, q, qd, dt, self.valve_override)
+            self.max_pressure_pa = max(self.max_pressure_pa, self.compiled_step.max_pressure_pa)
             return self.last
         pos, vel, arm = self.kinematics(q, qd)
         u = self.valve_commands(goal, goal_rate, q, arm) if self.valve_override is None else self.valve_override
@@ -399,18 +391,15 @@ class HydraulicActuation:
         self.fmus.clear()
 
 
-class _NativeActuation:
+class _CompiledActuation:
     """Kinematics + servo layer + circuit step of :class:`HydraulicActuation` in one compiled call
-    (``fwd_actuation_step`` in ``fidelity/native/hydraulics.c``; the Python methods are the reference). The state
+    (``fwd_actuation_step`` in ``fidelity/exudyn/_compiled/hydraulics.c``; the Python methods are the reference). The state
     stays in the library's actuator objects (read before, written back after each step, as ``FastCircuit``), so
     resetting or setting an actuator directly keeps working."""
 
     def __init__(self, act: HydraulicActuation, natives: list, lib) -> None:
-        from fidelity.exudyn_hydraulics_fast import NativeCircuit
-        from fidelity.native import build
-
         self.lib = lib
-        self.circuit = NativeCircuit(natives, act.supply, lib=lib)
+        self.circuit = CompiledCircuit(natives, act.supply, lib=lib)
 
         def geom(k: CylinderKinematics) -> np.ndarray:
             ax = int(np.argmax(np.abs(k.frame.axis)))
@@ -453,16 +442,15 @@ class _NativeActuation:
                                pump_power_w=float(o[27]), valve=o[28:34].copy())
 
 
-def _native_actuation(act: HydraulicActuation, natives: list) -> _NativeActuation | None:
+def _compiled_actuation(act: HydraulicActuation, natives: list) -> _CompiledActuation | None:
     """The compiled actuation step, or None (the Python reference path) when the C library cannot be built."""
-    from fidelity.native import build
-
     lib = build.load()
-    return None if lib is None else _NativeActuation(act, natives, lib)
+    return None if lib is None else _CompiledActuation(act, natives, lib)
 
 
-def make_actuation(spec: ForwarderSpec, frames: tuple[JointFrame, ...], config: ActuationConfig):
+def make_actuation(spec: ForwarderSpec, frames: tuple[JointFrame, ...], config: ActuationConfig,
+                   compiled: bool = True):
     """The back-end named by ``config.backend`` (validates FMU mapping/binary here, before any simulation)."""
     if config.backend == "ideal":
         return IdealActuation(spec)
-    return HydraulicActuation(spec, frames, config)
+    return HydraulicActuation(spec, frames, config, compiled)

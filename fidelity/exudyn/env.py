@@ -2,16 +2,16 @@
 replay writer and the oracle CLI.
 
 * :class:`ExudynVecEnv` is :class:`fidelity.env.LogLoadingEnv` (same action mapping, observation, reward,
-  success, extras and auto-reset code) over :class:`fidelity.exudyn_sim.ExudynVecSim`, whose worlds run in worker
+  success, extras and auto-reset code) over :class:`fidelity.exudyn.sim.ExudynVecSim`, whose worlds run in worker
   processes. A world whose solver fails ends its episode (counted in ``extras["log"]["/nan_resets"]``, the reason
   in ``extras["solver_failures"]`` and :attr:`ExudynVecEnv.failure_log`) and is rebuilt; the env keeps running.
 * :class:`ExudynEnv` is one world in this process with ``reset(seed)`` / ``step(action)``.
 * :class:`ReplayWriter` stores per-step qpos in the MuJoCo model's layout (9 crane joints + log pos/quat) to an
-  ``.npz`` (key ``qpos``, plus ``dt``) that ``python -m fidelity.render --qpos FILE`` renders with the same geometry.
+  ``.npz`` (key ``qpos``, plus ``dt``) that ``python -m fidelity.lowfi.render --qpos FILE`` renders with the same geometry.
 
 Oracle CLI::
 
-    python -m fidelity.exudyn_env --oracle --episodes 50 --actuators hydraulic --workers 2 \
+    python -m fidelity.exudyn.env --oracle --episodes 50 --actuators hydraulic --workers 2 \
         --json benchmarks/results/exudyn_oracle.json [--replay episode.npz]
 """
 
@@ -26,19 +26,20 @@ import numpy as np
 import torch
 
 from fidelity.env import LogLoadingEnv
-from fidelity.exudyn_actuation import ActuationConfig
-from fidelity.exudyn_model import ContactConfig, ExudynModelConfig
-from fidelity.exudyn_sim import ExudynSimConfig, ExudynVecSim
+from fidelity.exudyn.actuation import ActuationConfig
+from fidelity.exudyn.model import ContactConfig, ExudynModelConfig
+from fidelity.exudyn.sim import ExudynSimConfig, ExudynVecSim
+from fidelity.machine import emit_json, machine_info
+from fidelity.oracle import Oracle
 from fidelity.spec import DEFAULT_SPEC, ForwarderSpec
 from fidelity.task import FAILURE_REASONS, TaskConfig, wilson_interval
 
 
 def make_sim_config(actuators: str = "hydraulic", contact: bool = True, step_s: float = 2.0e-3,
-                    task_config: TaskConfig = TaskConfig(), **actuation) -> ExudynSimConfig:
+                    **actuation) -> ExudynSimConfig:
     """Convenience: an :class:`ExudynSimConfig` for a back-end name (``ideal``/``hydraulic``/``fmu``)."""
     return ExudynSimConfig(model=ExudynModelConfig(step_s=step_s, contact=ContactConfig(enabled=contact)),
-                           actuation=ActuationConfig(backend=actuators, coupling_step_s=step_s, **actuation),
-                           control_dt_s=task_config.control_dt_s)
+                           actuation=ActuationConfig(backend=actuators, coupling_step_s=step_s, **actuation))
 
 
 class ExudynVecEnv(LogLoadingEnv):
@@ -46,12 +47,9 @@ class ExudynVecEnv(LogLoadingEnv):
 
     def __init__(self, num_envs: int, sim_config: ExudynSimConfig | None = None, workers: int = 0,
                  task_config: TaskConfig = TaskConfig(), seed: int = 0, spec: ForwarderSpec = DEFAULT_SPEC) -> None:
-        sim_config = sim_config or make_sim_config(task_config=task_config)
-        if abs(sim_config.control_dt_s - task_config.control_dt_s) > 1e-12:
-            raise ValueError(f"sim control period {sim_config.control_dt_s} s != task control_dt_s "
-                             f"{task_config.control_dt_s} s")
+        sim_config = sim_config or make_sim_config()
         self.failure_log: list[tuple[int, str]] = []
-        sim = ExudynVecSim(num_envs, spec, sim_config, workers=workers)
+        sim = ExudynVecSim(num_envs, spec, sim_config, workers=workers, control_dt_s=task_config.control_dt_s)
         super().__init__(sim, task_config, seed=seed, spec=spec)
 
     def _step(self, actions: torch.Tensor):
@@ -108,7 +106,7 @@ class ReplayWriter:
     def save(self, path: str | Path) -> Path:
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
-        np.savez_compressed(path, qpos=np.stack(self.frames), dt=self.sim.cfg.control_dt_s)
+        np.savez_compressed(path, qpos=np.stack(self.frames), dt=self.sim.control_dt_s)
         return path
 
 
@@ -117,12 +115,9 @@ def run_oracle(episodes: int, actuators: str = "hydraulic", workers: int = 2, se
                progress: bool = True, memoryless: bool = False) -> dict:
     """Run the scripted oracle (:class:`fidelity.oracle.Oracle`; ``memoryless``: its state-only mode, the
     imitation expert) on the Exudyn env; return success statistics."""
-    from fidelity.oracle import Oracle
-    from fidelity.machine import machine_info
-
     task = TaskConfig() if episode_steps is None else TaskConfig(episode_steps=episode_steps)
     num_envs = min(episodes, num_envs or max(1, workers))
-    env = ExudynVecEnv(num_envs, make_sim_config(actuators, task_config=task), workers=workers, task_config=task,
+    env = ExudynVecEnv(num_envs, make_sim_config(actuators), workers=workers, task_config=task,
                        seed=seed)
     oracle = Oracle(num_envs, env.device, env.spec, env.cfg.control_dt_s, memoryless=memoryless)
     counts = {k: 0 for k in FAILURE_REASONS}
@@ -189,7 +184,6 @@ def main(argv: list[str] | None = None) -> None:
         parser.error("--episodes must be positive and --workers >= 0")
     result = run_oracle(args.episodes, args.actuators, args.workers, args.seed, args.num_envs, args.replay,
                         args.episode_steps, memoryless=args.memoryless)
-    from fidelity.machine import emit_json
 
     emit_json(result, args.json)
 

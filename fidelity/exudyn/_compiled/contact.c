@@ -1,5 +1,5 @@
 /* Compiled penalty contact of the log (and the jaw tines): the same geometry, force law and friction state as
- * fidelity/exudyn_contact.py (LogContactModel.compute, the numpy reference).  Units: SI (m, N, N m, s).
+ * fidelity/exudyn/contact.py (LogContactModel.compute, the numpy reference).  Units: SI (m, N, N m, s).
  */
 #include "forwarder_native.h"
 

@@ -15,7 +15,7 @@ import mujoco
 import numpy as np
 import torch
 
-from fidelity import mjcf
+from fidelity.lowfi import mjcf
 from fidelity.spec import ACTIVE_JOINT_NAMES, JOINT_NAMES, ForwarderSpec
 from fidelity.task import SimState
 
