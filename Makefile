@@ -4,7 +4,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test install fmu gl bench-cpu clean
+.PHONY: demo demo-full test install fmu gl bench-cpu clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -24,13 +24,22 @@ gl:
 fmu: install
 	$(PY) -m hydraulics.fmus.build --out hydraulics/fmus/build
 
-# Main job on embedded defaults: the shipped low-fidelity policy, zero-shot in the Exudyn model with the native
-# hydraulics, fine-tuned there, evaluated again, report + plots + videos in out/transfer (≈ 8 min on 2 cores).
+# Main job on embedded defaults: the shipped low-fidelity policy (policies/checkpoints/dart_dr.pt), zero-shot in the
+# Exudyn model with the hydraulic actuators, fine-tuned there (DAgger, demo budget: 16 evaluation episodes before and
+# after, 2 refit rounds + 1 measuring round of 16 episodes, 128 low-fi anchor demonstrations), evaluated again;
+# report, plots and videos in out/transfer. Measured from a clean out/transfer: 6 min 27 s on a 2-core AMD EPYC CPU
+# shared with other jobs (zero-shot 74 s, fine-tuning 172 s, after 78 s, report + videos 35 s; transfer/results/demo).
+# `make demo-full` runs the full budget (transfer.finetune --full: 64 evaluation episodes, 5 + 1 rounds of 64 episodes,
+# 1024 anchor demonstrations) into out/transfer_full.
 demo: install
 	$(PY) -m fidelity.lowfi.mjcf --out out/forwarder.xml
 	@# an interrupted demo resumes where it stopped; a finished one is kept (nothing is overwritten)
 	@if [ -f out/transfer/report.json ]; then echo "out/transfer/report.md is from a finished run; rm -r out/transfer to run it again"; \
 	else MUJOCO_GL=egl $(PY) -m transfer.finetune --out out/transfer; fi
+
+demo-full: install
+	@if [ -f out/transfer_full/report.json ]; then echo "out/transfer_full/report.md is from a finished run; rm -r out/transfer_full to run it again"; \
+	else MUJOCO_GL=egl $(PY) -m transfer.finetune --full --out out/transfer_full; fi
 
 test: install
 	$(PY) -m pytest -q

@@ -4,19 +4,19 @@
 [--episodes N] [--seeds S ...] [--checkpoint CKPT] [--hifi-checkpoint CKPT] [--fmu PATH --fmu-map MAP.toml]
 [--workers W] [--num-envs N] [--episode-steps T] [--json OUT] [--force]``
 
-Policies: ``--checkpoint`` (default: the shipped low-fi policy ``policies/checkpoints/policy.pt``) runs on every
-fidelity; ``--hifi-checkpoint`` (default: ``transfer/checkpoints/policy_hydraulic.pt`` when it exists) is run too,
+Policies: ``--checkpoint`` (default: the shipped low-fi policy ``policies/checkpoints/dart_dr.pt``) runs on every
+fidelity; ``--hifi-checkpoint`` (default: ``transfer/checkpoints/hydraulic_dagger.pt`` when it exists) is run too,
 as a second policy. Metrics per (policy, fidelity): success (paper/strict, Wilson 95 % CI), mean cycle time,
 grapple-path deviation from the mujoco-warp run of the same policy (time-aligned RMSE over the first batch),
 peak chamber pressures, hydraulic energy per loaded log (``--workers 0`` only), real-time factor. Writes
-``benchmarks/results/compare_fidelity.json`` and a Markdown table beside it (``compare_fidelity.md``) plus a
-success plot (``compare_fidelity.png``).
+``--json`` (default ``out/compare_fidelity.json``) and a Markdown table beside it (``compare_fidelity.md``) plus a
+success plot (``compare_fidelity.png``); an existing result is kept unless ``--force`` is given. The committed
+results under ``benchmarks/results/`` are copies of such outputs.
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 from pathlib import Path
@@ -24,6 +24,7 @@ from pathlib import Path
 import torch
 
 from fidelity.exudyn.env import ExudynVecEnv, make_sim_config
+from fidelity.files import atomic_output, atomic_write_json, atomic_write_text
 from fidelity.lowfi.env import make_env as make_lowfi
 from fidelity.machine import machine_info
 from fidelity.task import TaskConfig, wilson_interval
@@ -36,27 +37,33 @@ ROOT = Path(__file__).resolve().parents[1]  # the checkout (default paths)
 
 
 FIDELITIES = ("mjwarp", "mjc", "exudyn-ideal", "exudyn-hydraulic", "exudyn-fmu")
-SHIPPED = ROOT / "policies" / "checkpoints" / "policy.pt"
-HIFI = ROOT / "transfer" / "checkpoints" / "policy_hydraulic.pt"
+SHIPPED = ROOT / "policies" / "checkpoints" / "dart_dr.pt"
+HIFI = ROOT / "transfer" / "checkpoints" / "hydraulic_dagger.pt"
 METRICS = ("success_rate_paper", "success_rate_strict", "ci95_paper", "ci95_strict", "mean_cycle_time_s",
            "grapple_path_rmse_m", "peak_pressure_pa", "peak_pressure_max_pa", "hydraulic_energy_per_loaded_log_j",
            "real_time_factor", "episodes", "failure_reasons", "solver_failures")
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(description="Compare one policy across simulator fidelities on the same episodes.")
-    p.add_argument("--fidelities", nargs="+", default=list(FIDELITIES), choices=list(FIDELITIES))
+    p = argparse.ArgumentParser(description="Compare one policy across simulator fidelities on the same episodes.",
+                                formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument("--fidelities", nargs="+", default=list(FIDELITIES), choices=list(FIDELITIES),
+                   help="simulators to run the policies on")
     p.add_argument("--episodes", type=int, default=16, help="episodes per seed and fidelity")
-    p.add_argument("--seeds", type=int, nargs="+", default=[0])
-    p.add_argument("--checkpoint", type=Path, default=None)
-    p.add_argument("--hifi-checkpoint", type=Path, default=None)
-    p.add_argument("--fmu", type=Path, default=None, help="FMU for exudyn-fmu (default: the reference FMU)")
-    p.add_argument("--fmu-map", type=Path, default=None)
-    p.add_argument("--workers", type=int, default=2)
-    p.add_argument("--num-envs", type=int, default=None, help="worlds per batch (default: min(episodes, 8))")
-    p.add_argument("--episode-steps", type=int, default=None)
-    p.add_argument("--device", default=None, help="mujoco-warp device (default: cuda when present, else cpu)")
-    p.add_argument("--json", type=Path, default=ROOT / "benchmarks" / "results" / "compare_fidelity.json")
+    p.add_argument("--seeds", type=int, nargs="+", default=[0], help="episode seeds (the same on every fidelity)")
+    p.add_argument("--checkpoint", type=Path, default=None, help=f"low-fi policy; none: {SHIPPED.relative_to(ROOT)}")
+    p.add_argument("--hifi-checkpoint", type=Path, default=None,
+                   help=f"second policy, fine-tuned in Exudyn; none: {HIFI.relative_to(ROOT)} when --checkpoint "
+                        "is not given either")
+    p.add_argument("--fmu", type=Path, default=None, help="FMU for exudyn-fmu; none: the reference FMU")
+    p.add_argument("--fmu-map", type=Path, default=None, help="mapping TOML of --fmu")
+    p.add_argument("--workers", type=int, default=2, help="Exudyn worker processes (0 = in this process)")
+    p.add_argument("--num-envs", type=int, default=None, help="worlds per batch; none: min(episodes, 8)")
+    p.add_argument("--episode-steps", type=int, default=None, help="control steps per episode; none: the task's")
+    p.add_argument("--device", default=None, help="mujoco-warp device; none: cuda when present, else cpu")
+    p.add_argument("--json", type=Path, default=ROOT / "out" / "compare_fidelity.json",
+                   help="result JSON; the .md table and .png plot are written beside it")
+    p.add_argument("--force", action="store_true", help="overwrite an existing --json result (and its .md/.png)")
     return p
 
 
@@ -176,7 +183,7 @@ def plot(res: dict, path: Path) -> None:
     ax.set_ylim(0, 1.05)
     ax.legend()
     fig.tight_layout()
-    fig.savefig(path, dpi=100)
+    fig.savefig(path, dpi=100, format="png")
     plt.close(fig)
 
 
@@ -185,6 +192,8 @@ def main(argv: list[str] | None = None) -> dict:
 
     if args.episodes <= 0 or args.workers < 0:
         raise SystemExit("error: --episodes must be positive and --workers >= 0")
+    if args.json.exists() and not args.force:
+        raise SystemExit(f"error: {args.json} exists; pass --force to overwrite it or choose another --json")
     if "exudyn-fmu" in args.fidelities and (args.fmu is None) != (args.fmu_map is None):
         raise SystemExit("error: pass both --fmu and --fmu-map (or neither for the reference FMU)")
     if args.fmu is not None:
@@ -197,11 +206,12 @@ def main(argv: list[str] | None = None) -> dict:
     except CheckpointError as exc:
         hint = "" if args.checkpoint else " (no shipped low-fidelity policy yet; pass --checkpoint)"
         raise SystemExit(f"error: {exc}{hint}") from exc
-    args.json.parent.mkdir(parents=True, exist_ok=True)
-    args.json.write_text(json.dumps(res, indent=2) + "\n")
     md = markdown(res)
-    args.json.with_suffix(".md").write_text(md)
-    plot(res, args.json.with_suffix(".png"))
+    args.json.parent.mkdir(parents=True, exist_ok=True)
+    with atomic_output(args.json.with_suffix(".png")) as tmp:
+        plot(res, tmp)
+    atomic_write_text(args.json.with_suffix(".md"), md)
+    atomic_write_json(args.json, res)  # last: its presence marks a finished result
     print(md)
     return res
 

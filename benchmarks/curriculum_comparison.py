@@ -3,7 +3,7 @@
 ``python benchmarks/curriculum_comparison.py --device cuda --iterations 300 --seeds 0 1`` trains every combination of
 ``--configs`` (default r1+r2+r3, r1r2+r3, r1+r2r3, r1r2r3) and ``--w`` (default 1 5 10) for the same number of PPO
 iterations (split evenly over each configuration's curriculum stages), evaluates the final stage's best model on
-fresh episodes, and writes ``benchmarks/results/curriculum_comparison.json``, a Markdown table and a heatmap PNG of
+fresh episodes, and writes ``--json`` (default ``out/curriculum_comparison.json``), a Markdown table and heatmap PNGs of
 the final return and success. Returns are comparable within one w only (b scales the rewards).
 """
 
@@ -94,22 +94,24 @@ def heatmap(rows: list[dict], configs: list[str], ws: list[float], key: str, pat
 
 
 def main(argv: list[str] | None = None) -> None:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--configs", nargs="+", default=list(REWARD_STAGES))
-    p.add_argument("--w", type=float, nargs="+", default=[1.0, 5.0, 10.0])
-    p.add_argument("--seeds", type=int, nargs="+", default=[0, 1])
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0],
+                                formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument("--configs", nargs="+", default=list(REWARD_STAGES), help="reward configurations")
+    p.add_argument("--w", type=float, nargs="+", default=[1.0, 5.0, 10.0], help="weighting factors b")
+    p.add_argument("--seeds", type=int, nargs="+", default=[0, 1], help="training seeds")
     p.add_argument("--iterations", type=int, default=300, help="PPO iterations per run (same budget for all)")
-    p.add_argument("--num-envs", type=int, default=4096)
-    p.add_argument("--episodes", type=int, default=1024)
-    p.add_argument("--chunk", type=int, default=25)
-    p.add_argument("--device", default="cuda", choices=["cpu", "cuda"])
+    p.add_argument("--num-envs", type=int, default=4096, help="training worlds")
+    p.add_argument("--episodes", type=int, default=1024, help="evaluation episodes per run")
+    p.add_argument("--chunk", type=int, default=25, help="iterations between checkpoints")
+    p.add_argument("--device", default="cuda", choices=["cpu", "cuda"], help="training and evaluation device")
     p.add_argument("--start-state-episodes", type=int, default=0,
                    help="every run restarts a share of its episodes from scripted-oracle states (policies.train "
                         "--start-state-episodes; 0 = the paper's resets only)")
-    p.add_argument("--start-state-fraction", type=float, default=0.3)
-    p.add_argument("--start-state-phase", choices=["grasp", "all"], default="grasp")
-    p.add_argument("--runs", type=Path, default=ROOT / "runs" / "curriculum")
-    p.add_argument("--json", type=Path, default=ROOT / "benchmarks" / "results" / "curriculum_comparison.json")
+    p.add_argument("--start-state-fraction", type=float, default=0.3, help="see policies.train")
+    p.add_argument("--start-state-phase", choices=["grasp", "all"], default="grasp", help="see policies.train")
+    p.add_argument("--runs", type=Path, default=ROOT / "runs" / "curriculum", help="training run folders")
+    p.add_argument("--json", type=Path, default=ROOT / "out" / "curriculum_comparison.json",
+                   help="result file; the table and heatmaps are written beside it")
     p.add_argument("--merge", nargs="+", default=None, metavar="JSON",
                    help="only combine these result files (one per parallel process) into --json, table and heatmaps")
     p.add_argument("--refresh-from-runs", action="store_true",

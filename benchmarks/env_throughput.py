@@ -8,7 +8,7 @@ Two numbers per world count:
   loop, i.e. what PPO rollouts see.
 
 ``python benchmarks/env_throughput.py --device cpu --worlds 1 16 64 256`` (GPU: ``--device cuda --worlds 1024 4096
-8192 16384 32768``). Writes ``benchmarks/results/env_throughput_<device>.json`` and prints a Markdown table.
+8192 16384 32768``). Writes ``--json`` (default ``out/env_throughput_<device>.json``) and prints a Markdown table.
 """
 
 from __future__ import annotations
@@ -81,11 +81,13 @@ def measure(num_worlds: int, device: str, seconds: float) -> dict:
 
 
 def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--device", default="cpu", choices=["cpu", "cuda"])
-    parser.add_argument("--worlds", type=int, nargs="+", default=None)
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0],
+                                     formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    parser.add_argument("--device", default="cpu", choices=["cpu", "cuda"], help="mujoco-warp device")
+    parser.add_argument("--worlds", type=int, nargs="+", default=None,
+                        help="world counts to measure; none: 1 16 64 256 on cpu, 1024 4096 8192 16384 32768 on cuda")
     parser.add_argument("--seconds", type=float, default=3.0, help="measuring time per row and mode")
-    parser.add_argument("--json", type=Path, default=None)
+    parser.add_argument("--json", type=Path, default=None, help="result file; none: out/env_throughput_<device>.json")
     args = parser.parse_args(argv)
     worlds = args.worlds or ([1, 16, 64, 256] if args.device == "cpu" else [1024, 4096, 8192, 16384, 32768])
     rows = []
@@ -96,7 +98,7 @@ def main(argv: list[str] | None = None) -> None:
               f"{row['control_steps_per_s']:12,.0f} control steps/s", flush=True)
     result = {"benchmark": "env_throughput", "device": machine_info(args.device),
               "physics_dt_s": 0.03, "substeps_per_control": 3, "policy": "MLP 256-256-128 (ELU)", "rows": rows}
-    out = args.json or ROOT / "benchmarks" / "results" / f"env_throughput_{args.device}.json"
+    out = args.json or ROOT / "out" / f"env_throughput_{args.device}.json"
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(result, indent=2) + "\n")
     dev_name = result["device"]["gpu"] or result["device"]["cpu"]

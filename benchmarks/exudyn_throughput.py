@@ -7,7 +7,7 @@ compiled hot path (``fidelity/exudyn/_compiled``, the default) and with the nump
 (``ExudynSimConfig.hot_path = "reference"``); ``--repeat`` runs each case several times and keeps the best
 (shared machines).
 
-    python benchmarks/exudyn_throughput.py [--seconds 5] [--repeat 1] [--json benchmarks/results/exudyn_throughput.json]
+    python benchmarks/exudyn_throughput.py [--seconds 5] [--repeat 1] [--json out/exudyn_throughput.json]
 """
 
 from __future__ import annotations
@@ -25,6 +25,8 @@ from fidelity.exudyn.env import make_sim_config
 from fidelity.exudyn.sim import ExudynWorld
 from fidelity.machine import machine_info
 from fidelity.spec import BOOM_ELEVATION_AT_ZERO_RAD, DEFAULT_SPEC, JIB_ANGLE_AT_ZERO_RAD
+
+ROOT = Path(__file__).resolve().parents[1]  # the checkout (default paths)
 
 
 def measure(backend: str, contact: bool, seconds: float, step_s: float, hot_path: str = "compiled") -> dict:
@@ -55,10 +57,11 @@ def measure(backend: str, contact: bool, seconds: float, step_s: float, hot_path
 
 
 def main(argv: list[str] | None = None) -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0],
+                                 formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     ap.add_argument("--seconds", type=float, default=5.0, help="simulated seconds per case")
     ap.add_argument("--step", type=float, default=2e-3, help="Exudyn step = coupling step (s)")
-    ap.add_argument("--json", type=Path, default=Path("benchmarks/results/exudyn_throughput.json"))
+    ap.add_argument("--json", type=Path, default=ROOT / "out" / "exudyn_throughput.json", help="result file")
     ap.add_argument("--repeat", type=int, default=1, help="runs per case; the best (fastest) is kept")
     args = ap.parse_args(argv)
 

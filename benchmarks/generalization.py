@@ -1,8 +1,9 @@
 """Generalization table (paper §6): a policy on unseen log radii, elevated ground, rough terrain and inclination.
 
 ``python benchmarks/generalization.py --checkpoint PATH --device cuda --episodes 1024`` evaluates the policy (default:
-the shipped one) on each scenario with ``policies.evaluate`` and writes ``benchmarks/results/generalization.json``
-plus a Markdown table with the paper's numbers beside ours (``--tag dr`` for the domain-randomized policy).
+the shipped one) on each scenario with ``policies.evaluate`` and writes ``--json`` (default
+``out/generalization_<tag>.json``) plus a Markdown table with the paper's numbers beside ours (``--tag dr`` for the
+domain-randomized policy).
 """
 
 from __future__ import annotations
@@ -38,14 +39,15 @@ SCENARIOS: list[tuple[str, list[str], float | None]] = [
 
 
 def main(argv: list[str] | None = None) -> None:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--checkpoint", type=Path, default=ev.SHIPPED)
-    p.add_argument("--episodes", type=int, default=1024)
-    p.add_argument("--seed", type=int, default=2024)
-    p.add_argument("--device", default="cuda", choices=["cpu", "cuda"])
-    p.add_argument("--only", nargs="*", default=None, help="scenario names to run (default: all)")
-    p.add_argument("--tag", default="paper_policy")
-    p.add_argument("--json", type=Path, default=None)
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0],
+                                formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument("--checkpoint", type=Path, default=ev.SHIPPED, help="policy to evaluate")
+    p.add_argument("--episodes", type=int, default=1024, help="episodes per scenario")
+    p.add_argument("--seed", type=int, default=2024, help="episode seed (the same for every scenario)")
+    p.add_argument("--device", default="cuda", choices=["cpu", "cuda"], help="mujoco-warp device")
+    p.add_argument("--only", nargs="*", default=None, help="scenario names to run; none: all")
+    p.add_argument("--tag", default="paper_policy", help="name of the result (file name and table)")
+    p.add_argument("--json", type=Path, default=None, help="result file; none: out/generalization_<tag>.json")
     args = p.parse_args(argv)
     ev.validate_checkpoint(args.checkpoint)
     rows = []
@@ -58,7 +60,7 @@ def main(argv: list[str] | None = None) -> None:
                      "success_rate_paper": r["success_rate_paper"], "success_rate_strict": r["success_rate_strict"],
                      "ci95_paper": r["ci95_paper"], "episodes": r["episodes"]})
         print(f"{name:32s} ours {r['success_rate_paper']:.3f} (strict {r['success_rate_strict']:.3f})  paper {paper}")
-    out = args.json or ROOT / "benchmarks" / "results" / f"generalization_{args.tag}.json"
+    out = args.json or ROOT / "out" / f"generalization_{args.tag}.json"
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps({"benchmark": "generalization", "checkpoint": str(args.checkpoint),
                                "machine": machine_info(args.device), "rows": rows}, indent=2) + "\n")

@@ -2,8 +2,8 @@
 
 (``--backends`` also takes ``mjwarp`` and ``mjwarp-slow50``: the low-fi env as trained and at half set-point speed.)
 
-The shipped policy's main loss in Exudyn-hydraulic is "never grasped" (reached the log, never lifted it). This
-script plays the same episodes (same seed → same initial states) with both back-ends and, per episode, measures the
+A policy that transfers badly to Exudyn-hydraulic typically loses episodes as "never grasped" (reached the log,
+never lifted it). This script plays the same episodes (same seed → same initial states) with both back-ends and, per episode, measures the
 grasp attempt from the trajectory:
 
 * ``offset_at_contact_m`` — tool point minus log centre (vertical ``dz``, horizontal ``dxy``) at the first step
@@ -19,7 +19,7 @@ grasp attempt from the trajectory:
   hydraulic only) and ``boom_rod_pressure_at_pinch_pa`` (the boom pressing down).
 
     python benchmarks/grasp_failures.py [--episodes 64] [--seed 1] [--num-envs 16] [--workers 2]
-        [--checkpoint PATH] [--json benchmarks/results/grasp_failures.json]
+        [--checkpoint PATH] [--json out/grasp_failures.json]
 
 Writes the JSON (per-episode rows + a summary per back-end) and a Markdown table next to it.
 """
@@ -194,16 +194,19 @@ def table(summaries: dict[str, dict]) -> str:
 
 
 def main(argv: list[str] | None = None) -> dict:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--episodes", type=int, default=64)
-    p.add_argument("--seed", type=int, default=1)
-    p.add_argument("--num-envs", type=int, default=16)
-    p.add_argument("--workers", type=int, default=2)
-    p.add_argument("--checkpoint", type=Path, default=None, help="default: the shipped low-fidelity policy")
-    p.add_argument("--backends", nargs="+", default=["ideal", "hydraulic"], choices=BACKENDS)
-    p.add_argument("--pinch-gap-rad", type=float, default=0.2)
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0],
+                                formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument("--episodes", type=int, default=64, help="episodes per back-end")
+    p.add_argument("--seed", type=int, default=1, help="episode seed (the same on every back-end)")
+    p.add_argument("--num-envs", type=int, default=16, help="worlds per batch")
+    p.add_argument("--workers", type=int, default=2, help="Exudyn worker processes")
+    p.add_argument("--checkpoint", type=Path, default=None, help=f"policy; none: {SHIPPED.relative_to(ROOT)}")
+    p.add_argument("--backends", nargs="+", default=["ideal", "hydraulic"], choices=BACKENDS, help="back-ends to play")
+    p.add_argument("--pinch-gap-rad", type=float, default=0.2, help="jaw goal beyond the jaw angle that counts as "
+                   "commanded closed (rad)")
     p.add_argument("--pinch-min-steps", type=int, default=20, help="20 control steps = 1.8 s")
-    p.add_argument("--json", type=Path, default=ROOT / "benchmarks" / "results" / "grasp_failures.json")
+    p.add_argument("--json", type=Path, default=ROOT / "out" / "grasp_failures.json",
+                   help="result file; the Markdown table is written beside it")
     args = p.parse_args(argv)
     if args.episodes <= 0 or args.num_envs <= 0 or args.pinch_min_steps <= 0:
         p.error("--episodes, --num-envs and --pinch-min-steps must be positive")

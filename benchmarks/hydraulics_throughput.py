@@ -1,11 +1,15 @@
-"""Actuator throughput: native Python vs reference FMU (FMI 2.0 and 3.0, fmpy) vs Exudyn actuator object.
+"""Actuator throughput: model actuator (hydraulic core via ctypes) vs reference FMU (FMI 2.0 and 3.0, fmpy) vs
+the Exudyn crane's compiled actuation step.
 
     python benchmarks/hydraulics_throughput.py [--steps N] [--dt S] [--out PATH]
 
 Measures steps/s and wall time per simulated second for one valve-controlled
-cylinder driving a 500 kg mass (standard step + sine valve test), plus the
-six-function forwarder circuit on one shared pump.  Writes JSON naming the
-machine (CPU model from /proc/cpuinfo, core count).
+cylinder driving a 500 kg mass (standard step + sine valve test), the
+six-function forwarder circuit on one shared pump (``HydraulicCircuit.step``),
+and the Exudyn crane's compiled actuation step (kinematics + servo layer + the
+same circuit in one C call, 2 ms coupling step).  All three run the same
+hydraulic core (``hydraulics/_core/core.c``).  Writes JSON naming the
+machine (CPU model from /proc/cpuinfo, core count) to ``--out`` (default ``out/hydraulics_throughput.json``).
 """
 
 from __future__ import annotations
@@ -22,6 +26,10 @@ import time
 
 import numpy as np
 
+from fidelity.exudyn.actuation import ActuationConfig, HydraulicActuation
+from fidelity.exudyn.model import ExudynForwarderModel, joint_frames
+from fidelity.files import atomic_write_json
+from fidelity.spec import ACTIVE_JOINT_NAMES, DEFAULT_SPEC, JOINT_NAMES
 from hydraulics import CylinderConfig, ModelCylinderActuator, SupplyConfig, ValveConfig
 from hydraulics.fmu import FmuActuator, reference_cylinder_parameters
 from hydraulics.fmus.build import build_fmu
@@ -68,12 +76,30 @@ def run_circuit(steps: int, dt: float) -> float:
     return time.perf_counter() - t0
 
 
+def run_crane_actuation(steps: int, dt: float) -> float | None:
+    """The Exudyn crane's compiled actuation step over a slow joint-goal sine; None without the compiled path."""
+    act = HydraulicActuation(DEFAULT_SPEC, joint_frames(DEFAULT_SPEC), ActuationConfig(coupling_step_s=dt))
+    if act.compiled_step is None:
+        return None
+    q = np.array([0.0, 0.3, -0.6, 0.5, 0.0, 0.0, 0.0, 0.2, 0.2])
+    act.reset(q, ExudynForwarderModel(DEFAULT_SPEC).gravity_torques(q))
+    active = [JOINT_NAMES.index(n) for n in ACTIVE_JOINT_NAMES]
+    qd = np.zeros(9)
+    rate = np.full(7, 0.05)
+    goals = [q[active] + 0.05 * np.sin(0.01 * k + np.arange(7)) for k in range(steps)]
+    t0 = time.perf_counter()
+    for g in goals:
+        act.step(g, rate, q, qd, dt)
+    return time.perf_counter() - t0
+
+
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--steps", type=int, default=5000)
-    ap.add_argument("--dt", type=float, default=1e-3)
-    ap.add_argument("--repeats", type=int, default=3)
-    ap.add_argument("--out", default=str(REPO / "benchmarks" / "results" / "hydraulics_throughput.json"))
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0],
+                                 formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    ap.add_argument("--steps", type=int, default=5000, help="integration steps of the single-cylinder test")
+    ap.add_argument("--dt", type=float, default=1e-3, help="step (s)")
+    ap.add_argument("--repeats", type=int, default=3, help="runs per case; the fastest is kept")
+    ap.add_argument("--out", default=str(REPO / "out" / "hydraulics_throughput.json"), help="result file")
     args = ap.parse_args(argv)
     cfg = CylinderConfig(bore_m=0.08, rod_m=0.05, stroke_m=0.6, valve=ValveConfig(rated_flow_m3_s=50 / 60000))
     supply = SupplyConfig()
@@ -87,8 +113,9 @@ def main(argv=None) -> int:
 
     native = min(run_single(ModelCylinderActuator(cfg, supply), args.steps, args.dt) for _ in range(args.repeats))
     record("native_cylinder", native, args.steps,
-           f"pure Python, {math.ceil(args.dt / cfg.max_substep_s)} backward-Euler substeps x "
-           f"{cfg.newton_iterations} Newton iterations")
+           f"hydraulic core (C, ctypes) + Python input checks and ActuatorOutput; "
+           f"{math.ceil(args.dt / cfg.max_substep_s)} backward-Euler substeps x {cfg.newton_iterations} Newton "
+           "iterations")
     fmu_rows = {}
     for version in (2, 3):
         name = ("fmu_cylinder (reference FMU via fmpy FMU2Slave)" if version == 2
@@ -101,7 +128,7 @@ def main(argv=None) -> int:
                                   parameters=reference_cylinder_parameters(cfg, supply))
                 wall = min(run_single(act, args.steps, args.dt) for _ in range(args.repeats))
                 act.close()
-            record(name, wall, args.steps, "C model, same integrator; cost dominated by fmpy/ctypes "
+            record(name, wall, args.steps, "the same hydraulic core compiled into the FMU; cost dominated by fmpy "
                    + ("setReal/doStep/getReal" if version == 2 else "setFloat64/doStep/getFloat64"))
             row = rows[-1]
         except Exception as exc:  # noqa: BLE001 - report, never fake
@@ -112,8 +139,17 @@ def main(argv=None) -> int:
     circ_steps = max(args.steps // 5, 200)
     wall = min(run_circuit(circ_steps, args.dt) for _ in range(args.repeats))
     record("native_forwarder_circuit (6 functions, shared pump)", wall, circ_steps, "per circuit step (6 actuators)")
-    rows.append({"implementation": "exudyn_actuator_object", "available": False,
-                 "note": "not available yet: the Exudyn forwarder model is written later; no number is reported"})
+    crane_dt = 2e-3
+    crane = [run_crane_actuation(circ_steps, crane_dt) for _ in range(args.repeats)]
+    if all(w is not None for w in crane):
+        rows.append({"implementation": "exudyn_crane_compiled_actuation (6 functions, shared pump)",
+                     "available": True, "steps": circ_steps, "dt_s": crane_dt, "wall_s": min(crane),
+                     "steps_per_s": circ_steps / min(crane), "us_per_step": 1e6 * min(crane) / circ_steps,
+                     "wall_s_per_simulated_s": min(crane) / (circ_steps * crane_dt),
+                     "note": "fwd_actuation_step: kinematics + servo layer + circuit in one C call, per 2 ms step"})
+    else:
+        rows.append({"implementation": "exudyn_crane_compiled_actuation (6 functions, shared pump)",
+                     "available": False, "note": "the compiled Exudyn library could not be built here"})
     ratio = fmu_row["wall_s_per_simulated_s"] / (native / sim_s) if fmu_row.get("available") else None
     ratio3 = (fmu_rows[3]["wall_s_per_simulated_s"] / (native / sim_s)) if fmu_rows[3].get("available") else None
     result = {
@@ -125,12 +161,10 @@ def main(argv=None) -> int:
         "results": rows,
         "fmu_over_native_wall_time_ratio": ratio,
         "fmu3_over_native_wall_time_ratio": ratio3,
-        "goal": "FMU path <= 1.5x native wall time per simulated second",
-        "goal_met": (ratio is not None and ratio <= 1.5),
     }
     out = pathlib.Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(result, indent=2) + "\n")
+    atomic_write_json(out, result)
     print(json.dumps(result, indent=2))
     return 0
 

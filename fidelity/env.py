@@ -119,13 +119,15 @@ class LogLoadingEnv(VecEnv):
         self.servo_goal = torch.zeros(self.num_envs, 7, device=self.device)  # what the simulator's servos track
         self._ideal_actuators_everywhere = (randomization.actuator_rate_scale == (1.0, 1.0)
                                             and randomization.actuator_lag_s == (0.0, 0.0))
-        self.nan_resets = 0
+        self._nan_resets = torch.zeros((), dtype=torch.long, device=self.device)  # see nan_resets
         self._rough = len(sim.index.rough_geoms)
         self.params = WorldParams.nominal(spec, self.num_envs, self.device)
         self.last_terms: dict[str, torch.Tensor] = {}
         self.start_states = None  # see use_start_states
         self.start_state_fraction = 0.0
         self.from_start_state = torch.zeros(self.num_envs, dtype=torch.bool, device=self.device)
+        # device copy of the index: a host index array would be copied to the GPU (a synchronizing copy) per reset
+        self._active_qpos = torch.as_tensor(sim.index.active_qpos, device=self.device)
         with self._stream():
             self._reset_worlds(torch.ones(self.num_envs, dtype=torch.bool, device=self.device))
             state = self.sim.state()
@@ -143,8 +145,15 @@ class LogLoadingEnv(VecEnv):
         obs = self._obs.clone()
         return TensorDict({"policy": obs, "critic": obs}, batch_size=[self.num_envs], device=self.device)
 
-    def reset(self) -> TensorDict:
+    def reset(self, seed: int | None = None) -> TensorDict:
+        """Start a new episode in every world. ``seed``: re-seed the env's generator first, so the episodes
+        (initial states, randomization draws, later auto-resets) are those of an env built with ``seed=seed``,
+        whatever ran before; ``None`` continues the generator's stream."""
+        if seed is not None:
+            self.generator.manual_seed(int(seed))
         with self._stream():
+            self._steps = 0
+            self._pending_bad.zero_()
             self._reset_worlds(torch.ones(self.num_envs, dtype=torch.bool, device=self.device))
             state = self.sim.state()
             self._q = state.q
@@ -156,8 +165,10 @@ class LogLoadingEnv(VecEnv):
             return self._step(actions)
 
     def _step(self, actions: torch.Tensor):
-        """One control step. Timeouts are known on the host (episode lengths are mirrored there), so the GPU is
-        synchronized only to check for broken worlds every ``bad_check_interval`` steps and at resets."""
+        """One control step. Timeouts are known on the host (episode lengths are mirrored there); broken worlds are
+        flagged on the device and read back every ``bad_check_interval`` steps, the only synchronizing read. A broken
+        world's episode ends at the next such check or at its timeout, whichever comes first (its reward is 0 from
+        the step it broke; a timeout of a broken world is not bootstrapped)."""
         actions = actions.to(self.device)
         self.goal = self.task.action_to_goal(actions, self.goal, self._q)
         self.servo_goal = self._actuated(self.goal)
@@ -171,21 +182,26 @@ class LogLoadingEnv(VecEnv):
         self._steps += 1
         self._pending_bad |= self.sim.bad_worlds()
         time_out_host = self._len_host >= self.max_episode_length
-        bad_host = torch.zeros_like(time_out_host)
-        if self._steps % self.bad_check_interval == 0 or bool(time_out_host.any()):
+        done_host = time_out_host
+        any_ok = None  # whether a non-broken episode timed out (known on the host at checks only)
+        if self._steps % self.bad_check_interval == 0:
             bad_host = self._pending_bad.cpu()
-        done_host = time_out_host | bad_host
+            done_host = time_out_host | bad_host
+            any_ok = bool((time_out_host & ~bad_host).any())
         to_dev = dict(device=self.device, non_blocking=True)
-        time_out = (time_out_host & ~bad_host).to(**to_dev)
         bad = self._pending_bad
+        time_out = time_out_host.to(**to_dev) & ~bad
         reward = torch.where(bad, torch.zeros_like(reward), torch.nan_to_num(reward))
         extras: dict = {"time_outs": time_out, "log": {}}
         means = torch.nan_to_num(torch.stack(list(terms.values()))).mean(dim=1)
         for i, k in enumerate(terms):
             extras["log"][f"/reward/{k}"] = means[i]
-        done = done_host.to(**to_dev)
         if bool(done_host.any()):
+            done = done_host.to(**to_dev)
+            bad_done = bad & done  # the broken worlds whose episodes end now
             ok = time_out
+            if any_ok is None:  # between checks: a step whose every timeout is a broken world still logs (as 0)
+                any_ok = bool(time_out_host.any())
             if self.start_states is not None:
                 # training statistics describe the paper's start distribution; restarts from recorded states
                 # are reported on their own
@@ -197,10 +213,10 @@ class LogLoadingEnv(VecEnv):
                         (self.task.success_paper(state) & from_state).sum() / n_state
                 if n_paper:
                     extras["log"].update(self.task.episode_log(state, ok_paper_start))
-            elif bool(ok.any()):
+            elif any_ok:
                 extras["log"].update(self.task.episode_log(state, ok))
-            self.nan_resets += int(bad_host.sum())
-            extras["log"]["/nan_resets"] = torch.tensor(float(self.nan_resets), device=self.device)
+            self._nan_resets += bad_done.sum()
+            extras["log"]["/nan_resets"] = self._nan_resets.float()
             # outcome of the episodes that just ended (valid where last_done_mask), for evaluators
             # the backend's state tensors may be views of simulator memory: keep a copy of the final state
             self.last_done_state, self.last_done_mask = type(state)(*(t.clone() for t in state)), done
@@ -208,16 +224,23 @@ class LogLoadingEnv(VecEnv):
                 "success_paper": self.task.success_paper(state) & ok,
                 "success_strict": self.task.success_strict(state) & ok,
                 "reason": self.task.failure_reason(state),
-                "nan_reset": bad_host.to(**to_dev),
+                "nan_reset": bad_done,
             }
             self._reset_worlds(done, done_host)
             self._pending_bad &= ~done
             state = self.sim.state()
+        else:
+            done = torch.zeros_like(bad)
         self._q = state.q
         self._obs = torch.nan_to_num(self.task.observation(state), nan=0.0, posinf=0.0, neginf=0.0)
         obs = self._obs.clone()
         return (TensorDict({"policy": obs, "critic": obs}, batch_size=[self.num_envs], device=self.device),
                 reward, done.long(), extras)
+
+    @property
+    def nan_resets(self) -> int:
+        """Worlds reset because they broke (NaN/Inf, exploding state, buffer overflow) since construction."""
+        return int(self._nan_resets)
 
     def _actuated(self, goal: torch.Tensor) -> torch.Tensor:
         """The servo set-point: the goal itself, or — in worlds with actuator randomization — the goal seen through a
@@ -251,7 +274,7 @@ class LogLoadingEnv(VecEnv):
             ground = torch.maximum(ground, self.params.rough_top_m.max(dim=1).values)
         crane_q, log_pose = self.task.sample_reset(self.generator, self.params.log_radius_m, ground)
         self.sim.reset(mask, crane_q, log_pose)
-        self.goal = torch.where(mask[:, None], crane_q[:, self.sim.index.active_qpos], self.goal)
+        self.goal = torch.where(mask[:, None], crane_q[:, self._active_qpos], self.goal)
         self.servo_goal = torch.where(mask[:, None], self.goal, self.servo_goal)
         if not self._ideal_actuators_everywhere:  # the actuator parameters change only here: derive them once
             p = self.params
@@ -261,7 +284,7 @@ class LogLoadingEnv(VecEnv):
         self.task.reset_trackers(mask, log_pose[:, 2])
         if self.start_states is not None:
             self._restart_from_states(mask)
-        self._episode_length[mask] = 0
+        self._episode_length.masked_fill_(mask, 0)
         self._len_host[mask.cpu() if mask_host is None else mask_host] = 0
 
     # ------------------------------------------------------------------ restarts from recorded states

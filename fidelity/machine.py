@@ -9,6 +9,8 @@ from pathlib import Path
 
 import torch
 
+from fidelity.files import atomic_write_text
+
 
 def cpu_model() -> str:
     try:
@@ -44,9 +46,9 @@ def configure_torch_threads(device: str) -> None:
 
 
 def emit_json(result: dict, path: Path | None = None) -> None:
-    """Print a result as JSON and, if ``path`` is given, write it there (creating the folder)."""
+    """Print a result as JSON and, if ``path`` is given, write it there atomically (creating the folder)."""
     text = json.dumps(result, indent=2)
     print(text)
     if path:
         Path(path).parent.mkdir(parents=True, exist_ok=True)
-        Path(path).write_text(text + "\n")
+        atomic_write_text(path, text + "\n")

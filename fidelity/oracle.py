@@ -17,7 +17,6 @@ CLI: ``python -m fidelity.oracle --episodes N --seed S --device cpu|cuda --json 
 
 from __future__ import annotations
 
-import argparse
 import math
 import sys
 import time
@@ -25,6 +24,7 @@ from pathlib import Path
 
 import torch
 
+from fidelity import cli
 from fidelity.env import Randomization
 from fidelity.machine import emit_json, machine_info
 from fidelity.spec import BOOM_ELEVATION_AT_ZERO_RAD, DEFAULT_SPEC, JIB_ANGLE_AT_ZERO_RAD, ForwarderSpec
@@ -337,20 +337,25 @@ def run_oracle(episodes: int, seed: int = 0, device: str = "cpu", num_envs: int 
 
 
 def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(description="Run the scripted IK oracle on the mujoco-warp environment.")
-    parser.add_argument("--episodes", type=int, default=256)
-    parser.add_argument("--seed", type=int, default=0)
+    parser = cli.ArgumentParser(prog="python -m fidelity.oracle",
+                                description="Run the scripted IK oracle on the mujoco-warp environment.")
+    parser.add_argument("--episodes", type=cli.positive_int, default=256)
+    parser.add_argument("--seed", type=cli.nonnegative_int, default=0)
     parser.add_argument("--device", default="cpu", choices=["cpu", "cuda"])
-    parser.add_argument("--num-envs", type=int, default=None, help="worlds run in parallel")
+    parser.add_argument("--num-envs", type=cli.positive_int, default=None,
+                        help="worlds run in parallel (default: 64 on the CPU, 1024 on the GPU)")
     parser.add_argument("--backend", default="mjwarp", choices=["mjwarp", "mjc"])
     parser.add_argument("--json", type=Path, default=None, help="write the result JSON here")
     parser.add_argument("--memoryless", action="store_true", help="phase inferred from the state (DAgger expert)")
-    parser.add_argument("--log-radius-scale", type=float, default=1.0, help="log radius × this (generalization rows)")
+    parser.add_argument("--log-radius-scale", type=cli.float_in(0.2, 3.0), default=1.0,
+                        help="log radius × this (generalization rows)")
     args = parser.parse_args(argv)
-    if args.episodes <= 0:
-        parser.error("--episodes must be positive")
-    if args.log_radius_scale <= 0:
-        parser.error("--log-radius-scale must be positive")
+    with cli.refusing():  # before the environment is built
+        if args.backend == "mjc" and args.device != "cpu":
+            raise cli.CliError("--backend mjc runs on the CPU only (--device cpu)")
+        cli.refuse_missing_cuda(args.device)
+        if args.json:
+            cli.refuse_unwritable_file(args.json, "--json")
     result = run_oracle(args.episodes, args.seed, args.device, args.num_envs, args.backend,
                         memoryless=args.memoryless, log_radius_scale=args.log_radius_scale)
 

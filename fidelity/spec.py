@@ -372,12 +372,6 @@ def validate_spec(spec: ForwarderSpec) -> None:
         raise SpecError("bunk must start behind the crane pillar")
 
 
-def slew_frame_to_world(j1: np.ndarray) -> np.ndarray:
-    """Rotation matrix of the crane plane (yaw j1) — helper for kinematic checks."""
-    c, s = np.cos(j1), np.sin(j1)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-
-
 def hook_position_m(spec: ForwarderSpec, q: np.ndarray) -> np.ndarray:
     """Closed-form forward kinematics of the hook joint j5 (world frame, m) from the 9 joint values.
 

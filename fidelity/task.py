@@ -176,6 +176,9 @@ class LogLoadingTask:
         self.reached = torch.zeros(num_envs, dtype=torch.bool, device=self.device)
         self.grasped = torch.zeros_like(self.reached)
         self.start_z = torch.zeros(num_envs, **f32)
+        # all 9 crane joints' limits, for reset sampling (built once: a host→GPU copy per reset would synchronize)
+        self._joint_lower = torch.tensor([j.lower for j in spec.joints], **f32)
+        self._joint_upper = torch.tensor([j.upper for j in spec.joints], **f32)
         self.set_stage(config.stage)
 
     # ------------------------------------------------------------------ curriculum
@@ -292,8 +295,7 @@ class LogLoadingTask:
         """Crane joints uniform within their limits, rejecting poses that put the hanging grapple into the
         ground or the bunk (a real crane never starts there); passive hook joints hang straight down."""
         dev, spec = self.device, self.spec
-        lower = torch.tensor([j.lower for j in spec.joints], device=dev)
-        upper = torch.tensor([j.upper for j in spec.joints], device=dev)
+        lower, upper = self._joint_lower, self._joint_upper
         q = lower + (upper - lower) * torch.rand((candidates, n, 9), generator=generator, device=dev)
         r, z = hook_height_m(spec, q.reshape(-1, 9))
         r, z = r.reshape(candidates, n), z.reshape(candidates, n)
@@ -309,10 +311,11 @@ class LogLoadingTask:
         return q
 
     def reset_trackers(self, mask: torch.Tensor, log_z: torch.Tensor) -> None:
-        self.a_l[mask] = 0.0
-        self.reached[mask] = False
-        self.grasped[mask] = False
-        self.start_z[mask] = log_z[mask]
+        # masked writes without boolean indexing (which would synchronize with the GPU)
+        self.a_l.masked_fill_(mask, 0.0)
+        self.reached.masked_fill_(mask, False)
+        self.grasped.masked_fill_(mask, False)
+        self.start_z.copy_(torch.where(mask, log_z, self.start_z))
 
     def sample_reset(self, generator: torch.Generator, log_radius_m: torch.Tensor,
                      ground_z_m: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:

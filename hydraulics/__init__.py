@@ -1,5 +1,6 @@
 """Hydraulics library for the forwarder crane: valves, cylinders, motors, a shared
-load-sensing pump and an FMU plug-in.  Imports no simulator.  See README.md."""
+load-sensing pump and an FMU plug-in, all stepped by one C core (``hydraulics/_core``).
+Imports no simulator.  See README.md."""
 
 from .actuator import ActuatorOutput, ActuatorState, HydraulicActuator, ModelCylinderActuator, ModelMotorActuator
 from .components import (

@@ -1,4 +1,4 @@
-"""The actuator interface and its native (pure Python) implementations.
+"""The actuator interface and the model actuators (valve-controlled cylinder and motor on the hydraulic core).
 
 Co-simulation contract (explicit coupling, one call per multibody step)::
 
@@ -7,24 +7,25 @@ Co-simulation contract (explicit coupling, one call per multibody step)::
 
 Positive u opens P→A (extends a cylinder / turns a motor in +angle).
 The position is the stroke s ∈ [0, L] (m) for cylinders and the joint angle
-(rad) for motors; velocity is its time derivative.  Pressures are integrated
-with the stiff scheme of :mod:`hydraulics.integrator`.
+(rad) for motors; velocity is its time derivative.  The physics is the C core
+(:mod:`hydraulics._core`): a model actuator is a circuit of one function on its
+own pump (``supply.max_flow_m3_s`` limits its flow), and its state lives in the
+core's state block (:attr:`_ModelActuatorBase.core_state`), which a
+:class:`~hydraulics.circuit.HydraulicCircuit` steps in place.
 """
 
 from __future__ import annotations
 
 import abc
 import math
+import operator
 from dataclasses import dataclass
 
-from .components import CylinderConfig, MotorConfig, SupplyConfig, end_stop_force, stribeck_friction
-from .integrator import (
-    ChamberParams,
-    chamber_params_from_cylinder,
-    chamber_params_from_motor,
-    integrate_step,
-    predict_opening,
-)
+import numpy as np
+
+from ._core.binding import CircuitCore, function_row, layout, new_state
+from .components import (CylinderConfig, EndStopConfig, FluidConfig, FrictionConfig, MotorConfig, SupplyConfig,
+                         ValveConfig)
 
 __all__ = [
     "ActuatorState",
@@ -141,40 +142,110 @@ class HydraulicActuator(abc.ABC):
         """Closed-valve state whose pressures produce ``load`` (N or N·m) at rest."""
 
 
+def _common_fields(valve: ValveConfig, fluid: FluidConfig, friction: FrictionConfig, stop: EndStopConfig,
+                   max_substep_s: float, newton_iterations: int) -> dict[str, float]:
+    return dict(
+        oil_bulk_modulus_pa=fluid.oil_bulk_modulus_pa, wall_bulk_modulus_pa=fluid.cylinder_bulk_modulus_pa,
+        hose_bulk_modulus_pa=fluid.hose_bulk_modulus_pa, cavitation_floor_pa=fluid.cavitation_floor_pa,
+        cavitation_transition_pa=fluid.cavitation_transition_pa, min_modulus_fraction=fluid.min_modulus_fraction,
+        meter_in_coefficient=valve.meter_in_coefficient, meter_out_coefficient=valve.meter_out_coefficient,
+        laminar_transition_pa=valve.laminar_transition_pa, deadband=valve.deadband,
+        spool_omega_rad_s=2.0 * math.pi * valve.spool_bandwidth_hz, spool_damping=valve.spool_damping,
+        friction_coulomb=friction.coulomb, friction_static=friction.static,
+        friction_stribeck_velocity=friction.stribeck_velocity, friction_tanh_velocity=friction.tanh_velocity,
+        friction_viscous=friction.viscous, stop_stiffness=stop.stiffness, stop_damping=stop.damping,
+        stop_cushion_length=stop.cushion_length, max_substep_s=max_substep_s,
+        newton_iterations=float(newton_iterations))
+
+
+def cylinder_core_parameters(cfg: CylinderConfig) -> np.ndarray:
+    """The core's parameter row of a cylinder: V_A = V_hA + A_A·s, V_B = V_hB + A_B·(L − s), stops at 0 and L."""
+    ks = cfg.valve.spool_leakage_m3_s_pa
+    return function_row(
+        rotary=0.0, area_a=cfg.area_a_m2, area_b=cfg.area_b_m2, hose_volume_a_m3=cfg.hose_volume_a_m3,
+        hose_volume_b_m3=cfg.hose_volume_b_m3, body_volume_a0_m3=0.0, body_volume_a_slope=cfg.area_a_m2,
+        body_volume_b0_m3=cfg.area_b_m2 * cfg.stroke_m, body_volume_b_slope=-cfg.area_b_m2, gear_ratio=1.0,
+        spool_leakage_a_m3_s_pa=0.0 if cfg.load_holding_a else ks,
+        spool_leakage_b_m3_s_pa=0.0 if cfg.load_holding_b else ks,
+        internal_leakage_m3_s_pa=cfg.internal_leakage_m3_s_pa, motor_loss_fraction=0.0,
+        motor_loss_tanh_speed_rad_s=1.0, stop_lower=0.0, stop_upper=cfg.stroke_m,
+        **_common_fields(cfg.valve, cfg.fluid, cfg.friction, cfg.end_stop, cfg.max_substep_s, cfg.newton_iterations))
+
+
+def motor_core_parameters(cfg: MotorConfig) -> np.ndarray:
+    """The core's parameter row of a motor: a_A = a_B = D, constant volumes V_h + V_motor/2, gear N."""
+    ks = cfg.valve.spool_leakage_m3_s_pa
+    half = 0.5 * cfg.motor_volume_m3
+    return function_row(
+        rotary=1.0, area_a=cfg.displacement_m3_rad, area_b=cfg.displacement_m3_rad,
+        hose_volume_a_m3=cfg.hose_volume_a_m3, hose_volume_b_m3=cfg.hose_volume_b_m3, body_volume_a0_m3=half,
+        body_volume_a_slope=0.0, body_volume_b0_m3=half, body_volume_b_slope=0.0, gear_ratio=cfg.gear_ratio,
+        spool_leakage_a_m3_s_pa=0.0 if cfg.load_holding_a else ks,
+        spool_leakage_b_m3_s_pa=0.0 if cfg.load_holding_b else ks, internal_leakage_m3_s_pa=cfg.leakage_m3_s_pa,
+        motor_loss_fraction=1.0 - cfg.mechanical_efficiency, motor_loss_tanh_speed_rad_s=cfg.loss_tanh_speed_rad_s,
+        stop_lower=cfg.angle_min_rad, stop_upper=cfg.angle_max_rad,
+        **_common_fields(cfg.valve, cfg.fluid, cfg.friction, cfg.end_stop, cfg.max_substep_s, cfg.newton_iterations))
+
+
+#: the core's state block, in ActuatorState's field order
+_STATE_FIELDS = ("pressure_a_pa", "pressure_b_pa", "spool_position", "spool_velocity_1_s", "time_s")
+_TIME = _STATE_FIELDS.index("time_s")
+_OUTPUT_FIELDS = ("force", "pressure_a_pa", "pressure_b_pa", "flow_a_m3_s", "flow_b_m3_s", "meter_in_flow_m3_s",
+                  "friction", "end_stop", "spool_position", "valve_opening", "pump_energy_j", "throttling_loss_j",
+                  "leakage_loss_j", "hydraulic_work_j", "compression_energy_j", "required_supply_pa")
+_columns: tuple[operator.itemgetter, int, int] | None = None
+
+
+def _output_columns() -> tuple[operator.itemgetter, int, int]:
+    """Getter of :data:`_OUTPUT_FIELDS` from the core's output row, and the columns of the pump pressure and flow
+    scale in its totals (read once from the library's layout)."""
+    global _columns
+    if _columns is None:
+        lay = layout()
+        _columns = (operator.itemgetter(*(lay.output.index(n) for n in _OUTPUT_FIELDS)),
+                    lay.total.index("pump_pressure_pa"), lay.total.index("flow_scale"))
+    return _columns
+
+
+def actuator_output(out_row: np.ndarray, totals: np.ndarray, rotary: bool, dt: float, time_s: float) -> ActuatorOutput:
+    """:class:`ActuatorOutput` of one function from the core's output row and circuit totals (pump pressure and
+    flow scale of the circuit; pump flow, energy and power: this function's share)."""
+    pick, i_pump, i_scale = _output_columns()
+    (force, pa, pb, qa, qb, q_in, fric, stop, xv, x, e_pump, e_thr, e_leak, w_hyd, e_comp, req) = pick(out_row.tolist())
+    return ActuatorOutput(
+        force=force, pressure_a_pa=pa, pressure_b_pa=pb, flow_a_m3_s=qa, flow_b_m3_s=qb,
+        pump_pressure_pa=float(totals[i_pump]), pump_flow_m3_s=q_in, pump_power_w=e_pump / dt, friction=fric,
+        end_stop=stop, spool_position=xv, valve_opening=x, flow_scale=float(totals[i_scale]), pump_energy_j=e_pump,
+        throttling_loss_j=e_thr, leakage_loss_j=e_leak, hydraulic_work_j=w_hyd, compression_energy_j=e_comp,
+        time_s=time_s, required_supply_pa=req, rotary=rotary)
+
+
 class _ModelActuatorBase(HydraulicActuator):
-    """Shared logic of the native actuators (two chambers + valve + own supply)."""
+    """Shared logic of the model actuators: one function of the core on its own pump.
 
-    def __init__(self, params: ChamberParams, supply: SupplyConfig, coordinate_ratio: float) -> None:
-        self._prm = params
+    ``core_parameters`` (the core's parameter row) and ``core_state`` (the state block p_A, p_B, x_v, ẋ_v, t the
+    core advances in place) are what a :class:`~hydraulics.circuit.HydraulicCircuit` steps; change the state
+    through :meth:`set_state` / :meth:`reset`."""
+
+    def __init__(self, parameters: np.ndarray, supply: SupplyConfig) -> None:
+        if layout().state != _STATE_FIELDS:
+            raise RuntimeError(f"hydraulic core state layout {layout().state} is not ActuatorState's {_STATE_FIELDS}")
         self.supply = supply
-        self._ratio = coordinate_ratio  # actuator coordinate = ratio · joint coordinate
-        self._pa = self._pb = supply.tank_pressure_pa
-        self._xv = self._xvd = 0.0
-        self._t = 0.0
-
-    # -- demand / sharing ---------------------------------------------------
-    def flow_demand_m3_s(self, u: float, dt: float) -> float:
-        """Meter-in flow this function would take unsaturated at the end of the step:
-        C_in·|x|·q(Δp_margin) (m³/s)."""
-        prm = self._prm
-        x = predict_opening(prm, self._xv, self._xvd, float(u), dt)
-        dp = prm.dp_margin
-        return prm.c_in * abs(x) * dp / math.sqrt(math.sqrt(dp * dp + prm.dp_tr * prm.dp_tr))
-
-    @property
-    def chamber_params(self) -> ChamberParams:
-        """The flat parameter set used by the integrator (read-only use)."""
-        return self._prm
+        self.core_parameters = parameters
+        self.core_parameters.setflags(write=False)
+        self.core_state = new_state(supply.tank_pressure_pa, supply.tank_pressure_pa)
+        self._core = CircuitCore(parameters[None, :], supply.tank_pressure_pa, supply.relief_pressure_pa,
+                                 supply.margin_pressure_pa, supply.max_flow_m3_s, [self.core_state])
 
     # -- state --------------------------------------------------------------
     def get_state(self) -> ActuatorState:
-        return ActuatorState(self._pa, self._pb, self._xv, self._xvd, self._t)
+        return ActuatorState(*self.core_state.tolist())
 
     def set_state(self, state: ActuatorState) -> None:
         if not isinstance(state, ActuatorState):
             raise TypeError(f"state must be an ActuatorState, got {type(state).__name__}")
-        self._pa, self._pb = state.pressure_a_pa, state.pressure_b_pa
-        self._xv, self._xvd, self._t = state.spool_position, state.spool_velocity_1_s, state.time_s
+        self.core_state[:] = (state.pressure_a_pa, state.pressure_b_pa, state.spool_position,
+                              state.spool_velocity_1_s, state.time_s)
 
     def reset(self, state: ActuatorState | None = None) -> None:
         if state is None:
@@ -184,37 +255,15 @@ class _ModelActuatorBase(HydraulicActuator):
     @abc.abstractmethod
     def _default_position(self) -> float: ...
 
-    @abc.abstractmethod
-    def _output_force(self, pa: float, pb: float, position: float, velocity: float, dt: float
-                      ) -> tuple[float, float, float]: ...
-
     # -- stepping -----------------------------------------------------------
-    def step(self, u: float, position: float, velocity: float, dt: float,
-             flow_scale: float | None = None) -> ActuatorOutput:
-        """Advance one step; ``flow_scale`` (0…1] is set by a :class:`HydraulicCircuit`,
-        otherwise the actuator's own pump (``supply.max_flow_m3_s``) limits the flow."""
+    def step(self, u: float, position: float, velocity: float, dt: float) -> ActuatorOutput:
+        """Advance one step of ``dt`` s on the actuator's own pump (flow limited to ``supply.max_flow_m3_s``)."""
         _check_inputs(u, position, velocity, dt)
-        u = float(u)
-        if flow_scale is None:
-            demand = self.flow_demand_m3_s(u, dt)
-            flow_scale = 1.0 if demand <= self.supply.max_flow_m3_s else self.supply.max_flow_m3_s / demand
-        elif not (math.isfinite(flow_scale) and 0.0 < flow_scale <= 1.0):
-            raise ValueError(f"flow_scale must be in (0, 1], got {flow_scale!r}")
-        r = self._ratio
-        res = integrate_step(self._prm, self._pa, self._pb, self._xv, self._xvd, u, r * position, r * velocity,
-                             dt, flow_scale)
-        self._pa, self._pb, self._xv, self._xvd = res.p_a, res.p_b, res.xv, res.xv_dot
-        self._t += dt
-        force, fric, stop = self._output_force(res.p_a, res.p_b, position, velocity, dt)
-        return ActuatorOutput(
-            force=force, pressure_a_pa=res.p_a, pressure_b_pa=res.p_b, flow_a_m3_s=res.flow_a_m3_s,
-            flow_b_m3_s=res.flow_b_m3_s, pump_pressure_pa=res.pump_pressure_pa, pump_flow_m3_s=res.pump_flow_m3_s,
-            pump_power_w=res.pump_energy_j / dt, friction=fric, end_stop=stop, spool_position=res.xv,
-            valve_opening=res.opening, flow_scale=flow_scale, pump_energy_j=res.pump_energy_j,
-            throttling_loss_j=res.throttling_loss_j, leakage_loss_j=res.leakage_loss_j,
-            hydraulic_work_j=res.hydraulic_work_j, compression_energy_j=res.compression_energy_j, time_s=self._t,
-            required_supply_pa=res.required_supply_pa, rotary=self.rotary,
-        )
+        core = self._core
+        inp = core.inputs
+        inp[0, 0], inp[1, 0], inp[2, 0] = u, position, velocity
+        core.step(dt)
+        return actuator_output(core.out[0], core.totals, self.rotary, dt, float(self.core_state[_TIME]))
 
     def _check_equilibrium(self, pa: float, pb: float, load: float) -> ActuatorState:
         limit = self.supply.relief_pressure_pa
@@ -234,18 +283,12 @@ class ModelCylinderActuator(_ModelActuatorBase):
         if not isinstance(config, CylinderConfig):
             raise TypeError(f"config must be a CylinderConfig, got {type(config).__name__}")
         supply = supply or SupplyConfig()
-        super().__init__(chamber_params_from_cylinder(config, supply), supply, 1.0)
+        super().__init__(cylinder_core_parameters(config), supply)
         self.config = config
         self.reset(initial_state)
 
     def _default_position(self) -> float:
         return 0.5 * self.config.stroke_m
-
-    def _output_force(self, pa, pb, position, velocity, dt):
-        cfg = self.config
-        fric = stribeck_friction(velocity, cfg.friction)
-        stop = end_stop_force(position + velocity * dt, velocity, 0.0, cfg.stroke_m, cfg.end_stop)
-        return pa * cfg.area_a_m2 - pb * cfg.area_b_m2 - fric + stop, fric, stop
 
     def equilibrium_state(self, load: float, position: float,
                           back_pressure_pa: float = DEFAULT_BACK_PRESSURE_PA) -> ActuatorState:
@@ -280,7 +323,7 @@ class ModelMotorActuator(_ModelActuatorBase):
         if not isinstance(config, MotorConfig):
             raise TypeError(f"config must be a MotorConfig, got {type(config).__name__}")
         supply = supply or SupplyConfig()
-        super().__init__(chamber_params_from_motor(config, supply), supply, config.gear_ratio)
+        super().__init__(motor_core_parameters(config), supply)
         self.config = config
         self.reset(initial_state)
 
@@ -289,16 +332,6 @@ class ModelMotorActuator(_ModelActuatorBase):
         if math.isfinite(lo) and math.isfinite(hi):
             return 0.5 * (lo + hi)
         return 0.0
-
-    def _output_force(self, pa, pb, position, velocity, dt):
-        cfg = self.config
-        n, d = cfg.gear_ratio, cfg.displacement_m3_rad
-        dp = pa - pb
-        wm = n * velocity
-        t_motor = d * dp - (1.0 - cfg.mechanical_efficiency) * d * abs(dp) * math.tanh(wm / cfg.loss_tanh_speed_rad_s)
-        fric = stribeck_friction(velocity, cfg.friction)
-        stop = end_stop_force(position + velocity * dt, velocity, cfg.angle_min_rad, cfg.angle_max_rad, cfg.end_stop)
-        return n * t_motor - fric + stop, fric, stop
 
     def equilibrium_state(self, load: float, position: float,
                           back_pressure_pa: float = DEFAULT_BACK_PRESSURE_PA) -> ActuatorState:

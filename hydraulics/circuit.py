@@ -14,21 +14,26 @@ functions slow down proportionally.  s is computed once per step from the
 predicted spool positions (explicit coupling between functions, implicit
 within each function).
 
-Pump pressure: ``p_P = max_i(p_fed,i + Δp_in,i)`` (≤ relief); the
+Pump pressure: ``p_P = max_i(p_fed,i + Δp_in,i)`` within [standby, relief]; the
 difference ``p_P − (p_fed,i + Δp_in,i)`` is throttled in the compensator of
 function i and booked as a throttling loss.  Pump power
 ``P = (p_P − p_T)·Σ Q_in,i``.
+
+One call of the hydraulic core (:mod:`hydraulics._core`) steps all functions; it advances the actuators' own
+state blocks in place, so ``get_state``/``set_state`` of the circuit and of each actuator stay in step.
 """
 
 from __future__ import annotations
 
+import functools
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Sequence
 
 import numpy as np
 
-from .actuator import ActuatorOutput, ActuatorState, _ModelActuatorBase
+from ._core.binding import CircuitCore, layout
+from .actuator import _TIME, ActuatorOutput, ActuatorState, _ModelActuatorBase, actuator_output
 from .components import SupplyConfig
 
 __all__ = ["CircuitOutput", "HydraulicCircuit"]
@@ -36,7 +41,8 @@ __all__ = ["CircuitOutput", "HydraulicCircuit"]
 
 @dataclass(frozen=True)
 class CircuitOutput:
-    """Per-function arrays (shape (n,)) plus pump totals for one step."""
+    """Per-function arrays (shape (n,)) plus pump totals for one step; :attr:`outputs` gives the same step as one
+    :class:`ActuatorOutput` per function (built on first access)."""
 
     force: np.ndarray
     pressure_a_pa: np.ndarray
@@ -51,11 +57,24 @@ class CircuitOutput:
     pump_flow_m3_s: float
     pump_power_w: float
     pump_energy_j: float
-    outputs: tuple[ActuatorOutput, ...]
+    core_outputs: np.ndarray = field(repr=False)  # (n, len(layout().output)) the core's output rows
+    core_totals: np.ndarray = field(repr=False)  # the core's circuit totals
+    rotary: tuple[bool, ...] = field(repr=False, default=())
+    dt_s: float = field(repr=False, default=math.nan)
+    time_s: np.ndarray = field(repr=False, default=None)  # (n,) actuator clocks after the step
+
+    @functools.cached_property
+    def outputs(self) -> tuple[ActuatorOutput, ...]:
+        """One :class:`ActuatorOutput` per function (pump pressure and flow scale: the circuit's)."""
+        return tuple(actuator_output(self.core_outputs[k], self.core_totals, r, self.dt_s, float(self.time_s[k]))
+                     for k, r in enumerate(self.rotary))
 
 
 class HydraulicCircuit:
-    """A set of native actuators fed by one load-sensing pump (:class:`SupplyConfig`)."""
+    """A set of model actuators fed by one load-sensing pump (:class:`SupplyConfig`).
+
+    :attr:`core` is the circuit in the hydraulic core (parameter table, the actuators' state blocks, output
+    buffers), which the compiled Exudyn hot path steps directly."""
 
     def __init__(self, actuators: Sequence[_ModelActuatorBase], supply: SupplyConfig | None = None,
                  names: Sequence[str] | None = None) -> None:
@@ -63,7 +82,7 @@ class HydraulicCircuit:
             raise ValueError("a HydraulicCircuit needs at least one actuator")
         for i, a in enumerate(actuators):
             if not isinstance(a, _ModelActuatorBase):
-                raise TypeError(f"actuator {i} must be a native actuator (ModelCylinderActuator/ModelMotorActuator),"
+                raise TypeError(f"actuator {i} must be a model actuator (ModelCylinderActuator/ModelMotorActuator),"
                                 f" got {type(a).__name__}")
         self.actuators = list(actuators)
         self.supply = supply or actuators[0].supply
@@ -73,6 +92,14 @@ class HydraulicCircuit:
         self.names = list(names) if names is not None else [f"f{i}" for i in range(len(actuators))]
         if len(self.names) != len(self.actuators):
             raise ValueError("names must have one entry per actuator")
+        sp = self.supply
+        self.core = CircuitCore(np.stack([a.core_parameters for a in self.actuators]), sp.tank_pressure_pa,
+                                sp.relief_pressure_pa, sp.margin_pressure_pa, sp.max_flow_m3_s,
+                                [a.core_state for a in self.actuators])
+        lay = layout()
+        self._col = {k: lay.output.index(k) for k in lay.output}
+        self._tot = {k: lay.total.index(k) for k in lay.total}
+        self._rotary = tuple(bool(a.rotary) for a in self.actuators)
 
     @property
     def n(self) -> int:
@@ -89,38 +116,29 @@ class HydraulicCircuit:
 
     def step(self, u, position, velocity, dt: float) -> CircuitOutput:
         """Advance all functions by dt (s).  u, position, velocity: arrays of shape (n,)."""
-        u = self._vec("u", u)
-        position = self._vec("position", position)
-        velocity = self._vec("velocity", velocity)
-        if np.any(np.abs(u) > 1.0 + 1e-9):
-            raise ValueError(f"valve commands must be in [-1, 1], got {u}")
+        try:
+            arr = np.asarray((u, position, velocity), dtype=float)
+        except (TypeError, ValueError):  # ragged inputs
+            arr = np.zeros(0)
+        if arr.shape != (3, self.n) or not np.isfinite(arr).all() or np.abs(arr[0]).max() > 1.0 + 1e-9:
+            for name, x in (("u", u), ("position", position), ("velocity", velocity)):
+                self._vec(name, x)  # raises the precise message
+            raise ValueError(f"valve commands must be in [-1, 1], got {np.asarray(u)}")
         if not (math.isfinite(dt) and 0.0 < dt <= 1.0):
             raise ValueError(f"time step dt must be in (0, 1] s, got {dt!r}")
-        demand = np.array([a.flow_demand_m3_s(float(ui), dt) for a, ui in zip(self.actuators, u)])
-        total = float(demand.sum())
-        s = 1.0 if total <= self.supply.max_flow_m3_s else self.supply.max_flow_m3_s / total
-        outs = tuple(a.step(float(ui), float(p), float(v), dt, flow_scale=s)
-                     for a, ui, p, v in zip(self.actuators, u, position, velocity))
-        q_in = np.array([o.pump_flow_m3_s for o in outs])
-        active = q_in > 0.0
-        p_req = np.array([o.required_supply_pa for o in outs])
-        standby = self.supply.tank_pressure_pa + self.supply.margin_pressure_pa
-        p_pump = float(min(max(p_req.max(initial=standby), standby), self.supply.relief_pressure_pa))
-        pt = self.supply.tank_pressure_pa
-        # each function's own bookkeeping charges (p_req,i − p_T)·Q_in,i; the rest is compensator throttling
-        extra = np.where(active, np.maximum(p_pump - p_req, 0.0) * q_in * dt, 0.0)
-        thr = np.array([o.throttling_loss_j for o in outs]) + extra
-        e_pump = float(sum(o.pump_energy_j for o in outs) + extra.sum())
-        q_total = float(q_in.sum())
+        core = self.core
+        core.inputs[:] = arr
+        core.step(dt)
+        o, t, c, tt = core.out.copy(), core.totals.tolist(), self._col, self._tot
         return CircuitOutput(
-            force=np.array([o.force for o in outs]),
-            pressure_a_pa=np.array([o.pressure_a_pa for o in outs]),
-            pressure_b_pa=np.array([o.pressure_b_pa for o in outs]),
-            flow_a_m3_s=np.array([o.flow_a_m3_s for o in outs]),
-            flow_b_m3_s=np.array([o.flow_b_m3_s for o in outs]),
-            meter_in_flow_m3_s=q_in, flow_demand_m3_s=demand, flow_scale=np.full(self.n, s),
-            throttling_loss_j=thr, pump_pressure_pa=p_pump, pump_flow_m3_s=q_total,
-            pump_power_w=e_pump / dt, pump_energy_j=e_pump, outputs=outs,
+            force=o[:, c["force"]], pressure_a_pa=o[:, c["pressure_a_pa"]], pressure_b_pa=o[:, c["pressure_b_pa"]],
+            flow_a_m3_s=o[:, c["flow_a_m3_s"]], flow_b_m3_s=o[:, c["flow_b_m3_s"]],
+            meter_in_flow_m3_s=o[:, c["meter_in_flow_m3_s"]], flow_demand_m3_s=o[:, c["flow_demand_m3_s"]],
+            flow_scale=np.full(self.n, t[tt["flow_scale"]]), throttling_loss_j=o[:, c["throttling_loss_j"]],
+            pump_pressure_pa=t[tt["pump_pressure_pa"]], pump_flow_m3_s=t[tt["pump_flow_m3_s"]],
+            pump_power_w=t[tt["pump_power_w"]], pump_energy_j=t[tt["pump_energy_j"]], core_outputs=o,
+            core_totals=core.totals.copy(), rotary=self._rotary, dt_s=dt,
+            time_s=np.array([st[_TIME] for st in core.states]),
         )
 
     def reset(self, states: Sequence[ActuatorState | None] | None = None) -> None:

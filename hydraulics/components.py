@@ -7,16 +7,18 @@ after Exudyn ``ObjectConnectorHydraulicActuatorSimple`` / LUT
 ``EffectiveBulkModulus.m``), see ``hydraulics/README.md`` for the full list of
 equations and sources.
 
-The functions in this module are deliberately scalar and use ``math`` only:
-the actuator integrator calls them tens of times per simulation step and the
-C reference FMU (``hydraulics/fmus/hydraulic_cylinder``) re-implements the
-same formulas line by line.
+The pure functions of this module evaluate single laws of the hydraulic core
+(``hydraulics/_core/core.c``, through ctypes): the formulas exist once, in C,
+and these functions give scripts and tests scalar access to them.
 """
 
 from __future__ import annotations
 
+import ctypes
 import math
 from dataclasses import dataclass, field
+
+from ._core.binding import load as _core
 
 __all__ = [
     "FluidConfig",
@@ -29,7 +31,6 @@ __all__ = [
     "orifice_flow",
     "orifice_flow_derivative",
     "smooth_min",
-    "smooth_min_derivative_b",
     "valve_opening",
     "cavitation_factor",
     "effective_bulk_modulus",
@@ -108,7 +109,7 @@ class ValveConfig:
     * Spool: second order, ``ẍ_v = ω²(u − x_v) − 2ζω ẋ_v`` with ω = 2π·f_bw.
     * Overlap/deadband d: effective opening ``x = sign(x_v)·max(|x_v| − d, 0)/(1 − d)``.
     * Meter-in edges P→A / P→B: ``Q = C_in·x·q(Δp_in)`` with the compensated
-      pressure drop Δp_in (see :func:`hydraulics.integrator` docs).
+      pressure drop Δp_in (``hydraulics/_core/core.c``, docs/hydraulics.md).
     * Meter-out edges A→T / B→T: ``Q = C_out·|x|·q(p − p_T)``.
     * ``C_in = rated_flow_m3_s/sqrt(rated_pressure_drop_pa)`` (LUT convention
       C_v = Q_nom/(x_nom·sqrt(Δp_nom)) with x_nom = 1), ``C_out = meter_out_factor·C_in``.
@@ -361,25 +362,17 @@ def orifice_flow(cv: float, opening: float, dp_pa: float, dp_transition_pa: floa
     Equals C_v·x·sign(Δp)·sqrt(|Δp|)·(1 + (Δp_tr/Δp)²)^(−1/4): relative
     deviation from the turbulent law < 0.25·(Δp_tr/Δp)².
     """
-    return cv * opening * dp_pa / math.sqrt(math.sqrt(dp_pa * dp_pa + dp_transition_pa * dp_transition_pa))
+    return _core().hc_orifice_flow(cv, opening, dp_pa, dp_transition_pa)
 
 
 def orifice_flow_derivative(cv: float, opening: float, dp_pa: float, dp_transition_pa: float) -> float:
     """dQ/dΔp of :func:`orifice_flow`: C_v·x·(Δp²/2 + Δp_tr²)/(Δp² + Δp_tr²)^(5/4)."""
-    r = dp_pa * dp_pa + dp_transition_pa * dp_transition_pa
-    return cv * opening * (0.5 * dp_pa * dp_pa + dp_transition_pa * dp_transition_pa) / (r * math.sqrt(math.sqrt(r)))
+    return _core().hc_orifice_flow_derivative(cv, opening, dp_pa, dp_transition_pa)
 
 
 def smooth_min(a: float, b: float, eps: float) -> float:
     """Smooth minimum ½(a + b − sqrt((a − b)² + ε²)); error ≤ ε/2 vs min(a, b)."""
-    d = a - b
-    return 0.5 * (a + b - math.sqrt(d * d + eps * eps))
-
-
-def smooth_min_derivative_b(a: float, b: float, eps: float) -> float:
-    """∂ smooth_min/∂b = ½(1 + (a − b)/sqrt((a − b)² + ε²))."""
-    d = a - b
-    return 0.5 * (1.0 + d / math.sqrt(d * d + eps * eps))
+    return _core().hc_smooth_min(a, b, eps)
 
 
 def valve_opening(spool_position: float, deadband: float) -> float:
@@ -387,23 +380,15 @@ def valve_opening(spool_position: float, deadband: float) -> float:
 
         x = sign(x_v)·max(|x_v| − d, 0)/(1 − d),  x_v clipped to [−1, 1]
     """
-    xv = max(-1.0, min(1.0, spool_position))
-    ax = abs(xv) - deadband
-    if ax <= 0.0:
-        return 0.0
-    return math.copysign(ax / (1.0 - deadband), xv)
+    return _core().hc_valve_opening(spool_position, deadband)
 
 
 def cavitation_factor(pressure_pa: float, fluid: FluidConfig) -> tuple[float, float]:
     """φ(p) and dφ/dp of the air-release bulk-modulus reduction (see FluidConfig)."""
-    span = fluid.cavitation_transition_pa - fluid.cavitation_floor_pa
-    u = (pressure_pa - fluid.cavitation_floor_pa) / span
-    if u >= 1.0:
-        return 1.0, 0.0
-    if u <= 0.0:
-        return fluid.min_modulus_fraction, 0.0
-    k = 1.0 - fluid.min_modulus_fraction
-    return fluid.min_modulus_fraction + k * u * u * (3.0 - 2.0 * u), k * 6.0 * u * (1.0 - u) / span
+    dphi = ctypes.c_double()
+    phi = _core().hc_cavitation_factor(pressure_pa, fluid.cavitation_floor_pa, fluid.cavitation_transition_pa,
+                                       fluid.min_modulus_fraction, ctypes.byref(dphi))
+    return phi, dphi.value
 
 
 def effective_bulk_modulus(
@@ -415,30 +400,22 @@ def effective_bulk_modulus(
     """
     _finite_positive("volume_m3", volume_m3)
     phi = 1.0 if pressure_pa is None else cavitation_factor(pressure_pa, fluid)[0]
-    body = max(volume_m3 - hose_volume_m3, 0.0)
-    inv = (1.0 / (fluid.oil_bulk_modulus_pa * phi) + body / (volume_m3 * fluid.cylinder_bulk_modulus_pa)
-           + min(hose_volume_m3, volume_m3) / (volume_m3 * fluid.hose_bulk_modulus_pa))
-    return 1.0 / inv
+    dbeta = ctypes.c_double()
+    return _core().hc_bulk_modulus(phi, 0.0, max(volume_m3 - hose_volume_m3, 0.0), min(hose_volume_m3, volume_m3),
+                                   fluid.oil_bulk_modulus_pa, fluid.cylinder_bulk_modulus_pa,
+                                   fluid.hose_bulk_modulus_pa, ctypes.byref(dbeta))
 
 
 def stribeck_friction(velocity: float, friction: FrictionConfig) -> float:
     """Seal friction F_f(v) opposing motion (see FrictionConfig); units of the coordinate."""
-    r = velocity / friction.stribeck_velocity
-    return ((friction.coulomb + (friction.static - friction.coulomb) * math.exp(-r * r))
-            * math.tanh(velocity / friction.tanh_velocity) + friction.viscous * velocity)
+    return _core().hc_stribeck_friction(velocity, friction.coulomb, friction.static, friction.stribeck_velocity,
+                                        friction.tanh_velocity, friction.viscous)
 
 
 def end_stop_force(position: float, velocity: float, lower: float, upper: float, stop: EndStopConfig) -> float:
     """Cushioned one-sided end-stop force (pushes back into [lower, upper], never pulls)."""
-    if position > upper:
-        d = position - upper
-        f = -(stop.stiffness * d + stop.damping * velocity * min(d / stop.cushion_length, 1.0))
-        return min(f, 0.0)
-    if position < lower:
-        d = lower - position
-        f = stop.stiffness * d - stop.damping * velocity * min(d / stop.cushion_length, 1.0)
-        return max(f, 0.0)
-    return 0.0
+    return _core().hc_end_stop_force(position, velocity, lower, upper, stop.stiffness, stop.damping,
+                                     stop.cushion_length)
 
 
 def spool_step(x: float, xdot: float, command: float, h: float, omega: float, zeta: float) -> tuple[float, float]:
@@ -446,5 +423,6 @@ def spool_step(x: float, xdot: float, command: float, h: float, omega: float, ze
 
         ẋ⁺ = (ẋ + hω²(u − x))/(1 + 2ζωh + h²ω²),   x⁺ = x + h·ẋ⁺
     """
-    v = (xdot + h * omega * omega * (command - x)) / (1.0 + 2.0 * zeta * omega * h + h * h * omega * omega)
-    return x + h * v, v
+    xc, vc = ctypes.c_double(x), ctypes.c_double(xdot)
+    _core().hc_spool_step(ctypes.byref(xc), ctypes.byref(vc), command, h, omega, zeta)
+    return xc.value, vc.value

@@ -9,6 +9,9 @@ for CPU processes (used by the tests and CPU-only machines).
 
 from __future__ import annotations
 
+import contextlib
+import io
+import json
 import os
 import random
 import sys
@@ -17,6 +20,7 @@ import numpy as np
 import torch
 from rsl_rl.runners import OnPolicyRunner
 
+from fidelity.files import atomic_output
 from policies.checkpoint import state_digest
 
 # NVLink multicast stays off on the shared GPU hosts (see the device notes)
@@ -50,7 +54,22 @@ def rank_device(device: str) -> str:
 
 
 class DistributedOnPolicyRunner(OnPolicyRunner):
-    """OnPolicyRunner whose process group uses NCCL on GPUs and gloo on CPUs."""
+    """OnPolicyRunner whose process group uses NCCL on GPUs and gloo on CPUs.
+
+    rsl-rl prints the resolved observation sets and the actor/critic architecture every time a runner is built; a
+    transfer run builds four (evaluation before, fine-tuning, evaluation after, the low-fi path of the report), so
+    the printout appears the first time a configuration is built in a process and is silenced after that.
+    """
+
+    _printed_configs: set[str] = set()  # model configurations whose architecture this process has printed
+
+    def __init__(self, env, train_cfg: dict, log_dir: str | None = None, device: str = "cpu") -> None:
+        key = json.dumps({k: train_cfg.get(k) for k in ("obs_groups", "actor", "critic")}, sort_keys=True,
+                         default=str)
+        quiet = key in DistributedOnPolicyRunner._printed_configs
+        DistributedOnPolicyRunner._printed_configs.add(key)
+        with contextlib.redirect_stdout(io.StringIO()) if quiet else contextlib.nullcontext():
+            super().__init__(env, train_cfg, log_dir=log_dir, device=device)
 
     def _configure_multi_gpu(self) -> None:
         size, rank, local = world()
@@ -78,6 +97,12 @@ class DistributedOnPolicyRunner(OnPolicyRunner):
         if self.alg.load(loaded, load_cfg, strict):
             self.current_learning_iteration = loaded["iter"]
         return loaded.get("infos")
+
+    def save(self, path: str, infos: dict | None = None) -> None:
+        """rsl-rl's ``save`` (also used for its ``model_N.pt`` inside ``learn``), written atomically: a run killed
+        mid-write keeps the previous file."""
+        with atomic_output(path) as tmp:
+            super().save(str(tmp), infos)
 
 
 def barrier() -> None:

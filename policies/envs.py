@@ -33,12 +33,10 @@ def make_training_env(num_envs: int, device: str, task_cfg, seed: int, domain_ra
     return make_env(num_envs, device=device, task_config=task_cfg, seed=seed, randomization=rand, options=options)
 
 
-#: Slow-actuator randomization for hydraulic transfer. Measured on the CPU: at 70 % / 50 % set-point speed the
-#: session-5 policy scores 69.9 % / 55.1 % (nominal 92.6 %;
-#: benchmarks/results/generalization_shipped_session5_slow_actuators_cpu256),
-#: the size of its zero-shot gap in Exudyn-hydraulic, while a 0.15 s lag alone costs little (90.0 % vs 91.6 %,
-#: benchmarks/results/training/shipped_setpoint_*_val512_cpu.json) — speed is what the flow-limited hydraulics take
-#: away. 30 % of the worlds keep the ideal servo.
+#: Slow-actuator randomization for hydraulic transfer: each crane function's servo set-point moves at a random
+#: 0.35–1.0 × the action speed and lags by 0–0.2 s, the low-fidelity stand-in for flow-limited valves and a shared
+#: pump (speed matters more than lag; measurements in docs/results.md and CHANGELOG.md). 30 % of the worlds keep
+#: the ideal servo.
 ACTUATOR_DR = {"actuator_rate_scale": (0.35, 1.0), "actuator_lag_s": (0.0, 0.2), "nominal_fraction": 0.3}
 
 

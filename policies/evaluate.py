@@ -1,43 +1,54 @@
 """Evaluate a policy checkpoint on fresh randomized episodes of the low-fidelity environment.
 
 ``python -m policies.evaluate --checkpoint PATH --episodes 1024 --seed S --device cpu|cuda --json OUT.json``
-Without ``--checkpoint`` the shipped policy (``policies/checkpoints/policy.pt``) is evaluated.
+Without ``--checkpoint`` the shipped policy (``policies/checkpoints/dart_dr.pt``) is evaluated.
 Scenario flags (generalization tests of the paper §6): ``--log-radius-scale``, ``--log-length-scale``,
 ``--ground-height`` (m), ``--terrain-roughness`` (max cube height, m), ``--incline-deg`` (machine roll and pitch
 of this magnitude, random signs).
+
+Outcomes: every world plays one scored episode per batch; the outcome is that of the episode's end (success or the
+reason of :data:`fidelity.task.FAILURE_REASONS`), or ``solver_failure`` for a world the simulator broke (NaN or
+overflow, found by the env's check) — that world's episode is not scored as a task failure, and what it plays after
+its reset is not scored. All input (flags, checkpoint actor and critic, ``--json`` path, device) is checked before
+the environment is built.
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 from pathlib import Path
 
 import torch
 
+from fidelity import cli
+from fidelity.cli import CliError
 from fidelity.env import ROUGH_TERRAIN_CUBES, Randomization
 from fidelity.lowfi.env import make_env
 from fidelity.lowfi.mjcf import SimOptions
 from fidelity.machine import emit_json, machine_info
-from fidelity.task import FAILURE_REASONS, wilson_interval
-from policies.checkpoint import CheckpointError, meta_path, validate_checkpoint
+from fidelity.task import FAILURE_REASONS, TaskError, wilson_interval
+from policies.checkpoint import CheckpointError, read_meta, validate_checkpoint
 from policies.config import PPOConfig
 from policies.distributed import DistributedOnPolicyRunner
 from policies.envs import RewardScaledEnv
 
-SHIPPED = Path(__file__).resolve().parent / "checkpoints" / "policy.pt"
+SHIPPED = Path(__file__).resolve().parent / "checkpoints" / "dart_dr.pt"
+#: The outcome of a world whose simulation broke (NaN/overflow): neither a success nor a task failure.
+SOLVER_FAILURE = "solver_failure"
+OUTCOMES = (*FAILURE_REASONS, SOLVER_FAILURE)
+#: Supported range of each scenario flag (generalization tests): (low, high).
+SCENARIO_RANGES = {"log_radius_scale": (0.2, 3.0), "log_length_scale": (0.2, 3.0), "ground_height_m": (0.0, 2.0),
+                   "terrain_roughness_m": (0.0, 2.0), "incline_deg": (0.0, 30.0), "actuator_rate_scale": (0.05, 1.0),
+                   "actuator_lag_s": (0.0, 2.0)}
 
 
 def load_runner(checkpoint: Path, env):
     """Validate the checkpoint and rebuild an rsl-rl runner with its training config and the checkpoint's weights."""
     validate_checkpoint(checkpoint)
-    ppo = PPOConfig()
-    mp = meta_path(checkpoint)
-    if mp.exists():
-        saved = json.loads(mp.read_text()).get("ppo", {})
-        ppo = PPOConfig(**{k: v for k, v in saved.items() if k in PPOConfig.__dataclass_fields__})
+    saved = read_meta(checkpoint).get("ppo", {})
+    ppo = PPOConfig(**{k: v for k, v in saved.items() if k in PPOConfig.__dataclass_fields__})
     runner = DistributedOnPolicyRunner(RewardScaledEnv(env, 1.0), ppo.train_cfg(), log_dir=None,
                                        device=str(env.device))
     runner.load(str(checkpoint), load_cfg={"actor": True, "critic": True, "optimizer": False, "iteration": False,
@@ -56,15 +67,9 @@ def scenario_from_args(args: argparse.Namespace) -> tuple[dict, object, int]:
             "incline_deg": args.incline_deg, "actuator_rate_scale": args.actuator_rate_scale,
             "actuator_lag_s": args.actuator_lag_s}
     for k, v in scen.items():
-        if v is None:
-            continue
-        if k.startswith("actuator"):
-            if (k == "actuator_rate_scale" and not 0.05 <= v <= 1.0) or (k == "actuator_lag_s" and not 0 <= v <= 2.0):
-                raise SystemExit(f"scenario value {k}={v} is outside the supported range")
-            continue
-        if ("scale" in k and not 0.2 <= v <= 3.0) or (k != "incline_deg" and "scale" not in k and not 0 <= v <= 2.0) \
-                or (k == "incline_deg" and not 0 <= v <= 30):
-            raise SystemExit(f"scenario value {k}={v} is outside the supported range")
+        lo, hi = SCENARIO_RANGES[k]
+        if v is not None and not lo <= v <= hi:  # NaN fails too
+            cli.fail(f"scenario value {k}={v} is outside the supported range [{lo:g}, {hi:g}]")
     r = Randomization(
         log_radius_scale=(args.log_radius_scale,) * 2 if args.log_radius_scale else (1.0, 1.0),
         log_length_scale=(args.log_length_scale,) * 2 if args.log_length_scale else (1.0, 1.0),
@@ -82,32 +87,58 @@ def scenario_from_args(args: argparse.Namespace) -> tuple[dict, object, int]:
 def evaluate(checkpoint: Path, episodes: int, seed: int, device: str, scenario_args: argparse.Namespace,
              num_envs: int | None = None, progress: bool = True) -> dict:
     scenario, randomization, cubes = scenario_from_args(scenario_args)
+    validate_checkpoint(checkpoint)  # before the env is built
     num_envs = min(episodes, num_envs or (64 if device == "cpu" else 1024))
     env = make_env(num_envs, device=device, seed=seed, randomization=randomization,
                    options=SimOptions(rough_cubes=cubes))
     env.set_stage(env.cfg.num_stages - 1)
     policy = load_policy(checkpoint, env)
-    counts = {k: 0 for k in FAILURE_REASONS}
-    n_paper = n_strict = n_total = n_nan = 0
-    times: list[float] = []
     t0 = time.time()
+    stats = play_episodes(env, policy, episodes, progress)
+    return {"checkpoint": str(checkpoint), "seed": seed, "scenario": scenario, **stats,
+            "machine": machine_info(str(env.device)), "wall_time_s": time.time() - t0}
+
+
+def play_episodes(env, policy, episodes: int, progress: bool = True) -> dict:
+    """Play ``episodes`` episodes with ``policy`` in batches of ``env.num_envs`` worlds (each batch: reset all,
+    ``env.max_episode_length`` steps). A world's outcome is that of its first episode end in the batch: a timeout
+    (success or a failure reason) or a broken world (``solver_failure``; its reset's remainder is not scored).
+    Returns episodes, success rates with Wilson CIs, mean time to success, ``failure_reasons`` over
+    :data:`OUTCOMES` and ``nan_resets`` (the solver failures)."""
+    n_env, dev, dt = env.num_envs, env.device, env.cfg.control_dt_s
+    counts = dict.fromkeys(OUTCOMES, 0)
+    n_paper = n_strict = n_total = 0
+    times: list[float] = []
     with torch.inference_mode():
         while n_total < episodes:
             obs = env.reset()
-            first = torch.full((num_envs,), -1.0, device=env.device)
+            first = torch.full((n_env,), -1.0, device=dev)
+            scored = torch.zeros(n_env, dtype=torch.bool, device=dev)
+            paper, strict, broken = (torch.zeros(n_env, dtype=torch.bool, device=dev) for _ in range(3))
+            reason = torch.full((n_env,), -1, dtype=torch.long, device=dev)
+            seen = getattr(env, "last_outcome", None)
             for k in range(env.max_episode_length):
                 obs, _, done, _ = env.step(policy(obs))
+                out = getattr(env, "last_outcome", None)
+                if out is not seen:  # the env replaced it: some episodes ended in this step (no GPU sync needed)
+                    seen = out
+                    new = done.bool() & ~scored
+                    paper = torch.where(new, out["success_paper"], paper)
+                    strict = torch.where(new, out["success_strict"], strict)
+                    broken = torch.where(new, out["nan_reset"].to(dev), broken)
+                    reason = torch.where(new, out["reason"], reason)
+                    scored |= new
                 if k < env.max_episode_length - 1:
-                    ok = env.task.success_paper(env.sim.state()) & (first < 0)
-                    first = torch.where(ok, torch.full_like(first, (k + 1) * env.cfg.control_dt_s), first)
-            out = env.last_outcome
-            take = min(num_envs, episodes - n_total)
-            paper, strict = out["success_paper"][:take], out["success_strict"][:take]
+                    ok = env.task.success_paper(env.sim.state()) & (first < 0) & ~scored
+                    first = torch.where(ok, torch.full_like(first, (k + 1) * dt), first)
+            take = min(n_env, episodes - n_total)
+            paper, strict, broken, reason = paper[:take], strict[:take], broken[:take], reason[:take]
+            paper, strict = paper & ~broken, strict & ~broken
+            reason = torch.where(broken, OUTCOMES.index(SOLVER_FAILURE), reason)
             n_paper += int(paper.sum())
             n_strict += int(strict.sum())
-            n_nan += int(out["nan_reset"][:take].sum())
-            for i, name in enumerate(FAILURE_REASONS):
-                counts[name] += int((out["reason"][:take] == i).sum())
+            for i, name in enumerate(OUTCOMES):
+                counts[name] += int((reason == i).sum())
             f = first[:take]
             times += f[paper & (f > 0)].tolist()
             n_total += take
@@ -115,46 +146,60 @@ def evaluate(checkpoint: Path, episodes: int, seed: int, device: str, scenario_a
                 print(f"evaluate: {n_total}/{episodes} episodes, paper {n_paper / n_total:.3f}, "
                       f"strict {n_strict / n_total:.3f}", file=sys.stderr)
     return {
-        "checkpoint": str(checkpoint), "episodes": n_total, "seed": seed, "scenario": scenario,
+        "episodes": n_total,
         "success_rate_paper": n_paper / n_total, "success_rate_strict": n_strict / n_total,
         "ci95_paper": wilson_interval(n_paper, n_total), "ci95_strict": wilson_interval(n_strict, n_total),
         "mean_time_to_success_s": sum(times) / len(times) if times else None,
-        "failure_reasons": counts, "nan_resets": n_nan, "machine": machine_info(str(env.device)),
-        "wall_time_s": time.time() - t0,
+        "failure_reasons": counts, "nan_resets": counts[SOLVER_FAILURE],
     }
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(description="Evaluate a log-loading policy (paper and strict success, Wilson CIs).")
+    def supported(key: str) -> str:
+        lo, hi = SCENARIO_RANGES[key]
+        return f"supported {lo:g}-{hi:g}"
+
+    p = cli.ArgumentParser(prog="python -m policies.evaluate",
+                           description="Evaluate a log-loading policy (paper and strict success, Wilson CIs).")
     p.add_argument("--checkpoint", type=Path, default=None, help="rsl-rl checkpoint (default: the shipped policy)")
-    p.add_argument("--episodes", type=int, default=1024)
-    p.add_argument("--seed", type=int, default=12345)
+    p.add_argument("--episodes", type=cli.positive_int, default=1024)
+    p.add_argument("--seed", type=cli.nonnegative_int, default=12345)
     p.add_argument("--device", default="cpu", choices=["cpu", "cuda"])
-    p.add_argument("--num-envs", type=int, default=None)
-    p.add_argument("--json", type=Path, default=None)
-    p.add_argument("--log-radius-scale", type=float, default=None)
-    p.add_argument("--log-length-scale", type=float, default=None)
-    p.add_argument("--ground-height", type=float, default=None, help="ground under the log raised by this (m)")
-    p.add_argument("--terrain-roughness", type=float, default=None, help="max height of terrain cubes (m)")
-    p.add_argument("--incline-deg", type=float, default=None, help="machine roll/pitch magnitude (deg)")
-    p.add_argument("--actuator-rate-scale", type=float, default=None,
-                   help="slow actuators: servo set-point speed as a share of the action speed (0.05–1)")
-    p.add_argument("--actuator-lag-s", type=float, default=None, help="slow actuators: set-point lag (s)")
+    p.add_argument("--num-envs", type=cli.positive_int, default=None,
+                   help="worlds per batch (default: 64 on the CPU, 1024 on the GPU)")
+    p.add_argument("--json", type=Path, default=None, help="also write the result JSON here")
+    p.add_argument("--log-radius-scale", type=cli.finite_float, default=None,
+                   help=f"log radius × this ({supported('log_radius_scale')})")
+    p.add_argument("--log-length-scale", type=cli.finite_float, default=None,
+                   help=f"log length × this ({supported('log_length_scale')})")
+    p.add_argument("--ground-height", type=cli.finite_float, default=None,
+                   help=f"ground under the log raised by this (m, {supported('ground_height_m')})")
+    p.add_argument("--terrain-roughness", type=cli.finite_float, default=None,
+                   help=f"max height of terrain cubes (m, {supported('terrain_roughness_m')})")
+    p.add_argument("--incline-deg", type=cli.finite_float, default=None,
+                   help=f"machine roll/pitch magnitude (deg, {supported('incline_deg')})")
+    p.add_argument("--actuator-rate-scale", type=cli.finite_float, default=None,
+                   help="slow actuators: servo set-point speed as a share of the action speed "
+                        f"({supported('actuator_rate_scale')})")
+    p.add_argument("--actuator-lag-s", type=cli.finite_float, default=None,
+                   help=f"slow actuators: set-point lag (s, {supported('actuator_lag_s')})")
     return p
 
 
 def main(argv: list[str] | None = None) -> None:
     args = build_parser().parse_args(argv)
     checkpoint = args.checkpoint or SHIPPED
-    if args.episodes <= 0:
-        raise SystemExit("--episodes must be positive")
-    try:
-        validate_checkpoint(checkpoint)
-    except CheckpointError as exc:
-        hint = "" if args.checkpoint else " (no shipped policy found; pass --checkpoint)"
-        raise SystemExit(f"error: {exc}{hint}") from exc
+    with cli.refusing(TaskError):  # everything before the environment is built
+        scenario_from_args(args)
+        cli.refuse_missing_cuda(args.device)
+        if args.json:
+            cli.refuse_unwritable_file(args.json, "--json")
+        try:
+            validate_checkpoint(checkpoint)
+        except CheckpointError as exc:
+            hint = "" if args.checkpoint else " (no shipped policy found; pass --checkpoint)"
+            raise CliError(f"{exc}{hint}") from None
     result = evaluate(checkpoint, args.episodes, args.seed, args.device, args, args.num_envs)
-
     emit_json(result, args.json)
 
 

@@ -1,16 +1,66 @@
-"""rsl-rl log writer that writes TensorBoard events and one CSV row per training iteration."""
+"""rsl-rl log writer that writes TensorBoard events and one CSV row per training iteration; CSV helpers for resuming."""
 
 from __future__ import annotations
 
 import csv
-import os
+import io
 from pathlib import Path
 
 from rsl_rl.utils.log_writer import LogWriter
 
+from fidelity.files import atomic_write_text
+
+
+def _iteration(row: dict) -> int | None:
+    try:
+        return int(float(row.get("iteration") or "nan"))
+    except (TypeError, ValueError):
+        return None
+
+
+def read_metrics(csv_path: Path) -> tuple[list[str], list[dict]]:
+    """Header and rows of a ``metrics.csv``; rows without a readable iteration or with missing/extra cells (a line
+    cut short by a kill) are left out. A missing file gives no rows."""
+    csv_path = Path(csv_path)
+    if not csv_path.exists():
+        return [], []
+    with open(csv_path, newline="", errors="replace") as f:
+        reader = csv.DictReader(f, restkey="_extra")
+        rows = [r for r in reader if _iteration(r) is not None and None not in r.values() and "_extra" not in r]
+        return list(reader.fieldnames or []), rows
+
+
+def metric_rows(csv_path: Path, first_iteration: int = 0) -> list[dict]:
+    """The readable rows of iteration ≥ ``first_iteration``."""
+    return [r for r in read_metrics(csv_path)[1] if _iteration(r) >= first_iteration]
+
+
+def _csv_text(fields: list[str], rows: list[dict]) -> str:
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=fields, extrasaction="ignore")
+    w.writeheader()
+    w.writerows(rows)
+    return buf.getvalue()
+
+
+def truncate_metrics(csv_path: Path, iterations_done: int) -> int:
+    """Keep the rows of the first ``iterations_done`` iterations (0 … iterations_done − 1), drop later and
+    unreadable ones (a resumed run repeats the iterations after its checkpoint). Returns the rows dropped."""
+    csv_path = Path(csv_path)
+    if not csv_path.exists():
+        return 0
+    with open(csv_path, newline="", errors="replace") as f:
+        total = max(0, sum(1 for _ in csv.reader(f)) - 1)
+    fields, rows = read_metrics(csv_path)
+    keep = [r for r in rows if _iteration(r) < iterations_done]
+    if len(keep) != total:
+        atomic_write_text(csv_path, _csv_text(fields, keep))
+    return total - len(keep)
+
 
 class CsvTensorboardWriter(LogWriter):
-    """TensorBoard ``SummaryWriter`` plus ``metrics.csv`` (columns grow as new tags appear; rows per iteration).
+    """TensorBoard ``SummaryWriter`` plus ``metrics.csv`` (columns grow as new tags appear; rows per iteration;
+    the file is rewritten atomically with every row).
 
     ``extra`` holds columns the trainer adds to every row (e.g. the curriculum stage, env steps so far).
     """
@@ -24,6 +74,7 @@ class CsvTensorboardWriter(LogWriter):
         self.log_dir = Path(log_dir)
         self.tb = SummaryWriter(log_dir=log_dir, flush_secs=flush_secs)
         self.csv_path = self.log_dir / "metrics.csv"
+        self._fields, self._rows = read_metrics(self.csv_path)
         self._row: dict[str, float] = {}
         self._step: int | None = None
         self.extra: dict[str, float] = dict(CsvTensorboardWriter.default_extra)
@@ -44,25 +95,9 @@ class CsvTensorboardWriter(LogWriter):
         if "env_steps_per_iteration" in self.extra:
             row["env_steps"] = (self._step + 1) * self.extra["env_steps_per_iteration"]
         CsvTensorboardWriter.latest = dict(row)
-        existing: list[dict] = []
-        fields = list(row)
-        if self.csv_path.exists():
-            with open(self.csv_path, newline="") as f:
-                reader = csv.DictReader(f)
-                existing = list(reader)
-                fields = list(dict.fromkeys(list(reader.fieldnames or []) + fields))
-        if existing and list(existing[0].keys()) == fields:
-            with open(self.csv_path, "a", newline="") as f:
-                csv.DictWriter(f, fieldnames=fields).writerow(row)
-        else:  # new columns: rewrite with the union header
-            tmp = self.csv_path.with_suffix(".tmp")
-            with open(tmp, "w", newline="") as f:
-                w = csv.DictWriter(f, fieldnames=fields)
-                w.writeheader()
-                for r in existing:
-                    w.writerow(r)
-                w.writerow(row)
-            os.replace(tmp, self.csv_path)
+        self._fields = list(dict.fromkeys(self._fields + list(row)))
+        self._rows.append(row)
+        atomic_write_text(self.csv_path, _csv_text(self._fields, self._rows))
         self._row = {}
 
     def stop(self) -> None:

@@ -18,7 +18,6 @@ policy must say so (the metadata records ``"init_from"``).
 
 from __future__ import annotations
 
-import argparse
 import json
 import time
 from pathlib import Path
@@ -26,9 +25,10 @@ from pathlib import Path
 import torch
 from tensordict import TensorDict
 
+from fidelity import cli
 from fidelity.machine import machine_info
 from fidelity.oracle import CLOSE, RETRACT, Oracle
-from fidelity.task import TaskConfig
+from fidelity.task import REWARD_STAGES, TaskConfig
 from policies.checkpoint import save_checkpoint_meta
 from policies.config import PPOConfig
 from policies.distributed import DistributedOnPolicyRunner, set_action_std
@@ -143,44 +143,46 @@ def behaviour_clone(actor, obs: torch.Tensor, act: torch.Tensor, epochs: int = 2
 
 
 def main(argv: list[str] | None = None) -> None:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p = cli.ArgumentParser(prog="python -m policies.pretrain", description=__doc__.splitlines()[0])
     p.add_argument("--device", default="cuda", choices=["cpu", "cuda"])
-    p.add_argument("--num-envs", type=int, default=1024)
-    p.add_argument("--episodes", type=int, default=4096)
-    p.add_argument("--epochs", type=int, default=20)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--reward", default="r1r2+r3")
-    p.add_argument("--w", type=float, default=10.0)
-    p.add_argument("--std", type=float, default=0.2, help="initial PPO action std stored with the clone")
-    p.add_argument("--dagger-rounds", type=int, default=0, help="DAgger rounds after the initial clone")
-    p.add_argument("--dagger-episodes", type=int, default=None, help="episodes per DAgger round (default --episodes)")
-    p.add_argument("--dagger-epochs", type=int, default=10, help="refit epochs over the aggregate per round")
-    p.add_argument("--dagger-lr", type=float, default=3e-4, help="refit learning rate (cosine-decayed)")
-    p.add_argument("--beta0", type=float, default=0.5, help="oracle share in the first DAgger round (halves per round)")
-    p.add_argument("--max-samples", type=int, default=12_000_000,
+    p.add_argument("--num-envs", type=cli.positive_int, default=1024)
+    p.add_argument("--episodes", type=cli.positive_int, default=4096)
+    p.add_argument("--epochs", type=cli.positive_int, default=20)
+    p.add_argument("--seed", type=cli.nonnegative_int, default=0)
+    p.add_argument("--reward", default="r1r2+r3", choices=list(REWARD_STAGES))
+    p.add_argument("--w", type=cli.positive_float, default=10.0)
+    p.add_argument("--std", type=cli.float_in(0.0, 2.0, low_open=True), default=0.2,
+                   help="initial PPO action std stored with the clone")
+    p.add_argument("--dagger-rounds", type=cli.nonnegative_int, default=0, help="DAgger rounds after the initial clone")
+    p.add_argument("--dagger-episodes", type=cli.positive_int, default=None,
+                   help="episodes per DAgger round (default --episodes)")
+    p.add_argument("--dagger-epochs", type=cli.positive_int, default=10,
+                   help="refit epochs over the aggregate per round")
+    p.add_argument("--dagger-lr", type=cli.positive_float, default=3e-4, help="refit learning rate (cosine-decayed)")
+    p.add_argument("--beta0", type=cli.float_in(0.0, 1.0), default=0.5,
+                   help="oracle share in the first DAgger round (halves per round)")
+    p.add_argument("--max-samples", type=cli.positive_int, default=12_000_000,
                    help="aggregate cap (oldest oracle-only samples dropped first); bounds memory")
-    p.add_argument("--batch", type=int, default=4096, help="regression mini-batch")
-    p.add_argument("--noise-std", type=float, default=0.0,
-                   help="DART: Gaussian noise on the oracle's executed actions (labels stay clean), e.g. 0.3")
+    p.add_argument("--batch", type=cli.positive_int, default=4096, help="regression mini-batch")
+    p.add_argument("--noise-std", type=cli.float_in(0.0, 1.0), default=0.0,
+                   help="DART: Gaussian noise on the oracle's executed actions (labels stay clean, normalized action "
+                        "units), e.g. 0.3")
     p.add_argument("--noise-phases", choices=["grasp", "all"], default="grasp",
                    help="DART noise until the log is gripped (grasp, default) or in every phase (all)")
     p.add_argument("--actuator-dr", action="store_true",
                    help="demonstrations with the slow-actuator randomization (policies.envs.ACTUATOR_DR)")
     p.add_argument("--dr", action="store_true",
                    help="demonstrations under the scene domain randomization (policies.envs, as policies.train --dr)")
-    p.add_argument("--dr-max-incline-deg", type=float, default=None,
+    p.add_argument("--dr-max-incline-deg", type=cli.float_in(0.0, 10.0), default=None,
                    help="with --dr: machine inclination drawn from [0, this] (0 = level; the oracle loads only "
                         "3-17 %% of the logs at 5-10 deg, measured on CPU)")
     p.add_argument("--out", type=Path, required=True)
     args = p.parse_args(argv)
-    if args.episodes <= 0 or args.num_envs <= 0:
-        p.error("--episodes and --num-envs must be positive")
-    if args.dagger_rounds < 0 or not 0.0 <= args.beta0 <= 1.0:
-        p.error("--dagger-rounds must be >= 0 and --beta0 in [0, 1]")
-    if args.dr_max_incline_deg is not None and not args.dr:
-        p.error("--dr-max-incline-deg needs --dr")
-    if not 0.0 <= args.noise_std <= 1.0:
-        p.error("--noise-std must lie in [0, 1] (normalized action units)")
+    with cli.refusing():  # before the oracle's demonstrations
+        if args.dr_max_incline_deg is not None and not args.dr:
+            raise cli.CliError("--dr-max-incline-deg needs --dr")
+        cli.refuse_missing_cuda(args.device)
+        cli.refuse_unwritable_dir(args.out)
     args.out.mkdir(parents=True, exist_ok=True)
     t0 = time.time()
     env = make_training_env(min(args.num_envs, args.episodes), args.device,

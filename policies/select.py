@@ -12,23 +12,24 @@ Report the winner on *other* (fresh) episodes: the validation score of the winne
 
 from __future__ import annotations
 
-import argparse
 import json
 import re
-import shutil
 import sys
 from pathlib import Path
 
+from fidelity import cli
+from fidelity.cli import CliError
+from fidelity.files import atomic_copy, atomic_write_json
 from fidelity.machine import machine_info
 from policies import evaluate as ev
-from policies.checkpoint import CheckpointError, meta_path, state_digest, validate_checkpoint
+from policies.checkpoint import CheckpointError, meta_path, read_meta, state_digest, validate_checkpoint
 from policies.config import PPOConfig
 from policies.train import _mean, _read_rows
 
 
 def run_meta(run: Path) -> dict:
     """The run's training metadata (``last.json``: PPO settings, layout); model_N.pt of the same run share it."""
-    return json.loads(meta_path(run / "last.pt").read_text()) if meta_path(run / "last.pt").exists() else {}
+    return read_meta(run / "last.pt")
 
 
 def chunk_scores(run: Path, key: str = "success_rate_paper") -> dict[int, float]:
@@ -58,45 +59,45 @@ def candidates(run: Path, top: int, min_iteration: int = 0) -> list[tuple[Path, 
     out = chunks[:top]
     for name in sorted(run.glob("best_stage*.pt")) + [run / "last.pt"]:
         if name.exists():
-            meta = json.loads(meta_path(name).read_text()) if meta_path(name).exists() else {}
+            meta = read_meta(name)
             out.append((name, meta.get("iteration"), meta.get("score")))
     return out
 
 
 def main(argv: list[str] | None = None) -> None:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p = cli.ArgumentParser(prog="python -m policies.select", description=__doc__.splitlines()[0])
     p.add_argument("--run", type=Path, required=True, help="a policies.train output folder")
-    p.add_argument("--top", type=int, default=8, help="chunk checkpoints to validate (by training success)")
-    p.add_argument("--min-iteration", type=int, default=0, help="ignore chunk checkpoints before this iteration")
-    p.add_argument("--episodes", type=int, default=4096)
-    p.add_argument("--seed", type=int, default=4242, help="validation seed (use another one for the final report)")
+    p.add_argument("--top", type=cli.positive_int, default=8,
+                   help="chunk checkpoints to validate (by training success)")
+    p.add_argument("--min-iteration", type=cli.nonnegative_int, default=0,
+                   help="ignore chunk checkpoints before this iteration")
+    p.add_argument("--episodes", type=cli.positive_int, default=4096)
+    p.add_argument("--seed", type=cli.nonnegative_int, default=4242,
+                   help="validation seed (use another one for the final report)")
     p.add_argument("--device", default="cpu", choices=["cpu", "cuda"])
-    p.add_argument("--num-envs", type=int, default=None)
+    p.add_argument("--num-envs", type=cli.positive_int, default=None)
     args = p.parse_args(argv)
 
-    if not (args.run / "metrics.csv").exists() or not (args.run / "last.pt").exists():
-        raise SystemExit(f"error: {args.run} is not a policies.train run (needs metrics.csv and last.pt)")
-    if args.top < 1 or args.episodes < 1:
-        raise SystemExit("--top and --episodes must be positive")
-    shared_meta = run_meta(args.run)
     unique, seen = [], {}
-    for path, it, score in candidates(args.run, args.top, args.min_iteration):
-        try:  # all of them readable and of this task's layout before any evaluation starts
+    with cli.refusing(CheckpointError):  # every candidate readable and of this task's layout before any evaluation
+        if not (args.run / "metrics.csv").exists() or not (args.run / "last.pt").exists():
+            raise CliError(f"{args.run} is not a policies.train run (needs metrics.csv and last.pt)")
+        cli.refuse_unwritable_dir(args.run, "--run")
+        cli.refuse_missing_cuda(args.device)
+        shared_meta = run_meta(args.run)
+        for path, it, score in candidates(args.run, args.top, args.min_iteration):
             data = validate_checkpoint(path)
-        except CheckpointError as exc:
-            raise SystemExit(f"error: {exc}") from exc
-        digest = state_digest(data["actor_state_dict"])
-        if digest in seen:  # e.g. best_stage1.pt is a copy of a chunk checkpoint: evaluate the weights once
-            print(f"select: {path.name} has the weights of {seen[digest]}; skipped", file=sys.stderr)
-            continue
-        seen[digest] = path.name
-        unique.append((path, it, score))
-    cands = unique
+            digest = state_digest(data["actor_state_dict"])
+            if digest in seen:  # e.g. best_stage1.pt is a copy of a chunk checkpoint: evaluate the weights once
+                print(f"select: {path.name} has the weights of {seen[digest]}; skipped", file=sys.stderr)
+                continue
+            seen[digest] = path.name
+            unique.append((path, it, score))
     scen = ev.build_parser().parse_args([])
     results = []
-    for path, it, train_score in cands:
+    for path, it, train_score in unique:
         if not meta_path(path).exists():  # rsl-rl's model_N.pt: same run, same network and PPO settings as last.pt
-            meta_path(path).write_text(json.dumps({**shared_meta, "iteration": it}, indent=2) + "\n")
+            atomic_write_json(meta_path(path), {**shared_meta, "iteration": it})
         r = ev.evaluate(path, args.episodes, args.seed, args.device, scen, args.num_envs, progress=False)
         results.append({"checkpoint": path.name, "iteration": it, "train_score": train_score,
                         "success_rate_paper": r["success_rate_paper"], "success_rate_strict": r["success_rate_strict"],
@@ -106,14 +107,14 @@ def main(argv: list[str] | None = None) -> None:
               file=sys.stderr)
     win = max(results, key=lambda r: (r["success_rate_paper"], r["success_rate_strict"]))
     src = args.run / win["checkpoint"]
-    shutil.copyfile(src, args.run / "validated.pt")
-    meta = json.loads(meta_path(src).read_text())
+    meta = read_meta(src)
     meta["validation"] = {"episodes": args.episodes, "seed": args.seed, "device": args.device, **win}
-    meta_path(args.run / "validated.pt").write_text(json.dumps(meta, indent=2) + "\n")
+    atomic_copy(src, args.run / "validated.pt")
+    atomic_write_json(meta_path(args.run / "validated.pt"), meta)
 
     summary = {"run": str(args.run), "episodes": args.episodes, "seed": args.seed, "winner": win,
                "results": results, "machine": machine_info(args.device)}
-    (args.run / "selection.json").write_text(json.dumps(summary, indent=2) + "\n")
+    atomic_write_json(args.run / "selection.json", summary)
     print(json.dumps({"winner": win}))
 
 

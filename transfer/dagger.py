@@ -1,10 +1,9 @@
 """DAgger fine-tuning in Exudyn (``transfer.finetune --method dagger``): the scripted oracle labels the states the
 low-fidelity policy reaches on the high-fidelity machine, and the actor is refit on them.
 
-Why (measured in Exudyn-hydraulic, CPU): PPO fine-tuning at ≤ 10 % of the low-fi budget made the policies worse
-(87.5 → 71.9 % and 87.5 → 81.2 % for the slow-actuator clone; ≈ 59 → 58 % on 128 fresh episodes for the
-session-5 policy) — a few hundred noisy 1024-sample batches and a critic that starts on other dynamics. The
-memoryless oracle (:mod:`fidelity.oracle`), a feedback law on the observed state, loads 100 % of the logs on the
+Why an oracle-labelled refit rather than PPO: PPO fine-tuning at a small Exudyn budget has to learn from a few
+hundred noisy batches with a critic fitted on other dynamics (measurements in docs/results.md and CHANGELOG.md).
+The memoryless oracle (:mod:`fidelity.oracle`), a feedback law on the observed state, loads the logs on the
 hydraulic machine (``benchmarks/results/exudyn_oracle_memoryless.json``), so it can say what the policy should have
 done in every state it reaches there.
 
@@ -19,19 +18,25 @@ its learner-driven episodes; ties go to the later one).
 
 Budget: the Exudyn env steps of all rounds count against the low-fi budget (``report.json`` → ``finetune``);
 the anchor's low-fi steps are reported beside them.
+
+Resume: a round is committed when ``progress.json`` records it. Every random draw of round k comes from seeds of
+(``--seed``, k) (the Exudyn episodes, the oracle-driven worlds, the refit's minibatches), the Exudyn worlds replay a
+seed exactly whatever they played before, and a resumed run drops what a killed round had already written (its
+Exudyn samples, its refit in ``last.pt``), so a run killed anywhere and rerun ends with the same weights and
+numbers as an uninterrupted one.
 """
 
 from __future__ import annotations
 
 import csv
-import json
 import time
 from pathlib import Path
 
 import torch
 from tqdm import tqdm
 
-from policies.checkpoint import save_checkpoint_meta, validate_checkpoint
+from fidelity.files import atomic_copy, atomic_output, atomic_write_json
+from policies.checkpoint import CheckpointError, load_torch, save_checkpoint_meta, save_torch, validate_checkpoint
 from policies.distributed import DistributedOnPolicyRunner, freeze_actor_normalizer, seed_everything
 from policies.envs import RewardScaledEnv, make_training_env
 from policies.pretrain import behaviour_clone, collect_demonstrations, rollout_labelled
@@ -49,10 +54,51 @@ def anchor_data(meta: dict, task, episodes: int, seed: int) -> tuple[torch.Tenso
     return obs, act, {**stats, "env_steps": int(obs.shape[0])}
 
 
+#: ``infos`` key of a round's checkpoint (``last.pt``): the DAgger rounds whose refits it holds
+ROUNDS_DONE = "dagger_rounds_done"
+#: ``last.pt`` as it was before the running round overwrote it (the round's start, kept until the round is committed)
+PREVIOUS = "last_previous.pt"
+
+
+def _rounds_done_of(path: Path) -> int | None:
+    """The committed-round count recorded in a round checkpoint's ``infos``; None for a file without one."""
+    infos = load_torch(path, "DAgger checkpoint").get("infos") or {}
+    return None if infos.get(ROUNDS_DONE) is None else int(infos[ROUNDS_DONE])
+
+
+def resume_start(out: Path, checkpoint: Path, rounds_done: int) -> Path:
+    """The actor round ``rounds_done`` starts from: the low-fi ``checkpoint`` for round 0, else the refit of the
+    last round committed in ``progress.json`` — ``last.pt``, or ``last_previous.pt`` when the run was killed after
+    ``last.pt`` got the next round's refit but before that round was recorded. Raises :class:`CheckpointError`
+    when neither holds it."""
+    if rounds_done == 0:
+        return checkpoint
+    last, previous = out / "last.pt", out / PREVIOUS
+    if last.exists():
+        r = _rounds_done_of(last)
+        if r is None or r == rounds_done:  # None: a checkpoint written before rounds were recorded in it
+            return last
+    if previous.exists() and _rounds_done_of(previous) == rounds_done:
+        return previous
+    raise CheckpointError(f"{out} holds no checkpoint of DAgger round {rounds_done} (progress.json records "
+                          f"{rounds_done} rounds); pass --force to start the run over")
+
+
+def committed_data(data: dict, rounds: list[dict]) -> dict:
+    """The aggregate of the committed ``rounds``: Exudyn samples that a round killed before its record in
+    ``progress.json`` had already saved are dropped (the resumed round collects them again)."""
+    refits = [r for r in rounds if r.get("samples") is not None]
+    n = int(refits[-1]["samples"]) if refits else 0  # cumulative sample count of the last committed refit
+    if data["obs"].shape[0] < n:
+        raise CheckpointError(f"DAgger data holds {data['obs'].shape[0]} Exudyn samples, fewer than the {n} of the "
+                              "rounds in progress.json; pass --force to start the run over")
+    return {**data, "obs": data["obs"][:n], "act": data["act"][:n]}
+
+
 def _write_round_csv(path: Path, rounds: list[dict]) -> None:
     cols = ["iteration", "success_rate_paper", "success_rate_strict", "beta", "learner_episodes", "env_steps",
             "samples", "mse_last_epoch"]
-    with open(path, "w", newline="") as f:
+    with atomic_output(path) as tmp, open(tmp, "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=cols, extrasaction="ignore")
         w.writeheader()
         for r in rounds:
@@ -61,8 +107,9 @@ def _write_round_csv(path: Path, rounds: list[dict]) -> None:
 
 
 def dagger_phase(args, task, meta: dict, checkpoint: Path, progress: dict, make_env, ppo, train_seed_offset: int):
-    """Run (or resume) the DAgger rounds; writes ``last.pt``/``best.pt`` (+ metadata), ``metrics.csv`` and
-    ``dagger_data.pt`` (the aggregate, for resuming) in ``args.out`` and updates ``progress``."""
+    """Run (or resume) the DAgger rounds; writes ``last.pt``/``best.pt`` (+ metadata), ``metrics.csv``,
+    ``dagger_data.pt`` (the aggregate, for resuming) and ``last_previous.pt`` (the running round's start) in
+    ``args.out`` and updates ``progress``."""
     out: Path = args.out
     data_path, last, best_path = out / "dagger_data.pt", out / "last.pt", out / "best.pt"
     rounds: list[dict] = progress.setdefault("dagger_rounds", [])
@@ -70,14 +117,16 @@ def dagger_phase(args, task, meta: dict, checkpoint: Path, progress: dict, make_
 
     def save_progress():
         progress["wall_time_s"]["finetune"] = time.time() - t0
-        (out / "progress.json").write_text(json.dumps(progress, indent=2))
+        atomic_write_json(out / "progress.json", progress)
 
     if data_path.exists():
-        data = torch.load(data_path, weights_only=True)
+        data = committed_data(load_torch(data_path, "DAgger data"), rounds)  # damaged: CheckpointError naming it
+        if "anchor" not in progress and "anchor_stats" in data:  # killed between the anchor and its record
+            progress["anchor"] = data["anchor_stats"]
     else:
         a_obs, a_act, a_stats = anchor_data(meta, task, args.anchor_episodes, args.seed + train_seed_offset)
-        data = {"anchor_obs": a_obs, "anchor_act": a_act, "obs": a_obs[:0], "act": a_act[:0]}
-        torch.save(data, data_path)
+        data = {"anchor_obs": a_obs, "anchor_act": a_act, "obs": a_obs[:0], "act": a_act[:0], "anchor_stats": a_stats}
+        save_torch(data, data_path)
         progress["anchor"] = a_stats
         save_progress()
     seed_everything(args.seed + train_seed_offset)
@@ -85,7 +134,7 @@ def dagger_phase(args, task, meta: dict, checkpoint: Path, progress: dict, make_
     try:
         runner = DistributedOnPolicyRunner(RewardScaledEnv(env, ppo.reward_scale), ppo.train_cfg(), log_dir=None,
                                            device="cpu")
-        start = last if last.exists() else checkpoint
+        start = resume_start(out, checkpoint, len(rounds))
         validate_checkpoint(start)
         runner.load(str(start), load_cfg={"actor": True, "critic": True, "optimizer": False, "iteration": False,
                                           "rnd": False}, map_location="cpu")
@@ -127,8 +176,10 @@ def dagger_phase(args, task, meta: dict, checkpoint: Path, progress: dict, make_
                     losses = behaviour_clone(actor, x, y, epochs=args.dagger_epochs, batch=4096, lr=args.dagger_lr,
                                              seed=args.seed + k, normalize=False)
                 stats.update(samples=int(data["obs"].shape[0]), mse_last_epoch=losses[-1])
-                torch.save(data, data_path)
-            runner.save(str(last))
+                save_torch(data, data_path)
+            if last.exists():  # this round's start stays on disk until the round is committed (progress.json)
+                atomic_copy(last, out / PREVIOUS)
+            runner.save(str(last), infos={ROUNDS_DONE: k + 1})
             save_checkpoint_meta(last, {**meta_out, "iteration": k + 1, "dagger_round": k + 1,
                                         "finetune_env_steps": steps})
             stats["wall_time_s"] = time.time() - t0

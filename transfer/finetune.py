@@ -1,7 +1,11 @@
 """Sim-to-sim transfer: zero-shot evaluation of a low-fidelity policy in Exudyn → fine-tuning there → evaluation.
 
 ``python -m transfer.finetune [--actuators ideal|hydraulic|fmu] [--fmu PATH --fmu-map MAP.toml] [--method dagger|ppo]
-[--iterations N] [--num-envs N] [--workers W] [--seed S] [--checkpoint CKPT] [--out DIR] [--episodes E] [--force]``
+[--iterations N] [--num-envs N] [--workers W] [--seed S] [--checkpoint CKPT] [--out DIR] [--episodes E] [--full]
+[--force]``
+
+Budget: the defaults are the demo budget (``make demo``: :data:`DEMO_BUDGET`, a few minutes on a 2-core CPU);
+``--full`` takes :data:`FULL_BUDGET` for every budget flag not given on the command line.
 
 Phases (each is stored in ``DIR/progress.json``; rerunning the same command after a kill continues where it
 stopped — fine-tuning from ``DIR/last.pt`` at its last chunk):
@@ -10,19 +14,18 @@ stopped — fine-tuning from ``DIR/last.pt`` at its last chunk):
 2. ``finetune`` on the vectorized Exudyn env (:class:`fidelity.exudyn.env.ExudynVecEnv`), starting from the
    checkpoint's actor/critic weights and observation normalizers, last curriculum stage: ``--method dagger``
    (default; :mod:`transfer.dagger`: the scripted oracle labels the states the policy reaches in Exudyn, the actor
-   is refit) or ``--method ppo`` (rsl-rl-lib PPO; measured: it does not close the gap, see transfer/README.md);
+   is refit) or ``--method ppo`` (rsl-rl-lib PPO; see transfer/README.md);
 3. ``after``: the fine-tuned policy on the same seeded episodes;
 4. report: ``report.json``, ``report.md``, ``finetuned.pt`` (+ ``.json`` metadata), plots
    (``success_vs_iteration.png``, ``pressure_traces.png``, ``grapple_path.png``) and videos
    (``video_before.mp4``/``video_after.mp4`` when offscreen rendering works; otherwise the reason is in the report).
 
-See ``transfer/README.md`` for budgets and measured times.
+Usage and outputs: ``transfer/README.md``; measured runs: ``docs/results.md``.
 """
 
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 import shutil
 import sys
@@ -32,11 +35,21 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from fidelity import cli
 from fidelity.exudyn.env import ExudynVecEnv, make_sim_config
-from fidelity.machine import machine_info
+from fidelity.files import atomic_copy, atomic_output, atomic_write_json
+from fidelity.machine import configure_torch_threads, machine_info
 from fidelity.task import REWARD_STAGES, TaskConfig
 from hydraulics.fmu import FmuError, load_mapping, validate_fmu
-from policies.checkpoint import CheckpointError, meta_path, save_checkpoint_meta, validate_checkpoint
+from policies.checkpoint import (
+    CheckpointError,
+    chunk_checkpoints,
+    meta_path,
+    newest_intact,
+    read_meta,
+    save_checkpoint_meta,
+    validate_checkpoint,
+)
 from policies.distributed import (
     DistributedOnPolicyRunner,
     freeze_actor_normalizer,
@@ -47,14 +60,14 @@ from policies.distributed import (
 )
 from policies.envs import RewardScaledEnv
 from policies.evaluate import load_policy
-from policies.logging import CsvTensorboardWriter
+from policies.logging import CsvTensorboardWriter, metric_rows, truncate_metrics
 from transfer.config import ppo_config
 from transfer.dagger import dagger_phase
 from transfer.evaluation import run_episodes
 from transfer.report import write_report
 
 ROOT = Path(__file__).resolve().parents[1]
-SHIPPED = ROOT / "policies" / "checkpoints" / "policy.pt"
+SHIPPED = ROOT / "policies" / "checkpoints" / "dart_dr.pt"
 MAX_WORLDS_PER_WORKER = 8  # beyond this a worker's step time makes the run impractical; raise --workers instead
 CONFIG_KEYS = ("actuators", "fmu", "fmu_map", "iterations", "num_envs", "seed", "checkpoint", "episodes",
                "episode_steps", "chunk", "lr", "num_steps_per_env", "critic_warmup", "mini_batches", "init_std",
@@ -66,43 +79,89 @@ class TransferError(ValueError):
     """Bad input detected before any simulation."""
 
 
+#: Evaluation and DAgger budget of the defaults (``make demo``) and of ``--full`` (the full fine-tuning runs).
+DEMO_BUDGET = {"episodes": 16, "dagger_rounds": 2, "dagger_episodes": 16, "anchor_episodes": 128}
+FULL_BUDGET = {"episodes": 64, "dagger_rounds": 5, "dagger_episodes": 64, "anchor_episodes": 1024}
+
+
+class _BudgetFlag(argparse.Action):
+    """Store a budget flag's value and note that it was given, so that ``--full`` (before or after it) keeps it."""
+
+    def __call__(self, parser, namespace, values, option_string=None) -> None:
+        setattr(namespace, self.dest, values)
+        namespace.budget_flags_given = getattr(namespace, "budget_flags_given", frozenset()) | {self.dest}
+
+
+class _FullBudget(argparse.Action):
+    """``--full``: :data:`FULL_BUDGET` for every budget flag not given on the command line."""
+
+    def __init__(self, option_strings, dest, **kwargs) -> None:
+        super().__init__(option_strings, dest, nargs=0, default=False, **kwargs)
+
+    def __call__(self, parser, namespace, values, option_string=None) -> None:
+        setattr(namespace, self.dest, True)
+        given = getattr(namespace, "budget_flags_given", frozenset())
+        for key, value in FULL_BUDGET.items():
+            if key not in given:
+                setattr(namespace, key, value)
+
+
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(description="Zero-shot eval → fine-tuning → eval of a policy in the Exudyn model.")
+    p = cli.ArgumentParser(prog="python -m transfer.finetune",
+                           description="Zero-shot eval → fine-tuning → eval of a policy in the Exudyn model.")
     p.add_argument("--actuators", default="hydraulic", choices=["ideal", "hydraulic", "fmu"])
     p.add_argument("--fmu", type=Path, default=None, help="hydraulic cylinder FMU (implies --actuators fmu)")
     p.add_argument("--fmu-map", type=Path, default=None, help="mapping TOML of the FMU (needed with --fmu)")
     p.add_argument("--method", default="dagger", choices=["dagger", "ppo"],
                    help="dagger: oracle-labelled refits (transfer.dagger, default); ppo: rsl-rl PPO")
-    p.add_argument("--iterations", type=int, default=300, help="PPO fine-tuning iterations (--method ppo)")
-    p.add_argument("--num-envs", type=int, default=16, help="Exudyn worlds for fine-tuning and evaluation")
-    p.add_argument("--workers", type=int, default=2, help="worker processes (0 = in this process)")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--iterations", type=cli.positive_int, default=300, help="PPO fine-tuning iterations (--method ppo)")
+    p.add_argument("--num-envs", type=cli.positive_int, default=16, help="Exudyn worlds for fine-tuning and evaluation")
+    p.add_argument("--workers", type=cli.nonnegative_int, default=2, help="worker processes (0 = in this process)")
+    p.add_argument("--seed", type=cli.nonnegative_int, default=0)
     p.add_argument("--checkpoint", type=Path, default=None, help=f"low-fi policy (default: shipped {SHIPPED})")
     p.add_argument("--out", type=Path, default=ROOT / "transfer" / "runs" / "finetune")
-    p.add_argument("--episodes", type=int, default=64, help="evaluation episodes before and after")
+    p.add_argument("--episodes", type=cli.positive_int, default=DEMO_BUDGET["episodes"], action=_BudgetFlag,
+                   help=f"evaluation episodes before and after (--full: {FULL_BUDGET['episodes']})")
+    p.add_argument("--full", action=_FullBudget,
+                   help="the full budget: " + ", ".join(f"--{k.replace('_', '-')} {v}" for k, v in FULL_BUDGET.items())
+                        + " (flags given explicitly keep their value)")
     p.add_argument("--force", action="store_true", help="overwrite a previous (other or finished) run in --out")
-    p.add_argument("--episode-steps", type=int, default=None, help="override TaskConfig.episode_steps (tests)")
-    p.add_argument("--chunk", type=int, default=10, help="iterations between checkpoints (resume granularity)")
-    p.add_argument("--lr", type=float, default=5e-6, help="fine-tuning learning rate (fixed)")
-    p.add_argument("--critic-warmup", type=int, default=20,
+    p.add_argument("--episode-steps", type=cli.positive_int, default=None,
+                   help="override TaskConfig.episode_steps (tests)")
+    p.add_argument("--chunk", type=cli.positive_int, default=10,
+                   help="iterations between checkpoints (resume granularity)")
+    p.add_argument("--lr", type=cli.positive_float, default=5e-6, help="fine-tuning learning rate (fixed)")
+    p.add_argument("--critic-warmup", type=cli.nonnegative_int, default=20,
                    help="first N iterations train only the critic (the hydraulic machine's values differ)")
-    p.add_argument("--mini-batches", type=int, default=1, help="PPO mini-batches per epoch")
-    p.add_argument("--init-std", type=float, default=None,
+    p.add_argument("--mini-batches", type=cli.positive_int, default=1, help="PPO mini-batches per epoch")
+    p.add_argument("--init-std", type=cli.float_in(0.0, 2.0, low_open=True), default=None,
                    help="reset the action std of the starting policy to this (e.g. 0.05 for a clone saved with the "
                         "imitation's 0.2; default: keep the checkpoint's)")
-    p.add_argument("--num-steps-per-env", type=int, default=64, help="PPO horizon per iteration (control steps)")
+    p.add_argument("--num-steps-per-env", type=cli.positive_int, default=64,
+                   help="PPO horizon per iteration (control steps)")
     g = p.add_argument_group("--method dagger (transfer.dagger)")
-    g.add_argument("--dagger-rounds", type=int, default=5, help="refit rounds (plus one measuring round)")
-    g.add_argument("--dagger-episodes", type=int, default=64, help="Exudyn episodes per round")
-    g.add_argument("--dagger-epochs", type=int, default=5, help="refit epochs over the aggregate per round")
-    g.add_argument("--dagger-lr", type=float, default=1e-4, help="refit learning rate (cosine-decayed per round)")
-    g.add_argument("--beta0", type=float, default=0.5, help="oracle-driven share of round 0 (halves per round)")
-    g.add_argument("--anchor-episodes", type=int, default=1024,
-                   help="low-fi oracle demonstrations kept in the refit data (what the policy knew)")
-    g.add_argument("--dagger-repeat", type=int, default=4, help="weight (repetitions) of the Exudyn samples")
+    g.add_argument("--dagger-rounds", type=cli.positive_int, default=DEMO_BUDGET["dagger_rounds"],
+                   action=_BudgetFlag,
+                   help=f"refit rounds, plus one measuring round (--full: {FULL_BUDGET['dagger_rounds']})")
+    g.add_argument("--dagger-episodes", type=cli.positive_int, default=DEMO_BUDGET["dagger_episodes"],
+                   action=_BudgetFlag,
+                   help=f"Exudyn episodes per round (--full: {FULL_BUDGET['dagger_episodes']})")
+    g.add_argument("--dagger-epochs", type=cli.positive_int, default=5,
+                   help="refit epochs over the aggregate per round")
+    g.add_argument("--dagger-lr", type=cli.float_in(0.0, 1.0, low_open=True), default=1e-4,
+                   help="refit learning rate (cosine-decayed per round)")
+    g.add_argument("--beta0", type=cli.float_in(0.0, 1.0), default=0.5,
+                   help="oracle-driven share of round 0 (halves per round)")
+    g.add_argument("--anchor-episodes", type=cli.positive_int, default=DEMO_BUDGET["anchor_episodes"],
+                   action=_BudgetFlag,
+                   help="low-fi oracle demonstrations kept in the refit data, i.e. what the policy knew "
+                        f"(--full: {FULL_BUDGET['anchor_episodes']})")
+    g.add_argument("--dagger-repeat", type=cli.positive_int, default=4,
+                   help="weight (repetitions) of the Exudyn samples")
     p.add_argument("--adapt-actor-normalizer", action="store_true",
                    help="let the actor's observation normalizer adapt to Exudyn states (default: frozen)")
-    p.add_argument("--max-chunks", type=int, default=0, help="stop after this many chunks (resume later)")
+    p.add_argument("--max-chunks", type=cli.nonnegative_int, default=0,
+                   help="stop after this many chunks (resume later)")
     p.add_argument("--lowfi-backend", default="mjwarp", choices=["mjwarp", "mjc"],
                    help="low-fi simulator for the grapple-path comparison")
     p.add_argument("--eval-only", action="store_true",
@@ -156,8 +215,11 @@ def check_inputs(args: argparse.Namespace) -> tuple[Path, dict]:
         hint = (f" — no shipped low-fidelity policy yet ({SHIPPED.relative_to(ROOT)}); train one with "
                 "`python -m policies.train` and pass --checkpoint") if args.checkpoint is None else ""
         raise TransferError(f"{exc}{hint}") from exc
-    mp = meta_path(ckpt)
-    meta = json.loads(mp.read_text()) if mp.exists() else {}
+    try:
+        meta = read_meta(ckpt)
+        cli.refuse_unwritable_dir(args.out)
+    except (CheckpointError, cli.CliError) as exc:
+        raise TransferError(str(exc)) from None
     return Path(ckpt), meta
 
 
@@ -166,21 +228,36 @@ def _config(args: argparse.Namespace) -> dict:
     return {k: (str(v) if isinstance(v, Path) else v) for k, v in d.items()}
 
 
+def _read_progress(path: Path) -> dict | None:
+    """A run's ``progress.json`` (None if there is none); a damaged one raises TransferError."""
+    if not path.exists():
+        return None
+    try:
+        progress = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise TransferError(f"{path} is damaged ({exc.__class__.__name__}); pass --force to start the run over") \
+            from None
+    if not isinstance(progress, dict) or "phase" not in progress:
+        raise TransferError(f"{path} is not a fine-tuning progress record; pass --force to start the run over")
+    return progress
+
+
 def prepare_out(args: argparse.Namespace) -> dict:
     """Create ``--out``; return the progress to resume (or a fresh one). Refuses to overwrite without --force."""
     out: Path = args.out
     progress_path = out / "progress.json"
     cfg = _config(args)
     if out.exists() and any(out.iterdir()):
-        old = json.loads(progress_path.read_text()) if progress_path.exists() else None
+        old = None if args.force else _read_progress(progress_path)
         # a setting added since the run started counts as its default (None)
-        same = old is not None and {**dict.fromkeys(CONFIG_KEYS), **old.get("config", {})} == cfg
+        diff = [] if old is None else cli.config_differences({**dict.fromkeys(CONFIG_KEYS), **old.get("config", {})},
+                                                             cfg)
         if args.force:
             shutil.rmtree(out)
         elif old is None:
             raise TransferError(f"{out} is not empty and holds no fine-tuning run; pass --force to overwrite it")
-        elif not same:
-            raise TransferError(f"{out} holds a run with other settings ({old.get('config')}); "
+        elif diff:
+            raise TransferError(f"{out} holds a run with other settings ({'; '.join(diff)}); "
                                 "pass --force to overwrite it or use another --out")
         elif old.get("done"):
             raise TransferError(f"{out} holds a finished run (report.json); pass --force to run it again")
@@ -215,11 +292,8 @@ def make_exudyn_env(args, task, num_envs: int, seed_offset: int = 0):
 
 def chunk_success(metrics_csv: Path, first_iteration: int) -> float | None:
     """Mean training success (paper criterion) of the iterations from ``first_iteration`` on, or None."""
-    if not metrics_csv.exists():
-        return None
-    with open(metrics_csv, newline="") as f:
-        vals = [float(r["success_rate_paper"]) for r in csv.DictReader(f)
-                if r.get("success_rate_paper") not in (None, "") and int(float(r["iteration"])) >= first_iteration]
+    vals = [float(r["success_rate_paper"]) for r in metric_rows(metrics_csv, first_iteration)
+            if r.get("success_rate_paper") not in (None, "")]
     return sum(vals) / len(vals) if vals else None
 
 
@@ -234,12 +308,32 @@ def evaluate_phase(args, task, checkpoint: Path, name: str) -> dict:
         metrics, traces = run_episodes(env, policy, args.episodes, progress=msg)
     finally:
         env.close()
-    np.savez_compressed(args.out / f"traces_{name}.npz", p_gb=traces["p_gb"],
-                        qpos=traces["qpos"] if traces["qpos"] is not None else np.zeros(0),
-                        pressures=traces["pressures"] if traces["pressures"] is not None else np.zeros(0),
-                        dt=traces["dt"])
+    with atomic_output(args.out / f"traces_{name}.npz") as tmp, open(tmp, "wb") as f:
+        np.savez_compressed(f, p_gb=traces["p_gb"],
+                            qpos=traces["qpos"] if traces["qpos"] is not None else np.zeros(0),
+                            pressures=traces["pressures"] if traces["pressures"] is not None else np.zeros(0),
+                            dt=traces["dt"])
     metrics["checkpoint"] = str(checkpoint)
     return metrics
+
+
+def resume_checkpoint(out: Path, progress: dict) -> Path | None:
+    """The checkpoint a PPO fine-tune continues from: ``last.pt``, or — if it is damaged or does not match the
+    progress — the newest intact ``model_N.pt`` (``progress`` is then rolled back to it). None for a fresh start."""
+    done = int(progress["iterations_done"])
+    if done == 0:
+        return None
+    candidates = [(done, out / "last.pt")] + [(n, p) for n, p in chunk_checkpoints(out) if n <= done]
+    found = newest_intact(candidates, print)
+    if found is None:
+        raise TransferError(f"{out} holds no intact checkpoint to resume from; pass --force to start the run over")
+    iterations, path, _ = found
+    if path.name != "last.pt":
+        print(f"resume: falling back to {path.name} (iteration {iterations}; the run had reached {done})")
+        progress["iterations_done"] = iterations
+        if progress.get("best", {}).get("iteration", 0) > iterations:
+            progress.pop("best")  # a best model of the abandoned chunks: the next chunk replaces best.pt
+    return path
 
 
 def finetune_phase(args, task, meta: dict, checkpoint: Path, progress: dict) -> None:
@@ -252,9 +346,9 @@ def finetune_phase(args, task, meta: dict, checkpoint: Path, progress: dict) -> 
                                            device="cpu")
         use_sync_free_logger(runner)
         last = out / "last.pt"
-        if last.exists():
-            validate_checkpoint(last)
-            runner.load(str(last), map_location="cpu")
+        resume = resume_checkpoint(out, progress)
+        if resume is not None:
+            runner.load(str(resume), map_location="cpu")
         else:  # low-fi weights and normalizers; fresh optimizer
             runner.load(str(checkpoint), load_cfg={"actor": True, "critic": True, "optimizer": False,
                                                    "iteration": False, "rnd": False}, map_location="cpu")
@@ -264,6 +358,7 @@ def finetune_phase(args, task, meta: dict, checkpoint: Path, progress: dict) -> 
             freeze_actor_normalizer(runner)  # the low-fi statistics stay (see policies.distributed)
         per_it = ppo.num_steps_per_env * args.num_envs
         done = int(progress["iterations_done"])
+        truncate_metrics(out / "metrics.csv", done)  # rows of a chunk killed before its checkpoint
         t0 = time.time() - progress["wall_time_s"].get("finetune", 0.0)
         bar = None
         if not args.no_progress:
@@ -278,8 +373,13 @@ def finetune_phase(args, task, meta: dict, checkpoint: Path, progress: dict) -> 
             warm = done < args.critic_warmup  # critic-only iterations: the actor stays the low-fi one
             set_actor_trainable(runner, not warm)
             CsvTensorboardWriter.default_extra = {"stage": task.stage, "env_steps_per_iteration": per_it}
+            # every chunk starts from (seed, iteration): fresh episodes in every world and the global RNG (action
+            # noise, minibatches, episode phases) seeded from them, so a resumed run continues exactly
+            chunk_seed = args.seed + TRAIN_SEED_OFFSET + done
+            seed_everything(chunk_seed)
+            env.reset(seed=chunk_seed)
             runner.current_learning_iteration = done
-            runner.learn(n, init_at_random_ep_len=(chunks == 0))  # spread episode phases, on resume too
+            runner.learn(n, init_at_random_ep_len=True)  # spread the phases of the fresh episodes
             done += n
             chunks += 1
             runner.save(str(last))
@@ -297,7 +397,7 @@ def finetune_phase(args, task, meta: dict, checkpoint: Path, progress: dict) -> 
                                         "finetune_env_steps": done * per_it})
             progress.update(iterations_done=done, env_steps=done * per_it)
             progress["wall_time_s"]["finetune"] = time.time() - t0
-            (out / "progress.json").write_text(json.dumps(progress, indent=2))
+            atomic_write_json(out / "progress.json", progress)
             if bar is not None:
                 bar.n = done
                 bar.refresh()
@@ -311,12 +411,15 @@ def finetune_phase(args, task, meta: dict, checkpoint: Path, progress: dict) -> 
 def run(args: argparse.Namespace) -> dict:
     checkpoint, meta = check_inputs(args)
     progress = prepare_out(args)
+    # one torch thread count for every phase and every resumed process: float reductions (policy actions, refits,
+    # PPO updates) depend on it, and a resumed run must compute what the uninterrupted one did
+    configure_torch_threads("cpu")
     out: Path = args.out
     task = task_config(meta, args.episode_steps)
     ppath = out / "progress.json"
 
     def save():
-        ppath.write_text(json.dumps(progress, indent=2))
+        atomic_write_json(ppath, progress)
 
     save()
     if progress["phase"] == "before":
@@ -337,8 +440,8 @@ def run(args: argparse.Namespace) -> dict:
             print(f"paused after {progress['iterations_done']} {unit}; rerun the same command to continue")
             return progress
         chosen = out / ("best.pt" if (out / "best.pt").exists() else "last.pt")
-        shutil.copyfile(chosen, out / "finetuned.pt")
-        shutil.copyfile(meta_path(chosen), meta_path(out / "finetuned.pt"))
+        atomic_copy(chosen, out / "finetuned.pt")
+        atomic_copy(meta_path(chosen), meta_path(out / "finetuned.pt"))
         progress["finetuned_from_file"] = chosen.name
         progress["phase"] = "after"
         save()
@@ -361,29 +464,27 @@ def run(args: argparse.Namespace) -> dict:
 def eval_only(args: argparse.Namespace) -> dict:
     """Evaluate ``--checkpoint`` (or the shipped policy) in Exudyn; writes ``--out/eval.json`` and returns it."""
     checkpoint, meta = check_inputs(args)
+    configure_torch_threads("cpu")  # the thread count of a fine-tuning run's evaluations: the same episodes
     args.out.mkdir(parents=True, exist_ok=True)
     metrics = evaluate_phase(args, task_config(meta, args.episode_steps), checkpoint, "eval")
 
     result = {"fidelity": f"exudyn-{args.actuators}", "seed": args.seed, "num_envs": args.num_envs,
               "metrics": metrics, "machine": machine_info("cpu")}
-    (args.out / "eval.json").write_text(json.dumps(result, indent=2, default=float) + "\n")
+    with atomic_output(args.out / "eval.json") as tmp:
+        tmp.write_text(json.dumps(result, indent=2, default=float) + "\n")
     return result
 
 
 def main(argv: list[str] | None = None) -> None:
     args = build_parser().parse_args(argv)
     if args.eval_only:
-        try:
+        with cli.refusing(TransferError, CheckpointError):
             m = eval_only(args)["metrics"]
-        except (TransferError, CheckpointError) as exc:
-            raise SystemExit(f"error: {exc}") from exc
         print(f"{m['episodes']} episodes: paper {m['success_rate_paper']:.3f}, strict {m['success_rate_strict']:.3f}, "
               f"{m['failure_reasons']}; wrote {args.out / 'eval.json'}")
         return
-    try:
+    with cli.refusing(TransferError, CheckpointError):
         progress = run(args)
-    except (TransferError, CheckpointError) as exc:
-        raise SystemExit(f"error: {exc}") from exc
     if progress.get("done"):
         print(f"wrote {args.out / 'report.md'}, {args.out / 'report.json'}, {args.out / 'finetuned.pt'}")
 

@@ -12,6 +12,7 @@ from fidelity.lowfi.env import make_env
 from fidelity.lowfi.mjcf import build_model
 from fidelity.lowfi.render import render_qpos, write_video
 from fidelity.machine import machine_info
+from hydraulics.forwarder import FORWARDER_SUPPLY
 from policies.evaluate import load_policy
 from transfer.config import ppo_config
 from transfer.evaluation import FUNCTIONS, path_rmse, run_episodes
@@ -82,25 +83,40 @@ def success_curve(out: Path, before: dict, after: dict, iterations: int, per_it:
     return path
 
 
-def pressure_plot(out: Path) -> Path | None:
+FUNCTION_TITLES = {"slew": "slew (motor)", "boom_lift": "boom lift", "jib_tilt": "jib tilt", "telescope": "telescope",
+                   "rotator": "rotator (motor)", "grapple": "grapple"}
+
+
+def pressure_plot(out: Path, relief_pressure_pa: float = FORWARDER_SUPPLY.relief_pressure_pa) -> Path | None:
+    """Chamber pressures of episode 1 before and after fine-tuning: one panel per crane function (chamber/port A
+    solid, B dashed; before grey, after coloured) with the relief setting drawn as a line (MPa)."""
     traces = {n: np.load(out / f"traces_{n}.npz") for n in ("before", "after")}
     if all(t["pressures"].size == 0 for t in traces.values()):
         return None
     plt = _plt()
-    fig, axes = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
-    for ax, (name, t) in zip(axes, traces.items()):
-        p = t["pressures"]
-        if p.size:
-            time = np.arange(1, len(p) + 1) * float(t["dt"])
-            for j, fn in enumerate(FUNCTIONS):
-                line, = ax.plot(time, p[:, 0, j] / 1e6, lw=1, label=f"{fn} A")
-                ax.plot(time, p[:, 1, j] / 1e6, lw=1, ls="--", color=line.get_color())
-        ax.set_title(f"chamber pressures, episode 1, {name} fine-tuning (solid A, dashed B)", fontsize=9)
-        ax.set_ylabel("MPa")
+    fig, axes = plt.subplots(3, 2, figsize=(10, 8), sharex=True, sharey=True)
+    styles = {"before": {"A": dict(color="0.55", lw=0.9), "B": dict(color="0.55", lw=0.9, ls="--")},
+              "after": {"A": dict(color="tab:blue", lw=1.0), "B": dict(color="tab:orange", lw=1.0, ls="--")}}
+    for j, (ax, fn) in enumerate(zip(axes.flat, FUNCTIONS)):
+        for name, t in traces.items():
+            p = t["pressures"]
+            if not p.size:
+                continue
+            time_s = np.arange(1, len(p) + 1) * float(t["dt"])
+            for c, chamber in enumerate("AB"):
+                ax.plot(time_s, p[:, c, j] / 1e6, label=f"{chamber}, {name}", **styles[name][chamber])
+        ax.axhline(relief_pressure_pa / 1e6, color="r", lw=0.8, ls=":",
+                   label=f"relief setting ({relief_pressure_pa / 1e6:.0f} MPa)")
+        ax.set_title(FUNCTION_TITLES.get(fn, fn), fontsize=9)
         ax.grid(alpha=0.3)
-    axes[0].legend(fontsize=7, ncol=3)
-    axes[1].set_xlabel("time (s)")
-    fig.tight_layout()
+        if j % 2 == 0:
+            ax.set_ylabel("pressure (MPa)")
+    for ax in axes[-1]:
+        ax.set_xlabel("simulated time (s)")
+    handles, labels = axes.flat[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=5, fontsize=8, frameon=False)
+    fig.suptitle("chamber pressures, episode 1 (same initial state): before and after fine-tuning", fontsize=10)
+    fig.tight_layout(rect=(0, 0.04, 1, 0.97))
     path = out / "pressure_traces.png"
     fig.savefig(path, dpi=100)
     plt.close(fig)
@@ -141,18 +157,25 @@ def path_plot(out: Path, low: np.ndarray | None) -> tuple[Path, dict]:
     return path, rmse
 
 
-def videos(out: Path) -> dict:
+VIDEO_SIZE_PX = (640, 360)
+
+
+def videos(out: Path, fidelity: str, method: str) -> dict:
+    """``video_before.mp4`` / ``video_after.mp4``: episode 1 of each evaluation, rendered with the camera following
+    the grapple, labelled with the fidelity, the phase and the simulated time."""
     result = {}
     model = build_model()
-    for name in ("before", "after"):
+    phases = {"before": "zero-shot (before fine-tuning)", "after": f"after {method} fine-tuning"}
+    for name, phase in phases.items():
         t = np.load(out / f"traces_{name}.npz")
         if t["qpos"].size == 0:
             result[name] = {"path": None, "error": "no qpos recorded"}
             continue
         try:
-            frames = render_qpos(model, t["qpos"], 480, 270)
+            dt_s = float(t["dt"])
+            frames = render_qpos(model, t["qpos"], *VIDEO_SIZE_PX, label=f"{fidelity}, {phase}", dt_s=dt_s)
             path = out / f"video_{name}.mp4"
-            write_video(frames, path, 1.0 / float(t["dt"]))
+            write_video(frames, path, 1.0 / dt_s)
             result[name] = {"path": path.name, "error": None}
         except Exception as exc:  # noqa: BLE001 - headless GL missing: say so in the report, keep the run
             result[name] = {"path": None, "error": str(exc).splitlines()[0][:300]}
@@ -195,7 +218,9 @@ def write_report(args, task, meta: dict, checkpoint: Path, progress: dict) -> di
         low, low_err = None, str(exc)[:300]
     gp, rmse = path_plot(out, low)
     plots["grapple_path"] = gp.name
-    vids = videos(out) if not args.no_video else {"before": {"path": None, "error": "--no-video"},
+    fidelity_label = {"ideal": "Exudyn, ideal actuators", "hydraulic": "Exudyn, hydraulic actuators",
+                      "fmu": "Exudyn, FMU actuators"}[args.actuators]
+    vids = videos(out, fidelity_label, "DAgger" if dagger else "PPO") if not args.no_video else {"before": {"path": None, "error": "--no-video"},
                                                     "after": {"path": None, "error": "--no-video"}}
     report = {
         "checkpoint": str(checkpoint), "finetuned_checkpoint": "finetuned.pt",

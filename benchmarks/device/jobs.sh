@@ -12,7 +12,7 @@ set -o pipefail
 # environment variables do not survive between device calls: without stage2.sh the jobs would run without the stack
 python3 -c "import rsl_rl, mujoco_warp" 2>/dev/null || { echo "jobs.sh: source benchmarks/device/stage2.sh in this call first"; exit 2; }
 J=/tmp/jobs; R=/tmp/runs; mkdir -p "$J" "$R"
-SHIPPED=$PWD/policies/checkpoints/policy.pt
+SHIPPED=$PWD/policies/checkpoints/dart_dr.pt
 export OMP_NUM_THREADS=2 MKL_NUM_THREADS=2 PYTHONUNBUFFERED=1
 
 job() {  # job NAME command...: start unless running

@@ -5,7 +5,7 @@
 set -o pipefail
 . benchmarks/device/stage2.sh || exit 1
 R=/tmp/runs/A8k; mkdir -p "$R" "$OUT"
-timeout "${TRAIN_S:-330}" python3 -m policies.train --device cuda --out "$R" --init-from policies/checkpoints/policy.pt \
+timeout "${TRAIN_S:-330}" python3 -m policies.train --device cuda --out "$R" --init-from policies/checkpoints/dart_dr.pt \
   --init-critic --start-stage 1 --stage-iterations 5000 --chunk 10 --schedule fixed --entropy-coef 0 --seed 3 \
   --num-envs 8192 --lr 5e-5 > "$OUT/train.log" 2>&1
 tail -c 1500 "$OUT/train.log"

@@ -4,11 +4,14 @@ Back-ends (``ActuationConfig.backend``):
 
 * ``ideal`` — stiff joint PD per active joint, τ = clip(kp·(g − q) + kv·(ġ − q̇), ±force_limit) with the spec's
   servo gains (:class:`fidelity.spec.ServoSpec`): isolates the effect of the hydraulics.
-* ``hydraulic`` — the native ``hydraulics`` library: slew and rotator motors, boom-lift, jib-tilt, telescope and
-  grapple cylinders on ONE shared load-sensing pump (:class:`hydraulics.circuit.HydraulicCircuit`).
+* ``hydraulic`` — the ``hydraulics`` model: slew and rotator motors, boom-lift, jib-tilt, telescope and
+  grapple cylinders on ONE shared load-sensing pump (:class:`hydraulics.circuit.HydraulicCircuit`, stepped by the
+  hydraulic core ``hydraulics/_core/core.c``).
 * ``fmu`` — the four cylinders are hydraulic FMUs (:class:`hydraulics.fmu.FmuActuator`, one FMU instance per
   actuator, the reference FMU + mapping file by default); the reference FMU is a cylinder only, so the slew and
-  rotator motors stay native (each with its own pump model, as each FMU has).
+  rotator motors stay model actuators. Every function has its own pump here (each FMU models its own), so there is
+  no flow sharing and no compensator throttling between functions: the pump energy is lower than with the shared
+  pump of ``hydraulic`` (each function is supplied at its own load pressure + margin, not at the highest one).
 
 Closed-loop cylinder kinematics: the lift (pillar→boom) and tilt (boom→jib) cylinders are mounted at the spec's
 pivot points. Each coupling step the bushing distance L(q), the stroke s = L − dead_length, the stroke rate
@@ -40,7 +43,6 @@ import numpy as np
 
 import hydraulics.fmus as fmus_pkg
 from fidelity.exudyn._compiled import build
-from fidelity.exudyn.hydraulics_fast import CompiledCircuit, FastCircuit
 from fidelity.exudyn.model import JointFrame, _axis_rotation
 from fidelity.spec import ACTIVE_JOINT_NAMES, DEFAULT_SPEC, JOINT_NAMES, CylinderMount, ForwarderSpec
 from hydraulics.actuator import ModelCylinderActuator, ModelMotorActuator
@@ -204,13 +206,14 @@ def default_fmu_paths(config: ActuationConfig) -> tuple[pathlib.Path, pathlib.Pa
 
 
 class HydraulicActuation:
-    """The six hydraulic functions of the crane (native library or FMU cylinders) + the joint servo layer."""
+    """The six hydraulic functions of the crane (the hydraulics model or FMU cylinders) + the joint servo layer."""
 
     def __init__(self, spec: ForwarderSpec, frames: tuple[JointFrame, ...], config: ActuationConfig,
                  compiled: bool = True) -> None:
-        """``compiled``: kinematics + servo + circuit step in C (``_compiled/hydraulics.c``, same equations; falls back
-        to the vectorized Python step :class:`~fidelity.exudyn.hydraulics_fast.FastCircuit`, with one warning, when no
-        C compiler is found). False: the Python step."""
+        """``compiled``: kinematics + servo layer in C around the core's circuit step in one call
+        (``_compiled/hydraulics.c``; falls back to the Python kinematics and servo layer, with one warning, when the
+        library cannot be built). False: the Python kinematics and servo layer. The hydraulic circuit is the core's
+        step either way (:class:`hydraulics.circuit.HydraulicCircuit`)."""
         self.spec, self.cfg, self.backend = spec, config, config.backend
         self.supply = FORWARDER_SUPPLY
         rows = forwarder_actuator_configs(self.supply)
@@ -252,20 +255,18 @@ class HydraulicActuation:
             else:
                 self.speed_ext[k] = self.speed_ret[k] = q_rated / (c.displacement_m3_rad * c.gear_ratio)
         self.stroke_max = np.array([getattr(cfgs[n], "stroke_m", math.inf) for n in FUNCTIONS])
-        natives = [ModelCylinderActuator(cfgs[n], self.supply) if isinstance(cfgs[n], CylinderConfig)
-                   else ModelMotorActuator(cfgs[n], self.supply) for n in FUNCTIONS]
+        models = [ModelCylinderActuator(cfgs[n], self.supply) if isinstance(cfgs[n], CylinderConfig)
+                  else ModelMotorActuator(cfgs[n], self.supply) for n in FUNCTIONS]
         self.fmus: dict[int, object] = {}
-        self.fast = None
         self.compiled_step: _CompiledActuation | None = None
         self._tau_servo = config.time_constants_s()
         if config.backend == "hydraulic":
-            self.circuit = HydraulicCircuit(natives, self.supply, names=list(FUNCTIONS))
-            self.actuators = natives
-            self.fast = FastCircuit(natives, self.supply)  # the Python reference (and the fallback)
-            self.compiled_step = _compiled_actuation(self, natives) if compiled else None
+            self.circuit = HydraulicCircuit(models, self.supply, names=list(FUNCTIONS))
+            self.actuators = models
+            self.compiled_step = _compiled_actuation(self) if compiled else None
         else:
             self.circuit = None
-            self.actuators = list(natives)
+            self.actuators = list(models)
             self._build_fmus(cfgs)
         self.max_pressure_pa = 0.0
         self.last: ActuationOutput | None = None
@@ -330,6 +331,7 @@ class HydraulicActuation:
         for a, f, p in zip(self.actuators, loads, pos):
             a.reset(a.equilibrium_state(float(f), float(p)))
         self.max_pressure_pa = 0.0
+        self.last = None  # no step of this episode yet (as after construction)
 
     def reachable_joint_range(self, joint: str, n: int = 721) -> tuple[float, float]:
         """Joint interval in which the cylinder of ``joint`` (j2/j3) stays within its stroke (rad)."""
@@ -369,9 +371,7 @@ class HydraulicActuation:
             return self.last
         pos, vel, arm = self.kinematics(q, qd)
         u = self.valve_commands(goal, goal_rate, q, arm) if self.valve_override is None else self.valve_override
-        if self.fast is not None:
-            force, pa, pb, power = self.fast.step(u, pos, vel, dt)
-        elif self.circuit is not None:
+        if self.circuit is not None:
             out = self.circuit.step(u, pos, vel, dt)
             force, pa, pb, power = out.force, out.pressure_a_pa, out.pressure_b_pa, out.pump_power_w
         else:
@@ -392,14 +392,16 @@ class HydraulicActuation:
 
 
 class _CompiledActuation:
-    """Kinematics + servo layer + circuit step of :class:`HydraulicActuation` in one compiled call
-    (``fwd_actuation_step`` in ``fidelity/exudyn/_compiled/hydraulics.c``; the Python methods are the reference). The state
-    stays in the library's actuator objects (read before, written back after each step, as ``FastCircuit``), so
-    resetting or setting an actuator directly keeps working."""
+    """Kinematics + servo layer + the core's circuit step of :class:`HydraulicActuation` in one compiled call
+    (``fwd_actuation_step`` in ``fidelity/exudyn/_compiled/hydraulics.c``; the Python methods are the reference).
+    The core advances the state blocks of the circuit's actuators in place, so ``get_state``/``set_state``/reset of
+    the actuators and the Python path see the same state. :attr:`circuit_out` holds the core's outputs of the last
+    step (``hydraulics._core.binding.layout()``: per function, then the pump totals)."""
 
-    def __init__(self, act: HydraulicActuation, natives: list, lib) -> None:
+    def __init__(self, act: HydraulicActuation, lib) -> None:
         self.lib = lib
-        self.circuit = CompiledCircuit(natives, act.supply, lib=lib)
+        core = act.circuit.core
+        self.core = core
 
         def geom(k: CylinderKinematics) -> np.ndarray:
             ax = int(np.argmax(np.abs(k.frame.axis)))
@@ -410,15 +412,17 @@ class _CompiledActuation:
         self._keep = [geom(act.lift), geom(act.tilt), np.ascontiguousarray(act.jaw_lower, dtype=float),
                       np.ascontiguousarray(act._tau_servo, dtype=float), np.ascontiguousarray(act.speed_ext),
                       np.ascontiguousarray(act.speed_ret)]
+        self.circuit_out = np.zeros_like(core.buffer)
         dp = build._dp
         lift, tilt, jl, ts, se, sr = (a.ctypes.data_as(dp) for a in self._keep)
-        self.s = build.FwdActuation(self.circuit.c, lift, tilt, act.lift.mount.dead_length_m,
+        self.s = build.FwdActuation(ctypes.pointer(core.struct), ctypes.addressof(core.state_pointers),
+                                    self.circuit_out.ctypes.data_as(dp), lift, tilt, act.lift.mount.dead_length_m,
                                     act.tilt.mount.dead_length_m, act.lever, act.cfg.feedforward_gain, jl, ts, se, sr)
         self.buf = np.zeros((6, 9))  # goal, rate, q, qd, valve override, spare
         self.out = np.zeros(35)
         b = self.buf
-        self._p = (ctypes.byref(self.s), self.circuit.state.ctypes.data, b[0].ctypes.data, b[1].ctypes.data,
-                   b[2].ctypes.data, b[3].ctypes.data, self.out.ctypes.data)
+        self._p = (ctypes.byref(self.s), b[0].ctypes.data, b[1].ctypes.data, b[2].ctypes.data, b[3].ctypes.data,
+                   self.out.ctypes.data)
         self._override = b[4].ctypes.data
         self.max_pressure_pa = 0.0
 
@@ -430,22 +434,21 @@ class _CompiledActuation:
         if valve_override is not None:
             b[4, :6] = valve_override
             ov = self._override
-        s, st, pg, pr, pq, pqd, po = self._p
-        self.circuit.pull()
-        if self.lib.fwd_actuation_step(s, st, pg, pr, pq, pqd, ov, dt, po):
-            raise ActuationError(f"dt = {dt} s needs more than the compiled hydraulic sub-step limit")
-        self.circuit._t_run = dt
-        self.circuit.push()
+        s, pg, pr, pq, pqd, po = self._p
+        rc = self.lib.fwd_actuation_step(s, pg, pr, pq, pqd, ov, dt, po)
+        if rc:
+            raise ActuationError(f"hydraulic core rejected the step at dt = {dt} s (code {rc}: non-finite input or "
+                                 "state)")
         o = self.out
         self.max_pressure_pa = float(o[34])
         return ActuationOutput(tau=o[:9].copy(), pressure_a_pa=o[15:21].copy(), pressure_b_pa=o[21:27].copy(),
                                pump_power_w=float(o[27]), valve=o[28:34].copy())
 
 
-def _compiled_actuation(act: HydraulicActuation, natives: list) -> _CompiledActuation | None:
-    """The compiled actuation step, or None (the Python reference path) when the C library cannot be built."""
+def _compiled_actuation(act: HydraulicActuation) -> _CompiledActuation | None:
+    """The compiled actuation step, or None (the Python kinematics/servo path) when the C library cannot be built."""
     lib = build.load()
-    return None if lib is None else _CompiledActuation(act, natives, lib)
+    return None if lib is None else _CompiledActuation(act, lib)
 
 
 def make_actuation(spec: ForwarderSpec, frames: tuple[JointFrame, ...], config: ActuationConfig,

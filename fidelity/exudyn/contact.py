@@ -2,8 +2,8 @@
 
 One job: given the world poses/velocities of the log and of the grapple/jaw links, return the contact forces and
 torques on the log and on those links. The Exudyn model applies them as loads held over the next implicit step
-(explicit co-simulation, like the hydraulics). This replaces Exudyn's GeneralContact, whose discontinuous
-(PostNewton) iteration failed when the jaws closed on the log (see ``fidelity/EXUDYN.md``).
+(explicit co-simulation, like the hydraulics). Exudyn's own GeneralContact is not used: its discontinuous
+(PostNewton) iteration failed when the jaws closed on the log (``docs/exudyn.md``).
 
 Geometry (world frame, m)
 -------------------------

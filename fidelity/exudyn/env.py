@@ -17,7 +17,6 @@ Oracle CLI::
 
 from __future__ import annotations
 
-import argparse
 import sys
 import time
 from pathlib import Path
@@ -25,10 +24,12 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from fidelity import cli
 from fidelity.env import LogLoadingEnv
 from fidelity.exudyn.actuation import ActuationConfig
 from fidelity.exudyn.model import ContactConfig, ExudynModelConfig
 from fidelity.exudyn.sim import ExudynSimConfig, ExudynVecSim
+from fidelity.files import atomic_output
 from fidelity.machine import emit_json, machine_info
 from fidelity.oracle import Oracle
 from fidelity.spec import DEFAULT_SPEC, ForwarderSpec
@@ -80,9 +81,7 @@ class ExudynEnv:
         return self.vec.sim
 
     def reset(self, seed: int | None = None) -> np.ndarray:
-        if seed is not None:
-            self.vec.generator.manual_seed(int(seed))
-        return self.vec.reset()["policy"][0].numpy()
+        return self.vec.reset(seed)["policy"][0].numpy()
 
     def step(self, action) -> tuple[np.ndarray, float, bool, dict]:
         a = torch.as_tensor(np.asarray(action, dtype=np.float32).reshape(1, -1))
@@ -106,7 +105,8 @@ class ReplayWriter:
     def save(self, path: str | Path) -> Path:
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
-        np.savez_compressed(path, qpos=np.stack(self.frames), dt=self.sim.control_dt_s)
+        with atomic_output(path) as tmp, open(tmp, "wb") as f:
+            np.savez_compressed(f, qpos=np.stack(self.frames), dt=self.sim.control_dt_s)
         return path
 
 
@@ -166,22 +166,27 @@ def run_oracle(episodes: int, actuators: str = "hydraulic", workers: int = 2, se
 
 
 def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(description="Exudyn forwarder: run the scripted oracle and report success.")
+    parser = cli.ArgumentParser(prog="python -m fidelity.exudyn",
+                                description="Exudyn forwarder: run the scripted oracle and report success.")
     parser.add_argument("--oracle", action="store_true", help="run the scripted IK oracle (the only mode)")
-    parser.add_argument("--episodes", type=int, default=50)
+    parser.add_argument("--episodes", type=cli.positive_int, default=50)
     parser.add_argument("--actuators", default="hydraulic", choices=["ideal", "hydraulic", "fmu"])
-    parser.add_argument("--workers", type=int, default=2, help="worker processes (one Exudyn system each)")
-    parser.add_argument("--num-envs", type=int, default=None, help="worlds (default: = workers)")
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--episode-steps", type=int, default=None, help="override TaskConfig.episode_steps")
+    parser.add_argument("--workers", type=cli.nonnegative_int, default=2,
+                        help="worker processes (one Exudyn system each; 0 = in this process)")
+    parser.add_argument("--num-envs", type=cli.positive_int, default=None, help="worlds (default: = workers)")
+    parser.add_argument("--seed", type=cli.nonnegative_int, default=0)
+    parser.add_argument("--episode-steps", type=cli.positive_int, default=None,
+                        help="override TaskConfig.episode_steps")
     parser.add_argument("--json", type=Path, default=None, help="write the result JSON here")
     parser.add_argument("--replay", type=Path, default=None, help="write the first episode's qpos .npz here")
     parser.add_argument("--memoryless", action="store_true", help="the oracle's state-only mode (imitation expert)")
     args = parser.parse_args(argv)
-    if not args.oracle:
-        parser.error("nothing to do: pass --oracle")
-    if args.episodes <= 0 or args.workers < 0:
-        parser.error("--episodes must be positive and --workers >= 0")
+    with cli.refusing():  # before any Exudyn world is built
+        if not args.oracle:
+            raise cli.CliError("nothing to do: pass --oracle")
+        for flag, path in (("--json", args.json), ("--replay", args.replay)):
+            if path is not None:
+                cli.refuse_unwritable_file(path, flag)
     result = run_oracle(args.episodes, args.actuators, args.workers, args.seed, args.num_envs, args.replay,
                         args.episode_steps, memoryless=args.memoryless)
 

@@ -23,16 +23,13 @@ Joint limits: the active joints are limited by their actuators (PD goals inside 
 and motor end stops); passive j5/j6 get a one-sided penalty stop computed per coupling step
 (:meth:`ExudynForwarderModel.passive_limit_torque`).
 
-Contact (Exudyn GeneralContact, sphere–triangle only)
-----------------------------------------------------
-The log capsule (radius r, axis along its local x) is the union of spheres of radius r whose centres lie on the
-axis segment; it is represented by ``n`` such spheres spaced ≤ ``sphere_spacing_m`` (exact radius towards any
-plane, scallops of r − sqrt(r² − (d/2)²) between spheres along the axis). Triangle meshes (outward normals):
-ground (a 60 m square), chassis box, bunk floor and stakes (static triangles), the grapple body box and the two
-boxes of each jaw (on the tree's links via ``MarkerKinematicTreeRigid``). Friction per pair is MuJoCo's rule
-(max of the two geoms' friction): log–jaw/grapple ``max(jaw_friction, log.friction)``, log–ground
-``max(ground_friction, log.friction)``, log–bunk/chassis ``max(bunk.friction, log.friction)``. Jaw contact flags
-are evaluated geometrically (a log sphere within 5 mm of a jaw box, as the MuJoCo backends use ``dist ≤ 5 mm``).
+Contact
+-------
+Penalty contact of the log with the ground, chassis, bunk, grapple body and jaws (and of the jaw tines with the
+ground and bunk floor), computed once per coupling step by :mod:`fidelity.exudyn.contact` (compiled in
+``_compiled/contact.c``) and applied as loads over the step. Friction per pair is MuJoCo's rule (max of the two
+geoms' friction). Jaw contact flags are geometric (a log point within 5 mm of a jaw box, as the MuJoCo backends'
+``dist ≤ 5 mm``).
 
 Solver: implicit generalized-α with a fixed step ``step_s`` (no adaptive step: the hydraulic co-simulation
 needs a constant coupling step), modified Newton; a pre-step user function (:meth:`set_prestep`) is the coupling
@@ -55,7 +52,6 @@ from fidelity.spec import (
     BOOM_ELEVATION_AT_ZERO_RAD,
     DEFAULT_SPEC,
     JIB_ANGLE_AT_ZERO_RAD,
-    CylinderMount,
     ForwarderSpec,
 )
 
@@ -63,10 +59,6 @@ LINK_NAMES = ("pillar", "boom", "jib", "extension", "hook", "rotator", "grapple"
 GRAPPLE_LINK = LINK_NAMES.index("grapple")
 JAW_LINKS = (LINK_NAMES.index("jaw_left"), LINK_NAMES.index("jaw_right"))
 CONTACT_MARGIN_M = 0.005  # jaw contact flag: sphere surface within this distance of a jaw box (MuJoCo backends)
-
-# friction material indices of the GeneralContact
-MAT_LOG, MAT_JAW, MAT_GROUND, MAT_BUNK = range(4)
-
 
 class ExudynModelError(RuntimeError):
     """An Exudyn model that cannot be built or stepped as asked."""
@@ -184,31 +176,6 @@ def forward_kinematics(frames: tuple[JointFrame, ...], q: np.ndarray) -> list[tu
     return out
 
 
-def _box_mesh(center: np.ndarray, rotation: np.ndarray, half: np.ndarray) -> tuple[list, list]:
-    """Points and outward-oriented triangles (n = (p1−p0)×(p2−p0) points out) of an oriented box."""
-    corners = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], dtype=float)
-    pts = center + (corners * half) @ rotation.T
-    quads = ((0, 1, 3, 2), (4, 6, 7, 5), (0, 4, 5, 1), (2, 3, 7, 6), (0, 2, 6, 4), (1, 5, 7, 3))
-    trigs = []
-    for a, b, c, d in quads:
-        for tri in ((a, b, c), (a, c, d)):
-            p0, p1, p2 = pts[list(tri)]
-            n = np.cross(p1 - p0, p2 - p0)
-            if np.dot(n, (p0 + p1 + p2) / 3 - center) < 0:
-                tri = (tri[0], tri[2], tri[1])
-            trigs.append(list(tri))
-    return [list(p) for p in pts], trigs
-
-
-def _merge(meshes: list[tuple[list, list]]) -> tuple[list, list]:
-    pts, trigs = [], []
-    for p, t in meshes:
-        off = len(pts)
-        pts += p
-        trigs += [[i + off for i in tri] for tri in t]
-    return pts, trigs
-
-
 @dataclass(frozen=True)
 class BoxGeom:
     """An oriented box in a link frame (m); ``link`` −1 = base/world."""
@@ -248,18 +215,18 @@ def jaw_tip_points(spec: ForwarderSpec = DEFAULT_SPEC) -> tuple[np.ndarray, np.n
     return pts[0], pts[1]
 
 
-def static_boxes(spec: ForwarderSpec = DEFAULT_SPEC) -> list[tuple[BoxGeom, int]]:
-    """Chassis, bunk floor and stakes (world frame) with their friction material, as in the MJCF."""
+def static_boxes(spec: ForwarderSpec = DEFAULT_SPEC) -> list[BoxGeom]:
+    """Chassis, bunk floor and stakes (world frame), as in the MJCF."""
     b, eye = spec.bunk, np.eye(3)
     bl = spec.link("base")
-    out = [(BoxGeom("chassis", -1, np.array(bl.box_center_m), eye, np.array(bl.box_half_m)), MAT_BUNK),
-           (BoxGeom("bunk_floor", -1, np.array([b.center_x_m, 0.0, b.floor_top_z_m - b.floor_thickness_m / 2]), eye,
-                    np.array([b.length_m / 2, b.inner_half_width_m + 0.1, b.floor_thickness_m / 2])), MAT_BUNK)]
+    out = [BoxGeom("chassis", -1, np.array(bl.box_center_m), eye, np.array(bl.box_half_m)),
+           BoxGeom("bunk_floor", -1, np.array([b.center_x_m, 0.0, b.floor_top_z_m - b.floor_thickness_m / 2]), eye,
+                   np.array([b.length_m / 2, b.inner_half_width_m + 0.1, b.floor_thickness_m / 2]))]
     sx, sy = b.stake_half_size_m
     for i, x in enumerate(b.stake_x_m):
         for side, y in (("l", b.inner_half_width_m + sy), ("r", -(b.inner_half_width_m + sy))):
-            out.append((BoxGeom(f"stake_{i}{side}", -1, np.array([x, y, b.floor_top_z_m + b.stake_height_m / 2]), eye,
-                                np.array([sx, sy, b.stake_height_m / 2])), MAT_BUNK))
+            out.append(BoxGeom(f"stake_{i}{side}", -1, np.array([x, y, b.floor_top_z_m + b.stake_height_m / 2]), eye,
+                               np.array([sx, sy, b.stake_height_m / 2])))
     return out
 
 
@@ -417,7 +384,7 @@ class ExudynForwarderModel:
         spec = self.spec
         mu_log = spec.log.friction
         static = [ground_box(spec)]
-        for b, _ in static_boxes(spec):
+        for b in static_boxes(spec):
             static.append(ContactBox(b.name, -1, b.center_m, b.rotation, b.half_m, max(spec.bunk.friction, mu_log),
                                      floor=b.name == "bunk_floor"))
         mu_jaw = max(spec.jaw_friction, mu_log)
@@ -535,7 +502,9 @@ class ExudynForwarderModel:
     def set_state(self, q: np.ndarray, qd: np.ndarray, log_pose: np.ndarray,
                   log_velocity: np.ndarray | None = None) -> None:
         """Set the crane joints (9, spec convention), their rates and the log pose (x y z qw qx qy qz, world) with
-        its velocity (6: linear world, angular local; default 0); time restarts at 0."""
+        its velocity (6: linear world, angular local; default 0); time restarts at 0, the friction stick springs
+        and the loads the co-simulation hook writes are cleared and the solver is re-initialized at the next
+        :meth:`advance`, so the system continues exactly as a freshly built one set to the same state."""
         q, qd, log_pose = (np.asarray(x, dtype=float).reshape(-1) for x in (q, qd, log_pose))
         if q.shape != (9,) or qd.shape != (9,) or log_pose.shape != (7,):
             raise ExudynModelError(f"set_state needs q (9,), qd (9,), log pose (7,), got {q.shape}, {qd.shape}, "
@@ -561,6 +530,7 @@ class ExudynForwarderModel:
         sd.SetODE2Coordinates_t(v, configuration=exu.ConfigurationType.Initial)
         sd.SetODE2Coordinates(c, configuration=exu.ConfigurationType.Current)
         sd.SetODE2Coordinates_t(v, configuration=exu.ConfigurationType.Current)
+        self._clear_coupling_loads()
         self.time_s = 0.0
         self.t_accepted = 0.0
         self._initialized = False
@@ -568,6 +538,21 @@ class ExudynForwarderModel:
         self.contact.reset()
         self.last_contact = None
         self.contact_tau = np.zeros(9)
+
+    def _clear_coupling_loads(self) -> None:
+        """Put every load the co-simulation hook writes back to its value in a freshly built system: log force
+        and torque, joint forces and the jaw synchronization targets all zero. The solver's initialization
+        computes the initial accelerations from these before the first pre-step hook of the episode runs, so a
+        value left over from the previous episode would change the new episode's trajectory."""
+        zero3, zero9 = [0.0] * 3, [0.0] * len(self.frames)
+        self.mbs.SetLoadParameter(self.lLogForce, "loadVector", zero3)
+        self.mbs.SetLoadParameter(self.lLogTorque, "loadVector", zero3)
+        self.mbs.SetObjectParameter(self.oKT, "jointForceVector", zero9)
+        self.mbs.SetObjectParameter(self.oKT, "jointPositionOffsetVector", zero9)
+        self.mbs.SetObjectParameter(self.oKT, "jointVelocityOffsetVector", zero9)
+        if getattr(self, "_jaw_sync", False):
+            self._offset = list(zero9)
+            self._voffset = list(zero9)
 
     def crane_q(self) -> np.ndarray:
         """Current joint values (9, spec convention)."""
@@ -735,24 +720,3 @@ class ExudynForwarderModel:
             d = box_distance(centers, pl + rl @ b.center_m, rl @ b.rotation, b.half_m)
             out[JAW_LINKS.index(b.link)] |= bool((d <= r + margin_m).any())
         return out
-
-
-def cylinder_geometry(frames_q: list[tuple[np.ndarray, np.ndarray]], frames: tuple[JointFrame, ...],
-                      mount: CylinderMount) -> tuple[float, float]:
-    """Bushing distance L (m) and its derivative dL/dq (m/rad) of a lift/tilt cylinder from the link frames.
-
-    The base point is on the parent link of ``mount.joint``, the rod point on the link it moves; dL/dq =
-    (d/L)·(a × (p_rod − p_joint)) with a the world joint axis (spec sign) — the moment arm of the closed loop.
-    """
-    names = [f.link for f in frames]
-    ib, ir = names.index(mount.base_body), names.index(mount.rod_body)
-    rb, pb = frames_q[ib]
-    rr, pr = frames_q[ir]
-    a = pb + rb @ np.asarray(mount.base_point_m)
-    b = pr + rr @ np.asarray(mount.rod_point_m)
-    d = b - a
-    length = float(np.linalg.norm(d))
-    f = frames[ir]
-    axis_w = rr @ np.asarray(f.axis, dtype=float)
-    db_dq = axis_w if f.prismatic else np.cross(axis_w, b - pr)
-    return length, float(d @ db_dq / length)

@@ -135,13 +135,17 @@ class ExudynWorld:
     # ------------------------------------------------------------------ API
     def reset(self, crane_q: np.ndarray, log_pose: np.ndarray) -> np.ndarray:
         """Put the crane at ``crane_q`` (9) at rest, the log at ``log_pose`` (7), statically initialize the
-        actuators (pressures that hold gravity) and return the joint values used (= ``crane_q``)."""
+        actuators (pressures that hold gravity) and return the joint values used (= ``crane_q``). Everything that
+        evolves during an episode (multibody state and solver, contact stick springs, actuator and pump state,
+        goal ramp, pump energy) restarts, so the episode is the one a freshly built world would play;
+        :attr:`max_pressure_pa` stays the peak over the world's lifetime."""
         q = np.asarray(crane_q, dtype=float).copy()
         self.model.set_state(q, np.zeros(9), np.asarray(log_pose, dtype=float))
         self.model.set_joint_forces(np.zeros(9))
         self.act.reset(q, self.model.gravity_torques(q))
         self.goal_prev = self.goal = q[list(ACTIVE_INDEX)].copy()
         self.t0 = 0.0
+        self.period_energy_j = 0.0
         self.error = ""
         return q
 

@@ -23,7 +23,6 @@ Contact design (why these settings):
 
 from __future__ import annotations
 
-import argparse
 import math
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
@@ -32,6 +31,8 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
+from fidelity import cli
+from fidelity.files import atomic_write_text
 from fidelity.spec import (
     ACTIVE_JOINT_NAMES,
     BOOM_ELEVATION_AT_ZERO_RAD,
@@ -280,14 +281,18 @@ def build_model(spec: ForwarderSpec = DEFAULT_SPEC, options: SimOptions = SimOpt
 
 
 def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(description="Write the generated forwarder MJCF (open it in MuJoCo's viewer).")
+    parser = cli.ArgumentParser(prog="python -m fidelity.lowfi.mjcf",
+                                description="Write the generated forwarder MJCF (open it in MuJoCo's viewer).")
     parser.add_argument("--out", type=Path, default=Path("forwarder.xml"), help="output MJCF path")
-    parser.add_argument("--rough-cubes", type=int, default=0, help="terrain cubes reserved for rough ground")
+    parser.add_argument("--rough-cubes", type=cli.nonnegative_int, default=0,
+                        help="terrain cubes reserved for rough ground")
     args = parser.parse_args(argv)
+    with cli.refusing():
+        cli.refuse_unwritable_file(args.out, "--out")
     xml = build_mjcf(DEFAULT_SPEC, SimOptions(rough_cubes=args.rough_cubes))
     mujoco.MjModel.from_xml_string(xml)  # fail here, not in the viewer, if it does not compile
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(xml)
+    atomic_write_text(args.out, xml)
     print(f"wrote {args.out} ({len(xml)} bytes)")
 
 

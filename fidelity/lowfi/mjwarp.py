@@ -135,6 +135,7 @@ class MjWarpSim:
         ix = self.index
         self._active_qpos_t = torch.tensor(ix.active_qpos, device=self.device)
         self._active_qvel_t = torch.tensor(ix.active_qvel, device=self.device)
+        self._crane_qpos_t = torch.tensor(ix.crane_qpos, device=self.device)
         lut = torch.zeros(self.mj_model.ngeom, dtype=torch.long, device=self.device)
         lut[list(ix.jaw_geoms_left)] = 1
         lut[list(ix.jaw_geoms_right)] = 2
@@ -219,12 +220,12 @@ class MjWarpSim:
         self._mask.copy_(mask)
         self._run("reset", lambda: self._mjw.reset_data(self.m, self.d, self._mask_wp))
         qpos = self._qpos.clone()
-        qpos[:, ix.crane_qpos] = crane_q
+        qpos[:, self._crane_qpos_t] = crane_q  # device index tensors: no host→GPU copy per reset
         qpos[:, ix.log_qpos:ix.log_qpos + 7] = log_pose
         mk = mask[:, None]
         self._qpos.copy_(torch.where(mk, qpos, self._qpos))
         self._qvel.copy_(torch.where(mk, torch.zeros_like(self._qvel), self._qvel))
-        self._ctrl.copy_(torch.where(mk, crane_q[:, ix.active_qpos], self._ctrl))
+        self._ctrl.copy_(torch.where(mk, crane_q[:, self._active_qpos_t], self._ctrl))
         self._run("sense", self._sense)
 
     def set_state(self, mask: torch.Tensor, qpos: torch.Tensor, qvel: torch.Tensor, ctrl: torch.Tensor) -> None:

@@ -5,10 +5,13 @@ Usage::
     python -m hydraulics.fmus.build --out DIR                   # FMI 2.0: DIR/hydraulic_cylinder.fmu
     python -m hydraulics.fmus.build --out DIR --fmi-version 3   # FMI 3.0: DIR/hydraulic_cylinder_fmi3.fmu
 
-Both FMUs compile the same model core (``hydraulic_cylinder/hc_model.h``) with
-their own FMI entry points (``hydraulic_cylinder.c`` for FMI 2.0,
-``hydraulic_cylinder_fmi3.c`` for FMI 3.0); the variable names and value
-references are identical, so one mapping file serves both.
+Both FMUs compile the hydraulic core (``hydraulics/_core/core.c``, the one
+implementation of the model) and its mapping onto the FMU variables
+(``hydraulic_cylinder/cylinder_instance.h``) with their own FMI entry points
+(``hydraulic_cylinder.c`` for FMI 2.0, ``hydraulic_cylinder_fmi3.c`` for
+FMI 3.0); the variable names and value references are identical, so one
+mapping file serves both.  The FMU's ``sources/`` folder holds every file it
+was compiled from.
 
 The variable table ``VARIABLES`` below is the single source of truth: it
 generates ``modelDescription.xml`` and the C header ``variables.h`` (value
@@ -29,6 +32,7 @@ import sys
 import tempfile
 import zipfile
 
+from .._core.binding import CORE_HEADER, CORE_SOURCE
 from ..components import EndStopConfig, FluidConfig, FrictionConfig, SupplyConfig, ValveConfig
 
 SRC_DIR = pathlib.Path(__file__).resolve().parent / "hydraulic_cylinder"
@@ -39,7 +43,7 @@ _FLAVOURS = {
     2: ("hydraulic_cylinder.fmu", "hydraulic_cylinder.c", "fmi2_min.h", "linux64"),
     3: ("hydraulic_cylinder_fmi3.fmu", "hydraulic_cylinder_fmi3.c", "fmi3_min.h", "x86_64-linux"),
 }
-_COMMON_SOURCES = ("hc_model.h",)
+_COMMON_SOURCES = ("cylinder_instance.h",)
 
 _fl, _fr, _es, _sp = FluidConfig(), FrictionConfig(), EndStopConfig(), SupplyConfig()
 _va = ValveConfig(rated_flow_m3_s=50.0 / 60000.0)
@@ -115,8 +119,9 @@ def fmu_filename(fmi_version: int = 2) -> str:
 
 
 def _sources(fmi_version: int = 2) -> list[pathlib.Path]:
+    """Every file the FMU is compiled from: entry points, declarations, instance logic, the hydraulic core."""
     _, c_file, decl, _ = _FLAVOURS[_check_version(fmi_version)]
-    return [SRC_DIR / c_file] + [SRC_DIR / n for n in sorted((decl,) + _COMMON_SOURCES)]
+    return [SRC_DIR / c_file] + [SRC_DIR / n for n in sorted((decl,) + _COMMON_SOURCES)] + [CORE_SOURCE, CORE_HEADER]
 
 
 def source_hash(fmi_version: int = 2) -> str:
@@ -271,7 +276,8 @@ def build_fmu(out_dir: str | pathlib.Path, force: bool = False, cc: str | None =
         (gen / "variables.h").write_text(variables_header(fmi_version))
         so = tmp / f"{MODEL_IDENTIFIER}.so"
         cmd = [cc, "-O2", "-std=c99", "-fPIC", "-shared", "-fvisibility=hidden", "-Wall", "-Wextra", "-Werror",
-               "-Wno-unused-parameter", f"-I{gen}", f"-I{SRC_DIR}", str(SRC_DIR / c_file),
+               "-Wno-unused-parameter", f"-I{gen}", f"-I{SRC_DIR}", f"-I{CORE_SOURCE.parent}",
+               str(SRC_DIR / c_file),
                "-o", str(so), "-lm"]
         res = subprocess.run(cmd, capture_output=True, text=True)
         if res.returncode != 0:
@@ -288,12 +294,12 @@ def build_fmu(out_dir: str | pathlib.Path, force: bool = False, cc: str | None =
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--out", default=str(pathlib.Path(__file__).resolve().parent / "build"),
-                    help="output folder (default hydraulics/fmus/build)")
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0],
+                                 formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    ap.add_argument("--out", default=str(pathlib.Path(__file__).resolve().parent / "build"), help="output folder")
     ap.add_argument("--force", action="store_true", help="rebuild even if up to date")
     ap.add_argument("--fmi-version", type=int, choices=FMI_VERSIONS, default=2,
-                    help="FMI version: 2 -> hydraulic_cylinder.fmu (default), 3 -> hydraulic_cylinder_fmi3.fmu")
+                    help="FMI version: 2 -> hydraulic_cylinder.fmu, 3 -> hydraulic_cylinder_fmi3.fmu")
     args = ap.parse_args(argv)
     path = build_fmu(args.out, force=args.force, fmi_version=args.fmi_version)
     print(path)

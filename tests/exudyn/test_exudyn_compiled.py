@@ -8,13 +8,15 @@ import numpy as np
 import pytest
 
 from fidelity.exudyn._compiled import build
-from fidelity.exudyn.actuation import ActuationConfig, HydraulicActuation
+from fidelity.exudyn.actuation import FUNCTIONS, ActuationConfig, HydraulicActuation
 from fidelity.exudyn.env import make_sim_config
-from fidelity.exudyn.hydraulics_fast import CompiledCircuit
 from fidelity.exudyn.model import ExudynForwarderModel, forward_kinematics, joint_frames, quat_to_matrix
 from fidelity.exudyn.sim import ExudynWorld
 from fidelity.spec import DEFAULT_SPEC
+from hydraulics import ActuatorState
+from hydraulics._core import binding as core
 from tests.exudyn.reference_trajectory import Q0, reset_scenario  # the shared scripted scenario
+from tests.hydraulics.reference_integrator import reference_circuit_step
 
 SPEC = DEFAULT_SPEC
 RTOL = 1e-9
@@ -37,46 +39,60 @@ def _hydraulic_pair():
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
-def test_compiled_circuit_step_matches_python_fast_step(seed):
-    """Random states and commands, several steps each, incl. relief, cavitation, end stops, saturated flow."""
-    ref, nat = _hydraulic_pair()
-    circ = CompiledCircuit(ref.actuators, ref.supply)  # drop-in mode: the state lives in the actuator objects
+def test_compiled_actuation_circuit_matches_reference_oracle(seed):
+    """The core compiled into the Exudyn library, driven through fwd_actuation_step (fixed valve commands), against
+    the Python test oracle: random states and commands, several steps each, incl. relief, cavitation, end stops and
+    saturated flow sharing."""
+    _, nat = _hydraulic_pair()
+    cfgs = [nat.configs[n] for n in FUNCTIONS]
+    lay = core.layout()
+    out_of = {n: i for i, n in enumerate(lay.output)}
+    relief, floor = nat.supply.relief_pressure_pa, cfgs[0].fluid.cavitation_floor_pa
     rng = np.random.default_rng(seed)
-    stroke = np.array([0.0, 0.68, 0.40, 1.2, 0.0, 0.12])
     seen = dict(relief=0, floor=0, stop=0, saturated=0)
     for trial in range(60):
-        for a in ref.actuators:
-            a.reset()
-            a._pa, a._pb = (float(x) for x in rng.uniform(1e3, 2.7e7, 2))  # incl. near the floor, beyond relief
-            a._xv, a._xvd = rng.uniform(-1, 1), rng.uniform(-5, 5)
         u = np.clip(rng.uniform(-1.5, 1.5, 6), -1, 1) * (rng.random(6) > 0.2)
-        pos = rng.uniform(-0.05, 1.1, 6) * np.where(np.isfinite(stroke) & (stroke > 0), stroke, 1.0)
-        vel = rng.normal(0, 0.3, 6)
+        all_open = trial % 4 == 0  # every valve fully open: the pump saturates (sum of rated flows > Q_max)
+        if all_open:
+            u = np.sign(rng.uniform(-1, 1, 6))
+        states = []
+        for a, uk in zip(nat.actuators, u):
+            st = ActuatorState(*rng.uniform(1e3, 2.7e7, 2), uk if all_open else rng.uniform(-1, 1),
+                               0.0 if all_open else rng.uniform(-5, 5))  # pressures incl. beyond the relief
+            a.set_state(st)
+            states.append([st.pressure_a_pa, st.pressure_b_pa, st.spool_position, st.spool_velocity_1_s])
+        nat.valve_override = u
+        q = Q0 + 0.4 * rng.standard_normal(9)
+        qd = rng.normal(0, 0.5, 9)
         for _ in range(4):
-            states = [a.get_state() for a in ref.actuators]
-            f0, pa0, pb0, p0 = ref.fast.step(u, pos, vel, 2e-3)
-            after = [a.get_state() for a in ref.actuators]
-            for a, s in zip(ref.actuators, states):
-                a.set_state(s)
-            f1, pa1, pb1, p1 = circ.step(u, pos, vel, 2e-3)
-            assert _close(f0, f1, 1e3) <= RTOL and _close(pa0, pa1) <= RTOL and _close(pb0, pb1) <= RTOL
-            assert abs(p0 - p1) <= RTOL * max(abs(p0), 1.0)
-            for s0, s1 in zip(after, [a.get_state() for a in ref.actuators]):
-                assert _close([s0.pressure_a_pa, s0.pressure_b_pa, s0.spool_position, s0.spool_velocity_1_s,
-                               s0.time_s], [s1.pressure_a_pa, s1.pressure_b_pa, s1.spool_position,
-                                            s1.spool_velocity_1_s, s1.time_s]) <= RTOL
-            seen["relief"] += int(np.any(np.isclose(np.r_[pa0, pb0], [a.chamber_params.p_relief for a in
-                                                                       ref.actuators] * 2)))
-            seen["floor"] += int(np.any(np.isclose(np.r_[pa0, pb0], [a.chamber_params.p_floor for a in
-                                                                      ref.actuators] * 2)))
-            seen["stop"] += int(np.any((pos + vel * 2e-3 > stroke) & (stroke > 0)) or np.any(pos + vel * 2e-3 < 0))
-            seen["saturated"] += int(np.sum(np.abs(u) > 0.9) >= 4)
-            pos = pos + vel * 2e-3
+            res = nat.step(np.zeros(7), np.zeros(7), q, qd, 2e-3)
+            pos, vel, _ = nat.kinematics(q, qd)  # the Python kinematics: the same actuator positions as the C ones
+            ref, ref_totals = reference_circuit_step(cfgs, nat.supply, states, nat.valve_override, pos, vel, 2e-3)
+            got = nat.compiled_step.circuit_out
+            for j in range(6):
+                row = dict(zip(lay.output, got[j * len(lay.output):(j + 1) * len(lay.output)].tolist()))
+                err = max(abs(row[n] - ref[n][j]) / max(abs(ref[n][j]), 1e-5 if n.endswith("m3_s") else 1e2)
+                          for n in ("force", "pressure_a_pa", "pressure_b_pa", "flow_a_m3_s", "meter_in_flow_m3_s"))
+                assert err <= RTOL, (trial, j, err)
+            assert res.pump_power_w == pytest.approx(ref_totals["pump_power_w"], rel=RTOL, abs=1e-6)
+            np.testing.assert_allclose(res.pressure_a_pa, ref["pressure_a_pa"], rtol=RTOL)
+            for s_ref, a in zip(states, nat.actuators):
+                st = a.get_state()
+                assert st.pressure_b_pa == pytest.approx(s_ref[1], rel=RTOL)
+                assert st.spool_velocity_1_s == pytest.approx(s_ref[3], rel=RTOL, abs=1e-9)
+            p = np.r_[res.pressure_a_pa, res.pressure_b_pa]
+            seen["relief"] += int(np.any(np.isclose(p, relief)))
+            seen["floor"] += int(np.any(np.isclose(p, floor)))
+            seen["stop"] += int(any(abs(got[j * len(lay.output) + out_of["end_stop"]]) > 0 for j in range(6)))
+            seen["saturated"] += int(got[6 * len(lay.output) + lay.total.index("flow_scale")] < 1.0)
+            q = q + qd * 2e-3
     assert all(v > 0 for v in seen.values()), seen  # the cases the test is meant to cover were exercised
 
 
 def test_compiled_actuation_step_matches_python_servo_and_circuit():
-    """Kinematics + servo + circuit + joint torques (HydraulicActuation.step) over random poses/goals."""
+    """Kinematics + servo + circuit + joint torques (HydraulicActuation.step) over random poses/goals: the C servo
+    layer and the core compiled into the Exudyn library vs the Python servo layer and the hydraulics package's
+    core library."""
     ref, nat = _hydraulic_pair()
     model = ExudynForwarderModel(SPEC)
     g = model.gravity_torques(Q0)
@@ -97,7 +113,7 @@ def test_compiled_actuation_step_matches_python_servo_and_circuit():
         assert _close(a.pressure_a_pa, b.pressure_a_pa) <= RTOL and _close(a.pressure_b_pa, b.pressure_b_pa) <= RTOL
         assert abs(a.pump_power_w - b.pump_power_w) <= RTOL * max(1.0, abs(a.pump_power_w))
     assert ref.max_pressure_pa == pytest.approx(nat.max_pressure_pa, rel=RTOL)
-    for s0, s1 in zip(ref.get_state(), nat.get_state()):  # get_state brings the actuator objects up to date
+    for s0, s1 in zip(ref.get_state(), nat.get_state()):  # the core state blocks of both actuation objects
         assert s0.pressure_a_pa == pytest.approx(s1.pressure_a_pa, rel=RTOL) and s0.time_s == pytest.approx(s1.time_s)
 
 
@@ -223,6 +239,9 @@ def test_world_with_compiled_path_follows_reference_trajectory(backend, contact,
 
 
 def test_missing_compiler_falls_back_to_numpy_with_one_warning(monkeypatch, tmp_path):
+    """Without the Exudyn library the world runs the Python kinematics, contact and servo layer around the hydraulic
+    core (loaded before: a machine with no compiler at all needs the prebuilt core, see the next test)."""
+    core.load()
     monkeypatch.setattr(build, "_LIB", None)
     monkeypatch.setattr(build, "_TRIED", False)
     monkeypatch.setenv("FORWARDER_COMPILED_CACHE", str(tmp_path))
@@ -230,6 +249,8 @@ def test_missing_compiler_falls_back_to_numpy_with_one_warning(monkeypatch, tmp_
     with pytest.warns(RuntimeWarning, match="numpy reference"):
         w = ExudynWorld(SPEC, make_sim_config("hydraulic", contact=True))
     assert w.coupling is None and w.act.compiled_step is None and w.model.contact.compiled_step is None
+    w.reset(Q0, np.array([4.0, 0.0, 0.3, 1.0, 0.0, 0.0, 0.0]))
+    assert w.step(), w.error  # the hydraulic circuit still steps (the core)
     import warnings
 
     with warnings.catch_warnings():
@@ -239,17 +260,23 @@ def test_missing_compiler_falls_back_to_numpy_with_one_warning(monkeypatch, tmp_
 
 
 def test_prebuilt_library_is_used_without_compiler_only_for_these_sources(monkeypatch, tmp_path):
-    """A compiler-less machine loads an exported library keyed by the source hash, and nothing else."""
+    """A compiler-less machine loads the exported libraries (hot path and hydraulic core) keyed by the source hash,
+    and nothing else."""
     exported = build.export(tmp_path / "pre")
     assert exported.parent.name == build.source_hash(None)
+    assert (tmp_path / "pre" / core.LIBRARY.source_hash(None) / "libhydraulics_core.so").is_file()
     monkeypatch.setenv("FORWARDER_COMPILED_CACHE", str(tmp_path / "cache"))
     monkeypatch.setattr(build, "find_compiler", lambda: None)
+    monkeypatch.setattr(core, "find_compiler", lambda: None)
     monkeypatch.setenv("FORWARDER_COMPILED_PREBUILT", str(tmp_path / "pre"))
     assert build.build() == exported
     monkeypatch.setattr(build, "_LIB", None)
     monkeypatch.setattr(build, "_TRIED", False)
+    monkeypatch.setattr(core, "_LIB", None)
+    monkeypatch.setattr(core, "_LAYOUT", None)
     w = ExudynWorld(SPEC, make_sim_config("hydraulic", contact=True))
-    assert w.coupling is not None
+    assert w.coupling is not None and core._LIB is not None
+    assert not (tmp_path / "cache").exists()  # nothing compiled: both libraries came from the export
     # a library exported from other sources sits under another hash: not picked up
     exported.parent.rename(tmp_path / "pre" / "0000000000000000")
     with pytest.raises(build.CompiledBuildError, match="no prebuilt library"):

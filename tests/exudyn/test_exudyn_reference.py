@@ -1,4 +1,4 @@
-"""The optimized code paths (fast hydraulics, contact broad phase, fewer Python calls) reproduce the trajectories
+"""The optimized code paths (hydraulic core in C, contact broad phase, fewer Python calls) reproduce the trajectories
 of the original implementation (tests/exudyn/data/reference_trajectory.json, generated before the changes)."""
 
 from __future__ import annotations
@@ -21,8 +21,8 @@ def test_trajectory_matches_reference(name):
         np.testing.assert_allclose(got[key], ref[key], rtol=1e-3, atol=1e-4, err_msg=f"{name}: {key}")
     np.testing.assert_allclose(got["H_l"], ref["H_l"], atol=1e-4, err_msg=f"{name}: H_l")
     # chamber pressures: end of the run within 1e-3 relative (grasp cases 3e-3); along the run within 2 % of the
-    # chamber's peak. The fast circuit step agrees with the library to 1e-13 per step
-    # (test_exudyn_hydraulics_fast); in the grasp cases (log bouncing in the jaws) the stiff oil columns turn the
+    # chamber's peak. The core's circuit step agrees with the Python test oracle within 1e-9 per step
+    # (test_exudyn_hydraulics_core); in the grasp cases (log bouncing in the jaws) the stiff oil columns turn the
     # resulting µm position differences into tens of kPa: measured 0.13 % at the end, 0.95 % peak.
     g, r = np.array(got["pressure"]), np.array(ref["pressure"])
     rtol = 3e-3 if "grasp" in name else 1e-3

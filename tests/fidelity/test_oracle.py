@@ -8,7 +8,7 @@ from fidelity import oracle
 def test_oracle_loads_logs_on_fixed_seed_set():
     result = oracle.run_oracle(episodes=32, seed=123, device="cpu", num_envs=32, progress=False)
     assert result["episodes"] == 32
-    assert result["success_rate_strict"] >= 0.8, result  # the bar is >= 80 % strict over >= 256
+    assert result["success_rate_strict"] >= 0.8, result  # the required bar: >= 80 % strict over >= 256
     assert result["success_rate_paper"] >= result["success_rate_strict"] - 0.05
     assert sum(result["failure_reasons"].values()) == 32
 

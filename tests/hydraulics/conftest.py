@@ -49,7 +49,7 @@ def mass_load():
 
 @pytest.fixture(scope="session")
 def reference_fmu(tmp_path_factory):
-    """Build the reference hydraulic-cylinder FMU once per session (gcc)."""
+    """Build the reference hydraulic-cylinder FMU once per test run (gcc)."""
     from hydraulics.fmus.build import build_fmu
 
     out = tmp_path_factory.mktemp("fmu")

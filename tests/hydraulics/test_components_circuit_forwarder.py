@@ -191,9 +191,9 @@ def test_forwarder_circuit_closed_valves_hold_grapple(mass_load):
     assert circ.n == 6
 
 
-def test_readme_shows_current_sizing_table():
+def test_docs_show_current_sizing_table():
     import pathlib
-    readme = (pathlib.Path(__file__).resolve().parents[2] / "hydraulics" / "README.md").read_text()
+    readme = (pathlib.Path(__file__).resolve().parents[2] / "docs" / "hydraulics.md").read_text()
     start = readme.index("<!-- sizing-table:start -->") + len("<!-- sizing-table:start -->")
     end = readme.index("<!-- sizing-table:end -->")
     assert readme[start:end].strip() == sizing_table_markdown().strip()

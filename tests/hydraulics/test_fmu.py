@@ -64,17 +64,19 @@ def _run(act, dt=1e-3, duration=1.5):
         out = act.step(u(k * dt), s, v, dt)
         v += (out.force - load) / m * dt
         s += v * dt
-        rows.append((out.force, out.pressure_a_pa, out.pressure_b_pa, s))
+        rows.append((out.force, out.pressure_a_pa, out.pressure_b_pa, out.pump_power_w, s))
     return np.array(rows)
 
 
-def test_native_and_fmu_agree_within_one_percent(fmu_act):
+def test_native_and_fmu_agree_to_round_off(fmu_act):
+    """The FMU compiles the same hydraulic core as the model actuator (a circuit of one on its own pump): force,
+    pressures, pump power and the driven mass agree to round-off (measured 2e-14 of each column's peak)."""
     nat = _run(ModelCylinderActuator(CFG, SUPPLY))
     fmu = _run(fmu_act)
-    for col in range(3):
+    for col in range(5):
         scale = np.max(np.abs(nat[:, col]))
-        assert np.max(np.abs(nat[:, col] - fmu[:, col])) <= 0.01 * scale
-    assert np.max(np.abs(nat[:, 3] - fmu[:, 3])) < 1e-4
+        assert np.max(np.abs(nat[:, col] - fmu[:, col])) <= 1e-12 * scale, col
+    assert nat[:, 3].max() > 1e3  # the pump works in this test (W)
 
 
 def test_fmu_reset_and_state_restore(fmu_act):

@@ -14,7 +14,7 @@ from hydraulics.fmu import FmuActuator, FmuError, load_mapping, reference_cylind
 
 @pytest.fixture(scope="session")
 def reference_fmu3(tmp_path_factory):
-    """Build the FMI 3.0 reference FMU once per session (gcc)."""
+    """Build the FMI 3.0 reference FMU once per test run (gcc)."""
     from hydraulics.fmus.build import build_fmu
 
     return build_fmu(tmp_path_factory.mktemp("fmu3"), fmi_version=3)
@@ -43,7 +43,9 @@ def test_fmu3_builds_and_validates(reference_fmu3):
         xml = z.read("modelDescription.xml").decode()
     assert "binaries/x86_64-linux/hydraulic_cylinder.so" in names
     assert not any(n.startswith("binaries/linux64") for n in names)
-    assert "sources/hc_model.h" in names and 'causality="independent"' in xml
+    # the FMU carries the hydraulic core it was compiled from (the package's one implementation of the model)
+    assert {"sources/core.c", "sources/core.h", "sources/cylinder_instance.h"} <= set(names)
+    assert 'causality="independent"' in xml
     mtime = reference_fmu3.stat().st_mtime_ns
     assert build_fmu(reference_fmu3.parent, fmi_version=3) == reference_fmu3  # idempotent: no rebuild
     assert reference_fmu3.stat().st_mtime_ns == mtime
@@ -63,14 +65,14 @@ def test_fmu3_loaded_through_fmi3_path(fmu3_act):
     assert fmu3_act._fmu.getFloat64([t_vr]) == pytest.approx([1e-3])
 
 
-def test_native_and_fmu3_agree_within_one_percent(fmu3_act, reference_fmu):
+def test_native_and_fmu3_agree_to_round_off(fmu3_act, reference_fmu):
+    """Same hydraulic core as the model actuator: agreement to round-off (measured 2e-14 of each column's peak)."""
     nat = _run(ModelCylinderActuator(CFG, SUPPLY))
     fmu = _run(fmu3_act)
-    for col in range(3):
+    for col in range(5):
         scale = np.max(np.abs(nat[:, col]))
-        assert np.max(np.abs(nat[:, col] - fmu[:, col])) <= 0.01 * scale
-    assert np.max(np.abs(nat[:, 3] - fmu[:, 3])) < 1e-4
-    # same C model core: the FMI 2.0 FMU gives the identical trajectory
+        assert np.max(np.abs(nat[:, col] - fmu[:, col])) <= 1e-12 * scale, col
+    # same core and instance logic: the FMI 2.0 FMU gives the identical trajectory
     with FmuActuator(MAPPING, fmu_path=reference_fmu, parameters=reference_cylinder_parameters(CFG, SUPPLY)) as a2:
         assert np.array_equal(_run(a2), fmu)
 

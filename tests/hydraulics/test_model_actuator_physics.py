@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 import pytest
+from scipy.integrate import solve_ivp
 
 from hydraulics import (
     CylinderConfig,
@@ -16,6 +17,7 @@ from hydraulics import (
     SupplyConfig,
     ValveConfig,
 )
+from tests.hydraulics.reference_integrator import params_for, pressure_rates
 
 SUPPLY = SupplyConfig()  # 24 MPa, relief 26 MPa, margin 2 MPa, 180 l/min, tank 0.1 MPa
 B_OIL, B_CYL, B_HOSE = 1.65e9, 2.1e11, 7.0e8
@@ -130,14 +132,11 @@ def test_end_stop_finite_and_stops(mass_load, u, limit):
 
 
 def test_against_scipy_radau():
-    """Backward-Euler substeps at dt = 5 ms track scipy Radau on the same ODE (spool + pressures)."""
-    from scipy.integrate import solve_ivp
-
-    from hydraulics.integrator import pressure_rates
-
+    """The core's backward-Euler substeps at dt = 5 ms track scipy Radau on the model ODE (spool + pressures;
+    right-hand side from the Python test oracle)."""
     cfg = cylinder()
     act = ModelCylinderActuator(cfg, SUPPLY)
-    prm = act.chamber_params
+    prm = params_for(cfg, SUPPLY)
     st = act.equilibrium_state(10e3, 0.3)
     act.reset(st)
     w, z = 2 * math.pi * 15.0, 0.8

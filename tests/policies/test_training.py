@@ -2,14 +2,19 @@
 
 import csv
 import json
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
 import torch
 
+from fidelity.lowfi.env import make_env
 from policies import evaluate as ev
 from policies import train as tr
 from policies.checkpoint import CheckpointError, validate_checkpoint
+from policies.config import PPOConfig
+from policies.distributed import DistributedOnPolicyRunner
+from policies.envs import RewardScaledEnv
 
 
 def run_train(out: Path, *extra: str) -> dict:
@@ -304,3 +309,17 @@ def test_dr_demonstrations_on_a_level_machine():
         make_training_env(2, "cpu", TaskConfig(), 0, domain_randomization=True, dr_max_incline_deg=45.0)
     with pytest.raises(SystemExit):
         pretrain.main(["--device", "cpu", "--dr-max-incline-deg", "0", "--out", "/nonexistent/x"])
+
+
+def test_runner_architecture_printed_once_per_configuration(capsys):
+    """rsl-rl prints the observation sets and the actor/critic each time a runner is built (a transfer run builds
+    four); a second runner of the same configuration in the process is silent, another configuration prints."""
+    DistributedOnPolicyRunner._printed_configs.clear()  # whatever earlier tests built in this process
+    env = RewardScaledEnv(make_env(2, device="cpu", backend="mjc", seed=0), 1.0)
+    for cfg in (PPOConfig(), PPOConfig(), replace(PPOConfig(), learning_rate=1e-5)):  # lr: same architecture
+        DistributedOnPolicyRunner(env, cfg.train_cfg(), log_dir=None, device="cpu")
+    out = capsys.readouterr().out
+    assert out.count("Actor Model:") == 1 and out.count("Critic Model:") == 1
+    assert out.count("Resolved observation sets") == 1
+    DistributedOnPolicyRunner(env, replace(PPOConfig(), hidden_dims=[64, 64]).train_cfg(), log_dir=None, device="cpu")
+    assert capsys.readouterr().out.count("Actor Model:") == 1  # another architecture is printed

@@ -1,4 +1,5 @@
-"""A tiny low-fidelity checkpoint trained in the fixture (a few CPU PPO iterations): no shipped policy exists yet."""
+"""A tiny low-fidelity checkpoint trained in the fixture (a few CPU PPO iterations), so the transfer tests do not
+depend on the shipped policy."""
 
 from pathlib import Path
 

@@ -42,3 +42,16 @@ def test_compare_bad_input(tmp_path):
         cf.main(["--fmu", str(tmp_path / "x.fmu"), "--json", str(tmp_path / "a.json")])
     with pytest.raises(SystemExit, match="does not exist"):
         cf.main(["--checkpoint", str(tmp_path / "none.pt"), "--fidelities", "mjc", "--json", str(tmp_path / "a.json")])
+
+
+def test_compare_keeps_an_existing_result_without_force(tmp_path):
+    """An existing --json is refused before any simulation (no checkpoint is even read); the default goes to out/."""
+    cf = _module()
+    old = tmp_path / "old.json"
+    old.write_text('{"kept": true}\n')
+    with pytest.raises(SystemExit, match="exists; pass --force"):
+        cf.main(["--checkpoint", str(tmp_path / "none.pt"), "--json", str(old)])
+    assert json.loads(old.read_text()) == {"kept": True}
+    with pytest.raises(SystemExit, match="does not exist"):  # with --force it gets as far as the checkpoint check
+        cf.main(["--checkpoint", str(tmp_path / "none.pt"), "--json", str(old), "--force"])
+    assert cf.build_parser().parse_args([]).json == ROOT / "out" / "compare_fidelity.json"

@@ -182,3 +182,15 @@ def test_dagger_end_to_end_with_resume(lowfi_checkpoint, tmp_path):
     changed = [k for k in start if "mlp" in k and not torch.equal(start[k], tuned[k])]
     norm = [k for k in start if "normalizer" in k and not torch.equal(start[k], tuned[k])]
     assert changed and not norm  # the refit moved the actor; the low-fi observation normalizer stayed frozen
+
+
+def test_demo_budget_by_default_full_budget_one_flag_away():
+    """No flags: the demo budget; --full: the full one for every budget flag not given explicitly (either order)."""
+    parse = ft.build_parser().parse_args
+    keys = tuple(ft.FULL_BUDGET)
+    assert {k: getattr(parse([]), k) for k in keys} == ft.DEMO_BUDGET
+    assert {k: getattr(parse(["--full"]), k) for k in keys} == ft.FULL_BUDGET
+    for argv in (["--episodes", "8", "--full"], ["--full", "--episodes", "8"]):
+        a = parse(argv)
+        assert a.episodes == 8 and a.dagger_rounds == ft.FULL_BUDGET["dagger_rounds"], argv
+    assert all(ft.DEMO_BUDGET[k] < ft.FULL_BUDGET[k] for k in keys)

@@ -1,52 +1,49 @@
-"""Compile (at first use) and load the C hot path of the Exudyn forwarder (``fidelity/exudyn/_compiled/*.c``) with ctypes.
+"""Compile (at first use) and load the C hot path of the Exudyn forwarder (``fidelity/exudyn/_compiled/*.c`` plus the
+hydraulic core ``hydraulics/_core/core.c``) with ctypes.
 
-One job: turn the C sources into a shared library in a per-user cache directory keyed by a hash of the sources
-and the compiler command, load it once per process and declare the function signatures. ``load()`` returns None
-(with one warning per process) when no C compiler is found or compilation fails; the callers then keep the
-numpy/Python reference code (``fidelity.exudyn.hydraulics_fast.FastCircuit``,
-``fidelity.exudyn.contact.LogContactModel``).
+One job: declare the library (:data:`LIBRARY`, built by :mod:`hydraulics._core.builder` into the per-user cache
+keyed by a hash of the sources, headers, flags and compiler), load it once per process and declare the function
+signatures. ``load()`` returns None (with one warning per process) when no C compiler is found or compilation
+fails; the callers then keep the numpy/Python reference code of the kinematics, contact and servo layer
+(``fidelity.exudyn.contact.LogContactModel``, the methods of ``ExudynForwarderModel`` and ``HydraulicActuation``);
+the hydraulic circuit itself always runs on the core (:mod:`hydraulics._core.binding`).
 
 Cache: ``$FORWARDER_COMPILED_CACHE`` or ``$XDG_CACHE_HOME/forwarder-compiled`` (default ``~/.cache/forwarder-compiled``),
 one ``<hash>/libforwarder_compiled.so`` per source version (nothing is written into the repository).
 
-Machines without a compiler (the GPU image): ``python -m fidelity.exudyn._compiled.build --export DIR`` on a machine with gcc
-writes ``DIR/<sources hash>/libforwarder_compiled.so``; with ``$FORWARDER_COMPILED_PREBUILT=DIR`` a compiler-less
-machine loads that library — only if it was built from exactly these sources and flags (the hash is the key).
+Machines without a compiler (the GPU image): ``python -m fidelity.exudyn._compiled.build --export DIR`` on a machine
+with gcc writes ``DIR/<sources hash>/libforwarder_compiled.so`` and the hydraulic core
+``DIR/<hash>/libhydraulics_core.so``; with ``$FORWARDER_COMPILED_PREBUILT=DIR`` a compiler-less machine loads those
+libraries — only if they were built from exactly these sources and flags (the hash is the key).
 """
 
 from __future__ import annotations
 
+import argparse
 import ctypes
-import hashlib
-import os
 import pathlib
-import shutil
-import subprocess
-import tempfile
 import warnings
+
+from hydraulics._core import binding as core
+from hydraulics._core.builder import CLibrary, CompiledBuildError, cache_dir, find_compiler
+
+__all__ = ["LIBRARY", "CompiledBuildError", "cache_dir", "find_compiler", "source_hash", "prebuilt", "export",
+           "build", "load"]
 
 SRC_DIR = pathlib.Path(__file__).resolve().parent
 SOURCES = ("hydraulics.c", "contact.c", "kinematics.c", "coupling.c")
 HEADER = "forwarder_native.h"
-CFLAGS = ("-O2", "-std=c99", "-fPIC", "-shared", "-Wall", "-Wextra", "-Werror")
+LIBRARY = CLibrary("forwarder_compiled", sources=(core.CORE_SOURCE, *(SRC_DIR / s for s in SOURCES)),
+                   headers=(core.CORE_HEADER, SRC_DIR / HEADER), include_dirs=(SRC_DIR, core.CORE_DIR))
 
 _dp = ctypes.POINTER(ctypes.c_double)
 _ip = ctypes.POINTER(ctypes.c_int)
 
 
-class CompiledBuildError(RuntimeError):
-    """No C compiler, or the compilation failed."""
-
-
 # ---------------------------------------------------------------- ctypes mirrors of forwarder_native.h (same order)
-class FwdCircuit(ctypes.Structure):
-    _fields_ = [("n", ctypes.c_int), ("newton", ctypes.c_int), ("max_substep", ctypes.c_double),
-                ("max_flow", ctypes.c_double), ("standby", ctypes.c_double), ("relief", ctypes.c_double),
-                ("params", _dp)]
-
-
 class FwdActuation(ctypes.Structure):
-    _fields_ = [("circuit", FwdCircuit), ("lift", _dp), ("tilt", _dp), ("lift_dead", ctypes.c_double),
+    _fields_ = [("circuit", ctypes.POINTER(core.HcCircuit)), ("states", ctypes.c_void_p), ("circuit_out", _dp),
+                ("lift", _dp), ("tilt", _dp), ("lift_dead", ctypes.c_double),
                 ("tilt_dead", ctypes.c_double), ("lever", ctypes.c_double), ("ff_gain", ctypes.c_double),
                 ("jaw_lower", _dp), ("tau_servo", _dp), ("speed_ext", _dp), ("speed_ret", _dp)]
 
@@ -79,82 +76,33 @@ class FwdCoupling(ctypes.Structure):
 COUPLING_HEAD = 64
 
 
-def cache_dir() -> pathlib.Path:
-    """Per-user cache root of the compiled libraries."""
-    env = os.environ.get("FORWARDER_COMPILED_CACHE")
-    if env:
-        return pathlib.Path(env)
-    base = os.environ.get("XDG_CACHE_HOME") or str(pathlib.Path.home() / ".cache")
-    return pathlib.Path(base) / "forwarder-compiled"
-
-
-def find_compiler() -> str | None:
-    """gcc (or cc), as ``hydraulics.fmus.build`` finds it; ``$CC`` wins when set."""
-    cc = os.environ.get("CC")
-    if cc and shutil.which(cc):
-        return shutil.which(cc)
-    return shutil.which("gcc") or shutil.which("cc")
-
-
 def source_hash(cc: str | None) -> str:
-    """Hash of the sources, the header, the flags and the compiler path (the cache key); ``cc=None``: the
-    compiler-independent key of an exported (prebuilt) library."""
-    h = hashlib.sha256()
-    for name in (HEADER, *SOURCES):
-        h.update(name.encode() + b"\0" + (SRC_DIR / name).read_bytes())
-    h.update(" ".join(((cc,) if cc else ()) + CFLAGS).encode())
-    return h.hexdigest()[:16]
+    """Cache key of the library (``cc=None``: the compiler-independent key of an exported library)."""
+    return LIBRARY.source_hash(cc)
 
 
 def prebuilt() -> pathlib.Path | None:
     """The exported library for these sources under ``$FORWARDER_COMPILED_PREBUILT``, if there is one."""
-    root = os.environ.get("FORWARDER_COMPILED_PREBUILT")
-    if not root:
-        return None
-    path = pathlib.Path(root) / source_hash(None) / "libforwarder_compiled.so"
-    return path if path.is_file() else None
+    return LIBRARY.prebuilt()
 
 
 def export(directory: pathlib.Path, cc: str | None = None) -> pathlib.Path:
-    """Compile here and copy the library to ``directory/<sources hash>/`` for a machine without a compiler."""
-    lib = build(cc)
-    out = pathlib.Path(directory) / source_hash(None) / "libforwarder_compiled.so"
-    out.parent.mkdir(parents=True, exist_ok=True)
-    shutil.copyfile(lib, out)
-    return out
+    """Compile here and copy the library (and the hydraulic core library) to ``directory/<sources hash>/`` for a
+    machine without a compiler; returns the path of this library."""
+    cc = cc or find_compiler()
+    core.LIBRARY.export(directory, cc)
+    return LIBRARY.export(directory, cc)
 
 
 def build(cc: str | None = None) -> pathlib.Path:
     """Compile the library into the cache (if not there yet) and return its path; without a compiler, the
     matching prebuilt library (``$FORWARDER_COMPILED_PREBUILT``) if there is one."""
-    cc = cc or find_compiler()
-    if not cc:
-        pre = prebuilt()
-        if pre is not None:
-            return pre
-        raise CompiledBuildError("no C compiler (gcc/cc) found and no prebuilt library for these sources "
-                               "($FORWARDER_COMPILED_PREBUILT)")
-    out = cache_dir() / source_hash(cc) / "libforwarder_compiled.so"
-    if out.exists():
-        return out
-    out.parent.mkdir(parents=True, exist_ok=True)
-    # compile into a temporary file next to the target, then rename: concurrent workers never load a partial file
-    fd, tmp = tempfile.mkstemp(suffix=".so", dir=out.parent)
-    os.close(fd)
-    cmd = [cc, *CFLAGS, f"-I{SRC_DIR}", *(str(SRC_DIR / s) for s in SOURCES), "-o", tmp, "-lm"]
-    res = subprocess.run(cmd, capture_output=True, text=True)
-    if res.returncode != 0:
-        os.unlink(tmp)
-        raise CompiledBuildError(f"compilation failed ({' '.join(cmd)}):\n{res.stderr}")
-    os.replace(tmp, out)
-    return out
+    return LIBRARY.build(cc or find_compiler())
 
 
 def _declare(lib: ctypes.CDLL) -> ctypes.CDLL:
     vp, d, i = ctypes.c_void_p, ctypes.c_double, ctypes.c_int
-    lib.fwd_circuit_step.argtypes = [vp, vp, vp, vp, vp, d, vp]
-    lib.fwd_circuit_step.restype = i
-    lib.fwd_actuation_step.argtypes = [vp, vp, vp, vp, vp, vp, vp, d, vp]
+    lib.fwd_actuation_step.argtypes = [vp, vp, vp, vp, vp, vp, d, vp]
     lib.fwd_actuation_step.restype = i
     lib.fwd_contact.argtypes = [vp, vp, vp, i, d, vp]
     lib.fwd_contact.restype = None
@@ -179,24 +127,17 @@ def load() -> ctypes.CDLL | None:
         try:
             _LIB = _declare(ctypes.CDLL(str(build())))
         except (CompiledBuildError, OSError) as exc:
-            warnings.warn(f"fidelity.exudyn._compiled: compiled hot path unavailable, using the numpy reference code ({exc})",
-                          RuntimeWarning, stacklevel=2)
+            warnings.warn(f"fidelity.exudyn._compiled: compiled hot path unavailable, using the numpy reference code "
+                          f"({exc})", RuntimeWarning, stacklevel=2)
             _LIB = None
     return _LIB
 
 
-def ptr(a) -> int:
-    """Address of a C-contiguous numpy array (the caller keeps the array alive)."""
-    if not a.flags["C_CONTIGUOUS"]:
-        raise ValueError("native buffers must be C-contiguous")
-    return a.ctypes.data
-
-
 if __name__ == "__main__":
-    import argparse
-
-    parser = argparse.ArgumentParser(description="Build the native hot path; --export copies it for a "
-                                                 "compiler-less machine ($FORWARDER_COMPILED_PREBUILT).")
-    parser.add_argument("--export", type=pathlib.Path, default=None, metavar="DIR")
+    parser = argparse.ArgumentParser(description="Build the compiled hot path; --export copies it and the hydraulic "
+                                                 "core for a compiler-less machine ($FORWARDER_COMPILED_PREBUILT).",
+                                     formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    parser.add_argument("--export", type=pathlib.Path, default=None, metavar="DIR",
+                        help="copy the built library here; none: only build it")
     args = parser.parse_args()
     print(export(args.export) if args.export else build())

@@ -77,9 +77,6 @@ class CompiledCoupling:
     def contact_evaluated(self) -> bool:
         return bool(self.out[60])
 
-    def links_tested(self) -> bool:
-        return bool(self.out[61])
-
 
 def make_compiled_coupling(model, log_damping: float, jaw_sync: bool) -> CompiledCoupling | None:
     """The compiled coupling, or None when the library or the compiled contact is unavailable."""

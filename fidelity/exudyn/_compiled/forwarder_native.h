@@ -2,33 +2,20 @@
  *
  * The structs hold pointers into numpy arrays owned by the Python wrappers (fidelity/exudyn/_compiled/build.py mirrors
  * them as ctypes Structures field by field: keep both in the same order).  All arrays are C-contiguous float64
- * (int32 for the index arrays).  Units: SI.
+ * (int32 for the index arrays).  Units: SI.  The hydraulic physics is the hydraulics package's core
+ * (hydraulics/_core/core.c), compiled into this library from its one source.
  */
 #ifndef FORWARDER_NATIVE_H
 #define FORWARDER_NATIVE_H
 
-#define FWD_MAX_FUNCTIONS 8
+#include "core.h" /* the hydraulic core (hydraulics/_core), compiled into this library */
 
-/* per-function hydraulic parameters, row layout of FwdCircuit.params (FastCircuit._rows + _out_rows) */
-enum {
-    P_AA, P_AB, P_VHA, P_VHB, P_BA0, P_BAS, P_BB0, P_BBS, P_BOIL, P_IBCYL, P_VHHA, P_VHHB, P_PFL, P_ISPAN,
-    P_PHIMIN, P_CIN, P_COUT, P_TR2, P_KSA, P_KSB, P_KINT, P_DB, P_OMEGA, P_ZETA, P_PT, P_PREL, P_DPM, P_RATIO,
-    P_DEMAND, P_MOTOR, P_GEAR, P_DISP, P_ETA_LOSS, P_ITSP, P_LOWER, P_UPPER, P_FC, P_FSC, P_ISTR, P_ITANH,
-    P_FVISC, P_SK, P_SC, P_SIC, FWD_NP
-};
-
+/* The crane's six hydraulic functions (slew, boom_lift, jib_tilt, telescope, rotator, grapple) on the core's
+ * circuit, with the joint-side kinematics and the servo layer. */
 typedef struct {
-    int n;              /* functions */
-    int newton;         /* Newton iterations per pressure sub-step */
-    double max_substep; /* s */
-    double max_flow;    /* pump Q_max, m^3/s */
-    double standby;     /* tank + margin pressure, Pa */
-    double relief;      /* pump relief pressure, Pa */
-    const double *params; /* (n, FWD_NP) */
-} FwdCircuit;
-
-typedef struct {
-    FwdCircuit circuit;
+    const HcCircuit *circuit; /* six functions on one pump (hydraulics.circuit.HydraulicCircuit.core) */
+    double *const *states;    /* (6) the functions' core state blocks, advanced in place */
+    double *circuit_out;      /* (6 HC_NOUT + HC_NTOTAL) core outputs of the last step */
     const double *lift;      /* cylinder geometry (20): R (9), axis index, axis sign, rod (3), off-base (3), axis (3) */
     const double *tilt;
     double lift_dead, tilt_dead, lever, ff_gain;
@@ -38,15 +25,11 @@ typedef struct {
     const double *speed_ret;
 } FwdActuation;
 
-/* state: (n, 4) = p_A, p_B, spool x_v, spool x_v' per function.  out: force (n), p_A (n), p_B (n), pump power.
- * Returns 0, or -1 when the step needs more sub-steps / functions than compiled for. */
-int fwd_circuit_step(const FwdCircuit *c, double *state, const double *u, const double *position,
-                     const double *velocity, double dt, double *out);
-
-/* kinematics + servo + circuit + joint torques; out (35): tau (9), force (6), p_A (6), p_B (6), pump power,
- * valve (6), max chamber pressure.  valve_override NULL = servo layer. */
-int fwd_actuation_step(const FwdActuation *a, double *state, const double *goal, const double *goal_rate,
-                       const double *q, const double *qd, const double *valve_override, double dt, double *out);
+/* kinematics + servo + hydraulic circuit step (hc_circuit_step) + joint torques; out (35): tau (9), force (6),
+ * p_A (6), p_B (6), pump power, valve (6), max chamber pressure.  valve_override NULL = servo layer.  Returns
+ * the core's code (HC_OK = 0). */
+int fwd_actuation_step(const FwdActuation *a, const double *goal, const double *goal_rate, const double *q,
+                       const double *qd, const double *valve_override, double dt, double *out);
 
 typedef struct {
     /* force law */

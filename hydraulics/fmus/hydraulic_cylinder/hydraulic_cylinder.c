@@ -1,11 +1,12 @@
 /*
  * Reference FMI 2.0 co-simulation FMU: valve-controlled double-acting cylinder
- * with its own load-sensing pump.  The model (equations, integrator) lives in
- * hc_model.h, shared with the FMI 3.0 entry points in hydraulic_cylinder_fmi3.c;
- * this file holds only the FMI 2.0 API.
+ * with its own load-sensing pump.  The physics is the hydraulic core
+ * (hydraulics/_core/core.c), mapped onto the FMU variables in cylinder_instance.h,
+ * which the FMI 3.0 entry points in hydraulic_cylinder_fmi3.c share; this file
+ * holds only the FMI 2.0 API.
  */
 #include "fmi2_min.h"
-#include "hc_model.h"
+#include "cylinder_instance.h"
 
 typedef struct {
     Model m;

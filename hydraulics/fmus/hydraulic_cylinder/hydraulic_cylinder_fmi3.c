@@ -1,13 +1,13 @@
 /*
  * Reference FMI 3.0 co-simulation FMU: the same valve-controlled cylinder as
- * the FMI 2.0 FMU (model core shared in hc_model.h); this file holds only the
+ * the FMI 2.0 FMU (the hydraulic core, mapped in cylinder_instance.h); this file holds only the
  * FMI 3.0 API.  Every FMI 3.0 function is exported (fmpy binds them all when it
  * loads the binary); Model Exchange, Scheduled Execution, clocks, event mode,
  * derivatives and non-Float64 variables are unsupported and return fmi3Error
  * with a log message.  Value reference HC_NVARS is the independent variable time.
  */
 #include "fmi3_min.h"
-#include "hc_model.h"
+#include "cylinder_instance.h"
 
 #define VR_TIME HC_NVARS
 
