@@ -184,6 +184,47 @@ def measure_variant(env, variant: str, ppo: PPOConfig, env_rate: float, args, lo
     return row
 
 
+def _top_level_ops(fn) -> int:
+    """Torch operators called from Python while ``fn`` runs (each one a kernel launch or more on a GPU)."""
+    with torch.profiler.profile(activities=[torch.profiler.ProfilerActivity.CPU]) as prof:
+        fn()
+    return sum(1 for e in prof.events() if e.name.startswith("aten::")
+               and (e.cpu_parent is None or not e.cpu_parent.name.startswith("aten::")))
+
+
+def op_counts(env, runner, steps: int = 8) -> dict:
+    """Torch operators per environment step, per PPO rollout step (act + step + bookkeeping) and per mini-batch of
+    the update (rsl-rl's and the eager FastPPO's) — the CPU launch work that a GPU waits for when it outruns it."""
+    alg, obs = runner.alg, runner.env.get_observations()
+
+    def env_steps():
+        o = obs
+        with torch.inference_mode():
+            for _ in range(steps):
+                o = env.step(alg.actor(o, stochastic_output=True))[0]
+
+    def rollout(n):
+        o = runner.env.get_observations()
+        with torch.inference_mode():
+            for _ in range(n):
+                actions = alg.act(o)
+                o, rew, done, extras = runner.env.step(actions)
+                alg.process_env_step(o, rew, done, extras)
+                runner.logger.process_env_step(rew, done, extras)
+            alg.compute_returns(o)
+
+    out = {"env_step": _top_level_ops(env_steps) / steps}
+    n_roll = runner.cfg["num_steps_per_env"]
+    out["ppo_rollout_step"] = _top_level_ops(lambda: rollout(n_roll)) / n_roll
+    mbs = alg.num_learning_epochs * alg.num_mini_batches
+    alg.train_mode()
+    out["rsl_update_per_minibatch"] = _top_level_ops(alg.update) / mbs
+    rollout(n_roll)
+    fast = use_fast_ppo(runner, use_cuda_graph=False)
+    out["fast_eager_update_per_minibatch"] = _top_level_ops(fast.update) / mbs
+    return out
+
+
 def graph_check(runner) -> dict:
     """One rollout; the CUDA-graph update and the eager update from the same state: largest weight difference."""
     alg = runner.alg
@@ -223,6 +264,8 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--warmup-iterations", type=int, default=2)
     p.add_argument("--env-seconds", type=float, default=3.0, help="timing of the environment alone")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--op-counts", action="store_true",
+                   help="also count the torch operators per env step, rollout step and update mini-batch")
     p.add_argument("--label", default="", help="free text stored in the result (e.g. which code was measured)")
     p.add_argument("--json", type=Path, default=None, help="result file; none: out/ppo_throughput_<device>.json")
     args = p.parse_args(argv)
@@ -246,10 +289,13 @@ def main(argv: list[str] | None = None) -> None:
         assert task.reward in REWARD_STAGES
         env = make_training_env(n, args.device, task, args.seed)
         build_s = time.perf_counter() - t_build
-        probe = _runner(env, ppo, None, args.seed)
+        probe = _runner(env, ppo, tempfile.mkdtemp(prefix="probe_", dir=log_root), args.seed)
         env_row = measure_env(env, probe, args.env_seconds, min_steps=20)
-        del probe
         row = {"num_envs": n, "env_build_s": build_s, **env_row, "variants": []}
+        if args.op_counts:
+            row["torch_ops"] = op_counts(env, probe)
+            print(f"  torch operators: {row['torch_ops']}", flush=True)
+        del probe
         result["rows"].append(row)
         print(f"{n} envs: environment alone {env_row['env_control_steps_per_s']:,.0f} control steps/s", flush=True)
         for v in args.variants:

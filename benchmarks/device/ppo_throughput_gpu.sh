@@ -8,7 +8,7 @@ mkdir -p "$OUT"
 export PYTHONUNBUFFERED=1
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader
 timeout "${AFTER_S:-330}" python3 benchmarks/ppo_throughput.py --device cuda --num-envs 8192 16384 \
-  --iterations "${ITERS:-8}" --label "${LABEL:-this checkout}" --json "$OUT/ppo_throughput.json" > "$OUT/after.log" 2>&1
+  --iterations "${ITERS:-8}" --op-counts --label "${LABEL:-this checkout}" --json "$OUT/ppo_throughput.json" > "$OUT/after.log" 2>&1
 echo "after: rc $?"
 grep -E "envs:|env steps/s|Error|error|Traceback" "$OUT/after.log" | grep -v "^Module" | tail -40
 if [ -d .device/orig ] && [ "${BEFORE_S:-200}" -gt 0 ]; then

@@ -3,6 +3,7 @@ truncated progress.json to its copy in last.json, metrics.csv is cut back to the
 with other settings is refused (``--force`` starts over). CPU, 8 worlds, 1-iteration chunks."""
 
 import csv
+import os
 import json
 import shutil
 from pathlib import Path
@@ -152,3 +153,15 @@ def test_finetune_resume_falls_back_to_the_newest_intact_chunk_checkpoint(run, c
         truncate(p)
     with pytest.raises(TransferError, match="no intact checkpoint"):
         resume_checkpoint(run, dict(progress))
+
+
+def test_atomic_writes_get_the_mode_of_a_plain_open(tmp_path):
+    """The temporary file (mkstemp: 0600) is given the umask's mode before the rename, as open() would."""
+    mask = os.umask(0o022)
+    try:
+        with atomic_output(tmp_path / "result.json") as tmp:
+            tmp.write_text("{}")
+        (tmp_path / "plain.json").write_text("{}")
+    finally:
+        os.umask(mask)
+    assert (tmp_path / "result.json").stat().st_mode & 0o777 == (tmp_path / "plain.json").stat().st_mode & 0o777 == 0o644

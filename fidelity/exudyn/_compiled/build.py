@@ -27,9 +27,6 @@ import warnings
 from hydraulics._core import binding as core
 from hydraulics._core.builder import CLibrary, CompiledBuildError, cache_dir, find_compiler
 
-__all__ = ["LIBRARY", "CompiledBuildError", "cache_dir", "find_compiler", "source_hash", "prebuilt", "export",
-           "build", "load"]
-
 SRC_DIR = pathlib.Path(__file__).resolve().parent
 SOURCES = ("hydraulics.c", "contact.c", "kinematics.c", "coupling.c")
 HEADER = "forwarder_native.h"
