@@ -111,8 +111,8 @@ def main(argv=None) -> int:
                      "wall_s": wall, "steps_per_s": steps / wall, "us_per_step": 1e6 * wall / steps,
                      "wall_s_per_simulated_s": wall / (steps * args.dt), "note": note})
 
-    native = min(run_single(ModelCylinderActuator(cfg, supply), args.steps, args.dt) for _ in range(args.repeats))
-    record("native_cylinder", native, args.steps,
+    model = min(run_single(ModelCylinderActuator(cfg, supply), args.steps, args.dt) for _ in range(args.repeats))
+    record("model_cylinder", model, args.steps,
            f"hydraulic core (C, ctypes) + Python input checks and ActuatorOutput; "
            f"{math.ceil(args.dt / cfg.max_substep_s)} backward-Euler substeps x {cfg.newton_iterations} Newton "
            "iterations")
@@ -138,7 +138,7 @@ def main(argv=None) -> int:
     fmu_row = fmu_rows[2]
     circ_steps = max(args.steps // 5, 200)
     wall = min(run_circuit(circ_steps, args.dt) for _ in range(args.repeats))
-    record("native_forwarder_circuit (6 functions, shared pump)", wall, circ_steps, "per circuit step (6 actuators)")
+    record("model_forwarder_circuit (6 functions, shared pump)", wall, circ_steps, "per circuit step (6 actuators)")
     crane_dt = 2e-3
     crane = [run_crane_actuation(circ_steps, crane_dt) for _ in range(args.repeats)]
     if all(w is not None for w in crane):
@@ -150,8 +150,8 @@ def main(argv=None) -> int:
     else:
         rows.append({"implementation": "exudyn_crane_compiled_actuation (6 functions, shared pump)",
                      "available": False, "note": "the compiled Exudyn library could not be built here"})
-    ratio = fmu_row["wall_s_per_simulated_s"] / (native / sim_s) if fmu_row.get("available") else None
-    ratio3 = (fmu_rows[3]["wall_s_per_simulated_s"] / (native / sim_s)) if fmu_rows[3].get("available") else None
+    ratio = fmu_row["wall_s_per_simulated_s"] / (model / sim_s) if fmu_row.get("available") else None
+    ratio3 = (fmu_rows[3]["wall_s_per_simulated_s"] / (model / sim_s)) if fmu_rows[3].get("available") else None
     result = {
         "benchmark": "hydraulics_throughput",
         "machine": {"cpu_model": cpu_model(), "cpu_count": os.cpu_count(), "platform": platform.platform(),
@@ -159,8 +159,8 @@ def main(argv=None) -> int:
         "config": {"steps": args.steps, "dt_s": args.dt, "repeats": args.repeats, "timing": "best of repeats",
                    "load": "500 kg mass + 20 kN, valve 0.6 step then 2 Hz sine"},
         "results": rows,
-        "fmu_over_native_wall_time_ratio": ratio,
-        "fmu3_over_native_wall_time_ratio": ratio3,
+        "fmu_over_model_wall_time_ratio": ratio,
+        "fmu3_over_model_wall_time_ratio": ratio3,
     }
     out = pathlib.Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)

@@ -40,7 +40,7 @@ import torch
 
 from fidelity.files import atomic_write_json
 from fidelity.machine import machine_info
-from fidelity.task import REWARD_STAGES, TaskConfig
+from fidelity.task import TaskConfig
 from policies.config import PPOConfig
 from policies.distributed import DistributedOnPolicyRunner, seed_everything, use_sync_free_logger
 from policies.envs import RewardScaledEnv, make_training_env
@@ -286,7 +286,6 @@ def main(argv: list[str] | None = None) -> None:
     for n in args.num_envs:
         t_build = time.perf_counter()
         task = TaskConfig(reward="r1r2+r3", stage=0)
-        assert task.reward in REWARD_STAGES
         env = make_training_env(n, args.device, task, args.seed)
         build_s = time.perf_counter() - t_build
         probe = _runner(env, ppo, tempfile.mkdtemp(prefix="probe_", dir=log_root), args.seed)

@@ -257,7 +257,7 @@ def _validate_mapping(md, mapping: FmuMapping, fmu_path) -> None:
 
 
 def reference_cylinder_parameters(cfg, supply) -> dict[str, float]:
-    """FMU parameter values (SI) of the reference FMU equal to a native CylinderConfig + SupplyConfig."""
+    """FMU parameter values (SI) of the reference FMU equal to a model CylinderConfig + SupplyConfig."""
     v, fl, fr, es = cfg.valve, cfg.fluid, cfg.friction, cfg.end_stop
     return {
         "bore_m": cfg.bore_m, "rod_m": cfg.rod_m, "stroke_m": cfg.stroke_m,
@@ -463,7 +463,7 @@ class FmuActuator(HydraulicActuator):
 
     def equilibrium_state(self, load: float, position: float,
                           back_pressure_pa: float = DEFAULT_BACK_PRESSURE_PA) -> ActuatorState:
-        """Same closed-valve equilibrium as the native actuators, from ``[geometry]``."""
+        """Same closed-valve equilibrium as the model actuators, from ``[geometry]``."""
         g = self.mapping.geometry
         if not math.isfinite(load):
             raise ValueError(f"load must be finite, got {load!r}")

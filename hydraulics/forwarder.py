@@ -184,7 +184,7 @@ def forwarder_actuator_configs(supply: SupplyConfig = FORWARDER_SUPPLY, **valve_
 
 def build_forwarder_actuators(supply: SupplyConfig = FORWARDER_SUPPLY
                               ) -> dict[str, ModelCylinderActuator | ModelMotorActuator]:
-    """Native actuators keyed by joint name (slew, boom_lift, jib_tilt, telescope, rotator, grapple)."""
+    """Model actuators keyed by joint name (slew, boom_lift, jib_tilt, telescope, rotator, grapple)."""
     acts = {}
     for req, _, cfg in forwarder_actuator_configs(supply):
         acts[req.name] = (ModelCylinderActuator(cfg, supply) if isinstance(cfg, CylinderConfig)

@@ -11,8 +11,8 @@ if [ ! -d /tmp/site/warp ]; then
   [ -d .device/wheels/gl ] && cp -r .device/wheels/gl /tmp/site/gl
 fi
 # the image may have no C compiler: the Exudyn hot path then loads a library exported here (fidelity.exudyn._compiled.build)
-[ -d .device/native ] && [ ! -d /tmp/site/native ] && cp -r .device/native /tmp/site/native
-export FORWARDER_COMPILED_PREBUILT=/tmp/site/native
+[ -d .device/compiled ] && [ ! -d /tmp/site/compiled ] && cp -r .device/compiled /tmp/site/compiled
+export FORWARDER_COMPILED_PREBUILT=/tmp/site/compiled
 if [ -f .device/cache/warpcache.tar.gz ] && [ ! -d /root/.cache/warp ]; then
   mkdir -p /root/.cache && tar -xzf .device/cache/warpcache.tar.gz -C /root/.cache
 fi
@@ -23,4 +23,4 @@ export NCCL_NVLS_ENABLE=0 TORCH_SYMM_MEM_DISABLE_MULTICAST=1 NVSHMEM_DISABLE_NVL
 python3 -c "import warp, mujoco, mujoco_warp, rsl_rl, tensordict; print('stack ok', warp.__version__, mujoco.__version__)"
 python3 -c "import exudyn; print('exudyn', exudyn.__version__)" 2>&1 | tail -1  # fine-tunes need it; say why if not
 echo "C compiler: $(command -v gcc || command -v cc || echo none)"
-python3 -c "from fidelity.exudyn._compiled import build; print('native hot path:', build.build())" 2>&1 | tail -1
+python3 -c "from fidelity.exudyn._compiled import build; print('compiled hot path:', build.build())" 2>&1 | tail -1

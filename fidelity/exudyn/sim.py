@@ -87,7 +87,7 @@ class ExudynWorld:
         self.coupling = None
         if compiled:
             self.coupling = make_compiled_coupling(self.model, self.log_damping, getattr(self.model, "_jaw_sync", False))
-        self.model.set_prestep(self._prestep if self.coupling is None else self._prestep_native)
+        self.model.set_prestep(self._prestep if self.coupling is None else self._prestep_compiled)
 
     # ------------------------------------------------------------------ co-simulation hook
     def _prestep(self, t_start: float, t_end: float) -> bool:
@@ -107,7 +107,7 @@ class ExudynWorld:
         m.update_jaw_sync(q, qd)
         return True
 
-    def _prestep_native(self, t_start: float, t_end: float) -> bool:
+    def _prestep_compiled(self, t_start: float, t_end: float) -> bool:
         """:meth:`_prestep` with the coupling glue in one compiled call (:mod:`fidelity.exudyn._compiled.coupling`)."""
         h = t_end - t_start
         if h <= 0.0:

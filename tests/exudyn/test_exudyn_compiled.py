@@ -176,9 +176,9 @@ def test_compiled_contact_matches_numpy_reference(kind):
         assert jaw > 20
 
 
-def _world(backend: str, contact: bool, native: bool) -> ExudynWorld:
-    w = ExudynWorld(SPEC, replace(make_sim_config(backend, contact=contact), hot_path="compiled" if native else "reference"))
-    assert (w.coupling is not None) == native
+def _world(backend: str, contact: bool, compiled: bool) -> ExudynWorld:
+    w = ExudynWorld(SPEC, replace(make_sim_config(backend, contact=contact), hot_path="compiled" if compiled else "reference"))
+    assert (w.coupling is not None) == compiled
     return w
 
 
@@ -212,8 +212,8 @@ def test_compiled_link_states_and_joint_forces_match_exudyn_and_numpy():
         np.testing.assert_allclose(cp.passive_tau, m.passive_limit_torque(m.crane_q(), m.crane_qd()), rtol=1e-12)
 
 
-def _run(backend: str, contact: bool, native: bool, grasp: bool, n: int = 6) -> np.ndarray:
-    w = _world(backend, contact, native)
+def _run(backend: str, contact: bool, compiled: bool, grasp: bool, n: int = 6) -> np.ndarray:
+    w = _world(backend, contact, compiled)
     q = reset_scenario(w, grasp)
     amp = np.array([0.3, 0.15, 0.15, 0.3, 0.5, 0.3, 0.3])
     rows = []

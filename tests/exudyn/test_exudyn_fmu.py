@@ -1,4 +1,4 @@
-"""FMU back-end: agreement with the native hydraulics on a scripted trajectory; bad mapping fails early."""
+"""FMU back-end: agreement with the model hydraulics on a scripted trajectory; bad mapping fails early."""
 
 from __future__ import annotations
 

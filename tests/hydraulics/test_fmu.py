@@ -1,4 +1,4 @@
-"""Reference FMU: build, validation, agreement with the native model, error handling."""
+"""Reference FMU: build, validation, agreement with the model actuator, error handling."""
 
 from __future__ import annotations
 
@@ -68,7 +68,7 @@ def _run(act, dt=1e-3, duration=1.5):
     return np.array(rows)
 
 
-def test_native_and_fmu_agree_to_round_off(fmu_act):
+def test_model_and_fmu_agree_to_round_off(fmu_act):
     """The FMU compiles the same hydraulic core as the model actuator (a circuit of one on its own pump): force,
     pressures, pump power and the driven mass agree to round-off (measured 2e-14 of each column's peak)."""
     nat = _run(ModelCylinderActuator(CFG, SUPPLY))

@@ -65,7 +65,7 @@ def test_fmu3_loaded_through_fmi3_path(fmu3_act):
     assert fmu3_act._fmu.getFloat64([t_vr]) == pytest.approx([1e-3])
 
 
-def test_native_and_fmu3_agree_to_round_off(fmu3_act, reference_fmu):
+def test_model_and_fmu3_agree_to_round_off(fmu3_act, reference_fmu):
     """Same hydraulic core as the model actuator: agreement to round-off (measured 2e-14 of each column's peak)."""
     nat = _run(ModelCylinderActuator(CFG, SUPPLY))
     fmu = _run(fmu3_act)
@@ -88,7 +88,7 @@ def test_fmu3_reset_and_state_restore(fmu3_act):
     assert f1 == pytest.approx(f2, rel=1e-12)
 
 
-def test_fmu3_native_fmu_state_get_set_serialize(fmu3_act):
+def test_fmu3_fmu_state_get_set_serialize(fmu3_act):
     fmu = fmu3_act._fmu
     for _ in range(20):
         fmu3_act.step(0.5, 0.3, 0.01, 1e-3)

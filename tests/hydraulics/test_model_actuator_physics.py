@@ -1,4 +1,4 @@
-"""Validation of the native cylinder/motor against closed-form physics."""
+"""Validation of the model cylinder/motor against closed-form physics."""
 
 from __future__ import annotations
 

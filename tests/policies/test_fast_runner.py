@@ -81,7 +81,6 @@ def test_eager_update_is_bit_identical_to_rsl_rl(schedule):
     for k in losses_ref:
         assert losses_fast[k] == pytest.approx(losses_ref[k], rel=1e-5, abs=1e-7)
     # a second iteration, after the optimizer has state
-    _rollout_pair = [runner, alg_fast]
     _rollout(runner)
     alg_fast.storage = copy.deepcopy(runner.alg.storage)
     torch.manual_seed(12)

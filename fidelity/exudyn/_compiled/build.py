@@ -29,7 +29,7 @@ from hydraulics._core.builder import CLibrary, CompiledBuildError, cache_dir, fi
 
 SRC_DIR = pathlib.Path(__file__).resolve().parent
 SOURCES = ("hydraulics.c", "contact.c", "kinematics.c", "coupling.c")
-HEADER = "forwarder_native.h"
+HEADER = "forwarder_compiled.h"
 LIBRARY = CLibrary("forwarder_compiled", sources=(core.CORE_SOURCE, *(SRC_DIR / s for s in SOURCES)),
                    headers=(core.CORE_HEADER, SRC_DIR / HEADER), include_dirs=(SRC_DIR, core.CORE_DIR))
 
@@ -37,7 +37,7 @@ _dp = ctypes.POINTER(ctypes.c_double)
 _ip = ctypes.POINTER(ctypes.c_int)
 
 
-# ---------------------------------------------------------------- ctypes mirrors of forwarder_native.h (same order)
+# ---------------------------------------------------------------- ctypes mirrors of forwarder_compiled.h (same order)
 class FwdActuation(ctypes.Structure):
     _fields_ = [("circuit", ctypes.POINTER(core.HcCircuit)), ("states", ctypes.c_void_p), ("circuit_out", _dp),
                 ("lift", _dp), ("tilt", _dp), ("lift_dead", ctypes.c_double),
@@ -69,7 +69,7 @@ class FwdCoupling(ctypes.Structure):
                 ("jaw_b", ctypes.c_int)]
 
 
-#: length of the fwd_coupling output before the contact output (forwarder_native.h)
+#: length of the fwd_coupling output before the contact output (forwarder_compiled.h)
 COUPLING_HEAD = 64
 
 

@@ -1,7 +1,7 @@
 /* Compiled penalty contact of the log (and the jaw tines): the same geometry, force law and friction state as
  * fidelity/exudyn/contact.py (LogContactModel.compute, the numpy reference).  Units: SI (m, N, N m, s).
  */
-#include "forwarder_native.h"
+#include "forwarder_compiled.h"
 
 #include <math.h>
 #include <string.h>

@@ -3,7 +3,7 @@
  * joint stops and the jaw synchronization targets.  Same formulas as ExudynForwarderModel.log_state /
  * apply_contact_and_damping / contact_joint_forces / passive_limit_torque / update_jaw_sync (the reference).
  */
-#include "forwarder_native.h"
+#include "forwarder_compiled.h"
 
 #include <math.h>
 #include <string.h>

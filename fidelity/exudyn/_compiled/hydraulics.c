@@ -4,7 +4,7 @@
  * valve_commands / _to_joint, the Python reference).  Units: SI (Pa, m, N, N m, rad, s).  Built by
  * fidelity/exudyn/_compiled/build.py.
  */
-#include "forwarder_native.h"
+#include "forwarder_compiled.h"
 
 #include <math.h>
 

@@ -2,7 +2,7 @@
  * forces of link wrenches: the same frames as fidelity.exudyn.model.forward_kinematics and
  * ExudynForwarderModel.contact_joint_forces (spec convention: q_spec, spec axes).  Units: m, rad, s, N, N m.
  */
-#include "forwarder_native.h"
+#include "forwarder_compiled.h"
 
 #include <math.h>
 

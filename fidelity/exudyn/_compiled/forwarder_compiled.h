@@ -5,8 +5,8 @@
  * (int32 for the index arrays).  Units: SI.  The hydraulic physics is the hydraulics package's core
  * (hydraulics/_core/core.c), compiled into this library from its one source.
  */
-#ifndef FORWARDER_NATIVE_H
-#define FORWARDER_NATIVE_H
+#ifndef FORWARDER_COMPILED_H
+#define FORWARDER_COMPILED_H
 
 #include "core.h" /* the hydraulic core (hydraulics/_core), compiled into this library */
 
