@@ -20,6 +20,7 @@ from pathlib import Path
 
 import torch
 
+from fidelity.files import atomic_output
 from fidelity.oracle import Oracle
 from fidelity.task import TaskError
 
@@ -75,7 +76,8 @@ class StartStates:
                             f"nv={self.qvel.shape[1]}; this model has nq={nq}, nv={nv}")
 
     def save(self, path: Path) -> None:
-        torch.save({f.name: getattr(self, f.name).cpu() for f in fields(self)}, path)
+        with atomic_output(path) as tmp:  # a run killed mid-write keeps the previous file
+            torch.save({f.name: getattr(self, f.name).cpu() for f in fields(self)}, tmp)
 
     @staticmethod
     def load(path: Path) -> "StartStates":

@@ -3,11 +3,11 @@
 from __future__ import annotations
 
 import csv
-import json
 from pathlib import Path
 
 import numpy as np
 
+from fidelity.files import atomic_write_json, atomic_write_text
 from fidelity.lowfi.env import make_env
 from fidelity.lowfi.mjcf import build_model
 from fidelity.lowfi.render import render_qpos, write_video
@@ -243,7 +243,7 @@ def write_report(args, task, meta: dict, checkpoint: Path, progress: dict) -> di
         "grapple_path_rmse_vs_lowfi_m": rmse, "lowfi_path_error": low_err,
         "plots": plots, "videos": vids, "wall_time_s": progress["wall_time_s"], "machine": machine_info("cpu"),
     }
-    (out / "report.json").write_text(json.dumps(report, indent=2) + "\n")
+    atomic_write_json(out / "report.json", report)
     if dagger:
         a_steps = report["finetune"]["anchor_lowfi_env_steps"]
         how = (f"{progress['iterations_done']} DAgger rounds (the last one only measures) × {args.dagger_episodes} "
@@ -273,5 +273,5 @@ def write_report(args, task, meta: dict, checkpoint: Path, progress: dict) -> di
               "Hydraulic energy: pump energy integrated over every coupling step of the evaluation episodes, per "
               "loaded log (paper criterion).", "",
               "Wall time (s): " + ", ".join(f"{k} {v:.0f}" for k, v in progress["wall_time_s"].items()) + "."]
-    (out / "report.md").write_text("\n".join(lines) + "\n")
+    atomic_write_text(out / "report.md", "\n".join(lines) + "\n")
     return report
