@@ -20,6 +20,7 @@ from fidelity.machine import machine_info
 from fidelity.task import REWARD_STAGES
 from policies import evaluate as ev
 from policies import train as tr
+from policies.logging import column_mean, metric_rows
 
 ROOT = Path(__file__).resolve().parents[1]  # the checkout (default paths)
 
@@ -55,9 +56,9 @@ def learning_progress(metrics_csv: Path) -> dict:
     configurations apart. Outcomes are exclusive, so reach = 1 − never_reached and grasp = reach − never_grasped −
     pushed_out_of_reach (a log pushed away ungrasped after it was reached).
     """
-    rows = tr._read_rows(metrics_csv, 0)
+    rows = metric_rows(metrics_csv)
     last = rows[-max(1, len(rows) // 10):]
-    mean = lambda k: tr._mean(last, k)  # noqa: E731
+    mean = lambda k: column_mean(last, k)  # noqa: E731
     never_reached, never_grasped, pushed = (mean(f"outcome/{k}") for k in
                                             ("never_reached", "never_grasped", "pushed_out_of_reach"))
     reach = None if never_reached is None else 1.0 - never_reached

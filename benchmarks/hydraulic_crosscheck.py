@@ -51,7 +51,7 @@ import numpy as np
 from fidelity.files import atomic_output, atomic_write_json
 from fidelity.spec import BOOM_ELEVATION_AT_ZERO_RAD, DEFAULT_SPEC, ForwarderSpec, cylinder_length_m
 from hydraulics import CylinderConfig, ModelCylinderActuator, SupplyConfig
-from hydraulics.components import EndStopConfig, FluidConfig, FrictionConfig
+from hydraulics.components import EndStopConfig, FrictionConfig
 from hydraulics.forwarder import forwarder_actuator_configs
 
 REPO = pathlib.Path(__file__).resolve().parents[1]  # the checkout (default paths)

@@ -35,6 +35,12 @@ def metric_rows(csv_path: Path, first_iteration: int = 0) -> list[dict]:
     return [r for r in read_metrics(csv_path)[1] if _iteration(r) >= first_iteration]
 
 
+def column_mean(rows: list[dict], key: str) -> float | None:
+    """Mean of a metrics column over ``rows`` (empty cells skipped), or None when no row has a value."""
+    vals = [float(r[key]) for r in rows if r.get(key) not in (None, "")]
+    return sum(vals) / len(vals) if vals else None
+
+
 def _csv_text(fields: list[str], rows: list[dict]) -> str:
     buf = io.StringIO()
     w = csv.DictWriter(buf, fieldnames=fields, extrasaction="ignore")

@@ -24,7 +24,7 @@ from fidelity.machine import machine_info
 from policies import evaluate as ev
 from policies.checkpoint import CheckpointError, meta_path, read_meta, state_digest, validate_checkpoint
 from policies.config import PPOConfig
-from policies.train import _mean, _read_rows
+from policies.logging import column_mean, metric_rows
 
 
 def run_meta(run: Path) -> dict:
@@ -34,13 +34,13 @@ def run_meta(run: Path) -> dict:
 
 def chunk_scores(run: Path, key: str = "success_rate_paper") -> dict[int, float]:
     """Mean training ``key`` of the chunk that ends at each saved iteration (from ``metrics.csv``)."""
-    rows = _read_rows(run / "metrics.csv", 0)
+    rows = metric_rows(run / "metrics.csv")
     by_it = {int(float(r["iteration"])): r for r in rows}
     chunk = int(run_meta(run).get("ppo", {}).get("save_interval", PPOConfig.save_interval))
     scores = {}
     for it in by_it:
         window = [by_it[i] for i in range(max(0, it - chunk + 1), it + 1) if i in by_it]
-        score = _mean(window, key)
+        score = column_mean(window, key)
         if score is not None:
             scores[it] = score
     return scores

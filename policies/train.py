@@ -55,7 +55,7 @@ from policies.distributed import (
 )
 from policies.envs import RewardScaledEnv, attach_start_states, make_training_env
 from policies.fast_runner import use_fast_ppo
-from policies.logging import CsvTensorboardWriter, metric_rows, truncate_metrics
+from policies.logging import CsvTensorboardWriter, column_mean, metric_rows, truncate_metrics
 
 #: Settings a resumed run must share with the run it continues (``progress.json`` → ``config``).
 CONFIG_KEYS = ("reward", "w", "num_envs", "seed", "stage_iterations", "chunk", "num_steps_per_env", "mini_batches",
@@ -70,15 +70,6 @@ _META_CONFIG = {"reward": "reward", "w": "w", "num_envs": "num_envs", "seed": "s
 RUN_FILES = ("progress.json", "metrics.csv", "curve.png", "last.pt", "last.json", "best_stage*.pt", "best_stage*.json",
              "model_*.pt", "model_*.json", "events.out.tfevents.*", "rank*_params.sha256", "validated.pt",
              "validated.json", "selection.json")
-
-
-def _read_rows(csv_path: Path, first_iteration: int) -> list[dict]:
-    return metric_rows(csv_path, first_iteration)
-
-
-def _mean(rows: list[dict], key: str) -> float | None:
-    vals = [float(r[key]) for r in rows if r.get(key) not in (None, "")]
-    return sum(vals) / len(vals) if vals else None
 
 
 def _rank(score: float | None) -> float:
@@ -401,11 +392,11 @@ def train(args: argparse.Namespace) -> dict:
             runner.learn(n, init_at_random_ep_len=(chunks_run == 0))
             done += n
             if main_rank:  # rank 0 logs, scores and writes checkpoints
-                rows = _read_rows(out / "metrics.csv", done - n)
+                rows = metric_rows(out / "metrics.csv", done - n)
                 key = "success_rate_paper" if s == len(stages) - 1 else "Train/mean_reward"
-                score = _mean(rows, key)
+                score = column_mean(rows, key)
                 if score is None:
-                    score = _mean(rows, "Train/mean_reward")  # None: no episode ended in the chunk
+                    score = column_mean(rows, "Train/mean_reward")  # None: no episode ended in the chunk
                 best = progress["best"].get(str(s))
                 if best is None or _rank(score) >= _rank(best["score"]):
                     path = out / f"best_stage{s}.pt"

@@ -60,7 +60,7 @@ from policies.distributed import (
 )
 from policies.envs import RewardScaledEnv
 from policies.evaluate import load_policy
-from policies.logging import CsvTensorboardWriter, metric_rows, truncate_metrics
+from policies.logging import CsvTensorboardWriter, column_mean, metric_rows, truncate_metrics
 from transfer.config import ppo_config
 from transfer.dagger import dagger_phase
 from transfer.evaluation import run_episodes
@@ -292,9 +292,7 @@ def make_exudyn_env(args, task, num_envs: int, seed_offset: int = 0):
 
 def chunk_success(metrics_csv: Path, first_iteration: int) -> float | None:
     """Mean training success (paper criterion) of the iterations from ``first_iteration`` on, or None."""
-    vals = [float(r["success_rate_paper"]) for r in metric_rows(metrics_csv, first_iteration)
-            if r.get("success_rate_paper") not in (None, "")]
-    return sum(vals) / len(vals) if vals else None
+    return column_mean(metric_rows(metrics_csv, first_iteration), "success_rate_paper")
 
 
 # ---------------------------------------------------------------------------------------------------- phases
