@@ -53,6 +53,8 @@ class CircuitOutput:
     flow_demand_m3_s: np.ndarray
     flow_scale: np.ndarray
     throttling_loss_j: np.ndarray
+    force_position_slope: np.ndarray  # d(end stop - friction)/d position (N/m | N m/rad), for an implicit coupling
+    force_velocity_slope: np.ndarray  # d(end stop - friction)/d velocity (N s/m | N m s/rad)
     pump_pressure_pa: float
     pump_flow_m3_s: float
     pump_power_w: float
@@ -135,6 +137,7 @@ class HydraulicCircuit:
             flow_a_m3_s=o[:, c["flow_a_m3_s"]], flow_b_m3_s=o[:, c["flow_b_m3_s"]],
             meter_in_flow_m3_s=o[:, c["meter_in_flow_m3_s"]], flow_demand_m3_s=o[:, c["flow_demand_m3_s"]],
             flow_scale=np.full(self.n, t[tt["flow_scale"]]), throttling_loss_j=o[:, c["throttling_loss_j"]],
+            force_position_slope=o[:, c["force_position_slope"]], force_velocity_slope=o[:, c["force_velocity_slope"]],
             pump_pressure_pa=t[tt["pump_pressure_pa"]], pump_flow_m3_s=t[tt["pump_flow_m3_s"]],
             pump_power_w=t[tt["pump_power_w"]], pump_energy_j=t[tt["pump_energy_j"]], core_outputs=o,
             core_totals=core.totals.copy(), rotary=self._rotary, dt_s=dt,

@@ -36,6 +36,8 @@ __all__ = [
     "effective_bulk_modulus",
     "stribeck_friction",
     "end_stop_force",
+    "stribeck_friction_slope",
+    "end_stop_slopes",
     "spool_step",
     "valve_flow_coefficient",
 ]
@@ -416,6 +418,21 @@ def end_stop_force(position: float, velocity: float, lower: float, upper: float,
     """Cushioned one-sided end-stop force (pushes back into [lower, upper], never pulls)."""
     return _core().hc_end_stop_force(position, velocity, lower, upper, stop.stiffness, stop.damping,
                                      stop.cushion_length)
+
+
+def stribeck_friction_slope(velocity: float, friction: FrictionConfig) -> float:
+    """dF_f/dv of :func:`stribeck_friction` (N·s/m | N·m·s/rad)."""
+    return _core().hc_stribeck_friction_slope(velocity, friction.coulomb, friction.static,
+                                              friction.stribeck_velocity, friction.tanh_velocity, friction.viscous)
+
+
+def end_stop_slopes(position: float, velocity: float, lower: float, upper: float,
+                    stop: EndStopConfig) -> tuple[float, float]:
+    """(∂F/∂position, ∂F/∂velocity) of :func:`end_stop_force`; (0, 0) where the stop is not engaged."""
+    kp, kv = ctypes.c_double(), ctypes.c_double()
+    _core().hc_end_stop_slopes(position, velocity, lower, upper, stop.stiffness, stop.damping, stop.cushion_length,
+                               ctypes.byref(kp), ctypes.byref(kv))
+    return kp.value, kv.value
 
 
 def spool_step(x: float, xdot: float, command: float, h: float, omega: float, zeta: float) -> tuple[float, float]:

@@ -36,7 +36,7 @@ from __future__ import annotations
 import ctypes
 import math
 import pathlib
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from typing import Literal
 
 import numpy as np
@@ -157,13 +157,19 @@ class CylinderKinematics:
 
 @dataclass
 class ActuationOutput:
-    """What one coupling step produced: joint forces (9, spec convention) and hydraulic readings per function."""
+    """What one coupling step produced: joint forces (9, spec convention) and hydraulic readings per function.
+
+    ``joint_stiffness`` / ``joint_damping`` (9, N·m/rad or N/m, N·m·s/rad or N·s/m, ≥ 0): the linearization of the
+    friction and end-stop part of ``tau`` at the joint state (q + q̇·h, q̇) the actuators evaluated it at; the
+    world applies τ + K·(q_ref − q) + D·(q̇_ref − q̇) inside the implicit solve (all zero: fully explicit)."""
 
     tau: np.ndarray
     pressure_a_pa: np.ndarray | None = None
     pressure_b_pa: np.ndarray | None = None
     pump_power_w: float = 0.0
     valve: np.ndarray | None = None
+    joint_stiffness: np.ndarray = field(default_factory=lambda: np.zeros(9))
+    joint_damping: np.ndarray = field(default_factory=lambda: np.zeros(9))
 
 
 class IdealActuation:
@@ -230,8 +236,9 @@ class HydraulicActuation:
                 c = replace(c, gear_ratio=spec.rotator_drive.gear_ratio, angle_min_rad=j7.lower,
                             angle_max_rad=j7.upper)
             cfgs[req.name] = c
-        cfgs = {n: replace(c, end_stop=coupling_stable_end_stop(n, c.end_stop, config.coupling_step_s))
-                for n, c in cfgs.items()}
+        if config.backend != "hydraulic":  # no slopes from the FMUs: their end stops stay explicit
+            cfgs = {n: replace(c, end_stop=coupling_stable_end_stop(n, c.end_stop, config.coupling_step_s))
+                    for n, c in cfgs.items()}
         self.configs = cfgs
         self.lift = CylinderKinematics(frames, spec.lift_cylinder)
         self.tilt = CylinderKinematics(frames, spec.tilt_cylinder)
@@ -304,6 +311,17 @@ class HydraulicActuation:
         pos[5], vel[5], arm[5] = self.lever * float((jq - self.jaw_lower).sum()), self.lever * float(jqd.sum()), self.lever
         return pos, vel, arm
 
+    def joint_linearization(self, position_slope: np.ndarray, velocity_slope: np.ndarray,
+                            arm: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Joint stiffness and damping (9 each, ≥ 0) of the actuators' friction + end stops from their slopes per
+        function (6: dF/ds, dF/dṡ at the actuator coordinate): K = −arm²·dF/ds, D = −arm²·dF/dṡ, negative
+        slopes (Stribeck drop) left explicit. Grapple: the cylinder's common mode moves both jaws (2·lever²)."""
+        a2 = arm * arm
+        a2[5] *= 2.0
+        k = np.maximum(-a2 * position_slope, 0.0)
+        d = np.maximum(-a2 * velocity_slope, 0.0)
+        return self._to_joint(k, np.ones(6)), self._to_joint(d, np.ones(6))
+
     def _to_joint(self, force: np.ndarray, arm: np.ndarray) -> np.ndarray:
         tau = np.zeros(9)
         i = self.i
@@ -371,9 +389,11 @@ class HydraulicActuation:
             return self.last
         pos, vel, arm = self.kinematics(q, qd)
         u = self.valve_commands(goal, goal_rate, q, arm) if self.valve_override is None else self.valve_override
+        stiffness = damping = np.zeros(9)
         if self.circuit is not None:
             out = self.circuit.step(u, pos, vel, dt)
             force, pa, pb, power = out.force, out.pressure_a_pa, out.pressure_b_pa, out.pump_power_w
+            stiffness, damping = self.joint_linearization(out.force_position_slope, out.force_velocity_slope, arm)
         else:
             outs = [a.step(float(uk), float(p), float(v), dt) for a, uk, p, v in zip(self.actuators, u, pos, vel)]
             force = np.array([o.force for o in outs])
@@ -382,7 +402,7 @@ class HydraulicActuation:
             power = float(sum(o.pump_power_w for o in outs))
         self.max_pressure_pa = max(self.max_pressure_pa, float(pa.max()), float(pb.max()))
         self.last = ActuationOutput(tau=self._to_joint(force, arm), pressure_a_pa=pa, pressure_b_pa=pb,
-                                    pump_power_w=power, valve=u)
+                                    pump_power_w=power, valve=u, joint_stiffness=stiffness, joint_damping=damping)
         return self.last
 
     def close(self) -> None:
@@ -419,7 +439,7 @@ class _CompiledActuation:
                                     self.circuit_out.ctypes.data_as(dp), lift, tilt, act.lift.mount.dead_length_m,
                                     act.tilt.mount.dead_length_m, act.lever, act.cfg.feedforward_gain, jl, ts, se, sr)
         self.buf = np.zeros((6, 9))  # goal, rate, q, qd, valve override, spare
-        self.out = np.zeros(35)
+        self.out = np.zeros(53)
         b = self.buf
         self._p = (ctypes.byref(self.s), b[0].ctypes.data, b[1].ctypes.data, b[2].ctypes.data, b[3].ctypes.data,
                    self.out.ctypes.data)
@@ -442,7 +462,8 @@ class _CompiledActuation:
         o = self.out
         self.max_pressure_pa = float(o[34])
         return ActuationOutput(tau=o[:9].copy(), pressure_a_pa=o[15:21].copy(), pressure_b_pa=o[21:27].copy(),
-                               pump_power_w=float(o[27]), valve=o[28:34].copy())
+                               pump_power_w=float(o[27]), valve=o[28:34].copy(), joint_stiffness=o[35:44].copy(),
+                               joint_damping=o[44:53].copy())
 
 
 def _compiled_actuation(act: HydraulicActuation) -> _CompiledActuation | None:

@@ -331,6 +331,8 @@ class ExudynForwarderModel:
             linkMasses=list(masses), jointForceVector=[0.0] * n, jointPositionOffsetVector=[0.0] * n,
             jointVelocityOffsetVector=[0.0] * n, jointPControlVector=[0.0] * n, jointDControlVector=list(damping),
             visualization=eii.VObjectKinematicTree(show=False)))
+        self._pd_p0, self._pd_d0 = np.zeros(n), np.asarray(damping, dtype=float)  # permanent joint P/D control
+        self._pd_linearized, self._jaw_sync = False, False
         g = spec.geometry
         self.mTCP = mbs.AddMarker(eii.MarkerKinematicTreeRigid(
             objectNumber=self.oKT, linkNumber=GRAPPLE_LINK, localPosition=[0.0, 0.0, -g.jaw_pivot_drop_m - g.grasp_depth_m]))
@@ -550,9 +552,9 @@ class ExudynForwarderModel:
         self.mbs.SetObjectParameter(self.oKT, "jointForceVector", zero9)
         self.mbs.SetObjectParameter(self.oKT, "jointPositionOffsetVector", zero9)
         self.mbs.SetObjectParameter(self.oKT, "jointVelocityOffsetVector", zero9)
-        if getattr(self, "_jaw_sync", False):
-            self._offset = list(zero9)
-            self._voffset = list(zero9)
+        self.mbs.SetObjectParameter(self.oKT, "jointPControlVector", self._pd_p0.tolist())
+        self.mbs.SetObjectParameter(self.oKT, "jointDControlVector", self._pd_d0.tolist())
+        self._pd_linearized = False
 
     def crane_q(self) -> np.ndarray:
         """Current joint values (9, spec convention)."""
@@ -591,7 +593,8 @@ class ExudynForwarderModel:
     def set_jaw_sync(self, stiffness_nm_rad: float, damping_nms_rad: float) -> None:
         """Mechanical jaw synchronization (the linkage that makes both jaws of a one-cylinder grapple move
         mirror-symmetrically): each jaw is pulled towards the mean of j8/j9 by the tree's joint P/D control
-        (implicit in the solver; the mean is refreshed by :meth:`update_jaw_sync` every coupling step), so only the
+        (implicit in the solver; the mean is refreshed every coupling step, :meth:`jaw_sync_targets` and
+        :meth:`set_joint_pd`), so only the
         differential mode j8 − j9 is stiffened (N·m/rad, N·m·s/rad per jaw)."""
         p = [0.0] * 9
         d = [self.spec.joint(f.joint).damping for f in self.frames]
@@ -600,21 +603,46 @@ class ExudynForwarderModel:
             d[k] += float(damping_nms_rad)
         self.mbs.SetObjectParameter(self.oKT, "jointPControlVector", p)
         self.mbs.SetObjectParameter(self.oKT, "jointDControlVector", d)
+        self._pd_p0, self._pd_d0 = np.array(p), np.array(d)
         self._jaw_sync = stiffness_nm_rad > 0 or damping_nms_rad > 0
-        self._offset = [0.0] * 9
-        self._voffset = [0.0] * 9
 
-    def update_jaw_sync(self, q: np.ndarray, qd: np.ndarray) -> None:
-        """Refresh the synchronization targets (mean jaw angle/rate, spec convention) for the next step."""
-        if not getattr(self, "_jaw_sync", False):
-            return
-        a, b = JAW_LINKS
-        qm, vm = 0.5 * (q[a] + q[b]), 0.5 * (qd[a] + qd[b])
-        for k in JAW_LINKS:
-            self._offset[k] = float(self.sign[k] * qm)
-            self._voffset[k] = float(self.sign[k] * vm)
-        self.mbs.SetObjectParameter(self.oKT, "jointPositionOffsetVector", self._offset)
-        self.mbs.SetObjectParameter(self.oKT, "jointVelocityOffsetVector", self._voffset)
+    def jaw_sync_targets(self, q: np.ndarray, qd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The synchronization targets for the next step (mean jaw angle/rate; in: spec convention, out: the tree's
+        position/velocity offset vectors, Exudyn sign; zero without jaw synchronization)."""
+        off, voff = np.zeros(9), np.zeros(9)
+        if self._jaw_sync:
+            a, b = JAW_LINKS
+            qm, vm = 0.5 * (q[a] + q[b]), 0.5 * (qd[a] + qd[b])
+            for k in JAW_LINKS:
+                off[k], voff[k] = self.sign[k] * qm, self.sign[k] * vm
+        return off, voff
+
+    def set_joint_pd(self, offset: np.ndarray, voffset: np.ndarray, stiffness: np.ndarray, damping: np.ndarray,
+                     q_ref: np.ndarray, qd_ref: np.ndarray) -> None:
+        """The tree's joint P/D control for the next step: the permanent part (joint damping, jaw synchronization
+        with its targets ``offset``/``voffset``, Exudyn sign) plus the actuators' linearized friction and end stops
+        (``stiffness``/``damping``, 9, ≥ 0, pulling towards their evaluation point ``q_ref``/``qd_ref``, spec
+        convention), so that Exudyn's implicit step sees τ + K·(q_ref − q) + D·(q̇_ref − q̇) with the Jacobian of
+        the stiff part. With K = D = 0 this is exactly the permanent setting."""
+        mbs, okt = self.mbs, self.oKT
+        lin = bool(stiffness.any() or damping.any())
+        if lin:
+            p, d = self._pd_p0 + stiffness, self._pd_d0 + damping
+            off = np.where(stiffness > 0.0, (self._pd_p0 * offset + stiffness * self.sign * q_ref) / np.where(
+                p > 0.0, p, 1.0), offset)
+            voff = np.where(damping > 0.0, (self._pd_d0 * voffset + damping * self.sign * qd_ref) / np.where(
+                d > 0.0, d, 1.0), voffset)
+            mbs.SetObjectParameter(okt, "jointPControlVector", p.tolist())
+            mbs.SetObjectParameter(okt, "jointDControlVector", d.tolist())
+        elif self._pd_linearized:
+            mbs.SetObjectParameter(okt, "jointPControlVector", self._pd_p0.tolist())
+            mbs.SetObjectParameter(okt, "jointDControlVector", self._pd_d0.tolist())
+        if lin or self._pd_linearized or self._jaw_sync:
+            if not lin:
+                off, voff = offset, voffset
+            mbs.SetObjectParameter(okt, "jointPositionOffsetVector", np.asarray(off, dtype=float).tolist())
+            mbs.SetObjectParameter(okt, "jointVelocityOffsetVector", np.asarray(voff, dtype=float).tolist())
+        self._pd_linearized = lin
 
     def passive_limit_torque(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
         """Penalty stop torque (9,) for the passive joints beyond their limits (spec convention)."""

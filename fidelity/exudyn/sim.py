@@ -104,7 +104,8 @@ class ExudynWorld:
         m.apply_contact_and_damping(h, self.log_damping)  # sets m.contact_tau (contact on the grapple/jaw links)
         tau = out.tau + m.passive_limit_torque(q, qd) + m.contact_tau
         m.set_joint_forces(tau)
-        m.update_jaw_sync(q, qd)
+        off, voff = m.jaw_sync_targets(q, qd)
+        m.set_joint_pd(off, voff, out.joint_stiffness, out.joint_damping, q + qd * h, qd)
         return True
 
     def _prestep_compiled(self, t_start: float, t_end: float) -> bool:
@@ -127,9 +128,12 @@ class ExudynWorld:
         mbs.SetLoadParameter(m.lLogForce, "loadVector", cp.log_force.tolist())
         mbs.SetLoadParameter(m.lLogTorque, "loadVector", cp.log_torque.tolist())
         mbs.SetObjectParameter(m.oKT, "jointForceVector", (m.sign * (out.tau + cp.passive_tau + cp.contact_tau)).tolist())
-        if cp.s.jaw_a >= 0:
-            mbs.SetObjectParameter(m.oKT, "jointPositionOffsetVector", cp.offset.tolist())
-            mbs.SetObjectParameter(m.oKT, "jointVelocityOffsetVector", cp.voffset.tolist())
+        cp.joint_pd(out.joint_stiffness, out.joint_damping, h)
+        okt = m.oKT
+        mbs.SetObjectParameter(okt, "jointPControlVector", cp.p_control.tolist())
+        mbs.SetObjectParameter(okt, "jointDControlVector", cp.d_control.tolist())
+        mbs.SetObjectParameter(okt, "jointPositionOffsetVector", cp.position_offset.tolist())
+        mbs.SetObjectParameter(okt, "jointVelocityOffsetVector", cp.velocity_offset.tolist())
         return True
 
     # ------------------------------------------------------------------ API

@@ -82,6 +82,10 @@ def _declare(lib: ctypes.CDLL) -> ctypes.CDLL:
     lib.hc_stribeck_friction.restype = d
     lib.hc_end_stop_force.argtypes = [d] * 7
     lib.hc_end_stop_force.restype = d
+    lib.hc_stribeck_friction_slope.argtypes = [d] * 6
+    lib.hc_stribeck_friction_slope.restype = d
+    lib.hc_end_stop_slopes.argtypes = [d] * 7 + [dp, dp]
+    lib.hc_end_stop_slopes.restype = None
     lib.hc_layout.argtypes = []
     lib.hc_layout.restype = ctypes.c_char_p
     lib.hc_sizeof_circuit.argtypes = []

@@ -97,6 +97,24 @@ double hc_end_stop_force(double position, double velocity, double lower, double 
     return 0.0;
 }
 
+double hc_stribeck_friction_slope(double velocity, double coulomb, double stat, double stribeck_velocity,
+                                  double tanh_velocity, double viscous) {
+    const double r = velocity / stribeck_velocity, e = exp(-r * r), th = tanh(velocity / tanh_velocity);
+    const double g = coulomb + (stat - coulomb) * e, dg = -(stat - coulomb) * e * 2.0 * r / stribeck_velocity;
+    return dg * th + g * (1.0 - th * th) / tanh_velocity + viscous;
+}
+
+void hc_end_stop_slopes(double position, double velocity, double lower, double upper, double stiffness,
+                        double damping, double cushion_length, double *dposition, double *dvelocity) {
+    *dposition = *dvelocity = 0.0;
+    if (hc_end_stop_force(position, velocity, lower, upper, stiffness, damping, cushion_length) == 0.0) return;
+    /* engaged (not clipped): f = -/+ stiffness d - damping v min(d / cushion, 1), d = penetration */
+    const double d = position > upper ? position - upper : lower - position, sd = position > upper ? 1.0 : -1.0;
+    const double w = fmin(d / cushion_length, 1.0), dw = d < cushion_length ? sd / cushion_length : 0.0;
+    *dposition = -stiffness - damping * velocity * dw;
+    *dvelocity = -damping * w;
+}
+
 /* ------------------------------------------------------------------ one function */
 
 /* supply seen by every function */
@@ -255,7 +273,8 @@ static void integrate(const HcFunction *f, const Supply *sp, const double *st, d
 }
 
 /* force (or joint torque) from the end-of-step pressures, with seal friction and the end stop at the joint
- * position predicted for the end of the step */
+ * position predicted for the end of the step; the slopes of friction + end stop at that point let a coupling
+ * treat them implicitly (their value stays the explicit part) */
 static void output_force(const HcFunction *f, double pa, double pb, double position, double velocity, double dt,
                          double *o) {
     double fp;
@@ -271,9 +290,18 @@ static void output_force(const HcFunction *f, double pa, double pb, double posit
                                              f->friction_viscous);
     const double stop = hc_end_stop_force(position + velocity * dt, velocity, f->stop_lower, f->stop_upper,
                                           f->stop_stiffness, f->stop_damping, f->stop_cushion_length);
+    double stop_dpos, stop_dvel;
+    hc_end_stop_slopes(position + velocity * dt, velocity, f->stop_lower, f->stop_upper, f->stop_stiffness,
+                       f->stop_damping, f->stop_cushion_length, &stop_dpos, &stop_dvel);
     o[HC_OUT_force] = fp - fric + stop;
     o[HC_OUT_friction] = fric;
     o[HC_OUT_end_stop] = stop;
+    o[HC_OUT_force_position_slope] = stop_dpos;
+    o[HC_OUT_force_velocity_slope] = stop_dvel - hc_stribeck_friction_slope(velocity, f->friction_coulomb,
+                                                                            f->friction_static,
+                                                                            f->friction_stribeck_velocity,
+                                                                            f->friction_tanh_velocity,
+                                                                            f->friction_viscous);
 }
 
 /* ------------------------------------------------------------------ the circuit */

@@ -78,6 +78,9 @@
     X(required_supply_pa)     /* p_fed + dp_in: the pump pressure this function needs */                        \
     X(friction)                                                                                                 \
     X(end_stop)                                                                                                 \
+    X(force_position_slope)   /* d(end stop - friction)/d position at the linearization point, N/m | N m/rad */  \
+    X(force_velocity_slope)   /* d(end stop - friction)/d velocity, N s/m | N m s/rad (the coupling's implicit  \
+                                 part; the pressure force is not included) */                                   \
     X(spool_position)                                                                                           \
     X(valve_opening)                                                                                            \
     X(pump_energy_j)          /* this function's share of the pump energy */                                    \
@@ -153,6 +156,12 @@ double hc_stribeck_friction(double velocity, double coulomb, double stat, double
                             double tanh_velocity, double viscous);
 double hc_end_stop_force(double position, double velocity, double lower, double upper, double stiffness,
                          double damping, double cushion_length);
+/* d friction / d velocity of hc_stribeck_friction */
+double hc_stribeck_friction_slope(double velocity, double coulomb, double stat, double stribeck_velocity,
+                                  double tanh_velocity, double viscous);
+/* d stop / d position and d stop / d velocity of hc_end_stop_force (0 where the stop is not engaged) */
+void hc_end_stop_slopes(double position, double velocity, double lower, double upper, double stiffness,
+                        double damping, double cushion_length, double *dposition, double *dvelocity);
 
 /* "function:<names>;output:<names>;total:<names>;state:<names>" (space-separated, in layout order) */
 const char *hc_layout(void);

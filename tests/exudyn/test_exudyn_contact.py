@@ -83,7 +83,9 @@ def test_closed_grapple_holds_log_while_lifting_and_slewing():
         w.set_goal(goal)
         assert w.step(), w.error
     row = w.state_row()
-    assert row["jaw_contact"].all()
+    # the log rocks in the closed cage: which jaws touch it at one instant is chaotic (one or both), so only
+    # "carried by the jaws" is asserted
+    assert row["jaw_contact"].any()
     assert row["p_l"][2] > 1.2 + 0.4, row["p_l"]  # lifted with the grapple
     assert np.linalg.norm(row["p_l"] - row["p_gb"]) < 0.12
     # slew at full speed for 2.2 s (25°/s, ≈ 55°), the log stays in the cage

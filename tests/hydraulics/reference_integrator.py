@@ -351,6 +351,36 @@ def _end_stop(pos: float, v: float, lower: float, upper: float, stop) -> float:
     return 0.0
 
 
+def _stribeck_slope(v: float, fr) -> float:
+    """d friction / d v."""
+    r = v / fr.stribeck_velocity
+    e, th = math.exp(-r * r), math.tanh(v / fr.tanh_velocity)
+    g = fr.coulomb + (fr.static - fr.coulomb) * e
+    return -(fr.static - fr.coulomb) * e * 2.0 * r / fr.stribeck_velocity * th \
+        + g * (1.0 - th * th) / fr.tanh_velocity + fr.viscous
+
+
+def _end_stop_slopes(pos: float, v: float, lower: float, upper: float, stop) -> tuple[float, float]:
+    """(d stop / d position, d stop / d velocity); zero where the stop is not engaged or clipped to zero."""
+    if _end_stop(pos, v, lower, upper, stop) == 0.0:
+        return 0.0, 0.0
+    d = pos - upper if pos > upper else lower - pos
+    dd_dpos = 1.0 if pos > upper else -1.0
+    inside = d < stop.cushion_length
+    w = min(d / stop.cushion_length, 1.0)
+    dw_dpos = dd_dpos / stop.cushion_length if inside else 0.0
+    return -stop.stiffness - stop.damping * v * dw_dpos, -stop.damping * w
+
+
+def output_slopes(cfg: CylinderConfig | MotorConfig, position: float, velocity: float,
+                  dt: float) -> tuple[float, float]:
+    """(force_position_slope, force_velocity_slope): derivatives of end stop − friction at the point
+    :func:`output_force` evaluates them."""
+    lo, hi = (cfg.angle_min_rad, cfg.angle_max_rad) if isinstance(cfg, MotorConfig) else (0.0, cfg.stroke_m)
+    kp, kv = _end_stop_slopes(position + velocity * dt, velocity, lo, hi, cfg.end_stop)
+    return kp, kv - _stribeck_slope(velocity, cfg.friction)
+
+
 def output_force(cfg: CylinderConfig | MotorConfig, pa: float, pb: float, position: float, velocity: float,
                  dt: float) -> tuple[float, float, float]:
     """(force or joint torque, friction, end-stop force) at joint position/velocity from end-of-step pressures."""
@@ -392,7 +422,8 @@ def reference_circuit_step(cfgs, supply: SupplyConfig, states: list[list[float]]
         res = integrate_step(prm, st[0], st[1], st[2], st[3], float(ui), r * pos, r * vel, dt, s)
         st[:] = [res.p_a, res.p_b, res.xv, res.xv_dot]
         force, fric, stop = output_force(cfg, res.p_a, res.p_b, pos, vel, dt)
-        rows.append(dict(force=force, pressure_a_pa=res.p_a, pressure_b_pa=res.p_b, flow_a_m3_s=res.flow_a_m3_s,
+        slope_pos, slope_vel = output_slopes(cfg, pos, vel, dt)
+        rows.append(dict(force=force, force_position_slope=slope_pos, force_velocity_slope=slope_vel, pressure_a_pa=res.p_a, pressure_b_pa=res.p_b, flow_a_m3_s=res.flow_a_m3_s,
                          flow_b_m3_s=res.flow_b_m3_s, meter_in_flow_m3_s=res.pump_flow_m3_s,
                          required_supply_pa=res.required_supply_pa, friction=fric, end_stop=stop,
                          spool_position=res.xv, valve_opening=res.opening, pump_energy_j=res.pump_energy_j,

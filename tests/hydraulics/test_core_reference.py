@@ -14,12 +14,13 @@ from hydraulics import (CylinderConfig, ModelCylinderActuator, ModelMotorActuato
 from hydraulics._core import binding
 from hydraulics._core.binding import layout
 from hydraulics.circuit import HydraulicCircuit
+from hydraulics.components import end_stop_force, end_stop_slopes, stribeck_friction, stribeck_friction_slope
 from hydraulics.forwarder import FORWARDER_SUPPLY, build_forwarder_actuators
 from tests.hydraulics.reference_integrator import reference_circuit_step
 
 RTOL = 1e-9
 #: absolute floors of the relative comparison (scale of each quantity where it passes through zero)
-FLOORS = {"force": 1e3, "friction": 1e2, "end_stop": 1e3, "pressure_a_pa": 1e5, "pressure_b_pa": 1e5,
+FLOORS = {"force": 1e3, "friction": 1e2, "end_stop": 1e3, "force_position_slope": 1e3, "force_velocity_slope": 1e2, "pressure_a_pa": 1e5, "pressure_b_pa": 1e5,
           "required_supply_pa": 1e5, "spool_position": 1e-3, "valve_opening": 1e-3}
 FLOW_FLOOR_M3_S, ENERGY_FLOOR_J = 1e-5, 1e-2
 
@@ -97,6 +98,34 @@ def test_forwarder_circuit_matches_reference_over_valve_sequence(seed):
                                                                                                       abs=1e-12)
         assert s.time_s == pytest.approx(900 * dt)
     print(f"worst relative difference {worst:.1e}, cases {seen}")
+
+
+def test_friction_and_end_stop_slopes_are_the_derivatives_of_the_laws():
+    """The slopes the implicit coupling uses (core outputs force_position_slope / force_velocity_slope) are the
+    derivatives of the core's own friction and end-stop laws: central differences, in stick, Stribeck and sliding
+    range, inside the cushion and beyond it, both stops."""
+    cfg = build_forwarder_actuators()["boom_lift"].config
+    fr, stop = cfg.friction, cfg.end_stop
+    for v in (-0.3, -2e-3, -1e-4, 0.0, 3e-4, 4e-3, 0.05, 0.4):
+        h = 1e-7 * max(abs(v), 1e-3)
+        fd = (stribeck_friction(v + h, fr) - stribeck_friction(v - h, fr)) / (2 * h)
+        assert stribeck_friction_slope(v, fr) == pytest.approx(fd, rel=1e-5), v
+    lo, hi = 0.0, cfg.stroke_m
+    engaged = 0
+    for pos in (-0.5 * stop.cushion_length, -2.0 * stop.cushion_length, 0.3, hi + 0.5 * stop.cushion_length,
+                hi + 3.0 * stop.cushion_length):
+        for v in (-0.05, 0.0, 0.05):
+            kp, kv = end_stop_slopes(pos, v, lo, hi, stop)
+            dh, vh = 1e-9, 1e-6
+            fdp = (end_stop_force(pos + dh, v, lo, hi, stop) - end_stop_force(pos - dh, v, lo, hi, stop)) / (2 * dh)
+            fdv = (end_stop_force(pos, v + vh, lo, hi, stop) - end_stop_force(pos, v - vh, lo, hi, stop)) / (2 * vh)
+            if end_stop_force(pos, v, lo, hi, stop) != 0.0:
+                engaged += 1
+                assert kp == pytest.approx(fdp, rel=1e-5) and kv == pytest.approx(fdv, rel=1e-5, abs=1e-6)
+                assert kp < 0.0  # a stop resists penetration
+            else:
+                assert kp == kv == 0.0
+    assert engaged >= 8
 
 
 def _cylinder() -> CylinderConfig:

@@ -109,6 +109,8 @@ def _declare(lib: ctypes.CDLL) -> ctypes.CDLL:
     lib.fwd_joint_forces.restype = None
     lib.fwd_coupling.argtypes = [vp, vp, vp, d, vp, vp]
     lib.fwd_coupling.restype = None
+    lib.fwd_joint_pd.argtypes = [i] + [vp] * 9 + [d, vp]
+    lib.fwd_joint_pd.restype = None
     return lib
 
 

@@ -1,7 +1,7 @@
 /* Compiled co-simulation glue of one Exudyn coupling step: joint/log state from the ODE2 coordinates, link
  * states, penalty contact, the contact's generalized joint forces, the log's rolling resistance, the passive
  * joint stops and the jaw synchronization targets.  Same formulas as ExudynForwarderModel.log_state /
- * apply_contact_and_damping / contact_joint_forces / passive_limit_torque / update_jaw_sync (the reference).
+ * apply_contact_and_damping / contact_joint_forces / passive_limit_torque / jaw_sync_targets (the reference).
  */
 #include "forwarder_compiled.h"
 
@@ -84,5 +84,21 @@ void fwd_coupling(const FwdCoupling *k, const double *c, const double *v, double
         off[k->jaw_b] = k->sign[k->jaw_b] * qm;
         voff[k->jaw_a] = k->sign[k->jaw_a] * vm;
         voff[k->jaw_b] = k->sign[k->jaw_b] * vm;
+    }
+}
+
+void fwd_joint_pd(int n, const double *p0, const double *d0, const double *sign, const double *off_sync,
+                  const double *voff_sync, const double *stiffness, const double *damping, const double *q,
+                  const double *qd, double dt, double *out) {
+    /* out: P (n), D (n), position offsets (n), velocity offsets (n) of the tree's joint P/D control (Exudyn sign):
+     * the permanent part plus the linearized friction/end stops pulling towards (q + qd dt, qd), as
+     * ExudynForwarderModel.set_joint_pd */
+    double *p = out, *d = out + n, *off = out + 2 * n, *voff = out + 3 * n;
+    for (int i = 0; i < n; ++i) {
+        p[i] = p0[i] + stiffness[i];
+        d[i] = d0[i] + damping[i];
+        off[i] = stiffness[i] > 0.0 ? (p0[i] * off_sync[i] + stiffness[i] * sign[i] * (q[i] + qd[i] * dt)) / p[i]
+                                    : off_sync[i];
+        voff[i] = damping[i] > 0.0 ? (d0[i] * voff_sync[i] + damping[i] * sign[i] * qd[i]) / d[i] : voff_sync[i];
     }
 }

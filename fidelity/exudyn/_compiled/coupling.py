@@ -5,7 +5,7 @@ actuators — joint values/rates (spec convention), the log's contact + rolling-
 generalized joint forces on the grapple/jaw links, the passive joint stops and the jaw synchronization targets —
 with the same formulas as the reference methods of :class:`fidelity.exudyn.model.ExudynForwarderModel`
 (``crane_q``, ``log_state``, ``link_states``, ``apply_contact_and_damping``, ``contact_joint_forces``,
-``passive_limit_torque``, ``update_jaw_sync``). Link poses/velocities come from the compiled forward kinematics of
+``passive_limit_torque``, ``jaw_sync_targets``). Link poses/velocities come from the compiled forward kinematics of
 the tree (``fwd_link_states``, the frames of :func:`fidelity.exudyn.model.forward_kinematics`) instead of four
 Exudyn marker reads per link.
 """
@@ -66,6 +66,17 @@ class CompiledCoupling:
         self.q, self.qd, self.log_force, self.log_torque = o[0:9], o[9:18], o[18:21], o[21:24]
         self.contact_tau, self.passive_tau, self.offset, self.voffset = o[24:33], o[33:42], o[42:51], o[51:60]
         self.contact_out = o[build.COUPLING_HEAD:]
+        # joint P/D control (fwd_joint_pd): permanent part copied from the model, inputs and the result
+        n = len(frames)
+        self._pd_in = np.zeros((4, n))  # p0, d0, stiffness, damping
+        self._pd_in[0], self._pd_in[1] = model._pd_p0, model._pd_d0
+        self.pd_out = np.zeros(4 * n)
+        pin = self._pd_in
+        self._pd_args = (n, pin[0].ctypes.data, pin[1].ctypes.data, keep["sign"].ctypes.data, self.offset.ctypes.data,
+                         self.voffset.ctypes.data, pin[2].ctypes.data, pin[3].ctypes.data, self.q.ctypes.data,
+                         self.qd.ctypes.data)
+        self.p_control, self.d_control = self.pd_out[:n], self.pd_out[n:2 * n]
+        self.position_offset, self.velocity_offset = self.pd_out[2 * n:3 * n], self.pd_out[3 * n:]
 
     def evaluate(self, coords: np.ndarray, coords_t: np.ndarray, dt: float) -> np.ndarray:
         """Run the coupling on the ODE2 coordinates / velocities (float64, C-contiguous, Exudyn layout) for a
@@ -73,6 +84,15 @@ class CompiledCoupling:
         s, pl, po = self._p
         self.lib.fwd_coupling(s, coords.ctypes.data, coords_t.ctypes.data, dt, pl, po)
         return self.out
+
+    def joint_pd(self, stiffness: np.ndarray, damping: np.ndarray, dt: float) -> np.ndarray:
+        """The tree's joint P/D control vectors for the step of ``dt`` s after :meth:`evaluate` (the compiled
+        :meth:`~fidelity.exudyn.model.ExudynForwarderModel.set_joint_pd`): the permanent part plus the actuators'
+        linearized friction/end stops ``stiffness``/``damping`` (9, ≥ 0). Returns :attr:`pd_out` (P, D, position
+        offsets, velocity offsets)."""
+        self._pd_in[2], self._pd_in[3] = stiffness, damping
+        self.lib.fwd_joint_pd(*self._pd_args, dt, self.pd_out.ctypes.data)
+        return self.pd_out
 
     def contact_evaluated(self) -> bool:
         return bool(self.out[60])

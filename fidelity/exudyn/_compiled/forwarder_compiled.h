@@ -104,4 +104,8 @@ typedef struct {
  * contact evaluated, links tested), spare (2), then the fwd_contact output. */
 void fwd_coupling(const FwdCoupling *k, const double *c, const double *v, double dt, double *link_states,
                   double *out);
+/* The kinematic tree's joint P/D control vectors for the next step (coupling.c). */
+void fwd_joint_pd(int n, const double *p0, const double *d0, const double *sign, const double *off_sync,
+                  const double *voff_sync, const double *stiffness, const double *damping, const double *q,
+                  const double *qd, double dt, double *out);
 #endif

@@ -46,7 +46,8 @@ static void cylinder_length(const double *g, double q, double *length, double *a
 
 int fwd_actuation_step(const FwdActuation *a, const double *goal, const double *goal_rate, const double *q,
                        const double *qd, const double *valve_override, double dt, double *out) {
-    /* out: tau (9), force (6), p_A (6), p_B (6), pump power, valve (6), max pressure */
+    /* out: tau (9), force (6), p_A (6), p_B (6), pump power, valve (6), max pressure, joint stiffness (9), joint
+     * damping (9) */
     double pos[6], vel[6], arm[6] = {1, 1, 1, 1, 1, 1}, u[6], L;
     pos[0] = q[0]; vel[0] = qd[0];
     cylinder_length(a->lift, q[1], &L, &arm[1]);
@@ -89,5 +90,21 @@ int fwd_actuation_step(const FwdActuation *a, const double *goal, const double *
     out[27] = res[6 * HC_NOUT + HC_TOTAL_pump_power_w];
     for (int k = 0; k < 6; ++k) out[28 + k] = u[k];
     out[34] = pmax;
+    /* implicit part of friction + end stops at the joints (HydraulicActuation.joint_linearization):
+     * K = -arm^2 dF/ds, D = -arm^2 dF/dv, >= 0; the grapple cylinder's common mode moves both jaws (2 arm^2) */
+    double *kj = out + 35, *dj = out + 44;
+    for (int i = 0; i < 9; ++i) kj[i] = dj[i] = 0.0;
+    for (int k = 0; k < 6; ++k) {
+        const double *o = res + k * HC_NOUT, a2 = (k == 5 ? 2.0 : 1.0) * arm[k] * arm[k];
+        const double kk = fmax(-a2 * o[HC_OUT_force_position_slope], 0.0);
+        const double dd = fmax(-a2 * o[HC_OUT_force_velocity_slope], 0.0);
+        if (k < 5) {
+            kj[joint[k]] = kk;
+            dj[joint[k]] = dd;
+        } else {
+            kj[7] = kj[8] = kk;
+            dj[7] = dj[8] = dd;
+        }
+    }
     return HC_OK;
 }
