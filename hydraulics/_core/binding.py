@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import ctypes
+import math
 import pathlib
 from dataclasses import dataclass
 from typing import Sequence
@@ -145,9 +146,12 @@ def function_row(**values: float) -> np.ndarray:
 
 
 def new_state(pressure_a_pa: float, pressure_b_pa: float, spool_position: float = 0.0,
-              spool_velocity_1_s: float = 0.0, time_s: float = 0.0) -> np.ndarray:
-    """A state block (float64, ``Layout.state`` order: p_A Pa, p_B Pa, x_v, x_v' 1/s, t s)."""
-    return np.array([pressure_a_pa, pressure_b_pa, spool_position, spool_velocity_1_s, time_s], dtype=float)
+              spool_velocity_1_s: float = 0.0, time_s: float = 0.0,
+              predicted_position: float = math.nan) -> np.ndarray:
+    """A state block (float64, ``Layout.state`` order: p_A Pa, p_B Pa, x_v, x_v' 1/s, t s, the actuator position
+    the last step predicted for its end — NaN: no displacement correction at the next step)."""
+    return np.array([pressure_a_pa, pressure_b_pa, spool_position, spool_velocity_1_s, time_s, predicted_position],
+                    dtype=float)
 
 
 class CircuitCore:

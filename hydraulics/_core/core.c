@@ -272,6 +272,37 @@ static void integrate(const HcFunction *f, const Supply *sp, const double *st, d
     o[HC_OUT_compression_energy_j] = e_comp;
 }
 
+static void chamber_volumes(const HcFunction *f, double s, double *body_a, double *body_b) {
+    *body_a = fmax(f->body_volume_a0_m3 + f->body_volume_a_slope * s, 0.0);
+    *body_b = fmax(f->body_volume_b0_m3 + f->body_volume_b_slope * s, 0.0);
+}
+
+/* Compress the chambers of state st by an actuator displacement ds the last step did not predict (mass
+ * conservation: dV_A = +a_A ds, dV_B = -a_B ds at the actual volumes), within the cavitation floor and relief. */
+static void correct_displacement(const HcFunction *f, const Supply *sp, double *st, double ds) {
+    if (ds == 0.0) return;
+    const double s = st[HC_STATE_predicted_position] + ds;
+    double body_a, body_b, d;
+    chamber_volumes(f, s, &body_a, &body_b);
+    const double va = f->hose_volume_a_m3 + body_a, vb = f->hose_volume_b_m3 + body_b;
+    const double pa = st[HC_STATE_pressure_a_pa], pb = st[HC_STATE_pressure_b_pa];
+    const double ba = chamber_beta(f, pa, body_a, f->hose_volume_a_m3, &d);
+    const double bb = chamber_beta(f, pb, body_b, f->hose_volume_b_m3, &d);
+    st[HC_STATE_pressure_a_pa] = fmin(fmax(pa - ba * f->area_a * ds / va, f->cavitation_floor_pa), sp->prel);
+    st[HC_STATE_pressure_b_pa] = fmin(fmax(pb + bb * f->area_b * ds / vb, f->cavitation_floor_pa), sp->prel);
+}
+
+/* oil-column stiffness beta_A a_A^2 / V_A + beta_B a_B^2 / V_B at state st and actuator coordinate s (N/m |
+ * N m/rad of the actuator coordinate) */
+static double oil_stiffness(const HcFunction *f, const double *st, double s) {
+    double body_a, body_b, d;
+    chamber_volumes(f, s, &body_a, &body_b);
+    const double va = f->hose_volume_a_m3 + body_a, vb = f->hose_volume_b_m3 + body_b;
+    const double ba = chamber_beta(f, st[HC_STATE_pressure_a_pa], body_a, f->hose_volume_a_m3, &d);
+    const double bb = chamber_beta(f, st[HC_STATE_pressure_b_pa], body_b, f->hose_volume_b_m3, &d);
+    return ba * f->area_a * f->area_a / va + bb * f->area_b * f->area_b / vb;
+}
+
 /* force (or joint torque) from the end-of-step pressures, with seal friction and the end stop at the joint
  * position predicted for the end of the step; the slopes of friction + end stop at that point let a coupling
  * treat them implicitly (their value stays the explicit part) */
@@ -328,11 +359,16 @@ int hc_circuit_step(const HcCircuit *c, double *const *state, const double *u, c
     double p_pump = sp.pt + sp.dpm; /* standby */
     for (int k = 0; k < nf; ++k) {
         const HcFunction *f = c->functions + k;
-        double *o = out + k * HC_NOUT;
-        const double r = f->gear_ratio;
-        integrate(f, &sp, state[k], u[k], r * position[k], r * velocity[k], dt, scale, next[k], o);
+        double *o = out + k * HC_NOUT, start[HC_NSTATE];
+        const double r = f->gear_ratio, s0 = r * position[k];
+        for (int j = 0; j < HC_NSTATE; ++j) start[j] = state[k][j];
+        if (isfinite(start[HC_STATE_predicted_position]))
+            correct_displacement(f, &sp, start, s0 - start[HC_STATE_predicted_position]);
+        integrate(f, &sp, start, u[k], s0, r * velocity[k], dt, scale, next[k], o);
+        next[k][HC_STATE_predicted_position] = s0 + r * velocity[k] * dt;
         output_force(f, next[k][HC_STATE_pressure_a_pa], next[k][HC_STATE_pressure_b_pa], position[k], velocity[k],
                      dt, o);
+        o[HC_OUT_force_position_slope] -= r * r * oil_stiffness(f, next[k], next[k][HC_STATE_predicted_position]);
         for (int j = 0; j < HC_NSTATE; ++j) finite &= isfinite(next[k][j]) != 0;
         finite &= isfinite(o[HC_OUT_force]) != 0;
         p_pump = fmax(p_pump, o[HC_OUT_required_supply_pa]);

@@ -78,9 +78,9 @@
     X(required_supply_pa)     /* p_fed + dp_in: the pump pressure this function needs */                        \
     X(friction)                                                                                                 \
     X(end_stop)                                                                                                 \
-    X(force_position_slope)   /* d(end stop - friction)/d position at the linearization point, N/m | N m/rad */  \
-    X(force_velocity_slope)   /* d(end stop - friction)/d velocity, N s/m | N m s/rad (the coupling's implicit  \
-                                 part; the pressure force is not included) */                                   \
+    X(force_position_slope)   /* dF/d position at the end-of-step prediction: oil columns + end stop,          \
+                                 N/m | N m/rad (the coupling's implicit part, see hc_circuit_step) */           \
+    X(force_velocity_slope)   /* dF/d velocity of end stop - friction, N s/m | N m s/rad */                     \
     X(spool_position)                                                                                           \
     X(valve_opening)                                                                                            \
     X(pump_energy_j)          /* this function's share of the pump energy */                                    \
@@ -103,7 +103,8 @@
     X(pressure_b_pa)                                                                                            \
     X(spool_position)                                                                                           \
     X(spool_velocity_1_s)                                                                                       \
-    X(time_s)
+    X(time_s)                                                                                                   \
+    X(predicted_position)     /* actuator coordinate the last step assumed at its end (NaN: none) */
 
 #define HC_DECLARE_FIELD(name) double name;
 #define HC_ENUM_OUT(name) HC_OUT_##name,
@@ -137,9 +138,13 @@ typedef struct {
 #define HC_ERR_INPUT (-2)     /* dt not finite and > 0, or a non-finite command, position or velocity */
 #define HC_ERR_NONFINITE (-3) /* the step produced a non-finite state: nothing was written */
 
-/* One explicit co-simulation step of length dt (s): valve commands u (n, in [-1, 1]), joint positions and
- * velocities (n; m | rad, held constant over the step, position moving as s0 + v t).  state: n pointers to
- * HC_NSTATE doubles, advanced in place.  out: n x HC_NOUT outputs, then HC_NTOTAL circuit totals. */
+/* One co-simulation step of length dt (s): valve commands u (n, in [-1, 1]), joint positions and velocities
+ * (n; m | rad; the velocity is held over the step, the position moving as s0 + v t).  state: n pointers to
+ * HC_NSTATE doubles, advanced in place.  out: n x HC_NOUT outputs, then HC_NTOTAL circuit totals.
+ * Mass-conserving coupling: where the state holds the position the previous step predicted for its end, the
+ * chambers are first compressed by the difference to the actual start position (dp = -/+ beta A ds / V), so a
+ * host that moves the actuator differently from the prediction (an implicit solver applying
+ * force_position_slope) keeps the oil volumes consistent with the motion. */
 int hc_circuit_step(const HcCircuit *c, double *const *state, const double *u, const double *position,
                     const double *velocity, double dt, double *out);
 

@@ -1,8 +1,8 @@
 """Fixed scripted trajectories of the Exudyn forwarder, used to pin the physics of the fast code paths.
 
 ``python -m tests.exudyn.reference_trajectory`` regenerates ``tests/exudyn/data/reference_trajectory.json``
-(it was generated once from the original, pre-optimization implementation, commit 56b55c6; do not regenerate it
-unless the physics is meant to change).
+(generated with the default configuration; do not regenerate it unless the physics is meant to change, and say
+so in CHANGELOG.md).
 """
 
 from __future__ import annotations

@@ -1,5 +1,5 @@
-"""The optimized code paths (hydraulic core in C, contact broad phase, fewer Python calls) reproduce the trajectories
-of the original implementation (tests/exudyn/data/reference_trajectory.json, generated before the changes)."""
+"""The Exudyn worlds reproduce five pinned scripted trajectories (tests/exudyn/data/reference_trajectory.json):
+any change of the physics or of the coupling shows here first."""
 
 from __future__ import annotations
 

@@ -402,14 +402,44 @@ def flow_demand(prm: ChamberParams, xv: float, xv_dot: float, u: float, dt: floa
     return prm.c_in * abs(x) * _q(prm.dp_margin, prm.dp_tr)
 
 
+def _volumes(prm: ChamberParams, s: float) -> tuple[float, float, float, float]:
+    """(V_A, body_A, V_B, body_B) at actuator coordinate s."""
+    body_a = max(prm.body_a0 + prm.body_a_slope * s, 0.0)
+    body_b = max(prm.body_b0 + prm.body_b_slope * s, 0.0)
+    return prm.vh_a + body_a, body_a, prm.vh_b + body_b, body_b
+
+
+def displacement_correction(prm: ChamberParams, pa: float, pb: float, s_predicted: float,
+                            s_actual: float) -> tuple[float, float]:
+    """Chamber pressures after an actuator displacement the last step did not predict (mass conservation at the
+    actual volumes, within the cavitation floor and the relief)."""
+    ds = s_actual - s_predicted
+    if ds == 0.0:
+        return pa, pb
+    va, body_a, vb, body_b = _volumes(prm, s_actual)
+    ba, _ = _beta(pa, va, body_a, prm.vh_a, prm)
+    bb, _ = _beta(pb, vb, body_b, prm.vh_b, prm)
+    return (min(max(pa - ba * prm.a_a * ds / va, prm.p_floor), prm.p_relief),
+            min(max(pb + bb * prm.a_b * ds / vb, prm.p_floor), prm.p_relief))
+
+
+def oil_stiffness(prm: ChamberParams, pa: float, pb: float, s: float) -> float:
+    """β_A·a_A²/V_A + β_B·a_B²/V_B (N/m | N·m/rad of the actuator coordinate)."""
+    va, body_a, vb, body_b = _volumes(prm, s)
+    ba, _ = _beta(pa, va, body_a, prm.vh_a, prm)
+    bb, _ = _beta(pb, vb, body_b, prm.vh_b, prm)
+    return ba * prm.a_a ** 2 / va + bb * prm.a_b ** 2 / vb
+
+
 def params_for(cfg: CylinderConfig | MotorConfig, supply: SupplyConfig) -> ChamberParams:
     return (chamber_params_from_motor if isinstance(cfg, MotorConfig) else chamber_params_from_cylinder)(cfg, supply)
 
 
 def reference_circuit_step(cfgs, supply: SupplyConfig, states: list[list[float]], u, position, velocity,
                            dt: float) -> tuple[dict, dict]:
-    """One circuit step of functions ``cfgs`` on pump ``supply``; ``states`` [p_A, p_B, x_v, ẋ_v] per function
-    are advanced in place. Positions/velocities at the joint (motors: joint angle, the gear applied here).
+    """One circuit step of functions ``cfgs`` on pump ``supply``; ``states`` [p_A, p_B, x_v, ẋ_v(, predicted
+    actuator position)] per function are advanced in place (the fifth entry is appended: the chambers are
+    corrected for the difference between it and the next step's start position). Positions/velocities at the joint (motors: joint angle, the gear applied here).
     Returns ``(functions, totals)``: per-function lists and the pump totals, named as the core's output and
     total tables."""
     prms = [params_for(c, supply) for c in cfgs]
@@ -419,10 +449,15 @@ def reference_circuit_step(cfgs, supply: SupplyConfig, states: list[list[float]]
     rows = []
     for cfg, prm, st, ui, pos, vel in zip(cfgs, prms, states, u, position, velocity):
         r = cfg.gear_ratio if isinstance(cfg, MotorConfig) else 1.0
-        res = integrate_step(prm, st[0], st[1], st[2], st[3], float(ui), r * pos, r * vel, dt, s)
-        st[:] = [res.p_a, res.p_b, res.xv, res.xv_dot]
+        pa, pb = st[0], st[1]
+        if len(st) > 4 and math.isfinite(st[4]):
+            pa, pb = displacement_correction(prm, pa, pb, st[4], r * pos)
+        res = integrate_step(prm, pa, pb, st[2], st[3], float(ui), r * pos, r * vel, dt, s)
+        predicted = r * pos + r * vel * dt  # the core's expression, to round-off
+        st[:] = [res.p_a, res.p_b, res.xv, res.xv_dot, predicted]
         force, fric, stop = output_force(cfg, res.p_a, res.p_b, pos, vel, dt)
         slope_pos, slope_vel = output_slopes(cfg, pos, vel, dt)
+        slope_pos -= r * r * oil_stiffness(prm, res.p_a, res.p_b, predicted)
         rows.append(dict(force=force, force_position_slope=slope_pos, force_velocity_slope=slope_vel, pressure_a_pa=res.p_a, pressure_b_pa=res.p_b, flow_a_m3_s=res.flow_a_m3_s,
                          flow_b_m3_s=res.flow_b_m3_s, meter_in_flow_m3_s=res.pump_flow_m3_s,
                          required_supply_pa=res.required_supply_pa, friction=fric, end_stop=stop,

@@ -22,7 +22,7 @@ typedef enum { ST_INSTANTIATED, ST_INIT, ST_STEP, ST_TERMINATED, ST_ERROR } Mode
 
 typedef struct {
     double r[HC_NVARS];          /* every FMU variable by value reference */
-    double core_state[HC_NSTATE]; /* p_A, p_B, x_v, x_v', t of the core */
+    double core_state[HC_NSTATE]; /* p_A, p_B, x_v, x_v', t, predicted position of the core */
     HcFunction fn;               /* the cylinder's core parameters (set at initialization) */
     double time;
     ModelState state;
@@ -146,6 +146,7 @@ static const char *model_init(Model *m) {
     m->core_state[HC_STATE_spool_position] = P(INITIAL_SPOOL_POSITION);
     m->core_state[HC_STATE_spool_velocity_1_s] = P(INITIAL_SPOOL_VELOCITY);
     m->core_state[HC_STATE_time_s] = 0.0;
+    m->core_state[HC_STATE_predicted_position] = NAN; /* no displacement correction before the first step */
     P(PRESSURE_A_PA) = P(INITIAL_PRESSURE_A_PA);
     P(PRESSURE_B_PA) = P(INITIAL_PRESSURE_B_PA);
     P(FLOW_A_M3_S) = P(FLOW_B_M3_S) = P(PUMP_FLOW_M3_S) = P(PUMP_POWER_W) = 0.0;
