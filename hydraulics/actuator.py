@@ -51,6 +51,7 @@ class ActuatorState:
     spool_position: float = 0.0
     spool_velocity_1_s: float = 0.0
     time_s: float = 0.0
+    predicted_position: float = math.nan  # actuator coordinate the last step assumed at its end (NaN: none yet)
 
     def __post_init__(self) -> None:
         for name in ("pressure_a_pa", "pressure_b_pa", "spool_position", "spool_velocity_1_s", "time_s"):
@@ -65,7 +66,11 @@ class ActuatorState:
 @dataclass(frozen=True)
 class ActuatorOutput:
     """Result of one step.  ``force`` is N (cylinder, along +stroke) or N·m
-    (motor, about the joint axis); energies are integrated over the step (J)."""
+    (motor, about the joint axis); energies are integrated over the step (J).
+
+    ``pump_power_w``/``pump_energy_j`` are None where the actuator gives no energy (an FMU that maps neither
+    a pump power nor a supply flow); ``supply_flow_m3_s`` is the flow an FMU draws from its supply port, where it
+    maps one (None otherwise)."""
 
     force: float
     pressure_a_pa: float
@@ -74,13 +79,13 @@ class ActuatorOutput:
     flow_b_m3_s: float
     pump_pressure_pa: float
     pump_flow_m3_s: float
-    pump_power_w: float
+    pump_power_w: float | None
     friction: float
     end_stop: float
     spool_position: float
     valve_opening: float
     flow_scale: float
-    pump_energy_j: float
+    pump_energy_j: float | None
     throttling_loss_j: float
     leakage_loss_j: float
     hydraulic_work_j: float
@@ -88,6 +93,12 @@ class ActuatorOutput:
     time_s: float
     required_supply_pa: float
     rotary: bool = False
+    supply_flow_m3_s: float | None = None
+
+    @property
+    def energy_available(self) -> bool:
+        """The step carries a pump power (and energy)."""
+        return self.pump_power_w is not None
 
     @property
     def force_n(self) -> float:
@@ -188,7 +199,8 @@ def motor_core_parameters(cfg: MotorConfig) -> np.ndarray:
 
 
 #: the core's state block, in ActuatorState's field order
-_STATE_FIELDS = ("pressure_a_pa", "pressure_b_pa", "spool_position", "spool_velocity_1_s", "time_s")
+_STATE_FIELDS = ("pressure_a_pa", "pressure_b_pa", "spool_position", "spool_velocity_1_s", "time_s",
+                 "predicted_position")
 _TIME = _STATE_FIELDS.index("time_s")
 _OUTPUT_FIELDS = ("force", "pressure_a_pa", "pressure_b_pa", "flow_a_m3_s", "flow_b_m3_s", "meter_in_flow_m3_s",
                   "friction", "end_stop", "spool_position", "valve_opening", "pump_energy_j", "throttling_loss_j",
@@ -223,8 +235,8 @@ def actuator_output(out_row: np.ndarray, totals: np.ndarray, rotary: bool, dt: f
 class _ModelActuatorBase(HydraulicActuator):
     """Shared logic of the model actuators: one function of the core on its own pump.
 
-    ``core_parameters`` (the core's parameter row) and ``core_state`` (the state block p_A, p_B, x_v, ẋ_v, t the
-    core advances in place) are what a :class:`~hydraulics.circuit.HydraulicCircuit` steps; change the state
+    ``core_parameters`` (the core's parameter row) and ``core_state`` (the state block p_A, p_B, x_v, ẋ_v, t,
+    predicted position the core advances in place) are what a :class:`~hydraulics.circuit.HydraulicCircuit` steps; change the state
     through :meth:`set_state` / :meth:`reset`."""
 
     def __init__(self, parameters: np.ndarray, supply: SupplyConfig) -> None:
@@ -245,7 +257,7 @@ class _ModelActuatorBase(HydraulicActuator):
         if not isinstance(state, ActuatorState):
             raise TypeError(f"state must be an ActuatorState, got {type(state).__name__}")
         self.core_state[:] = (state.pressure_a_pa, state.pressure_b_pa, state.spool_position,
-                              state.spool_velocity_1_s, state.time_s)
+                              state.spool_velocity_1_s, state.time_s, state.predicted_position)
 
     def reset(self, state: ActuatorState | None = None) -> None:
         if state is None:

@@ -124,7 +124,7 @@ def test_mapped_variable_missing_or_wrong_causality(reference_fmu, tmp_path):
     m = _mapping(tmp_path, lambda t: t.replace('name = "position_m"', 'name = "pressure_a_pa"'))
     with pytest.raises(FmuError, match="causality 'output', expected input"):
         FmuActuator(m, fmu_path=reference_fmu)
-    m = _mapping(tmp_path, lambda t: t.replace("bore_m = 0.08\nrod_m", "force_n = 1.0\nrod_m"))
+    m = _mapping(tmp_path, lambda t: t.replace("bore_m = 0.08\nrod_m", "force_n = 1.0\nrod_m", 1))
     with pytest.raises(FmuError, match="force_n.*expected parameter"):
         FmuActuator(m, fmu_path=reference_fmu)
     m = _mapping(tmp_path, lambda t: t.replace('unit = "m/s"', 'unit = "furlong"'))
@@ -153,7 +153,7 @@ def test_dostep_error_reported_with_time(reference_fmu, tmp_path):
     m = _mapping(tmp_path, lambda t: t.replace('{ name = "valve_command" }', '{ name = "valve_command", scale = 0.5 }'))
     with FmuActuator(m, fmu_path=reference_fmu) as act:
         act.step(0.4, 0.3, 0.0, 1e-3)  # FMU sees 0.8: fine
-        with pytest.raises(FmuError, match=r"doStep failed at t=0\.001"):
+        with pytest.raises(FmuError, match=r"doStep failed at t = 0\.001 s: \[error\] invalid input .*u=1\.6"):
             act.step(0.8, 0.3, 0.0, 1e-3)  # FMU sees 1.6: fmi2Error
         act.reset()
         assert act.step(0.0, 0.3, 0.0, 1e-3).time_s == pytest.approx(1e-3)
@@ -169,5 +169,5 @@ def test_nan_output_detected_with_time_and_variable(fmu_act, monkeypatch):
         return vals
 
     monkeypatch.setattr(fmu_act._fmu, "getReal", corrupt)
-    with pytest.raises(FmuError, match=r"output 'pressure_a' \(pressure_a_pa\) is nan at t=0\.002"):
+    with pytest.raises(FmuError, match=r"output 'pressure_a' \(pressure_a_pa\) is nan at t = 0\.002 s"):
         fmu_act.step(0.0, 0.3, 0.0, 1e-3)

@@ -158,7 +158,7 @@ def test_fmu3_dostep_error_reported_with_time(reference_fmu3, tmp_path):
     m = _mapping(tmp_path, lambda t: t.replace('{ name = "valve_command" }', '{ name = "valve_command", scale = 0.5 }'))
     with FmuActuator(m, fmu_path=reference_fmu3) as act:
         act.step(0.4, 0.3, 0.0, 1e-3)  # FMU sees 0.8: fine
-        with pytest.raises(FmuError, match=r"doStep failed at t=0\.001"):
+        with pytest.raises(FmuError, match=r"doStep failed at t = 0\.001 s: \[error\] invalid input .*u=1\.6"):
             act.step(0.8, 0.3, 0.0, 1e-3)  # FMU sees 1.6: fmi3Error
         act.reset()
         assert act.step(0.0, 0.3, 0.0, 1e-3).time_s == pytest.approx(1e-3)
