@@ -7,11 +7,18 @@ Back-ends (``ActuationConfig.backend``):
 * ``hydraulic`` — the ``hydraulics`` model: slew and rotator motors, boom-lift, jib-tilt, telescope and
   grapple cylinders on ONE shared load-sensing pump (:class:`hydraulics.circuit.HydraulicCircuit`, stepped by the
   hydraulic core ``hydraulics/_core/core.c``).
-* ``fmu`` — the four cylinders are hydraulic FMUs (:class:`hydraulics.fmu.FmuActuator`, one FMU instance per
-  actuator, the reference FMU + mapping file by default); the reference FMU is a cylinder only, so the slew and
-  rotator motors stay model actuators. Every function has its own pump here (each FMU models its own), so there is
-  no flow sharing and no compensator throttling between functions: the pump energy is lower than with the shared
-  pump of ``hydraulic`` (each function is supplied at its own load pressure + margin, not at the highest one).
+* ``fmu`` — the hydraulics as FMUs. By default (no ``fmu_mapping`` / ``fmu_path``) the whole circuit is ONE
+  co-simulation FMU, the reference circuit FMU (:class:`hydraulics.fmu_circuit.FmuCircuit`; the six functions on
+  one load-sensing pump, built on demand with ``python -m hydraulics.fmus.build --circuit``), set to the same
+  parameters as ``hydraulic`` and filling the same outputs, the friction/end-stop linearization included, with
+  the same kinematics and servo layer around its step (compiled: the two halves of ``fwd_actuation_step``,
+  ``fwd_actuation_inputs`` / ``fwd_actuation_outputs``; reference: the Python methods). With a user cylinder FMU
+  (``fmu_mapping`` and/or ``fmu_path``) the four cylinders are FMU instances (:class:`hydraulics.fmu.FmuActuator`,
+  one per cylinder) and the slew and rotator motors stay model actuators; every function then has its own pump
+  (each FMU models its own), so there is no flow sharing and no compensator throttling between functions: the
+  pump energy is lower than with the shared pump (each function is supplied at its own load pressure + margin, not
+  at the highest one), and their end stops stay explicit (softened to the coupling step,
+  :func:`coupling_stable_end_stop`).
 
 Closed-loop cylinder kinematics: the lift (pillar→boom) and tilt (boom→jib) cylinders are mounted at the spec's
 pivot points. Each coupling step the bushing distance L(q), the stroke s = L − dead_length, the stroke rate
@@ -49,7 +56,8 @@ from hydraulics.actuator import ModelCylinderActuator, ModelMotorActuator
 from hydraulics.circuit import HydraulicCircuit
 from hydraulics.components import CylinderConfig
 from hydraulics.fmu import FmuActuator, load_mapping, reference_cylinder_parameters
-from hydraulics.fmus.build import build_fmu
+from hydraulics.fmu_circuit import FmuCircuit
+from hydraulics.fmus.build import build_circuit_fmu, build_fmu
 from hydraulics.forwarder import FORWARDER_SUPPLY, forwarder_actuator_configs
 
 BACKENDS = ("ideal", "hydraulic", "fmu")
@@ -67,8 +75,9 @@ class ActuationConfig:
 
     servo_time_constant_s: position-feedback time constant τ_servo (s); feedforward_gain: K_ff on ġ;
     hydraulic_substep_s: the library's internal pressure sub-step (``max_substep_s``; backward Euler, L-stable);
-    fmu_mapping: mapping file of the cylinder FMU (default: the reference ``hydraulic_cylinder.toml``);
-    fmu_path: the FMU (default: the reference FMU, built on demand with ``hydraulics.fmus.build``).
+    fmu_mapping: mapping file of a cylinder FMU (default: none — the reference circuit FMU, or with ``fmu_path``
+    alone the reference ``hydraulic_cylinder.toml``); fmu_path: a cylinder FMU (default: the reference circuit FMU,
+    built on demand with ``hydraulics.fmus.build --circuit``). An FMU is native code that you choose to run.
     """
 
     backend: Literal["ideal", "hydraulic", "fmu"] = "hydraulic"
@@ -201,13 +210,21 @@ class IdealActuation:
         pass
 
 
-def default_fmu_paths(config: ActuationConfig) -> tuple[pathlib.Path, pathlib.Path]:
-    """The mapping file and FMU to use; builds the reference FMU when the default is asked for."""
+def uses_circuit_fmu(config: ActuationConfig) -> bool:
+    """True when the ``fmu`` back-end runs the reference circuit FMU (no user cylinder FMU or mapping given)."""
+    return config.backend == "fmu" and not config.fmu_mapping and not config.fmu_path
+
+
+def default_fmu_paths(config: ActuationConfig) -> tuple[pathlib.Path | None, pathlib.Path]:
+    """The mapping file and the FMU to use: (None, the reference circuit FMU) by default, else the cylinder mapping
+    (default: the reference ``hydraulic_cylinder.toml``) and the cylinder FMU (default: the reference cylinder FMU).
+    Builds a reference FMU when it is asked for (cached by source hash)."""
     pkg = pathlib.Path(fmus_pkg.__file__).resolve().parent
+    if uses_circuit_fmu(config):
+        return None, pathlib.Path(build_circuit_fmu(pkg / "build"))
     mapping = pathlib.Path(config.fmu_mapping) if config.fmu_mapping else pkg / "hydraulic_cylinder.toml"
     if config.fmu_path:
         return mapping, pathlib.Path(config.fmu_path)
-
     return mapping, pathlib.Path(build_fmu(pkg / "build"))
 
 
@@ -236,7 +253,8 @@ class HydraulicActuation:
                 c = replace(c, gear_ratio=spec.rotator_drive.gear_ratio, angle_min_rad=j7.lower,
                             angle_max_rad=j7.upper)
             cfgs[req.name] = c
-        if config.backend != "hydraulic":  # no slopes from the FMUs: their end stops stay explicit
+        circuit_fmu = uses_circuit_fmu(config)
+        if config.backend != "hydraulic" and not circuit_fmu:  # no slopes from cylinder FMUs: explicit end stops
             cfgs = {n: replace(c, end_stop=coupling_stable_end_stop(n, c.end_stop, config.coupling_step_s))
                     for n, c in cfgs.items()}
         self.configs = cfgs
@@ -269,6 +287,14 @@ class HydraulicActuation:
         self._tau_servo = config.time_constants_s()
         if config.backend == "hydraulic":
             self.circuit = HydraulicCircuit(models, self.supply, names=list(FUNCTIONS))
+            self.actuators = models
+            self.compiled_step = _compiled_actuation(self) if compiled else None
+        elif circuit_fmu:
+            # the circuit FMU with the model circuit's parameter rows, supply and names; the model actuators stay
+            # for their configurations only (the FMU holds the state)
+            _, fmu_path = default_fmu_paths(config)
+            self.circuit = FmuCircuit.from_circuit(HydraulicCircuit(models, self.supply, names=list(FUNCTIONS)),
+                                                   fmu_path, instance_name="forwarder_circuit")
             self.actuators = models
             self.compiled_step = _compiled_actuation(self) if compiled else None
         else:
@@ -346,8 +372,11 @@ class HydraulicActuation:
         pos, _, _ = self.kinematics(q, np.zeros(9))
         pos = np.clip(pos, 0.0, self.stroke_max)
         loads = self.holding_loads(q, gravity_tau)
-        for a, f, p in zip(self.actuators, loads, pos):
-            a.reset(a.equilibrium_state(float(f), float(p)))
+        if isinstance(self.circuit, FmuCircuit):
+            self.circuit.reset(self.circuit.equilibrium_states(loads, pos))
+        else:
+            for a, f, p in zip(self.actuators, loads, pos):
+                a.reset(a.equilibrium_state(float(f), float(p)))
         self.max_pressure_pa = 0.0
         self.last = None  # no step of this episode yet (as after construction)
 
@@ -363,9 +392,14 @@ class HydraulicActuation:
         return float(ok.min()), float(ok.max())
 
     def get_state(self) -> list:
+        if isinstance(self.circuit, FmuCircuit):
+            return self.circuit.get_state()
         return [a.get_state() for a in self.actuators]
 
     def set_state(self, states: list) -> None:
+        if isinstance(self.circuit, FmuCircuit):
+            self.circuit.set_state(states)
+            return
         for a, st in zip(self.actuators, states):
             a.set_state(st)
 
@@ -406,6 +440,8 @@ class HydraulicActuation:
         return self.last
 
     def close(self) -> None:
+        if isinstance(self.circuit, FmuCircuit):
+            self.circuit.close()
         for a in self.fmus.values():
             a.close()
         self.fmus.clear()
@@ -416,12 +452,16 @@ class _CompiledActuation:
     (``fwd_actuation_step`` in ``fidelity/exudyn/_compiled/hydraulics.c``; the Python methods are the reference).
     The core advances the state blocks of the circuit's actuators in place, so ``get_state``/``set_state``/reset of
     the actuators and the Python path see the same state. :attr:`circuit_out` holds the core's outputs of the last
-    step (``hydraulics._core.binding.layout()``: per function, then the pump totals)."""
+    step (``hydraulics._core.binding.layout()``: per function, then the pump totals).
+
+    With the circuit FMU (:class:`hydraulics.fmu_circuit.FmuCircuit`) the FMU steps the circuit between the two
+    compiled halves of the same call (``fwd_actuation_inputs`` writes the valve commands, positions and velocities
+    into the FMU's input buffer, ``fwd_actuation_outputs`` reads its output buffer): the same arithmetic as the
+    model circuit's path, around three FMI calls."""
 
     def __init__(self, act: HydraulicActuation, lib) -> None:
         self.lib = lib
-        core = act.circuit.core
-        self.core = core
+        self.fmu = act.circuit if isinstance(act.circuit, FmuCircuit) else None
 
         def geom(k: CylinderKinematics) -> np.ndarray:
             ax = int(np.argmax(np.abs(k.frame.axis)))
@@ -432,10 +472,20 @@ class _CompiledActuation:
         self._keep = [geom(act.lift), geom(act.tilt), np.ascontiguousarray(act.jaw_lower, dtype=float),
                       np.ascontiguousarray(act._tau_servo, dtype=float), np.ascontiguousarray(act.speed_ext),
                       np.ascontiguousarray(act.speed_ret)]
-        self.circuit_out = np.zeros_like(core.buffer)
         dp = build._dp
         lift, tilt, jl, ts, se, sr = (a.ctypes.data_as(dp) for a in self._keep)
-        self.s = build.FwdActuation(ctypes.pointer(core.struct), ctypes.addressof(core.state_pointers),
+        if self.fmu is None:
+            self.core = core = act.circuit.core
+            self.circuit_out = np.zeros_like(core.buffer)
+            circuit, states = ctypes.pointer(core.struct), ctypes.addressof(core.state_pointers)
+        else:  # the circuit FMU steps the circuit; its output buffer is in the core's layout
+            self.core = None
+            self.circuit_out = self.fmu.buffer
+            circuit, states = None, None
+            self.arm = np.zeros(6)  # the kinematics write u, position, velocity straight into the FMU's input rows
+            self._uva = (*(r.ctypes.data for r in self.fmu.inputs), self.arm.ctypes.data)
+            self._res = self.circuit_out.ctypes.data
+        self.s = build.FwdActuation(circuit, states,
                                     self.circuit_out.ctypes.data_as(dp), lift, tilt, act.lift.mount.dead_length_m,
                                     act.tilt.mount.dead_length_m, act.lever, act.cfg.feedforward_gain, jl, ts, se, sr)
         self.buf = np.zeros((6, 9))  # goal, rate, q, qd, valve override, spare
@@ -455,7 +505,14 @@ class _CompiledActuation:
             b[4, :6] = valve_override
             ov = self._override
         s, pg, pr, pq, pqd, po = self._p
-        rc = self.lib.fwd_actuation_step(s, pg, pr, pq, pqd, ov, dt, po)
+        if self.fmu is not None:  # the same C kinematics, servo layer and joint mapping around the FMU's step
+            u, pos, vel, arm = self._uva
+            self.lib.fwd_actuation_inputs(s, pg, pr, pq, pqd, ov, u, pos, vel, arm)
+            self.fmu.advance(dt)  # FmuError on a rejected step
+            self.lib.fwd_actuation_outputs(self._res, u, arm, po)
+            rc = 0
+        else:
+            rc = self.lib.fwd_actuation_step(s, pg, pr, pq, pqd, ov, dt, po)
         if rc:
             raise ActuationError(f"hydraulic core rejected the step at dt = {dt} s (code {rc}: non-finite input or "
                                  "state)")

@@ -1,29 +1,35 @@
-"""Build the reference hydraulic-cylinder co-simulation FMU (FMI 2.0 or 3.0) with gcc.
+"""Build the reference co-simulation FMUs (FMI 2.0 or 3.0) with gcc: the hydraulic cylinder and the whole circuit.
 
 Usage::
 
-    python -m hydraulics.fmus.build --out DIR                   # FMI 2.0: DIR/hydraulic_cylinder.fmu
-    python -m hydraulics.fmus.build --out DIR --fmi-version 3   # FMI 3.0: DIR/hydraulic_cylinder_fmi3.fmu
+    python -m hydraulics.fmus.build --out DIR                             # DIR/hydraulic_cylinder.fmu (FMI 2.0)
+    python -m hydraulics.fmus.build --out DIR --fmi-version 3             # DIR/hydraulic_cylinder_fmi3.fmu
+    python -m hydraulics.fmus.build --circuit --out DIR                   # DIR/hydraulic_circuit.fmu (FMI 2.0)
+    python -m hydraulics.fmus.build --circuit --out DIR --fmi-version 3   # DIR/hydraulic_circuit_fmi3.fmu
 
-Both FMUs compile the hydraulic core (``hydraulics/_core/core.c``, the one
-implementation of the model) and its mapping onto the FMU variables
-(``hydraulic_cylinder/cylinder_instance.h``) with their own FMI entry points
-(``hydraulic_cylinder.c`` for FMI 2.0, ``hydraulic_cylinder_fmi3.c`` for
-FMI 3.0); the variable names and value references are identical, so one
-mapping file serves both.  The FMU's ``sources/`` folder holds every file it
-was compiled from.
+Every FMU compiles the hydraulic core (``hydraulics/_core/core.c``, the one implementation of the model) and an
+instance logic with the FMI entry points of ``hydraulic_cylinder/`` (``hydraulic_cylinder.c`` for FMI 2.0,
+``hydraulic_cylinder_fmi3.c`` for FMI 3.0); the variable names and value references of the two versions are
+identical.  The FMU's ``sources/`` folder holds every file it was compiled from.
 
-The variable table ``VARIABLES`` below is the single source of truth: it
-generates ``modelDescription.xml`` and the C header ``variables.h`` (value
-references and start values), so the C code and the XML cannot drift apart.
-The build is idempotent: if DIR already holds an FMU built from the same
-sources (hash in the GUID / instantiationToken), nothing is recompiled.
+* Cylinder (``hydraulic_cylinder/cylinder_instance.h``): one valve-controlled cylinder on its own pump; the
+  variable table ``VARIABLES`` below generates ``modelDescription.xml`` and the C header ``variables.h``.
+* Circuit (``hydraulic_circuit/circuit_instance.h``): the forwarder's six functions (slew, boom_lift, jib_tilt,
+  telescope, rotator, grapple; :func:`hydraulics.forwarder.build_forwarder_circuit`) on one load-sensing pump,
+  one call of the core's ``hc_circuit_step`` per step.  Its variable table is generated from the core's layout
+  (:mod:`hydraulics.fmus.circuit_variables`), with the forwarder's parameter rows and reset state as start
+  values, and generates ``modelDescription.xml`` and ``circuit_variables.h``.
+
+The build is idempotent: if DIR already holds an FMU built from the same sources and table (hash in the GUID /
+instantiationToken), nothing is recompiled; a new FMU replaces the old one atomically (temporary file + rename in
+DIR), so processes building at the same time never see a partial file.
 """
 
 from __future__ import annotations
 
 import argparse
 import hashlib
+import os
 import pathlib
 import platform
 import shutil
@@ -32,8 +38,14 @@ import sys
 import tempfile
 import zipfile
 
-from .._core.binding import CORE_HEADER, CORE_SOURCE
+import numpy as np
+
+from .._core.binding import CORE_HEADER, CORE_SOURCE, layout
 from ..components import EndStopConfig, FluidConfig, FrictionConfig, SupplyConfig, ValveConfig
+from ..forwarder import build_forwarder_circuit
+from .circuit_variables import CIRCUIT_FIELDS, CircuitTable, circuit_table
+from .circuit_variables import model_description_xml as circuit_model_description_xml
+from .circuit_variables import variables_header as circuit_variables_header
 
 SRC_DIR = pathlib.Path(__file__).resolve().parent / "hydraulic_cylinder"
 MODEL_IDENTIFIER = "hydraulic_cylinder"
@@ -246,62 +258,149 @@ class BuildError(RuntimeError):
     """gcc missing or compilation failed."""
 
 
-def build_fmu(out_dir: str | pathlib.Path, force: bool = False, cc: str | None = None,
-              fmi_version: int = 2) -> pathlib.Path:
-    """Compile and zip the FMU into ``out_dir``; returns its path.
+def _cached(fmu: pathlib.Path, guid_text: str) -> bool:
+    """True if ``fmu`` exists and was built from the sources and table behind ``guid_text``."""
+    try:
+        with zipfile.ZipFile(fmu) as z:
+            return guid_text in z.read("modelDescription.xml").decode()
+    except (OSError, zipfile.BadZipFile, KeyError):
+        return False
 
-    ``fmi_version`` 2 (default) writes ``hydraulic_cylinder.fmu`` (FMI 2.0, binaries/linux64),
-    3 writes ``hydraulic_cylinder_fmi3.fmu`` (FMI 3.0, binaries/x86_64-linux)."""
-    fmu_name, c_file, _, plat = _FLAVOURS[_check_version(fmi_version)]
+
+def _compile_and_zip(fmu: pathlib.Path, c_file: pathlib.Path, include_dirs: list[pathlib.Path],
+                     generated: dict[str, str], model_description: str, sources: list[pathlib.Path], plat: str,
+                     model_identifier: str, cc: str | None) -> pathlib.Path:
+    """Compile ``c_file`` (with the ``generated`` headers) into ``binaries/<plat>/<model_identifier>.so``, zip it
+    with the model description and the sources, and rename the archive over ``fmu`` (same folder: atomic)."""
     if sys.platform != "linux" or platform.machine() not in ("x86_64", "AMD64"):
-        raise BuildError(f"the reference FMU is built for Linux x86_64 only (this is {sys.platform}/{platform.machine()})")
-    out_dir = pathlib.Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    fmu = out_dir / fmu_name
-    g = guid(fmi_version)
-    if fmu.exists() and not force:
-        try:
-            with zipfile.ZipFile(fmu) as z:
-                if g in z.read("modelDescription.xml").decode():
-                    return fmu
-        except (zipfile.BadZipFile, KeyError):
-            pass
+        raise BuildError(f"the reference FMUs are built for Linux x86_64 only (this is {sys.platform}/"
+                         f"{platform.machine()})")
     cc = cc or shutil.which("gcc") or shutil.which("cc")
     if not cc:
         raise BuildError("no C compiler found (gcc/cc) to build the reference FMU")
+    fmu.parent.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory() as tmp:
         tmp = pathlib.Path(tmp)
         gen = tmp / "gen"
         gen.mkdir()
-        (gen / "variables.h").write_text(variables_header(fmi_version))
-        so = tmp / f"{MODEL_IDENTIFIER}.so"
+        for name, text in generated.items():
+            (gen / name).write_text(text)
+        so = tmp / f"{model_identifier}.so"
         cmd = [cc, "-O2", "-std=c99", "-fPIC", "-shared", "-fvisibility=hidden", "-Wall", "-Wextra", "-Werror",
-               "-Wno-unused-parameter", f"-I{gen}", f"-I{SRC_DIR}", f"-I{CORE_SOURCE.parent}",
-               str(SRC_DIR / c_file),
-               "-o", str(so), "-lm"]
+               "-Wno-unused-parameter", f"-I{gen}", *(f"-I{d}" for d in include_dirs), str(c_file), "-o", str(so),
+               "-lm"]
         res = subprocess.run(cmd, capture_output=True, text=True)
         if res.returncode != 0:
             raise BuildError(f"gcc failed ({' '.join(cmd)}):\n{res.stderr}")
-        tmp_fmu = tmp / fmu.name
-        with zipfile.ZipFile(tmp_fmu, "w", zipfile.ZIP_DEFLATED) as z:
-            z.writestr("modelDescription.xml", model_description_xml(fmi_version))
-            z.write(so, f"binaries/{plat}/{MODEL_IDENTIFIER}.so")
-            for p in _sources(fmi_version):
-                z.write(p, f"sources/{p.name}")
-            z.writestr("sources/variables.h", variables_header(fmi_version))
-        shutil.move(str(tmp_fmu), fmu)
+        fd, tmp_fmu = tempfile.mkstemp(dir=fmu.parent, prefix=f".{fmu.name}.", suffix=".tmp")
+        os.close(fd)
+        try:
+            with zipfile.ZipFile(tmp_fmu, "w", zipfile.ZIP_DEFLATED) as z:
+                z.writestr("modelDescription.xml", model_description)
+                z.write(so, f"binaries/{plat}/{model_identifier}.so")
+                for p in sources:
+                    z.write(p, f"sources/{p.name}")
+                for name, text in generated.items():
+                    z.writestr(f"sources/{name}", text)
+            os.chmod(tmp_fmu, 0o644)
+            os.replace(tmp_fmu, fmu)
+        except BaseException:
+            pathlib.Path(tmp_fmu).unlink(missing_ok=True)
+            raise
     return fmu
+
+
+def build_fmu(out_dir: str | pathlib.Path, force: bool = False, cc: str | None = None,
+              fmi_version: int = 2) -> pathlib.Path:
+    """Compile and zip the cylinder FMU into ``out_dir``; returns its path.
+
+    ``fmi_version`` 2 (default) writes ``hydraulic_cylinder.fmu`` (FMI 2.0, binaries/linux64),
+    3 writes ``hydraulic_cylinder_fmi3.fmu`` (FMI 3.0, binaries/x86_64-linux)."""
+    fmu_name, c_file, _, plat = _FLAVOURS[_check_version(fmi_version)]
+    fmu = pathlib.Path(out_dir) / fmu_name
+    if not force and _cached(fmu, guid(fmi_version)):
+        return fmu
+    return _compile_and_zip(fmu, SRC_DIR / c_file, [SRC_DIR, CORE_SOURCE.parent],
+                            {"variables.h": variables_header(fmi_version)}, model_description_xml(fmi_version),
+                            _sources(fmi_version), plat, MODEL_IDENTIFIER, cc)
+
+
+# ------------------------------------------------------------------------------------------------ circuit FMU
+
+CIRCUIT_DIR = pathlib.Path(__file__).resolve().parent / "hydraulic_circuit"
+CIRCUIT_IDENTIFIER = "hydraulic_circuit"
+#: per FMI version: (FMU file name, entry-point C file, the cylinder FMU's entry points it includes, FMI declarations)
+_CIRCUIT_FLAVOURS = {
+    2: ("hydraulic_circuit.fmu", "hydraulic_circuit.c", "hydraulic_cylinder.c", "fmi2_min.h"),
+    3: ("hydraulic_circuit_fmi3.fmu", "hydraulic_circuit_fmi3.c", "hydraulic_cylinder_fmi3.c", "fmi3_min.h"),
+}
+
+
+def circuit_fmu_filename(fmi_version: int = 2) -> str:
+    """File name of the built circuit FMU: hydraulic_circuit.fmu (FMI 2) / hydraulic_circuit_fmi3.fmu (FMI 3)."""
+    return _CIRCUIT_FLAVOURS[_check_version(fmi_version)][0]
+
+
+def forwarder_circuit_table() -> CircuitTable:
+    """The circuit FMU's variable table: the core's layout with the forwarder circuit's parameter rows, reset
+    state and supply as start values (:func:`hydraulics.forwarder.build_forwarder_circuit`)."""
+    circuit = build_forwarder_circuit()
+    core = circuit.core
+    return circuit_table(layout(), circuit.names, core.params, np.stack(core.states),
+                         {f: getattr(core.struct, f) for f in CIRCUIT_FIELDS})
+
+
+def _circuit_sources(fmi_version: int) -> list[pathlib.Path]:
+    """Every file the circuit FMU is compiled from."""
+    _, c_file, entry, decl = _CIRCUIT_FLAVOURS[_check_version(fmi_version)]
+    return [CIRCUIT_DIR / c_file, CIRCUIT_DIR / "circuit_instance.h", SRC_DIR / entry, SRC_DIR / decl, CORE_SOURCE,
+            CORE_HEADER]
+
+
+def circuit_guid(fmi_version: int = 2, table: CircuitTable | None = None) -> str:
+    """GUID / instantiationToken of the circuit FMU: a hash of its sources, its variable table and the version."""
+    table = table or forwarder_circuit_table()
+    h = hashlib.sha256(f"circuit-fmi{fmi_version}".encode())
+    for p in _circuit_sources(fmi_version):
+        h.update(p.name.encode() + b"\0" + p.read_bytes())
+    h.update(repr(table).encode())
+    d = h.hexdigest()
+    return "{%s-%s-%s-%s-%s}" % (d[:8], d[8:12], d[12:16], d[16:20], d[20:32])
+
+
+def build_circuit_fmu(out_dir: str | pathlib.Path, force: bool = False, cc: str | None = None,
+                      fmi_version: int = 2) -> pathlib.Path:
+    """Compile and zip the circuit FMU into ``out_dir``; returns its path (``hydraulic_circuit.fmu``, FMI 2.0,
+    binaries/linux64, or ``hydraulic_circuit_fmi3.fmu``, FMI 3.0, binaries/x86_64-linux)."""
+    fmu_name, c_file, _, _ = _CIRCUIT_FLAVOURS[_check_version(fmi_version)]
+    plat = _FLAVOURS[fmi_version][3]
+    fmu = pathlib.Path(out_dir) / fmu_name
+    table = forwarder_circuit_table()
+    g = circuit_guid(fmi_version, table)
+    if not force and _cached(fmu, g):
+        return fmu
+    return _compile_and_zip(fmu, CIRCUIT_DIR / c_file, [CIRCUIT_DIR, SRC_DIR, CORE_SOURCE.parent],
+                            {"circuit_variables.h": circuit_variables_header(table, g)},
+                            circuit_model_description_xml(table, g, CIRCUIT_IDENTIFIER, fmi_version),
+                            _circuit_sources(fmi_version), plat, CIRCUIT_IDENTIFIER, cc)
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0],
                                  formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     ap.add_argument("--out", default=str(pathlib.Path(__file__).resolve().parent / "build"), help="output folder")
+    ap.add_argument("--circuit", action="store_true",
+                    help="build the circuit FMU (the forwarder's six functions on one pump) instead of the cylinder")
     ap.add_argument("--force", action="store_true", help="rebuild even if up to date")
     ap.add_argument("--fmi-version", type=int, choices=FMI_VERSIONS, default=2,
-                    help="FMI version: 2 -> hydraulic_cylinder.fmu, 3 -> hydraulic_cylinder_fmi3.fmu")
+                    help="FMI version: 2 -> hydraulic_cylinder.fmu / hydraulic_circuit.fmu, "
+                         "3 -> hydraulic_cylinder_fmi3.fmu / hydraulic_circuit_fmi3.fmu")
     args = ap.parse_args(argv)
-    path = build_fmu(args.out, force=args.force, fmi_version=args.fmi_version)
+    build = build_circuit_fmu if args.circuit else build_fmu
+    try:
+        path = build(args.out, force=args.force, fmi_version=args.fmi_version)
+    except (BuildError, OSError) as exc:
+        raise SystemExit(f"error: {exc}") from exc
     print(path)
     return 0
 

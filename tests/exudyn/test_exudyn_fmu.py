@@ -1,36 +1,84 @@
-"""FMU back-end: agreement with the model hydraulics on a scripted trajectory; bad mapping fails early."""
+"""FMU back-end: the reference circuit FMU equals the hydraulic back-end; a user cylinder FMU (per-cylinder
+instances) agrees with it on a scripted trajectory; a bad mapping fails early."""
 
 from __future__ import annotations
+
+import pathlib
 
 import numpy as np
 import pytest
 from test_exudyn_model import LOG_AWAY, Q_HOLD
 
+import hydraulics.fmus as fmus_pkg
 from fidelity.exudyn.actuation import ActuationConfig
 from fidelity.exudyn.model import ContactConfig, ExudynModelConfig
 from fidelity.exudyn.sim import ExudynSimConfig, ExudynWorld
 from fidelity.spec import DEFAULT_SPEC
+from hydraulics.fmu import FmuActuator, FmuError
+from hydraulics.fmu_circuit import FmuCircuit
+
+CYLINDER_MAPPING = pathlib.Path(fmus_pkg.__file__).resolve().parent / "hydraulic_cylinder.toml"
 
 
-def _world(backend: str, **act) -> ExudynWorld:
-    cfg = ExudynSimConfig(model=ExudynModelConfig(step_s=2e-3, contact=ContactConfig(enabled=False)),
-                          actuation=ActuationConfig(backend=backend, **act))
+def _world(backend: str, contact: bool = False, hot_path: str = "compiled", **act) -> ExudynWorld:
+    cfg = ExudynSimConfig(model=ExudynModelConfig(step_s=2e-3, contact=ContactConfig(enabled=contact)),
+                          actuation=ActuationConfig(backend=backend, **act), hot_path=hot_path)
     return ExudynWorld(DEFAULT_SPEC, cfg)
 
 
-def test_fmu_matches_hydraulic_within_2_percent():
+def _scripted(w: ExudynWorld, periods: int) -> dict[str, np.ndarray]:
+    """Scripted joint goals from the hold pose (slew, boom up, jib out, telescope out, jaws close); per control
+    period the joint coordinates, chamber pressures and pump energy."""
+    w.reset(Q_HOLD, LOG_AWAY)
+    goal = Q_HOLD[[0, 1, 2, 3, 6, 7, 8]].copy()
+    rows = {"q": [], "p": [], "e": []}
+    for _ in range(periods):
+        goal = goal + np.array([0.01, 0.02, -0.02, 0.03, 0.0, 0.03, 0.03])
+        w.set_goal(goal)
+        assert w.step(), w.error
+        r = w.state_row()
+        rows["q"].append(r["crane_q"].copy())
+        rows["p"].append(r["pressure"].copy())
+        rows["e"].append(float(r["pump_energy_j"]))
+    return {k: np.array(v) for k, v in rows.items()}
+
+
+@pytest.mark.parametrize("hot_path", ["compiled", "reference"])
+def test_circuit_fmu_backend_equals_the_hydraulic_backend(hot_path):
+    """No mapping: one circuit FMU for the six functions on the shared pump, with the parameters, kinematics, servo
+    layer and friction/end-stop linearization of the hydraulic back-end: ~1 s of a scripted goal gives the same joint
+    trajectories, pressures and pump energy bit for bit (compiled: C kinematics around the FMU's step; reference:
+    the Python ones on both); a second episode replays the first."""
     out = {}
     for be in ("hydraulic", "fmu"):
-        w = _world(be)
-        w.reset(Q_HOLD, LOG_AWAY)
-        goal = Q_HOLD[[0, 1, 2, 3, 6, 7, 8]].copy()
-        traj = []
-        for k in range(12):  # scripted joint goals: boom up, jib out, telescope out, jaws close
-            goal = goal + np.array([0.0, 0.02, -0.02, 0.03, 0.0, 0.03, 0.03])
-            w.set_goal(goal)
-            assert w.step(), w.error
-            traj.append(w.state_row()["crane_q"].copy())
-        out[be] = np.array(traj)
+        w = _world(be, contact=True, hot_path=hot_path)
+        if be == "fmu":
+            assert isinstance(w.act.circuit, FmuCircuit) and not w.act.fmus
+            assert (w.act.compiled_step is not None) == (hot_path == "compiled")
+            assert w.act.configs == _world("hydraulic").act.configs  # same end stops: the FMU gives the slopes
+        out[be] = _scripted(w, 12)  # 12 control periods of 0.09 s
+        if be == "fmu":
+            again = _scripted(w, 12)
+            for k in out[be]:
+                assert np.array_equal(again[k], out[be][k]), k
+        w.close()
+    nat, fmu = out["hydraulic"], out["fmu"]
+    moved = np.abs(nat["q"][-1] - Q_HOLD)
+    assert moved[[1, 2, 3]].min() > 0.02 and nat["e"].sum() > 0.0  # the crane did move, the pump did work
+    for k in nat:
+        assert np.array_equal(fmu[k], nat[k]), k
+
+
+def test_user_cylinder_fmu_keeps_the_per_cylinder_path():
+    """A user mapping (here the reference cylinder FMU's): one FMU instance per cylinder with its own pump, motors
+    native; close to the shared-pump hydraulics on the scripted trajectory (within 2 % of each joint's motion)."""
+    out = {}
+    for be, act in (("hydraulic", {}), ("fmu", {"fmu_mapping": str(CYLINDER_MAPPING)})):
+        w = _world(be, **act)
+        if be == "fmu":
+            assert w.act.circuit is None and sorted(w.act.fmus) == [1, 2, 3, 5]
+            assert all(isinstance(a, FmuActuator) for a in w.act.fmus.values())
+        out[be] = _scripted(w, 12)["q"]
         w.close()
     moved = out["hydraulic"][-1] - Q_HOLD
     for j in (1, 2, 3, 7):
@@ -39,8 +87,6 @@ def test_fmu_matches_hydraulic_within_2_percent():
 
 
 def test_bad_mapping_file_fails_before_simulation(tmp_path):
-    from hydraulics.fmu import FmuError
-
     bad = tmp_path / "bad.toml"
     bad.write_text('[fmu]\nkind = "cylinder"\n[inputs]\nvalve_command = { name = "no_such_variable" }\n'
                    'position = { name = "position_m" }\nvelocity = { name = "velocity_m_s" }\n'

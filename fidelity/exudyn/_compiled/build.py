@@ -101,6 +101,10 @@ def _declare(lib: ctypes.CDLL) -> ctypes.CDLL:
     vp, d, i = ctypes.c_void_p, ctypes.c_double, ctypes.c_int
     lib.fwd_actuation_step.argtypes = [vp, vp, vp, vp, vp, vp, d, vp]
     lib.fwd_actuation_step.restype = i
+    lib.fwd_actuation_inputs.argtypes = [vp] * 10
+    lib.fwd_actuation_inputs.restype = None
+    lib.fwd_actuation_outputs.argtypes = [vp] * 4
+    lib.fwd_actuation_outputs.restype = None
     lib.fwd_contact.argtypes = [vp, vp, vp, i, d, vp]
     lib.fwd_contact.restype = None
     lib.fwd_link_states.argtypes = [vp, vp, vp, vp]

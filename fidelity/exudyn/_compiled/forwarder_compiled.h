@@ -30,6 +30,13 @@ typedef struct {
  * the core's code (HC_OK = 0). */
 int fwd_actuation_step(const FwdActuation *a, const double *goal, const double *goal_rate, const double *q,
                        const double *qd, const double *valve_override, double dt, double *out);
+/* the two halves of fwd_actuation_step around the circuit step, for a circuit stepped elsewhere (the circuit
+ * FMU): kinematics + servo layer -> u, pos, vel, arm (6 each); the circuit's outputs res (the core's layout: per
+ * function HC_NOUT, then HC_NTOTAL) -> out (as fwd_actuation_step's) */
+void fwd_actuation_inputs(const FwdActuation *a, const double *goal, const double *goal_rate, const double *q,
+                          const double *qd, const double *valve_override, double *u, double *pos, double *vel,
+                          double *arm);
+void fwd_actuation_outputs(const double *res, const double *u, const double *arm, double *out);
 
 typedef struct {
     /* force law */

@@ -44,11 +44,11 @@ static void cylinder_length(const double *g, double q, double *length, double *a
            *length;
 }
 
-int fwd_actuation_step(const FwdActuation *a, const double *goal, const double *goal_rate, const double *q,
-                       const double *qd, const double *valve_override, double dt, double *out) {
-    /* out: tau (9), force (6), p_A (6), p_B (6), pump power, valve (6), max pressure, joint stiffness (9), joint
-     * damping (9) */
-    double pos[6], vel[6], arm[6] = {1, 1, 1, 1, 1, 1}, u[6], L;
+void fwd_actuation_inputs(const FwdActuation *a, const double *goal, const double *goal_rate, const double *q,
+                          const double *qd, const double *valve_override, double *u, double *pos, double *vel,
+                          double *arm) {
+    double L;
+    for (int k = 0; k < 6; ++k) arm[k] = 1.0;
     pos[0] = q[0]; vel[0] = qd[0];
     cylinder_length(a->lift, q[1], &L, &arm[1]);
     pos[1] = L - a->lift_dead; vel[1] = arm[1] * qd[1];
@@ -71,9 +71,9 @@ int fwd_actuation_step(const FwdActuation *a, const double *goal, const double *
         for (int k = 0; k < 6; ++k) u[k] = clampd(want[k] / (want[k] >= 0.0 ? a->speed_ext[k] : a->speed_ret[k]),
                                                   -1.0, 1.0);
     }
-    double *res = a->circuit_out;
-    const int rc = hc_circuit_step(a->circuit, a->states, u, pos, vel, dt, res);
-    if (rc != HC_OK) return rc;
+}
+
+void fwd_actuation_outputs(const double *res, const double *u, const double *arm, double *out) {
     double *tau = out;
     for (int i = 0; i < 9; ++i) tau[i] = 0.0;
     static const int joint[5] = {0, 1, 2, 3, 6};
@@ -106,5 +106,16 @@ int fwd_actuation_step(const FwdActuation *a, const double *goal, const double *
             dj[7] = dj[8] = dd;
         }
     }
+}
+
+int fwd_actuation_step(const FwdActuation *a, const double *goal, const double *goal_rate, const double *q,
+                       const double *qd, const double *valve_override, double dt, double *out) {
+    /* out: tau (9), force (6), p_A (6), p_B (6), pump power, valve (6), max pressure, joint stiffness (9), joint
+     * damping (9) */
+    double u[6], pos[6], vel[6], arm[6];
+    fwd_actuation_inputs(a, goal, goal_rate, q, qd, valve_override, u, pos, vel, arm);
+    const int rc = hc_circuit_step(a->circuit, a->states, u, pos, vel, dt, a->circuit_out);
+    if (rc != HC_OK) return rc;
+    fwd_actuation_outputs(a->circuit_out, u, arm, out);
     return HC_OK;
 }

@@ -3,10 +3,15 @@
  * with its own load-sensing pump.  The physics is the hydraulic core
  * (hydraulics/_core/core.c), mapped onto the FMU variables in cylinder_instance.h,
  * which the FMI 3.0 entry points in hydraulic_cylinder_fmi3.c share; this file
- * holds only the FMI 2.0 API.
+ * holds only the FMI 2.0 API.  The reference circuit FMU compiles the same entry
+ * points over its own instance logic (FMU_INSTANCE_HEADER, see
+ * hydraulics/fmus/hydraulic_circuit/hydraulic_circuit.c).
  */
 #include "fmi2_min.h"
-#include "cylinder_instance.h"
+#ifndef FMU_INSTANCE_HEADER
+#define FMU_INSTANCE_HEADER "cylinder_instance.h"
+#endif
+#include FMU_INSTANCE_HEADER
 
 typedef struct {
     Model m;

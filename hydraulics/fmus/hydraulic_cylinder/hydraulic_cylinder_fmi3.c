@@ -5,9 +5,14 @@
  * loads the binary); Model Exchange, Scheduled Execution, clocks, event mode,
  * derivatives and non-Float64 variables are unsupported and return fmi3Error
  * with a log message.  Value reference HC_NVARS is the independent variable time.
+ * The reference circuit FMU compiles the same entry points over its own instance
+ * logic (FMU_INSTANCE_HEADER, see hydraulics/fmus/hydraulic_circuit/hydraulic_circuit_fmi3.c).
  */
 #include "fmi3_min.h"
-#include "cylinder_instance.h"
+#ifndef FMU_INSTANCE_HEADER
+#define FMU_INSTANCE_HEADER "cylinder_instance.h"
+#endif
+#include FMU_INSTANCE_HEADER
 
 #define VR_TIME HC_NVARS
 

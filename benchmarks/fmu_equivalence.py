@@ -1,0 +1,210 @@
+"""The FMU back-end against the native hydraulic back-end of the Exudyn crane, on the same seeded oracle episodes.
+
+``python benchmarks/fmu_equivalence.py [--episodes 64] [--workers 2] [--seed 0] [--episode-steps T]
+[--json out/fmu_equivalence.json] [--force]``
+
+Both back-ends (``ActuationConfig(backend="hydraulic")`` and ``backend="fmu"``, the reference circuit FMU with the
+forwarder's six functions on one pump) play the scripted oracle (:class:`fidelity.oracle.Oracle`) on
+:class:`fidelity.exudyn.env.ExudynVecEnv` with the same seed, so episode i starts from the same state on both;
+their batches alternate (one batch native, the same batch FMU) so a change of the machine's load hits both.
+Reported per back-end: success (paper and strict criteria, Wilson 95 % interval), hydraulic energy per loaded log
+(pump energy of every coupling step summed over the episodes, divided by the loaded logs), wall time of the episode
+loop; and between them: whether each success rate lies in the other's interval, the relative energy difference,
+per episode the RMS of (p_fmu − p_native) over the RMS of p_native for all twelve chambers at every control period
+(max and mean over the episodes), the largest joint-coordinate difference, and the wall-time ratio FMU / native.
+
+Writes ``--json`` and a Markdown table beside it (``.md``), atomically; an existing result is refused before any
+work unless ``--force`` is given.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from fidelity.exudyn.env import ExudynVecEnv, make_sim_config
+from fidelity.files import atomic_write_json, atomic_write_text
+from fidelity.machine import machine_info
+from fidelity.oracle import Oracle
+from fidelity.task import TaskConfig, wilson_interval
+from hydraulics._core.binding import LIBRARY as CORE_LIBRARY
+from hydraulics.fmus.build import circuit_guid
+
+ROOT = Path(__file__).resolve().parents[1]
+BACKENDS = ("hydraulic", "fmu")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(description="FMU back-end vs native hydraulic back-end on the same seeded Exudyn "
+                                            "oracle episodes.", formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument("--episodes", type=int, default=64, help="episodes per back-end")
+    p.add_argument("--workers", type=int, default=2, help="Exudyn worker processes per back-end (one world each)")
+    p.add_argument("--seed", type=int, default=0, help="episode seed (the same for both back-ends)")
+    p.add_argument("--episode-steps", type=int, default=None, help="control periods per episode; none: the task's")
+    p.add_argument("--json", type=Path, default=ROOT / "out" / "fmu_equivalence.json",
+                   help="result JSON; the .md table is written beside it")
+    p.add_argument("--force", action="store_true", help="overwrite an existing --json result (and its .md)")
+    return p
+
+
+class _Run:
+    """One back-end's env, oracle and per-episode records."""
+
+    def __init__(self, backend: str, num_envs: int, workers: int, seed: int, task: TaskConfig) -> None:
+        self.backend = backend
+        self.env = ExudynVecEnv(num_envs, make_sim_config(backend), workers=workers, task_config=task, seed=seed)
+        self.oracle = Oracle(num_envs, self.env.device, self.env.spec, self.env.cfg.control_dt_s)
+        self.wall_s = 0.0
+        self.paper: list[bool] = []
+        self.strict: list[bool] = []
+        self.energy_j: list[float] = []
+        self.pressures: list[np.ndarray] = []  # per episode (T - 1, 2, 6) Pa
+        self.qpos: list[np.ndarray] = []  # per episode (T - 1, nq)
+        self.solver_failures = 0
+
+    def batch(self, take: int) -> None:
+        """Play one batch of episodes (every world one episode) and keep the first ``take`` worlds' records."""
+        env, n = self.env, self.env.num_envs
+        T = env.max_episode_length
+        press, qpos = np.zeros((T - 1, n, 2, 6)), np.zeros((T - 1, n, env.sim.mj_model.nq))
+        energy = np.zeros(n)
+        t0 = time.perf_counter()
+        env.reset()
+        self.oracle.reset(torch.ones(n, dtype=torch.bool))
+        for k in range(T):
+            _, _, _, extras = env.step(self.oracle.act(env.sim.state()))
+            self.solver_failures += len(extras["solver_failures"])
+            energy += env.sim.energy()
+            if k < T - 1:  # the last step's state is the next episode's reset state
+                press[k] = env.sim.pressures()
+                qpos[k] = env.sim.qpos().numpy()
+        self.wall_s += time.perf_counter() - t0
+        out = env.last_outcome
+        self.paper += out["success_paper"][:take].tolist()
+        self.strict += out["success_strict"][:take].tolist()
+        self.energy_j += energy[:take].tolist()
+        self.pressures += [press[:, i].copy() for i in range(take)]
+        self.qpos += [qpos[:, i].copy() for i in range(take)]
+
+    def metrics(self, task: TaskConfig) -> dict:
+        n = len(self.paper)
+        paper, strict = sum(self.paper), sum(self.strict)
+        energy = float(sum(self.energy_j))
+        return {"backend": self.backend, "episodes": n, "success_rate_paper": paper / n,
+                "ci95_paper": list(wilson_interval(paper, n)), "success_rate_strict": strict / n,
+                "ci95_strict": list(wilson_interval(strict, n)), "hydraulic_energy_j": energy,
+                "loaded_logs": paper, "hydraulic_energy_per_loaded_log_j": energy / paper if paper else None,
+                "peak_chamber_pressure_pa": float(max(p.max() for p in self.pressures)),
+                "solver_failures": self.solver_failures, "wall_time_s": self.wall_s,
+                "real_time_factor": n * task.episode_steps * task.control_dt_s / self.wall_s}
+
+    def close(self) -> None:
+        self.env.close()
+
+
+def _inside(rate: float, ci: list[float]) -> bool:
+    return ci[0] <= rate <= ci[1]
+
+
+def compare(args: argparse.Namespace) -> dict:
+    task = TaskConfig() if args.episode_steps is None else TaskConfig(episode_steps=args.episode_steps)
+    num_envs = min(args.episodes, max(1, args.workers))
+    load_before = os.getloadavg()
+    runs = {b: _Run(b, num_envs, args.workers, args.seed, task) for b in BACKENDS}
+    try:
+        done = 0
+        while done < args.episodes:
+            take = min(num_envs, args.episodes - done)
+            for b in BACKENDS:  # the same batch on both back-ends, one after the other
+                runs[b].batch(take)
+            done += take
+            nat, fmu = runs["hydraulic"], runs["fmu"]
+            print(f"{done}/{args.episodes} episodes: paper native {sum(nat.paper)}, fmu {sum(fmu.paper)}; wall "
+                  f"{nat.wall_s:.0f} s native, {fmu.wall_s:.0f} s fmu", file=sys.stderr)
+        m = {b: r.metrics(task) for b, r in runs.items()}
+        nat, fmu = runs["hydraulic"], runs["fmu"]
+        rel_rms, dq = [], []
+        for pn, pf, qn, qf in zip(nat.pressures, fmu.pressures, nat.qpos, fmu.qpos):
+            rel_rms.append(float(np.sqrt(np.mean((pf - pn) ** 2)) / np.sqrt(np.mean(pn ** 2))))
+            dq.append(float(np.abs(qf - qn).max()))
+    finally:
+        for r in runs.values():
+            r.close()
+    mn, mf = m["hydraulic"], m["fmu"]
+    en, ef = mn["hydraulic_energy_per_loaded_log_j"], mf["hydraulic_energy_per_loaded_log_j"]
+    comparison = {
+        "success_paper_each_within_others_ci95": _inside(mn["success_rate_paper"], mf["ci95_paper"])
+        and _inside(mf["success_rate_paper"], mn["ci95_paper"]),
+        "success_strict_each_within_others_ci95": _inside(mn["success_rate_strict"], mf["ci95_strict"])
+        and _inside(mf["success_rate_strict"], mn["ci95_strict"]),
+        "same_outcome_episodes": sum(a == b for a, b in zip(nat.paper, fmu.paper)),
+        "energy_per_loaded_log_rel_diff": (ef - en) / en if en and ef is not None else None,
+        "pressure_rel_rms_max": max(rel_rms), "pressure_rel_rms_mean": float(np.mean(rel_rms)),
+        "joint_coordinate_max_abs_diff": max(dq),
+        "wall_time_ratio_fmu_to_native": mf["wall_time_s"] / mn["wall_time_s"],
+    }
+    return {"episodes": args.episodes, "seed": args.seed, "workers": args.workers, "num_envs": num_envs,
+            "episode_steps": task.episode_steps, "control_dt_s": task.control_dt_s, "backends": m,
+            "comparison": comparison, "per_episode_pressure_rel_rms": rel_rms,
+            "load_average_before": list(load_before), "load_average_after": list(os.getloadavg()),
+            "command": "python benchmarks/fmu_equivalence.py " + " ".join(sys.argv[1:]),
+            "hydraulic_core_source_hash": CORE_LIBRARY.source_hash(None), "circuit_fmu_guid": circuit_guid(2),
+            "machine": machine_info("cpu")}
+
+
+def markdown(res: dict) -> str:
+    m, c = res["backends"], res["comparison"]
+    f = lambda v, s: "–" if v is None else s.format(v)  # noqa: E731
+    lines = [f"Same {res['episodes']} seeded Exudyn oracle episodes (seed {res['seed']}, {res['workers']} workers), "
+             f"machine: {res['machine']['cpu']} ({res['machine']['cpu_cores']} cores).", "",
+             "| back-end | success paper (95 % CI) | success strict (95 % CI) | energy / loaded log (kJ) | "
+             "peak pressure (MPa) | wall time (s) | real-time factor |", "|---|---|---|---|---|---|---|"]
+    for b in BACKENDS:
+        x = m[b]
+        e = x["hydraulic_energy_per_loaded_log_j"]
+        lines.append(f"| {b} | {x['success_rate_paper']:.3f} ({x['ci95_paper'][0]:.3f}–{x['ci95_paper'][1]:.3f}) | "
+                     f"{x['success_rate_strict']:.3f} ({x['ci95_strict'][0]:.3f}–{x['ci95_strict'][1]:.3f}) | "
+                     f"{f(e and e / 1e3, '{:.2f}')} | "
+                     f"{x['peak_chamber_pressure_pa'] / 1e6:.1f} | {x['wall_time_s']:.1f} | "
+                     f"{x['real_time_factor']:.1f} |")
+    lines += ["", "| comparison | value |", "|---|---|",
+              f"| success (paper) each within the other's 95 % CI | {c['success_paper_each_within_others_ci95']} |",
+              f"| success (strict) each within the other's 95 % CI | {c['success_strict_each_within_others_ci95']} |",
+              f"| episodes with the same outcome | {c['same_outcome_episodes']} / {res['episodes']} |",
+              f"| energy per loaded log, (FMU − native) / native | "
+              f"{f(c['energy_per_loaded_log_rel_diff'], '{:.2e}')} |",
+              f"| pressure RMS difference / RMS pressure, max over episodes | {c['pressure_rel_rms_max']:.2e} |",
+              f"| pressure RMS difference / RMS pressure, mean over episodes | {c['pressure_rel_rms_mean']:.2e} |",
+              f"| largest joint-coordinate difference (rad or m) | {c['joint_coordinate_max_abs_diff']:.2e} |",
+              f"| wall time FMU / native | {c['wall_time_ratio_fmu_to_native']:.2f} |"]
+    return "\n".join(lines) + "\n"
+
+
+def main(argv: list[str] | None = None) -> dict:
+    args = build_parser().parse_args(argv)
+    if args.episodes <= 0 or args.workers < 0 or (args.episode_steps is not None and args.episode_steps <= 1):
+        raise SystemExit("error: --episodes must be positive, --workers >= 0 and --episode-steps > 1")
+    md_path = args.json.with_suffix(".md")
+    if not args.force:
+        for p in (args.json, md_path):
+            if p.exists():
+                raise SystemExit(f"error: {p} exists; pass --force to overwrite it or choose another --json")
+    if args.json.parent.exists() and not os.access(args.json.parent, os.W_OK):
+        raise SystemExit(f"error: cannot write into {args.json.parent}")
+    res = compare(args)
+    args.json.parent.mkdir(parents=True, exist_ok=True)
+    text = markdown(res)
+    atomic_write_text(md_path, text)
+    atomic_write_json(args.json, res)  # last: its presence marks a finished result
+    print(text)
+    return res
+
+
+if __name__ == "__main__":
+    main()
