@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
-# Device bootstrap, call 3 of 3 (carry .device/wheels [.device/cache]; stage1.sh ran with .device/w1, then .device/w2):
+# Device bootstrap, call 3 of 3 (carry .device/wheels [.device/cache .device/compiled .device/code]; stage1.sh ran
+# with .device/w1, then .device/w2):
 # unpack warp-lang, install the
 # py3.12 wheels into /tmp/site, restore the warp kernel cache. Source it: `. benchmarks/device/stage2.sh`.
 set -eo pipefail
