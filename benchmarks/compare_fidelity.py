@@ -1,14 +1,16 @@
 """The same policy on every fidelity, on the same seeded episodes.
 
 ``python benchmarks/compare_fidelity.py [--fidelities mjwarp mjc exudyn-ideal exudyn-hydraulic exudyn-fmu]
-[--episodes N] [--seeds S ...] [--checkpoint CKPT] [--hifi-checkpoint CKPT] [--fmu PATH --fmu-map MAP.toml]
+[--episodes N] [--seeds S ...] [--checkpoint CKPT] [--hifi-checkpoint CKPT] [--fmu-map MAP.toml [--fmu PATH]]
 [--workers W] [--num-envs N] [--episode-steps T] [--json OUT] [--force]``
 
 Policies: ``--checkpoint`` (default: the shipped low-fi policy ``policies/checkpoints/dart_dr.pt``) runs on every
 fidelity; ``--hifi-checkpoint`` (default: ``transfer/checkpoints/hydraulic_dagger.pt`` when it exists) is run too,
 as a second policy. Metrics per (policy, fidelity): success (paper/strict, Wilson 95 % CI), mean cycle time,
 grapple-path deviation from the mujoco-warp run of the same policy (time-aligned RMSE over the first batch),
-peak chamber pressures, hydraulic energy per loaded log (``--workers 0`` only), real-time factor. Writes
+peak chamber pressures, hydraulic energy per loaded log ("not available" where an FMU function reports no
+energy), real-time factor. The ``exudyn-fmu`` row runs ``--fmu-map`` (a machine or single-FMU mapping; ``--fmu``
+replaces a single-FMU mapping's FMU; none: the reference circuit FMU), validated before any work. Writes
 ``--json`` (default ``out/compare_fidelity.json``) and a Markdown table beside it (``compare_fidelity.md``) plus a
 success plot (``compare_fidelity.png``); an existing result is kept unless ``--force`` is given. The committed
 results under ``benchmarks/results/`` are copies of such outputs.
@@ -23,12 +25,14 @@ from pathlib import Path
 
 import torch
 
+from fidelity import cli
+from fidelity.exudyn.actuation import ActuationConfig, ActuationError, check_actuation
 from fidelity.exudyn.env import ExudynVecEnv, make_sim_config
 from fidelity.files import atomic_output, atomic_write_json, atomic_write_text
 from fidelity.lowfi.env import make_env as make_lowfi
 from fidelity.machine import machine_info
 from fidelity.task import TaskConfig, wilson_interval
-from hydraulics.fmu import FmuError, load_mapping, validate_fmu
+from hydraulics.fmu import FmuError
 from policies.checkpoint import CheckpointError, validate_checkpoint
 from policies.evaluate import load_policy
 from transfer.evaluation import path_rmse, run_episodes
@@ -55,8 +59,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--hifi-checkpoint", type=Path, default=None,
                    help=f"second policy, fine-tuned in Exudyn; none: {HIFI.relative_to(ROOT)} when --checkpoint "
                         "is not given either")
-    p.add_argument("--fmu", type=Path, default=None, help="FMU for exudyn-fmu; none: the reference FMU")
-    p.add_argument("--fmu-map", type=Path, default=None, help="mapping TOML of --fmu")
+    p.add_argument("--fmu-map", type=Path, default=None, metavar="MAP.toml",
+                   help="FMU mapping of exudyn-fmu: a machine mapping (the functions it names are FMUs, the others "
+                        "native) or a single-FMU mapping (all cylinder functions); none: the reference circuit FMU")
+    p.add_argument("--fmu", type=Path, default=None, help="the FMU of a single-FMU --fmu-map (replaces its path)")
     p.add_argument("--workers", type=int, default=2, help="Exudyn worker processes (0 = in this process)")
     p.add_argument("--num-envs", type=int, default=None, help="worlds per batch; none: min(episodes, 8)")
     p.add_argument("--episode-steps", type=int, default=None, help="control steps per episode; none: the task's")
@@ -75,9 +81,16 @@ def make_env(fidelity: str, n: int, seed: int, task, args):
         return make_lowfi(n, device="cpu", backend="mjc", task_config=task, seed=seed)
 
     act = fidelity.split("-", 1)[1]
-    extra = dict(fmu_path=str(args.fmu), fmu_mapping=str(args.fmu_map)) if act == "fmu" and args.fmu else {}
-    return ExudynVecEnv(n, make_sim_config(act, **extra), workers=min(args.workers, n),
-                        task_config=task, seed=seed)
+    return ExudynVecEnv(n, make_sim_config(act, **(fmu_settings(args) if act == "fmu" else {})),
+                        workers=min(args.workers, n), task_config=task, seed=seed)
+
+
+def fmu_settings(args) -> dict:
+    """The FMU fields of the exudyn-fmu row's ActuationConfig (none: the reference circuit FMU)."""
+    extra = {"fmu_mapping": str(args.fmu_map)} if args.fmu_map is not None else {}
+    if args.fmu is not None:
+        extra["fmu_path"] = str(args.fmu)
+    return extra
 
 
 def _merge(ms: list[dict]) -> dict:
@@ -146,7 +159,19 @@ def compare(args: argparse.Namespace) -> dict:
                                                                        "success_rate_strict")} for m in per_seed]
             results[pname]["fidelities"][fid] = merged
     return {"episodes_per_seed": args.episodes, "seeds": args.seeds, "episode_steps": task.episode_steps,
-            "num_envs": n, "workers": args.workers, "policies": results, "machine": machine_info("cpu")}
+            "num_envs": n, "workers": args.workers, "fmu_mapping": None if args.fmu_map is None else str(args.fmu_map),
+            "fmu_path": None if args.fmu is None else str(args.fmu), "policies": results,
+            "machine": machine_info("cpu")}
+
+
+def _energy_cell(fidelity: str, m: dict) -> str:
+    """Energy per loaded log (kJ): "not available" on an Exudyn hydraulic row without energy (an FMU function that
+    reports none), "–" where it does not apply (MuJoCo, ideal servos, no loaded log)."""
+    e = m["hydraulic_energy_per_loaded_log_j"]
+    if e is not None:
+        return f"{e / 1e3:.1f}"
+    hydraulic = fidelity in ("exudyn-hydraulic", "exudyn-fmu")
+    return "not available" if hydraulic and m.get("hydraulic_energy_j") is None else "–"
 
 
 def markdown(res: dict) -> str:
@@ -159,7 +184,7 @@ def markdown(res: dict) -> str:
                          f"{m['ci95_paper'][1]:.2f}) | {m['success_rate_strict']:.2f} | {f(m['mean_cycle_time_s'])} | "
                          f"{f(m['grapple_path_rmse_m'], '{:.3f}')} | "
                          f"{f(m['peak_pressure_max_pa'] and m['peak_pressure_max_pa'] / 1e6, '{:.1f}')} | "
-                         f"{f(m['hydraulic_energy_per_loaded_log_j'] and m['hydraulic_energy_per_loaded_log_j'] / 1e3, '{:.1f}')} | "
+                         f"{_energy_cell(fid, m)} | "
                          f"{f(m['real_time_factor'], '{:.1f}')} |")
     return "\n".join(lines) + "\n"
 
@@ -191,21 +216,26 @@ def main(argv: list[str] | None = None) -> dict:
     args = build_parser().parse_args(argv)
 
     if args.episodes <= 0 or args.workers < 0:
-        raise SystemExit("error: --episodes must be positive and --workers >= 0")
+        cli.fail("--episodes must be positive and --workers >= 0")
     if args.json.exists() and not args.force:
-        raise SystemExit(f"error: {args.json} exists; pass --force to overwrite it or choose another --json")
-    if "exudyn-fmu" in args.fidelities and (args.fmu is None) != (args.fmu_map is None):
-        raise SystemExit("error: pass both --fmu and --fmu-map (or neither for the reference FMU)")
-    if args.fmu is not None:
-        try:
-            validate_fmu(args.fmu, load_mapping(args.fmu_map))
-        except (FmuError, OSError) as exc:
-            raise SystemExit(f"error: FMU/mapping problem: {exc}") from exc
+        cli.fail(f"{args.json} exists; pass --force to overwrite it or choose another --json")
+    if args.fmu is not None and args.fmu_map is None:
+        cli.fail("pass both --fmu and --fmu-map (--fmu replaces the FMU of a single-FMU mapping), or --fmu-map alone")
+    if (args.fmu is not None or args.fmu_map is not None) and "exudyn-fmu" not in args.fidelities:
+        cli.fail("--fmu/--fmu-map are for the exudyn-fmu fidelity, which --fidelities leaves out")
+    if args.fmu_map is not None:
+        for flag, path in (("--fmu-map", args.fmu_map), ("--fmu", args.fmu)):
+            if path is not None and not path.is_file():
+                cli.fail(f"{flag} {path} does not exist")
+        try:  # the mapping parses and every FMU validates (units included), before any work
+            check_actuation(ActuationConfig(backend="fmu", **fmu_settings(args)))
+        except (FmuError, ActuationError, OSError) as exc:
+            cli.fail(f"FMU/mapping problem: {exc}")
     try:
         res = compare(args)
     except CheckpointError as exc:
         hint = "" if args.checkpoint else " (no shipped low-fidelity policy yet; pass --checkpoint)"
-        raise SystemExit(f"error: {exc}{hint}") from exc
+        cli.fail(f"{exc}{hint}")
     md = markdown(res)
     args.json.parent.mkdir(parents=True, exist_ok=True)
     with atomic_output(args.json.with_suffix(".png")) as tmp:

@@ -1,10 +1,12 @@
 """The FMU back-end against the native hydraulic back-end of the Exudyn crane, on the same seeded oracle episodes.
 
 ``python benchmarks/fmu_equivalence.py [--episodes 64] [--workers 2] [--seed 0] [--episode-steps T]
-[--json out/fmu_equivalence.json] [--force]``
+[--fmu-map MAP.toml] [--json out/fmu_equivalence.json] [--force]``
 
-Both back-ends (``ActuationConfig(backend="hydraulic")`` and ``backend="fmu"``, the reference circuit FMU with the
-forwarder's six functions on one pump) play the scripted oracle (:class:`fidelity.oracle.Oracle`) on
+Both back-ends (``ActuationConfig(backend="hydraulic")`` and ``backend="fmu"``: without ``--fmu-map`` the reference
+circuit FMU with the forwarder's six functions on one pump; with it, the mapping's FMU functions beside the native
+ones on the shared pump, e.g. ``hydraulics/fmus/reference_machine.toml``: the reference cylinder FMU on the four
+cylinders, validated before any work) play the scripted oracle (:class:`fidelity.oracle.Oracle`) on
 :class:`fidelity.exudyn.env.ExudynVecEnv` with the same seed, so episode i starts from the same state on both;
 their batches alternate (one batch native, the same batch FMU) so a change of the machine's load hits both.
 Reported per back-end: success (paper and strict criteria, Wilson 95 % interval), hydraulic energy per loaded log
@@ -28,13 +30,16 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from fidelity import cli
+from fidelity.exudyn.actuation import ActuationConfig, ActuationError, check_actuation
 from fidelity.exudyn.env import ExudynVecEnv, make_sim_config
 from fidelity.files import atomic_write_json, atomic_write_text
 from fidelity.machine import machine_info
 from fidelity.oracle import Oracle
 from fidelity.task import TaskConfig, wilson_interval
 from hydraulics._core.binding import LIBRARY as CORE_LIBRARY
-from hydraulics.fmus.build import circuit_guid
+from hydraulics.fmu import FmuError
+from hydraulics.fmus.build import circuit_guid, guid
 
 ROOT = Path(__file__).resolve().parents[1]
 BACKENDS = ("hydraulic", "fmu")
@@ -47,6 +52,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--workers", type=int, default=2, help="Exudyn worker processes per back-end (one world each)")
     p.add_argument("--seed", type=int, default=0, help="episode seed (the same for both back-ends)")
     p.add_argument("--episode-steps", type=int, default=None, help="control periods per episode; none: the task's")
+    p.add_argument("--fmu-map", type=Path, default=None, metavar="MAP.toml",
+                   help="FMU mapping of the fmu back-end (machine or single-FMU); none: the reference circuit FMU")
     p.add_argument("--json", type=Path, default=ROOT / "out" / "fmu_equivalence.json",
                    help="result JSON; the .md table is written beside it")
     p.add_argument("--force", action="store_true", help="overwrite an existing --json result (and its .md)")
@@ -56,14 +63,17 @@ def build_parser() -> argparse.ArgumentParser:
 class _Run:
     """One back-end's env, oracle and per-episode records."""
 
-    def __init__(self, backend: str, num_envs: int, workers: int, seed: int, task: TaskConfig) -> None:
+    def __init__(self, backend: str, num_envs: int, workers: int, seed: int, task: TaskConfig,
+                 fmu_mapping: Path | None = None) -> None:
         self.backend = backend
-        self.env = ExudynVecEnv(num_envs, make_sim_config(backend), workers=workers, task_config=task, seed=seed)
+        extra = {"fmu_mapping": str(fmu_mapping)} if backend == "fmu" and fmu_mapping is not None else {}
+        self.env = ExudynVecEnv(num_envs, make_sim_config(backend, **extra), workers=workers, task_config=task,
+                                seed=seed)
         self.oracle = Oracle(num_envs, self.env.device, self.env.spec, self.env.cfg.control_dt_s)
         self.wall_s = 0.0
         self.paper: list[bool] = []
         self.strict: list[bool] = []
-        self.energy_j: list[float] = []
+        self.energy_j: list[float] | None = [] if self.env.sim.energy_available else None  # None: not available
         self.pressures: list[np.ndarray] = []  # per episode (T - 1, 2, 6) Pa
         self.qpos: list[np.ndarray] = []  # per episode (T - 1, nq)
         self.solver_failures = 0
@@ -80,7 +90,8 @@ class _Run:
         for k in range(T):
             _, _, _, extras = env.step(self.oracle.act(env.sim.state()))
             self.solver_failures += len(extras["solver_failures"])
-            energy += env.sim.energy()
+            if self.energy_j is not None:
+                energy += env.sim.energy()
             if k < T - 1:  # the last step's state is the next episode's reset state
                 press[k] = env.sim.pressures()
                 qpos[k] = env.sim.qpos().numpy()
@@ -88,18 +99,20 @@ class _Run:
         out = env.last_outcome
         self.paper += out["success_paper"][:take].tolist()
         self.strict += out["success_strict"][:take].tolist()
-        self.energy_j += energy[:take].tolist()
+        if self.energy_j is not None:
+            self.energy_j += energy[:take].tolist()
         self.pressures += [press[:, i].copy() for i in range(take)]
         self.qpos += [qpos[:, i].copy() for i in range(take)]
 
     def metrics(self, task: TaskConfig) -> dict:
         n = len(self.paper)
         paper, strict = sum(self.paper), sum(self.strict)
-        energy = float(sum(self.energy_j))
+        energy = None if self.energy_j is None else float(sum(self.energy_j))
         return {"backend": self.backend, "episodes": n, "success_rate_paper": paper / n,
                 "ci95_paper": list(wilson_interval(paper, n)), "success_rate_strict": strict / n,
                 "ci95_strict": list(wilson_interval(strict, n)), "hydraulic_energy_j": energy,
-                "loaded_logs": paper, "hydraulic_energy_per_loaded_log_j": energy / paper if paper else None,
+                "loaded_logs": paper,
+                "hydraulic_energy_per_loaded_log_j": energy / paper if energy is not None and paper else None,
                 "peak_chamber_pressure_pa": float(max(p.max() for p in self.pressures)),
                 "solver_failures": self.solver_failures, "wall_time_s": self.wall_s,
                 "real_time_factor": n * task.episode_steps * task.control_dt_s / self.wall_s}
@@ -116,7 +129,7 @@ def compare(args: argparse.Namespace) -> dict:
     task = TaskConfig() if args.episode_steps is None else TaskConfig(episode_steps=args.episode_steps)
     num_envs = min(args.episodes, max(1, args.workers))
     load_before = os.getloadavg()
-    runs = {b: _Run(b, num_envs, args.workers, args.seed, task) for b in BACKENDS}
+    runs = {b: _Run(b, num_envs, args.workers, args.seed, task, args.fmu_map) for b in BACKENDS}
     try:
         done = 0
         while done < args.episodes:
@@ -154,15 +167,19 @@ def compare(args: argparse.Namespace) -> dict:
             "comparison": comparison, "per_episode_pressure_rel_rms": rel_rms,
             "load_average_before": list(load_before), "load_average_after": list(os.getloadavg()),
             "command": "python benchmarks/fmu_equivalence.py " + " ".join(sys.argv[1:]),
-            "hydraulic_core_source_hash": CORE_LIBRARY.source_hash(None), "circuit_fmu_guid": circuit_guid(2),
-            "machine": machine_info("cpu")}
+            "fmu_mapping": None if args.fmu_map is None else str(args.fmu_map),
+            "hydraulic_core_source_hash": CORE_LIBRARY.source_hash(None),
+            "circuit_fmu_guid": circuit_guid(2) if args.fmu_map is None else None,
+            "cylinder_fmu_guid": guid(2) if args.fmu_map is not None else None, "machine": machine_info("cpu")}
 
 
 def markdown(res: dict) -> str:
     m, c = res["backends"], res["comparison"]
     f = lambda v, s: "–" if v is None else s.format(v)  # noqa: E731
+    fmu = "the reference circuit FMU" if res.get("fmu_mapping") is None else f"`{res['fmu_mapping']}`"
     lines = [f"Same {res['episodes']} seeded Exudyn oracle episodes (seed {res['seed']}, {res['workers']} workers), "
-             f"machine: {res['machine']['cpu']} ({res['machine']['cpu_cores']} cores).", "",
+             f"native hydraulics vs {fmu}, machine: {res['machine']['cpu']} ({res['machine']['cpu_cores']} cores).",
+             "",
              "| back-end | success paper (95 % CI) | success strict (95 % CI) | energy / loaded log (kJ) | "
              "peak pressure (MPa) | wall time (s) | real-time factor |", "|---|---|---|---|---|---|---|"]
     for b in BACKENDS:
@@ -170,7 +187,7 @@ def markdown(res: dict) -> str:
         e = x["hydraulic_energy_per_loaded_log_j"]
         lines.append(f"| {b} | {x['success_rate_paper']:.3f} ({x['ci95_paper'][0]:.3f}–{x['ci95_paper'][1]:.3f}) | "
                      f"{x['success_rate_strict']:.3f} ({x['ci95_strict'][0]:.3f}–{x['ci95_strict'][1]:.3f}) | "
-                     f"{f(e and e / 1e3, '{:.2f}')} | "
+                     f"{'not available' if x['hydraulic_energy_j'] is None else f(e and e / 1e3, '{:.2f}')} | "
                      f"{x['peak_chamber_pressure_pa'] / 1e6:.1f} | {x['wall_time_s']:.1f} | "
                      f"{x['real_time_factor']:.1f} |")
     lines += ["", "| comparison | value |", "|---|---|",
@@ -189,14 +206,19 @@ def markdown(res: dict) -> str:
 def main(argv: list[str] | None = None) -> dict:
     args = build_parser().parse_args(argv)
     if args.episodes <= 0 or args.workers < 0 or (args.episode_steps is not None and args.episode_steps <= 1):
-        raise SystemExit("error: --episodes must be positive, --workers >= 0 and --episode-steps > 1")
+        cli.fail("--episodes must be positive, --workers >= 0 and --episode-steps > 1")
     md_path = args.json.with_suffix(".md")
     if not args.force:
         for p in (args.json, md_path):
             if p.exists():
-                raise SystemExit(f"error: {p} exists; pass --force to overwrite it or choose another --json")
+                cli.fail(f"{p} exists; pass --force to overwrite it or choose another --json")
     if args.json.parent.exists() and not os.access(args.json.parent, os.W_OK):
-        raise SystemExit(f"error: cannot write into {args.json.parent}")
+        cli.fail(f"cannot write into {args.json.parent}")
+    if args.fmu_map is not None:
+        try:  # the mapping parses and every FMU validates, before any work
+            check_actuation(ActuationConfig(backend="fmu", fmu_mapping=str(args.fmu_map)))
+        except (FmuError, ActuationError) as exc:
+            cli.fail(f"FMU/mapping problem: {exc}")
     res = compare(args)
     args.json.parent.mkdir(parents=True, exist_ok=True)
     text = markdown(res)

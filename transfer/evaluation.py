@@ -23,9 +23,11 @@ FUNCTIONS = ("slew", "boom_lift", "jib_tilt", "telescope", "rotator", "grapple")
 
 
 def _period_energy_j(env) -> np.ndarray | None:
-    """(N,) hydraulic pump energy of the last control period of each Exudyn world (J), or None if not exposed."""
+    """(N,) hydraulic pump energy of the last control period of each Exudyn world (J), or None if not exposed or
+    not available (an FMU function without a pump power)."""
     energy = getattr(env.sim, "energy", None)
-    return None if energy is None else np.asarray(energy())
+    e = None if energy is None else energy()
+    return None if e is None else np.asarray(e)
 
 
 def run_episodes(env, policy, episodes: int, hydraulic: bool | None = None, progress=None) -> tuple[dict, dict]:

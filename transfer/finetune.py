@@ -1,8 +1,13 @@
 """Sim-to-sim transfer: zero-shot evaluation of a low-fidelity policy in Exudyn → fine-tuning there → evaluation.
 
-``python -m transfer.finetune [--actuators ideal|hydraulic|fmu] [--fmu PATH --fmu-map MAP.toml] [--method dagger|ppo]
+``python -m transfer.finetune [--actuators ideal|hydraulic|fmu] [--fmu-map MAP.toml [--fmu PATH]] [--method dagger|ppo]
 [--iterations N] [--num-envs N] [--workers W] [--seed S] [--checkpoint CKPT] [--out DIR] [--episodes E] [--full]
 [--force]``
+
+FMUs (docs/fmu.md): ``--fmu-map`` (implies ``--actuators fmu``) is a machine mapping — the functions it names are
+FMUs, the others stay native, all on the shared pump — or a single-FMU mapping (that FMU on every cylinder
+function); ``--fmu PATH`` replaces a single-FMU mapping's FMU. The mapping and every FMU are validated before any
+simulation.
 
 Budget: the defaults are the demo budget (``make demo``: :data:`DEMO_BUDGET`, a few minutes on a 2-core CPU);
 ``--full`` takes :data:`FULL_BUDGET` for every budget flag not given on the command line.
@@ -36,11 +41,12 @@ import numpy as np
 from tqdm import tqdm
 
 from fidelity import cli
+from fidelity.exudyn.actuation import ActuationConfig, ActuationError, check_actuation
 from fidelity.exudyn.env import ExudynVecEnv, make_sim_config
 from fidelity.files import atomic_copy, atomic_output, atomic_write_json
 from fidelity.machine import configure_torch_threads, machine_info
 from fidelity.task import REWARD_STAGES, TaskConfig
-from hydraulics.fmu import FmuError, load_mapping, validate_fmu
+from hydraulics.fmu import FmuError
 from policies.checkpoint import (
     CheckpointError,
     chunk_checkpoints,
@@ -110,8 +116,11 @@ def build_parser() -> argparse.ArgumentParser:
     p = cli.ArgumentParser(prog="python -m transfer.finetune",
                            description="Zero-shot eval → fine-tuning → eval of a policy in the Exudyn model.")
     p.add_argument("--actuators", default="hydraulic", choices=["ideal", "hydraulic", "fmu"])
-    p.add_argument("--fmu", type=Path, default=None, help="hydraulic cylinder FMU (implies --actuators fmu)")
-    p.add_argument("--fmu-map", type=Path, default=None, help="mapping TOML of the FMU (needed with --fmu)")
+    p.add_argument("--fmu-map", type=Path, default=None, metavar="MAP.toml",
+                   help="FMU mapping (implies --actuators fmu): a machine mapping ([functions.<name>]: those "
+                        "functions are FMUs, the others native) or a single-FMU mapping (all cylinder functions)")
+    p.add_argument("--fmu", type=Path, default=None,
+                   help="the FMU of a single-FMU --fmu-map (replaces its [fmu] path)")
     p.add_argument("--method", default="dagger", choices=["dagger", "ppo"],
                    help="dagger: oracle-labelled refits (transfer.dagger, default); ppo: rsl-rl PPO")
     p.add_argument("--iterations", type=cli.positive_int, default=300, help="PPO fine-tuning iterations (--method ppo)")
@@ -180,20 +189,17 @@ def check_inputs(args: argparse.Namespace) -> tuple[Path, dict]:
             args.actuators = "fmu"
         if args.actuators != "fmu":
             raise TransferError("--fmu/--fmu-map need --actuators fmu")
-        if args.fmu is None or args.fmu_map is None:
-            raise TransferError("pass both --fmu PATH and --fmu-map MAP.toml")
-        if not args.fmu.is_file():
+        if args.fmu_map is None:
+            raise TransferError("pass both --fmu PATH and --fmu-map MAP.toml (--fmu replaces the FMU of a single-FMU "
+                                "mapping)")
+        if args.fmu is not None and not args.fmu.is_file():
             raise TransferError(f"FMU {args.fmu} does not exist")
         if not args.fmu_map.is_file():
             raise TransferError(f"FMU mapping {args.fmu_map} does not exist")
-
-        try:
-            mapping = load_mapping(args.fmu_map)
-            validate_fmu(args.fmu, mapping)
-        except FmuError as exc:
+        try:  # the mapping parses and every FMU validates (units included), before any simulation
+            check_actuation(ActuationConfig(backend="fmu", **fmu_settings(args)))
+        except (FmuError, ActuationError) as exc:
             raise TransferError(f"FMU/mapping problem: {exc}") from exc
-        if mapping.kind != "cylinder":
-            raise TransferError(f"FMU mapping {args.fmu_map} is a {mapping.kind!r}; the crane needs a 'cylinder' FMU")
     if args.init_std is not None and not 0.0 < args.init_std <= 2.0:
         raise TransferError(f"--init-std {args.init_std} must lie in (0, 2]")
     for name in ("iterations", "num_envs", "episodes", "chunk", "dagger_rounds", "dagger_episodes", "dagger_epochs",
@@ -281,11 +287,19 @@ def task_config(meta: dict, episode_steps: int | None):
 TRAIN_SEED_OFFSET = 10_000
 
 
-def make_exudyn_env(args, task, num_envs: int, seed_offset: int = 0):
+def fmu_settings(args) -> dict:
+    """The :class:`~fidelity.exudyn.actuation.ActuationConfig` FMU fields of ``--fmu-map`` / ``--fmu`` (none given:
+    the reference circuit FMU for ``--actuators fmu``)."""
     extra = {}
-    if args.actuators == "fmu" and args.fmu is not None:
-        extra = dict(fmu_path=str(args.fmu), fmu_mapping=str(args.fmu_map))
-    sim_cfg = make_sim_config(args.actuators, **extra)
+    if args.actuators == "fmu" and args.fmu_map is not None:
+        extra["fmu_mapping"] = str(args.fmu_map)
+        if args.fmu is not None:
+            extra["fmu_path"] = str(args.fmu)
+    return extra
+
+
+def make_exudyn_env(args, task, num_envs: int, seed_offset: int = 0):
+    sim_cfg = make_sim_config(args.actuators, **fmu_settings(args))
     return ExudynVecEnv(num_envs, sim_cfg, workers=min(args.workers, num_envs), task_config=task,
                         seed=args.seed + seed_offset)
 

@@ -35,8 +35,8 @@ def _plt():
 
 
 def _fmt(key: str, v) -> str:
-    if v is None:
-        return "–"
+    if v is None:  # an energy is None where an FMU function reports none
+        return "not available" if key.endswith("_j") else "–"
     if isinstance(v, (list, tuple)):
         return f"{v[0]:.2f}–{v[1]:.2f}"
     if key == "peak_pressure_max_pa":

@@ -12,13 +12,20 @@ Back-ends (``ActuationConfig.backend``):
   one load-sensing pump, built on demand with ``python -m hydraulics.fmus.build --circuit``), set to the same
   parameters as ``hydraulic`` and filling the same outputs, the friction/end-stop linearization included, with
   the same kinematics and servo layer around its step (compiled: the two halves of ``fwd_actuation_step``,
-  ``fwd_actuation_inputs`` / ``fwd_actuation_outputs``; reference: the Python methods). With a user cylinder FMU
-  (``fmu_mapping`` and/or ``fmu_path``) the four cylinders are FMU instances (:class:`hydraulics.fmu.FmuActuator`,
-  one per cylinder) and the slew and rotator motors stay model actuators; every function then has its own pump
-  (each FMU models its own), so there is no flow sharing and no compensator throttling between functions: the
-  pump energy is lower than with the shared pump (each function is supplied at its own load pressure + margin, not
-  at the highest one), and their end stops stay explicit (softened to the coupling step,
-  :func:`coupling_stable_end_stop`).
+  ``fwd_actuation_inputs`` / ``fwd_actuation_outputs``; reference: the Python methods). With a mapping
+  (``fmu_mapping``: a machine mapping, or a single-FMU file = that FMU on every function of its kind; ``fmu_path``
+  replaces a single-FMU file's FMU) the functions it names are FMU instances (:class:`hydraulics.fmu.FmuActuator`,
+  cylinder or motor FMUs) and the others stay model actuators, all on the ONE load-sensing pump
+  (:class:`FmuPlan`, :meth:`HydraulicActuation._step_with_fmus`): the model functions step in the core's circuit
+  (slopes included: implicit friction, end stops and oil columns); an FMU function whose mapping has a
+  ``supply_flow`` output joins the pump — its flow of the last step is served first and the model functions share
+  the rest (flow sharing), its last outputs set its load-sensing demand (its ``pump_pressure`` output, else the
+  pressure of the chamber its valve command feeds + the margin), it gets the pump pressure as ``supply_pressure``
+  input where mapped, and its energy is its flow at the pump pressure (one-step lag in flow and demand, none in
+  energy). An FMU function without ``supply_flow`` supplies itself (``supply_pressure``: the system pressure; its
+  energy: its ``pump_power`` output, else none, and then the back-end's energy is not available:
+  :attr:`HydraulicActuation.energy_available`). FMU functions give no slopes, so their end stops stay explicit
+  (host-sized FMUs get the end stop softened to the coupling step, :func:`coupling_stable_end_stop`).
 
 Closed-loop cylinder kinematics: the lift (pillar→boom) and tilt (boom→jib) cylinders are mounted at the spec's
 pivot points. Each coupling step the bushing distance L(q), the stroke s = L − dead_length, the stroke rate
@@ -44,7 +51,7 @@ import ctypes
 import math
 import pathlib
 from dataclasses import dataclass, field, replace
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 
@@ -52,12 +59,14 @@ import hydraulics.fmus as fmus_pkg
 from fidelity.exudyn._compiled import build
 from fidelity.exudyn.model import JointFrame, _axis_rotation
 from fidelity.spec import ACTIVE_JOINT_NAMES, DEFAULT_SPEC, JOINT_NAMES, CylinderMount, ForwarderSpec
+from hydraulics._core.binding import layout as core_layout
 from hydraulics.actuator import ModelCylinderActuator, ModelMotorActuator
 from hydraulics.circuit import HydraulicCircuit
 from hydraulics.components import CylinderConfig
-from hydraulics.fmu import FmuActuator, load_mapping, reference_cylinder_parameters
+from hydraulics.fmu import (REFERENCE_MAPPING, FmuActuator, MachineMapping, load_machine_mapping,
+                            reference_cylinder_parameters, validate_machine_mapping)
 from hydraulics.fmu_circuit import FmuCircuit
-from hydraulics.fmus.build import build_circuit_fmu, build_fmu
+from hydraulics.fmus.build import build_circuit_fmu, build_fmu, fmu_filename
 from hydraulics.forwarder import FORWARDER_SUPPLY, forwarder_actuator_configs
 
 BACKENDS = ("ideal", "hydraulic", "fmu")
@@ -75,9 +84,11 @@ class ActuationConfig:
 
     servo_time_constant_s: position-feedback time constant τ_servo (s); feedforward_gain: K_ff on ġ;
     hydraulic_substep_s: the library's internal pressure sub-step (``max_substep_s``; backward Euler, L-stable);
-    fmu_mapping: mapping file of a cylinder FMU (default: none — the reference circuit FMU, or with ``fmu_path``
-    alone the reference ``hydraulic_cylinder.toml``); fmu_path: a cylinder FMU (default: the reference circuit FMU,
-    built on demand with ``hydraulics.fmus.build --circuit``). An FMU is native code that you choose to run.
+    fmu_mapping: a machine mapping (``[functions.<name>]``: the functions it names are FMUs, the others stay model
+    actuators) or a single-FMU mapping (that FMU on every function of its kind, host-sized cylinders); default:
+    none — the reference circuit FMU, or with ``fmu_path`` alone the reference ``hydraulic_cylinder.toml``;
+    fmu_path: replaces the FMU of a single-FMU mapping (a machine mapping names each function's FMU). The reference
+    FMUs are built on demand (``hydraulics.fmus.build``). An FMU is native code that you choose to run.
     """
 
     backend: Literal["ideal", "hydraulic", "fmu"] = "hydraulic"
@@ -215,17 +226,80 @@ def uses_circuit_fmu(config: ActuationConfig) -> bool:
     return config.backend == "fmu" and not config.fmu_mapping and not config.fmu_path
 
 
-def default_fmu_paths(config: ActuationConfig) -> tuple[pathlib.Path | None, pathlib.Path]:
-    """The mapping file and the FMU to use: (None, the reference circuit FMU) by default, else the cylinder mapping
-    (default: the reference ``hydraulic_cylinder.toml``) and the cylinder FMU (default: the reference cylinder FMU).
-    Builds a reference FMU when it is asked for (cached by source hash)."""
-    pkg = pathlib.Path(fmus_pkg.__file__).resolve().parent
-    if uses_circuit_fmu(config):
-        return None, pathlib.Path(build_circuit_fmu(pkg / "build"))
-    mapping = pathlib.Path(config.fmu_mapping) if config.fmu_mapping else pkg / "hydraulic_cylinder.toml"
+def circuit_fmu_path() -> pathlib.Path:
+    """The reference circuit FMU, built on demand into ``hydraulics/fmus/build/`` (cached by source hash)."""
+    return pathlib.Path(build_circuit_fmu(pathlib.Path(fmus_pkg.__file__).resolve().parent / "build"))
+
+
+def _reference_build(path: pathlib.Path) -> pathlib.Path:
+    """Build a reference cylinder FMU that ``path`` names in the package's build folder (cached); other paths are
+    returned as they are."""
+    build_dir = pathlib.Path(fmus_pkg.__file__).resolve().parent / "build"
+    for version in (2, 3):
+        if path.resolve() == (build_dir / fmu_filename(version)).resolve():
+            return pathlib.Path(build_fmu(build_dir, fmi_version=version))
+    return path
+
+
+def fmu_machine_mapping(config: ActuationConfig) -> MachineMapping | None:
+    """The machine mapping the ``fmu`` back-end runs (None: another back-end, or the reference circuit FMU).
+
+    ``fmu_mapping`` (default: the reference ``hydraulic_cylinder.toml``) is read with
+    :func:`hydraulics.fmu.load_machine_mapping`; ``fmu_path`` replaces a single-FMU file's FMU, and a single-FMU file
+    without an FMU path means the reference cylinder FMU. A reference cylinder FMU named in
+    ``hydraulics/fmus/build/`` is built on demand. Raises :class:`hydraulics.fmu.FmuError`
+    (mapping) or :class:`ActuationError`."""
+    if config.backend != "fmu" or uses_circuit_fmu(config):
+        return None
+    source = pathlib.Path(config.fmu_mapping) if config.fmu_mapping else REFERENCE_MAPPING
+    machine = load_machine_mapping(source)
     if config.fmu_path:
-        return mapping, pathlib.Path(config.fmu_path)
-    return mapping, pathlib.Path(build_fmu(pkg / "build"))
+        if not machine.single_file:
+            raise ActuationError(f"fmu_path (--fmu) replaces the FMU of a single-FMU mapping; {source} is a machine "
+                                 "mapping, whose functions name their FMUs")
+        machine = replace(machine, functions={n: replace(m, fmu_path=pathlib.Path(config.fmu_path))
+                                              for n, m in machine.functions.items()})
+    reference = pathlib.Path(fmus_pkg.__file__).resolve().parent / "build" / fmu_filename(2)
+    functions = {name: replace(m, fmu_path=_reference_build(pathlib.Path(m.fmu_path or reference)))
+                 for name, m in machine}
+    return replace(machine, functions=functions)
+
+
+@dataclass(frozen=True)
+class FmuPlan:
+    """What the ``fmu`` back-end with a mapping runs, validated before any FMU binary is loaded.
+
+    ``machine``: the functions the FMUs drive (the others stay model actuators); ``model_descriptions``: per
+    function its FMU's model description; ``shared``: the FMU functions on the shared pump (a ``supply_flow``
+    output); ``own_energy``: the FMU functions that supply themselves and report a ``pump_power``; ``no_energy``:
+    those that supply themselves without one (then the energy is not available)."""
+
+    machine: MachineMapping
+    model_descriptions: dict[str, Any]
+    shared: tuple[str, ...]
+    own_energy: tuple[str, ...]
+    no_energy: tuple[str, ...]
+
+    @property
+    def energy_available(self) -> bool:
+        """Every function's pump energy is known (model functions and FMUs on the shared pump always are)."""
+        return not self.no_energy
+
+
+def check_actuation(config: ActuationConfig) -> FmuPlan | None:
+    """Validate what ``config`` will run before any simulation: for the ``fmu`` back-end with a mapping, the mapping
+    parses and every FMU validates (archive, platform binary, variables, units against the declared ones;
+    :func:`hydraulics.fmu.validate_machine_mapping`). Returns the :class:`FmuPlan` (None for the other back-ends
+    and the reference circuit FMU). Raises :class:`hydraulics.fmu.FmuError` or :class:`ActuationError` (one-line
+    messages)."""
+    machine = fmu_machine_mapping(config)
+    if machine is None:
+        return None
+    validation = validate_machine_mapping(machine)
+    shared = tuple(n for n, m in machine if "supply_flow" in m.outputs)
+    own = tuple(n for n, m in machine if n not in shared and "pump_power" in m.outputs)
+    none = tuple(n for n, _ in machine if n not in shared and n not in own)
+    return FmuPlan(machine, validation.model_descriptions, shared, own, none)
 
 
 class HydraulicActuation:
@@ -254,9 +328,12 @@ class HydraulicActuation:
                             angle_max_rad=j7.upper)
             cfgs[req.name] = c
         circuit_fmu = uses_circuit_fmu(config)
-        if config.backend != "hydraulic" and not circuit_fmu:  # no slopes from cylinder FMUs: explicit end stops
+        #: the functions FMUs drive and how (None: the model circuit or the circuit FMU); validated here, before
+        #: any FMU binary is loaded
+        self.plan = check_actuation(config)
+        if self.plan is not None:  # no slopes from FMUs: explicit end stops, softened where the host sizes them
             cfgs = {n: replace(c, end_stop=coupling_stable_end_stop(n, c.end_stop, config.coupling_step_s))
-                    for n, c in cfgs.items()}
+                    if n in self.plan.machine.functions else c for n, c in cfgs.items()}
         self.configs = cfgs
         self.lift = CylinderKinematics(frames, spec.lift_cylinder)
         self.tilt = CylinderKinematics(frames, spec.tilt_cylinder)
@@ -282,7 +359,10 @@ class HydraulicActuation:
         self.stroke_max = np.array([getattr(cfgs[n], "stroke_m", math.inf) for n in FUNCTIONS])
         models = [ModelCylinderActuator(cfgs[n], self.supply) if isinstance(cfgs[n], CylinderConfig)
                   else ModelMotorActuator(cfgs[n], self.supply) for n in FUNCTIONS]
-        self.fmus: dict[int, object] = {}
+        self.fmus: dict[int, FmuActuator] = {}  # function index → its FMU (fmu back-end with a mapping)
+        self.native_circuit: HydraulicCircuit | None = None  # the model functions beside FMUs, on the shared pump
+        #: every function's pump energy is known (False: an FMU function supplies itself without a pump_power)
+        self.energy_available = self.plan is None or self.plan.energy_available
         self.compiled_step: _CompiledActuation | None = None
         self._tau_servo = config.time_constants_s()
         if config.backend == "hydraulic":
@@ -292,7 +372,7 @@ class HydraulicActuation:
         elif circuit_fmu:
             # the circuit FMU with the model circuit's parameter rows, supply and names; the model actuators stay
             # for their configurations only (the FMU holds the state)
-            _, fmu_path = default_fmu_paths(config)
+            fmu_path = circuit_fmu_path()
             self.circuit = FmuCircuit.from_circuit(HydraulicCircuit(models, self.supply, names=list(FUNCTIONS)),
                                                    fmu_path, instance_name="forwarder_circuit")
             self.actuators = models
@@ -301,25 +381,49 @@ class HydraulicActuation:
             self.circuit = None
             self.actuators = list(models)
             self._build_fmus(cfgs)
+            native = [k for k in range(len(FUNCTIONS)) if k not in self.fmus]
+            self._native_index = np.array(native, dtype=int)
+            self._shared_index = [FUNCTIONS.index(n) for n in self.plan.shared]
+            if native:
+                self.native_circuit = HydraulicCircuit([models[k] for k in native], self.supply,
+                                                       names=[FUNCTIONS[k] for k in native])
+            self._fmu_flow_m3_s = 0.0  # flow the shared-pump FMUs drew in the last step (m³/s, ≥ 0)
+            lay = core_layout()
+            n_out = len(lay.output)
+            #: one step's results of all six functions in the core's layout (rows, then the pump totals), which
+            #: the compiled joint mapping reads (``fwd_actuation_outputs``) as it reads the core's own
+            self.fmu_result = np.zeros(len(FUNCTIONS) * n_out + len(lay.total))
+            self._rows = self.fmu_result[:len(FUNCTIONS) * n_out].reshape(len(FUNCTIONS), n_out)
+            self._totals = self.fmu_result[len(FUNCTIONS) * n_out:]
+            self._col = {k: lay.out_index[k] for k in ("force", "pressure_a_pa", "pressure_b_pa",
+                                                       "force_position_slope", "force_velocity_slope")}
+            self._tot = {k: lay.total_index[k] for k in ("pump_pressure_pa", "pump_flow_m3_s", "pump_power_w",
+                                                         "pump_energy_j")}
+            self.compiled_step = _compiled_actuation(self) if compiled else None
         self.max_pressure_pa = 0.0
         self.last: ActuationOutput | None = None
         self.valve_override: np.ndarray | None = None  # (6,) fixed valve commands (tests: closed valves, steps)
 
     def _build_fmus(self, cfgs) -> None:
-        mapping_path, fmu_path = default_fmu_paths(self.cfg)
-        base = load_mapping(mapping_path)  # raises FmuError on a bad mapping, before anything runs
-        for k, n in enumerate(FUNCTIONS):
-            c = cfgs[n]
-            if not isinstance(c, CylinderConfig):
-                continue
-            if base.kind != "cylinder":
-                raise ActuationError(f"FMU mapping {mapping_path} is a {base.kind!r}; the crane cylinders need a "
-                                     "'cylinder' FMU")
-            mapping = replace(base, geometry={"bore_m": c.bore_m, "rod_m": c.rod_m})
-            params = reference_cylinder_parameters(c, self.supply)
-            self.actuators[k] = FmuActuator(mapping, fmu_path=fmu_path, parameters=params,
-                                            instance_name=f"{n}_cylinder")
-            self.fmus[k] = self.actuators[k]
+        """One :class:`FmuActuator` per function of the plan; a host-sized cylinder gets its function's model
+        parameters under the reference FMU's names and its bore/rod as ``[geometry]``."""
+        plan = self.plan
+        try:
+            for name, mapping in plan.machine:
+                k, c = FUNCTIONS.index(name), cfgs[name]
+                params = None
+                if mapping.sizing == "host":
+                    mapping = replace(mapping, geometry={"bore_m": c.bore_m, "rod_m": c.rod_m})
+                    params = reference_cylinder_parameters(c, self.supply)
+                fmu = FmuActuator(mapping, parameters=params, instance_name=f"{name}_fmu",
+                                  model_description=plan.model_descriptions[name])
+                fmu.supply_pressure_pa = self.supply.system_pressure_pa  # until the shared pump sets it
+                fmu.tank_pressure_pa = self.supply.tank_pressure_pa
+                self.actuators[k] = self.fmus[k] = fmu
+        except BaseException:
+            for fmu in self.fmus.values():
+                fmu.close()
+            raise
 
     # ------------------------------------------------------------------ kinematics
     def kinematics(self, q: np.ndarray, qd: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -375,8 +479,14 @@ class HydraulicActuation:
         if isinstance(self.circuit, FmuCircuit):
             self.circuit.reset(self.circuit.equilibrium_states(loads, pos))
         else:
-            for a, f, p in zip(self.actuators, loads, pos):
-                a.reset(a.equilibrium_state(float(f), float(p)))
+            for k, (a, f, p) in enumerate(zip(self.actuators, loads, pos)):
+                if k in self.fmus:  # [state] + [geometry]: the exact equilibrium; otherwise settled at the system
+                    a.supply_pressure_pa = self.supply.system_pressure_pa  # pressure against the load
+                    a.initialize_at_rest(float(f), float(p))
+                else:
+                    a.reset(a.equilibrium_state(float(f), float(p)))
+            if self.fmus:
+                self._fmu_flow_m3_s = 0.0  # no FMU flow before the episode's first step
         self.max_pressure_pa = 0.0
         self.last = None  # no step of this episode yet (as after construction)
 
@@ -423,21 +533,88 @@ class HydraulicActuation:
             return self.last
         pos, vel, arm = self.kinematics(q, qd)
         u = self.valve_commands(goal, goal_rate, q, arm) if self.valve_override is None else self.valve_override
-        stiffness = damping = np.zeros(9)
         if self.circuit is not None:
             out = self.circuit.step(u, pos, vel, dt)
             force, pa, pb, power = out.force, out.pressure_a_pa, out.pressure_b_pa, out.pump_power_w
             stiffness, damping = self.joint_linearization(out.force_position_slope, out.force_velocity_slope, arm)
         else:
-            outs = [a.step(float(uk), float(p), float(v), dt) for a, uk, p, v in zip(self.actuators, u, pos, vel)]
-            force = np.array([o.force for o in outs])
-            pa = np.array([o.pressure_a_pa for o in outs])
-            pb = np.array([o.pressure_b_pa for o in outs])
-            power = float(sum(o.pump_power_w for o in outs))
+            self._step_with_fmus(u, pos, vel, dt)
+            c, rows = self._col, self._rows
+            force, pa, pb = (rows[:, c[k]].copy() for k in ("force", "pressure_a_pa", "pressure_b_pa"))
+            power = float(self._totals[self._tot["pump_power_w"]])
+            stiffness, damping = self.joint_linearization(rows[:, c["force_position_slope"]].copy(),
+                                                          rows[:, c["force_velocity_slope"]].copy(), arm)
         self.max_pressure_pa = max(self.max_pressure_pa, float(pa.max()), float(pb.max()))
         self.last = ActuationOutput(tau=self._to_joint(force, arm), pressure_a_pa=pa, pressure_b_pa=pb,
                                     pump_power_w=power, valve=u, joint_stiffness=stiffness, joint_damping=damping)
         return self.last
+
+    def _fmu_demand_pa(self, k: int, u: float) -> float:
+        """The load-sensing demand (Pa) of the shared-pump FMU of function ``k`` for valve command ``u``, from its
+        last outputs: its ``pump_pressure`` (the pressure its own supply model delivers), else the pressure of the
+        chamber ``u`` feeds (A for u > 0, B for u < 0) + the LS margin, else the standby pressure."""
+        sp = self.supply
+        o = self.fmus[k].outputs
+        if "pump_pressure" in o:
+            return o["pump_pressure"]
+        fed = "pressure_a" if u > 0.0 else "pressure_b" if u < 0.0 else None
+        if fed in o:
+            return o[fed] + sp.margin_pressure_pa
+        return sp.tank_pressure_pa + sp.margin_pressure_pa
+
+    def _step_with_fmus(self, u, pos, vel, dt: float) -> np.ndarray:
+        """One coupling step of the FMU functions and the model functions on the shared load-sensing pump;
+        ``u``, ``pos``, ``vel``: (6,) valve commands, actuator positions and rates. Fills and returns
+        :attr:`fmu_result` (the core's layout: per function force, p_A, p_B — 0 where an FMU maps none — and the
+        friction/end-stop/oil slopes, none from FMUs; then the pump totals).
+
+        1. The model functions step in the core's circuit, their pump limited to Q_max minus the flow the
+           shared-pump FMUs drew in the last step (served first: their valves are inside the FMUs).
+        2. Pump pressure: the highest demand — the model functions' (the core's pump pressure) and the FMUs'
+           (:meth:`_fmu_demand_pa`, from their last outputs) — within the relief setting.
+        3. Each FMU steps; a shared-pump one with the pump pressure as its ``supply_pressure`` (where mapped), the
+           others with the system pressure.
+        4. Energy: the core's pump energy of the model functions + their compensators' throttling up to the pump
+           pressure ((p_P − p_core)·Q_model) + every shared-pump FMU's supply flow (≥ 0) at the pump pressure,
+           (p_P − p_T)·Q; self-supplied FMUs add their own ``pump_power`` (none: 0 here, and
+           :attr:`energy_available` is False)."""
+        sp = self.supply
+        rows, tot, c, t = self._rows, self._totals, self._col, self._tot
+        p_core, q_core, power = sp.tank_pressure_pa + sp.margin_pressure_pa, 0.0, 0.0
+        nc = self.native_circuit
+        if nc is not None:
+            ni, core = self._native_index, nc.core
+            core.struct.max_flow_m3_s = max(sp.max_flow_m3_s - self._fmu_flow_m3_s, 0.0)
+            core.inputs[0], core.inputs[1], core.inputs[2] = u[ni], pos[ni], vel[ni]
+            core.step(dt)  # HydraulicStepError on a non-finite input or state
+            rows[ni] = core.out
+            ct = core.totals
+            p_core, q_core, power = ct[t["pump_pressure_pa"]], ct[t["pump_flow_m3_s"]], ct[t["pump_power_w"]]
+        p_pump = p_core
+        for k in self._shared_index:
+            p_pump = max(p_pump, self._fmu_demand_pa(k, float(u[k])))
+        p_pump = min(p_pump, sp.relief_pressure_pa)
+        power += (p_pump - p_core) * q_core
+        shared, flow = self._shared_index, 0.0
+        cf, ca, cb = c["force"], c["pressure_a_pa"], c["pressure_b_pa"]
+        for k, fmu in self.fmus.items():
+            if k in shared:
+                fmu.supply_pressure_pa = p_pump
+            o = fmu.step(float(u[k]), float(pos[k]), float(vel[k]), dt)  # FmuError on a failed step
+            row = rows[k]
+            row[cf] = o.force
+            row[ca] = o.pressure_a_pa if math.isfinite(o.pressure_a_pa) else 0.0
+            row[cb] = o.pressure_b_pa if math.isfinite(o.pressure_b_pa) else 0.0
+            if k in shared:
+                q = max(o.supply_flow_m3_s, 0.0)
+                flow += q
+                power += (p_pump - sp.tank_pressure_pa) * q
+            elif o.pump_power_w is not None:
+                power += o.pump_power_w
+        self._fmu_flow_m3_s = flow
+        tot[t["pump_pressure_pa"]], tot[t["pump_flow_m3_s"]] = p_pump, q_core + flow
+        tot[t["pump_power_w"]], tot[t["pump_energy_j"]] = power, power * dt
+        return self.fmu_result
 
     def close(self) -> None:
         if isinstance(self.circuit, FmuCircuit):
@@ -457,11 +634,15 @@ class _CompiledActuation:
     With the circuit FMU (:class:`hydraulics.fmu_circuit.FmuCircuit`) the FMU steps the circuit between the two
     compiled halves of the same call (``fwd_actuation_inputs`` writes the valve commands, positions and velocities
     into the FMU's input buffer, ``fwd_actuation_outputs`` reads its output buffer): the same arithmetic as the
-    model circuit's path, around three FMI calls."""
+    model circuit's path, around three FMI calls. With FMU functions beside model functions (a machine mapping)
+    :meth:`HydraulicActuation._step_with_fmus` runs between the halves and fills :attr:`HydraulicActuation.fmu_result`
+    in the core's layout."""
 
     def __init__(self, act: HydraulicActuation, lib) -> None:
         self.lib = lib
         self.fmu = act.circuit if isinstance(act.circuit, FmuCircuit) else None
+        #: FMU functions beside model functions (:meth:`HydraulicActuation._step_with_fmus` between the halves)
+        self.mixed = act if act.circuit is None else None
 
         def geom(k: CylinderKinematics) -> np.ndarray:
             ax = int(np.argmax(np.abs(k.frame.axis)))
@@ -474,7 +655,14 @@ class _CompiledActuation:
                       np.ascontiguousarray(act.speed_ret)]
         dp = build._dp
         lift, tilt, jl, ts, se, sr = (a.ctypes.data_as(dp) for a in self._keep)
-        if self.fmu is None:
+        if self.mixed is not None:  # the FMUs and the model functions' circuit fill a buffer in the core's layout
+            self.core = None
+            self.circuit_out = act.fmu_result
+            circuit, states = None, None
+            self._uvpa = np.zeros((4, 6))  # valve commands, positions, velocities, arms written by the C half
+            self._uva = tuple(r.ctypes.data for r in self._uvpa)
+            self._res = self.circuit_out.ctypes.data
+        elif self.fmu is None:
             self.core = core = act.circuit.core
             self.circuit_out = np.zeros_like(core.buffer)
             circuit, states = ctypes.pointer(core.struct), ctypes.addressof(core.state_pointers)
@@ -505,7 +693,14 @@ class _CompiledActuation:
             b[4, :6] = valve_override
             ov = self._override
         s, pg, pr, pq, pqd, po = self._p
-        if self.fmu is not None:  # the same C kinematics, servo layer and joint mapping around the FMU's step
+        if self.mixed is not None:  # the same C kinematics, servo layer and joint mapping around the mixed step
+            u, pos, vel, arm = self._uva
+            self.lib.fwd_actuation_inputs(s, pg, pr, pq, pqd, ov, u, pos, vel, arm)
+            uvpa = self._uvpa
+            self.mixed._step_with_fmus(uvpa[0], uvpa[1], uvpa[2], dt)  # FmuError on a failed FMU step
+            self.lib.fwd_actuation_outputs(self._res, u, arm, po)
+            rc = 0
+        elif self.fmu is not None:  # the same C kinematics, servo layer and joint mapping around the FMU's step
             u, pos, vel, arm = self._uva
             self.lib.fwd_actuation_inputs(s, pg, pr, pq, pqd, ov, u, pos, vel, arm)
             self.fmu.advance(dt)  # FmuError on a rejected step
@@ -531,7 +726,8 @@ def _compiled_actuation(act: HydraulicActuation) -> _CompiledActuation | None:
 
 def make_actuation(spec: ForwarderSpec, frames: tuple[JointFrame, ...], config: ActuationConfig,
                    compiled: bool = True):
-    """The back-end named by ``config.backend`` (validates FMU mapping/binary here, before any simulation)."""
+    """The back-end named by ``config.backend`` (validates the FMU mapping and every FMU here, before any
+    simulation: :func:`check_actuation`)."""
     if config.backend == "ideal":
         return IdealActuation(spec)
     return HydraulicActuation(spec, frames, config, compiled)

@@ -11,12 +11,18 @@ replay writer and the oracle CLI.
 
 Oracle CLI::
 
-    python -m fidelity.exudyn.env --oracle --episodes 50 --actuators hydraulic --workers 2 \
+    python -m fidelity.exudyn --oracle --episodes 50 --actuators hydraulic --workers 2 \
         --json benchmarks/results/exudyn_oracle.json [--replay episode.npz]
+    python -m fidelity.exudyn --oracle --actuators fmu --fmu-map MAP.toml --episodes 16   # your FMUs (docs/fmu.md)
+
+The result has success (both criteria, Wilson 95 % intervals), failure reasons, solver failures with their
+messages, peak chamber pressure and the hydraulic energy per loaded log (None — printed "not available" — where an
+FMU function reports no energy).
 """
 
 from __future__ import annotations
 
+import os
 import sys
 import time
 from pathlib import Path
@@ -26,7 +32,7 @@ import torch
 
 from fidelity import cli
 from fidelity.env import LogLoadingEnv
-from fidelity.exudyn.actuation import ActuationConfig
+from fidelity.exudyn.actuation import ActuationConfig, ActuationError, check_actuation
 from fidelity.exudyn.model import ContactConfig, ExudynModelConfig
 from fidelity.exudyn.sim import ExudynSimConfig, ExudynVecSim
 from fidelity.files import atomic_output
@@ -34,6 +40,7 @@ from fidelity.machine import emit_json, machine_info
 from fidelity.oracle import Oracle
 from fidelity.spec import DEFAULT_SPEC, ForwarderSpec
 from fidelity.task import FAILURE_REASONS, TaskConfig, wilson_interval
+from hydraulics.fmu import FmuError
 
 
 def make_sim_config(actuators: str = "hydraulic", contact: bool = True, step_s: float = 2.0e-3,
@@ -112,16 +119,20 @@ class ReplayWriter:
 
 def run_oracle(episodes: int, actuators: str = "hydraulic", workers: int = 2, seed: int = 0,
                num_envs: int | None = None, replay: Path | None = None, episode_steps: int | None = None,
-               progress: bool = True, memoryless: bool = False) -> dict:
+               progress: bool = True, memoryless: bool = False, fmu_mapping: str | None = None) -> dict:
     """Run the scripted oracle (:class:`fidelity.oracle.Oracle`; ``memoryless``: its state-only mode, the
-    imitation expert) on the Exudyn env; return success statistics."""
+    imitation expert) on the Exudyn env; return success statistics, failures and the energy per loaded log.
+    ``fmu_mapping``: a machine or single-FMU mapping for ``actuators="fmu"`` (docs/fmu.md)."""
     task = TaskConfig() if episode_steps is None else TaskConfig(episode_steps=episode_steps)
     num_envs = min(episodes, num_envs or max(1, workers))
-    env = ExudynVecEnv(num_envs, make_sim_config(actuators), workers=workers, task_config=task,
+    extra = {"fmu_mapping": str(fmu_mapping)} if fmu_mapping else {}
+    env = ExudynVecEnv(num_envs, make_sim_config(actuators, **extra), workers=workers, task_config=task,
                        seed=seed)
     oracle = Oracle(num_envs, env.device, env.spec, env.cfg.control_dt_s, memoryless=memoryless)
     counts = {k: 0 for k in FAILURE_REASONS}
     n_paper = n_strict = n_total = n_failed = 0
+    messages: dict[str, int] = {}  # solver-failure reason (first line) → count
+    energy_j = 0.0 if env.sim.energy_available and actuators != "ideal" else None
     writer = ReplayWriter(env.sim) if replay else None
     t0 = time.time()
     max_p = 0.0
@@ -129,14 +140,19 @@ def run_oracle(episodes: int, actuators: str = "hydraulic", workers: int = 2, se
         while n_total < episodes:
             env.reset()
             oracle.reset(torch.ones(num_envs, dtype=torch.bool))
+            take = min(num_envs, episodes - n_total)
             for k in range(env.max_episode_length):
                 if writer is not None and n_total == 0:
                     writer.record()
                 _, _, done, extras = env.step(oracle.act(env.sim.state()))
                 n_failed += len(extras["solver_failures"])
+                for _, reason in extras["solver_failures"]:
+                    line = reason.splitlines()[0][:300]
+                    messages[line] = messages.get(line, 0) + 1
                 if actuators != "ideal":
                     max_p = max(max_p, float(env.sim.pressures().max()))
-            take = min(num_envs, episodes - n_total)
+                if energy_j is not None:
+                    energy_j += float(env.sim.energy()[:take].sum())
             out = env.last_outcome
             sel = slice(0, take)
             n_paper += int(out["success_paper"][sel].sum())
@@ -147,19 +163,25 @@ def run_oracle(episodes: int, actuators: str = "hydraulic", workers: int = 2, se
             if writer is not None and n_total == take:
                 writer.save(replay)
             if progress:
+                per_log = ("not available" if energy_j is None else
+                           f"{energy_j / n_paper / 1e3:.1f} kJ" if n_paper else "–")
                 print(f"exudyn oracle ({actuators}): {n_total}/{episodes}, strict {n_strict / n_total:.3f}, paper "
-                      f"{n_paper / n_total:.3f}, {time.time() - t0:.0f} s", file=sys.stderr)
+                      f"{n_paper / n_total:.3f}, energy per loaded log {per_log}, {time.time() - t0:.0f} s",
+                      file=sys.stderr)
     finally:
         env.close()
     wall = time.time() - t0
     sim_s = n_total * task.episode_steps * task.control_dt_s
     return {
-        "episodes": n_total, "seed": seed, "actuators": actuators, "memoryless": memoryless, "workers": workers,
-        "num_envs": num_envs, "episode_steps": task.episode_steps,
+        "episodes": n_total, "seed": seed, "actuators": actuators, "fmu_mapping": str(fmu_mapping) if fmu_mapping
+        else None, "memoryless": memoryless, "workers": workers, "num_envs": num_envs,
+        "episode_steps": task.episode_steps,
         "success_rate_paper": n_paper / n_total, "success_rate_strict": n_strict / n_total,
         "ci95_paper": wilson_interval(n_paper, n_total), "ci95_strict": wilson_interval(n_strict, n_total),
-        "failure_reasons": counts, "solver_failures": n_failed,
+        "failure_reasons": counts, "solver_failures": n_failed, "solver_failure_reasons": messages,
         "peak_chamber_pressure_pa": max_p if actuators != "ideal" else None,
+        "hydraulic_energy_j": energy_j, "loaded_logs": n_paper,
+        "hydraulic_energy_per_loaded_log_j": energy_j / n_paper if energy_j is not None and n_paper else None,
         "wall_time_s": wall, "simulated_s": sim_s, "real_time_factor_total": sim_s / wall,
         "machine": machine_info("cpu"),
     }
@@ -171,6 +193,10 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--oracle", action="store_true", help="run the scripted IK oracle (the only mode)")
     parser.add_argument("--episodes", type=cli.positive_int, default=50)
     parser.add_argument("--actuators", default="hydraulic", choices=["ideal", "hydraulic", "fmu"])
+    parser.add_argument("--fmu-map", type=Path, default=None, metavar="MAP.toml",
+                        help="FMU mapping: a machine mapping ([functions.<name>]: those functions are FMUs, the "
+                             "others native) or a single-FMU mapping (all cylinder functions); implies --actuators "
+                             "fmu; none: the reference circuit FMU (docs/fmu.md)")
     parser.add_argument("--workers", type=cli.nonnegative_int, default=2,
                         help="worker processes (one Exudyn system each; 0 = in this process)")
     parser.add_argument("--num-envs", type=cli.positive_int, default=None, help="worlds (default: = workers)")
@@ -181,14 +207,23 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--replay", type=Path, default=None, help="write the first episode's qpos .npz here")
     parser.add_argument("--memoryless", action="store_true", help="the oracle's state-only mode (imitation expert)")
     args = parser.parse_args(argv)
-    with cli.refusing():  # before any Exudyn world is built
+    with cli.refusing(FmuError, ActuationError):  # before any Exudyn world is built
         if not args.oracle:
             raise cli.CliError("nothing to do: pass --oracle")
         for flag, path in (("--json", args.json), ("--replay", args.replay)):
             if path is not None:
                 cli.refuse_unwritable_file(path, flag)
+        if args.fmu_map is not None:
+            if args.actuators == "hydraulic":  # the default: --fmu-map implies fmu
+                args.actuators = "fmu"
+            if args.actuators != "fmu":
+                raise cli.CliError(f"--fmu-map needs --actuators fmu, got --actuators {args.actuators}")
+            check_actuation(ActuationConfig(backend="fmu", fmu_mapping=str(args.fmu_map)))  # parses, validates
+    load_before = os.getloadavg()
     result = run_oracle(args.episodes, args.actuators, args.workers, args.seed, args.num_envs, args.replay,
-                        args.episode_steps, memoryless=args.memoryless)
+                        args.episode_steps, memoryless=args.memoryless, fmu_mapping=args.fmu_map)
+    result["command"] = " ".join(["python -m fidelity.exudyn", *(sys.argv[1:] if argv is None else argv)])
+    result["load_average_before"], result["load_average_after"] = list(load_before), list(os.getloadavg())
 
     emit_json(result, args.json)
 

@@ -4,8 +4,10 @@
 :class:`ExudynVecSim` holds N worlds, either in this process (``workers=0``) or spread over worker processes
 (spawn context, pipes, one or more systems per process). A world whose solver fails (exception, Newton
 non-convergence, NaN/exploding state) is reported by :meth:`ExudynVecSim.bad_worlds` with its reason in
-:attr:`ExudynVecSim.failure_reasons`; the env then resets it (the world is rebuilt). A worker process that dies is
-restarted and its worlds are reported bad, so the vector env keeps running.
+:attr:`ExudynVecSim.failure_reasons`; the env then resets it (the world is rebuilt). An FMU that fails inside the
+loop (a failed FMI call or a non-finite output) ends its world's episode the same way, with the FMU's own message as
+the reason. A worker process that dies is restarted and its worlds are reported bad, so the vector env keeps
+running.
 
 Co-simulation (explicit, per Exudyn step h = ``ExudynModelConfig.step_s``): in the solver's pre-step hook the joint
 state (q, q̇) at the start of the step is read, the servo layer computes valve commands from the ramped goal, the
@@ -27,12 +29,14 @@ import torch
 
 from fidelity.backend import ModelIndex, WorldParams
 from fidelity.exudyn._compiled.coupling import make_compiled_coupling
-from fidelity.exudyn.actuation import ACTIVE_INDEX, ActuationConfig, HydraulicActuation, make_actuation
+from fidelity.exudyn.actuation import (ACTIVE_INDEX, ActuationConfig, HydraulicActuation, check_actuation,
+                                      make_actuation)
 from fidelity.exudyn.contact import CompiledContactResult
 from fidelity.exudyn.model import ExudynForwarderModel, ExudynModelConfig, matrix_to_quat
 from fidelity.lowfi import mjcf
 from fidelity.spec import DEFAULT_SPEC, ForwarderSpec
 from fidelity.task import SimState, TaskConfig
+from hydraulics.fmu import FmuError
 
 HotPath = Literal["compiled", "reference"]
 HOT_PATHS: tuple[str, ...] = ("compiled", "reference")
@@ -74,6 +78,7 @@ class ExudynWorld:
         self.t0 = 0.0
         self.log_damping = spec.log.damping
         self.error = ""
+        self.fmu_error = ""  # an FMU's failure in the pre-step hook (its message; ends the episode)
         self.max_pressure_pa = 0.0
         self.period_energy_j = 0.0  # pump energy of the last control period (J)
         if isinstance(self.act, HydraulicActuation):
@@ -90,16 +95,27 @@ class ExudynWorld:
         self.model.set_prestep(self._prestep if self.coupling is None else self._prestep_compiled)
 
     # ------------------------------------------------------------------ co-simulation hook
+    def _actuate(self, goal, rate, q, qd, h: float):
+        """The actuation step; an FMU failure (FmuError: a failed FMI call or a non-finite output) is kept in
+        :attr:`fmu_error` and raised on, which stops the solver; :meth:`step` then reports the FMU's message."""
+        try:
+            return self.act.step(goal, rate, q, qd, h)
+        except FmuError as exc:
+            self.fmu_error = " ".join(str(exc).split())
+            raise
+
     def _prestep(self, t_start: float, t_end: float) -> bool:
         m = self.model
         h = t_end - t_start
+        if self.fmu_error:  # failed in this period: the solver is stopping
+            raise FmuError(self.fmu_error)
         if h <= 0.0:
             return True
         q, qd = m.crane_q(), m.crane_qd()
         frac = min(max((t_start - self.t0) / self.control_dt_s, 0.0), 1.0)
         goal = self.goal_prev + frac * (self.goal - self.goal_prev)
         rate = (self.goal - self.goal_prev) / self.control_dt_s
-        out = self.act.step(goal, rate, q, qd, h)
+        out = self._actuate(goal, rate, q, qd, h)
         self.period_energy_j += getattr(out, "pump_power_w", 0.0) * h  # hydraulic energy drawn from the pump
         m.apply_contact_and_damping(h, self.log_damping)  # sets m.contact_tau (contact on the grapple/jaw links)
         tau = out.tau + m.passive_limit_torque(q, qd) + m.contact_tau
@@ -111,6 +127,8 @@ class ExudynWorld:
     def _prestep_compiled(self, t_start: float, t_end: float) -> bool:
         """:meth:`_prestep` with the coupling glue in one compiled call (:mod:`fidelity.exudyn._compiled.coupling`)."""
         h = t_end - t_start
+        if self.fmu_error:  # failed in this period: the solver is stopping
+            raise FmuError(self.fmu_error)
         if h <= 0.0:
             return True
         m, cp = self.model, self.coupling
@@ -120,7 +138,7 @@ class ExudynWorld:
                     np.ascontiguousarray(sd.GetODE2Coordinates_t(), dtype=float), h)
         frac = min(max((t_start - self.t0) / self.control_dt_s, 0.0), 1.0)
         gp, g = self.goal_prev, self.goal
-        out = self.act.step(gp + frac * (g - gp), (g - gp) / self.control_dt_s, cp.q, cp.qd, h)
+        out = self._actuate(gp + frac * (g - gp), (g - gp) / self.control_dt_s, cp.q, cp.qd, h)
         self.period_energy_j += out.pump_power_w * h  # hydraulic energy drawn from the pump
         if cp.contact_evaluated():
             m.last_contact = CompiledContactResult(cp.contact_out.copy(), cp.model.contact.links)
@@ -150,7 +168,7 @@ class ExudynWorld:
         self.goal_prev = self.goal = q[list(ACTIVE_INDEX)].copy()
         self.t0 = 0.0
         self.period_energy_j = 0.0
-        self.error = ""
+        self.error = self.fmu_error = ""
         return q
 
     def set_goal(self, goal: np.ndarray) -> None:
@@ -163,8 +181,8 @@ class ExudynWorld:
         self.period_energy_j = 0.0
         ok = self.model.advance(self.control_dt_s)
         self.goal_prev = self.goal
-        if not ok:
-            self.error = self.model.solver_error
+        if not ok:  # an FMU's own message rather than the solver's report of the stopped hook
+            self.error = f"FMU failure: {self.fmu_error}" if self.fmu_error else self.model.solver_error
         if isinstance(self.act, HydraulicActuation):
             self.max_pressure_pa = max(self.max_pressure_pa, self.act.max_pressure_pa)
         return ok
@@ -265,6 +283,10 @@ class ExudynVecSim:
         if workers < 0:
             raise ValueError(f"workers must be >= 0, got {workers}")
         self.num_worlds, self.spec, self.cfg, self.control_dt_s = num_worlds, spec, config, control_dt_s
+        # the FMU mapping and every FMU are validated here, before any world or worker starts
+        plan = check_actuation(config.actuation)
+        #: every function's pump energy is known (False: an FMU function supplies itself without a pump_power)
+        self.energy_available = plan is None or plan.energy_available
         self.device = torch.device("cpu")
         # MuJoCo model: index/qpos layout for the shared env and the replay; its timestep = one control period
         self.mj_model = mjcf.build_model(spec, mjcf.SimOptions(), timestep_s=control_dt_s)
@@ -409,8 +431,11 @@ class ExudynVecSim:
             out[i, ix.log_qpos + 3:ix.log_qpos + 7] = r["H_l"]
         return torch.tensor(out)
 
-    def energy(self) -> np.ndarray:
-        """(N,) hydraulic energy drawn from the pump in the last control period (J; 0 for ideal actuators)."""
+    def energy(self) -> np.ndarray | None:
+        """(N,) hydraulic energy drawn from the pump in the last control period (J; 0 for ideal actuators), or None
+        when it is not available (an FMU function that supplies itself reports no pump power)."""
+        if not self.energy_available:
+            return None
         return np.array([float(r.get("pump_energy_j", 0.0)) for r in self._rows])
 
     def pressures(self) -> np.ndarray:

@@ -24,14 +24,15 @@ Single-FMU mapping (TOML, or JSON by suffix; ``hydraulics/fmus/hydraulic_cylinde
     force = { name = "F", unit = "kN" }     # required (N along +stroke | N·m about the joint)
     pressure_a = { name = "pA", unit = "bar" }   # optional: pressure_b, flow_a, flow_b, pump_pressure,
                                                  # pump_flow, pump_power, spool_position, spool_velocity,
-                                                 # supply_flow, supply_pressure
+                                                 # supply_flow, supply_pressure, predicted_position
     [parameters]                            # SI value, or { value = …(SI), unit = …, name = FMU name }
     A_piston = 5.0e-3
     bore_m = { name = "geometry.bore_mm", value = 0.1, unit = "mm" }
 
     [state]                                 # optional: what sets the initial state (reset(state), set_state,
     pressure_a = { name = "p_A0", unit = "bar" }   # equilibrium initialisation); FMU parameters or variables
-    pressure_b = { name = "p_B0", unit = "bar" }   # with a settable start value; spool_position/velocity too
+    pressure_b = { name = "p_B0", unit = "bar" }   # with a settable start value; spool_position/velocity and
+                                                   # predicted_position (NaN: none) too
 
     [geometry]                              # optional: for equilibrium_state()
     area_a_m2 = 5.0265e-3                   # or bore_m/rod_m; motors: displacement_m3_rad, gear_ratio

@@ -259,7 +259,8 @@ class FmuActuator(HydraulicActuator):
                                "values of pressure_a and pressure_b); without one, use settle(load, position, "
                                "duration_s)")
             st_vals = {"pressure_a": state.pressure_a_pa, "pressure_b": state.pressure_b_pa,
-                       "spool_position": state.spool_position, "spool_velocity": state.spool_velocity_1_s}
+                       "spool_position": state.spool_position, "spool_velocity": state.spool_velocity_1_s,
+                       "predicted_position": state.predicted_position}
             for key, vm in self.mapping.state.items():
                 vrs.append(self._vr[vm.name])
                 vals.append(vm.to_fmu(st_vals[key]))
@@ -278,10 +279,16 @@ class FmuActuator(HydraulicActuator):
         out = {}
         for key, vm, val in zip(self._out_keys, self._out_maps, raw):
             si = vm.to_si(val)
-            if not math.isfinite(si):
+            # a predicted position is NaN until the first step (no prediction yet); any other NaN/Inf is a failure
+            if not math.isfinite(si) and not (key == "predicted_position" and math.isnan(si)):
                 raise self._error(f"output {key!r} ({vm.name}) is {val!r}", since=since)
             out[key] = si
         return out
+
+    @property
+    def outputs(self) -> dict[str, float]:
+        """The mapped outputs (SI, by mapping key) of the last step, or of the initialisation before the first."""
+        return self._last
 
     # -- HydraulicActuator ----------------------------------------------------
     @property
@@ -346,7 +353,7 @@ class FmuActuator(HydraulicActuator):
         if "pressure_a" not in o or "pressure_b" not in o:
             raise FmuError(f"{self.label}: get_state needs outputs pressure_a and pressure_b in the mapping")
         return ActuatorState(o["pressure_a"], o["pressure_b"], o.get("spool_position", 0.0),
-                             o.get("spool_velocity", 0.0), self._t)
+                             o.get("spool_velocity", 0.0), self._t, o.get("predicted_position", math.nan))
 
     def set_state(self, state: ActuatorState) -> None:
         """Restore by reset + initialisation from ``state`` (exact when the FMU's ``[state]`` entries cover all

@@ -33,8 +33,11 @@ __all__ = ["INPUT_KEYS", "REQUIRED_INPUTS", "OUTPUT_KEYS", "STATE_KEYS", "GEOMET
 INPUT_KEYS = ("valve_command", "position", "velocity", "supply_pressure")
 REQUIRED_INPUTS = ("valve_command", "position", "velocity")
 OUTPUT_KEYS = ("force", "pressure_a", "pressure_b", "flow_a", "flow_b", "pump_pressure", "pump_flow", "pump_power",
-               "spool_position", "spool_velocity", "supply_flow", "supply_pressure")
-STATE_KEYS = ("pressure_a", "pressure_b", "spool_position", "spool_velocity")
+               "spool_position", "spool_velocity", "supply_flow", "supply_pressure", "predicted_position")
+#: ``predicted_position``: the actuator coordinate the FMU's last step assumed at its end (NaN: none), for FMUs that
+#: correct their chambers by the difference to the next start position (the reference cylinder FMU); as an output it
+#: is read by ``get_state``, as a state entry it is set by ``reset(state)``
+STATE_KEYS = ("pressure_a", "pressure_b", "spool_position", "spool_velocity", "predicted_position")
 GEOMETRY_KEYS = ("area_a_m2", "area_b_m2", "bore_m", "rod_m", "displacement_m3_rad", "gear_ratio")
 #: "mapping": the FMU's parameters are the mapping's; "host": the host also sets the function's sizing under the
 #: reference FMU's parameter names (:func:`hydraulics.fmu.reference_cylinder_parameters`).
@@ -50,17 +53,18 @@ _ENTRY_KEYS = ("name", "unit", "scale", "offset")
 # SI dimensions the host exchanges (kg m s A K mol cd rad)
 _PA, _FLOW, _W = (1, -1, -2, 0, 0, 0, 0, 0), (0, 3, -1, 0, 0, 0, 0, 0), (1, 2, -3, 0, 0, 0, 0, 0)
 _RATE = (0, 0, -1, 0, 0, 0, 0, 0)
-_LINEAR = {"position": (0, 1, 0, 0, 0, 0, 0, 0), "velocity": (0, 1, -1, 0, 0, 0, 0, 0),
-           "force": (1, 1, -2, 0, 0, 0, 0, 0)}
-_ROTARY = {"position": (0, 0, 0, 0, 0, 0, 0, 1), "velocity": (0, 0, -1, 0, 0, 0, 0, 1),
-           "force": (1, 2, -2, 0, 0, 0, 0, 0)}
+_LINEAR = {"position": (0, 1, 0, 0, 0, 0, 0, 0), "predicted_position": (0, 1, 0, 0, 0, 0, 0, 0),
+           "velocity": (0, 1, -1, 0, 0, 0, 0, 0), "force": (1, 1, -2, 0, 0, 0, 0, 0)}
+_ROTARY = {"position": (0, 0, 0, 0, 0, 0, 0, 1), "predicted_position": (0, 0, 0, 0, 0, 0, 0, 1),
+           "velocity": (0, 0, -1, 0, 0, 0, 0, 1), "force": (1, 2, -2, 0, 0, 0, 0, 0)}
 _COMMON = {"valve_command": DIMENSIONLESS, "supply_pressure": _PA, "pressure_a": _PA, "pressure_b": _PA,
            "pump_pressure": _PA, "flow_a": _FLOW, "flow_b": _FLOW, "pump_flow": _FLOW, "supply_flow": _FLOW,
            "pump_power": _W, "spool_position": DIMENSIONLESS, "spool_velocity": _RATE}
 
 
 def expected_dimension(key: str, kind: str) -> Dimension:
-    """SI dimension of an input/output/state entry: position m | rad, velocity m/s | rad/s, force N | N·m, ..."""
+    """SI dimension of an input/output/state entry: position (and predicted_position) m | rad, velocity m/s | rad/s,
+    force N | N·m, ..."""
     if key in _LINEAR:
         return (_ROTARY if kind == "motor" else _LINEAR)[key]
     return _COMMON[key]

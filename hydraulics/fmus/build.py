@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import argparse
 import hashlib
+import math
 import os
 import pathlib
 import platform
@@ -75,6 +76,8 @@ VARIABLES: list[tuple[str, str, float | None, str, str]] = [
     ("pump_power_w", "output", None, "W", "mean pump power (p_P - p_T)*Q_P over the step"),
     ("spool_position", "output", None, "1", "spool position x_v"),
     ("spool_velocity_1_s", "output", None, "1/s", "spool velocity dx_v/dt"),
+    ("predicted_position_m", "output", None, "m",
+     "stroke the last step assumed at its end (NaN before the first step): the displacement correction's reference"),
     ("bore_m", "parameter", 0.08, "m", "piston diameter"),
     ("rod_m", "parameter", 0.05, "m", "rod diameter"),
     ("stroke_m", "parameter", 0.6, "m", "stroke length"),
@@ -116,7 +119,16 @@ VARIABLES: list[tuple[str, str, float | None, str, str]] = [
     ("initial_pressure_b_pa", "parameter", 1.0e6, "Pa", "pressure B at initialization"),
     ("initial_spool_position", "parameter", 0.0, "1", "spool position at initialization"),
     ("initial_spool_velocity", "parameter", 0.0, "1/s", "spool velocity at initialization"),
+    ("initial_predicted_position_m", "parameter", math.nan, "m",
+     "predicted stroke at initialization (NaN: none, no displacement correction at the first step)"),
 ]
+#: SI base-unit exponents of the units in VARIABLES (declared in the modelDescription's UnitDefinitions)
+UNIT_EXPONENTS: dict[str, dict[str, int]] = {
+    "1": {}, "m": {"m": 1}, "m/s": {"m": 1, "s": -1}, "N": {"kg": 1, "m": 1, "s": -2},
+    "Pa": {"kg": 1, "m": -1, "s": -2},
+    "m3": {"m": 3}, "m3/s": {"m": 3, "s": -1}, "W": {"kg": 1, "m": 2, "s": -3}, "1/s": {"s": -1}, "Hz": {"s": -1},
+    "s": {"s": 1}, "m3/(s.Pa)": {"kg": -1, "m": 4, "s": 1}, "N.s/m": {"kg": 1, "s": -1}, "N/m": {"kg": 1, "s": -2},
+}
 
 
 def _check_version(fmi_version: int) -> int:
@@ -154,7 +166,22 @@ def guid(fmi_version: int = 2) -> str:
 
 
 def _fmt(x: float) -> str:
-    return repr(float(x))
+    """A start value as xs:double (NaN as "NaN")."""
+    return "NaN" if math.isnan(x) else repr(float(x))
+
+
+def _c_fmt(x: float) -> str:
+    """A start value as a C expression (NaN as NAN from math.h)."""
+    return "NAN" if math.isnan(x) else repr(float(x))
+
+
+def _unit_definitions() -> str:
+    """<UnitDefinitions> of every unit in VARIABLES (SI: BaseUnit exponents, factor 1)."""
+    rows = []
+    for unit in sorted({u for _, _, _, u, _ in VARIABLES}):
+        exps = " ".join(f'{k}="{e}"' for k, e in UNIT_EXPONENTS[unit].items())
+        rows.append(f'    <Unit name="{unit}"><BaseUnit{" " + exps if exps else ""}/></Unit>')
+    return "  <UnitDefinitions>\n" + "\n".join(rows) + "\n  </UnitDefinitions>"
 
 
 def model_description_xml(fmi_version: int = 2) -> str:
@@ -166,15 +193,15 @@ def model_description_xml(fmi_version: int = 2) -> str:
     for i, (name, caus, start, unit, desc) in enumerate(VARIABLES):
         vr = i
         if caus == "input":
-            attrs = f'causality="input" variability="continuous"'
-            real = f'<Real start="{_fmt(start)}"/>'
+            attrs = 'causality="input" variability="continuous"'
+            real = f'<Real unit="{unit}" start="{_fmt(start)}"/>'
         elif caus == "output":
-            attrs = f'causality="output" variability="continuous" initial="calculated"'
-            real = "<Real/>"
+            attrs = 'causality="output" variability="continuous" initial="calculated"'
+            real = f'<Real unit="{unit}"/>'
             outputs.append(i + 1)
         else:
-            attrs = f'causality="parameter" variability="fixed" initial="exact"'
-            real = f'<Real start="{_fmt(start)}"/>'
+            attrs = 'causality="parameter" variability="fixed" initial="exact"'
+            real = f'<Real unit="{unit}" start="{_fmt(start)}"/>'
         rows.append(f'    <ScalarVariable name="{name}" valueReference="{vr}" description="{desc} [{unit}]" '
                     f'{attrs}>\n      {real}\n    </ScalarVariable>')
     outs = "\n".join(f'      <Unknown index="{k}"/>' for k in outputs)
@@ -185,6 +212,7 @@ def model_description_xml(fmi_version: int = 2) -> str:
   <CoSimulation modelIdentifier="{MODEL_IDENTIFIER}" canHandleVariableCommunicationStepSize="true"
     canGetAndSetFMUstate="true" canSerializeFMUstate="true" canNotUseMemoryManagementFunctions="true"
     needsExecutionTool="false"/>
+{_unit_definitions()}
   <DefaultExperiment startTime="0.0" stopTime="1.0" stepSize="0.001"/>
   <ModelVariables>
 {chr(10).join(rows)}
@@ -207,7 +235,7 @@ def _model_description_xml3() -> str:
     rows = []
     outputs = []
     for vr, (name, caus, start, unit, desc) in enumerate(VARIABLES):
-        head = f'    <Float64 name="{name}" valueReference="{vr}" description="{desc} [{unit}]"'
+        head = f'    <Float64 name="{name}" valueReference="{vr}" description="{desc} [{unit}]" unit="{unit}"'
         if caus == "input":
             rows.append(f'{head} causality="input" variability="continuous" start="{_fmt(start)}"/>')
         elif caus == "output":
@@ -226,6 +254,7 @@ def _model_description_xml3() -> str:
   <CoSimulation modelIdentifier="{MODEL_IDENTIFIER}" canHandleVariableCommunicationStepSize="true"
     canGetAndSetFMUState="true" canSerializeFMUState="true" needsExecutionTool="false"
     hasEventMode="false" providesIntermediateUpdate="false" canReturnEarlyAfterIntermediateUpdate="false"/>
+{_unit_definitions()}
   <DefaultExperiment startTime="0.0" stopTime="1.0" stepSize="0.001"/>
   <ModelVariables>
 {chr(10).join(rows)}
@@ -244,7 +273,7 @@ def variables_header(fmi_version: int = 2) -> str:
              "#define HC_VARIABLES_H", f'#define HC_GUID "{guid(fmi_version)}"', f"#define HC_NVARS {len(VARIABLES)}"]
     for i, (name, caus, start, _, _) in enumerate(VARIABLES):
         lines.append(f"#define VR_{name.upper()} {i}")
-    starts = ", ".join(_fmt(s if s is not None else 0.0) for _, _, s, _, _ in VARIABLES)
+    starts = ", ".join(_c_fmt(s if s is not None else 0.0) for _, _, s, _, _ in VARIABLES)
     lines.append(f"static const double HC_START[HC_NVARS] = {{{starts}}};")
     lines.append("static const int HC_IS_INPUT[HC_NVARS] = {" +
                  ", ".join("1" if c == "input" else "0" for _, c, _, _, _ in VARIABLES) + "};")

@@ -1,5 +1,6 @@
-"""FMU back-end: the reference circuit FMU equals the hydraulic back-end; a user cylinder FMU (per-cylinder
-instances) agrees with it on a scripted trajectory; a bad mapping fails early."""
+"""FMU back-end: the reference circuit FMU equals the hydraulic back-end; a single-FMU mapping (the cylinder FMU on
+the four cylinders, on the shared pump) agrees with it on a scripted trajectory; a bad mapping fails early. Machine
+mappings (per-function FMUs): test_exudyn_fmu_machine.py."""
 
 from __future__ import annotations
 
@@ -69,21 +70,24 @@ def test_circuit_fmu_backend_equals_the_hydraulic_backend(hot_path):
         assert np.array_equal(fmu[k], nat[k]), k
 
 
-def test_user_cylinder_fmu_keeps_the_per_cylinder_path():
-    """A user mapping (here the reference cylinder FMU's): one FMU instance per cylinder with its own pump, motors
-    native; close to the shared-pump hydraulics on the scripted trajectory (within 2 % of each joint's motion)."""
+def test_single_fmu_mapping_drives_the_four_cylinders():
+    """A single-FMU mapping (here the reference cylinder FMU's) means that FMU on every cylinder function, host-sized,
+    the motors native: four FMU instances whose supply flow joins the shared pump; close to the native circuit on the
+    scripted trajectory (within 2 % of each joint's motion, energy within 2 %)."""
     out = {}
     for be, act in (("hydraulic", {}), ("fmu", {"fmu_mapping": str(CYLINDER_MAPPING)})):
         w = _world(be, **act)
         if be == "fmu":
             assert w.act.circuit is None and sorted(w.act.fmus) == [1, 2, 3, 5]
             assert all(isinstance(a, FmuActuator) for a in w.act.fmus.values())
-        out[be] = _scripted(w, 12)["q"]
+            assert w.act.native_circuit.names == ["slew", "rotator"] and w.act.energy_available
+        out[be] = _scripted(w, 12)
         w.close()
-    moved = out["hydraulic"][-1] - Q_HOLD
+    moved = out["hydraulic"]["q"][-1] - Q_HOLD
     for j in (1, 2, 3, 7):
-        err = np.abs(out["fmu"][:, j] - out["hydraulic"][:, j]).max()
+        err = np.abs(out["fmu"]["q"][:, j] - out["hydraulic"]["q"][:, j]).max()
         assert err <= 0.02 * abs(moved[j]) + 1e-6, (j, err, moved[j])
+    assert out["fmu"]["e"].sum() == pytest.approx(out["hydraulic"]["e"].sum(), rel=0.02)
 
 
 def test_bad_mapping_file_fails_before_simulation(tmp_path):

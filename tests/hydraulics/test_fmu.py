@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 
 from hydraulics import CylinderConfig, ModelCylinderActuator, SupplyConfig, ValveConfig
-from hydraulics.fmu import FmuActuator, FmuError, load_mapping, reference_cylinder_parameters, validate_fmu
+from hydraulics.fmu import (FmuActuator, FmuError, VariableMap, load_mapping, reference_cylinder_parameters,
+                            validate_fmu)
 
 MAPPING = pathlib.Path(__file__).resolve().parents[2] / "hydraulics" / "fmus" / "hydraulic_cylinder.toml"
 CFG = CylinderConfig(bore_m=0.08, rod_m=0.05, stroke_m=0.6, valve=ValveConfig(rated_flow_m3_s=50 / 60000))
@@ -149,9 +150,13 @@ def test_out_of_range_parameters_rejected_by_fmu(reference_fmu, name, value):
 
 
 def test_dostep_error_reported_with_time(reference_fmu, tmp_path):
-    """A mis-scaled mapping sends |u| > 1 to the FMU: its fmi2DoStep returns fmi2Error -> FmuError."""
+    """A mis-scaled command sends |u| > 1 to the FMU: its fmi2DoStep returns fmi2Error -> FmuError. The FMU declares
+    its units, so such a mapping is refused before the binary is loaded; the test puts the scale in afterwards."""
     m = _mapping(tmp_path, lambda t: t.replace('{ name = "valve_command" }', '{ name = "valve_command", scale = 0.5 }'))
-    with FmuActuator(m, fmu_path=reference_fmu) as act:
+    with pytest.raises(FmuError, match=r"inputs.valve_command: mapping says scale = 0.5 but the FMU declares '1'"):
+        FmuActuator(m, fmu_path=reference_fmu)
+    with FmuActuator(MAPPING, fmu_path=reference_fmu) as act:
+        act._in_maps[act._in_keys.index("valve_command")] = VariableMap("valve_command", scale=0.5)
         act.step(0.4, 0.3, 0.0, 1e-3)  # FMU sees 0.8: fine
         with pytest.raises(FmuError, match=r"doStep failed at t = 0\.001 s: \[error\] invalid input .*u=1\.6"):
             act.step(0.8, 0.3, 0.0, 1e-3)  # FMU sees 1.6: fmi2Error

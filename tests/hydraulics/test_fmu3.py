@@ -9,7 +9,8 @@ import pytest
 from test_fmu import CFG, MAPPING, SUPPLY, _mapping, _rewrite, _run  # same valve test and helpers as FMI 2.0
 
 from hydraulics import ModelCylinderActuator
-from hydraulics.fmu import FmuActuator, FmuError, load_mapping, reference_cylinder_parameters, validate_fmu
+from hydraulics.fmu import (FmuActuator, FmuError, VariableMap, load_mapping, reference_cylinder_parameters,
+                            validate_fmu)
 
 
 @pytest.fixture(scope="session")
@@ -154,9 +155,10 @@ def test_fmu3_out_of_range_parameters_rejected(reference_fmu3, name, value):
         FmuActuator(MAPPING, fmu_path=reference_fmu3, parameters={name: value})
 
 
-def test_fmu3_dostep_error_reported_with_time(reference_fmu3, tmp_path):
-    m = _mapping(tmp_path, lambda t: t.replace('{ name = "valve_command" }', '{ name = "valve_command", scale = 0.5 }'))
-    with FmuActuator(m, fmu_path=reference_fmu3) as act:
+def test_fmu3_dostep_error_reported_with_time(reference_fmu3):
+    """As for FMI 2.0: |u| > 1 reaches the FMU through a scale put in after validation (which refuses it)."""
+    with FmuActuator(MAPPING, fmu_path=reference_fmu3) as act:
+        act._in_maps[act._in_keys.index("valve_command")] = VariableMap("valve_command", scale=0.5)
         act.step(0.4, 0.3, 0.0, 1e-3)  # FMU sees 0.8: fine
         with pytest.raises(FmuError, match=r"doStep failed at t = 0\.001 s: \[error\] invalid input .*u=1\.6"):
             act.step(0.8, 0.3, 0.0, 1e-3)  # FMU sees 1.6: fmi3Error

@@ -400,14 +400,17 @@ def test_check_command_refuses_unit_mismatch(vendor_dir, capsys):
 
 def test_reference_machine_check_equals_the_model(reference_fmu, tmp_path):
     """The reference machine mapping (the reference FMU, host-sized) beside the model actuator: the same core, so
-    the valve step agrees to round-off."""
+    the valve step agrees to round-off; every mapped unit is checked against the FMU's declared SI units."""
     (tmp_path / "hydraulic_cylinder.toml").write_text(
         (REPO / "hydraulics" / "fmus" / "hydraulic_cylinder.toml").read_text().replace(
             'path = "build/hydraulic_cylinder.fmu"', f'path = "{reference_fmu}"'))
     shutil.copy(REPO / "hydraulics" / "fmus" / "reference_machine.toml", tmp_path)
     machine = load_machine_mapping(tmp_path / "reference_machine.toml")
-    with pytest.warns(FmuUnitWarning):
-        mds = validate_machine_mapping(machine).model_descriptions
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", FmuUnitWarning)  # the reference FMU declares SI units: all checked
+        validation = validate_machine_mapping(machine)
+    assert validation.undeclared_units == {}
+    mds = validation.model_descriptions
     check = check_function("boom_lift", machine.functions["boom_lift"], mds["boom_lift"])
     assert check.flags == []
     assert check.fmu.speed == pytest.approx(check.model.speed, rel=1e-9) and check.model.speed > 0.05

@@ -40,6 +40,17 @@ def test_compare_bad_input(tmp_path):
     cf = _module()
     with pytest.raises(SystemExit, match="pass both --fmu"):
         cf.main(["--fmu", str(tmp_path / "x.fmu"), "--json", str(tmp_path / "a.json")])
+    with pytest.raises(SystemExit, match="--fmu-map .*none.toml does not exist") as exc:
+        cf.main(["--fmu-map", str(tmp_path / "none.toml"), "--json", str(tmp_path / "a.json")])
+    assert exc.value.code == 2
+    missing = tmp_path / "machine.toml"  # the exudyn-fmu row's mapping: every FMU validated before any work
+    missing.write_text('[functions.boom_lift]\nfmu = "missing.fmu"\n[functions.boom_lift.inputs]\n'
+                       'valve_command = "u"\nposition = "s"\nvelocity = "v"\n[functions.boom_lift.outputs]\n'
+                       'force = "F"\n')
+    with pytest.raises(SystemExit, match="FMU/mapping problem: FMU file not found"):
+        cf.main(["--fmu-map", str(missing), "--json", str(tmp_path / "a.json")])
+    with pytest.raises(SystemExit, match="exudyn-fmu fidelity"):
+        cf.main(["--fmu-map", str(missing), "--fidelities", "mjc", "--json", str(tmp_path / "a.json")])
     with pytest.raises(SystemExit, match="does not exist"):
         cf.main(["--checkpoint", str(tmp_path / "none.pt"), "--fidelities", "mjc", "--json", str(tmp_path / "a.json")])
 

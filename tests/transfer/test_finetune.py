@@ -97,6 +97,17 @@ def test_bad_input(lowfi_checkpoint, tmp_path):
     toml.write_text("this is not = [toml\n")
     _fails(["--checkpoint", str(lowfi_checkpoint), "--out", str(tmp_path / "d"), "--fmu", str(bad),
             "--fmu-map", str(toml)], "FMU/mapping problem")
+    machine = ft.ROOT / "hydraulics" / "fmus" / "reference_machine.toml"  # --fmu replaces a single-FMU file's FMU
+    _fails(["--checkpoint", str(lowfi_checkpoint), "--out", str(tmp_path / "d"), "--fmu", str(bad),
+            "--fmu-map", str(machine)], "FMU/mapping problem: .*machine mapping, whose functions name their FMUs")
+    missing = tmp_path / "machine.toml"  # --fmu-map alone (implies --actuators fmu): every FMU is validated first
+    missing.write_text('[functions.boom_lift]\nfmu = "missing.fmu"\n[functions.boom_lift.inputs]\n'
+                       'valve_command = "u"\nposition = "s"\nvelocity = "v"\n[functions.boom_lift.outputs]\n'
+                       'force = "F"\n')
+    _fails(["--checkpoint", str(lowfi_checkpoint), "--out", str(tmp_path / "d"), "--fmu-map", str(missing)],
+           "FMU/mapping problem: FMU file not found: .*missing.fmu")
+    _fails(["--checkpoint", str(lowfi_checkpoint), "--out", str(tmp_path / "d"), "--actuators", "ideal",
+            "--fmu-map", str(missing)], "need --actuators fmu")
     full = tmp_path / "e"
     full.mkdir()
     (full / "something.txt").write_text("x")

@@ -47,6 +47,7 @@ static int model_step(Model *m, double dt) {
     P(PUMP_POWER_W) = out[HC_NOUT + HC_TOTAL_pump_power_w];
     P(SPOOL_POSITION) = m->core_state[HC_STATE_spool_position];
     P(SPOOL_VELOCITY_1_S) = m->core_state[HC_STATE_spool_velocity_1_s];
+    P(PREDICTED_POSITION_M) = m->core_state[HC_STATE_predicted_position];
     P(FORCE_N) = out[HC_OUT_force];
     return 0;
 }
@@ -119,8 +120,8 @@ static const char *model_init(Model *m) {
                            VR_INITIAL_PRESSURE_A_PA, VR_INITIAL_PRESSURE_B_PA};
     const HcFunction *f = &m->fn;
     size_t i;
-    for (i = 0; i < HC_NVARS; i++)
-        if (HC_IS_PARAM[i] && !isfinite(m->r[i])) {
+    for (i = 0; i < HC_NVARS; i++) /* the initial predicted position may be NaN (none), never infinite */
+        if (HC_IS_PARAM[i] && (i == VR_INITIAL_PREDICTED_POSITION_M ? isinf(m->r[i]) : !isfinite(m->r[i]))) {
             snprintf(buf, sizeof buf, "parameter with value reference %u is not finite", (unsigned)i);
             return buf;
         }
@@ -146,7 +147,9 @@ static const char *model_init(Model *m) {
     m->core_state[HC_STATE_spool_position] = P(INITIAL_SPOOL_POSITION);
     m->core_state[HC_STATE_spool_velocity_1_s] = P(INITIAL_SPOOL_VELOCITY);
     m->core_state[HC_STATE_time_s] = 0.0;
-    m->core_state[HC_STATE_predicted_position] = NAN; /* no displacement correction before the first step */
+    /* NaN (the default): no displacement correction at the first step; a restored state gives its prediction */
+    m->core_state[HC_STATE_predicted_position] = P(INITIAL_PREDICTED_POSITION_M);
+    P(PREDICTED_POSITION_M) = P(INITIAL_PREDICTED_POSITION_M);
     P(PRESSURE_A_PA) = P(INITIAL_PRESSURE_A_PA);
     P(PRESSURE_B_PA) = P(INITIAL_PRESSURE_B_PA);
     P(FLOW_A_M3_S) = P(FLOW_B_M3_S) = P(PUMP_FLOW_M3_S) = P(PUMP_POWER_W) = 0.0;

@@ -10,11 +10,13 @@ the C compiler at test time (not part of the product).
 * ``motor``: FMI 2.0 motor with gearbox (vendor_motor.h) in mA, rad, rpm, N·m, bar, cm³/rev, l/min, kW.
 
 The variable tables below generate ``modelDescription.xml`` and the C header ``vendor_vars.h`` (value references,
-start values), so the two cannot drift apart.
+start values), so the two cannot drift apart. ``python tests/hydraulics/vendor_fmus/vendor.py`` builds them beside the
+mapping files of this folder.
 """
 
 from __future__ import annotations
 
+import argparse
 import hashlib
 import pathlib
 import subprocess
@@ -248,3 +250,22 @@ def build(variant: str, out_dir: pathlib.Path) -> pathlib.Path:
             z.writestr("modelDescription.xml", model_description(v))
             z.write(so, f"binaries/{plat}/{v.model_identifier}.so")
     return fmu
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python tests/hydraulics/vendor_fmus/vendor.py [--out DIR]``: build every variant (default: beside the
+    mapping files in this folder, where ``machine_boom_lift.toml`` and the other mappings look for them)."""
+    parser = argparse.ArgumentParser(description="Build the vendor-style test FMUs.")
+    parser.add_argument("--out", type=pathlib.Path, default=SRC, help="folder for the .fmu files")
+    args = parser.parse_args(argv)
+    args.out.mkdir(parents=True, exist_ok=True)
+    try:
+        for variant in VARIANTS:
+            print(build(variant, args.out))
+    except CompilerMissing as exc:
+        raise SystemExit(f"error: {exc}") from None
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
