@@ -21,8 +21,10 @@ sub-step):
 
 Episodes run in chunks of ``--num-envs`` worlds (chunk c uses seed ``--seed`` + c); each chunk's result is written
 to ``<out>.parts/<case>/chunk_<c>.json`` as it finishes, so an interrupted run resumes where it stopped and parts
-computed on several machines merge (``--merge-parts DIR ...``). The report (JSON + Markdown) is written when every
-chunk of every case is present.
+computed on several machines merge (``--merge-parts DIR ...``). The report (JSON + Markdown) covers the chunks present:
+a case with fewer than ``--episodes`` is marked incomplete and compared with the finest case on the episodes both
+have. The step responses, chatter and scripted trajectory are cached beside the chunks (``--responses-only``
+computes only them).
 
     python benchmarks/exudyn_convergence.py [--episodes 256] [--workers 2] [--cases 2:1 1:1 0.5:0.5 2:0.25]
         [--json out/exudyn_convergence.json] [--parts-only] [--merge-parts DIR ...] [--force]
@@ -301,17 +303,23 @@ def scripted_trajectory(h_s: float, sub_s: float, control_steps: int = 20) -> di
 
 
 # ---------------------------------------------------------------------------- report
-def report(cases: list[tuple[float, float]], parts: list[Path], n_chunks: int, step_rows: dict, chatter_rows: dict,
-           meta: dict, scripted: dict | None = None) -> dict | None:
+def report(cases: list[tuple[float, float]], parts: list[Path], n_chunks: int, num_envs: int, step_rows: dict,
+           chatter_rows: dict, meta: dict, scripted: dict | None = None) -> dict | None:
+    """The report over the episode chunks found in ``parts`` (a case with fewer than ``n_chunks`` is marked
+    incomplete; paired differences use the chunks both cases have); None if a case has no chunk at all."""
     names = [case_name(*c) for c in cases]
+    found_chunks: dict[str, list[int]] = {}
     per_case = {}
     for name in names:
-        chunks = []
+        chunks, have = [], []
         for c in range(n_chunks):
             found = [p / name / f"chunk_{c:03d}.json" for p in parts if (p / name / f"chunk_{c:03d}.json").exists()]
-            if not found:
-                return None
-            chunks.append(json.loads(found[0].read_text()))
+            if found:
+                chunks.append(json.loads(found[0].read_text()))
+                have.append(c)
+        if not chunks:
+            return None
+        found_chunks[name] = have
         per_case[name] = summarize_episodes(chunks)
     finest = min(cases, key=lambda c: (c[0], c[1]))
     ref = case_name(*finest)
@@ -319,6 +327,7 @@ def report(cases: list[tuple[float, float]], parts: list[Path], n_chunks: int, s
     rows = {}
     for (h, sub), name in zip(cases, names):
         stats, ep = per_case[name]
+        common = sorted(set(found_chunks[name]) & set(found_chunks[ref]))
         agree = {}
         if name != ref:
             rstats = per_case[ref][0]
@@ -343,9 +352,17 @@ def report(cases: list[tuple[float, float]], parts: list[Path], n_chunks: int, s
             traj = {"max_joint_difference": float(np.abs(np.subtract(a["q"], b["q"])).max()),
                     "max_pressure_difference_pa": float(np.abs(np.subtract(a["pressure_pa"],
                                                                            b["pressure_pa"])).max())}
+        paired = None
+        if name != ref and common:
+            def pick(arrays: dict, have: list[int]) -> dict:
+                idx = np.concatenate([np.arange(c * num_envs, (c + 1) * num_envs)
+                                      for c in (have.index(k) for k in common)])
+                return {k: v[idx] for k, v in arrays.items()}
+            paired = paired_difference(pick(ep, found_chunks[name]), pick(per_case[ref][1], found_chunks[ref]), rng)
+            paired["episodes"] = len(common) * num_envs
         rows[name] = {"step_s": h, "hydraulic_substep_s": sub, **stats, "scripted_trajectory_vs_finest": traj,
-                      "paired_difference_to_finest": (paired_difference(ep, per_case[ref][1], rng)
-                                                      if name != ref else None),
+                      "complete": len(found_chunks[name]) == n_chunks, "chunks": found_chunks[name],
+                      "paired_difference_to_finest": paired,
                       "agrees_with_finest_95": agree or None, "step_responses": steps,
                       "step_responses_vs_finest": conv or None, "chatter": chatter_rows.get(name)}
     return {**meta, "finest_case": ref, "cases": rows}
@@ -359,6 +376,7 @@ def markdown(res: dict) -> str:
              "peak pressure MPa [95 %] | agrees with finest |", "|---|---|---|---|---|---|---|"]
     for name, r in res["cases"].items():
         ag = r["agrees_with_finest_95"]
+        name = name if r["complete"] else f"{name} ({r['episodes']} episodes)"
         agree = "—" if ag is None else ("all" if all(ag.values()) else
                                         "not: " + ", ".join(k for k, v in ag.items() if not v))
         lines.append(
@@ -408,6 +426,8 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--step-command", type=float, default=0.6, help="valve command of the step responses")
     p.add_argument("--json", type=Path, default=None, help="report; default out/exudyn_convergence.json")
     p.add_argument("--parts-only", action="store_true", help="compute the episode chunks only (no report)")
+    p.add_argument("--responses-only", action="store_true",
+                   help="compute (and cache beside the chunks) the step responses, chatter and scripted trajectory only")
     p.add_argument("--merge-parts", type=Path, nargs="*", default=[],
                    help="further parts folders (other machines) to merge")
     p.add_argument("--force", action="store_true", help="overwrite an existing report")
@@ -422,7 +442,7 @@ def main(argv: list[str] | None = None) -> None:
             raise ValueError("--step-command must be in [-1, 1] and non-zero")
         out = args.json or ROOT / "out" / "exudyn_convergence.json"
         refuse_unwritable_file(out, "--json")
-        if out.exists() and not args.force and not args.parts_only:
+        if out.exists() and not args.force and not (args.parts_only or args.responses_only):
             raise ValueError(f"{out} exists; pass --force to overwrite it")
         for d in args.merge_parts:
             if not d.is_dir():
@@ -433,7 +453,7 @@ def main(argv: list[str] | None = None) -> None:
                                                                              sys.argv[1:]),
             "episodes": args.episodes, "num_envs": args.num_envs, "seed": args.seed,
             "step_command": args.step_command, "machine": machine_info("cpu"), "cpu_count": os.cpu_count()}
-    for h, sub in cases:
+    for h, sub in cases if not args.responses_only else ():
         name = case_name(h, sub)
         for c in range(n_chunks):
             f = parts_dir / name / f"chunk_{c:03d}.json"
@@ -451,13 +471,22 @@ def main(argv: list[str] | None = None) -> None:
     step_rows, chatter_rows, scripted = {}, {}, {}
     for h, sub in cases:
         name = case_name(h, sub)
-        step_rows[name] = {FUNCTIONS[k]: step_response(h, sub, k, args.step_command) for k in range(6)}
-        chatter_rows[name] = chatter(h, sub)
-        scripted[name] = scripted_trajectory(h, sub)
+        cache = parts_dir / name / f"responses_command{args.step_command:g}.json"
+        if cache.exists():
+            got = json.loads(cache.read_text())
+        else:
+            got = {"step_responses": {FUNCTIONS[k]: step_response(h, sub, k, args.step_command) for k in range(6)},
+                   "chatter": chatter(h, sub), "scripted": scripted_trajectory(h, sub), "machine": machine_info("cpu")}
+            cache.parent.mkdir(parents=True, exist_ok=True)
+            atomic_write_json(cache, got)
+        step_rows[name], chatter_rows[name], scripted[name] = got["step_responses"], got["chatter"], got["scripted"]
         print(f"{name}: step responses, chatter and scripted trajectory done", file=sys.stderr, flush=True)
-    res = report(cases, [parts_dir, *args.merge_parts], n_chunks, step_rows, chatter_rows, meta, scripted)
+    if args.responses_only:
+        return
+    res = report(cases, [parts_dir, *args.merge_parts], n_chunks, args.num_envs, step_rows, chatter_rows, meta,
+                 scripted)
     if res is None:
-        fail("some episode chunks are missing: run again (it resumes) or pass the other machines' --merge-parts")
+        fail("a case has no episode chunk yet: run again (it resumes) or pass the other machines' --merge-parts")
     atomic_write_json(out, res)
     atomic_write_text(out.with_suffix(".md"), markdown(res))
     print(markdown(res))
