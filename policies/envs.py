@@ -16,10 +16,16 @@ from fidelity.start_states import StartStates, record_start_states
 
 
 def make_training_env(num_envs: int, device: str, task_cfg, seed: int, domain_randomization: bool = False,
-                      actuator_randomization: bool = False, dr_max_incline_deg: float | None = None):
+                      actuator_randomization: bool = False, dr_max_incline_deg: float | None = None,
+                      actuators: str = "servo"):
     """The low-fidelity mujoco-warp environment; ``domain_randomization`` enables the DR ranges (scene),
     ``actuator_randomization`` the slow-actuator ranges (:data:`ACTUATOR_DR`); both may be combined.
-    ``dr_max_incline_deg`` narrows the DR's machine inclination range to [0, this] (0: level machine)."""
+    ``dr_max_incline_deg`` narrows the DR's machine inclination range to [0, this] (0: level machine).
+    ``actuators``: ``servo`` (the joint position servos) or ``hydraulic`` (the crane's hydraulic functions,
+    :mod:`fidelity.lowfi.hydraulics`; the slow-actuator ranges stand in for them and are refused with them)."""
+    if actuator_randomization and actuators != "servo":
+        raise ValueError("slow-actuator randomization stands in for hydraulics in the servo env; the hydraulic "
+                         "actuators do not take it")
     rand = _dr() if domain_randomization else Randomization()
     if domain_randomization and dr_max_incline_deg is not None:
         if not 0.0 <= dr_max_incline_deg <= rand.incline_deg[1]:
@@ -30,7 +36,8 @@ def make_training_env(num_envs: int, device: str, task_cfg, seed: int, domain_ra
                        **{k: v for k, v in ACTUATOR_DR.items() if k != "nominal_fraction"})
     # DR trains on rough ground too: the model then carries terrain cubes (same count as the rough-terrain test)
     options = SimOptions(rough_cubes=ROUGH_TERRAIN_CUBES) if domain_randomization else None
-    return make_env(num_envs, device=device, task_config=task_cfg, seed=seed, randomization=rand, options=options)
+    return make_env(num_envs, device=device, task_config=task_cfg, seed=seed, randomization=rand, options=options,
+                    actuators=actuators)
 
 
 #: Slow-actuator randomization for hydraulic transfer: each crane function's servo set-point moves at a random

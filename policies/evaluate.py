@@ -85,17 +85,18 @@ def scenario_from_args(args: argparse.Namespace) -> tuple[dict, object, int]:
 
 
 def evaluate(checkpoint: Path, episodes: int, seed: int, device: str, scenario_args: argparse.Namespace,
-             num_envs: int | None = None, progress: bool = True) -> dict:
+             num_envs: int | None = None, progress: bool = True, actuators: str = "servo") -> dict:
+    """``actuators``: ``servo`` (the joint position servos) or ``hydraulic`` (the crane's hydraulic functions)."""
     scenario, randomization, cubes = scenario_from_args(scenario_args)
     validate_checkpoint(checkpoint)  # before the env is built
     num_envs = min(episodes, num_envs or (64 if device == "cpu" else 1024))
     env = make_env(num_envs, device=device, seed=seed, randomization=randomization,
-                   options=SimOptions(rough_cubes=cubes))
+                   options=SimOptions(rough_cubes=cubes), actuators=actuators)
     env.set_stage(env.cfg.num_stages - 1)
     policy = load_policy(checkpoint, env)
     t0 = time.time()
     stats = play_episodes(env, policy, episodes, progress)
-    return {"checkpoint": str(checkpoint), "seed": seed, "scenario": scenario, **stats,
+    return {"checkpoint": str(checkpoint), "seed": seed, "scenario": scenario, "actuators": actuators, **stats,
             "machine": machine_info(str(env.device)), "wall_time_s": time.time() - t0}
 
 
@@ -183,6 +184,8 @@ def build_parser() -> argparse.ArgumentParser:
                         f"({supported('actuator_rate_scale')})")
     p.add_argument("--actuator-lag-s", type=cli.finite_float, default=None,
                    help=f"slow actuators: set-point lag (s, {supported('actuator_lag_s')})")
+    p.add_argument("--actuators", default="servo", choices=["servo", "hydraulic"],
+                   help="joint position servos, or the crane's hydraulic functions driving the joints")
     return p
 
 
@@ -191,6 +194,9 @@ def main(argv: list[str] | None = None) -> None:
     checkpoint = args.checkpoint or SHIPPED
     with cli.refusing(TaskError):  # everything before the environment is built
         scenario_from_args(args)
+        if args.actuators != "servo" and (args.actuator_rate_scale is not None or args.actuator_lag_s is not None):
+            cli.fail("--actuator-rate-scale/--actuator-lag-s stand in for hydraulics in the servo env; drop them "
+                     "with --actuators hydraulic")
         cli.refuse_missing_cuda(args.device)
         if args.json:
             cli.refuse_unwritable_file(args.json, "--json")
@@ -199,7 +205,8 @@ def main(argv: list[str] | None = None) -> None:
         except CheckpointError as exc:
             hint = "" if args.checkpoint else " (no shipped policy found; pass --checkpoint)"
             raise CliError(f"{exc}{hint}") from None
-    result = evaluate(checkpoint, args.episodes, args.seed, args.device, args, args.num_envs)
+    result = evaluate(checkpoint, args.episodes, args.seed, args.device, args, args.num_envs,
+                      actuators=args.actuators)
     emit_json(result, args.json)
 
 

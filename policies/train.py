@@ -61,7 +61,7 @@ from policies.logging import CsvTensorboardWriter, column_mean, metric_rows, tru
 CONFIG_KEYS = ("reward", "w", "num_envs", "seed", "stage_iterations", "chunk", "num_steps_per_env", "mini_batches",
                "lr", "schedule", "desired_kl", "entropy_coef", "start_stage", "critic_warmup", "init_from",
                "init_critic", "init_std", "adapt_actor_normalizer", "start_state_episodes", "start_state_fraction",
-               "start_state_phase", "dr", "actuator_dr")
+               "start_state_phase", "dr", "actuator_dr", "actuators")
 #: Checkpoint metadata keys of runs whose progress.json has no ``config`` yet (compared on resume instead).
 _META_CONFIG = {"reward": "reward", "w": "w", "num_envs": "num_envs", "seed": "seed", "dr": "domain_randomization",
                 "actuator_dr": "actuator_randomization", "start_stage": "start_stage", "init_from": "init_from",
@@ -149,6 +149,8 @@ def check_args(args: argparse.Namespace) -> None:
         raise CliError("--start-state-episodes must be >= 0 and --start-state-fraction in (0, 1]")
     if args.start_state_episodes and (args.dr or args.actuator_dr):
         raise CliError("--start-state-episodes needs the nominal scene: drop --dr/--actuator-dr")
+    if args.actuator_dr and args.actuators != "servo":
+        raise CliError("--actuator-dr stands in for hydraulics in the servo env; drop it with --actuators hydraulic")
     for flag in ("init_critic", "init_std", "adapt_actor_normalizer"):
         if getattr(args, flag) and not args.init_from:
             raise CliError(f"--{flag.replace('_', '-')} needs a warm start (--init-from)")
@@ -322,7 +324,7 @@ def train(args: argparse.Namespace) -> dict:
     device = rank_device(args.device)
     seed_everything(args.seed + rank)  # weights, action noise, minibatches, episode-phase spread
     env = make_training_env(args.num_envs, device, task_cfg, args.seed + rank, domain_randomization=args.dr,
-                            actuator_randomization=args.actuator_dr)
+                            actuator_randomization=args.actuator_dr, actuators=args.actuators)
     start_info = None
     if args.start_state_episodes:  # before the runner: it reads the first observations
         start_info = attach_start_states(env, args.start_state_episodes, args.start_state_fraction,
@@ -350,7 +352,7 @@ def train(args: argparse.Namespace) -> dict:
         if dropped:
             print(f"resume: dropped {dropped} metrics.csv rows after iteration {done}")
     meta = {"reward": args.reward, "w": args.w, "num_envs": args.num_envs, "seed": args.seed, "ppo": ppo.as_dict(),
-            "domain_randomization": args.dr, "actuator_randomization": args.actuator_dr,
+            "domain_randomization": args.dr, "actuator_randomization": args.actuator_dr, "actuators": args.actuators,
             "world_size": world_size, "start_stage": args.start_stage,
             "init_from": str(args.init_from) if args.init_from else None, "init_critic": args.init_critic,
             "start_states": start_info}
@@ -502,6 +504,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--dr", action="store_true", help="domain randomization (log size/mass, friction, ground)")
     p.add_argument("--actuator-dr", action="store_true",
                    help="slow-actuator randomization (set-point rate limit and lag per crane function, for hydraulics)")
+    p.add_argument("--actuators", default="servo", choices=["servo", "hydraulic"],
+                   help="joint position servos, or the crane's hydraulic functions (valves, cylinders, motors, the "
+                        "load-sensing pump) driving the joints")
     p.add_argument("--fast-update", action="store_true",
                    help="PPO update of policies.fast_runner: rsl-rl's algorithm with one host sync per update, each "
                         "mini-batch step replayed from a CUDA graph on a GPU (Adam's rounding differs in the last bits)")

@@ -160,8 +160,11 @@ def _bunk(base: ET.Element, spec: ForwarderSpec) -> None:
 
 
 def build_mjcf(spec: ForwarderSpec = DEFAULT_SPEC, options: SimOptions = SimOptions(),
-               timestep_s: float = TaskConfig().physics_dt_s) -> str:
-    """Return the MJCF XML string of the forwarder scene with physics step ``timestep_s`` (s)."""
+               timestep_s: float = TaskConfig().physics_dt_s, servos: bool = True) -> str:
+    """Return the MJCF XML string of the forwarder scene with physics step ``timestep_s`` (s). ``servos``: the
+    active joints carry the position servos of the spec and their joint limits; False: no actuators and no limits
+    on the active joints — they are driven by forces the simulator applies, the hydraulic functions of
+    :mod:`fidelity.lowfi.hydraulics`, whose cylinder and motor end stops limit them (as in the Exudyn model)."""
     g = spec.geometry
     root = ET.Element("mujoco", model="forwarder")
     _sub(root, "compiler", angle="radian", autolimits="true")
@@ -264,20 +267,25 @@ def build_mjcf(spec: ForwarderSpec = DEFAULT_SPEC, options: SimOptions = SimOpti
     _sub(world, "site", name="unloading_point", pos=unl, size="0.1", rgba="1 0 0 0.5", group="2")
     _sub(world, "site", name="target_point", pos=tgt, size="0.12", rgba="0 1 0 0.5", group="2")
 
-    act = _sub(root, "actuator")
-    for name, servo in zip(ACTIVE_JOINT_NAMES, spec.servos):
-        j = spec.joint(name)
-        _sub(act, "position", name=f"a_{name}", joint=name, kp=servo.kp, kv=servo.kv,
-             ctrlrange=(j.lower, j.upper), forcerange=(-servo.force_limit, servo.force_limit))
+    if not servos:
+        for joint in root.iter("joint"):
+            if joint.get("name") in ACTIVE_JOINT_NAMES:
+                joint.set("limited", "false")
+    if servos:
+        act = _sub(root, "actuator")
+        for name, servo in zip(ACTIVE_JOINT_NAMES, spec.servos):
+            j = spec.joint(name)
+            _sub(act, "position", name=f"a_{name}", joint=name, kp=servo.kp, kv=servo.kv,
+                 ctrlrange=(j.lower, j.upper), forcerange=(-servo.force_limit, servo.force_limit))
 
     ET.indent(root)
     return ET.tostring(root, encoding="unicode")
 
 
 def build_model(spec: ForwarderSpec = DEFAULT_SPEC, options: SimOptions = SimOptions(),
-                timestep_s: float = TaskConfig().physics_dt_s) -> mujoco.MjModel:
-    """Compile the generated MJCF into a ``mujoco.MjModel``."""
-    return mujoco.MjModel.from_xml_string(build_mjcf(spec, options, timestep_s))
+                timestep_s: float = TaskConfig().physics_dt_s, servos: bool = True) -> mujoco.MjModel:
+    """Compile the generated MJCF into a ``mujoco.MjModel`` (arguments of :func:`build_mjcf`)."""
+    return mujoco.MjModel.from_xml_string(build_mjcf(spec, options, timestep_s, servos))
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -3,6 +3,13 @@
 The physics substeps of one control period, the kinematics that observations read, and the masked reset are
 captured as warp graphs (CUDA graphs on GPU, warp's CPU graphs on CPU). Model/Data arrays are exposed to torch
 as zero-copy views; every write to them is in place, so captured graph pointers stay valid.
+
+Actuators (``actuators``): ``servo`` — the spec's joint position servos (MuJoCo ``position`` actuators, the
+default); ``hydraulic`` — the crane's six hydraulic functions (:mod:`fidelity.lowfi.hydraulics`: the hydraulic
+core's circuit step per world, the cylinder kinematics and servo layer of the Exudyn back-end), sub-cycled inside
+each MuJoCo step against a linearised joint response and applied as ``qfrc_applied``. The model then has no
+actuators (and the cylinders' and motors' end stops limit the active joints), and it takes
+``HydraulicDriveConfig.mechanics_substeps`` MuJoCo steps per physics step of the task.
 """
 
 from __future__ import annotations
@@ -15,8 +22,10 @@ import torch
 
 from fidelity.backend import ModelIndex, SimError, WorldParams, capsule_mass_inertia
 from fidelity.lowfi import mjcf
+from fidelity.lowfi.hydraulics.crane import CraneHydraulics, HydraulicDriveConfig
 from fidelity.spec import DEFAULT_SPEC, ForwarderSpec
 from fidelity.task import SimState, TaskConfig
+from hydraulics._core.binding import layout
 
 _TIMING = TaskConfig()  # default physics step and steps per action (the task owns the timing)
 
@@ -26,6 +35,9 @@ BATCHED_FIELDS = (
     "geom_size", "geom_rbound", "geom_aabb", "geom_pos", "geom_friction",
     "body_mass", "body_inertia", "body_subtreemass", "body_invweight0", "dof_invweight0", "actuator_acc0",
 )
+#: with hydraulic actuators the model has no actuators
+HYDRAULIC_BATCHED_FIELDS = tuple(f for f in BATCHED_FIELDS if f != "actuator_acc0")
+ACTUATORS = ("servo", "hydraulic")
 
 
 def _overflow_bits():
@@ -88,16 +100,27 @@ class MjWarpSim:
     def __init__(self, num_worlds: int, device: str = "cpu", spec: ForwarderSpec = DEFAULT_SPEC,
                  options: mjcf.SimOptions = mjcf.SimOptions(), physics_dt_s: float = _TIMING.physics_dt_s,
                  substeps: int = _TIMING.physics_steps_per_control, nconmax: int | None = None,
-                 njmax: int | None = None, use_graphs: bool = True) -> None:
+                 njmax: int | None = None, use_graphs: bool = True, actuators: str = "servo",
+                 hydraulic: HydraulicDriveConfig | None = None) -> None:
+        """``actuators``: ``servo`` or ``hydraulic`` (see the module docstring); ``hydraulic``: its settings
+        (default :class:`HydraulicDriveConfig`; only with hydraulic actuators)."""
         if num_worlds <= 0:
             raise SimError(f"num_worlds must be positive, got {num_worlds}")
+        if actuators not in ACTUATORS:
+            raise SimError(f"unknown actuators {actuators!r}; choose one of {ACTUATORS}")
+        if hydraulic is not None and actuators != "hydraulic":
+            raise SimError("hydraulic drive settings were given, but the actuators are the servos")
         wp, mjw = _warp()
         self._wp, self._mjw = wp, mjw
         if device.startswith("cuda") and not wp.is_cuda_available():
             raise SimError("device 'cuda' was asked for, but warp finds no CUDA GPU on this machine; use --device cpu")
         self.num_worlds, self.physics_steps_per_control = num_worlds, substeps
-        self.spec, self.options = spec, options
-        self.mj_model = mjcf.build_model(spec, options, physics_dt_s)
+        self.spec, self.options, self.actuators = spec, options, actuators
+        hyd = (hydraulic or HydraulicDriveConfig()) if actuators == "hydraulic" else None
+        self.hydraulic_config = hyd
+        mech = hyd.mechanics_substeps if hyd else 1
+        self._mujoco_steps = substeps * mech  # MuJoCo steps per control period
+        self.mj_model = mjcf.build_model(spec, options, physics_dt_s / mech, servos=hyd is None)
         self.index = ModelIndex.of(self.mj_model)
         self.wp_device = wp.get_device(device)
         self.device = torch.device("cuda", self.wp_device.ordinal) if self.wp_device.is_cuda else torch.device("cpu")
@@ -109,8 +132,9 @@ class MjWarpSim:
         rough = options.rough_cubes > 0
         nconmax = nconmax or (64 if rough else 32)
         njmax = njmax or (400 if rough else 160)
+        batched = BATCHED_FIELDS if hyd is None else HYDRAULIC_BATCHED_FIELDS
         with wp.ScopedDevice(self.wp_device):
-            self.m = mjw.put_model(self.mj_model, batch_sizes={f: n for f in BATCHED_FIELDS})
+            self.m = mjw.put_model(self.mj_model, batch_sizes={f: n for f in batched})
             self.d = mjw.make_data(self.mj_model, nworld=n, nconmax=nconmax, njmax=njmax)
             # Solver iteration limits are reported in d.overflow but are not buffer overflows: do not print them.
             self.m.opt.warn_overflow = int(mjw.OverflowType.ALL) & ~SOLVER_LIMIT_BITS
@@ -144,25 +168,64 @@ class MjWarpSim:
             self._side_lut_wp = wp.array(lut.cpu().numpy().astype(np.int32), dtype=int)
             self._jaw_count_wp = wp.zeros((n, 2), dtype=int)
         self._jaw_count = wp.to_torch(self._jaw_count_wp)
-        self._m_fields = {f: t(getattr(m, f)) for f in BATCHED_FIELDS}
+        self._m_fields = {f: t(getattr(m, f)) for f in batched}
+        self.hydraulics = None
+        if hyd is not None:
+            with wp.ScopedDevice(self.wp_device):
+                self.hydraulics = CraneHydraulics(self.mj_model, m, d, spec, hyd, n, self.wp_device,
+                                                  physics_dt_s * substeps, physics_dt_s / mech)
+                self._hyd_mask = wp.zeros(n, dtype=bool)
+            h = self.hydraulics
+            self._goal, self._goal_prev = t(h.goal), t(h.goal_prev)  # the joint goals the servo layer tracks
+            lay = layout().state
+            self._state = t(h.circuit.state)  # (N, 6, core state): zero-copy
+            self._pressure_columns = [lay.index("pressure_a_pa"), lay.index("pressure_b_pa")]
+            self._energy, self._failed = t(h.energy), t(h.failed)
+            self._hyd_mask_t = t(self._hyd_mask)
+        else:
+            self._goal = self._ctrl  # the servos' set-points
         self._gravity = t(m.opt.gravity)
         self._nominal_inertia = self._m_fields["body_inertia"][0, self.index.log_body].clone()
         self._nominal_geom_pos = self._m_fields["geom_pos"][0].clone()
         self._use_graphs = use_graphs
         with self.on_stream():
             self._sense()  # initial kinematics; also compiles kernels before capture
+            if self.hydraulics is not None:  # the crane starts held by its cylinders, as after a reset
+                self._hyd_mask_t.fill_(True)
+                self._goal.copy_(self._qpos[:, self._active_qpos_t])
+                self._goal_prev.copy_(self._goal)
+                self._static_init()
             self._physics()
         self._graphs = {}
         if use_graphs:
             self._graphs["physics"] = self._capture(self._physics)
             self._graphs["sense"] = self._capture(self._sense)
             self._graphs["reset"] = self._capture(lambda: mjw.reset_data(self.m, self.d, self._mask_wp))
+            if self.hydraulics is not None:
+                self._graphs["static_init"] = self._capture(self._static_init)
 
     # ------------------------------------------------------------------ graphs
     def _physics(self) -> None:
+        if self.hydraulics is not None:
+            self._physics_hydraulic()
+            return
         for _ in range(self.physics_steps_per_control):
             self._mjw.step(self.m, self.d)
         self._sense()
+
+    def _physics_hydraulic(self) -> None:
+        h, n = self.hydraulics, self._mujoco_steps
+        for i in range(n):
+            h.pre_step(i, n)
+            self._mjw.step(self.m, self.d)
+        h.end_period()
+        self._sense()
+
+    def _static_init(self) -> None:
+        # gravity load (RNE) and mass matrix (the joint response of the first step) on the kinematics of _sense
+        self._mjw.rne(self.m, self.d)
+        self._mjw.crb(self.m, self.d)
+        self.hydraulics.static_init(self._hyd_mask)
 
     def _sense(self) -> None:
         # positions/orientations and com-based velocities that observations read (no collision, no solver),
@@ -210,7 +273,7 @@ class MjWarpSim:
 
     # ------------------------------------------------------------------ API
     def set_goals(self, goals: torch.Tensor) -> None:
-        self._ctrl.copy_(goals)
+        self._goal.copy_(goals)
 
     def step(self) -> None:
         self._run("physics", self._physics)
@@ -225,8 +288,9 @@ class MjWarpSim:
         mk = mask[:, None]
         self._qpos.copy_(torch.where(mk, qpos, self._qpos))
         self._qvel.copy_(torch.where(mk, torch.zeros_like(self._qvel), self._qvel))
-        self._ctrl.copy_(torch.where(mk, crane_q[:, self._active_qpos_t], self._ctrl))
+        self._goal.copy_(torch.where(mk, crane_q[:, self._active_qpos_t], self._goal))
         self._run("sense", self._sense)
+        self._reset_hydraulics(mask)
 
     def set_state(self, mask: torch.Tensor, qpos: torch.Tensor, qvel: torch.Tensor, ctrl: torch.Tensor) -> None:
         """Put the worlds in ``mask`` into full recorded states (qpos (N, nq), qvel (N, nv), joint goals (N, 7));
@@ -236,8 +300,19 @@ class MjWarpSim:
         mk = mask[:, None]
         self._qpos.copy_(torch.where(mk, qpos, self._qpos))
         self._qvel.copy_(torch.where(mk, qvel, self._qvel))
-        self._ctrl.copy_(torch.where(mk, ctrl, self._ctrl))
+        self._goal.copy_(torch.where(mk, ctrl, self._goal))
         self._run("sense", self._sense)
+        self._reset_hydraulics(mask)
+
+    def _reset_hydraulics(self, mask: torch.Tensor) -> None:
+        """Hydraulic worlds in ``mask``: the goal ramp starts at the goal, and the static initialisation (closed
+        valves, the chamber pressures that hold MuJoCo's bias forces at the pose: gravity, and for a recorded
+        state the velocity terms)."""
+        if self.hydraulics is None:
+            return
+        self._goal_prev.copy_(torch.where(mask[:, None], self._goal, self._goal_prev))
+        self._hyd_mask_t.copy_(mask)
+        self._run("static_init", self._static_init)
 
     def qpos(self) -> torch.Tensor:
         return self._qpos.clone()
@@ -268,9 +343,29 @@ class MjWarpSim:
         return self._jaw_count > 0
 
     def bad_worlds(self) -> torch.Tensor:
-        """Worlds with NaN/Inf or exploding state, or a contact/constraint buffer overflow (not solver limits)."""
+        """Worlds with NaN/Inf or exploding state, or a contact/constraint buffer overflow (not solver limits),
+        or (hydraulic actuators) a circuit step the hydraulic core rejected since the world's reset."""
         ok = torch.isfinite(self._qpos).all(1) & (self._qvel.abs() < 1e3).all(1)  # NaN fails the comparison
-        return ~ok | ((self._overflow & BUFFER_OVERFLOW_BITS) != 0)
+        bad = ~ok | ((self._overflow & BUFFER_OVERFLOW_BITS) != 0)
+        if self.hydraulics is not None:
+            bad = bad | (self._failed != 0)
+        return bad
+
+    # ------------------------------------------------------------------ hydraulic readings
+    def pressures(self) -> torch.Tensor:
+        """(N, 2, 6) chamber pressures A / B of the six functions after the last step (Pa, absolute; the
+        :mod:`fidelity.exudyn` backend's layout). Hydraulic actuators only."""
+        self._require_hydraulics("pressures")
+        return self._state[..., self._pressure_columns].transpose(1, 2)  # indexing copies
+
+    def energy(self) -> torch.Tensor:
+        """(N,) hydraulic energy drawn from the pump in the last control period (J). Hydraulic actuators only."""
+        self._require_hydraulics("energy")
+        return self._energy.clone()
+
+    def _require_hydraulics(self, what: str) -> None:
+        if self.hydraulics is None:
+            raise SimError(f"{what}: the servo actuators have no hydraulics (build the sim with actuators='hydraulic')")
 
     def apply_params(self, params: WorldParams) -> None:
         """Write per-world log size/mass, friction, ground height and gravity into the batched model (in place)."""
