@@ -426,6 +426,8 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--step-command", type=float, default=0.6, help="valve command of the step responses")
     p.add_argument("--json", type=Path, default=None, help="report; default out/exudyn_convergence.json")
     p.add_argument("--parts-only", action="store_true", help="compute the episode chunks only (no report)")
+    p.add_argument("--report-only", action="store_true",
+                   help="write the report from the chunks present, computing no further episodes")
     p.add_argument("--responses-only", action="store_true",
                    help="compute (and cache beside the chunks) the step responses, chatter and scripted trajectory only")
     p.add_argument("--merge-parts", type=Path, nargs="*", default=[],
@@ -453,7 +455,7 @@ def main(argv: list[str] | None = None) -> None:
                                                                              sys.argv[1:]),
             "episodes": args.episodes, "num_envs": args.num_envs, "seed": args.seed,
             "step_command": args.step_command, "machine": machine_info("cpu"), "cpu_count": os.cpu_count()}
-    for h, sub in cases if not args.responses_only else ():
+    for h, sub in cases if not (args.responses_only or args.report_only) else ():
         name = case_name(h, sub)
         for c in range(n_chunks):
             f = parts_dir / name / f"chunk_{c:03d}.json"
