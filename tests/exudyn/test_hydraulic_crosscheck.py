@@ -66,14 +66,17 @@ def test_core_matches_exudyn_within_5_percent(runs):
     assert d["stroke_m"]["rms_rel"] < 0.01
 
 
-def test_difference_is_the_coupling_step(runs):
-    """At h = 0.1 ms the explicitly coupled core converges onto the implicit Exudyn element."""
-    d = hc.compare(runs["core_fine"], runs["exudyn"])
-    coarse = hc.compare(runs["core"], runs["exudyn"])
+def test_the_coupling_step_does_not_matter(runs):
+    """With the core's mass-conserving coupling (chambers corrected for the motion the solver made) the 1 ms and the
+    0.1 ms coupling step both sit on the implicit Exudyn element, and on each other."""
+    for run in ("core", "core_fine"):
+        d = hc.compare(runs[run], runs["exudyn"])
+        for k in hc.SIGNALS:
+            assert d[k]["rms_rel"] < 0.005, (run, k, d[k])
+            assert d[k]["max_rel"] < 0.015, (run, k, d[k])
+    steps = hc.compare(runs["core"], runs["core_fine"])
     for k in hc.SIGNALS:
-        assert d[k]["rms_rel"] < 0.005, (k, d[k])
-        assert d[k]["max_rel"] < 0.015, (k, d[k])
-        assert d[k]["rms_rel"] < 0.3 * coarse[k]["rms_rel"]
+        assert steps[k]["rms_rel"] < 0.002, (k, steps[k])
 
 
 def test_ringing_frequency_agrees(runs):
