@@ -72,6 +72,56 @@ class CircuitOutput:
                      for k, r in enumerate(self.rotary))
 
 
+@functools.cache
+def _columns() -> tuple[dict[str, int], dict[str, int]]:
+    """Column of every output and total field in the core's tables (read once from the library's layout)."""
+    lay = layout()
+    return {k: i for i, k in enumerate(lay.output)}, {k: i for i, k in enumerate(lay.total)}
+
+
+def check_vector(name: str, x, n: int) -> np.ndarray:
+    """``x`` as a finite float array of shape (n,), else ValueError naming ``name``."""
+    arr = np.asarray(x, dtype=float).reshape(-1)
+    if arr.shape != (n,):
+        raise ValueError(f"{name} must have shape ({n},), got {np.shape(x)}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} contains NaN/Inf: {arr}")
+    return arr
+
+
+def check_step_inputs(n: int, u, position, velocity, dt: float) -> np.ndarray:
+    """The (3, n) input table of one circuit step (valve commands in [−1, 1], positions, velocities), after checking
+    shapes, finiteness and 0 < dt ≤ 1 s; ValueError with the precise reason otherwise."""
+    try:
+        arr = np.asarray((u, position, velocity), dtype=float)
+    except (TypeError, ValueError):  # ragged inputs
+        arr = np.zeros(0)
+    if arr.shape != (3, n) or not np.isfinite(arr).all() or np.abs(arr[0]).max() > 1.0 + 1e-9:
+        for name, x in (("u", u), ("position", position), ("velocity", velocity)):
+            check_vector(name, x, n)  # raises the precise message
+        raise ValueError(f"valve commands must be in [-1, 1], got {np.asarray(u)}")
+    if not (math.isfinite(dt) and 0.0 < dt <= 1.0):
+        raise ValueError(f"time step dt must be in (0, 1] s, got {dt!r}")
+    return arr
+
+
+def circuit_output(out: np.ndarray, totals: np.ndarray, rotary: tuple[bool, ...], dt: float,
+                   time_s: np.ndarray) -> CircuitOutput:
+    """:class:`CircuitOutput` from the core's output rows ``out`` (n, layout().output) and ``totals`` of one step
+    (both owned by the result)."""
+    c, tt = _columns()
+    t, n = totals.tolist(), out.shape[0]
+    return CircuitOutput(
+        force=out[:, c["force"]], pressure_a_pa=out[:, c["pressure_a_pa"]], pressure_b_pa=out[:, c["pressure_b_pa"]],
+        flow_a_m3_s=out[:, c["flow_a_m3_s"]], flow_b_m3_s=out[:, c["flow_b_m3_s"]],
+        meter_in_flow_m3_s=out[:, c["meter_in_flow_m3_s"]], flow_demand_m3_s=out[:, c["flow_demand_m3_s"]],
+        flow_scale=np.full(n, t[tt["flow_scale"]]), throttling_loss_j=out[:, c["throttling_loss_j"]],
+        force_position_slope=out[:, c["force_position_slope"]], force_velocity_slope=out[:, c["force_velocity_slope"]],
+        pump_pressure_pa=t[tt["pump_pressure_pa"]], pump_flow_m3_s=t[tt["pump_flow_m3_s"]],
+        pump_power_w=t[tt["pump_power_w"]], pump_energy_j=t[tt["pump_energy_j"]], core_outputs=out,
+        core_totals=totals, rotary=rotary, dt_s=dt, time_s=time_s)
+
+
 class HydraulicCircuit:
     """A set of model actuators fed by one load-sensing pump (:class:`SupplyConfig`).
 
@@ -98,9 +148,6 @@ class HydraulicCircuit:
         self.core = CircuitCore(np.stack([a.core_parameters for a in self.actuators]), sp.tank_pressure_pa,
                                 sp.relief_pressure_pa, sp.margin_pressure_pa, sp.max_flow_m3_s,
                                 [a.core_state for a in self.actuators])
-        lay = layout()
-        self._col = {k: lay.output.index(k) for k in lay.output}
-        self._tot = {k: lay.total.index(k) for k in lay.total}
         self._rotary = tuple(bool(a.rotary) for a in self.actuators)
 
     @property
@@ -109,40 +156,15 @@ class HydraulicCircuit:
         return len(self.actuators)
 
     def _vec(self, name: str, x) -> np.ndarray:
-        arr = np.asarray(x, dtype=float).reshape(-1)
-        if arr.shape != (self.n,):
-            raise ValueError(f"{name} must have shape ({self.n},), got {np.shape(x)}")
-        if not np.all(np.isfinite(arr)):
-            raise ValueError(f"{name} contains NaN/Inf: {arr}")
-        return arr
+        return check_vector(name, x, self.n)
 
     def step(self, u, position, velocity, dt: float) -> CircuitOutput:
         """Advance all functions by dt (s).  u, position, velocity: arrays of shape (n,)."""
-        try:
-            arr = np.asarray((u, position, velocity), dtype=float)
-        except (TypeError, ValueError):  # ragged inputs
-            arr = np.zeros(0)
-        if arr.shape != (3, self.n) or not np.isfinite(arr).all() or np.abs(arr[0]).max() > 1.0 + 1e-9:
-            for name, x in (("u", u), ("position", position), ("velocity", velocity)):
-                self._vec(name, x)  # raises the precise message
-            raise ValueError(f"valve commands must be in [-1, 1], got {np.asarray(u)}")
-        if not (math.isfinite(dt) and 0.0 < dt <= 1.0):
-            raise ValueError(f"time step dt must be in (0, 1] s, got {dt!r}")
         core = self.core
-        core.inputs[:] = arr
+        core.inputs[:] = check_step_inputs(self.n, u, position, velocity, dt)
         core.step(dt)
-        o, t, c, tt = core.out.copy(), core.totals.tolist(), self._col, self._tot
-        return CircuitOutput(
-            force=o[:, c["force"]], pressure_a_pa=o[:, c["pressure_a_pa"]], pressure_b_pa=o[:, c["pressure_b_pa"]],
-            flow_a_m3_s=o[:, c["flow_a_m3_s"]], flow_b_m3_s=o[:, c["flow_b_m3_s"]],
-            meter_in_flow_m3_s=o[:, c["meter_in_flow_m3_s"]], flow_demand_m3_s=o[:, c["flow_demand_m3_s"]],
-            flow_scale=np.full(self.n, t[tt["flow_scale"]]), throttling_loss_j=o[:, c["throttling_loss_j"]],
-            force_position_slope=o[:, c["force_position_slope"]], force_velocity_slope=o[:, c["force_velocity_slope"]],
-            pump_pressure_pa=t[tt["pump_pressure_pa"]], pump_flow_m3_s=t[tt["pump_flow_m3_s"]],
-            pump_power_w=t[tt["pump_power_w"]], pump_energy_j=t[tt["pump_energy_j"]], core_outputs=o,
-            core_totals=core.totals.copy(), rotary=self._rotary, dt_s=dt,
-            time_s=np.array([st[_TIME] for st in core.states]),
-        )
+        return circuit_output(core.out.copy(), core.totals.copy(), self._rotary, dt,
+                              np.array([st[_TIME] for st in core.states]))
 
     def reset(self, states: Sequence[ActuatorState | None] | None = None) -> None:
         """Reset every actuator (``None`` → zero-load equilibrium)."""

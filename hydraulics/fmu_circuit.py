@@ -38,7 +38,7 @@ from fmpy.fmi3 import FMU3Slave
 
 from ._core.binding import layout
 from .actuator import DEFAULT_BACK_PRESSURE_PA, ActuatorState
-from .circuit import CircuitOutput, HydraulicCircuit
+from .circuit import CircuitOutput, HydraulicCircuit, check_step_inputs, check_vector, circuit_output
 from .components import SupplyConfig
 from .fmu import FmuError, validate_fmu
 from .fmus.circuit_variables import CIRCUIT_FIELDS, CIRCUIT_PREFIX, INPUTS
@@ -131,8 +131,6 @@ class FmuCircuit:
                    else {x: start(f"{CIRCUIT_PREFIX}.{x}") for x in CIRCUIT_FIELDS})
         self.circuit_parameters = circuit
         self.n = n
-        self._col = {k: i for i, k in enumerate(lay.output)}
-        self._tot = {k: i for i, k in enumerate(lay.total)}
         self._i_time = lay.state.index("time_s")
         self.rotary = tuple(bool(r) for r in self.parameters[:, lay.function.index("rotary")])
         self._fields = {x: lay.function.index(x) for x in ("area_a", "area_b", "gear_ratio", "stop_lower",
@@ -269,40 +267,15 @@ class FmuCircuit:
 
     # ------------------------------------------------------------------ HydraulicCircuit interface
     def _vec(self, name: str, x) -> np.ndarray:
-        arr = np.asarray(x, dtype=float).reshape(-1)
-        if arr.shape != (self.n,):
-            raise ValueError(f"{name} must have shape ({self.n},), got {np.shape(x)}")
-        if not np.all(np.isfinite(arr)):
-            raise ValueError(f"{name} contains NaN/Inf: {arr}")
-        return arr
+        return check_vector(name, x, self.n)
 
     def step(self, u, position, velocity, dt: float) -> CircuitOutput:
         """Advance all functions by dt (s).  u, position, velocity: arrays of shape (n,) (joint coordinates:
         stroke m | joint angle rad, and their rates)."""
-        try:
-            arr = np.asarray((u, position, velocity), dtype=float)
-        except (TypeError, ValueError):  # ragged inputs
-            arr = np.zeros(0)
-        if arr.shape != (3, self.n) or not np.isfinite(arr).all() or np.abs(arr[0]).max() > 1.0 + 1e-9:
-            for name, x in (("u", u), ("position", position), ("velocity", velocity)):
-                self._vec(name, x)  # raises the precise message
-            raise ValueError(f"valve commands must be in [-1, 1], got {np.asarray(u)}")
-        if not (math.isfinite(dt) and 0.0 < dt <= 1.0):
-            raise ValueError(f"time step dt must be in (0, 1] s, got {dt!r}")
-        self.inputs[:] = arr
+        self.inputs[:] = check_step_inputs(self.n, u, position, velocity, dt)
         self.advance(dt)
-        o, t, c, tt = self.out.copy(), self.totals.tolist(), self._col, self._tot
-        return CircuitOutput(
-            force=o[:, c["force"]], pressure_a_pa=o[:, c["pressure_a_pa"]], pressure_b_pa=o[:, c["pressure_b_pa"]],
-            flow_a_m3_s=o[:, c["flow_a_m3_s"]], flow_b_m3_s=o[:, c["flow_b_m3_s"]],
-            meter_in_flow_m3_s=o[:, c["meter_in_flow_m3_s"]], flow_demand_m3_s=o[:, c["flow_demand_m3_s"]],
-            flow_scale=np.full(self.n, t[tt["flow_scale"]]), throttling_loss_j=o[:, c["throttling_loss_j"]],
-            force_position_slope=o[:, c["force_position_slope"]], force_velocity_slope=o[:, c["force_velocity_slope"]],
-            pump_pressure_pa=t[tt["pump_pressure_pa"]], pump_flow_m3_s=t[tt["pump_flow_m3_s"]],
-            pump_power_w=t[tt["pump_power_w"]], pump_energy_j=t[tt["pump_energy_j"]], core_outputs=o,
-            core_totals=self.totals.copy(), rotary=self.rotary, dt_s=dt,
-            time_s=self._state_out[:, self._i_time].copy(),
-        )
+        return circuit_output(self.out.copy(), self.totals.copy(), self.rotary, dt,
+                              self._state_out[:, self._i_time].copy())
 
     def reset(self, states: Sequence[ActuatorState | None] | None = None) -> None:
         """Re-initialise every function (``None`` → the zero-load closed-valve equilibrium at the middle of its
