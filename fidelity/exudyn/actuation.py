@@ -58,6 +58,8 @@ import numpy as np
 import hydraulics.fmus as fmus_pkg
 from fidelity.exudyn._compiled import build
 from fidelity.exudyn.model import JointFrame, _axis_rotation
+from fidelity.servo import (FEEDFORWARD_GAIN, JAW_SYNC_DAMPING_NMS_RAD, JAW_SYNC_STIFFNESS_NM_RAD,
+                            SERVO_TIME_CONSTANTS_S)
 from fidelity.spec import ACTIVE_JOINT_NAMES, DEFAULT_SPEC, JOINT_NAMES, CylinderMount, ForwarderSpec
 from hydraulics._core.binding import layout as core_layout
 from hydraulics.actuator import ModelCylinderActuator, ModelMotorActuator
@@ -93,12 +95,11 @@ class ActuationConfig:
 
     backend: Literal["ideal", "hydraulic", "fmu"] = "hydraulic"
     servo_time_constant_s: float = 0.15
-    # per function (FUNCTIONS order); None = all servo_time_constant_s. The rotator motor (≈ 2.5 Hz oil-column
-    # resonance with the grapple inertia, little valve damping) limit-cycles at 0.15 s, measured; 0.3 s is steady.
-    servo_time_constants_s: tuple[float, ...] | None = (0.15, 0.25, 0.25, 0.15, 0.3, 0.15)
-    jaw_sync_stiffness_nm_rad: float = 2.0e4  # grapple jaw synchronizing linkage (hydraulic back-ends)
-    jaw_sync_damping_nms_rad: float = 5.0e2
-    feedforward_gain: float = 1.0
+    # per function (FUNCTIONS order); None = all servo_time_constant_s (defaults: fidelity.servo)
+    servo_time_constants_s: tuple[float, ...] | None = SERVO_TIME_CONSTANTS_S
+    jaw_sync_stiffness_nm_rad: float = JAW_SYNC_STIFFNESS_NM_RAD  # grapple jaw synchronizing linkage (hydraulic)
+    jaw_sync_damping_nms_rad: float = JAW_SYNC_DAMPING_NMS_RAD
+    feedforward_gain: float = FEEDFORWARD_GAIN
     hydraulic_substep_s: float = 1.0e-3
     coupling_step_s: float = 2.0e-3  # the Exudyn step = coupling step (sets the end-stop stability limits)
     fmu_mapping: str | None = None

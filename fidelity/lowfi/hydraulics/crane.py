@@ -43,6 +43,8 @@ import numpy as np
 import warp as wp
 
 from fidelity.lowfi.hydraulics.core import PRECISIONS, WarpCircuit
+from fidelity.servo import (FEEDFORWARD_GAIN, JAW_SYNC_DAMPING_NMS_RAD, JAW_SYNC_STIFFNESS_NM_RAD,
+                            SERVO_TIME_CONSTANTS_S)
 from fidelity.spec import ACTIVE_JOINT_NAMES, ForwarderSpec
 from hydraulics._core.binding import layout
 from hydraulics.actuator import DEFAULT_BACK_PRESSURE_PA, ModelCylinderActuator, ModelMotorActuator
@@ -69,18 +71,18 @@ class HydraulicDriveConfig:
     circuit step in its held velocity (m/s | rad/s of the core's coordinates). The defaults are the cheapest
     setting the convergence check (``benchmarks/hydraulic_env_convergence.py``) accepted.
     servo_time_constants_s (per function, :data:`FUNCTIONS` order), feedforward_gain, jaw_sync_stiffness_nm_rad and
-    jaw_sync_damping_nms_rad: the servo layer and grapple linkage of the Exudyn back-end (its ``ActuationConfig``
-    defaults; a test keeps them equal). precision: the circuit's floating-point type on the device.
+    jaw_sync_damping_nms_rad: the servo layer and grapple linkage, defaults from :mod:`fidelity.servo` (as the Exudyn
+    back-end's ``ActuationConfig``). precision: the circuit's floating-point type on the device.
     """
 
     mechanics_substeps: int = 2
     circuit_substeps: int = 30
     hydraulic_substep_s: float = 5.0e-4
     velocity_probe: float = 1.0e-3
-    servo_time_constants_s: tuple[float, ...] = (0.15, 0.25, 0.25, 0.15, 0.3, 0.15)
-    feedforward_gain: float = 1.0
-    jaw_sync_stiffness_nm_rad: float = 2.0e4
-    jaw_sync_damping_nms_rad: float = 5.0e2
+    servo_time_constants_s: tuple[float, ...] = SERVO_TIME_CONSTANTS_S
+    feedforward_gain: float = FEEDFORWARD_GAIN
+    jaw_sync_stiffness_nm_rad: float = JAW_SYNC_STIFFNESS_NM_RAD
+    jaw_sync_damping_nms_rad: float = JAW_SYNC_DAMPING_NMS_RAD
     precision: str = "float64"
 
     def __post_init__(self) -> None:
