@@ -217,8 +217,8 @@ def main(argv: list[str] | None = None) -> dict:
 
     if args.episodes <= 0 or args.workers < 0:
         cli.fail("--episodes must be positive and --workers >= 0")
-    if args.json.exists() and not args.force:
-        cli.fail(f"{args.json} exists; pass --force to overwrite it or choose another --json")
+    with cli.refusing():
+        cli.refuse_existing_output(args.json, "--json", args.force)
     if args.fmu is not None and args.fmu_map is None:
         cli.fail("pass both --fmu and --fmu-map (--fmu replaces the FMU of a single-FMU mapping), or --fmu-map alone")
     if (args.fmu is not None or args.fmu_map is not None) and "exudyn-fmu" not in args.fidelities:

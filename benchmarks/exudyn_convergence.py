@@ -44,7 +44,7 @@ import numpy as np
 import torch
 from scipy.optimize import curve_fit
 
-from fidelity.cli import ArgumentParser, fail, positive_int, refuse_unwritable_file, refusing
+from fidelity.cli import ArgumentParser, fail, positive_int, refuse_existing_output, refusing
 from fidelity.exudyn.env import ExudynVecEnv, make_sim_config
 from fidelity.exudyn.sim import ExudynSimConfig, ExudynWorld
 from fidelity.files import atomic_write_json, atomic_write_text
@@ -443,9 +443,7 @@ def main(argv: list[str] | None = None) -> None:
         if not -1.0 <= args.step_command <= 1.0 or args.step_command == 0:
             raise ValueError("--step-command must be in [-1, 1] and non-zero")
         out = args.json or ROOT / "out" / "exudyn_convergence.json"
-        refuse_unwritable_file(out, "--json")
-        if out.exists() and not args.force and not (args.parts_only or args.responses_only):
-            raise ValueError(f"{out} exists; pass --force to overwrite it")
+        refuse_existing_output(out, "--json", args.force or args.parts_only or args.responses_only)
         for d in args.merge_parts:
             if not d.is_dir():
                 raise ValueError(f"--merge-parts {d}: not a folder")

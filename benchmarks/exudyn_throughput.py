@@ -29,7 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
-from fidelity.cli import ArgumentParser, CliError, positive_float, positive_int, refuse_unwritable_file, refusing
+from fidelity.cli import ArgumentParser, CliError, positive_float, positive_int, refuse_existing_output, refusing
 from fidelity.exudyn.actuation import ACTIVE_INDEX
 from fidelity.exudyn.env import make_sim_config
 from fidelity.exudyn.sim import HOT_PATHS, ExudynWorld
@@ -213,9 +213,7 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--force", action="store_true", help="overwrite an existing --json file")
     args = ap.parse_args(argv)
     with refusing():
-        if args.json.exists() and not args.force:
-            raise CliError(f"--json {args.json} exists; pass --force to overwrite it or choose another --json")
-        refuse_unwritable_file(args.json, "--json")
+        refuse_existing_output(args.json, "--json", args.force)
         if args.step > 0.01:
             raise CliError(f"--step must be at most 0.01 s, got {args.step}")
         control_dt_s = TaskConfig().control_dt_s

@@ -208,12 +208,9 @@ def main(argv: list[str] | None = None) -> dict:
     if args.episodes <= 0 or args.workers < 0 or (args.episode_steps is not None and args.episode_steps <= 1):
         cli.fail("--episodes must be positive, --workers >= 0 and --episode-steps > 1")
     md_path = args.json.with_suffix(".md")
-    if not args.force:
+    with cli.refusing():
         for p in (args.json, md_path):
-            if p.exists():
-                cli.fail(f"{p} exists; pass --force to overwrite it or choose another --json")
-    if args.json.parent.exists() and not os.access(args.json.parent, os.W_OK):
-        cli.fail(f"cannot write into {args.json.parent}")
+            cli.refuse_existing_output(p, "--json", args.force)
     if args.fmu_map is not None:
         try:  # the mapping parses and every FMU validates, before any work
             check_actuation(ActuationConfig(backend="fmu", fmu_mapping=str(args.fmu_map)))

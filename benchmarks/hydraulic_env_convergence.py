@@ -33,8 +33,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from fidelity.cli import ArgumentParser, CliError, positive_float, refuse_missing_cuda, refuse_unwritable_file, \
-    refusing
+from fidelity.cli import ArgumentParser, CliError, positive_float, refuse_missing_cuda, refuse_unwritable_file, refusing
 from fidelity.files import atomic_write_json
 from fidelity.lowfi.hydraulics.crane import FUNCTIONS, HydraulicDriveConfig
 from fidelity.lowfi.mjwarp import MjWarpSim

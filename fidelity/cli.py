@@ -167,6 +167,15 @@ def refuse_unwritable_file(path: Path | str, flag: str) -> Path:
     return path
 
 
+def refuse_existing_output(path: Path | str, flag: str, force: bool) -> Path:
+    """Refuse an output file that exists unless ``force`` (naming the flag to pass), then as
+    :func:`refuse_unwritable_file`."""
+    path = Path(path)
+    if path.exists() and not force:
+        raise CliError(f"{flag} {path} exists; pass --force to overwrite it or choose another {flag}")
+    return refuse_unwritable_file(path, flag)
+
+
 # ------------------------------------------------------------------------------------------- device, resume
 def refuse_missing_cuda(device: str, flag: str = "--device") -> None:
     """Refuse ``cuda`` when torch sees no CUDA GPU."""

@@ -58,15 +58,20 @@ import numpy as np
 import hydraulics.fmus as fmus_pkg
 from fidelity.exudyn._compiled import build
 from fidelity.exudyn.model import JointFrame, _axis_rotation
-from fidelity.servo import (FEEDFORWARD_GAIN, JAW_SYNC_DAMPING_NMS_RAD, JAW_SYNC_STIFFNESS_NM_RAD,
-                            SERVO_TIME_CONSTANTS_S)
+from fidelity.servo import FEEDFORWARD_GAIN, JAW_SYNC_DAMPING_NMS_RAD, JAW_SYNC_STIFFNESS_NM_RAD, SERVO_TIME_CONSTANTS_S
 from fidelity.spec import ACTIVE_JOINT_NAMES, DEFAULT_SPEC, JOINT_NAMES, CylinderMount, ForwarderSpec
 from hydraulics._core.binding import layout as core_layout
 from hydraulics.actuator import ModelCylinderActuator, ModelMotorActuator
 from hydraulics.circuit import HydraulicCircuit
 from hydraulics.components import CylinderConfig
-from hydraulics.fmu import (REFERENCE_MAPPING, FmuActuator, MachineMapping, load_machine_mapping,
-                            reference_cylinder_parameters, validate_machine_mapping)
+from hydraulics.fmu import (
+    REFERENCE_MAPPING,
+    FmuActuator,
+    MachineMapping,
+    load_machine_mapping,
+    reference_cylinder_parameters,
+    validate_machine_mapping,
+)
 from hydraulics.fmu_circuit import FmuCircuit
 from hydraulics.fmus.build import build_circuit_fmu, build_fmu, fmu_filename
 from hydraulics.forwarder import FORWARDER_SUPPLY, forwarder_actuator_configs

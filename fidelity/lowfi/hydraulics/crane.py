@@ -43,8 +43,7 @@ import numpy as np
 import warp as wp
 
 from fidelity.lowfi.hydraulics.core import PRECISIONS, WarpCircuit
-from fidelity.servo import (FEEDFORWARD_GAIN, JAW_SYNC_DAMPING_NMS_RAD, JAW_SYNC_STIFFNESS_NM_RAD,
-                            SERVO_TIME_CONSTANTS_S)
+from fidelity.servo import FEEDFORWARD_GAIN, JAW_SYNC_DAMPING_NMS_RAD, JAW_SYNC_STIFFNESS_NM_RAD, SERVO_TIME_CONSTANTS_S
 from fidelity.spec import ACTIVE_JOINT_NAMES, ForwarderSpec
 from hydraulics._core.binding import layout
 from hydraulics.actuator import DEFAULT_BACK_PRESSURE_PA, ModelCylinderActuator, ModelMotorActuator
