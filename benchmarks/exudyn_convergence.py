@@ -1,8 +1,8 @@
 """Step-size study of the Exudyn-hydraulic forwarder: which results are physics and which are the step.
 
-Three parts, each over the cases ``--cases`` (Exudyn/coupling step h : hydraulic sub-step, in ms; default
-``2:1 1:1 0.5:0.5 2:0.25`` — the default setting, halved twice, and the default step with a 4× finer hydraulic
-sub-step):
+Four parts, each over the cases ``--cases`` (Exudyn/coupling step h : hydraulic sub-step, in ms; default
+``2:0.25 1:0.25 0.5:0.125 2:0.0625`` — the default setting, the step halved twice, and the default step with a 4×
+finer hydraulic sub-step):
 
 1. **Oracle episodes** (``--episodes``, default 256, the same seeded initial states in every case): success (paper
    and strict criterion, Wilson 95 % intervals), cycle time (first time the paper criterion holds, successful
@@ -26,7 +26,7 @@ a case with fewer than ``--episodes`` is marked incomplete and compared with the
 have. The step responses, chatter and scripted trajectory are cached beside the chunks (``--responses-only``
 computes only them).
 
-    python benchmarks/exudyn_convergence.py [--episodes 256] [--workers 2] [--cases 2:1 1:1 0.5:0.5 2:0.25]
+    python benchmarks/exudyn_convergence.py [--episodes 256] [--workers 2] [--cases 2:0.25 1:0.25 0.5:0.125 2:0.0625]
         [--json out/exudyn_convergence.json] [--parts-only] [--merge-parts DIR ...] [--force]
 """
 
@@ -417,7 +417,7 @@ def markdown(res: dict) -> str:
 
 def main(argv: list[str] | None = None) -> None:
     p = ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--cases", nargs="+", default=["2:1", "1:1", "0.5:0.5", "2:0.25"],
+    p.add_argument("--cases", nargs="+", default=["2:0.25", "1:0.25", "0.5:0.125", "2:0.0625"],
                    help="STEP_MS:SUBSTEP_MS per case")
     p.add_argument("--episodes", type=positive_int, default=256, help="oracle episodes per case")
     p.add_argument("--num-envs", type=positive_int, default=32, help="worlds per chunk")

@@ -63,7 +63,7 @@ from fidelity.spec import ACTIVE_JOINT_NAMES, DEFAULT_SPEC, JOINT_NAMES, Cylinde
 from hydraulics._core.binding import layout as core_layout
 from hydraulics.actuator import ModelCylinderActuator, ModelMotorActuator
 from hydraulics.circuit import HydraulicCircuit
-from hydraulics.components import CylinderConfig
+from hydraulics.components import CylinderConfig, stribeck_friction, stribeck_friction_slope
 from hydraulics.fmu import (
     REFERENCE_MAPPING,
     FmuActuator,
@@ -90,7 +90,9 @@ class ActuationConfig:
     """Which back-end drives the joints and how the servo layer turns goals into valve commands.
 
     servo_time_constant_s: position-feedback time constant τ_servo (s); feedforward_gain: K_ff on ġ;
-    hydraulic_substep_s: the library's internal pressure sub-step (``max_substep_s``; backward Euler, L-stable);
+    hydraulic_substep_s: the library's internal pressure sub-step (``max_substep_s``; backward Euler, L-stable;
+    0.25 ms, 8 per 2 ms coupling step: the drained chambers of the light functions ring in the cavitation
+    transition, where a 1 ms sub-step shifts the telescope's ringing frequency by 3 %, benchmarks/exudyn_convergence.py);
     fmu_mapping: a machine mapping (``[functions.<name>]``: the functions it names are FMUs, the others stay model
     actuators) or a single-FMU mapping (that FMU on every function of its kind, host-sized cylinders); default:
     none — the reference circuit FMU, or with ``fmu_path`` alone the reference ``hydraulic_cylinder.toml``;
@@ -105,7 +107,7 @@ class ActuationConfig:
     jaw_sync_stiffness_nm_rad: float = JAW_SYNC_STIFFNESS_NM_RAD  # grapple jaw synchronizing linkage (hydraulic)
     jaw_sync_damping_nms_rad: float = JAW_SYNC_DAMPING_NMS_RAD
     feedforward_gain: float = FEEDFORWARD_GAIN
-    hydraulic_substep_s: float = 1.0e-3
+    hydraulic_substep_s: float = 2.5e-4
     coupling_step_s: float = 2.0e-3  # the Exudyn step = coupling step (sets the end-stop stability limits)
     fmu_mapping: str | None = None
     fmu_path: str | None = None
@@ -363,6 +365,13 @@ class HydraulicActuation:
             else:
                 self.speed_ext[k] = self.speed_ret[k] = q_rated / (c.displacement_m3_rad * c.gear_ratio)
         self.stroke_max = np.array([getattr(cfgs[n], "stroke_m", math.inf) for n in FUNCTIONS])
+        #: seal friction per function (coulomb, static, Stribeck velocity, tanh velocity, viscous; the core's
+        #: friction law) and whether the host knows it (0: an FMU drives the function): the secant damping
+        self.friction_table = np.array([[cfgs[n].friction.coulomb, cfgs[n].friction.static,
+                                         cfgs[n].friction.stribeck_velocity, cfgs[n].friction.tanh_velocity,
+                                         cfgs[n].friction.viscous] for n in FUNCTIONS], dtype=float)
+        fmu_functions = self.plan.machine.functions if self.plan is not None else ()
+        self.secant_mask = np.array([0.0 if n in fmu_functions else 1.0 for n in FUNCTIONS])
         models = [ModelCylinderActuator(cfgs[n], self.supply) if isinstance(cfgs[n], CylinderConfig)
                   else ModelMotorActuator(cfgs[n], self.supply) for n in FUNCTIONS]
         self.fmus: dict[int, FmuActuator] = {}  # function index → its FMU (fmu back-end with a mapping)
@@ -458,6 +467,23 @@ class HydraulicActuation:
         d = np.maximum(-a2 * velocity_slope, 0.0)
         return self._to_joint(k, np.ones(6)), self._to_joint(d, np.ones(6))
 
+    def friction_secant_slope(self, velocity_slope: np.ndarray, vel_start: np.ndarray, vel: np.ndarray) -> np.ndarray:
+        """The core's ``force_velocity_slope`` (6) with the seal friction's tangent at the rate ``vel`` it was
+        evaluated at replaced by the secant between the start-of-step rate ``vel_start`` and ``vel`` (actuator
+        coordinates), for the functions whose friction the host knows. The friction force stays the core's value
+        at ``vel`` (the predicted end-of-step rate); the secant keeps the implicit damping of the steep stick
+        region when that prediction overshoots through zero rate (a tangent far out on the flat Coulomb branch
+        would leave the friction explicit and chatter). |Δv| ≤ 1e-9: the tangent."""
+        out = np.array(velocity_slope, dtype=float)
+        for k, name in enumerate(FUNCTIONS):
+            dv = vel[k] - vel_start[k]
+            if self.secant_mask[k] == 0.0 or abs(dv) <= 1e-9:
+                continue
+            fr = self.configs[name].friction
+            secant = (stribeck_friction(vel[k], fr) - stribeck_friction(vel_start[k], fr)) / dv
+            out[k] += stribeck_friction_slope(vel[k], fr) - secant
+        return out
+
     def _to_joint(self, force: np.ndarray, arm: np.ndarray) -> np.ndarray:
         tau = np.zeros(9)
         i = self.i
@@ -532,24 +558,32 @@ class HydraulicActuation:
         speed = np.where(want >= 0.0, self.speed_ext, self.speed_ret)
         return np.clip(want / speed, -1.0, 1.0)
 
-    def step(self, goal: np.ndarray, goal_rate: np.ndarray, q: np.ndarray, qd: np.ndarray, dt: float) -> ActuationOutput:
+    def step(self, goal: np.ndarray, goal_rate: np.ndarray, q: np.ndarray, qd: np.ndarray, dt: float,
+             qd_start: np.ndarray | None = None) -> ActuationOutput:
+        """One coupling step of ``dt`` s: joint goals/rates (7) and joint values ``q`` (9) → joint forces and
+        readings. ``qd`` (9): the joint rates the actuators move at and are linearized about (the world passes the
+        predicted end-of-step rates); ``qd_start``: the rates at the start of the step, for the friction's secant
+        damping (:meth:`friction_secant_slope`; None: ``qd``, the tangent)."""
         if self.compiled_step is not None:
-            self.last = self.compiled_step.step(goal, goal_rate, q, qd, dt, self.valve_override)
+            self.last = self.compiled_step.step(goal, goal_rate, q, qd, dt, self.valve_override, qd_start)
             self.max_pressure_pa = max(self.max_pressure_pa, self.compiled_step.max_pressure_pa)
             return self.last
         pos, vel, arm = self.kinematics(q, qd)
+        vel_start = vel if qd_start is None else self.kinematics(q, qd_start)[1]
         u = self.valve_commands(goal, goal_rate, q, arm) if self.valve_override is None else self.valve_override
         if self.circuit is not None:
             out = self.circuit.step(u, pos, vel, dt)
             force, pa, pb, power = out.force, out.pressure_a_pa, out.pressure_b_pa, out.pump_power_w
-            stiffness, damping = self.joint_linearization(out.force_position_slope, out.force_velocity_slope, arm)
+            stiffness, damping = self.joint_linearization(
+                out.force_position_slope, self.friction_secant_slope(out.force_velocity_slope, vel_start, vel), arm)
         else:
             self._step_with_fmus(u, pos, vel, dt)
             c, rows = self._col, self._rows
             force, pa, pb = (rows[:, c[k]].copy() for k in ("force", "pressure_a_pa", "pressure_b_pa"))
             power = float(self._totals[self._tot["pump_power_w"]])
-            stiffness, damping = self.joint_linearization(rows[:, c["force_position_slope"]].copy(),
-                                                          rows[:, c["force_velocity_slope"]].copy(), arm)
+            stiffness, damping = self.joint_linearization(
+                rows[:, c["force_position_slope"]].copy(),
+                self.friction_secant_slope(rows[:, c["force_velocity_slope"]], vel_start, vel), arm)
         self.max_pressure_pa = max(self.max_pressure_pa, float(pa.max()), float(pb.max()))
         self.last = ActuationOutput(tau=self._to_joint(force, arm), pressure_a_pa=pa, pressure_b_pa=pb,
                                     pump_power_w=power, valve=u, joint_stiffness=stiffness, joint_damping=damping)
@@ -656,11 +690,14 @@ class _CompiledActuation:
                 np.asarray(k.frame.rotation, dtype=float).reshape(9), [ax, float(np.sign(k.frame.axis[ax]))],
                 k.rod, k.offset - k.base, k.axis_parent]), dtype=float)
 
+        self.buf = np.zeros((6, 9))  # goal, rate, q, qd (predicted end of step), valve override, qd at the start
+        self.vel_start = np.zeros(6)
         self._keep = [geom(act.lift), geom(act.tilt), np.ascontiguousarray(act.jaw_lower, dtype=float),
                       np.ascontiguousarray(act._tau_servo, dtype=float), np.ascontiguousarray(act.speed_ext),
-                      np.ascontiguousarray(act.speed_ret)]
+                      np.ascontiguousarray(act.speed_ret), self.buf[5], self.vel_start,
+                      np.ascontiguousarray(act.friction_table), np.ascontiguousarray(act.secant_mask)]
         dp = build._dp
-        lift, tilt, jl, ts, se, sr = (a.ctypes.data_as(dp) for a in self._keep)
+        lift, tilt, jl, ts, se, sr, qs, vs, fr, sec = (a.ctypes.data_as(dp) for a in self._keep)
         if self.mixed is not None:  # the FMUs and the model functions' circuit fill a buffer in the core's layout
             self.core = None
             self.circuit_out = act.fmu_result
@@ -681,8 +718,8 @@ class _CompiledActuation:
             self._res = self.circuit_out.ctypes.data
         self.s = build.FwdActuation(circuit, states,
                                     self.circuit_out.ctypes.data_as(dp), lift, tilt, act.lift.mount.dead_length_m,
-                                    act.tilt.mount.dead_length_m, act.lever, act.cfg.feedforward_gain, jl, ts, se, sr)
-        self.buf = np.zeros((6, 9))  # goal, rate, q, qd, valve override, spare
+                                    act.tilt.mount.dead_length_m, act.lever, act.cfg.feedforward_gain, jl, ts, se, sr,
+                                    qs, vs, fr, sec)
         self.out = np.zeros(53)
         b = self.buf
         self._p = (ctypes.byref(self.s), b[0].ctypes.data, b[1].ctypes.data, b[2].ctypes.data, b[3].ctypes.data,
@@ -690,10 +727,13 @@ class _CompiledActuation:
         self._override = b[4].ctypes.data
         self.max_pressure_pa = 0.0
 
-    def step(self, goal, goal_rate, q, qd, dt: float, valve_override=None) -> ActuationOutput:
-        """One coupling step of dt (s): joint goals (7), rates (7), q/qd (9) → joint forces and readings."""
+    def step(self, goal, goal_rate, q, qd, dt: float, valve_override=None, qd_start=None) -> ActuationOutput:
+        """One coupling step of dt (s): joint goals (7), rates (7), q/qd (9; qd: the rates the actuators are
+        linearized at), ``qd_start`` (9, the start-of-step rates; None: qd) → joint forces and readings
+        (:meth:`HydraulicActuation.step`)."""
         b = self.buf
         b[0, :7], b[1, :7], b[2], b[3] = goal, goal_rate, q, qd
+        b[5] = qd if qd_start is None else qd_start
         ov = None
         if valve_override is not None:
             b[4, :6] = valve_override
@@ -704,13 +744,13 @@ class _CompiledActuation:
             self.lib.fwd_actuation_inputs(s, pg, pr, pq, pqd, ov, u, pos, vel, arm)
             uvpa = self._uvpa
             self.mixed._step_with_fmus(uvpa[0], uvpa[1], uvpa[2], dt)  # FmuError on a failed FMU step
-            self.lib.fwd_actuation_outputs(self._res, u, arm, po)
+            self.lib.fwd_actuation_outputs(s, self._res, u, arm, vel, po)
             rc = 0
         elif self.fmu is not None:  # the same C kinematics, servo layer and joint mapping around the FMU's step
             u, pos, vel, arm = self._uva
             self.lib.fwd_actuation_inputs(s, pg, pr, pq, pqd, ov, u, pos, vel, arm)
             self.fmu.advance(dt)  # FmuError on a rejected step
-            self.lib.fwd_actuation_outputs(self._res, u, arm, po)
+            self.lib.fwd_actuation_outputs(s, self._res, u, arm, vel, po)
             rc = 0
         else:
             rc = self.lib.fwd_actuation_step(s, pg, pr, pq, pqd, ov, dt, po)

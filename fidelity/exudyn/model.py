@@ -593,9 +593,8 @@ class ExudynForwarderModel:
     def set_jaw_sync(self, stiffness_nm_rad: float, damping_nms_rad: float) -> None:
         """Mechanical jaw synchronization (the linkage that makes both jaws of a one-cylinder grapple move
         mirror-symmetrically): each jaw is pulled towards the mean of j8/j9 by the tree's joint P/D control
-        (implicit in the solver; the mean is refreshed every coupling step, :meth:`jaw_sync_targets` and
-        :meth:`set_joint_pd`), so only the
-        differential mode j8 − j9 is stiffened (N·m/rad, N·m·s/rad per jaw)."""
+        (implicit in the solver; the mean is refreshed every coupling step at the predicted end-of-step point,
+        :meth:`jaw_sync_targets` and :meth:`set_joint_pd`), so only the differential mode j8 − j9 is stiffened (N·m/rad, N·m·s/rad per jaw)."""
         p = [0.0] * 9
         d = [self.spec.joint(f.joint).damping for f in self.frames]
         for k in JAW_LINKS:
@@ -607,8 +606,9 @@ class ExudynForwarderModel:
         self._jaw_sync = stiffness_nm_rad > 0 or damping_nms_rad > 0
 
     def jaw_sync_targets(self, q: np.ndarray, qd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """The synchronization targets for the next step (mean jaw angle/rate; in: spec convention, out: the tree's
-        position/velocity offset vectors, Exudyn sign; zero without jaw synchronization)."""
+        """The synchronization targets for the next step: the mean jaw angle/rate at the point the coupling
+        linearizes about (the predicted end-of-step joint values/rates ``q``/``qd``, spec convention); out: the
+        tree's position/velocity offset vectors, Exudyn sign; zero without jaw synchronization."""
         off, voff = np.zeros(9), np.zeros(9)
         if self._jaw_sync:
             a, b = JAW_LINKS

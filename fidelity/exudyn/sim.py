@@ -9,11 +9,13 @@ loop (a failed FMI call or a non-finite output) ends its world's episode the sam
 the reason. A worker process that dies is restarted and its worlds are reported bad, so the vector env keeps
 running.
 
-Co-simulation (explicit, per Exudyn step h = ``ExudynModelConfig.step_s``): in the solver's pre-step hook the joint
-state (q, q̇) at the start of the step is read, the servo layer computes valve commands from the ramped goal, the
-hydraulics advance h with the actuator position moving at the constant rate (position/velocity in, force out),
-and the resulting joint forces (plus passive-joint stops and the log's rolling-resistance damping) are held
-constant over the implicit step.
+Co-simulation (linearly implicit, per Exudyn step h = ``ExudynModelConfig.step_s``): in the solver's pre-step hook
+the joint state (q, q̇) at the start of the step is read and the end-of-step rate is predicted from the last accepted
+step's acceleration (:meth:`ExudynWorld.predicted_rate`); the servo layer computes valve commands from the ramped
+goal, the hydraulics advance h with the actuator moving at the predicted rate (position/velocity in, force and its
+slopes out), and the resulting joint forces (plus passive-joint stops and the log's rolling-resistance damping) act
+over the implicit step together with the slopes as the tree's joint P/D control around the predicted end-of-step
+point (docs/exudyn.md, "Hydraulic coupling").
 """
 
 from __future__ import annotations
@@ -89,20 +91,56 @@ class ExudynWorld:
                 if lo > jl.lower + 1e-3 or hi < jl.upper - 1e-3:
                     raise ValueError(f"{j}: the hydraulics cylinder stroke reaches only [{lo:.3f}, {hi:.3f}] rad of "
                                      f"the spec range [{jl.lower:.3f}, {jl.upper:.3f}] rad")
+        # start of the pending step and of the last accepted one: time (s) and joint rates (predicted_rate)
+        self._rate_start_t: float | None = None
+        self._rate_start = np.zeros(9)
+        self._rate_prev_t: float | None = None
+        self._rate_prev = np.zeros(9)
+        self._rate_pred = np.zeros(9)
+        self._rate_actual = np.zeros(9)
+        #: the hydraulic back-ends are linearized at the predicted end-of-step rates (the ideal servos read q̇)
+        self.hydraulic = isinstance(self.act, HydraulicActuation)
         self.coupling = None
         if compiled:
             self.coupling = make_compiled_coupling(self.model, self.log_damping, getattr(self.model, "_jaw_sync", False))
         self.model.set_prestep(self._prestep if self.coupling is None else self._prestep_compiled)
 
     # ------------------------------------------------------------------ co-simulation hook
-    def _actuate(self, goal, rate, q, qd, h: float):
-        """The actuation step; an FMU failure (FmuError: a failed FMI call or a non-finite output) is kept in
+    def _actuate(self, goal, rate, q, qd, h: float, qd_start):
+        """The actuation step (hydraulic back-ends: ``qd`` the predicted end-of-step rates, ``qd_start`` the
+        rates at the start); an FMU failure (FmuError: a failed FMI call or a non-finite output) is kept in
         :attr:`fmu_error` and raised on, which stops the solver; :meth:`step` then reports the FMU's message."""
         try:
+            if self.hydraulic:
+                return self.act.step(goal, rate, q, qd, h, qd_start)
             return self.act.step(goal, rate, q, qd, h)
         except FmuError as exc:
             self.fmu_error = " ".join(str(exc).split())
             raise
+
+    def predicted_rate(self, t_start: float, h: float, qd: np.ndarray) -> np.ndarray:
+        """Joint rates (9, spec convention) predicted for the end of the step [t_start, t_start + h] from the rates
+        ``qd`` at its start and the acceleration of the last accepted step, q̇* = q̇ + (q̇ − q̇_prev)·h/h_prev (q̇ on
+        the first step after a reset). The hydraulic actuators are evaluated and linearized at this point (their
+        friction with the secant slope from the start-of-step rate,
+        :meth:`~fidelity.exudyn.actuation.HydraulicActuation.friction_secant_slope`): a friction force held at the
+        start-of-step rate lags the motion by one step, a first-order error that dominates the damping of the
+        lightly damped ringing modes. A retried step (same ``t_start``) sees the same prediction. The returned
+        array is reused by the next call."""
+        if self._rate_start_t is not None and t_start > self._rate_start_t:  # the pending step was accepted
+            self._rate_prev_t = self._rate_start_t
+            self._rate_prev[:] = self._rate_start
+        if self._rate_start_t != t_start:
+            self._rate_start_t = t_start
+            self._rate_start[:] = qd
+        out = self._rate_pred
+        if self._rate_prev_t is None or not t_start > self._rate_prev_t:
+            out[:] = qd
+            return out
+        np.subtract(qd, self._rate_prev, out=out)
+        out *= h / (t_start - self._rate_prev_t)
+        out += qd
+        return out
 
     def _prestep(self, t_start: float, t_end: float) -> bool:
         m = self.model
@@ -112,16 +150,18 @@ class ExudynWorld:
         if h <= 0.0:
             return True
         q, qd = m.crane_q(), m.crane_qd()
+        qd_end = self.predicted_rate(t_start, h, qd) if self.hydraulic else qd
         frac = min(max((t_start - self.t0) / self.control_dt_s, 0.0), 1.0)
         goal = self.goal_prev + frac * (self.goal - self.goal_prev)
         rate = (self.goal - self.goal_prev) / self.control_dt_s
-        out = self._actuate(goal, rate, q, qd, h)
+        out = self._actuate(goal, rate, q, qd_end, h, qd)
         self.period_energy_j += getattr(out, "pump_power_w", 0.0) * h  # hydraulic energy drawn from the pump
         m.apply_contact_and_damping(h, self.log_damping)  # sets m.contact_tau (contact on the grapple/jaw links)
         tau = out.tau + m.passive_limit_torque(q, qd) + m.contact_tau
         m.set_joint_forces(tau)
-        off, voff = m.jaw_sync_targets(q, qd)
-        m.set_joint_pd(off, voff, out.joint_stiffness, out.joint_damping, q + qd * h, qd)
+        q_end = q + qd_end * h
+        off, voff = m.jaw_sync_targets(q_end, qd_end)
+        m.set_joint_pd(off, voff, out.joint_stiffness, out.joint_damping, q_end, qd_end)
         return True
 
     def _prestep_compiled(self, t_start: float, t_end: float) -> bool:
@@ -136,9 +176,16 @@ class ExudynWorld:
         sd = mbs.systemData
         cp.evaluate(np.ascontiguousarray(sd.GetODE2Coordinates(), dtype=float),
                     np.ascontiguousarray(sd.GetODE2Coordinates_t(), dtype=float), h)
+        # the actuators and the joint P/D (which read cp.qd) see the predicted end-of-step rates; the passive stops
+        # were evaluated above at the actual ones
+        qd_start = None
+        if self.hydraulic:
+            qd_start = self._rate_actual
+            qd_start[:] = cp.qd
+            cp.qd[:] = self.predicted_rate(t_start, h, qd_start)
         frac = min(max((t_start - self.t0) / self.control_dt_s, 0.0), 1.0)
         gp, g = self.goal_prev, self.goal
-        out = self._actuate(gp + frac * (g - gp), (g - gp) / self.control_dt_s, cp.q, cp.qd, h)
+        out = self._actuate(gp + frac * (g - gp), (g - gp) / self.control_dt_s, cp.q, cp.qd, h, qd_start)
         self.period_energy_j += out.pump_power_w * h  # hydraulic energy drawn from the pump
         if cp.contact_evaluated():
             m.last_contact = CompiledContactResult(cp.contact_out.copy(), cp.model.contact.links)
@@ -169,6 +216,7 @@ class ExudynWorld:
         self.t0 = 0.0
         self.period_energy_j = 0.0
         self.error = self.fmu_error = ""
+        self._rate_start_t = self._rate_prev_t = None
         return q
 
     def set_goal(self, goal: np.ndarray) -> None:

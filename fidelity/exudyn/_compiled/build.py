@@ -42,7 +42,8 @@ class FwdActuation(ctypes.Structure):
     _fields_ = [("circuit", ctypes.POINTER(core.HcCircuit)), ("states", ctypes.c_void_p), ("circuit_out", _dp),
                 ("lift", _dp), ("tilt", _dp), ("lift_dead", ctypes.c_double),
                 ("tilt_dead", ctypes.c_double), ("lever", ctypes.c_double), ("ff_gain", ctypes.c_double),
-                ("jaw_lower", _dp), ("tau_servo", _dp), ("speed_ext", _dp), ("speed_ret", _dp)]
+                ("jaw_lower", _dp), ("tau_servo", _dp), ("speed_ext", _dp), ("speed_ret", _dp),
+                ("qd_start", _dp), ("vel_start", _dp), ("friction", _dp), ("secant", _dp)]
 
 
 class FwdContact(ctypes.Structure):
@@ -65,8 +66,7 @@ class FwdCoupling(ctypes.Structure):
                 ("sign", _dp), ("ode2_log", ctypes.c_int), ("grapple_link", ctypes.c_int),
                 ("n_contact_links", ctypes.c_int), ("contact_links", _ip), ("log_damping", ctypes.c_double),
                 ("low_z", ctypes.c_double), ("passive", _ip), ("lower", _dp), ("upper", _dp),
-                ("k_limit", ctypes.c_double), ("d_limit", ctypes.c_double), ("jaw_a", ctypes.c_int),
-                ("jaw_b", ctypes.c_int)]
+                ("k_limit", ctypes.c_double), ("d_limit", ctypes.c_double)]
 
 
 #: length of the fwd_coupling output before the contact output (forwarder_compiled.h)
@@ -103,7 +103,7 @@ def _declare(lib: ctypes.CDLL) -> ctypes.CDLL:
     lib.fwd_actuation_step.restype = i
     lib.fwd_actuation_inputs.argtypes = [vp] * 10
     lib.fwd_actuation_inputs.restype = None
-    lib.fwd_actuation_outputs.argtypes = [vp] * 4
+    lib.fwd_actuation_outputs.argtypes = [vp] * 6
     lib.fwd_actuation_outputs.restype = None
     lib.fwd_contact.argtypes = [vp, vp, vp, i, d, vp]
     lib.fwd_contact.restype = None
@@ -113,7 +113,7 @@ def _declare(lib: ctypes.CDLL) -> ctypes.CDLL:
     lib.fwd_joint_forces.restype = None
     lib.fwd_coupling.argtypes = [vp, vp, vp, d, vp, vp]
     lib.fwd_coupling.restype = None
-    lib.fwd_joint_pd.argtypes = [i] + [vp] * 9 + [d, vp]
+    lib.fwd_joint_pd.argtypes = [i, vp, vp, vp, i, i] + [vp] * 4 + [d, vp]
     lib.fwd_joint_pd.restype = None
     return lib
 

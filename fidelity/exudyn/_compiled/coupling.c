@@ -10,7 +10,7 @@
 
 void fwd_coupling(const FwdCoupling *k, const double *c, const double *v, double dt, double *ls, double *out) {
     double *q = out, *qd = out + 9, *lf = out + 18, *lt = out + 21, *ctau = out + 24, *ptau = out + 33;
-    double *off = out + 42, *voff = out + 51, *flags = out + 60, *cres = out + 64;
+    double *flags = out + 60, *cres = out + 64;
     const int n = k->tree->n;
     for (int i = 0; i < n; ++i) {
         q[i] = k->sign[i] * c[k->ltg[i]];
@@ -75,30 +75,30 @@ void fwd_coupling(const FwdCoupling *k, const double *c, const double *v, double
             }
         }
         ptau[i] = t;
-        off[i] = voff[i] = 0.0;
-    }
-    /* jaw synchronization targets: the mean jaw angle / rate (Exudyn sign) */
-    if (k->jaw_a >= 0) {
-        const double qm = 0.5 * (q[k->jaw_a] + q[k->jaw_b]), vm = 0.5 * (qd[k->jaw_a] + qd[k->jaw_b]);
-        off[k->jaw_a] = k->sign[k->jaw_a] * qm;
-        off[k->jaw_b] = k->sign[k->jaw_b] * qm;
-        voff[k->jaw_a] = k->sign[k->jaw_a] * vm;
-        voff[k->jaw_b] = k->sign[k->jaw_b] * vm;
     }
 }
 
-void fwd_joint_pd(int n, const double *p0, const double *d0, const double *sign, const double *off_sync,
-                  const double *voff_sync, const double *stiffness, const double *damping, const double *q,
-                  const double *qd, double dt, double *out) {
+void fwd_joint_pd(int n, const double *p0, const double *d0, const double *sign, int jaw_a, int jaw_b,
+                  const double *stiffness, const double *damping, const double *q, const double *qd, double dt,
+                  double *out) {
     /* out: P (n), D (n), position offsets (n), velocity offsets (n) of the tree's joint P/D control (Exudyn sign):
-     * the permanent part plus the linearized friction/end stops pulling towards (q + qd dt, qd), as
-     * ExudynForwarderModel.set_joint_pd */
+     * the permanent part plus the linearized friction/end stops, all pulling towards the end-of-step point
+     * (q + qd dt, qd) with qd the predicted end-of-step rates; the jaw synchronization pulls the jaws jaw_a, jaw_b
+     * (-1: none) towards their mean at that point. As ExudynForwarderModel.set_joint_pd with
+     * jaw_sync_targets(q + qd dt, qd). */
     double *p = out, *d = out + n, *off = out + 2 * n, *voff = out + 3 * n;
+    double qm = 0.0, vm = 0.0;
+    if (jaw_a >= 0) {
+        vm = 0.5 * (qd[jaw_a] + qd[jaw_b]);
+        qm = 0.5 * (q[jaw_a] + q[jaw_b]) + vm * dt;
+    }
     for (int i = 0; i < n; ++i) {
+        const int jaw = jaw_a >= 0 && (i == jaw_a || i == jaw_b);
+        const double off_sync = jaw ? sign[i] * qm : 0.0, voff_sync = jaw ? sign[i] * vm : 0.0;
         p[i] = p0[i] + stiffness[i];
         d[i] = d0[i] + damping[i];
-        off[i] = stiffness[i] > 0.0 ? (p0[i] * off_sync[i] + stiffness[i] * sign[i] * (q[i] + qd[i] * dt)) / p[i]
-                                    : off_sync[i];
-        voff[i] = damping[i] > 0.0 ? (d0[i] * voff_sync[i] + damping[i] * sign[i] * qd[i]) / d[i] : voff_sync[i];
+        off[i] = stiffness[i] > 0.0 ? (p0[i] * off_sync + stiffness[i] * sign[i] * (q[i] + qd[i] * dt)) / p[i]
+                                    : off_sync;
+        voff[i] = damping[i] > 0.0 ? (d0[i] * voff_sync + damping[i] * sign[i] * qd[i]) / d[i] : voff_sync;
     }
 }

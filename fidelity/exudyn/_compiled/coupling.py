@@ -2,10 +2,12 @@
 
 One job: from the solver's current ODE2 coordinates, compute everything the pre-step hook needs besides the
 actuators — joint values/rates (spec convention), the log's contact + rolling-resistance load, the contact's
-generalized joint forces on the grapple/jaw links, the passive joint stops and the jaw synchronization targets —
-with the same formulas as the reference methods of :class:`fidelity.exudyn.model.ExudynForwarderModel`
-(``crane_q``, ``log_state``, ``link_states``, ``apply_contact_and_damping``, ``contact_joint_forces``,
-``passive_limit_torque``, ``jaw_sync_targets``). Link poses/velocities come from the compiled forward kinematics of
+generalized joint forces on the grapple/jaw links and the passive joint stops — and, once the actuators have run,
+the tree's joint P/D control (``fwd_joint_pd``: joint damping, the jaw synchronization targets and the actuators'
+linearized friction/end stops), with the same formulas as the reference methods of
+:class:`fidelity.exudyn.model.ExudynForwarderModel` (``crane_q``, ``log_state``, ``link_states``,
+``apply_contact_and_damping``, ``contact_joint_forces``, ``passive_limit_torque``, ``jaw_sync_targets``,
+``set_joint_pd``). Link poses/velocities come from the compiled forward kinematics of
 the tree (``fwd_link_states``, the frames of :func:`fidelity.exudyn.model.forward_kinematics`) instead of four
 Exudyn marker reads per link.
 """
@@ -50,13 +52,13 @@ class CompiledCoupling:
             raise ValueError("CompiledCoupling needs the compiled contact (LogContactModel.compiled_step)")
         links = list(model.contact.links)
         keep["contact_links"] = np.array(links, dtype=i32)
-        ja, jb = JAW_LINKS if jaw_sync else (-1, -1)
+        self._jaws = JAW_LINKS if jaw_sync else (-1, -1)
         self.s = build.FwdCoupling(
             ctypes.pointer(self.tree), ctypes.pointer(contact.s) if contact is not None else None,
             keep["ltg"].ctypes.data_as(ip), keep["sign"].ctypes.data_as(dp), int(model.ode2_log), GRAPPLE_LINK,
             len(links), keep["contact_links"].ctypes.data_as(ip), float(log_damping),
             spec.bunk.floor_top_z_m + 1.2, keep["passive"].ctypes.data_as(ip), keep["lower"].ctypes.data_as(dp),
-            keep["upper"].ctypes.data_as(dp), cfg.passive_limit_stiffness, cfg.passive_limit_damping, ja, jb)
+            keep["upper"].ctypes.data_as(dp), cfg.passive_limit_stiffness, cfg.passive_limit_damping)
         self.contact = contact
         self.link_states = np.zeros((len(frames), 18))
         self.out = np.zeros(build.COUPLING_HEAD + 10 + 6 * len(links))
@@ -64,7 +66,7 @@ class CompiledCoupling:
         # views of the output (overwritten every call)
         o = self.out
         self.q, self.qd, self.log_force, self.log_torque = o[0:9], o[9:18], o[18:21], o[21:24]
-        self.contact_tau, self.passive_tau, self.offset, self.voffset = o[24:33], o[33:42], o[42:51], o[51:60]
+        self.contact_tau, self.passive_tau = o[24:33], o[33:42]
         self.contact_out = o[build.COUPLING_HEAD:]
         # joint P/D control (fwd_joint_pd): permanent part copied from the model, inputs and the result
         n = len(frames)
@@ -72,9 +74,8 @@ class CompiledCoupling:
         self._pd_in[0], self._pd_in[1] = model._pd_p0, model._pd_d0
         self.pd_out = np.zeros(4 * n)
         pin = self._pd_in
-        self._pd_args = (n, pin[0].ctypes.data, pin[1].ctypes.data, keep["sign"].ctypes.data, self.offset.ctypes.data,
-                         self.voffset.ctypes.data, pin[2].ctypes.data, pin[3].ctypes.data, self.q.ctypes.data,
-                         self.qd.ctypes.data)
+        self._pd_args = (n, pin[0].ctypes.data, pin[1].ctypes.data, keep["sign"].ctypes.data, *self._jaws,
+                         pin[2].ctypes.data, pin[3].ctypes.data, self.q.ctypes.data, self.qd.ctypes.data)
         self.p_control, self.d_control = self.pd_out[:n], self.pd_out[n:2 * n]
         self.position_offset, self.velocity_offset = self.pd_out[2 * n:3 * n], self.pd_out[3 * n:]
 
@@ -87,9 +88,11 @@ class CompiledCoupling:
 
     def joint_pd(self, stiffness: np.ndarray, damping: np.ndarray, dt: float) -> np.ndarray:
         """The tree's joint P/D control vectors for the step of ``dt`` s after :meth:`evaluate` (the compiled
-        :meth:`~fidelity.exudyn.model.ExudynForwarderModel.set_joint_pd`): the permanent part plus the actuators'
-        linearized friction/end stops ``stiffness``/``damping`` (9, ≥ 0). Returns :attr:`pd_out` (P, D, position
-        offsets, velocity offsets)."""
+        :meth:`~fidelity.exudyn.model.ExudynForwarderModel.set_joint_pd` with the jaw synchronization targets of
+        ``jaw_sync_targets``): the permanent part plus the actuators' linearized friction/end stops
+        ``stiffness``/``damping`` (9, ≥ 0), pulling towards (q + q̇·dt, q̇) with :attr:`q` and the rates in
+        :attr:`qd` (the coupling writes the predicted end-of-step rates there). Returns :attr:`pd_out` (P, D,
+        position offsets, velocity offsets)."""
         self._pd_in[2], self._pd_in[3] = stiffness, damping
         self.lib.fwd_joint_pd(*self._pd_args, dt, self.pd_out.ctypes.data)
         return self.pd_out

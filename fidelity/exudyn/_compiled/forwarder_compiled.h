@@ -23,20 +23,27 @@ typedef struct {
     const double *tau_servo; /* (7) s */
     const double *speed_ext; /* (6) full-opening actuator speeds */
     const double *speed_ret;
+    const double *qd_start;  /* (9) joint rates at the start of the step (the rates in are the predicted end) */
+    double *vel_start;       /* (6) actuator rates at the start of the step (written by fwd_actuation_inputs) */
+    const double *friction;  /* (6, 5) seal friction per function: coulomb, static, Stribeck and tanh velocity,
+                              * viscous (the core's hc_stribeck_friction) */
+    const double *secant;    /* (6) 1 = the function's friction is known here (secant damping), 0 = an FMU's */
 } FwdActuation;
 
-/* kinematics + servo + hydraulic circuit step (hc_circuit_step) + joint torques; out (35): tau (9), force (6),
- * p_A (6), p_B (6), pump power, valve (6), max chamber pressure.  valve_override NULL = servo layer.  Returns
- * the core's code (HC_OK = 0). */
+/* kinematics + servo + hydraulic circuit step (hc_circuit_step) + joint torques; out (53): tau (9), force (6),
+ * p_A (6), p_B (6), pump power, valve (6), max chamber pressure, joint stiffness (9), joint damping (9).  qd: the
+ * joint rates the actuators are linearized at (the predicted end-of-step rates); valve_override NULL = servo layer.
+ * Returns the core's code (HC_OK = 0). */
 int fwd_actuation_step(const FwdActuation *a, const double *goal, const double *goal_rate, const double *q,
                        const double *qd, const double *valve_override, double dt, double *out);
 /* the two halves of fwd_actuation_step around the circuit step, for a circuit stepped elsewhere (the circuit
- * FMU): kinematics + servo layer -> u, pos, vel, arm (6 each); the circuit's outputs res (the core's layout: per
- * function HC_NOUT, then HC_NTOTAL) -> out (as fwd_actuation_step's) */
+ * FMU): kinematics + servo layer -> u, pos, vel, arm (6 each; and a->vel_start); the circuit's outputs res (the
+ * core's layout: per function HC_NOUT, then HC_NTOTAL) at the rates vel -> out (as fwd_actuation_step's) */
 void fwd_actuation_inputs(const FwdActuation *a, const double *goal, const double *goal_rate, const double *q,
                           const double *qd, const double *valve_override, double *u, double *pos, double *vel,
                           double *arm);
-void fwd_actuation_outputs(const double *res, const double *u, const double *arm, double *out);
+void fwd_actuation_outputs(const FwdActuation *a, const double *res, const double *u, const double *arm,
+                           const double *vel, double *out);
 
 typedef struct {
     /* force law */
@@ -102,17 +109,16 @@ typedef struct {
     const int *passive;      /* (9) 1 = passive joint with a penalty stop */
     const double *lower, *upper; /* (9) rad */
     double k_limit, d_limit; /* penalty stop, N m/rad, N m s/rad */
-    int jaw_a, jaw_b;        /* jaw links (synchronization offsets); -1 = off */
 } FwdCoupling;
 
 /* One coupling step's state-dependent loads from the ODE2 coordinates c / velocities v (Exudyn layout):
  * out (CPL_OUT = 64 + 10 + 6 n_contact_links): q (9), qd (9), log force (3), log torque (3), contact joint forces
- * (9), passive stop torques (9), jaw sync position offsets (9, Exudyn sign), velocity offsets (9), flags (2:
- * contact evaluated, links tested), spare (2), then the fwd_contact output. */
+ * (9), passive stop torques (9), spare (18), flags (2: contact evaluated, links tested), spare (2), then the
+ * fwd_contact output. */
 void fwd_coupling(const FwdCoupling *k, const double *c, const double *v, double dt, double *link_states,
                   double *out);
 /* The kinematic tree's joint P/D control vectors for the next step (coupling.c). */
-void fwd_joint_pd(int n, const double *p0, const double *d0, const double *sign, const double *off_sync,
-                  const double *voff_sync, const double *stiffness, const double *damping, const double *q,
-                  const double *qd, double dt, double *out);
+void fwd_joint_pd(int n, const double *p0, const double *d0, const double *sign, int jaw_a, int jaw_b,
+                  const double *stiffness, const double *damping, const double *q, const double *qd, double dt,
+                  double *out);
 #endif

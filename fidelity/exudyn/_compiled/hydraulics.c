@@ -59,6 +59,10 @@ void fwd_actuation_inputs(const FwdActuation *a, const double *goal, const doubl
     pos[5] = a->lever * ((q[7] - a->jaw_lower[0]) + (q[8] - a->jaw_lower[1]));
     vel[5] = a->lever * (qd[7] + qd[8]);
     arm[5] = a->lever;
+    const double *qs = a->qd_start;
+    double *vs = a->vel_start;
+    vs[0] = qs[0]; vs[1] = arm[1] * qs[1]; vs[2] = arm[2] * qs[2]; vs[3] = qs[3]; vs[4] = qs[6];
+    vs[5] = a->lever * (qs[7] + qs[8]);
     if (valve_override) {
         for (int k = 0; k < 6; ++k) u[k] = valve_override[k];
     } else {
@@ -73,7 +77,20 @@ void fwd_actuation_inputs(const FwdActuation *a, const double *goal, const doubl
     }
 }
 
-void fwd_actuation_outputs(const double *res, const double *u, const double *arm, double *out) {
+/* dF/dv of the seal friction the coupling treats implicitly (HydraulicActuation.friction_secant_slope): the
+ * secant of the friction law between the start-of-step rate v0 and the rate v1 the core evaluated it at, instead
+ * of its tangent at v1 (the core's slope) */
+static double secant_correction(const double *fr, double v0, double v1) {
+    const double tangent = hc_stribeck_friction_slope(v1, fr[0], fr[1], fr[2], fr[3], fr[4]);
+    const double dv = v1 - v0;
+    if (fabs(dv) <= 1e-9) return 0.0;
+    const double secant = (hc_stribeck_friction(v1, fr[0], fr[1], fr[2], fr[3], fr[4]) -
+                           hc_stribeck_friction(v0, fr[0], fr[1], fr[2], fr[3], fr[4])) / dv;
+    return tangent - secant;
+}
+
+void fwd_actuation_outputs(const FwdActuation *a, const double *res, const double *u, const double *arm,
+                           const double *vel, double *out) {
     double *tau = out;
     for (int i = 0; i < 9; ++i) tau[i] = 0.0;
     static const int joint[5] = {0, 1, 2, 3, 6};
@@ -91,13 +108,16 @@ void fwd_actuation_outputs(const double *res, const double *u, const double *arm
     for (int k = 0; k < 6; ++k) out[28 + k] = u[k];
     out[34] = pmax;
     /* implicit part of friction + end stops at the joints (HydraulicActuation.joint_linearization):
-     * K = -arm^2 dF/ds, D = -arm^2 dF/dv, >= 0; the grapple cylinder's common mode moves both jaws (2 arm^2) */
+     * K = -arm^2 dF/ds, D = -arm^2 dF/dv (friction: the secant slope), >= 0; the grapple cylinder's common mode
+     * moves both jaws (2 arm^2) */
     double *kj = out + 35, *dj = out + 44;
     for (int i = 0; i < 9; ++i) kj[i] = dj[i] = 0.0;
     for (int k = 0; k < 6; ++k) {
         const double *o = res + k * HC_NOUT, a2 = (k == 5 ? 2.0 : 1.0) * arm[k] * arm[k];
         const double kk = fmax(-a2 * o[HC_OUT_force_position_slope], 0.0);
-        const double dd = fmax(-a2 * o[HC_OUT_force_velocity_slope], 0.0);
+        double slope = o[HC_OUT_force_velocity_slope];
+        if (a->secant[k] != 0.0) slope += secant_correction(a->friction + 5 * k, a->vel_start[k], vel[k]);
+        const double dd = fmax(-a2 * slope, 0.0);
         if (k < 5) {
             kj[joint[k]] = kk;
             dj[joint[k]] = dd;
@@ -116,6 +136,6 @@ int fwd_actuation_step(const FwdActuation *a, const double *goal, const double *
     fwd_actuation_inputs(a, goal, goal_rate, q, qd, valve_override, u, pos, vel, arm);
     const int rc = hc_circuit_step(a->circuit, a->states, u, pos, vel, dt, a->circuit_out);
     if (rc != HC_OK) return rc;
-    fwd_actuation_outputs(a->circuit_out, u, arm, out);
+    fwd_actuation_outputs(a, a->circuit_out, u, arm, vel, out);
     return HC_OK;
 }
