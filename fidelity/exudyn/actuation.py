@@ -416,8 +416,23 @@ class HydraulicActuation:
                                                          "pump_energy_j")}
             self.compiled_step = _compiled_actuation(self) if compiled else None
         self.max_pressure_pa = 0.0
-        self.last: ActuationOutput | None = None
+        self._last: ActuationOutput | None = None
+        #: a compiled pre-step hook (fidelity.exudyn._compiled.coupling.CompiledPrestep) stepped the actuators
+        #: last: :attr:`last` is built from the compiled output when read
+        self.last_in_compiled_out = False
         self.valve_override: np.ndarray | None = None  # (6,) fixed valve commands (tests: closed valves, steps)
+
+    @property
+    def last(self) -> ActuationOutput | None:
+        """What the last coupling step produced (None before the first step of an episode)."""
+        if self.last_in_compiled_out:
+            self._last = self.compiled_step.output()
+            self.last_in_compiled_out = False
+        return self._last
+
+    @last.setter
+    def last(self, value: ActuationOutput | None) -> None:
+        self._last, self.last_in_compiled_out = value, False
 
     def _build_fmus(self, cfgs) -> None:
         """One :class:`FmuActuator` per function of the plan; a host-sized cylinder gets its function's model
@@ -739,29 +754,47 @@ class _CompiledActuation:
             b[4, :6] = valve_override
             ov = self._override
         s, pg, pr, pq, pqd, po = self._p
+        self.run(pg, pr, pq, pqd, ov, dt, po)
+        return self.output()
+
+    def run(self, goal, goal_rate, q, qd, valve_override, dt: float, out) -> None:
+        """The compiled step on raw pointers (addresses of float64 arrays: goal 7, rate 7, q 9, qd 9, valve
+        override 6 or None, out 53 as :attr:`out`), the start-of-step rates in ``self.s.qd_start``. Raises
+        :class:`ActuationError` when the core rejects the step, FmuError when an FMU fails."""
+        s = self._p[0]
         if self.mixed is not None:  # the same C kinematics, servo layer and joint mapping around the mixed step
             u, pos, vel, arm = self._uva
-            self.lib.fwd_actuation_inputs(s, pg, pr, pq, pqd, ov, u, pos, vel, arm)
+            self.lib.fwd_actuation_inputs(s, goal, goal_rate, q, qd, valve_override, u, pos, vel, arm)
             uvpa = self._uvpa
             self.mixed._step_with_fmus(uvpa[0], uvpa[1], uvpa[2], dt)  # FmuError on a failed FMU step
-            self.lib.fwd_actuation_outputs(s, self._res, u, arm, vel, po)
-            rc = 0
+            self.lib.fwd_actuation_outputs(s, self._res, u, arm, vel, out)
         elif self.fmu is not None:  # the same C kinematics, servo layer and joint mapping around the FMU's step
             u, pos, vel, arm = self._uva
-            self.lib.fwd_actuation_inputs(s, pg, pr, pq, pqd, ov, u, pos, vel, arm)
+            self.lib.fwd_actuation_inputs(s, goal, goal_rate, q, qd, valve_override, u, pos, vel, arm)
             self.fmu.advance(dt)  # FmuError on a rejected step
-            self.lib.fwd_actuation_outputs(s, self._res, u, arm, vel, po)
-            rc = 0
+            self.lib.fwd_actuation_outputs(s, self._res, u, arm, vel, out)
         else:
-            rc = self.lib.fwd_actuation_step(s, pg, pr, pq, pqd, ov, dt, po)
-        if rc:
-            raise ActuationError(f"hydraulic core rejected the step at dt = {dt} s (code {rc}: non-finite input or "
-                                 "state)")
+            rc = self.lib.fwd_actuation_step(s, goal, goal_rate, q, qd, valve_override, dt, out)
+            if rc:
+                raise core_step_error(dt, rc)
+
+    @property
+    def circuit_in_c(self) -> bool:
+        """The model circuit, stepped inside the compiled call (no FMU between the two halves)."""
+        return self.mixed is None and self.fmu is None
+
+    def output(self) -> ActuationOutput:
+        """The last step's :class:`ActuationOutput` (copies of :attr:`out`); updates :attr:`max_pressure_pa`."""
         o = self.out
         self.max_pressure_pa = float(o[34])
         return ActuationOutput(tau=o[:9].copy(), pressure_a_pa=o[15:21].copy(), pressure_b_pa=o[21:27].copy(),
                                pump_power_w=float(o[27]), valve=o[28:34].copy(), joint_stiffness=o[35:44].copy(),
                                joint_damping=o[44:53].copy())
+
+
+def core_step_error(dt: float, code: int) -> ActuationError:
+    """The error for a step the hydraulic core rejected with ``code``."""
+    return ActuationError(f"hydraulic core rejected the step at dt = {dt} s (code {code}: non-finite input or state)")
 
 
 def _compiled_actuation(act: HydraulicActuation) -> _CompiledActuation | None:

@@ -30,7 +30,7 @@ import numpy as np
 import torch
 
 from fidelity.backend import ModelIndex, WorldParams
-from fidelity.exudyn._compiled.coupling import make_compiled_coupling
+from fidelity.exudyn._compiled.coupling import CompiledPrestep, make_compiled_coupling
 from fidelity.exudyn.actuation import (ACTIVE_INDEX, ActuationConfig, HydraulicActuation, check_actuation,
                                       make_actuation)
 from fidelity.exudyn.contact import CompiledContactResult
@@ -97,13 +97,17 @@ class ExudynWorld:
         self._rate_prev_t: float | None = None
         self._rate_prev = np.zeros(9)
         self._rate_pred = np.zeros(9)
-        self._rate_actual = np.zeros(9)
         #: the hydraulic back-ends are linearized at the predicted end-of-step rates (the ideal servos read q̇)
         self.hydraulic = isinstance(self.act, HydraulicActuation)
         self.coupling = None
+        self.prestep: CompiledPrestep | None = None  # the whole hook compiled (hydraulic back-ends)
         if compiled:
             self.coupling = make_compiled_coupling(self.model, self.log_damping, getattr(self.model, "_jaw_sync", False))
-        self.model.set_prestep(self._prestep if self.coupling is None else self._prestep_compiled)
+        if self.coupling is not None and self.hydraulic and self.act.compiled_step is not None:
+            self.prestep = CompiledPrestep(self.coupling, self.act.compiled_step, control_dt_s)
+            self.model.set_prestep(self._prestep_fused)
+        else:
+            self.model.set_prestep(self._prestep if self.coupling is None else self._prestep_compiled)
 
     # ------------------------------------------------------------------ co-simulation hook
     def _actuate(self, goal, rate, q, qd, h: float, qd_start):
@@ -165,7 +169,8 @@ class ExudynWorld:
         return True
 
     def _prestep_compiled(self, t_start: float, t_end: float) -> bool:
-        """:meth:`_prestep` with the coupling glue in one compiled call (:mod:`fidelity.exudyn._compiled.coupling`)."""
+        """:meth:`_prestep` of the ideal back-end with the coupling glue in one compiled call
+        (:mod:`fidelity.exudyn._compiled.coupling`; the hydraulic back-ends: :meth:`_prestep_fused`)."""
         h = t_end - t_start
         if self.fmu_error:  # failed in this period: the solver is stopping
             raise FmuError(self.fmu_error)
@@ -176,17 +181,9 @@ class ExudynWorld:
         sd = mbs.systemData
         cp.evaluate(np.ascontiguousarray(sd.GetODE2Coordinates(), dtype=float),
                     np.ascontiguousarray(sd.GetODE2Coordinates_t(), dtype=float), h)
-        # the actuators and the joint P/D (which read cp.qd) see the predicted end-of-step rates; the passive stops
-        # were evaluated above at the actual ones
-        qd_start = None
-        if self.hydraulic:
-            qd_start = self._rate_actual
-            qd_start[:] = cp.qd
-            cp.qd[:] = self.predicted_rate(t_start, h, qd_start)
         frac = min(max((t_start - self.t0) / self.control_dt_s, 0.0), 1.0)
         gp, g = self.goal_prev, self.goal
-        out = self._actuate(gp + frac * (g - gp), (g - gp) / self.control_dt_s, cp.q, cp.qd, h, qd_start)
-        self.period_energy_j += out.pump_power_w * h  # hydraulic energy drawn from the pump
+        out = self._actuate(gp + frac * (g - gp), (g - gp) / self.control_dt_s, cp.q, cp.qd, h, None)
         if cp.contact_evaluated():
             m.last_contact = CompiledContactResult(cp.contact_out.copy(), cp.model.contact.links)
             m.contact_tau = cp.contact_tau.copy()
@@ -199,6 +196,38 @@ class ExudynWorld:
         mbs.SetObjectParameter(okt, "jointDControlVector", cp.d_control.tolist())
         mbs.SetObjectParameter(okt, "jointPositionOffsetVector", cp.position_offset.tolist())
         mbs.SetObjectParameter(okt, "jointVelocityOffsetVector", cp.velocity_offset.tolist())
+        return True
+
+    def _prestep_fused(self, t_start: float, t_end: float) -> bool:
+        """:meth:`_prestep` for a hydraulic back-end with the whole hook compiled
+        (:class:`~fidelity.exudyn._compiled.coupling.CompiledPrestep`), only the Exudyn calls left here."""
+        h = t_end - t_start
+        if self.fmu_error:  # failed in this period: the solver is stopping
+            raise FmuError(self.fmu_error)
+        if h <= 0.0:
+            return True
+        m, ps, cp, act = self.model, self.prestep, self.coupling, self.act
+        mbs = m.mbs
+        sd = mbs.systemData
+        try:
+            ps.step(np.ascontiguousarray(sd.GetODE2Coordinates(), dtype=float),
+                    np.ascontiguousarray(sd.GetODE2Coordinates_t(), dtype=float), t_start, h, act.valve_override)
+        except FmuError as exc:
+            self.fmu_error = " ".join(str(exc).split())
+            raise
+        act.last_in_compiled_out = True
+        act.max_pressure_pa = ps.s.max_pressure_pa
+        if cp.contact_evaluated():
+            m.last_contact = CompiledContactResult(cp.contact_out.copy(), cp.model.contact.links)
+            m.contact_tau = cp.contact_tau.copy()
+        mbs.SetLoadParameter(m.lLogForce, "loadVector", cp.log_force.tolist())
+        mbs.SetLoadParameter(m.lLogTorque, "loadVector", cp.log_torque.tolist())
+        okt = m.oKT
+        mbs.SetObjectParameter(okt, "jointForceVector", ps.joint_force.tolist())
+        mbs.SetObjectParameter(okt, "jointPControlVector", ps.p_control.tolist())
+        mbs.SetObjectParameter(okt, "jointDControlVector", ps.d_control.tolist())
+        mbs.SetObjectParameter(okt, "jointPositionOffsetVector", ps.position_offset.tolist())
+        mbs.SetObjectParameter(okt, "jointVelocityOffsetVector", ps.velocity_offset.tolist())
         return True
 
     # ------------------------------------------------------------------ API
@@ -217,6 +246,9 @@ class ExudynWorld:
         self.period_energy_j = 0.0
         self.error = self.fmu_error = ""
         self._rate_start_t = self._rate_prev_t = None
+        if self.prestep is not None:
+            self.prestep.reset()
+            self.prestep.set_goals(self.goal_prev, self.goal, self.t0)
         return q
 
     def set_goal(self, goal: np.ndarray) -> None:
@@ -227,7 +259,13 @@ class ExudynWorld:
         """One control period; False (with :attr:`error`) if the solver failed."""
         self.t0 = self.model.time_s
         self.period_energy_j = 0.0
+        ps = self.prestep
+        if ps is not None:
+            ps.set_goals(self.goal_prev, self.goal, self.t0)
+            ps.take_energy_j()
         ok = self.model.advance(self.control_dt_s)
+        if ps is not None:
+            self.period_energy_j = ps.take_energy_j()
         self.goal_prev = self.goal
         if not ok:  # an FMU's own message rather than the solver's report of the stopped hook
             self.error = f"FMU failure: {self.fmu_error}" if self.fmu_error else self.model.solver_error

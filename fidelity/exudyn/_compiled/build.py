@@ -69,6 +69,16 @@ class FwdCoupling(ctypes.Structure):
                 ("k_limit", ctypes.c_double), ("d_limit", ctypes.c_double)]
 
 
+class FwdPrestep(ctypes.Structure):
+    _fields_ = [("coupling", ctypes.POINTER(FwdCoupling)), ("act", ctypes.POINTER(FwdActuation)), ("p0", _dp),
+                ("d0", _dp), ("jaw_a", ctypes.c_int), ("jaw_b", ctypes.c_int), ("control_dt", ctypes.c_double),
+                ("t0", ctypes.c_double), ("goal_prev", ctypes.c_double * 7), ("goal", ctypes.c_double * 7),
+                ("start_t", ctypes.c_double), ("prev_t", ctypes.c_double), ("start_qd", ctypes.c_double * 9),
+                ("prev_qd", ctypes.c_double * 9), ("goal_now", ctypes.c_double * 7),
+                ("goal_rate", ctypes.c_double * 7), ("energy_j", ctypes.c_double),
+                ("max_pressure_pa", ctypes.c_double)]
+
+
 #: length of the fwd_coupling output before the contact output (forwarder_compiled.h)
 COUPLING_HEAD = 64
 
@@ -115,6 +125,12 @@ def _declare(lib: ctypes.CDLL) -> ctypes.CDLL:
     lib.fwd_coupling.restype = None
     lib.fwd_joint_pd.argtypes = [i, vp, vp, vp, i, i] + [vp] * 4 + [d, vp]
     lib.fwd_joint_pd.restype = None
+    lib.fwd_prestep_begin.argtypes = [vp, vp, vp, d, d, vp, vp]
+    lib.fwd_prestep_begin.restype = None
+    lib.fwd_prestep_end.argtypes = [vp, vp, vp, d, vp]
+    lib.fwd_prestep_end.restype = None
+    lib.fwd_prestep.argtypes = [vp, vp, vp, d, d, vp, vp, vp, vp, vp]
+    lib.fwd_prestep.restype = i
     return lib
 
 

@@ -102,3 +102,49 @@ void fwd_joint_pd(int n, const double *p0, const double *d0, const double *sign,
         voff[i] = damping[i] > 0.0 ? (d0[i] * voff_sync + damping[i] * sign[i] * qd[i]) / d[i] : voff_sync;
     }
 }
+
+void fwd_prestep_begin(FwdPrestep *s, const double *c, const double *v, double t_start, double h,
+                       double *link_states, double *cpl_out) {
+    fwd_coupling(s->coupling, c, v, h, link_states, cpl_out);
+    double *qd = cpl_out + 9;
+    /* ExudynWorld.predicted_rate: qd* = qd + (qd - qd_prev) h / h_prev; a retried step sees the same */
+    if (!isnan(s->start_t) && t_start > s->start_t) {
+        s->prev_t = s->start_t;
+        memcpy(s->prev_qd, s->start_qd, sizeof s->prev_qd);
+    }
+    if (!(s->start_t == t_start)) {
+        s->start_t = t_start;
+        memcpy(s->start_qd, qd, sizeof s->start_qd);
+    }
+    memcpy(s->act->qd_start, qd, 9 * sizeof(double));
+    if (!isnan(s->prev_t) && t_start > s->prev_t) {
+        const double r = h / (t_start - s->prev_t);
+        for (int i = 0; i < 9; ++i) qd[i] = (qd[i] - s->prev_qd[i]) * r + qd[i];
+    }
+    /* goal ramp over the control period (ExudynWorld._prestep) */
+    double frac = (t_start - s->t0) / s->control_dt;
+    frac = frac < 0.0 ? 0.0 : (frac > 1.0 ? 1.0 : frac);
+    for (int i = 0; i < 7; ++i) {
+        s->goal_now[i] = s->goal_prev[i] + frac * (s->goal[i] - s->goal_prev[i]);
+        s->goal_rate[i] = (s->goal[i] - s->goal_prev[i]) / s->control_dt;
+    }
+}
+
+void fwd_prestep_end(FwdPrestep *s, const double *cpl_out, const double *act_out, double h, double *out) {
+    const FwdCoupling *k = s->coupling;
+    const double *q = cpl_out, *qd = cpl_out + 9, *ctau = cpl_out + 24, *ptau = cpl_out + 33;
+    s->energy_j += act_out[27] * h;
+    if (act_out[34] > s->max_pressure_pa) s->max_pressure_pa = act_out[34];
+    for (int i = 0; i < 9; ++i) out[i] = k->sign[i] * (act_out[i] + ptau[i] + ctau[i]);
+    fwd_joint_pd(9, s->p0, s->d0, k->sign, s->jaw_a, s->jaw_b, act_out + 35, act_out + 44, q, qd, h, out + 9);
+}
+
+int fwd_prestep(FwdPrestep *s, const double *c, const double *v, double t_start, double h,
+                const double *valve_override, double *link_states, double *cpl_out, double *act_out, double *out) {
+    fwd_prestep_begin(s, c, v, t_start, h, link_states, cpl_out);
+    const int rc = fwd_actuation_step(s->act, s->goal_now, s->goal_rate, cpl_out, cpl_out + 9, valve_override, h,
+                                      act_out);
+    if (rc != HC_OK) return rc;
+    fwd_prestep_end(s, cpl_out, act_out, h, out);
+    return HC_OK;
+}

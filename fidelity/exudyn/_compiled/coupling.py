@@ -15,10 +15,12 @@ Exudyn marker reads per link.
 from __future__ import annotations
 
 import ctypes
+import math
 
 import numpy as np
 
 from fidelity.exudyn._compiled import build
+from fidelity.exudyn.actuation import core_step_error
 from fidelity.exudyn.model import GRAPPLE_LINK, JAW_LINKS
 
 
@@ -107,3 +109,75 @@ def make_compiled_coupling(model, log_damping: float, jaw_sync: bool) -> Compile
     if lib is None or (model.cfg.contact.enabled and model.contact.compiled_step is None):
         return None
     return CompiledCoupling(model, log_damping, jaw_sync, lib)
+
+
+class CompiledPrestep:
+    """The whole pre-step hook of a world on a hydraulic back-end in compiled calls (``fwd_prestep``): the coupling
+    glue of ``coupling``, the predicted end-of-step rates (the C twin of
+    :meth:`fidelity.exudyn.sim.ExudynWorld.predicted_rate`), the goal ramp, the compiled actuation ``actuation``
+    (:class:`fidelity.exudyn.actuation._CompiledActuation`) and the tree's joint inputs (force vector, P/D control).
+    With the model circuit this is one call; with an FMU between the halves (the circuit FMU, FMU functions)
+    ``fwd_prestep_begin`` → the actuation's :meth:`run` → ``fwd_prestep_end``. :attr:`out` (45): joint force
+    vector (9, Exudyn sign), P, D, position offsets, velocity offsets (9 each)."""
+
+    def __init__(self, coupling: CompiledCoupling, actuation, control_dt_s: float) -> None:
+        self.lib, self.coupling, self.actuation = coupling.lib, coupling, actuation
+        model = coupling.model
+        self._keep = (np.ascontiguousarray(model._pd_p0, dtype=float), np.ascontiguousarray(model._pd_d0, dtype=float))
+        dp = build._dp
+        ja, jb = coupling._jaws
+        self.s = build.FwdPrestep(ctypes.pointer(coupling.s), ctypes.pointer(actuation.s),
+                                  self._keep[0].ctypes.data_as(dp), self._keep[1].ctypes.data_as(dp), ja, jb,
+                                  float(control_dt_s))
+        self.out = np.zeros(45)
+        self.joint_force, self.p_control, self.d_control = self.out[:9], self.out[9:18], self.out[18:27]
+        self.position_offset, self.velocity_offset = self.out[27:36], self.out[36:45]
+        sp = ctypes.byref(self.s)
+        self._args = (sp, coupling.link_states.ctypes.data, coupling.out.ctypes.data, actuation.out.ctypes.data,
+                      self.out.ctypes.data)
+        off = build.FwdPrestep
+        base = ctypes.addressof(self.s)
+        # addresses of the goal ramp (for the actuation's run between the halves) and of the coupling's q / qd
+        self._ramp = (base + off.goal_now.offset, base + off.goal_rate.offset, coupling.q.ctypes.data,
+                      coupling.qd.ctypes.data)
+        self._override = np.zeros(6)
+        self.reset()
+
+    def reset(self) -> None:
+        """A new episode: no rate history, no energy, no peak pressure."""
+        s = self.s
+        s.start_t = s.prev_t = math.nan
+        s.energy_j = s.max_pressure_pa = 0.0
+
+    def set_goals(self, goal_prev: np.ndarray, goal: np.ndarray, t0_s: float) -> None:
+        """The goal ramp of the control period starting at ``t0_s`` (7 joint goals each)."""
+        s = self.s
+        s.goal_prev[:] = goal_prev.tolist()
+        s.goal[:] = goal.tolist()
+        s.t0 = float(t0_s)
+
+    def take_energy_j(self) -> float:
+        """Pump energy (J) since the last call."""
+        e = self.s.energy_j
+        self.s.energy_j = 0.0
+        return e
+
+    def step(self, coords: np.ndarray, coords_t: np.ndarray, t_start: float, h: float,
+             valve_override: np.ndarray | None) -> np.ndarray:
+        """One pre-step on the ODE2 coordinates / velocities (float64, Exudyn layout) for the step [t_start,
+        t_start + h]; returns :attr:`out`. Raises the actuation's errors (core rejection, FMU failure)."""
+        sp, pls, pc, pa, po = self._args
+        ov = None
+        if valve_override is not None:
+            self._override[:] = valve_override
+            ov = self._override.ctypes.data
+        act = self.actuation
+        if act.circuit_in_c:
+            rc = self.lib.fwd_prestep(sp, coords.ctypes.data, coords_t.ctypes.data, t_start, h, ov, pls, pc, pa, po)
+            if rc:
+                raise core_step_error(h, rc)
+        else:
+            self.lib.fwd_prestep_begin(sp, coords.ctypes.data, coords_t.ctypes.data, t_start, h, pls, pc)
+            act.run(*self._ramp, ov, h, pa)
+            self.lib.fwd_prestep_end(sp, pc, pa, h, po)
+        return self.out

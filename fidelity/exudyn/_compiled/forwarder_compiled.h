@@ -23,7 +23,7 @@ typedef struct {
     const double *tau_servo; /* (7) s */
     const double *speed_ext; /* (6) full-opening actuator speeds */
     const double *speed_ret;
-    const double *qd_start;  /* (9) joint rates at the start of the step (the rates in are the predicted end) */
+    double *qd_start;        /* (9) joint rates at the start of the step (the rates in are the predicted end) */
     double *vel_start;       /* (6) actuator rates at the start of the step (written by fwd_actuation_inputs) */
     const double *friction;  /* (6, 5) seal friction per function: coulomb, static, Stribeck and tanh velocity,
                               * viscous (the core's hc_stribeck_friction) */
@@ -121,4 +121,34 @@ void fwd_coupling(const FwdCoupling *k, const double *c, const double *v, double
 void fwd_joint_pd(int n, const double *p0, const double *d0, const double *sign, int jaw_a, int jaw_b,
                   const double *stiffness, const double *damping, const double *q, const double *qd, double dt,
                   double *out);
+/* One pre-step hook of a world on a hydraulic back-end (the compiled ExudynWorld._prestep): the coupling glue,
+ * the end-of-step joint rates predicted from the last accepted step (ExudynWorld.predicted_rate), the goal ramp,
+ * the actuation and the tree's joint inputs, in one call around the core's circuit step (fwd_prestep) or in two
+ * around a circuit stepped elsewhere (fwd_prestep_begin / fwd_prestep_end: the circuit FMU, FMU functions). */
+typedef struct {
+    const FwdCoupling *coupling;
+    FwdActuation *act;       /* fwd_prestep_begin writes the actual start-of-step rates to act->qd_start */
+    const double *p0, *d0;   /* (9) permanent joint P/D (joint damping, jaw synchronization) */
+    int jaw_a, jaw_b;        /* jaw links of the synchronization; -1 = none */
+    double control_dt;       /* s, the goal ramp's period */
+    double t0;               /* s, start of the current control period */
+    double goal_prev[7], goal[7];
+    /* state of the rate prediction: start time / rates of the pending and of the last accepted step (NAN: none) */
+    double start_t, prev_t;
+    double start_qd[9], prev_qd[9];
+    double goal_now[7], goal_rate[7];
+    double energy_j;         /* pump energy since the last reset of this field (J) */
+    double max_pressure_pa;  /* highest chamber pressure seen (Pa) */
+} FwdPrestep;
+
+/* before the actuators: fwd_coupling into cpl_out, then cpl_out's qd replaced by the predicted end-of-step rates,
+ * the actual ones copied to s->act->qd_start, and the ramped goal / goal rate in s->goal_now / s->goal_rate */
+void fwd_prestep_begin(FwdPrestep *s, const double *c, const double *v, double t_start, double h,
+                       double *link_states, double *cpl_out);
+/* after the actuators (act_out as fwd_actuation_step's): energy and peak pressure, and out (45): the tree's joint
+ * force vector (9, Exudyn sign: actuators + passive stops + contact), then fwd_joint_pd's P, D, offsets (36) */
+void fwd_prestep_end(FwdPrestep *s, const double *cpl_out, const double *act_out, double h, double *out);
+/* begin + fwd_actuation_step (servo layer, or valve_override when not NULL) + end; the core's code */
+int fwd_prestep(FwdPrestep *s, const double *c, const double *v, double t_start, double h,
+                const double *valve_override, double *link_states, double *cpl_out, double *act_out, double *out);
 #endif
