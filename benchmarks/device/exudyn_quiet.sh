@@ -3,10 +3,12 @@
 # and .device/parts when an earlier call left episode chunks): install the py3.12 wheels into /tmp/site, unpack the
 # checkout snapshot .device/code/wt.tgz (the committed state the numbers belong to), then
 #   1. benchmarks/exudyn_throughput.py: one world on the idle machine, then one world per core on all cores;
-#   2. benchmarks/exudyn_convergence.py --parts-only over CASES with one Exudyn worker per core, resuming from the
+#   2. with FMU_EQ=1, benchmarks/fmu_equivalence.py (64 episodes, native vs the reference circuit FMU);
+#   3. benchmarks/exudyn_convergence.py --parts-only over CASES with one Exudyn worker per core, resuming from the
 #      carried chunks (.device/parts/conv_parts.tgz) and stopping at CONV_S seconds; every finished chunk comes back
 #      in $OUT/conv_parts.tgz (merge here with --merge-parts).
-# Env: TPUT (0 = skip the throughput), TPUT_S, CONV_S (time limits, s), CASES, NUM_ENVS (worlds per chunk).
+# Env: TPUT (0 = skip the throughput), FMU_EQ, TPUT_S, FMU_S, CONV_S (time limits, s), CASES, NUM_ENVS (worlds
+# per chunk).
 set +e
 HERE=$PWD
 mkdir -p /tmp/site /tmp/wt "$OUT"
@@ -27,6 +29,11 @@ if [ "${TPUT:-1}" != 0 ]; then
   timeout "${TPUT_S:-60}" python3 benchmarks/exudyn_throughput.py --seconds 5 --repeat 2 --workers "$N" \
     --json "$OUT/exudyn_throughput_${N}core.json" > "$OUT/tput_${N}core.log" 2>&1
   echo "throughput $N cores: rc $?"; tail -12 "$OUT/tput_${N}core.log"
+fi
+if [ "${FMU_EQ:-0}" != 0 ]; then
+  timeout "${FMU_S:-180}" python3 benchmarks/fmu_equivalence.py --episodes 64 --workers "$N" \
+    --json "$OUT/fmu_equivalence.json" > "$OUT/fmu_equivalence.log" 2>&1
+  echo "fmu_equivalence: rc $?"; tail -8 "$OUT/fmu_equivalence.log"
 fi
 timeout "${CONV_S:-420}" python3 benchmarks/exudyn_convergence.py --episodes 256 --num-envs "${NUM_ENVS:-64}" \
   --workers "$N" --cases ${CASES:-2:0.25 0.5:0.125 1:0.25 2:0.0625} --parts-only \
