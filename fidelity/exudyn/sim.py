@@ -31,8 +31,7 @@ import torch
 
 from fidelity.backend import ModelIndex, WorldParams
 from fidelity.exudyn._compiled.coupling import CompiledPrestep, make_compiled_coupling
-from fidelity.exudyn.actuation import (ACTIVE_INDEX, ActuationConfig, HydraulicActuation, check_actuation,
-                                      make_actuation)
+from fidelity.exudyn.actuation import ACTIVE_INDEX, ActuationConfig, HydraulicActuation, check_actuation, make_actuation
 from fidelity.exudyn.contact import CompiledContactResult
 from fidelity.exudyn.model import ExudynForwarderModel, ExudynModelConfig, matrix_to_quat
 from fidelity.lowfi import mjcf

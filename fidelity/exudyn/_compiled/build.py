@@ -25,7 +25,7 @@ import pathlib
 import warnings
 
 from hydraulics._core import binding as core
-from hydraulics._core.builder import CLibrary, CompiledBuildError, cache_dir, find_compiler
+from hydraulics._core.builder import CLibrary, CompiledBuildError, find_compiler
 
 SRC_DIR = pathlib.Path(__file__).resolve().parent
 SOURCES = ("hydraulics.c", "contact.c", "kinematics.c", "coupling.c")
