@@ -6,7 +6,7 @@ layer, the log lying under the grapple (contact runs); RTF = simulated time / wa
 copies of every case at the same time in N processes, each pinned to its own core (``os.sched_setaffinity``), so the
 figures are per core of a loaded machine (every core busy with one world); each case reports the RTF of the slowest
 and the median worker. ``--repeat`` runs each case several times and keeps each worker's best run (shared
-machines). One world of each back-end is built in the parent first, so first-use builds happen once. ``hot_path``:
+machines; the repeats go round the cases). One world of each back-end is built in the parent first, so first-use builds happen once. ``hot_path``:
 ``compiled`` (``fidelity/exudyn/_compiled``, the default) or ``reference`` (the numpy/Python code of the same
 equations). A back-end that fails to build or to step is recorded with its error and the run goes on. ``fmu_to_hydraulic_wall_ratio``: the FMU back-end's wall time over the hydraulic back-end's
 (median workers, compiled hot path, same contact setting).
@@ -110,14 +110,15 @@ def best_run(runs: list[dict]) -> dict:
 
 def _worker(index: int, core: int | None, cases: list[tuple], seconds: float, step_s: float, repeat: int, barrier,
             results) -> None:
-    """Worker process: pinned to ``core``; every run of every case starts together with the other workers'."""
+    """Worker process: pinned to ``core``; every run of every case starts together with the other workers'. The
+    repeats go round the cases (case 1, 2, …, then 1, 2, … again), so a slow phase of a shared machine slows one
+    run of several cases rather than every run of one."""
     try:
         if core is not None:
             os.sched_setaffinity(0, {core})
-        rows = []
-        for backend, contact, hot_path in cases:
-            runs = []
-            for _ in range(repeat):
+        runs: list[list[dict]] = [[] for _ in cases]
+        for _ in range(repeat):
+            for c, (backend, contact, hot_path) in enumerate(cases):
                 together = True
                 try:
                     barrier.wait(BARRIER_TIMEOUT_S)
@@ -125,9 +126,8 @@ def _worker(index: int, core: int | None, cases: list[tuple], seconds: float, st
                     together = False  # another worker was lost: the runs no longer start together
                 r = measure(backend, contact, seconds, step_s, hot_path)
                 r["simultaneous"] = together
-                runs.append(r)
-            rows.append(best_run(runs))
-        results.put((index, core, rows, None))
+                runs[c].append(r)
+        results.put((index, core, [best_run(r) for r in runs], None))
     except BaseException:
         results.put((index, core, None, traceback.format_exc()))
 
