@@ -45,6 +45,7 @@ import torch
 from scipy.optimize import curve_fit
 
 from fidelity.cli import ArgumentParser, fail, positive_int, refuse_existing_output, refusing
+from fidelity.crane_drives import FUNCTIONS
 from fidelity.exudyn.env import ExudynVecEnv, make_sim_config
 from fidelity.exudyn.sim import ExudynSimConfig, ExudynWorld
 from fidelity.files import atomic_write_json, atomic_write_text
@@ -54,7 +55,6 @@ from fidelity.spec import BOOM_ELEVATION_AT_ZERO_RAD, DEFAULT_SPEC, JIB_ANGLE_AT
 from fidelity.task import TaskConfig, wilson_interval
 
 ROOT = Path(__file__).resolve().parents[1]
-FUNCTIONS = ("slew", "boom_lift", "jib_tilt", "telescope", "rotator", "grapple")
 CHATTER_JOINTS = {"j2": 1, "j4": 3, "j7": 6, "j8": 7}
 REST_Q = np.array([0.0, 0.1, 0.1, 0.5, 0.0, 0.0, 1.0, -0.3, -0.3])  # crane joints of the rest pose (rad / m)
 T95 = 1.959963984540054

@@ -38,7 +38,14 @@ import exudyn as exu
 import exudyn.itemInterface as eii
 import numpy as np
 
-from fidelity.cli import ArgumentParser, CliError, positive_float, positive_int, refuse_existing_output, refusing
+from fidelity.cli import (
+    ArgumentParser,
+    positive_float,
+    positive_int,
+    refuse_existing_output,
+    refuse_step,
+    refusing,
+)
 from fidelity.exudyn._compiled import build
 from fidelity.exudyn.actuation import ACTIVE_INDEX
 from fidelity.exudyn.env import make_sim_config
@@ -294,11 +301,7 @@ def main(argv: list[str] | None = None) -> None:
     args = ap.parse_args(argv)
     with refusing():
         refuse_existing_output(args.json, "--json", args.force)
-        if args.step > 0.01:
-            raise CliError(f"--step must be at most 0.01 s, got {args.step}")
-        control_dt_s = TaskConfig().control_dt_s
-        if abs(round(control_dt_s / args.step) * args.step - control_dt_s) > 1e-9:
-            raise CliError(f"--step {args.step} s does not divide the control period {control_dt_s} s")
+        refuse_step(args.step, TaskConfig().control_dt_s)
     if build.load() is None:
         raise SystemExit("error: the compiled hot path is not available (no C compiler found)")
     load_before = os.getloadavg()

@@ -29,7 +29,15 @@ from pathlib import Path
 
 import numpy as np
 
-from fidelity.cli import ArgumentParser, CliError, positive_float, positive_int, refuse_existing_output, refusing
+from fidelity.cli import (
+    ArgumentParser,
+    CliError,
+    positive_float,
+    positive_int,
+    refuse_existing_output,
+    refuse_step,
+    refusing,
+)
 from fidelity.exudyn.actuation import ACTIVE_INDEX
 from fidelity.exudyn.env import make_sim_config
 from fidelity.exudyn.sim import HOT_PATHS, ExudynWorld
@@ -214,11 +222,7 @@ def main(argv: list[str] | None = None) -> None:
     args = ap.parse_args(argv)
     with refusing():
         refuse_existing_output(args.json, "--json", args.force)
-        if args.step > 0.01:
-            raise CliError(f"--step must be at most 0.01 s, got {args.step}")
-        control_dt_s = TaskConfig().control_dt_s
-        if abs(round(control_dt_s / args.step) * args.step - control_dt_s) > 1e-9:
-            raise CliError(f"--step {args.step} s does not divide the control period {control_dt_s} s")
+        refuse_step(args.step, TaskConfig().control_dt_s)
         cores = os.sched_getaffinity(0)
         if args.workers > len(cores):
             raise CliError(f"--workers {args.workers}: only {len(cores)} cores are available to this process")

@@ -176,6 +176,14 @@ def refuse_existing_output(path: Path | str, flag: str, force: bool) -> Path:
     return refuse_unwritable_file(path, flag)
 
 
+def refuse_step(step_s: float, period_s: float, flag: str = "--step", max_s: float = 0.01) -> None:
+    """Refuse a solver step above ``max_s`` or one that does not divide the control period ``period_s`` (s)."""
+    if step_s > max_s:
+        raise CliError(f"{flag} must be at most {max_s:g} s, got {step_s}")
+    if abs(round(period_s / step_s) * step_s - period_s) > 1e-9:
+        raise CliError(f"{flag} {step_s} s does not divide the control period {period_s} s")
+
+
 # ------------------------------------------------------------------------------------------- device, resume
 def refuse_missing_cuda(device: str, flag: str = "--device") -> None:
     """Refuse ``cuda`` when torch sees no CUDA GPU."""

@@ -56,6 +56,7 @@ from typing import Any, Literal
 import numpy as np
 
 import hydraulics.fmus as fmus_pkg
+from fidelity.crane_drives import FUNCTIONS, crane_actuator_configs
 from fidelity.exudyn._compiled import build
 from fidelity.exudyn.model import JointFrame, _axis_rotation
 from fidelity.servo import FEEDFORWARD_GAIN, JAW_SYNC_DAMPING_NMS_RAD, JAW_SYNC_STIFFNESS_NM_RAD, SERVO_TIME_CONSTANTS_S
@@ -74,10 +75,9 @@ from hydraulics.fmu import (
 )
 from hydraulics.fmu_circuit import FmuCircuit
 from hydraulics.fmus.build import build_circuit_fmu, build_fmu, fmu_filename
-from hydraulics.forwarder import FORWARDER_SUPPLY, forwarder_actuator_configs
+from hydraulics.forwarder import FORWARDER_SUPPLY
 
 BACKENDS = ("ideal", "hydraulic", "fmu")
-FUNCTIONS = ("slew", "boom_lift", "jib_tilt", "telescope", "rotator", "grapple")  # hydraulics JOINT_REQUIREMENTS order
 ACTIVE_INDEX = tuple(JOINT_NAMES.index(n) for n in ACTIVE_JOINT_NAMES)  # active joints in the 9-vector
 
 
@@ -321,20 +321,7 @@ class HydraulicActuation:
         step either way (:class:`hydraulics.circuit.HydraulicCircuit`)."""
         self.spec, self.cfg, self.backend = spec, config, config.backend
         self.supply = FORWARDER_SUPPLY
-        rows = forwarder_actuator_configs(self.supply)
-        names = tuple(r[0].name for r in rows)
-        if names != FUNCTIONS:
-            raise ActuationError(f"hydraulics.forwarder functions changed: {names}, expected {FUNCTIONS}")
-        j1, j7 = spec.joint(spec.slew_drive.joint), spec.joint(spec.rotator_drive.joint)
-        cfgs = {}
-        for req, _, c in rows:
-            c = replace(c, max_substep_s=config.hydraulic_substep_s)
-            if req.name == "slew":
-                c = replace(c, gear_ratio=spec.slew_drive.gear_ratio, angle_min_rad=j1.lower, angle_max_rad=j1.upper)
-            elif req.name == "rotator":
-                c = replace(c, gear_ratio=spec.rotator_drive.gear_ratio, angle_min_rad=j7.lower,
-                            angle_max_rad=j7.upper)
-            cfgs[req.name] = c
+        cfgs = crane_actuator_configs(spec, config.hydraulic_substep_s)
         circuit_fmu = uses_circuit_fmu(config)
         #: the functions FMUs drive and how (None: the model circuit or the circuit FMU); validated here, before
         #: any FMU binary is loaded

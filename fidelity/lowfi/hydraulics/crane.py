@@ -35,13 +35,14 @@ The same coupling as the Exudyn back-end (``fidelity/exudyn/actuation.py``, ``Hy
 # no `from __future__ import annotations`: Warp reads the kernels' annotations, which name the closure `scalar`
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from types import SimpleNamespace
 
 import mujoco
 import numpy as np
 import warp as wp
 
+from fidelity.crane_drives import FUNCTIONS, crane_actuator_configs
 from fidelity.lowfi.hydraulics.core import PRECISIONS, WarpCircuit
 from fidelity.servo import FEEDFORWARD_GAIN, JAW_SYNC_DAMPING_NMS_RAD, JAW_SYNC_STIFFNESS_NM_RAD, SERVO_TIME_CONSTANTS_S
 from fidelity.spec import ACTIVE_JOINT_NAMES, ForwarderSpec
@@ -49,12 +50,11 @@ from hydraulics._core.binding import layout
 from hydraulics.actuator import DEFAULT_BACK_PRESSURE_PA, ModelCylinderActuator, ModelMotorActuator
 from hydraulics.circuit import HydraulicCircuit
 from hydraulics.components import CylinderConfig
-from hydraulics.forwarder import FORWARDER_SUPPLY, forwarder_actuator_configs
+from hydraulics.forwarder import FORWARDER_SUPPLY
 
 __all__ = ["FUNCTIONS", "HydraulicDriveConfig", "crane_circuit", "cylinder_geometry", "CraneHydraulics"]
 
 #: the six functions, in hydraulics.forwarder JOINT_REQUIREMENTS order
-FUNCTIONS = ("slew", "boom_lift", "jib_tilt", "telescope", "rotator", "grapple")
 #: passive joints of the crane (free in the linearised joint response)
 PASSIVE_JOINTS = ("j5", "j6")
 
@@ -105,22 +105,9 @@ class HydraulicDriveConfig:
 
 
 def crane_circuit(spec: ForwarderSpec, hydraulic_substep_s: float) -> tuple[HydraulicCircuit, dict]:
-    """The crane's circuit in the C core and the actuator configs by function, built as the Exudyn back-end builds
-    them (``HydraulicActuation``): the forwarder sizing on ``FORWARDER_SUPPLY``, the pressure sub-step, the spec's
-    slew/rotator gear ratios and joint ranges as the motors' end stops."""
-    rows = forwarder_actuator_configs(FORWARDER_SUPPLY)
-    names = tuple(r[0].name for r in rows)
-    if names != FUNCTIONS:
-        raise ValueError(f"hydraulics.forwarder functions changed: {names}, expected {FUNCTIONS}")
-    j1, j7 = spec.joint(spec.slew_drive.joint), spec.joint(spec.rotator_drive.joint)
-    cfgs = {}
-    for req, _, c in rows:
-        c = replace(c, max_substep_s=hydraulic_substep_s)
-        if req.name == "slew":
-            c = replace(c, gear_ratio=spec.slew_drive.gear_ratio, angle_min_rad=j1.lower, angle_max_rad=j1.upper)
-        elif req.name == "rotator":
-            c = replace(c, gear_ratio=spec.rotator_drive.gear_ratio, angle_min_rad=j7.lower, angle_max_rad=j7.upper)
-        cfgs[req.name] = c
+    """The crane's circuit in the C core and the actuator configs by function
+    (:func:`fidelity.crane_drives.crane_actuator_configs`, the ones the Exudyn back-end builds)."""
+    cfgs = crane_actuator_configs(spec, hydraulic_substep_s)
     models = [ModelCylinderActuator(cfgs[n], FORWARDER_SUPPLY) if isinstance(cfgs[n], CylinderConfig)
               else ModelMotorActuator(cfgs[n], FORWARDER_SUPPLY) for n in FUNCTIONS]
     return HydraulicCircuit(models, FORWARDER_SUPPLY, names=list(FUNCTIONS)), cfgs
