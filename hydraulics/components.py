@@ -33,6 +33,7 @@ __all__ = [
     "smooth_min",
     "valve_opening",
     "cavitation_factor",
+    "cavitation_excess",
     "effective_bulk_modulus",
     "stribeck_friction",
     "end_stop_force",
@@ -391,6 +392,14 @@ def cavitation_factor(pressure_pa: float, fluid: FluidConfig) -> tuple[float, fl
     phi = _core().hc_cavitation_factor(pressure_pa, fluid.cavitation_floor_pa, fluid.cavitation_transition_pa,
                                        fluid.min_modulus_fraction, ctypes.byref(dphi))
     return phi, dphi.value
+
+
+def cavitation_excess(p0_pa: float, p_pa: float, fluid: FluidConfig) -> float:
+    """∫_{p0}^{p} (1/φ(p') − 1) dp' (Pa): the oil's extra compliance, times 1/β_oil, of the air-release reduction
+    between two pressures (zero above the transition). The core integrates the chamber volume balance with it
+    (stored volume V·∫dp/β)."""
+    return _core().hc_cavitation_excess(p0_pa, p_pa, fluid.cavitation_floor_pa, fluid.cavitation_transition_pa,
+                                        fluid.min_modulus_fraction)
 
 
 def effective_bulk_modulus(

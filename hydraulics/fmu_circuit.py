@@ -41,6 +41,7 @@ from .actuator import DEFAULT_BACK_PRESSURE_PA, ActuatorState
 from .circuit import CircuitOutput, HydraulicCircuit, check_step_inputs, check_vector, circuit_output
 from .components import SupplyConfig
 from .fmu import FmuError, validate_fmu
+from .fmu.restart import FmuRestartPoint, supports_restart
 from .fmus.circuit_variables import CIRCUIT_FIELDS, CIRCUIT_PREFIX, INPUTS
 
 __all__ = ["FmuCircuit", "circuit_variable_names"]
@@ -166,6 +167,8 @@ class FmuCircuit:
         self._initialized = False
         self._unzip = tempfile.mkdtemp(prefix="hyd_circuit_fmu_")
         self._fmu = None
+        self._restart: FmuRestartPoint | None = None
+        self._saved_t = 0.0
         try:
             extract(str(self.fmu_path), self._unzip)
             self._instantiate(instance_name)
@@ -185,6 +188,8 @@ class FmuCircuit:
             self._fmu = FMU2Slave(guid=md.guid, unzipDirectory=self._unzip, modelIdentifier=mi,
                                   instanceName=instance_name)
         self._fmu.instantiate()
+        self._restart = (FmuRestartPoint(self._fmu, self._fmi3, self.fmu_path.name) if supports_restart(md)
+                         else None)
         dll, d, vp, sz = self._fmu.dll, ctypes.c_double, ctypes.c_void_p, ctypes.c_size_t
         self._component = vp(self._fmu.component)
         # own function pointers of the loaded binary (fmpy's wrappers convert the arguments at every call)
@@ -265,6 +270,24 @@ class FmuCircuit:
         self._t += dt
         self._read()
 
+    # ------------------------------------------------------------------ restart point (a coupling corrector)
+    @property
+    def can_restart(self) -> bool:
+        """The FMU saves and restores its state (``canGetAndSetFMUstate``): :meth:`save` / :meth:`restore`."""
+        return self._restart is not None
+
+    def save(self) -> None:
+        """Save the state at the current communication point (FMU state and time), for one :meth:`restore`."""
+        if self._restart is None:
+            raise FmuError(f"{self.fmu_path.name}: the FMU cannot save its state (canGetAndSetFMUstate)")
+        self._call("getFMUstate", self._restart.save)
+        self._saved_t = self._t
+
+    def restore(self) -> None:
+        """Back to the last :meth:`save` (the next :meth:`advance` repeats that step)."""
+        self._call("setFMUstate", self._restart.restore)
+        self._t = self._saved_t
+
     # ------------------------------------------------------------------ HydraulicCircuit interface
     def _vec(self, name: str, x) -> np.ndarray:
         return check_vector(name, x, self.n)
@@ -344,6 +367,12 @@ class FmuCircuit:
     def close(self) -> None:
         """Terminate and free the FMU instance and delete the extracted files."""
         fmu, self._fmu = getattr(self, "_fmu", None), None
+        restart, self._restart = getattr(self, "_restart", None), None
+        if restart is not None:
+            try:
+                restart.free()
+            except Exception:  # noqa: BLE001
+                pass
         if fmu is not None:
             for fn in (fmu.terminate, fmu.freeInstance):
                 try:

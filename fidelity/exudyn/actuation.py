@@ -98,6 +98,11 @@ class ActuationConfig:
     none — the reference circuit FMU, or with ``fmu_path`` alone the reference ``hydraulic_cylinder.toml``;
     fmu_path: replaces the FMU of a single-FMU mapping (a machine mapping names each function's FMU). The reference
     FMUs are built on demand (``hydraulics.fmus.build``). An FMU is native code that you choose to run.
+    rate_tolerance: the coupling's corrector (m/s at a cylinder, rad/s at a motor's joint): a step whose solved
+    actuator rates miss the predicted ones the actuators moved at by more than this is solved once more, with the
+    actuators evaluated again at the solved rates (the predictor misses at friction reversals and sticking, where
+    the seal friction changes by 2·F_c within a few mm/s); ``inf``: never. Needs every FMU to save and restore its
+    state (``canGetAndSetFMUstate``; else the world runs without the corrector).
     """
 
     backend: Literal["ideal", "hydraulic", "fmu"] = "hydraulic"
@@ -111,12 +116,15 @@ class ActuationConfig:
     coupling_step_s: float = 2.0e-3  # the Exudyn step = coupling step (sets the end-stop stability limits)
     fmu_mapping: str | None = None
     fmu_path: str | None = None
+    rate_tolerance: float = 3.0e-3
 
     def __post_init__(self) -> None:
         if self.backend not in BACKENDS:
             raise ActuationError(f"unknown actuator back-end {self.backend!r}; choose one of {BACKENDS}")
         if not self.servo_time_constant_s > 0 or not self.hydraulic_substep_s > 0:
             raise ActuationError("servo_time_constant_s and hydraulic_substep_s must be > 0")
+        if not self.rate_tolerance > 0:
+            raise ActuationError(f"rate_tolerance must be > 0 (inf: no corrector), got {self.rate_tolerance!r}")
         tc = self.servo_time_constants_s
         if tc is not None and (len(tc) != len(FUNCTIONS) or min(tc) <= 0):
             raise ActuationError(f"servo_time_constants_s needs {len(FUNCTIONS)} values > 0 ({FUNCTIONS}), got {tc}")
@@ -367,6 +375,8 @@ class HydraulicActuation:
         self.energy_available = self.plan is None or self.plan.energy_available
         self.compiled_step: _CompiledActuation | None = None
         self._tau_servo = config.time_constants_s()
+        #: the model actuators whose core states the host steps (an FMU keeps its own)
+        self.model_actuators: list = list(models)
         if config.backend == "hydraulic":
             self.circuit = HydraulicCircuit(models, self.supply, names=list(FUNCTIONS))
             self.actuators = models
@@ -378,18 +388,20 @@ class HydraulicActuation:
             self.circuit = FmuCircuit.from_circuit(HydraulicCircuit(models, self.supply, names=list(FUNCTIONS)),
                                                    fmu_path, instance_name="forwarder_circuit")
             self.actuators = models
+            self.model_actuators = []
             self.compiled_step = _compiled_actuation(self) if compiled else None
         else:
             self.circuit = None
             self.actuators = list(models)
             self._build_fmus(cfgs)
             native = [k for k in range(len(FUNCTIONS)) if k not in self.fmus]
+            self.model_actuators = [models[k] for k in native]
             self._native_index = np.array(native, dtype=int)
             self._shared_index = [FUNCTIONS.index(n) for n in self.plan.shared]
             if native:
                 self.native_circuit = HydraulicCircuit([models[k] for k in native], self.supply,
                                                        names=[FUNCTIONS[k] for k in native])
-            self._fmu_flow_m3_s = 0.0  # flow the shared-pump FMUs drew in the last step (m³/s, ≥ 0)
+            # flow the shared-pump FMUs drew in the last step (m³/s, ≥ 0): self._fmu_flow_m3_s
             lay = core_layout()
             n_out = len(lay.output)
             #: one step's results of all six functions in the core's layout (rows, then the pump totals), which
@@ -404,6 +416,14 @@ class HydraulicActuation:
             self.compiled_step = _compiled_actuation(self) if compiled else None
         self.max_pressure_pa = 0.0
         self._last: ActuationOutput | None = None
+        self._fmu_flow_m3_s = 0.0
+        #: the actuator lever arms and rates of the last step (the corrector's :meth:`rate_defect`)
+        self._last_arm, self._last_vel = np.ones(6), np.zeros(6)
+        self._saved: tuple | None = None  # save_restart
+        fmu_objects = list(self.fmus.values()) + ([self.circuit] if isinstance(self.circuit, FmuCircuit) else [])
+        #: the corrector can repeat a step: every FMU saves and restores its state
+        self.can_restart = all(f.can_restart for f in fmu_objects)
+        self._fmu_objects = fmu_objects
         #: a compiled pre-step hook (fidelity.exudyn._compiled.coupling.CompiledPrestep) stepped the actuators
         #: last: :attr:`last` is built from the compiled output when read
         self.last_in_compiled_out = False
@@ -564,14 +584,23 @@ class HydraulicActuation:
              qd_start: np.ndarray | None = None) -> ActuationOutput:
         """One coupling step of ``dt`` s: joint goals/rates (7) and joint values ``q`` (9) → joint forces and
         readings. ``qd`` (9): the joint rates the actuators move at and are linearized about (the world passes the
-        predicted end-of-step rates); ``qd_start``: the rates at the start of the step, for the friction's secant
-        damping (:meth:`friction_secant_slope`; None: ``qd``, the tangent)."""
+        predicted end-of-step rates); ``qd_start``: the rates at the start of the step: the actuators then start
+        from q + (qd_start − qd)·dt/2, so that they end the step where the trapezoidal rule puts the joints
+        (q + (qd_start + qd)·dt/2, the point the world's linearization pulls towards), and the friction's implicit
+        damping is its secant from qd_start (:meth:`friction_secant_slope`); None: from q, the tangent. The servo
+        layer reads ``q``."""
         if self.compiled_step is not None:
             self.last = self.compiled_step.step(goal, goal_rate, q, qd, dt, self.valve_override, qd_start)
             self.max_pressure_pa = max(self.max_pressure_pa, self.compiled_step.max_pressure_pa)
             return self.last
-        pos, vel, arm = self.kinematics(q, qd)
-        vel_start = vel if qd_start is None else self.kinematics(q, qd_start)[1]
+        if qd_start is None:
+            pos, vel, arm = self.kinematics(q, qd)
+            vel_start = vel
+        else:  # start where moving at qd ends the step at the trapezoidal point q + (qd_start + qd)·dt/2
+            q_eval = q + 0.5 * (qd_start - qd) * dt
+            pos, vel, arm = self.kinematics(q_eval, qd)
+            vel_start = self.kinematics(q_eval, qd_start)[1]
+        self._last_arm, self._last_vel = arm, vel
         u = self.valve_commands(goal, goal_rate, q, arm) if self.valve_override is None else self.valve_override
         if self.circuit is not None:
             out = self.circuit.step(u, pos, vel, dt)
@@ -590,6 +619,40 @@ class HydraulicActuation:
         self.last = ActuationOutput(tau=self._to_joint(force, arm), pressure_a_pa=pa, pressure_b_pa=pb,
                                     pump_power_w=power, valve=u, joint_stiffness=stiffness, joint_damping=damping)
         return self.last
+
+    # ------------------------------------------------------------------ the corrector's restart point
+    def save_restart(self, core_states: bool = True) -> None:
+        """Save the start of a step for :meth:`restart`: every FMU's state, the flow the shared-pump FMUs drew,
+        the peak pressure and (``core_states``; False where the compiled hook saves them itself) the model
+        actuators' core states."""
+        for f in self._fmu_objects:
+            f.save()
+        states = [a.core_state.copy() for a in self.model_actuators] if core_states else None
+        self._saved = (states, self._fmu_flow_m3_s, self.max_pressure_pa)
+
+    def restart(self) -> None:
+        """Back to the last :meth:`save_restart`: the next :meth:`step` repeats that step."""
+        if self._saved is None:
+            raise ActuationError("restart without save_restart")
+        states, self._fmu_flow_m3_s, self.max_pressure_pa = self._saved
+        for f in self._fmu_objects:
+            f.restore()
+        if states is not None:
+            for a, st in zip(self.model_actuators, states):
+                a.core_state[:] = st
+
+    def rate_defect(self, qd: np.ndarray) -> float:
+        """The largest miss of the solved joint rates ``qd`` (9) against the actuator rates the last step moved at,
+        in units of :attr:`ActuationConfig.rate_tolerance` (the corrector's criterion; 0 with ``inf``)."""
+        tol = self.cfg.rate_tolerance
+        if not math.isfinite(tol):
+            return 0.0
+        i, arm, vel = self.i, self._last_arm, self._last_vel
+        if self.compiled_step is not None:  # the compiled step keeps them in its struct
+            arm, vel = np.array(self.compiled_step.s.arm_last), np.array(self.compiled_step.s.vel_last)
+        solved = np.array([qd[i["slew"]], arm[1] * qd[i["boom_lift"]], arm[2] * qd[i["jib_tilt"]],
+                           qd[i["telescope"]], qd[i["rotator"]], arm[5] * float(qd[self.i_jaws].sum())])
+        return float(np.abs(solved - vel).max()) / tol
 
     def _fmu_demand_pa(self, k: int, u: float) -> float:
         """The load-sensing demand (Pa) of the shared-pump FMU of function ``k`` for valve command ``u``, from its
@@ -751,13 +814,13 @@ class _CompiledActuation:
         s = self._p[0]
         if self.mixed is not None:  # the same C kinematics, servo layer and joint mapping around the mixed step
             u, pos, vel, arm = self._uva
-            self.lib.fwd_actuation_inputs(s, goal, goal_rate, q, qd, valve_override, u, pos, vel, arm)
+            self.lib.fwd_actuation_inputs(s, goal, goal_rate, q, qd, valve_override, dt, u, pos, vel, arm)
             uvpa = self._uvpa
             self.mixed._step_with_fmus(uvpa[0], uvpa[1], uvpa[2], dt)  # FmuError on a failed FMU step
             self.lib.fwd_actuation_outputs(s, self._res, u, arm, vel, out)
         elif self.fmu is not None:  # the same C kinematics, servo layer and joint mapping around the FMU's step
             u, pos, vel, arm = self._uva
-            self.lib.fwd_actuation_inputs(s, goal, goal_rate, q, qd, valve_override, u, pos, vel, arm)
+            self.lib.fwd_actuation_inputs(s, goal, goal_rate, q, qd, valve_override, dt, u, pos, vel, arm)
             self.fmu.advance(dt)  # FmuError on a rejected step
             self.lib.fwd_actuation_outputs(s, self._res, u, arm, vel, out)
         else:

@@ -33,7 +33,8 @@ geoms' friction). Jaw contact flags are geometric (a log point within 5 mm of a 
 
 Solver: implicit generalized-α with a fixed step ``step_s`` (no adaptive step: the hydraulic co-simulation
 needs a constant coupling step), modified Newton; a pre-step user function (:meth:`set_prestep`) is the coupling
-hook called once per step.
+hook called once per step, and an optional post-Newton user function (:meth:`set_corrector`) may have a step's
+Newton solve repeated once with re-evaluated loads.
 """
 
 from __future__ import annotations
@@ -331,8 +332,9 @@ class ExudynForwarderModel:
             linkMasses=list(masses), jointForceVector=[0.0] * n, jointPositionOffsetVector=[0.0] * n,
             jointVelocityOffsetVector=[0.0] * n, jointPControlVector=[0.0] * n, jointDControlVector=list(damping),
             visualization=eii.VObjectKinematicTree(show=False)))
-        self._pd_p0, self._pd_d0 = np.zeros(n), np.asarray(damping, dtype=float)  # permanent joint P/D control
-        self._pd_linearized, self._jaw_sync = False, False
+        self._pd_d0 = np.asarray(damping, dtype=float)  # permanent joint damping (D control, no offset)
+        self._pd_linearized = False
+        self.oJawSync = None  # jaw synchronization spring-damper (set_jaw_sync)
         g = spec.geometry
         self.mTCP = mbs.AddMarker(eii.MarkerKinematicTreeRigid(
             objectNumber=self.oKT, linkNumber=GRAPPLE_LINK, localPosition=[0.0, 0.0, -g.jaw_pivot_drop_m - g.grasp_depth_m]))
@@ -543,7 +545,7 @@ class ExudynForwarderModel:
 
     def _clear_coupling_loads(self) -> None:
         """Put every load the co-simulation hook writes back to its value in a freshly built system: log force
-        and torque, joint forces and the jaw synchronization targets all zero. The solver's initialization
+        and torque, joint forces and the linearized actuators' P/D control all zero. The solver's initialization
         computes the initial accelerations from these before the first pre-step hook of the episode runs, so a
         value left over from the previous episode would change the new episode's trajectory."""
         zero3, zero9 = [0.0] * 3, [0.0] * len(self.frames)
@@ -552,7 +554,7 @@ class ExudynForwarderModel:
         self.mbs.SetObjectParameter(self.oKT, "jointForceVector", zero9)
         self.mbs.SetObjectParameter(self.oKT, "jointPositionOffsetVector", zero9)
         self.mbs.SetObjectParameter(self.oKT, "jointVelocityOffsetVector", zero9)
-        self.mbs.SetObjectParameter(self.oKT, "jointPControlVector", self._pd_p0.tolist())
+        self.mbs.SetObjectParameter(self.oKT, "jointPControlVector", zero9)
         self.mbs.SetObjectParameter(self.oKT, "jointDControlVector", self._pd_d0.tolist())
         self._pd_linearized = False
 
@@ -592,56 +594,51 @@ class ExudynForwarderModel:
 
     def set_jaw_sync(self, stiffness_nm_rad: float, damping_nms_rad: float) -> None:
         """Mechanical jaw synchronization (the linkage that makes both jaws of a one-cylinder grapple move
-        mirror-symmetrically): each jaw is pulled towards the mean of j8/j9 by the tree's joint P/D control
-        (implicit in the solver; the mean is refreshed every coupling step at the predicted end-of-step point,
-        :meth:`jaw_sync_targets` and :meth:`set_joint_pd`), so only the differential mode j8 − j9 is stiffened (N·m/rad, N·m·s/rad per jaw)."""
-        p = [0.0] * 9
-        d = [self.spec.joint(f.joint).damping for f in self.frames]
-        for k in JAW_LINKS:
-            p[k] = float(stiffness_nm_rad)
-            d[k] += float(damping_nms_rad)
-        self.mbs.SetObjectParameter(self.oKT, "jointPControlVector", p)
-        self.mbs.SetObjectParameter(self.oKT, "jointDControlVector", d)
-        self._pd_p0, self._pd_d0 = np.array(p), np.array(d)
-        self._jaw_sync = stiffness_nm_rad > 0 or damping_nms_rad > 0
+        mirror-symmetrically): each jaw pulled towards the mean of j8/j9, τ_j8 = −τ_j9 = −(k/2)(q8 − q9) −
+        (d/2)(q̇8 − q̇9) (N·m/rad, N·m·s/rad per jaw), so only the differential mode is stiffened. A constant
+        spring-damper on the tree's coordinates (an Exudyn ObjectGenericODE2 with stiffness and damping matrices,
+        inside the implicit solve with its exact Jacobian): the common mode the grapple cylinder drives sees none
+        of it at any step size. Call before the first :meth:`advance`."""
+        k, d = float(stiffness_nm_rad), float(damping_nms_rad)
+        if not (math.isfinite(k) and math.isfinite(d) and k >= 0.0 and d >= 0.0):
+            raise ExudynModelError(f"jaw synchronization needs finite stiffness/damping >= 0, got {k!r}, {d!r}")
+        a, b = JAW_LINKS
+        g = np.zeros(len(self.frames))  # d(q8 - q9)/d(Exudyn coordinates)
+        g[a], g[b] = self.sign[a], -self.sign[b]
+        gg = np.outer(g, g)
+        if self.oJawSync is None:
+            if k == 0.0 and d == 0.0:
+                return
+            self.oJawSync = self.mbs.AddObject(eii.ObjectGenericODE2(  # no mass matrix, no force vector
+                nodeNumbers=[self.nKT], stiffnessMatrix=0.5 * k * gg, dampingMatrix=0.5 * d * gg,
+                visualization=eii.VObjectGenericODE2(show=False)))
+            self.mbs.Assemble()
+            self._initialized = False
+        else:
+            self.mbs.SetObjectParameter(self.oJawSync, "stiffnessMatrix", 0.5 * k * gg)
+            self.mbs.SetObjectParameter(self.oJawSync, "dampingMatrix", 0.5 * d * gg)
 
-    def jaw_sync_targets(self, q: np.ndarray, qd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """The synchronization targets for the next step: the mean jaw angle/rate at the point the coupling
-        linearizes about (the predicted end-of-step joint values/rates ``q``/``qd``, spec convention); out: the
-        tree's position/velocity offset vectors, Exudyn sign; zero without jaw synchronization."""
-        off, voff = np.zeros(9), np.zeros(9)
-        if self._jaw_sync:
-            a, b = JAW_LINKS
-            qm, vm = 0.5 * (q[a] + q[b]), 0.5 * (qd[a] + qd[b])
-            for k in JAW_LINKS:
-                off[k], voff[k] = self.sign[k] * qm, self.sign[k] * vm
-        return off, voff
-
-    def set_joint_pd(self, offset: np.ndarray, voffset: np.ndarray, stiffness: np.ndarray, damping: np.ndarray,
-                     q_ref: np.ndarray, qd_ref: np.ndarray) -> None:
-        """The tree's joint P/D control for the next step: the permanent part (joint damping, jaw synchronization
-        with its targets ``offset``/``voffset``, Exudyn sign) plus the actuators' linearized friction and end stops
-        (``stiffness``/``damping``, 9, ≥ 0, pulling towards their evaluation point ``q_ref``/``qd_ref``, spec
-        convention), so that Exudyn's implicit step sees τ + K·(q_ref − q) + D·(q̇_ref − q̇) with the Jacobian of
-        the stiff part. With K = D = 0 this is exactly the permanent setting."""
+    def set_joint_pd(self, stiffness: np.ndarray, damping: np.ndarray, q_ref: np.ndarray, qd_ref: np.ndarray) -> None:
+        """The tree's joint P/D control for the next step: the permanent joint damping plus the actuators'
+        linearized oil columns, friction and end stops (``stiffness``/``damping``, 9, ≥ 0, pulling towards their
+        evaluation point ``q_ref``/``qd_ref``, spec convention), so that Exudyn's implicit step sees
+        τ + K·(q_ref − q) + D·(q̇_ref − q̇) with the Jacobian of the stiff part. With K = D = 0 this is exactly the
+        permanent setting."""
         mbs, okt = self.mbs, self.oKT
         lin = bool(stiffness.any() or damping.any())
         if lin:
-            p, d = self._pd_p0 + stiffness, self._pd_d0 + damping
-            off = np.where(stiffness > 0.0, (self._pd_p0 * offset + stiffness * self.sign * q_ref) / np.where(
-                p > 0.0, p, 1.0), offset)
-            voff = np.where(damping > 0.0, (self._pd_d0 * voffset + damping * self.sign * qd_ref) / np.where(
-                d > 0.0, d, 1.0), voffset)
-            mbs.SetObjectParameter(okt, "jointPControlVector", p.tolist())
+            d = self._pd_d0 + damping
+            off = np.where(stiffness > 0.0, self.sign * q_ref, 0.0)
+            voff = np.where(damping > 0.0, damping * self.sign * qd_ref / np.where(d > 0.0, d, 1.0), 0.0)
+            mbs.SetObjectParameter(okt, "jointPControlVector", np.asarray(stiffness, dtype=float).tolist())
             mbs.SetObjectParameter(okt, "jointDControlVector", d.tolist())
         elif self._pd_linearized:
-            mbs.SetObjectParameter(okt, "jointPControlVector", self._pd_p0.tolist())
+            off = voff = np.zeros(len(self.frames))
+            mbs.SetObjectParameter(okt, "jointPControlVector", off.tolist())
             mbs.SetObjectParameter(okt, "jointDControlVector", self._pd_d0.tolist())
-        if lin or self._pd_linearized or self._jaw_sync:
-            if not lin:
-                off, voff = offset, voffset
-            mbs.SetObjectParameter(okt, "jointPositionOffsetVector", np.asarray(off, dtype=float).tolist())
-            mbs.SetObjectParameter(okt, "jointVelocityOffsetVector", np.asarray(voff, dtype=float).tolist())
+        if lin or self._pd_linearized:
+            mbs.SetObjectParameter(okt, "jointPositionOffsetVector", off.tolist())
+            mbs.SetObjectParameter(okt, "jointVelocityOffsetVector", voff.tolist())
         self._pd_linearized = lin
 
     def passive_limit_torque(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
@@ -675,6 +672,23 @@ class ExudynForwarderModel:
 
         self.mbs.SetPreStepUserFunction(pre)
         self.mbs.SetPostStepUserFunction(post)
+
+    def set_corrector(self, fn) -> None:
+        """Register ``fn(t_end) -> bool``, called after Newton has converged on a step (Exudyn's post-Newton user
+        function): True when it has re-evaluated the step's loads and the step must be solved again (once: the
+        repeated solve is accepted whatever ``fn`` says then). None: no corrector, one Newton solve per step."""
+        ti = self.ss.timeIntegration
+        if fn is None:
+            self.mbs.SetPostNewtonUserFunction(0)
+            ti.discontinuous.maxIterations = 1
+            return
+
+        def post_newton(mbs, t):
+            return [1.0, -1.0] if fn(t) else [0.0, -1.0]
+
+        self.mbs.SetPostNewtonUserFunction(post_newton)
+        ti.discontinuous.maxIterations = 2  # the first solve, and at most one repeated with the corrected loads
+        ti.discontinuous.iterationTolerance = 0.5
 
     def advance(self, duration_s: float) -> bool:
         """Advance ``duration_s`` (a whole number of steps). Returns False (with :attr:`solver_error`) on a solver

@@ -20,6 +20,7 @@ point (docs/exudyn.md, "Hydraulic coupling").
 
 from __future__ import annotations
 
+import math
 import multiprocessing as mp
 import os
 import traceback
@@ -101,12 +102,23 @@ class ExudynWorld:
         self.coupling = None
         self.prestep: CompiledPrestep | None = None  # the whole hook compiled (hydraulic back-ends)
         if compiled:
-            self.coupling = make_compiled_coupling(self.model, self.log_damping, getattr(self.model, "_jaw_sync", False))
+            self.coupling = make_compiled_coupling(self.model, self.log_damping)
+        #: the corrector (ActuationConfig.rate_tolerance): hydraulic back-ends whose FMUs can repeat a step
+        self.corrects = bool(self.hydraulic and math.isfinite(config.actuation.rate_tolerance) and self.act.can_restart)
+        self._pn_pending = False  # the pending step's first Newton solve has not been checked yet
+        self._pn_step = (0.0, 0.0)  # its start and length (s)
+        self._pn_start: tuple | None = None  # the reference hook's start-of-step inputs (q, q̇, goal, rate)
+        self.corrected_steps = 0  # steps the corrector solved twice (since construction)
         if self.coupling is not None and self.hydraulic and self.act.compiled_step is not None:
-            self.prestep = CompiledPrestep(self.coupling, self.act.compiled_step, control_dt_s)
+            rate_tol = config.actuation.rate_tolerance if self.corrects else math.inf
+            self.prestep = CompiledPrestep(self.coupling, self.act.compiled_step, control_dt_s, rate_tol)
             self.model.set_prestep(self._prestep_fused)
+            if self.corrects:
+                self.model.set_corrector(self._correct_fused)
         else:
             self.model.set_prestep(self._prestep if self.coupling is None else self._prestep_compiled)
+            if self.corrects:
+                self.model.set_corrector(self._correct)
 
     # ------------------------------------------------------------------ co-simulation hook
     def _actuate(self, goal, rate, q, qd, h: float, qd_start):
@@ -157,14 +169,42 @@ class ExudynWorld:
         frac = min(max((t_start - self.t0) / self.control_dt_s, 0.0), 1.0)
         goal = self.goal_prev + frac * (self.goal - self.goal_prev)
         rate = (self.goal - self.goal_prev) / self.control_dt_s
+        m.apply_contact_and_damping(h, self.log_damping)  # sets m.contact_tau (contact on the grapple/jaw links)
+        passive = m.passive_limit_torque(q, qd)
+        if self.corrects:
+            self.act.save_restart()
+            self._pn_start = (q, qd, goal, rate, passive, self.period_energy_j)
+            self._pn_step, self._pn_pending = (t_start, h), True
+        self._actuate_and_load(goal, rate, q, qd, qd_end, h, passive)
+        return True
+
+    def _actuate_and_load(self, goal, rate, q, qd, qd_end, h: float, passive) -> None:
+        """The actuators over the step at the rates ``qd_end`` and the tree's loads: joint forces (+ passive stops
+        and the contact's joint forces) and the P/D control of the linearized actuators, pulling towards the
+        point they ended the step at (trapezoidal, q + (q̇ + q̇_end)·h/2; the ideal servos: q + q̇·h)."""
+        m = self.model
         out = self._actuate(goal, rate, q, qd_end, h, qd)
         self.period_energy_j += getattr(out, "pump_power_w", 0.0) * h  # hydraulic energy drawn from the pump
-        m.apply_contact_and_damping(h, self.log_damping)  # sets m.contact_tau (contact on the grapple/jaw links)
-        tau = out.tau + m.passive_limit_torque(q, qd) + m.contact_tau
-        m.set_joint_forces(tau)
-        q_end = q + qd_end * h
-        off, voff = m.jaw_sync_targets(q_end, qd_end)
-        m.set_joint_pd(off, voff, out.joint_stiffness, out.joint_damping, q_end, qd_end)
+        m.set_joint_forces(out.tau + passive + m.contact_tau)
+        q_ref = q + (0.5 * (qd + qd_end) if self.hydraulic else qd) * h
+        m.set_joint_pd(out.joint_stiffness, out.joint_damping, q_ref, qd_end)
+
+    def _correct(self, t_end: float) -> bool:
+        """The corrector of :meth:`_prestep` (Exudyn's post-Newton hook): when the solved joint rates miss the
+        rates the actuators moved at by more than ``rate_tolerance``, the actuators go back to the start of the
+        step and run it again at the solved rates, and the step is solved once more with their new loads.
+        Returns whether it did (once per step)."""
+        if not self._pn_pending:
+            return False
+        self._pn_pending = False
+        qd_solved = self.model.crane_qd()
+        if self.act.rate_defect(qd_solved) <= 1.0:
+            return False
+        q, qd, goal, rate, passive, energy = self._pn_start
+        self.act.restart()
+        self.period_energy_j = energy
+        self._actuate_and_load(goal, rate, q, qd, qd_solved, self._pn_step[1], passive)
+        self.corrected_steps += 1
         return True
 
     def _prestep_compiled(self, t_start: float, t_end: float) -> bool:
@@ -209,11 +249,13 @@ class ExudynWorld:
         mbs = m.mbs
         sd = mbs.systemData
         try:
-            ps.step(np.ascontiguousarray(sd.GetODE2Coordinates(), dtype=float),
-                    np.ascontiguousarray(sd.GetODE2Coordinates_t(), dtype=float), t_start, h, act.valve_override)
+            if self.corrects and not act.compiled_step.circuit_in_c:
+                act.save_restart(core_states=act.compiled_step.mixed is not None)
+            ps.step(sd.GetODE2Coordinates(), sd.GetODE2Coordinates_t(), t_start, h, act.valve_override)
         except FmuError as exc:
             self.fmu_error = " ".join(str(exc).split())
             raise
+        self._pn_step, self._pn_pending = (t_start, h), self.corrects
         act.last_in_compiled_out = True
         act.max_pressure_pa = ps.s.max_pressure_pa
         if cp.contact_evaluated():
@@ -221,12 +263,37 @@ class ExudynWorld:
             m.contact_tau = cp.contact_tau.copy()
         mbs.SetLoadParameter(m.lLogForce, "loadVector", cp.log_force.tolist())
         mbs.SetLoadParameter(m.lLogTorque, "loadVector", cp.log_torque.tolist())
-        okt = m.oKT
+        self._write_joint_inputs()
+        return True
+
+    def _write_joint_inputs(self) -> None:
+        """The compiled hook's joint force vector and P/D control into the tree."""
+        mbs, okt, ps = self.model.mbs, self.model.oKT, self.prestep
         mbs.SetObjectParameter(okt, "jointForceVector", ps.joint_force.tolist())
         mbs.SetObjectParameter(okt, "jointPControlVector", ps.p_control.tolist())
         mbs.SetObjectParameter(okt, "jointDControlVector", ps.d_control.tolist())
         mbs.SetObjectParameter(okt, "jointPositionOffsetVector", ps.position_offset.tolist())
         mbs.SetObjectParameter(okt, "jointVelocityOffsetVector", ps.velocity_offset.tolist())
+
+    def _correct_fused(self, t_end: float) -> bool:
+        """:meth:`_correct` with the compiled hook (:meth:`CompiledPrestep.defect` / :meth:`~CompiledPrestep.redo`)."""
+        if not self._pn_pending:
+            return False
+        self._pn_pending = False
+        ps, act = self.prestep, self.act
+        if ps.defect(self.model.mbs.systemData.GetODE2Coordinates_t()) <= 1.0:
+            return False
+        try:
+            if not act.compiled_step.circuit_in_c:
+                act.restart()
+            ps.redo(self._pn_step[1], act.valve_override)
+        except FmuError as exc:
+            self.fmu_error = " ".join(str(exc).split())
+            raise
+        act.last_in_compiled_out = True
+        act.max_pressure_pa = ps.s.max_pressure_pa
+        self._write_joint_inputs()
+        self.corrected_steps += 1
         return True
 
     # ------------------------------------------------------------------ API
@@ -245,6 +312,7 @@ class ExudynWorld:
         self.period_energy_j = 0.0
         self.error = self.fmu_error = ""
         self._rate_start_t = self._rate_prev_t = None
+        self._pn_pending = False
         if self.prestep is not None:
             self.prestep.reset()
             self.prestep.set_goals(self.goal_prev, self.goal, self.t0)

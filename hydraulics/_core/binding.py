@@ -77,6 +77,8 @@ def _declare(lib: ctypes.CDLL) -> ctypes.CDLL:
     lib.hc_spool_step.restype = None
     lib.hc_cavitation_factor.argtypes = [d, d, d, d, dp]
     lib.hc_cavitation_factor.restype = d
+    lib.hc_cavitation_excess.argtypes = [d] * 5
+    lib.hc_cavitation_excess.restype = d
     lib.hc_bulk_modulus.argtypes = [d] * 7 + [dp]
     lib.hc_bulk_modulus.restype = d
     lib.hc_stribeck_friction.argtypes = [d] * 6

@@ -1,10 +1,15 @@
 /* The hydraulic core (declarations, layouts and the list of the physics in core.h).
  *
  * Time discretization of one step: n = ceil(dt / max_substep) equal sub-steps per function.  Per sub-step the
- * spool is advanced by backward Euler (closed form), then the two chamber pressures by backward Euler solved
- * with newton_iterations Newton iterations on the 2x2 system (analytic Jacobian; the first iteration is the
- * linearly-implicit Euler step).  Pressures are then clipped to the cavitation floor and to the relief setting
- * (ideal port relief valves; the spilled volume is booked as throttling at the relief pressure).
+ * spool is advanced by backward Euler (closed form), then the two chamber pressures by backward Euler on the oil
+ * volume balance: the stored volume change V * int_{p0}^{p} dp' / beta(p') (hc_cavitation_excess) equals the net
+ * inflow over the sub-step, solved with newton_iterations Newton iterations on the 2x2 system
+ * (analytic Jacobian; the first iteration is the linearly-implicit Euler step).  Integrating the compliance
+ * instead of holding beta at the end point keeps the pressure-volume path of a chamber the same in both
+ * directions, so a chamber ringing through the cavitation transition (beta falling to min_modulus_fraction of
+ * the oil's) gains or loses no energy from the sub-step.  Pressures are then clipped to the cavitation floor and
+ * to the relief setting (ideal port relief valves; the spilled volume is booked as throttling at the relief
+ * pressure).
  *
  * Flow sharing is explicit between functions and implicit within each: the demand of every function is taken at
  * its end-of-step spool opening, the scale s = min(1, Q_max / sum demand) sets the compensated spool pressure drop
@@ -15,7 +20,7 @@
  *   E_throttle += dp_in Q_in h + (p_out - p_T) Q_out h + (p_relief - p_T) V_spill
  *   E_leak     += k_i (p_A - p_B)^2 h + k_sA (p_A - p_T)^2 h + k_sB (p_B - p_T)^2 h
  *   W_hyd      += ((p_A - p_T) a_A - (p_B - p_T) a_B) v h
- *   E_comp     += sum_k (p_k - p_T) (V_k / beta_k) dp_k
+ *   E_comp     += sum_k (p_k - p_T) V_k int_{p0}^{p_k} dp / beta
  */
 #include "core.h"
 
@@ -74,6 +79,31 @@ double hc_bulk_modulus(double phi, double dphi_dp, double body_volume_m3, double
         1.0 / (1.0 / (oil_pa * phi) + body_volume_m3 / (vol * wall_pa) + hose_volume_m3 / (vol * hose_pa));
     *dbeta_dp = beta * beta * dphi_dp / (oil_pa * phi * phi);
     return beta;
+}
+
+double hc_cavitation_excess(double p0_pa, double p_pa, double floor_pa, double transition_pa, double phi_min) {
+    /* 1/phi - 1 is (1/m - 1) below the floor, 0 above the transition and smooth (C1 at both ends) between: there
+     * 3-point Gauss-Legendre on panels of at most 1/64 of the transition span (exact to degree 5 per panel) */
+    static const double gx[3] = {-0.7745966692414834, 0.0, 0.7745966692414834};
+    static const double gw[3] = {0.5555555555555556, 0.8888888888888888, 0.5555555555555556};
+    const double sign = p_pa >= p0_pa ? 1.0 : -1.0, lo = fmin(p0_pa, p_pa), hi = fmax(p0_pa, p_pa);
+    const double span = transition_pa - floor_pa, k = 1.0 - phi_min;
+    double sum = 0.0;
+    if (lo < floor_pa) sum += (fmin(hi, floor_pa) - lo) * (1.0 / phi_min - 1.0);
+    const double a = fmax(lo, floor_pa), b = fmin(hi, transition_pa);
+    if (b > a && k > 0.0) {
+        int n = (int)ceil(64.0 * (b - a) / span);
+        if (n < 1) n = 1;
+        const double w = (b - a) / n;
+        for (int i = 0; i < n; ++i) {
+            const double mid = a + (i + 0.5) * w;
+            for (int j = 0; j < 3; ++j) {
+                const double u = (mid + 0.5 * w * gx[j] - floor_pa) / span;
+                sum += 0.5 * w * gw[j] * (1.0 / (phi_min + k * u * u * (3.0 - 2.0 * u)) - 1.0);
+            }
+        }
+    }
+    return sign * sum;
 }
 
 double hc_stribeck_friction(double velocity, double coulomb, double stat, double stribeck_velocity,
@@ -166,6 +196,30 @@ static double chamber_beta(const HcFunction *f, double p, double body, double ho
                            f->hose_bulk_modulus_pa, dbeta);
 }
 
+/* oil volume stored per chamber volume between pressures p0 and p, int_{p0}^{p} dp' / beta(p') (d/dp = 1 / beta(p),
+ * the chamber_beta law; exact in the linear range above the cavitation transition) */
+static double chamber_strain(const HcFunction *f, double p0, double p, double body, double hose) {
+    if (p == p0) return 0.0; /* the first Newton iterate of a sub-step */
+    const double vol = body + hose, e = f->oil_bulk_modulus_pa;
+    const double c = 1.0 / e + body / (vol * f->wall_bulk_modulus_pa) + hose / (vol * f->hose_bulk_modulus_pa);
+    double strain = c * (p - p0);
+    if (p < f->cavitation_transition_pa || p0 < f->cavitation_transition_pa)
+        strain += hc_cavitation_excess(p0, p, f->cavitation_floor_pa, f->cavitation_transition_pa,
+                                       f->min_modulus_fraction) / e;
+    return strain;
+}
+
+/* the pressure p at which chamber_strain(p0, p) = strain (Newton from the tangent step at p0) */
+static double chamber_pressure(const HcFunction *f, double p0, double strain, double body, double hose) {
+    double d, p = p0 + chamber_beta(f, p0, body, hose, &d) * strain;
+    for (int it = 0; it < 8; ++it) {
+        const double step = (chamber_strain(f, p0, p, body, hose) - strain) * chamber_beta(f, p, body, hose, &d);
+        p -= step;
+        if (fabs(step) <= 1e-12 * fabs(p) + 1e-9) break;
+    }
+    return p;
+}
+
 static int substeps(const HcFunction *f, double dt, double *h) {
     int n = (int)ceil(dt / f->max_substep_s - 1e-9);
     if (n < 1) n = 1;
@@ -212,13 +266,14 @@ static void integrate(const HcFunction *f, const Supply *sp, const double *st, d
             const double qint = kint * (pa - pb);
             const double net_a = vf.qva - aa * v - qint - ksa * (pa - pt);
             const double net_b = vf.qvb + ab * v + qint - ksb * (pb - pt);
+            /* volume balance per chamber volume: strain(p0, p) - h net / V = 0, d strain / dp = 1 / beta(p) */
             ba = chamber_beta(f, pa, body_a, f->hose_volume_a_m3, &dba);
             bb = chamber_beta(f, pb, body_b, f->hose_volume_b_m3, &dbb);
-            const double ca = ba / va, cb = bb / vb;
-            const double ga = pa - pa0 - h * ca * net_a, gb = pb - pb0 - h * cb * net_b;
-            const double j11 = 1.0 - h * (ca * (vf.dqva - kint - ksa) + dba / va * net_a);
-            const double j12 = -h * ca * kint, j21 = -h * cb * kint;
-            const double j22 = 1.0 - h * (cb * (vf.dqvb - kint - ksb) + dbb / vb * net_b);
+            const double ga = chamber_strain(f, pa0, pa, body_a, f->hose_volume_a_m3) - h * net_a / va;
+            const double gb = chamber_strain(f, pb0, pb, body_b, f->hose_volume_b_m3) - h * net_b / vb;
+            const double j11 = 1.0 / ba - h * (vf.dqva - kint - ksa) / va;
+            const double j12 = -h * kint / va, j21 = -h * kint / vb;
+            const double j22 = 1.0 / bb - h * (vf.dqvb - kint - ksb) / vb;
             const double det = j11 * j22 - j12 * j21;
             const double pa_new = pa - (j22 * ga - j12 * gb) / det;
             pb = pb - (j11 * gb - j21 * ga) / det;
@@ -227,15 +282,13 @@ static void integrate(const HcFunction *f, const Supply *sp, const double *st, d
         /* cavitation floor, then ideal port relief (spill the excess volume to tank at the relief pressure) */
         if (pa < pfl) pa = pfl;
         if (pb < pfl) pb = pfl;
-        ba = chamber_beta(f, pa, body_a, f->hose_volume_a_m3, &dba);
-        bb = chamber_beta(f, pb, body_b, f->hose_volume_b_m3, &dbb);
         double spill_a = 0.0, spill_b = 0.0;
         if (pa > prel) {
-            spill_a = (pa - prel) * va / ba;
+            spill_a = chamber_strain(f, prel, pa, body_a, f->hose_volume_a_m3) * va;
             pa = prel;
         }
         if (pb > prel) {
-            spill_b = (pb - prel) * vb / bb;
+            spill_b = chamber_strain(f, prel, pb, body_b, f->hose_volume_b_m3) * vb;
             pb = prel;
         }
         /* bookkeeping at the accepted pressures */
@@ -250,7 +303,8 @@ static void integrate(const HcFunction *f, const Supply *sp, const double *st, d
         e_thr += (vf.dpin * vf.qin + (vf.pout - pt) * vf.qout) * h;
         e_leak += (qint * (pa - pb) + ksa * (pa - pt) * (pa - pt) + ksb * (pb - pt) * (pb - pt)) * h;
         w_hyd += ((pa - pt) * aa - (pb - pt) * ab) * v * h;
-        e_comp += (pa - pt) * va / ba * (pa - pa0) + (pb - pt) * vb / bb * (pb - pb0);
+        e_comp += (pa - pt) * va * chamber_strain(f, pa0, pa, body_a, f->hose_volume_a_m3) +
+                  (pb - pt) * vb * chamber_strain(f, pb0, pb, body_b, f->hose_volume_b_m3);
     }
     next[HC_STATE_pressure_a_pa] = pa;
     next[HC_STATE_pressure_b_pa] = pb;
@@ -278,18 +332,20 @@ static void chamber_volumes(const HcFunction *f, double s, double *body_a, doubl
 }
 
 /* Compress the chambers of state st by an actuator displacement ds the last step did not predict (mass
- * conservation: dV_A = +a_A ds, dV_B = -a_B ds at the actual volumes), within the cavitation floor and relief. */
+ * conservation: dV_A = +a_A ds, dV_B = -a_B ds at the actual volumes, through chamber_strain), within the
+ * cavitation floor and relief. */
 static void correct_displacement(const HcFunction *f, const Supply *sp, double *st, double ds) {
     if (ds == 0.0) return;
     const double s = st[HC_STATE_predicted_position] + ds;
-    double body_a, body_b, d;
+    double body_a, body_b;
     chamber_volumes(f, s, &body_a, &body_b);
     const double va = f->hose_volume_a_m3 + body_a, vb = f->hose_volume_b_m3 + body_b;
-    const double pa = st[HC_STATE_pressure_a_pa], pb = st[HC_STATE_pressure_b_pa];
-    const double ba = chamber_beta(f, pa, body_a, f->hose_volume_a_m3, &d);
-    const double bb = chamber_beta(f, pb, body_b, f->hose_volume_b_m3, &d);
-    st[HC_STATE_pressure_a_pa] = fmin(fmax(pa - ba * f->area_a * ds / va, f->cavitation_floor_pa), sp->prel);
-    st[HC_STATE_pressure_b_pa] = fmin(fmax(pb + bb * f->area_b * ds / vb, f->cavitation_floor_pa), sp->prel);
+    const double pa = chamber_pressure(f, st[HC_STATE_pressure_a_pa], -f->area_a * ds / va, body_a,
+                                       f->hose_volume_a_m3);
+    const double pb = chamber_pressure(f, st[HC_STATE_pressure_b_pa], f->area_b * ds / vb, body_b,
+                                       f->hose_volume_b_m3);
+    st[HC_STATE_pressure_a_pa] = fmin(fmax(pa, f->cavitation_floor_pa), sp->prel);
+    st[HC_STATE_pressure_b_pa] = fmin(fmax(pb, f->cavitation_floor_pa), sp->prel);
 }
 
 /* oil-column stiffness beta_A a_A^2 / V_A + beta_B a_B^2 / V_B at state st and actuator coordinate s (N/m |

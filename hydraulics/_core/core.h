@@ -142,7 +142,8 @@ typedef struct {
  * (n; m | rad; the velocity is held over the step, the position moving as s0 + v t).  state: n pointers to
  * HC_NSTATE doubles, advanced in place.  out: n x HC_NOUT outputs, then HC_NTOTAL circuit totals.
  * Mass-conserving coupling: where the state holds the position the previous step predicted for its end, the
- * chambers are first compressed by the difference to the actual start position (dp = -/+ beta A ds / V), so a
+ * chambers are first compressed by the difference to the actual start position (oil volume -/+ A ds through the
+ * chambers' pressure-volume law, the integral of dp / beta), so a
  * host that moves the actuator differently from the prediction (an implicit solver applying
  * force_position_slope) keeps the oil volumes consistent with the motion. */
 int hc_circuit_step(const HcCircuit *c, double *const *state, const double *u, const double *position,
@@ -157,6 +158,10 @@ void hc_spool_step(double *x, double *xdot, double command, double h, double ome
 double hc_cavitation_factor(double p_pa, double floor_pa, double transition_pa, double phi_min, double *dphi_dp);
 double hc_bulk_modulus(double phi, double dphi_dp, double body_volume_m3, double hose_volume_m3,
                        double oil_pa, double wall_pa, double hose_pa, double *dbeta_dp);
+/* int_{p0}^{p} (1 / phi(p') - 1) dp' (Pa) of hc_cavitation_factor: the oil's extra compliance (times 1 / oil
+ * modulus) of the air release between two pressures; by 3-point Gauss-Legendre on panels of 1/64 of the transition
+ * span (relative error below 1e-8) */
+double hc_cavitation_excess(double p0_pa, double p_pa, double floor_pa, double transition_pa, double phi_min);
 double hc_stribeck_friction(double velocity, double coulomb, double stat, double stribeck_velocity,
                             double tanh_velocity, double viscous);
 double hc_end_stop_force(double position, double velocity, double lower, double upper, double stiffness,

@@ -20,6 +20,9 @@ from tests.hydraulics.reference_integrator import reference_circuit_step
 
 SPEC = DEFAULT_SPEC
 RTOL = 1e-9
+#: against the Python oracle, which integrates the cavitation compliance by adaptive quadrature (the core by
+#: fixed Gauss-Legendre panels, 1e-9 relative)
+RTOL_ORACLE = 1e-8
 
 pytestmark = pytest.mark.skipif(build.load() is None, reason="no C compiler: the compiled path is not built")
 
@@ -73,13 +76,13 @@ def test_compiled_actuation_circuit_matches_reference_oracle(seed):
                 row = dict(zip(lay.output, got[j * len(lay.output):(j + 1) * len(lay.output)].tolist()))
                 err = max(abs(row[n] - ref[n][j]) / max(abs(ref[n][j]), 1e-5 if n.endswith("m3_s") else 1e2)
                           for n in ("force", "pressure_a_pa", "pressure_b_pa", "flow_a_m3_s", "meter_in_flow_m3_s"))
-                assert err <= RTOL, (trial, j, err)
-            assert res.pump_power_w == pytest.approx(ref_totals["pump_power_w"], rel=RTOL, abs=1e-6)
-            np.testing.assert_allclose(res.pressure_a_pa, ref["pressure_a_pa"], rtol=RTOL)
+                assert err <= RTOL_ORACLE, (trial, j, err)
+            assert res.pump_power_w == pytest.approx(ref_totals["pump_power_w"], rel=RTOL_ORACLE, abs=1e-6)
+            np.testing.assert_allclose(res.pressure_a_pa, ref["pressure_a_pa"], rtol=RTOL_ORACLE)
             for s_ref, a in zip(states, nat.actuators):
                 st = a.get_state()
-                assert st.pressure_b_pa == pytest.approx(s_ref[1], rel=RTOL)
-                assert st.spool_velocity_1_s == pytest.approx(s_ref[3], rel=RTOL, abs=1e-9)
+                assert st.pressure_b_pa == pytest.approx(s_ref[1], rel=RTOL_ORACLE)
+                assert st.spool_velocity_1_s == pytest.approx(s_ref[3], rel=RTOL_ORACLE, abs=1e-9)
             p = np.r_[res.pressure_a_pa, res.pressure_b_pa]
             seen["relief"] += int(np.any(np.isclose(p, relief)))
             seen["floor"] += int(np.any(np.isclose(p, floor)))

@@ -49,7 +49,7 @@ class Tree:
                                                                      localPosition=[0.0, 0.0, 0.0]))
                         for k in range(self.n)]
         m.mbs.Assemble()
-        self.cp = make_compiled_coupling(m, SPEC.log.damping, jaw_sync=False)
+        self.cp = make_compiled_coupling(m, SPEC.log.damping)
         self.lib = build.load()
         joints = [SPEC.joint(f.joint) for f in m.frames]
         self.lower = np.array([j.lower for j in joints])

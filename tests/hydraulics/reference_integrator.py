@@ -22,9 +22,11 @@ Valve flows for effective opening x > 0 (P→A, B→T; mirrored for x < 0)::
 
 Time discretization: n = ceil(dt/h_max) equal sub-steps; per sub-step the
 spool is advanced by backward Euler (closed form), then the pressures by
-backward Euler solved with ``newton_iterations`` Newton iterations on the 2×2
-system (the first iteration is the linearly-implicit Euler step), with an
-analytic Jacobian.  Pressures are clipped to the cavitation floor after
+backward Euler on the oil volume balance of each chamber,
+``∫_{p0}^{p} dp'/β(p') = h·net/V`` (the stored volume per chamber volume; here by
+adaptive quadrature, in the core in closed form), solved with
+``newton_iterations`` Newton iterations on the 2×2 system (the first iteration
+is the linearly-implicit Euler step), with an analytic Jacobian.  Pressures are clipped to the cavitation floor after
 each sub-step, and to the relief setting (ideal port relief valves; the spilled
 volume is booked as a throttling loss at p_relief).
 
@@ -34,7 +36,7 @@ Energy bookkeeping per sub-step (pressures relative to tank)::
     E_throttle += Δp_in·Q_in·h + (p_out − p_T)·Q_out·h
     E_leak     += k_i(p_A−p_B)²h + k_sA(p_A−p_T)²h + k_sB(p_B−p_T)²h
     W_hyd      += ((p_A−p_T)a_A − (p_B−p_T)a_B)·v·h
-    E_comp     += Σ_k (p_k − p_T)·(V_k/β_k)·Δp_k
+    E_comp     += Σ_k (p_k − p_T)·V_k·∫_{p0}^{p_k} dp/β
 
 The circuit (:func:`reference_circuit_step`): flow demand at the end-of-step opening, one sharing scale
 s = min(1, Q_max/ΣQ_demand), pump pressure max_i p_req,i within [standby, relief], compensator throttling
@@ -45,6 +47,9 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+
+from scipy.integrate import quad
+from scipy.optimize import brentq
 
 from hydraulics.components import CylinderConfig, MotorConfig, SupplyConfig
 
@@ -190,6 +195,26 @@ def _beta(p: float, vol: float, body: float, vh: float, prm: ChamberParams) -> t
     return beta, beta * beta * dphi / (prm.beta_oil * phi * phi)
 
 
+def _phi(p: float, prm: ChamberParams) -> float:
+    u = min(max((p - prm.p_floor) / (prm.p_transition - prm.p_floor), 0.0), 1.0)
+    return prm.phi_min + (1.0 - prm.phi_min) * u * u * (3.0 - 2.0 * u)
+
+
+def _strain(p0: float, p: float, vol: float, body: float, vh: float, prm: ChamberParams) -> float:
+    """∫_{p0}^{p} dp'/β(p') of one chamber (stored oil volume per chamber volume), the cavitation part by
+    adaptive quadrature."""
+    c = 1.0 / prm.beta_oil + body / (vol * prm.beta_cyl) + vh / (vol * prm.beta_hose)
+    lo, hi = min(p0, p), max(p0, p)
+    extra = 0.0
+    if lo < prm.p_transition:
+        a, b = lo, min(hi, prm.p_transition)
+        for x0, x1 in ((a, min(b, prm.p_floor)), (max(a, prm.p_floor), b)):  # kink of φ at the floor
+            if x1 > x0:
+                extra += quad(lambda x: 1.0 / _phi(x, prm) - 1.0, x0, x1, epsabs=1e-13 * (x1 - x0), epsrel=1e-13, limit=200)[0]
+        extra = extra if p >= p0 else -extra
+    return c * (p - p0) + extra / prm.beta_oil
+
+
 def _q(dp: float, tr: float) -> float:
     return dp / math.sqrt(math.sqrt(dp * dp + tr * tr))
 
@@ -284,15 +309,14 @@ def integrate_step(prm: ChamberParams, pa: float, pb: float, xv: float, xv_dot: 
             qint = kint * (pa - pb)
             net_a = qva - aa * v - qint - ksa * (pa - pt)
             net_b = qvb + ab * v + qint - ksb * (pb - pt)
-            ba, dba = _beta(pa, va, body_a, prm.vh_a, prm)
-            bb, dbb = _beta(pb, vb, body_b, prm.vh_b, prm)
-            ca, cb = ba / va, bb / vb
-            ga = pa - pa0 - h * ca * net_a
-            gb = pb - pb0 - h * cb * net_b
-            j11 = 1.0 - h * (ca * (dqva - kint - ksa) + dba / va * net_a)
-            j12 = -h * ca * kint
-            j21 = -h * cb * kint
-            j22 = 1.0 - h * (cb * (dqvb - kint - ksb) + dbb / vb * net_b)
+            ba, _ = _beta(pa, va, body_a, prm.vh_a, prm)
+            bb, _ = _beta(pb, vb, body_b, prm.vh_b, prm)
+            ga = _strain(pa0, pa, va, body_a, prm.vh_a, prm) - h * net_a / va
+            gb = _strain(pb0, pb, vb, body_b, prm.vh_b, prm) - h * net_b / vb
+            j11 = 1.0 / ba - h * (dqva - kint - ksa) / va
+            j12 = -h * kint / va
+            j21 = -h * kint / vb
+            j22 = 1.0 / bb - h * (dqvb - kint - ksb) / vb
             det = j11 * j22 - j12 * j21
             pa = pa - (j22 * ga - j12 * gb) / det
             pb = pb - (j11 * gb - j21 * ga) / det
@@ -300,15 +324,13 @@ def integrate_step(prm: ChamberParams, pa: float, pb: float, xv: float, xv_dot: 
             pa = prm.p_floor
         if pb < prm.p_floor:
             pb = prm.p_floor
-        ba, _ = _beta(pa, va, body_a, prm.vh_a, prm)
-        bb, _ = _beta(pb, vb, body_b, prm.vh_b, prm)
         # ideal port relief (shock) valves: spill the excess volume to tank at p_relief
         spill_a = spill_b = 0.0
         if pa > prm.p_relief:
-            spill_a = (pa - prm.p_relief) * va / ba
+            spill_a = _strain(prm.p_relief, pa, va, body_a, prm.vh_a, prm) * va
             pa = prm.p_relief
         if pb > prm.p_relief:
-            spill_b = (pb - prm.p_relief) * vb / bb
+            spill_b = _strain(prm.p_relief, pb, vb, body_b, prm.vh_b, prm) * vb
             pb = prm.p_relief
         # bookkeeping at the accepted pressures
         qva, _, qvb, _, qin, dpin, pfed, qout, pout = _valve(prm, x, pa, pb, dp_c)
@@ -327,7 +349,8 @@ def integrate_step(prm: ChamberParams, pa: float, pb: float, xv: float, xv_dot: 
         e_thr += (dpin * qin + (pout - pt) * qout) * h
         e_leak += (qint * (pa - pb) + ksa * (pa - pt) ** 2 + ksb * (pb - pt) ** 2) * h
         w_hyd += ((pa - pt) * aa - (pb - pt) * ab) * v * h
-        e_comp += (pa - pt) * va / ba * (pa - pa0) + (pb - pt) * vb / bb * (pb - pb0)
+        e_comp += ((pa - pt) * va * _strain(pa0, pa, va, body_a, prm.vh_a, prm)
+                   + (pb - pt) * vb * _strain(pb0, pb, vb, body_b, prm.vh_b, prm))
     return StepResult(pa, pb, xv, xv_dot, vol_a / dt, vol_b / dt, p_pump, vol_p / dt, e_pump, e_thr, e_leak,
                       w_hyd, e_comp, x, req)
 
@@ -412,15 +435,23 @@ def _volumes(prm: ChamberParams, s: float) -> tuple[float, float, float, float]:
 def displacement_correction(prm: ChamberParams, pa: float, pb: float, s_predicted: float,
                             s_actual: float) -> tuple[float, float]:
     """Chamber pressures after an actuator displacement the last step did not predict (mass conservation at the
-    actual volumes, within the cavitation floor and the relief)."""
+    actual volumes through ∫dp/β, within the cavitation floor and the relief)."""
     ds = s_actual - s_predicted
     if ds == 0.0:
         return pa, pb
     va, body_a, vb, body_b = _volumes(prm, s_actual)
-    ba, _ = _beta(pa, va, body_a, prm.vh_a, prm)
-    bb, _ = _beta(pb, vb, body_b, prm.vh_b, prm)
-    return (min(max(pa - ba * prm.a_a * ds / va, prm.p_floor), prm.p_relief),
-            min(max(pb + bb * prm.a_b * ds / vb, prm.p_floor), prm.p_relief))
+
+    def solve(p0: float, strain: float, vol: float, body: float, vh: float) -> float:
+        f = lambda p: _strain(p0, p, vol, body, vh, prm) - strain  # noqa: E731 - increasing in p
+        lo, hi = p0 - 1e5, p0 + 1e5
+        while f(lo) > 0.0:
+            lo -= 10.0 * (p0 - lo)
+        while f(hi) < 0.0:
+            hi += 10.0 * (hi - p0)
+        return brentq(f, lo, hi, xtol=1e-12, rtol=1e-15)
+
+    return (min(max(solve(pa, -prm.a_a * ds / va, va, body_a, prm.vh_a), prm.p_floor), prm.p_relief),
+            min(max(solve(pb, prm.a_b * ds / vb, vb, body_b, prm.vh_b), prm.p_floor), prm.p_relief))
 
 
 def oil_stiffness(prm: ChamberParams, pa: float, pb: float, s: float) -> float:

@@ -6,9 +6,11 @@ import math
 
 import numpy as np
 import pytest
-from scipy.integrate import solve_ivp
+from scipy.integrate import quad, solve_ivp
+from scipy.optimize import brentq
 
 from hydraulics import (
+    ActuatorState,
     CylinderConfig,
     FrictionConfig,
     ModelCylinderActuator,
@@ -17,7 +19,8 @@ from hydraulics import (
     SupplyConfig,
     ValveConfig,
 )
-from tests.hydraulics.reference_integrator import params_for, pressure_rates
+from hydraulics.components import cavitation_excess, cavitation_factor
+from tests.hydraulics.reference_integrator import _strain, params_for, pressure_rates
 
 SUPPLY = SupplyConfig()  # 24 MPa, relief 26 MPa, margin 2 MPa, 180 l/min, tank 0.1 MPa
 B_OIL, B_CYL, B_HOSE = 1.65e9, 2.1e11, 7.0e8
@@ -237,3 +240,48 @@ def test_motor_steady_speed_and_stall_torque(mass_load):
     assert w_end == pytest.approx(expected, rel=0.02)
     st = act.equilibrium_state(5e3, 0.0)
     assert 20.0 * d * (st.pressure_a_pa - st.pressure_b_pa) == pytest.approx(5e3)
+
+
+def test_cavitation_excess_matches_adaptive_quadrature():
+    fluid = cylinder().fluid
+    phi = lambda p: cavitation_factor(p, fluid)[0]  # noqa: E731
+    fl, tr = fluid.cavitation_floor_pa, fluid.cavitation_transition_pa
+    pressures = (0.5 * fl, fl, 6e3, 2e4, 1e5, 3e5, tr, 2e6)
+    for p0 in pressures:
+        for p in pressures:
+            lo, hi = min(p0, p), max(p0, p)
+            want = 0.0
+            for x0, x1 in ((lo, min(hi, fl)), (max(lo, fl), min(hi, tr))):
+                if x1 > x0:
+                    want += quad(lambda x: 1.0 / phi(x) - 1.0, x0, x1, epsabs=1e-10, epsrel=1e-13, limit=200)[0]
+            want = want if p >= p0 else -want
+            assert cavitation_excess(p0, p, fluid) == pytest.approx(want, rel=1e-8, abs=1e-6), (p0, p)
+
+
+@pytest.mark.parametrize("max_substep_s", [1e-3, 1e-4])
+def test_closed_chamber_through_cavitation_transition_follows_volume_law(max_substep_s):
+    """Valve closed, no leakage: the rod pulled out by 0.2 mm drives chamber A from 0.4 MPa deep into the
+    cavitation transition (β down to a few % of the oil's). The core integrates the oil volume balance in ∫dp/β,
+    so chamber A follows the volume law ∫_{p0}^{p} dp/β = −ln(V/V0) whatever the sub-step (a backward-Euler
+    β(p_end)·dV/V drifts from it by a sub-step-dependent amount in the transition), and pushed back it returns to
+    its start pressure (no hysteresis: no energy gained or lost by a chamber ringing through the transition)."""
+    cfg = cylinder(internal_leakage_m3_s_pa=0.0, max_substep_s=max_substep_s, newton_iterations=6,
+                   valve=ValveConfig(rated_flow_m3_s=50 / 60000.0, spool_leakage_m3_s_pa=0.0))
+    act = ModelCylinderActuator(cfg, SUPPLY)
+    p0 = (0.4e6, 1.0e6)
+    act.reset(ActuatorState(p0[0], p0[1]))
+    s, v, dt, n = 0.3, 0.01, 2e-3, 10
+    for k in range(n):
+        out = act.step(0.0, s + k * v * dt, v, dt)
+    p_far = out.pressure_a_pa
+    assert cfg.fluid.cavitation_floor_pa < p_far < 0.2 * cfg.fluid.cavitation_transition_pa
+    prm = params_for(cfg, SUPPLY)
+    body = lambda x: prm.body_a0 + prm.body_a_slope * x  # noqa: E731
+    s_far = s + n * v * dt
+    v0, v1 = prm.vh_a + body(s), prm.vh_a + body(s_far)
+    p_law = brentq(lambda p: _strain(p0[0], p, v1, body(s_far), prm.vh_a, prm) + math.log(v1 / v0), 1e3, p0[0])
+    assert abs(p_far - p_law) < 1e-3 * (p0[0] - p_law)
+    for k in range(n):
+        out = act.step(0.0, s + (n - k) * v * dt, -v, dt)
+    assert out.pressure_a_pa == pytest.approx(p0[0], rel=1e-4)  # O(dV^2) of the end-of-sub-step volume only
+    assert out.pressure_b_pa == pytest.approx(p0[1], rel=1e-4)

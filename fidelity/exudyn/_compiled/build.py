@@ -35,6 +35,8 @@ LIBRARY = CLibrary("forwarder_compiled", sources=(core.CORE_SOURCE, *(SRC_DIR / 
 
 _dp = ctypes.POINTER(ctypes.c_double)
 _ip = ctypes.POINTER(ctypes.c_int)
+#: doubles per function state block (the core's HC_NSTATE; checked against its layout when the library loads)
+NSTATE = 6
 
 
 # ---------------------------------------------------------------- ctypes mirrors of forwarder_compiled.h (same order)
@@ -43,7 +45,8 @@ class FwdActuation(ctypes.Structure):
                 ("lift", _dp), ("tilt", _dp), ("lift_dead", ctypes.c_double),
                 ("tilt_dead", ctypes.c_double), ("lever", ctypes.c_double), ("ff_gain", ctypes.c_double),
                 ("jaw_lower", _dp), ("tau_servo", _dp), ("speed_ext", _dp), ("speed_ret", _dp),
-                ("qd_start", _dp), ("vel_start", _dp), ("friction", _dp), ("secant", _dp)]
+                ("qd_start", _dp), ("vel_start", _dp), ("friction", _dp), ("secant", _dp),
+                ("arm_last", ctypes.c_double * 6), ("vel_last", ctypes.c_double * 6)]
 
 
 class FwdContact(ctypes.Structure):
@@ -70,13 +73,13 @@ class FwdCoupling(ctypes.Structure):
 
 
 class FwdPrestep(ctypes.Structure):
-    _fields_ = [("coupling", ctypes.POINTER(FwdCoupling)), ("act", ctypes.POINTER(FwdActuation)), ("p0", _dp),
-                ("d0", _dp), ("jaw_a", ctypes.c_int), ("jaw_b", ctypes.c_int), ("control_dt", ctypes.c_double),
-                ("t0", ctypes.c_double), ("goal_prev", ctypes.c_double * 7), ("goal", ctypes.c_double * 7),
+    _fields_ = [("coupling", ctypes.POINTER(FwdCoupling)), ("act", ctypes.POINTER(FwdActuation)), ("d0", _dp),
+                ("control_dt", ctypes.c_double), ("rate_tolerance", ctypes.c_double), ("t0", ctypes.c_double), ("goal_prev", ctypes.c_double * 7), ("goal", ctypes.c_double * 7),
                 ("start_t", ctypes.c_double), ("prev_t", ctypes.c_double), ("start_qd", ctypes.c_double * 9),
                 ("prev_qd", ctypes.c_double * 9), ("goal_now", ctypes.c_double * 7),
                 ("goal_rate", ctypes.c_double * 7), ("energy_j", ctypes.c_double),
-                ("max_pressure_pa", ctypes.c_double)]
+                ("max_pressure_pa", ctypes.c_double), ("snap_states", ctypes.c_double * (6 * NSTATE)),
+                ("snap_energy_j", ctypes.c_double), ("snap_max_pressure_pa", ctypes.c_double)]
 
 
 #: length of the fwd_coupling output before the contact output (forwarder_compiled.h)
@@ -111,7 +114,7 @@ def _declare(lib: ctypes.CDLL) -> ctypes.CDLL:
     vp, d, i = ctypes.c_void_p, ctypes.c_double, ctypes.c_int
     lib.fwd_actuation_step.argtypes = [vp, vp, vp, vp, vp, vp, d, vp]
     lib.fwd_actuation_step.restype = i
-    lib.fwd_actuation_inputs.argtypes = [vp] * 10
+    lib.fwd_actuation_inputs.argtypes = [vp] * 6 + [d] + [vp] * 4
     lib.fwd_actuation_inputs.restype = None
     lib.fwd_actuation_outputs.argtypes = [vp] * 6
     lib.fwd_actuation_outputs.restype = None
@@ -123,7 +126,7 @@ def _declare(lib: ctypes.CDLL) -> ctypes.CDLL:
     lib.fwd_joint_forces.restype = None
     lib.fwd_coupling.argtypes = [vp, vp, vp, d, vp, vp]
     lib.fwd_coupling.restype = None
-    lib.fwd_joint_pd.argtypes = [i, vp, vp, vp, i, i] + [vp] * 4 + [d, vp]
+    lib.fwd_joint_pd.argtypes = [i] + [vp] * 7
     lib.fwd_joint_pd.restype = None
     lib.fwd_prestep_begin.argtypes = [vp, vp, vp, d, d, vp, vp]
     lib.fwd_prestep_begin.restype = None
@@ -131,6 +134,12 @@ def _declare(lib: ctypes.CDLL) -> ctypes.CDLL:
     lib.fwd_prestep_end.restype = None
     lib.fwd_prestep.argtypes = [vp, vp, vp, d, d, vp, vp, vp, vp, vp]
     lib.fwd_prestep.restype = i
+    lib.fwd_prestep_defect.argtypes = [vp, vp]
+    lib.fwd_prestep_defect.restype = d
+    lib.fwd_prestep_restart.argtypes = [vp, vp, vp]
+    lib.fwd_prestep_restart.restype = None
+    lib.fwd_prestep_redo.argtypes = [vp, vp, d, vp, vp, vp, vp]
+    lib.fwd_prestep_redo.restype = i
     return lib
 
 
@@ -145,6 +154,8 @@ def load() -> ctypes.CDLL | None:
         _TRIED = True
         try:
             _LIB = _declare(ctypes.CDLL(str(build())))
+            if len(core.layout().state) != NSTATE:
+                raise CompiledBuildError(f"the core's state has {len(core.layout().state)} fields, FwdPrestep {NSTATE}")
         except (CompiledBuildError, OSError) as exc:
             warnings.warn(f"fidelity.exudyn._compiled: compiled hot path unavailable, using the numpy reference code "
                           f"({exc})", RuntimeWarning, stacklevel=2)

@@ -1,7 +1,8 @@
 /* Compiled co-simulation glue of one Exudyn coupling step: joint/log state from the ODE2 coordinates, link
  * states, penalty contact, the contact's generalized joint forces, the log's rolling resistance, the passive
  * joint stops and the jaw synchronization targets.  Same formulas as ExudynForwarderModel.log_state /
- * apply_contact_and_damping / contact_joint_forces / passive_limit_torque / jaw_sync_targets (the reference).
+ * apply_contact_and_damping / contact_joint_forces / passive_limit_torque / set_joint_pd and ExudynWorld._prestep /
+ * _postnewton (the reference).
  */
 #include "forwarder_compiled.h"
 
@@ -78,28 +79,17 @@ void fwd_coupling(const FwdCoupling *k, const double *c, const double *v, double
     }
 }
 
-void fwd_joint_pd(int n, const double *p0, const double *d0, const double *sign, int jaw_a, int jaw_b,
-                  const double *stiffness, const double *damping, const double *q, const double *qd, double dt,
-                  double *out) {
+void fwd_joint_pd(int n, const double *d0, const double *sign, const double *stiffness, const double *damping,
+                  const double *q_ref, const double *qd_ref, double *out) {
     /* out: P (n), D (n), position offsets (n), velocity offsets (n) of the tree's joint P/D control (Exudyn sign):
-     * the permanent part plus the linearized friction/end stops, all pulling towards the end-of-step point
-     * (q + qd dt, qd) with qd the predicted end-of-step rates; the jaw synchronization pulls the jaws jaw_a, jaw_b
-     * (-1: none) towards their mean at that point. As ExudynForwarderModel.set_joint_pd with
-     * jaw_sync_targets(q + qd dt, qd). */
+     * the permanent joint damping plus the linearized actuators (oil column, friction, end stops), pulling towards
+     * their evaluation point (q_ref, qd_ref), as ExudynForwarderModel.set_joint_pd */
     double *p = out, *d = out + n, *off = out + 2 * n, *voff = out + 3 * n;
-    double qm = 0.0, vm = 0.0;
-    if (jaw_a >= 0) {
-        vm = 0.5 * (qd[jaw_a] + qd[jaw_b]);
-        qm = 0.5 * (q[jaw_a] + q[jaw_b]) + vm * dt;
-    }
     for (int i = 0; i < n; ++i) {
-        const int jaw = jaw_a >= 0 && (i == jaw_a || i == jaw_b);
-        const double off_sync = jaw ? sign[i] * qm : 0.0, voff_sync = jaw ? sign[i] * vm : 0.0;
-        p[i] = p0[i] + stiffness[i];
+        p[i] = stiffness[i];
         d[i] = d0[i] + damping[i];
-        off[i] = stiffness[i] > 0.0 ? (p0[i] * off_sync + stiffness[i] * sign[i] * (q[i] + qd[i] * dt)) / p[i]
-                                    : off_sync;
-        voff[i] = damping[i] > 0.0 ? (d0[i] * voff_sync + damping[i] * sign[i] * qd[i]) / d[i] : voff_sync;
+        off[i] = stiffness[i] > 0.0 ? sign[i] * q_ref[i] : 0.0;
+        voff[i] = damping[i] > 0.0 ? damping[i] * sign[i] * qd_ref[i] / d[i] : 0.0;
     }
 }
 
@@ -117,6 +107,11 @@ void fwd_prestep_begin(FwdPrestep *s, const double *c, const double *v, double t
         memcpy(s->start_qd, qd, sizeof s->start_qd);
     }
     memcpy(s->act->qd_start, qd, 9 * sizeof(double));
+    /* the corrector's restart point */
+    if (s->act->states)
+        for (int k = 0; k < 6; ++k) memcpy(s->snap_states + k * HC_NSTATE, s->act->states[k], HC_NSTATE * sizeof(double));
+    s->snap_energy_j = s->energy_j;
+    s->snap_max_pressure_pa = s->max_pressure_pa;
     if (!isnan(s->prev_t) && t_start > s->prev_t) {
         const double r = h / (t_start - s->prev_t);
         for (int i = 0; i < 9; ++i) qd[i] = (qd[i] - s->prev_qd[i]) * r + qd[i];
@@ -135,13 +130,50 @@ void fwd_prestep_end(FwdPrestep *s, const double *cpl_out, const double *act_out
     const double *q = cpl_out, *qd = cpl_out + 9, *ctau = cpl_out + 24, *ptau = cpl_out + 33;
     s->energy_j += act_out[27] * h;
     if (act_out[34] > s->max_pressure_pa) s->max_pressure_pa = act_out[34];
-    for (int i = 0; i < 9; ++i) out[i] = k->sign[i] * (act_out[i] + ptau[i] + ctau[i]);
-    fwd_joint_pd(9, s->p0, s->d0, k->sign, s->jaw_a, s->jaw_b, act_out + 35, act_out + 44, q, qd, h, out + 9);
+    double q_ref[9];
+    for (int i = 0; i < 9; ++i) {
+        out[i] = k->sign[i] * (act_out[i] + ptau[i] + ctau[i]);
+        q_ref[i] = q[i] + 0.5 * (s->act->qd_start[i] + qd[i]) * h; /* where the actuators ended the step */
+    }
+    fwd_joint_pd(9, s->d0, k->sign, act_out + 35, act_out + 44, q_ref, qd, out + 9);
 }
 
 int fwd_prestep(FwdPrestep *s, const double *c, const double *v, double t_start, double h,
                 const double *valve_override, double *link_states, double *cpl_out, double *act_out, double *out) {
     fwd_prestep_begin(s, c, v, t_start, h, link_states, cpl_out);
+    const int rc = fwd_actuation_step(s->act, s->goal_now, s->goal_rate, cpl_out, cpl_out + 9, valve_override, h,
+                                      act_out);
+    if (rc != HC_OK) return rc;
+    fwd_prestep_end(s, cpl_out, act_out, h, out);
+    return HC_OK;
+}
+
+double fwd_prestep_defect(const FwdPrestep *s, const double *v) {
+    if (!(s->rate_tolerance < INFINITY)) return 0.0;
+    const FwdCoupling *k = s->coupling;
+    const FwdActuation *a = s->act;
+    double qd[9], miss = 0.0;
+    for (int i = 0; i < 9; ++i) qd[i] = k->sign[i] * v[k->ltg[i]];
+    static const int joint[5] = {0, 1, 2, 3, 6};
+    for (int f = 0; f < 6; ++f) {
+        const double solved = f < 5 ? a->arm_last[f] * qd[joint[f]] : a->arm_last[5] * (qd[7] + qd[8]);
+        miss = fmax(miss, fabs(solved - a->vel_last[f]));
+    }
+    return miss / s->rate_tolerance;
+}
+
+void fwd_prestep_restart(FwdPrestep *s, const double *v, double *cpl_out) {
+    const FwdCoupling *k = s->coupling;
+    if (s->act->states)
+        for (int f = 0; f < 6; ++f) memcpy(s->act->states[f], s->snap_states + f * HC_NSTATE, HC_NSTATE * sizeof(double));
+    s->energy_j = s->snap_energy_j;
+    s->max_pressure_pa = s->snap_max_pressure_pa;
+    for (int i = 0; i < 9; ++i) cpl_out[9 + i] = k->sign[i] * v[k->ltg[i]];
+}
+
+int fwd_prestep_redo(FwdPrestep *s, const double *v, double h, const double *valve_override, double *cpl_out,
+                     double *act_out, double *out) {
+    fwd_prestep_restart(s, v, cpl_out);
     const int rc = fwd_actuation_step(s->act, s->goal_now, s->goal_rate, cpl_out, cpl_out + 9, valve_override, h,
                                       act_out);
     if (rc != HC_OK) return rc;

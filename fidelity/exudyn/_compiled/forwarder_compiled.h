@@ -28,21 +28,25 @@ typedef struct {
     const double *friction;  /* (6, 5) seal friction per function: coulomb, static, Stribeck and tanh velocity,
                               * viscous (the core's hc_stribeck_friction) */
     const double *secant;    /* (6) 1 = the function's friction is known here (secant damping), 0 = an FMU's */
+    double arm_last[6];      /* lever arms d actuator / d joint of the last step (fwd_actuation_outputs) */
+    double vel_last[6];      /* actuator rates the last step moved the actuators at (fwd_actuation_outputs) */
 } FwdActuation;
 
 /* kinematics + servo + hydraulic circuit step (hc_circuit_step) + joint torques; out (53): tau (9), force (6),
  * p_A (6), p_B (6), pump power, valve (6), max chamber pressure, joint stiffness (9), joint damping (9).  qd: the
- * joint rates the actuators are linearized at (the predicted end-of-step rates); valve_override NULL = servo layer.
- * Returns the core's code (HC_OK = 0). */
-int fwd_actuation_step(const FwdActuation *a, const double *goal, const double *goal_rate, const double *q,
+ * joint rates the actuators move at and are linearized about (the predicted end-of-step rates); the actuators
+ * start from q + (qd_start - qd) dt / 2, so that they end the step where the trapezoidal rule puts the joints,
+ * q + (qd_start + qd) dt / 2 (the servo layer reads q); valve_override NULL = servo layer.  Returns the core's
+ * code (HC_OK = 0). */
+int fwd_actuation_step(FwdActuation *a, const double *goal, const double *goal_rate, const double *q,
                        const double *qd, const double *valve_override, double dt, double *out);
 /* the two halves of fwd_actuation_step around the circuit step, for a circuit stepped elsewhere (the circuit
  * FMU): kinematics + servo layer -> u, pos, vel, arm (6 each; and a->vel_start); the circuit's outputs res (the
  * core's layout: per function HC_NOUT, then HC_NTOTAL) at the rates vel -> out (as fwd_actuation_step's) */
 void fwd_actuation_inputs(const FwdActuation *a, const double *goal, const double *goal_rate, const double *q,
-                          const double *qd, const double *valve_override, double *u, double *pos, double *vel,
-                          double *arm);
-void fwd_actuation_outputs(const FwdActuation *a, const double *res, const double *u, const double *arm,
+                          const double *qd, const double *valve_override, double dt, double *u, double *pos,
+                          double *vel, double *arm);
+void fwd_actuation_outputs(FwdActuation *a, const double *res, const double *u, const double *arm,
                            const double *vel, double *out);
 
 typedef struct {
@@ -117,10 +121,10 @@ typedef struct {
  * fwd_contact output. */
 void fwd_coupling(const FwdCoupling *k, const double *c, const double *v, double dt, double *link_states,
                   double *out);
-/* The kinematic tree's joint P/D control vectors for the next step (coupling.c). */
-void fwd_joint_pd(int n, const double *p0, const double *d0, const double *sign, int jaw_a, int jaw_b,
-                  const double *stiffness, const double *damping, const double *q, const double *qd, double dt,
-                  double *out);
+/* The kinematic tree's joint P/D control vectors for the next step (coupling.c): out = P (n), D (n), position
+ * offsets (n), velocity offsets (n), Exudyn sign; d0 the permanent joint damping (zero velocity offset). */
+void fwd_joint_pd(int n, const double *d0, const double *sign, const double *stiffness, const double *damping,
+                  const double *q_ref, const double *qd_ref, double *out);
 /* One pre-step hook of a world on a hydraulic back-end (the compiled ExudynWorld._prestep): the coupling glue,
  * the end-of-step joint rates predicted from the last accepted step (ExudynWorld.predicted_rate), the goal ramp,
  * the actuation and the tree's joint inputs, in one call around the core's circuit step (fwd_prestep) or in two
@@ -128,9 +132,10 @@ void fwd_joint_pd(int n, const double *p0, const double *d0, const double *sign,
 typedef struct {
     const FwdCoupling *coupling;
     FwdActuation *act;       /* fwd_prestep_begin writes the actual start-of-step rates to act->qd_start */
-    const double *p0, *d0;   /* (9) permanent joint P/D (joint damping, jaw synchronization) */
-    int jaw_a, jaw_b;        /* jaw links of the synchronization; -1 = none */
+    const double *d0;        /* (9) permanent joint damping (N m s/rad, N s/m) */
     double control_dt;       /* s, the goal ramp's period */
+    double rate_tolerance;   /* corrector: re-evaluate a step whose solved actuator rates miss the predicted ones
+                              * by more than this (m/s | rad/s; INFINITY: never) */
     double t0;               /* s, start of the current control period */
     double goal_prev[7], goal[7];
     /* state of the rate prediction: start time / rates of the pending and of the last accepted step (NAN: none) */
@@ -139,6 +144,10 @@ typedef struct {
     double goal_now[7], goal_rate[7];
     double energy_j;         /* pump energy since the last reset of this field (J) */
     double max_pressure_pa;  /* highest chamber pressure seen (Pa) */
+    /* start of the pending step, for the corrector: the actuators' core states (act->states, when not NULL),
+     * energy and peak pressure */
+    double snap_states[6 * HC_NSTATE];
+    double snap_energy_j, snap_max_pressure_pa;
 } FwdPrestep;
 
 /* before the actuators: fwd_coupling into cpl_out, then cpl_out's qd replaced by the predicted end-of-step rates,
@@ -151,4 +160,15 @@ void fwd_prestep_end(FwdPrestep *s, const double *cpl_out, const double *act_out
 /* begin + fwd_actuation_step (servo layer, or valve_override when not NULL) + end; the core's code */
 int fwd_prestep(FwdPrestep *s, const double *c, const double *v, double t_start, double h,
                 const double *valve_override, double *link_states, double *cpl_out, double *act_out, double *out);
+/* The corrector (ExudynWorld._postnewton): the largest miss |v_solved - v_moved| / rate_tolerance over the six
+ * actuators, v_solved from the solver's ODE2 velocities v (Exudyn layout) at the arms of the step; 0 when the
+ * tolerance is INFINITY. */
+double fwd_prestep_defect(const FwdPrestep *s, const double *v);
+/* back to the start of the pending step (core states, energy, peak pressure) with cpl_out's rates set to the
+ * solved ones (from v), for the actuators to be evaluated again (fwd_prestep_redo, or an FMU between this and
+ * fwd_prestep_end) */
+void fwd_prestep_restart(FwdPrestep *s, const double *v, double *cpl_out);
+/* restart + fwd_actuation_step + end; the core's code */
+int fwd_prestep_redo(FwdPrestep *s, const double *v, double h, const double *valve_override, double *cpl_out,
+                     double *act_out, double *out);
 #endif

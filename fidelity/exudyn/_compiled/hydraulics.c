@@ -45,18 +45,20 @@ static void cylinder_length(const double *g, double q, double *length, double *a
 }
 
 void fwd_actuation_inputs(const FwdActuation *a, const double *goal, const double *goal_rate, const double *q,
-                          const double *qd, const double *valve_override, double *u, double *pos, double *vel,
-                          double *arm) {
-    double L;
+                          const double *qd, const double *valve_override, double dt, double *u, double *pos,
+                          double *vel, double *arm) {
+    double L, qe[9];
+    /* the actuators start where moving at qd ends the step at the trapezoidal point (HydraulicActuation.step) */
+    for (int i = 0; i < 9; ++i) qe[i] = q[i] + 0.5 * (a->qd_start[i] - qd[i]) * dt;
     for (int k = 0; k < 6; ++k) arm[k] = 1.0;
-    pos[0] = q[0]; vel[0] = qd[0];
-    cylinder_length(a->lift, q[1], &L, &arm[1]);
+    pos[0] = qe[0]; vel[0] = qd[0];
+    cylinder_length(a->lift, qe[1], &L, &arm[1]);
     pos[1] = L - a->lift_dead; vel[1] = arm[1] * qd[1];
-    cylinder_length(a->tilt, q[2], &L, &arm[2]);
+    cylinder_length(a->tilt, qe[2], &L, &arm[2]);
     pos[2] = L - a->tilt_dead; vel[2] = arm[2] * qd[2];
-    pos[3] = q[3]; vel[3] = qd[3];
-    pos[4] = q[6]; vel[4] = qd[6];
-    pos[5] = a->lever * ((q[7] - a->jaw_lower[0]) + (q[8] - a->jaw_lower[1]));
+    pos[3] = qe[3]; vel[3] = qd[3];
+    pos[4] = qe[6]; vel[4] = qd[6];
+    pos[5] = a->lever * ((qe[7] - a->jaw_lower[0]) + (qe[8] - a->jaw_lower[1]));
     vel[5] = a->lever * (qd[7] + qd[8]);
     arm[5] = a->lever;
     const double *qs = a->qd_start;
@@ -89,9 +91,13 @@ static double secant_correction(const double *fr, double v0, double v1) {
     return tangent - secant;
 }
 
-void fwd_actuation_outputs(const FwdActuation *a, const double *res, const double *u, const double *arm,
+void fwd_actuation_outputs(FwdActuation *a, const double *res, const double *u, const double *arm,
                            const double *vel, double *out) {
     double *tau = out;
+    for (int k = 0; k < 6; ++k) {
+        a->arm_last[k] = arm[k];
+        a->vel_last[k] = vel[k];
+    }
     for (int i = 0; i < 9; ++i) tau[i] = 0.0;
     static const int joint[5] = {0, 1, 2, 3, 6};
     for (int k = 0; k < 5; ++k) tau[joint[k]] = res[k * HC_NOUT + HC_OUT_force] * arm[k];
@@ -128,12 +134,12 @@ void fwd_actuation_outputs(const FwdActuation *a, const double *res, const doubl
     }
 }
 
-int fwd_actuation_step(const FwdActuation *a, const double *goal, const double *goal_rate, const double *q,
+int fwd_actuation_step(FwdActuation *a, const double *goal, const double *goal_rate, const double *q,
                        const double *qd, const double *valve_override, double dt, double *out) {
     /* out: tau (9), force (6), p_A (6), p_B (6), pump power, valve (6), max pressure, joint stiffness (9), joint
      * damping (9) */
     double u[6], pos[6], vel[6], arm[6];
-    fwd_actuation_inputs(a, goal, goal_rate, q, qd, valve_override, u, pos, vel, arm);
+    fwd_actuation_inputs(a, goal, goal_rate, q, qd, valve_override, dt, u, pos, vel, arm);
     const int rc = hc_circuit_step(a->circuit, a->states, u, pos, vel, dt, a->circuit_out);
     if (rc != HC_OK) return rc;
     fwd_actuation_outputs(a, a->circuit_out, u, arm, vel, out);

@@ -2,8 +2,8 @@
 
 Reference: ``hydraulics/_core/core.c`` (``hc_circuit_step`` and the laws it is made of). This file is the second
 implementation of that model, forced by the hardware (the C core runs on the host, the batched env on the GPU): the
-same equations in the same order and the same discretization (spool backward Euler, chambers by backward Euler with
-Newton on the 2×2 system per sub-step, cavitation floor, ideal port relief, flow sharing from the end-of-step
+same equations in the same order and the same discretization (spool backward Euler, chambers by backward Euler on the
+oil volume balance in ∫dp/β with Newton on the 2×2 system per sub-step, cavitation floor, ideal port relief, flow sharing from the end-of-step
 demands, pump pressure = highest requirement, compensator throttling, Stribeck friction, cushioned end stops, the
 mass-conserving displacement correction and the force slopes). Every function below is named after its C
 counterpart. ``tests/fidelity/test_hydraulics_warp.py`` binds the two: same inputs → same pressures, forces,
@@ -85,6 +85,9 @@ def _build(scalar, module: str) -> SimpleNamespace:  # noqa: C901 - one literal 
     T_SCALE, T_PP, T_QP, T_EP, T_PW = (T[n] for n in ("flow_scale", "pump_pressure_pa", "pump_flow_m3_s",
                                                       "pump_energy_j", "pump_power_w"))
     ZERO, HALF, ONE, TWO, THREE, SIX = (scalar(v) for v in (0.0, 0.5, 1.0, 2.0, 3.0, 6.0))
+    PANELS, GX0, GW0, GW1 = scalar(64.0), scalar(0.7745966692414834), scalar(0.5555555555555556), \
+        scalar(0.8888888888888888)  # hc_cavitation_excess: 3-point Gauss-Legendre panels per transition span
+    TOL_REL, TOL_ABS = scalar(1e-12), scalar(1e-9)  # chamber_pressure's Newton
     EPS_SUB = scalar(1e-9)
     wp.get_module(module).options["enable_backward"] = False
 
@@ -135,6 +138,39 @@ def _build(scalar, module: str) -> SimpleNamespace:  # noqa: C901 - one literal 
             return phi_min, ZERO
         k = ONE - phi_min
         return phi_min + k * u * u * (THREE - TWO * u), k * SIX * u * (ONE - u) / span
+
+    @func
+    def hc_cavitation_excess(p0_pa: scalar, p_pa: scalar, floor_pa: scalar, transition_pa: scalar, phi_min: scalar):
+        sign = ONE
+        if p_pa < p0_pa:
+            sign = -ONE
+        lo = wp.min(p0_pa, p_pa)
+        hi = wp.max(p0_pa, p_pa)
+        span = transition_pa - floor_pa
+        k = ONE - phi_min
+        total = ZERO
+        if lo < floor_pa:
+            total += (wp.min(hi, floor_pa) - lo) * (ONE / phi_min - ONE)
+        a = wp.max(lo, floor_pa)
+        b = wp.min(hi, transition_pa)
+        if b > a and k > ZERO:
+            n = int(wp.ceil(PANELS * (b - a) / span))
+            if n < 1:
+                n = 1
+            w = (b - a) / scalar(n)
+            for i in range(n):
+                mid = a + (scalar(i) + HALF) * w
+                for j in range(3):
+                    x = GX0
+                    gw = GW0
+                    if j == 1:
+                        x = ZERO
+                        gw = GW1
+                    if j == 2:
+                        x = -GX0
+                    u = (mid + HALF * w * x - floor_pa) / span
+                    total += HALF * w * gw * (ONE / (phi_min + k * u * u * (THREE - TWO * u)) - ONE)
+        return sign * total
 
     @func
     def hc_bulk_modulus(phi: scalar, dphi_dp: scalar, body_volume_m3: scalar, hose_volume_m3: scalar, oil_pa: scalar,
@@ -223,6 +259,31 @@ def _build(scalar, module: str) -> SimpleNamespace:  # noqa: C901 - one literal 
         return hc_bulk_modulus(phi, dphi, body, hose, P[k, OIL], P[k, WALL], P[k, HOSE_MOD])
 
     @func
+    def chamber_strain(P: wp.array2d(dtype=scalar), k: int, p0: scalar, p: scalar, body: scalar, hose: scalar):
+        if p == p0:
+            return ZERO
+        vol = body + hose
+        e = P[k, OIL]
+        c = ONE / e + body / (vol * P[k, WALL]) + hose / (vol * P[k, HOSE_MOD])
+        strain = c * (p - p0)
+        if p < P[k, CAV_TR] or p0 < P[k, CAV_TR]:
+            strain += hc_cavitation_excess(p0, p, P[k, CAV_FLOOR], P[k, CAV_TR], P[k, PHI_MIN]) / e
+        return strain
+
+    @func
+    def chamber_pressure(P: wp.array2d(dtype=scalar), k: int, p0: scalar, strain: scalar, body: scalar,
+                         hose: scalar):
+        b0, d0 = chamber_beta(P, k, p0, body, hose)
+        p = p0 + b0 * strain
+        for it in range(8):
+            bp, dp = chamber_beta(P, k, p, body, hose)
+            step = (chamber_strain(P, k, p0, p, body, hose) - strain) * bp
+            p = p - step
+            if wp.abs(step) <= TOL_REL * wp.abs(p) + TOL_ABS:
+                break
+        return p
+
+    @func
     def substeps(P: wp.array2d(dtype=scalar), k: int, dt: scalar):
         n = int(wp.ceil(dt / P[k, MAX_SUB] - EPS_SUB))
         if n < 1:
@@ -284,10 +345,10 @@ def _build(scalar, module: str) -> SimpleNamespace:  # noqa: C901 - one literal 
                 cba, cbb = chamber_volumes(P, k, pred + ds)
                 cva = P[k, HOSE_A] + cba
                 cvb = P[k, HOSE_B] + cbb
-                cbeta_a, cd = chamber_beta(P, k, pa, cba, P[k, HOSE_A])
-                cbeta_b, cd2 = chamber_beta(P, k, pb, cbb, P[k, HOSE_B])
-                pa_c = wp.min(wp.max(pa - cbeta_a * P[k, AREA_A] * ds / cva, P[k, CAV_FLOOR]), prel)
-                pb = wp.min(wp.max(pb + cbeta_b * P[k, AREA_B] * ds / cvb, P[k, CAV_FLOOR]), prel)
+                pa_c = chamber_pressure(P, k, pa, -P[k, AREA_A] * ds / cva, cba, P[k, HOSE_A])
+                pb_c = chamber_pressure(P, k, pb, P[k, AREA_B] * ds / cvb, cbb, P[k, HOSE_B])
+                pa_c = wp.min(wp.max(pa_c, P[k, CAV_FLOOR]), prel)
+                pb = wp.min(wp.max(pb_c, P[k, CAV_FLOOR]), prel)
                 pa = pa_c
         # integrate
         n, h = substeps(P, k, dt)
@@ -334,14 +395,12 @@ def _build(scalar, module: str) -> SimpleNamespace:  # noqa: C901 - one literal 
                 net_b = qvb + ab * v + qint - ksb * (pb - pt)
                 ba, dba = chamber_beta(P, k, pa, body_a, hose_a)
                 bb, dbb = chamber_beta(P, k, pb, body_b, hose_b)
-                ca = ba / va
-                cb = bb / vb
-                ga = pa - pa0 - h * ca * net_a
-                gb = pb - pb0 - h * cb * net_b
-                j11 = ONE - h * (ca * (dqva - kint - ksa) + dba / va * net_a)
-                j12 = -h * ca * kint
-                j21 = -h * cb * kint
-                j22 = ONE - h * (cb * (dqvb - kint - ksb) + dbb / vb * net_b)
+                ga = chamber_strain(P, k, pa0, pa, body_a, hose_a) - h * net_a / va
+                gb = chamber_strain(P, k, pb0, pb, body_b, hose_b) - h * net_b / vb
+                j11 = ONE / ba - h * (dqva - kint - ksa) / va
+                j12 = -h * kint / va
+                j21 = -h * kint / vb
+                j22 = ONE / bb - h * (dqvb - kint - ksb) / vb
                 det = j11 * j22 - j12 * j21
                 pa_new = pa - (j22 * ga - j12 * gb) / det
                 pb = pb - (j11 * gb - j21 * ga) / det
@@ -351,15 +410,13 @@ def _build(scalar, module: str) -> SimpleNamespace:  # noqa: C901 - one literal 
                 pa = pfl
             if pb < pfl:
                 pb = pfl
-            ba2, dba2 = chamber_beta(P, k, pa, body_a, hose_a)
-            bb2, dbb2 = chamber_beta(P, k, pb, body_b, hose_b)
             spill_a = ZERO
             spill_b = ZERO
             if pa > prel:
-                spill_a = (pa - prel) * va / ba2
+                spill_a = chamber_strain(P, k, prel, pa, body_a, hose_a) * va
                 pa = prel
             if pb > prel:
-                spill_b = (pb - prel) * vb / bb2
+                spill_b = chamber_strain(P, k, prel, pb, body_b, hose_b) * vb
                 pb = prel
             # bookkeeping at the accepted pressures
             qva, dqva, qvb, dqvb, qin, dpin, pfed, qout, pout = valve(P, k, pt, prel, x, pa, pb, dp_c)
@@ -376,7 +433,8 @@ def _build(scalar, module: str) -> SimpleNamespace:  # noqa: C901 - one literal 
             e_thr += (dpin * qin + (pout - pt) * qout) * h
             e_leak += (qint * (pa - pb) + ksa * (pa - pt) * (pa - pt) + ksb * (pb - pt) * (pb - pt)) * h
             w_hyd += ((pa - pt) * aa - (pb - pt) * ab) * v * h
-            e_comp += (pa - pt) * va / ba2 * (pa - pa0) + (pb - pt) * vb / bb2 * (pb - pb0)
+            e_comp += ((pa - pt) * va * chamber_strain(P, k, pa0, pa, body_a, hose_a)
+                       + (pb - pt) * vb * chamber_strain(P, k, pb0, pb, body_b, hose_b))
         pred_end = s0 + v * dt
         next_state[w, k, S_PA] = pa
         next_state[w, k, S_PB] = pb
