@@ -13,7 +13,7 @@ finer hydraulic sub-step):
 2. **Single-function step responses**: the crane at rest, one function's valve opened to ``--step-command`` for
    0.5 s and closed; after the closing the pressure of the loaded chamber rings. Ringing frequency and damping
    ratio (least-squares fit of a damped cosine over three periods, :func:`ringing`) per function and case;
-   converged = within 2 % of the finest case.
+   converged = within 2 % of the finest case; and the steps the coupling's corrector solved twice.
 3. **Closed-valve chatter**: valves closed at rest for 2 s; the share of Exudyn steps on which a joint velocity
    (j2, j4, j7, j8) changes sign, and the largest joint speed, per case.
 4. **Scripted trajectory**: all functions moving at once through the servo layer for 1.8 s (no contact); the
@@ -261,7 +261,8 @@ def step_response(h_s: float, sub_s: float, function: int, command: float, open_
     p = pa if chamber == "A" else pb
     fit = ringing(t[after] - open_s, p[after])
     return {"function": FUNCTIONS[function], "chamber": chamber, "final_pressure_pa": float(p[-1]),
-            "peak_after_close_pa": float(p[after].max()), **fit}
+            "peak_after_close_pa": float(p[after].max()), "steps": len(t), "corrected_steps": w.corrected_steps,
+            **fit}
 
 
 # ---------------------------------------------------------------------------- 3. chatter
@@ -397,6 +398,15 @@ def markdown(res: dict) -> str:
             if c:
                 txt += f" ({100 * c['frequency_rel_diff']:.1f} %, {100 * c['damping_rel_diff']:.1f} %)"
             cells.append(txt)
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    lines += ["", "Steps the coupling's corrector solved twice, per step response (share of its 2 s).", "",
+              "| case | " + " | ".join(FUNCTIONS) + " |", "|---|" + "---|" * len(FUNCTIONS)]
+    for name, r in res["cases"].items():
+        cells = []
+        for fn in FUNCTIONS:
+            s = (r["step_responses"] or {}).get(fn, {})
+            cells.append(f"{s['corrected_steps']} ({100 * s['corrected_steps'] / s['steps']:.1f} %)"
+                         if s.get("steps") else "—")
         lines.append(f"| {name} | " + " | ".join(cells) + " |")
     lines += ["", "Scripted all-function trajectory (1.8 s, no contact) against the finest case: largest joint "
               "difference (rad or m) and largest chamber-pressure difference.", "", "| case | joints | pressure MPa |",

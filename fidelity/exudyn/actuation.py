@@ -90,9 +90,9 @@ class ActuationConfig:
     """Which back-end drives the joints and how the servo layer turns goals into valve commands.
 
     servo_time_constant_s: position-feedback time constant τ_servo (s); feedforward_gain: K_ff on ġ;
-    hydraulic_substep_s: the library's internal pressure sub-step (``max_substep_s``; backward Euler, L-stable;
-    0.25 ms, 8 per 2 ms coupling step: the drained chambers of the light functions ring in the cavitation
-    transition, where a 1 ms sub-step shifts the telescope's ringing frequency by 3 %, benchmarks/exudyn_convergence.py);
+    hydraulic_substep_s: the library's internal pressure sub-step (``max_substep_s``; backward Euler on the chambers'
+    volume balance, L-stable; 0.25 ms, 8 per 2 ms coupling step: a 4× finer one changes no ringing frequency or
+    damping ratio of benchmarks/exudyn_convergence.py by more than 1.2 %);
     fmu_mapping: a machine mapping (``[functions.<name>]``: the functions it names are FMUs, the others stay model
     actuators) or a single-FMU mapping (that FMU on every function of its kind, host-sized cylinders); default:
     none — the reference circuit FMU, or with ``fmu_path`` alone the reference ``hydraulic_cylinder.toml``;

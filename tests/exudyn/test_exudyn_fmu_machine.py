@@ -158,9 +158,12 @@ def test_vendor_boom_lift_beside_native_functions_on_the_shared_pump(vendor_dir)
     w = _world("fmu", fmu_mapping=str(vendor_dir / "machine_boom_lift.toml"))
     act = w.act
     assert sorted(act.fmus) == [1] and act.plan.shared == ("boom_lift",) and act.energy_available
+    # the vendor FMU cannot save its state (no canGetAndSetFMUstate): this world runs without the corrector
+    assert not act.can_restart and not w.corrects
     assert isinstance(act.fmus[1], FmuActuator) and act.native_circuit.names == ["slew", "jib_tilt", "telescope",
                                                                                "rotator", "grapple"]
     native = _world("hydraulic")
+    assert native.corrects
     w.reset(Q_HOLD, LOG_AWAY)
     native.reset(Q_HOLD, LOG_AWAY)
     st, fmu_out = native.act.actuators[1].get_state(), act.fmus[1].outputs

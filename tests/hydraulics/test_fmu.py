@@ -91,6 +91,19 @@ def test_fmu_reset_and_state_restore(fmu_act):
     assert f1 == pytest.approx(f2, rel=1e-12)
 
 
+def test_fmu_restart_point_repeats_a_step(fmu_act):
+    """save → step → restore → step again: the same force and outputs (time and last outputs restored too)."""
+    assert fmu_act.can_restart
+    _run(fmu_act, duration=0.1)
+    fmu_act.save()
+    a = fmu_act.step(0.3, 0.25, 0.02, 1e-3)
+    fmu_act.restore()
+    fmu_act.step(-0.5, 0.25, -0.05, 1e-3)
+    fmu_act.restore()
+    b = fmu_act.step(0.3, 0.25, 0.02, 1e-3)
+    assert (a.force, a.pressure_a_pa, a.pressure_b_pa, a.time_s) == (b.force, b.pressure_a_pa, b.pressure_b_pa, b.time_s)
+
+
 def test_missing_and_not_zip(tmp_path):
     with pytest.raises(FmuError, match="not found"):
         FmuActuator(MAPPING, fmu_path=tmp_path / "nope.fmu")

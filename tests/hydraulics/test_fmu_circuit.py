@@ -160,6 +160,29 @@ def test_state_restore_replays_bit_for_bit(circuit_fmus, version):
             _equal_outputs(a, native.step(*_scripted_inputs(native, (250 + k) * DT_S), DT_S))
 
 
+@pytest.mark.parametrize("version", [2, 3])
+def test_restart_point_repeats_a_step_bit_for_bit(circuit_fmus, version):
+    """The coupling's corrector: save at a communication point (FMI state, saved in place at every step), step,
+    restore, step again with other inputs, restore, and the first inputs give the first step's outputs exactly;
+    the model circuit from the same state agrees. An FMU without canGetAndSetFMUstate says so."""
+    native = build_forwarder_circuit()
+    with FmuCircuit.from_circuit(native, circuit_fmus[version]) as fmu:
+        assert fmu.can_restart
+        for k in range(200):
+            fmu.save()  # every step, as the world does
+            fmu.step(*_scripted_inputs(native, k * DT_S), DT_S)
+        snap = fmu.get_state()
+        fmu.save()
+        first = fmu.step(*_scripted_inputs(native, 200 * DT_S), DT_S)
+        fmu.restore()
+        u, pos, vel = _scripted_inputs(native, 200 * DT_S)
+        fmu.step(-u, pos, 2.0 * vel, DT_S)  # a different step from the same point
+        fmu.restore()
+        _equal_outputs(first, fmu.step(u, pos, vel, DT_S))
+        native.set_state(snap)
+        _equal_outputs(first, native.step(u, pos, vel, DT_S))
+
+
 def test_equilibrium_initialization_as_the_model_circuit(circuit_fmus):
     native = build_forwarder_circuit()
     loads = np.array([4.0e3, 60.0e3, -20.0e3, 3.0e3, -150.0, 4.0e3])  # N·m | N at each function

@@ -75,8 +75,8 @@ class HydraulicDriveConfig:
     """
 
     mechanics_substeps: int = 2
-    circuit_substeps: int = 30
-    hydraulic_substep_s: float = 5.0e-4
+    circuit_substeps: int = 60
+    hydraulic_substep_s: float = 2.5e-4
     velocity_probe: float = 1.0e-3
     servo_time_constants_s: tuple[float, ...] = SERVO_TIME_CONSTANTS_S
     feedforward_gain: float = FEEDFORWARD_GAIN
