@@ -41,7 +41,7 @@ from .actuator import DEFAULT_BACK_PRESSURE_PA, ActuatorState
 from .circuit import CircuitOutput, HydraulicCircuit, check_step_inputs, check_vector, circuit_output
 from .components import SupplyConfig
 from .fmu import FmuError, validate_fmu
-from .fmu.restart import FmuRestartPoint, supports_restart
+from .fmu.restart import FmuRestartPoint, Restartable, supports_restart
 from .fmus.circuit_variables import CIRCUIT_FIELDS, CIRCUIT_PREFIX, INPUTS
 
 __all__ = ["FmuCircuit", "circuit_variable_names"]
@@ -71,7 +71,7 @@ def _fmu_functions(md) -> list[str]:
     return [name for _, name in found]
 
 
-class FmuCircuit:
+class FmuCircuit(Restartable):
     """n hydraulic functions on one load-sensing pump, stepped by a circuit FMU (see the module docstring).
 
     Args:
@@ -167,8 +167,8 @@ class FmuCircuit:
         self._initialized = False
         self._unzip = tempfile.mkdtemp(prefix="hyd_circuit_fmu_")
         self._fmu = None
-        self._restart: FmuRestartPoint | None = None
-        self._saved_t = 0.0
+        self._restart: FmuRestartPoint | None = None  # the corrector's restart point (Restartable)
+        self.label = self.fmu_path.name
         try:
             extract(str(self.fmu_path), self._unzip)
             self._instantiate(instance_name)
@@ -270,24 +270,6 @@ class FmuCircuit:
         self._t += dt
         self._read()
 
-    # ------------------------------------------------------------------ restart point (a coupling corrector)
-    @property
-    def can_restart(self) -> bool:
-        """The FMU saves and restores its state (``canGetAndSetFMUstate``): :meth:`save` / :meth:`restore`."""
-        return self._restart is not None
-
-    def save(self) -> None:
-        """Save the state at the current communication point (FMU state and time), for one :meth:`restore`."""
-        if self._restart is None:
-            raise FmuError(f"{self.fmu_path.name}: the FMU cannot save its state (canGetAndSetFMUstate)")
-        self._call("getFMUstate", self._restart.save)
-        self._saved_t = self._t
-
-    def restore(self) -> None:
-        """Back to the last :meth:`save` (the next :meth:`advance` repeats that step)."""
-        self._call("setFMUstate", self._restart.restore)
-        self._t = self._saved_t
-
     # ------------------------------------------------------------------ HydraulicCircuit interface
     def _vec(self, name: str, x) -> np.ndarray:
         return check_vector(name, x, self.n)
@@ -367,12 +349,7 @@ class FmuCircuit:
     def close(self) -> None:
         """Terminate and free the FMU instance and delete the extracted files."""
         fmu, self._fmu = getattr(self, "_fmu", None), None
-        restart, self._restart = getattr(self, "_restart", None), None
-        if restart is not None:
-            try:
-                restart.free()
-            except Exception:  # noqa: BLE001
-                pass
+        self._free_restart()
         if fmu is not None:
             for fn in (fmu.terminate, fmu.freeInstance):
                 try:

@@ -13,9 +13,12 @@ Co-simulation (linearly implicit, per Exudyn step h = ``ExudynModelConfig.step_s
 the joint state (q, q̇) at the start of the step is read and the end-of-step rate is predicted from the last accepted
 step's acceleration (:meth:`ExudynWorld.predicted_rate`); the servo layer computes valve commands from the ramped
 goal, the hydraulics advance h with the actuator moving at the predicted rate (position/velocity in, force and its
-slopes out), and the resulting joint forces (plus passive-joint stops and the log's rolling-resistance damping) act
-over the implicit step together with the slopes as the tree's joint P/D control around the predicted end-of-step
-point (docs/exudyn.md, "Hydraulic coupling").
+slopes out, ending the step at the trapezoidal point q + (q̇ + q̇*)·h/2), and the resulting joint forces (plus
+passive-joint stops and the log's rolling-resistance damping) act over the implicit step together with the slopes as
+the tree's joint P/D control around that point. After Newton has converged, the corrector (:meth:`ExudynWorld._correct`,
+Exudyn's post-Newton hook) has a step solved once more, with the actuators run again from the step's start at the
+solved rates, where those miss the predicted ones by more than ``ActuationConfig.rate_tolerance`` (docs/exudyn.md,
+"Hydraulic coupling").
 """
 
 from __future__ import annotations
@@ -106,8 +109,8 @@ class ExudynWorld:
         #: the corrector (ActuationConfig.rate_tolerance): hydraulic back-ends whose FMUs can repeat a step
         self.corrects = bool(self.hydraulic and math.isfinite(config.actuation.rate_tolerance) and self.act.can_restart)
         self._pn_pending = False  # the pending step's first Newton solve has not been checked yet
-        self._pn_step = (0.0, 0.0)  # its start and length (s)
-        self._pn_start: tuple | None = None  # the reference hook's start-of-step inputs (q, q̇, goal, rate)
+        self._pn_step = (0.0, 0.0)  # its start time and length (s)
+        self._pn_start: tuple | None = None  # the reference hook's step start: q, q̇, goal, rate, stops, energy
         self.corrected_steps = 0  # steps the corrector solved twice (since construction)
         if self.coupling is not None and self.hydraulic and self.act.compiled_step is not None:
             rate_tol = config.actuation.rate_tolerance if self.corrects else math.inf

@@ -33,7 +33,7 @@ from ..components import SupplyConfig
 from ..units import UnitError, declared_unit
 from .errors import FmuError
 from .mapping import INPUT_KEYS, OUTPUT_KEYS, FmuMapping, VariableMap, load_mapping
-from .restart import FmuRestartPoint, supports_restart
+from .restart import FmuRestartPoint, Restartable, supports_restart
 from .validate import validate_fmu
 
 try:  # fmpy's native proxy that formats the FMI 2.0 logger's printf arguments
@@ -125,7 +125,7 @@ class SettleResult:
     pressure_b_pa: float | None = None
 
 
-class FmuActuator(HydraulicActuator):
+class FmuActuator(Restartable, HydraulicActuator):
     """Actuator implemented by a co-simulation FMU (FMI 2.0 via FMU2Slave, FMI 3.0 via FMU3Slave).
 
     Args:
@@ -181,8 +181,8 @@ class FmuActuator(HydraulicActuator):
         self._log_key: int | None = None
         self._unzip = tempfile.mkdtemp(prefix="hyd_fmu_")
         self._fmu = None
-        self._restart: FmuRestartPoint | None = None
-        self._saved: tuple[float, dict[str, float]] = (0.0, {})
+        self._restart: FmuRestartPoint | None = None  # the corrector's restart point (Restartable)
+        self._restart_attributes = ("_t", "_last")
         self._t = 0.0
         try:
             extract(str(self.fmu_path), self._unzip)
@@ -457,34 +457,11 @@ class FmuActuator(HydraulicActuator):
         self.reset()
         return self.settle(load, position, settle_duration_s)
 
-    # -- restart point (a coupling corrector) ---------------------------------
-    @property
-    def can_restart(self) -> bool:
-        """The FMU saves and restores its state (``canGetAndSetFMUstate``): :meth:`save` / :meth:`restore`."""
-        return self._restart is not None
-
-    def save(self) -> None:
-        """Save the state at the current communication point (FMU state, time, last outputs)."""
-        if self._restart is None:
-            raise FmuError(f"{self.label}: the FMU cannot save its state (canGetAndSetFMUstate)")
-        self._call("getFMUstate", self._restart.save)
-        self._saved = (self._t, self._last)
-
-    def restore(self) -> None:
-        """Back to the last :meth:`save` (the next :meth:`step` repeats that step)."""
-        self._call("setFMUstate", self._restart.restore)
-        self._t, self._last = self._saved
-
     # -- life cycle -----------------------------------------------------------
     def close(self) -> None:
         """Terminate and free the FMU instance and delete the extracted files."""
         fmu, self._fmu = getattr(self, "_fmu", None), None
-        restart, self._restart = getattr(self, "_restart", None), None
-        if restart is not None:
-            try:
-                restart.free()
-            except Exception:  # noqa: BLE001
-                pass
+        self._free_restart()
         if fmu is not None:
             try:
                 fmu.terminate()

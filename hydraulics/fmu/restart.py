@@ -13,7 +13,7 @@ import ctypes
 
 from hydraulics.fmu.errors import FmuError
 
-__all__ = ["FmuRestartPoint", "supports_restart"]
+__all__ = ["FmuRestartPoint", "Restartable", "supports_restart"]
 
 
 def supports_restart(model_description) -> bool:
@@ -60,3 +60,41 @@ class FmuRestartPoint:
             self._free(self._component, ctypes.byref(self._state))
         self._state = ctypes.c_void_p()
         self.saved = False
+
+
+class Restartable:
+    """``can_restart`` / ``save`` / ``restore`` of an FMU wrapper that has ``_restart`` (an :class:`FmuRestartPoint`,
+    or None when the FMU cannot save its state), ``_call(what, fn)`` (its FMI-call error wrapping) and ``label``;
+    the attributes named in ``_restart_attributes`` (the host-side time, cached outputs) are saved with the FMU."""
+
+    _restart: FmuRestartPoint | None = None
+    _restart_attributes: tuple[str, ...] = ("_t",)
+
+    @property
+    def can_restart(self) -> bool:
+        """The FMU saves and restores its state (``canGetAndSetFMUstate``): :meth:`save` / :meth:`restore`."""
+        return self._restart is not None
+
+    def save(self) -> None:
+        """Save the state at the current communication point, for :meth:`restore`."""
+        if self._restart is None:
+            raise FmuError(f"{self.label}: the FMU cannot save its state (canGetAndSetFMUstate)")
+        self._call("getFMUstate", self._restart.save)
+        self._restart_saved = tuple(getattr(self, a) for a in self._restart_attributes)
+
+    def restore(self) -> None:
+        """Back to the last :meth:`save` (the next step repeats that step)."""
+        if self._restart is None:
+            raise FmuError(f"{self.label}: the FMU cannot save its state (canGetAndSetFMUstate)")
+        self._call("setFMUstate", self._restart.restore)
+        for name, value in zip(self._restart_attributes, self._restart_saved):
+            setattr(self, name, value)
+
+    def _free_restart(self) -> None:
+        """Release the saved FMU state (before the instance is freed); errors are ignored (closing)."""
+        restart, self._restart = self._restart, None
+        if restart is not None:
+            try:
+                restart.free()
+            except Exception:  # noqa: BLE001 - a failing FMU at close
+                pass
