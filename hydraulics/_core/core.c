@@ -5,9 +5,10 @@
  * volume balance: the stored volume change V * int_{p0}^{p} dp' / beta(p') (hc_cavitation_excess) equals the net
  * inflow over the sub-step, solved with newton_iterations Newton iterations on the 2x2 system
  * (analytic Jacobian; the first iteration is the linearly-implicit Euler step).  Integrating the compliance
- * instead of holding beta at the end point keeps the pressure-volume path of a chamber the same in both
- * directions, so a chamber ringing through the cavitation transition (beta falling to min_modulus_fraction of
- * the oil's) gains or loses no energy from the sub-step.  Pressures are then clipped to the cavitation floor and
+ * instead of holding beta at the end point keeps a chamber on one pressure-volume curve in both directions (to the
+ * quadrature's and Newton's tolerance), so a chamber ringing through the cavitation transition (beta falling to
+ * min_modulus_fraction of the oil's) loses no energy to a sub-step-dependent hysteresis.  Pressures are then
+ * clipped to the cavitation floor and
  * to the relief setting (ideal port relief valves; the spilled volume is booked as throttling at the relief
  * pressure).
  *
