@@ -387,27 +387,25 @@ def markdown(res: dict) -> str:
             f"{r['energy_per_loaded_log_j'] / 1e3:.0f} [{r['ci95_energy_per_loaded_log_j'][0] / 1e3:.0f}, "
             f"{r['ci95_energy_per_loaded_log_j'][1] / 1e3:.0f}] | {r['peak_pressure_pa'] / 1e6:.2f} "
             f"[{r['ci95_peak_pressure_pa'][0] / 1e6:.2f}, {r['ci95_peak_pressure_pa'][1] / 1e6:.2f}] | {agree} |")
-    lines += ["", "Step responses after the valve closes (loaded chamber): ringing frequency Hz / damping ratio.", "",
-              "| case | " + " | ".join(FUNCTIONS) + " |", "|---|" + "---|" * len(FUNCTIONS)]
-    for name, r in res["cases"].items():
-        cells = []
-        for fn in FUNCTIONS:
-            s = (r["step_responses"] or {}).get(fn, {})
-            c = (r["step_responses_vs_finest"] or {}).get(fn)
-            txt = "—" if not s.get("frequency_hz") else f"{s['frequency_hz']:.2f} / {s['damping_ratio']:.3f}"
-            if c:
-                txt += f" ({100 * c['frequency_rel_diff']:.1f} %, {100 * c['damping_rel_diff']:.1f} %)"
-            cells.append(txt)
-        lines.append(f"| {name} | " + " | ".join(cells) + " |")
-    lines += ["", "Steps the coupling's corrector solved twice, per step response (share of its 2 s).", "",
-              "| case | " + " | ".join(FUNCTIONS) + " |", "|---|" + "---|" * len(FUNCTIONS)]
-    for name, r in res["cases"].items():
-        cells = []
-        for fn in FUNCTIONS:
-            s = (r["step_responses"] or {}).get(fn, {})
-            cells.append(f"{s['corrected_steps']} ({100 * s['corrected_steps'] / s['steps']:.1f} %)"
-                         if s.get("steps") else "—")
-        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    def step_cell(r: dict, fn: str) -> str:
+        s = (r["step_responses"] or {}).get(fn, {})
+        c = (r["step_responses_vs_finest"] or {}).get(fn)
+        txt = "—" if not s.get("frequency_hz") else f"{s['frequency_hz']:.2f} / {s['damping_ratio']:.3f}"
+        if c:
+            txt += f" ({100 * c['frequency_rel_diff']:.1f} %, {100 * c['damping_rel_diff']:.1f} %)"
+        return txt
+
+    def corrected_cell(r: dict, fn: str) -> str:
+        s = (r["step_responses"] or {}).get(fn, {})
+        return f"{s['corrected_steps']} ({100 * s['corrected_steps'] / s['steps']:.1f} %)" if s.get("steps") else "—"
+
+    for title, cell in (("Step responses after the valve closes (loaded chamber): ringing frequency Hz / damping "
+                         "ratio.", step_cell),
+                        ("Steps the coupling's corrector solved twice, per step response (share of its 2 s).",
+                         corrected_cell)):
+        lines += ["", title, "", "| case | " + " | ".join(FUNCTIONS) + " |", "|---|" + "---|" * len(FUNCTIONS)]
+        for name, r in res["cases"].items():
+            lines.append(f"| {name} | " + " | ".join(cell(r, fn) for fn in FUNCTIONS) + " |")
     lines += ["", "Scripted all-function trajectory (1.8 s, no contact) against the finest case: largest joint "
               "difference (rad or m) and largest chamber-pressure difference.", "", "| case | joints | pressure MPa |",
               "|---|---|---|"]

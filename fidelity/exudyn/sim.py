@@ -109,7 +109,7 @@ class ExudynWorld:
         #: the corrector (ActuationConfig.rate_tolerance): hydraulic back-ends whose FMUs can repeat a step
         self.corrects = bool(self.hydraulic and math.isfinite(config.actuation.rate_tolerance) and self.act.can_restart)
         self._pn_pending = False  # the pending step's first Newton solve has not been checked yet
-        self._pn_step = (0.0, 0.0)  # its start time and length (s)
+        self._pn_h = 0.0  # its length (s)
         self._pn_start: tuple | None = None  # the reference hook's step start: q, q̇, goal, rate, stops, energy
         self.corrected_steps = 0  # steps the corrector solved twice (since construction)
         if self.coupling is not None and self.hydraulic and self.act.compiled_step is not None:
@@ -177,7 +177,7 @@ class ExudynWorld:
         if self.corrects:
             self.act.save_restart()
             self._pn_start = (q, qd, goal, rate, passive, self.period_energy_j)
-            self._pn_step, self._pn_pending = (t_start, h), True
+            self._pn_h, self._pn_pending = h, True
         self._actuate_and_load(goal, rate, q, qd, qd_end, h, passive)
         return True
 
@@ -206,7 +206,7 @@ class ExudynWorld:
         q, qd, goal, rate, passive, energy = self._pn_start
         self.act.restart()
         self.period_energy_j = energy
-        self._actuate_and_load(goal, rate, q, qd, qd_solved, self._pn_step[1], passive)
+        self._actuate_and_load(goal, rate, q, qd, qd_solved, self._pn_h, passive)
         self.corrected_steps += 1
         return True
 
@@ -258,7 +258,7 @@ class ExudynWorld:
         except FmuError as exc:
             self.fmu_error = " ".join(str(exc).split())
             raise
-        self._pn_step, self._pn_pending = (t_start, h), self.corrects
+        self._pn_h, self._pn_pending = h, self.corrects
         act.last_in_compiled_out = True
         act.max_pressure_pa = ps.s.max_pressure_pa
         if cp.contact_evaluated():
@@ -289,7 +289,7 @@ class ExudynWorld:
         try:
             if not act.compiled_step.circuit_in_c:
                 act.restart()
-            ps.redo(self._pn_step[1], act.valve_override)
+            ps.redo(self._pn_h, act.valve_override)
         except FmuError as exc:
             self.fmu_error = " ".join(str(exc).split())
             raise
