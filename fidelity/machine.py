@@ -5,6 +5,8 @@ from __future__ import annotations
 import json
 import os
 import platform
+import subprocess
+import sys
 from pathlib import Path
 
 import torch
@@ -31,6 +33,27 @@ def machine_info(device: str = "cpu") -> dict:
         if torch.cuda.is_available():
             info["gpu"] = torch.cuda.get_device_name(0)
     return info
+
+
+def git_commit() -> str:
+    """The checkout's commit (``git rev-parse HEAD``), else ``FORWARDER_COMMIT`` (a copy without ``.git``, e.g. a
+    GPU machine's working tree), else ``"unknown"``; ``+dirty`` marks uncommitted changes to tracked files."""
+    root = Path(__file__).resolve().parents[1]
+    try:
+        head = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True, text=True,
+                              timeout=10)
+        if head.returncode == 0:
+            dirty = subprocess.run(["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no"],
+                                   capture_output=True, text=True, timeout=10).stdout.strip()
+            return head.stdout.strip() + ("+dirty" if dirty else "")
+    except (OSError, subprocess.SubprocessError):
+        pass
+    return os.environ.get("FORWARDER_COMMIT", "unknown")
+
+
+def provenance(device: str = "cpu") -> dict:
+    """What every result file names: the command that made it, the commit and the machine."""
+    return {"command": " ".join(["python", *sys.argv]), "commit": git_commit(), "machine": machine_info(device)}
 
 
 def configure_torch_threads(device: str) -> None:

@@ -20,6 +20,13 @@ Rewards (paper eqs. with the reference code's guards), x(d) = 1/(1 + d²)::
     reward = Σ(active terms of the current curriculum stage) − 0.1
 
 The paper writes r3 = b³·x_ltgt²/ṗ_lz, singular at rest; the code's |ṗ_lz| + 1 is used.
+
+r3 pays as much for a log held at the target as for one released there, so nothing in the paper's reward pays for
+opening the grapple. The reward variants of :data:`REWARD_VARIANTS` add terms to any configuration (the paper's
+variant adds none)::
+
+    r4 = b³·x_ltgt²·[in bunk, no jaw touches the log] / (|ṗ_l| + 1)     released at rest in the bunk
+    rg = [both jaws touch the log]                                       closing on the log pays before the lift
 a_l = x_ltgt·x_lgb·x_gbtgt, kept as its running maximum over the episode (as the reference code does).
 """
 
@@ -40,6 +47,30 @@ REWARD_STAGES: dict[str, tuple[tuple[str, ...], ...]] = {
     "r1+r2r3": (("r1",), ("r1", "r2", "r3")),
     "r1r2r3": (("r1", "r2", "r3"),),
 }
+
+#: Terms a reward variant adds to a configuration, each with the paper term whose stage it joins (it is active
+#: from the first stage where that term is). "paper" is the published reward.
+REWARD_VARIANTS: dict[str, dict[str, str]] = {
+    "paper": {},
+    "release": {"r4": "r3"},
+    "grip-release": {"rg": "r1", "r4": "r3"},
+}
+REWARD_TERMS = ("r1", "r2", "r3", "r4", "rg")
+
+
+def stage_terms(reward: str, variant: str = "paper") -> tuple[tuple[str, ...], ...]:
+    """The reward terms active in each curriculum stage of configuration ``reward`` with ``variant``'s additions."""
+    if reward not in REWARD_STAGES:
+        raise TaskError(f"unknown reward configuration {reward!r}; choose one of {list(REWARD_STAGES)}")
+    if variant not in REWARD_VARIANTS:
+        raise TaskError(f"unknown reward variant {variant!r}; choose one of {list(REWARD_VARIANTS)}")
+    stages, extra = REWARD_STAGES[reward], REWARD_VARIANTS[variant]
+    out = []
+    for k, terms in enumerate(stages):
+        joined = tuple(t for t, anchor in extra.items() if any(anchor in s for s in stages[: k + 1]))
+        out.append(terms + joined)
+    return tuple(out)
+
 
 OBSERVATION_LAYOUT: tuple[tuple[str, int], ...] = (
     ("q", 7), ("qd", 7),
@@ -98,13 +129,15 @@ class TaskConfig:
     physics_dt_s: physics step of the low-fidelity model (paper: 0.03 s); physics_steps_per_control: physics steps
     per action (paper: 3). The action period :attr:`control_dt_s` is derived from the two (paper: 0.09 s) and every
     fidelity takes it from here. episode_steps: 300 control periods (27 s).
-    reward: one of :data:`REWARD_STAGES`; stage: index of the curriculum stage; weight_b: b (= w).
+    reward: one of :data:`REWARD_STAGES`; reward_variant: one of :data:`REWARD_VARIANTS` (terms added to the
+    configuration; "paper" = as published); stage: index of the curriculum stage; weight_b: b (= w).
     goal_lead_m: the joint goal may lead the measured joint by at most this much (rad / m, per active
     joint): hydraulic-like anti-windup so a blocked joint does not store a far-away goal. The jaws get more, so
     a closing grapple keeps squeezing a held log.
     """
 
     reward: str = "r1r2+r3"
+    reward_variant: str = "paper"
     stage: int = 0
     weight_b: float = 10.0
     step_penalty: float = 0.1
@@ -120,8 +153,7 @@ class TaskConfig:
     reset: ResetConfig = field(default_factory=ResetConfig)
 
     def __post_init__(self) -> None:
-        if self.reward not in REWARD_STAGES:
-            raise TaskError(f"unknown reward configuration {self.reward!r}; choose one of {list(REWARD_STAGES)}")
+        stage_terms(self.reward, self.reward_variant)  # raises TaskError for an unknown name
         if not 0 <= self.stage < len(REWARD_STAGES[self.reward]):
             raise TaskError(f"reward {self.reward!r} has stages 0..{len(REWARD_STAGES[self.reward]) - 1}, got {self.stage}")
         if self.episode_steps <= 0 or self.physics_steps_per_control <= 0 or not self.physics_dt_s > 0:
@@ -140,7 +172,7 @@ class TaskConfig:
 
     @property
     def active_terms(self) -> tuple[str, ...]:
-        return REWARD_STAGES[self.reward][self.stage]
+        return stage_terms(self.reward, self.reward_variant)[self.stage]
 
 
 def distance_score(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
@@ -186,8 +218,9 @@ class LogLoadingTask:
         if not 0 <= stage < self.cfg.num_stages:
             raise TaskError(f"stage {stage} out of range for {self.cfg.reward!r}")
         self.stage = stage
-        terms = REWARD_STAGES[self.cfg.reward][stage]
-        self._use = {k: float(k in terms) for k in ("r1", "r2", "r3")}
+        terms = stage_terms(self.cfg.reward, self.cfg.reward_variant)[stage]
+        self._use = {k: float(k in terms) for k in REWARD_TERMS}
+        self._extra = tuple(REWARD_VARIANTS[self.cfg.reward_variant])  # the variant's terms, computed and logged
 
     # ------------------------------------------------------------------ actions
     def action_to_goal(self, action: torch.Tensor, goal: torch.Tensor, q: torch.Tensor) -> torch.Tensor:
@@ -226,6 +259,11 @@ class LogLoadingTask:
             "r2": s.p_l[:, 2] + b * x_lunl,
             "r3": b**3 * x_ltgt.square() / (s.v_l[:, 2].abs() + 1.0),
         }
+        if "r4" in self._extra:
+            released = self.in_bunk(s) & ~s.jaw_contact.any(dim=1)
+            terms["r4"] = b**3 * x_ltgt.square() * released / (s.v_l.norm(dim=-1) + 1.0)
+        if "rg" in self._extra:
+            terms["rg"] = s.jaw_contact.all(dim=1).float()
         return terms, x_lgb, x_ltgt
 
     def update(self, s: SimState) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
@@ -234,6 +272,9 @@ class LogLoadingTask:
         reward = self._use["r1"] * terms["r1"] + self._use["r2"] * terms["r2"] - self.cfg.step_penalty
         if self._use["r3"]:
             reward = reward + terms["r3"]
+        for k in self._extra:
+            if self._use[k]:
+                reward = reward + terms[k]
         a_now = x_ltgt * x_lgb * distance_score(s.p_gb, self.p_tgt)
         torch.maximum(self.a_l, a_now, out=self.a_l)
         # x_lgb > 1/(1+d²) <=> distance < d: reuse the score instead of a norm

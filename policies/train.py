@@ -30,7 +30,7 @@ from tqdm import tqdm
 from fidelity import cli
 from fidelity.cli import CliError
 from fidelity.files import atomic_output, atomic_write_json, atomic_write_text
-from fidelity.task import REWARD_STAGES, TaskConfig, TaskError
+from fidelity.task import REWARD_STAGES, REWARD_VARIANTS, TaskConfig, TaskError
 from policies.checkpoint import (
     CheckpointError,
     chunk_checkpoints,
@@ -58,7 +58,8 @@ from policies.fast_runner import use_fast_ppo
 from policies.logging import CsvTensorboardWriter, column_mean, metric_rows, truncate_metrics
 
 #: Settings a resumed run must share with the run it continues (``progress.json`` → ``config``).
-CONFIG_KEYS = ("reward", "w", "num_envs", "seed", "stage_iterations", "chunk", "num_steps_per_env", "mini_batches",
+CONFIG_KEYS = ("reward", "reward_variant", "w", "num_envs", "seed", "stage_iterations", "chunk", "num_steps_per_env",
+               "mini_batches",
                "lr", "schedule", "desired_kl", "entropy_coef", "start_stage", "critic_warmup", "init_from",
                "init_critic", "init_std", "adapt_actor_normalizer", "start_state_episodes", "start_state_fraction",
                "start_state_phase", "dr", "actuator_dr", "actuators")
@@ -320,7 +321,8 @@ def train(args: argparse.Namespace) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     progress_path = out / "progress.json"
 
-    task_cfg = TaskConfig(reward=args.reward, stage=progress["stage"], weight_b=args.w)
+    task_cfg = TaskConfig(reward=args.reward, reward_variant=args.reward_variant, stage=progress["stage"],
+                          weight_b=args.w)
     device = rank_device(args.device)
     seed_everything(args.seed + rank)  # weights, action noise, minibatches, episode-phase spread
     env = make_training_env(args.num_envs, device, task_cfg, args.seed + rank, domain_randomization=args.dr,
@@ -351,7 +353,8 @@ def train(args: argparse.Namespace) -> dict:
         dropped = truncate_metrics(out / "metrics.csv", done)  # rows of a chunk that was killed before its checkpoint
         if dropped:
             print(f"resume: dropped {dropped} metrics.csv rows after iteration {done}")
-    meta = {"reward": args.reward, "w": args.w, "num_envs": args.num_envs, "seed": args.seed, "ppo": ppo.as_dict(),
+    meta = {"reward": args.reward, "reward_variant": args.reward_variant, "w": args.w, "num_envs": args.num_envs,
+            "seed": args.seed, "ppo": ppo.as_dict(),
             "domain_randomization": args.dr, "actuator_randomization": args.actuator_dr, "actuators": args.actuators,
             "world_size": world_size, "start_stage": args.start_stage,
             "init_from": str(args.init_from) if args.init_from else None, "init_critic": args.init_critic,
@@ -456,6 +459,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = cli.ArgumentParser(prog="python -m policies.train",
                            description="Train the log-loading policy with PPO (rsl-rl-lib) and the curriculum.")
     p.add_argument("--reward", default="r1r2+r3", choices=list(REWARD_STAGES), help="reward configuration")
+    p.add_argument("--reward-variant", default="paper", choices=list(REWARD_VARIANTS),
+                   help="terms added to the configuration: paper (as published), release (r4: pays for a log "
+                        "released at rest in the bunk), grip-release (r4 and rg: both jaws on the log)")
     p.add_argument("--w", type=cli.positive_float, default=10.0, help="weighting factor b (= w)")
     p.add_argument("--num-envs", type=cli.positive_int, default=4096)
     p.add_argument("--device", default="cuda", choices=["cpu", "cuda"])

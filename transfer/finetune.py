@@ -276,7 +276,8 @@ def prepare_out(args: argparse.Namespace) -> dict:
 # ---------------------------------------------------------------------------------------------------- envs
 def task_config(meta: dict, episode_steps: int | None):
     reward = meta.get("reward", "r1r2+r3")
-    kw = dict(reward=reward, stage=len(REWARD_STAGES[reward]) - 1, weight_b=float(meta.get("w", 10.0)))
+    kw = dict(reward=reward, reward_variant=meta.get("reward_variant", "paper"), stage=len(REWARD_STAGES[reward]) - 1,
+              weight_b=float(meta.get("w", 10.0)))
     if episode_steps:
         kw["episode_steps"] = episode_steps
     return TaskConfig(**kw)

@@ -83,6 +83,47 @@ def test_curriculum_stages_select_terms():
     assert TaskConfig(reward="r1+r2+r3").num_stages == 3 and TaskConfig(reward="r1r2r3").num_stages == 1
 
 
+def test_release_variant_pays_for_a_released_log_at_rest_in_the_bunk_only():
+    """A log held at the target earns as much as a released one under the paper's reward; the release variant adds
+    r4 = b³·x_ltgt²/(|v| + 1) only for a released log inside the bunk."""
+    tgt = torch.tensor(DEFAULT_SPEC.target_point_m).float()
+    outside = torch.tensor([tgt[0].item(), 2.0, 0.2])  # on the ground beside the bunk
+    p_l = torch.stack([tgt, tgt, tgt + torch.tensor([0.3, 0.0, 0.0]), outside])
+    contact = torch.tensor([[True, True], [False, False], [False, False], [False, False]])
+    v_l = torch.tensor([[0.0, 0, 0], [0.0, 0, 0], [0.6, 0.0, 0.8], [0.0, 0, 0]])  # world 2 still rolls (1 m/s)
+    s = make_state(4, p_l=p_l, p_gb=p_l, jaw_contact=contact, v_l=v_l)
+    paper = LogLoadingTask(4, "cpu", TaskConfig(reward="r1r2+r3", stage=1))
+    rel = LogLoadingTask(4, "cpu", TaskConfig(reward="r1r2+r3", reward_variant="release", stage=1))
+    r_paper, t_paper = paper.update(s)
+    r_rel, t_rel = rel.update(s)
+    assert set(t_paper) == {"r1", "r2", "r3"} and set(t_rel) == {"r1", "r2", "r3", "r4"}
+    assert r_paper[0].item() == pytest.approx(r_paper[1].item())  # the paper's reward: holding = releasing
+    x = 1 / (1 + 0.09)
+    assert t_rel["r4"].tolist() == pytest.approx([0.0, 1000.0, 1000 * x**2 / 2.0, 0.0], rel=1e-5)
+    assert (r_rel - r_paper).tolist() == pytest.approx(t_rel["r4"].tolist(), rel=1e-5)
+    assert r_rel[1].item() > 1.9 * r_rel[0].item()  # released at rest pays about twice the held log
+    # stage 0 (r1 + r2) of the release variant is the paper's stage 0
+    rel.set_stage(0)
+    paper.set_stage(0)
+    assert torch.allclose(rel.update(s)[0], paper.update(s)[0])
+
+
+def test_grip_release_variant_stages_and_grip_term():
+    assert TaskConfig(reward="r1r2+r3", reward_variant="grip-release").active_terms == ("r1", "r2", "rg")
+    assert TaskConfig(reward="r1r2+r3", reward_variant="grip-release", stage=1).active_terms == (
+        "r1", "r2", "r3", "rg", "r4")
+    assert TaskConfig(reward="r1+r2+r3", reward_variant="release", stage=1).active_terms == ("r1", "r2")
+    assert TaskConfig(reward="r1+r2r3", reward_variant="release", stage=1).active_terms == ("r1", "r2", "r3", "r4")
+    contact = torch.tensor([[True, True], [True, False], [False, False]])
+    s = make_state(3, p_l=torch.tensor([[3.0, 4.0, 0.15]] * 3), jaw_contact=contact)
+    task = LogLoadingTask(3, "cpu", TaskConfig(reward="r1r2+r3", reward_variant="grip-release"))
+    reward, terms = task.update(s)
+    assert terms["rg"].tolist() == [1.0, 0.0, 0.0]  # both jaws on the log
+    assert (reward[0] - reward[1]).item() == pytest.approx(1.0, rel=1e-5)
+    with pytest.raises(TaskError, match="unknown reward variant"):
+        TaskConfig(reward_variant="bonus")
+
+
 def test_a_l_keeps_its_running_maximum():
     task = LogLoadingTask(1, "cpu")
     tgt = torch.tensor([DEFAULT_SPEC.target_point_m]).float()
