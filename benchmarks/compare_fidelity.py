@@ -48,13 +48,14 @@ METRICS = ("success_rate_paper", "success_rate_strict", "ci95_paper", "ci95_stri
            "real_time_factor", "episodes", "failure_reasons", "solver_failures")
 
 
-def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(description="Compare one policy across simulator fidelities on the same episodes.",
-                                formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+def build_parser() -> cli.ArgumentParser:
+    p = cli.ArgumentParser(prog="python benchmarks/compare_fidelity.py",
+                           description="Compare one policy across simulator fidelities on the same episodes.")
     p.add_argument("--fidelities", nargs="+", default=list(FIDELITIES), choices=list(FIDELITIES),
                    help="simulators to run the policies on")
-    p.add_argument("--episodes", type=int, default=16, help="episodes per seed and fidelity")
-    p.add_argument("--seeds", type=int, nargs="+", default=[0], help="episode seeds (the same on every fidelity)")
+    p.add_argument("--episodes", type=cli.positive_int, default=16, help="episodes per seed and fidelity")
+    p.add_argument("--seeds", type=cli.nonnegative_int, nargs="+", default=[0],
+                   help="episode seeds (the same on every fidelity)")
     p.add_argument("--checkpoint", type=Path, default=None, help=f"low-fi policy; none: {SHIPPED.relative_to(ROOT)}")
     p.add_argument("--hifi-checkpoint", type=Path, default=None,
                    help=f"second policy, fine-tuned in Exudyn; none: {HIFI.relative_to(ROOT)} when --checkpoint "
@@ -63,10 +64,13 @@ def build_parser() -> argparse.ArgumentParser:
                    help="FMU mapping of exudyn-fmu: a machine mapping (the functions it names are FMUs, the others "
                         "native) or a single-FMU mapping (all cylinder functions); none: the reference circuit FMU")
     p.add_argument("--fmu", type=Path, default=None, help="the FMU of a single-FMU --fmu-map (replaces its path)")
-    p.add_argument("--workers", type=int, default=2, help="Exudyn worker processes (0 = in this process)")
-    p.add_argument("--num-envs", type=int, default=None, help="worlds per batch; none: min(episodes, 8)")
-    p.add_argument("--episode-steps", type=int, default=None, help="control steps per episode; none: the task's")
-    p.add_argument("--device", default=None, help="mujoco-warp device; none: cuda when present, else cpu")
+    p.add_argument("--workers", type=cli.nonnegative_int, default=2,
+                   help="Exudyn worker processes (0 = in this process)")
+    p.add_argument("--num-envs", type=cli.positive_int, default=None, help="worlds per batch; none: min(episodes, 8)")
+    p.add_argument("--episode-steps", type=cli.positive_int, default=None,
+                   help="control steps per episode; none: the task's")
+    p.add_argument("--device", default=None, choices=["cpu", "cuda"],
+                   help="mujoco-warp device; none: cuda when present, else cpu")
     p.add_argument("--json", type=Path, default=ROOT / "out" / "compare_fidelity.json",
                    help="result JSON; the .md table and .png plot are written beside it")
     p.add_argument("--force", action="store_true", help="overwrite an existing --json result (and its .md/.png)")
@@ -122,13 +126,17 @@ def _merge(ms: list[dict]) -> dict:
     return out
 
 
-def compare(args: argparse.Namespace) -> dict:
+def policy_checkpoints(args: argparse.Namespace) -> dict[str, Path]:
+    """The policies to run: ``lowfi`` (``--checkpoint`` or the shipped one) and ``hifi`` where there is one."""
     policies = {"lowfi": args.checkpoint or SHIPPED}
     hifi = args.hifi_checkpoint or (HIFI if HIFI.exists() and args.checkpoint is None else None)
     if hifi:
         policies["hifi"] = hifi
-    for name, ck in policies.items():
-        validate_checkpoint(ck)
+    return policies
+
+
+def compare(args: argparse.Namespace) -> dict:
+    policies = policy_checkpoints(args)
     kw = {"episode_steps": args.episode_steps} if args.episode_steps else {}
     task = TaskConfig(stage=1, **kw)
     n = min(args.episodes, args.num_envs or 8)
@@ -214,10 +222,12 @@ def plot(res: dict, path: Path) -> None:
 
 def main(argv: list[str] | None = None) -> dict:
     args = build_parser().parse_args(argv)
-
-    if args.episodes <= 0 or args.workers < 0:
-        cli.fail("--episodes must be positive and --workers >= 0")
     with cli.refusing():
+        for flag, values in (("--fidelities", args.fidelities), ("--seeds", args.seeds)):
+            if len(set(values)) != len(values):
+                raise cli.CliError(f"{flag} repeats a value: {' '.join(map(str, values))}")
+        if "mjwarp" in args.fidelities:
+            cli.refuse_missing_cuda(args.device or "cpu")
         cli.refuse_existing_output(args.json, "--json", args.force)
     if args.fmu is not None and args.fmu_map is None:
         cli.fail("pass both --fmu and --fmu-map (--fmu replaces the FMU of a single-FMU mapping), or --fmu-map alone")
@@ -232,10 +242,12 @@ def main(argv: list[str] | None = None) -> dict:
         except (FmuError, ActuationError, OSError) as exc:
             cli.fail(f"FMU/mapping problem: {exc}")
     try:
-        res = compare(args)
+        for ck in policy_checkpoints(args).values():
+            validate_checkpoint(ck)
     except CheckpointError as exc:
         hint = "" if args.checkpoint else " (no shipped low-fidelity policy yet; pass --checkpoint)"
         cli.fail(f"{exc}{hint}")
+    res = compare(args)
     md = markdown(res)
     args.json.parent.mkdir(parents=True, exist_ok=True)
     with atomic_output(args.json.with_suffix(".png")) as tmp:

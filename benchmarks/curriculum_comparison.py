@@ -9,13 +9,14 @@ the final return and success. Returns are comparable within one w only (b scales
 
 from __future__ import annotations
 
-import argparse
 import json
 import time
 from pathlib import Path
 
 import numpy as np
 
+from fidelity import cli
+from fidelity.files import atomic_output, atomic_write_json, atomic_write_text
 from fidelity.machine import machine_info
 from fidelity.task import REWARD_STAGES
 from policies import evaluate as ev
@@ -90,49 +91,86 @@ def heatmap(rows: list[dict], configs: list[str], ws: list[float], key: str, pat
     ax.set_title(key)
     fig.colorbar(im)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    with atomic_output(path) as tmp:
+        fig.savefig(tmp, dpi=110, format="png")
     plt.close(fig)
 
 
+def _run_metrics(runs: Path, row: dict) -> Path:
+    """The training log of a result row's run under ``runs``."""
+    return runs / f"{row['config']}_w{float(row['w']):g}_s{row['seed']}" / "metrics.csv"
+
+
+def check_arguments(args) -> list[dict]:
+    """Refuse bad input before any training (:class:`fidelity.cli.CliError`); returns the ``--merge`` result files
+    read (empty without ``--merge``)."""
+    unknown = [c for c in args.configs if c not in REWARD_STAGES]
+    if unknown:
+        raise cli.CliError(f"unknown reward configuration {unknown[0]!r} (known: {', '.join(REWARD_STAGES)})")
+    for flag, values in (("--configs", args.configs), ("--w", args.w), ("--seeds", args.seeds)):
+        if len(set(values)) != len(values):
+            raise cli.CliError(f"{flag} repeats a value: {' '.join(map(str, values))}")
+    if args.refresh_from_runs and not args.merge:
+        raise cli.CliError("--refresh-from-runs recomputes the rows of --merge files: pass --merge JSON ...")
+    cli.refuse_unwritable_file(args.json, "--json")  # the table and heatmaps go beside it
+    if not args.merge:
+        cli.refuse_missing_cuda(args.device)
+        cli.refuse_unwritable_dir(args.runs, "--runs")
+        return []
+    parts = []
+    for m in args.merge:
+        try:
+            part = json.loads(m.read_text())
+        except (OSError, ValueError) as exc:
+            raise cli.CliError(f"--merge {m}: cannot read a result file ({' '.join(str(exc).split())})") from None
+        if not isinstance(part, dict) or not isinstance(part.get("rows"), list):
+            raise cli.CliError(f"--merge {m}: not a curriculum_comparison result (no 'rows' list)")
+        parts.append(part)
+    if args.refresh_from_runs:
+        for part in parts:
+            for r in part["rows"]:
+                csv_path = _run_metrics(args.runs, r)
+                if not csv_path.exists():
+                    raise cli.CliError(f"--refresh-from-runs: {csv_path} does not exist")
+    return parts
+
+
 def main(argv: list[str] | None = None) -> None:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0],
-                                formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p = cli.ArgumentParser(prog="python benchmarks/curriculum_comparison.py", description=__doc__.splitlines()[0])
     p.add_argument("--configs", nargs="+", default=list(REWARD_STAGES), help="reward configurations")
-    p.add_argument("--w", type=float, nargs="+", default=[1.0, 5.0, 10.0], help="weighting factors b")
-    p.add_argument("--seeds", type=int, nargs="+", default=[0, 1], help="training seeds")
-    p.add_argument("--iterations", type=int, default=300, help="PPO iterations per run (same budget for all)")
-    p.add_argument("--num-envs", type=int, default=4096, help="training worlds")
-    p.add_argument("--episodes", type=int, default=1024, help="evaluation episodes per run")
-    p.add_argument("--chunk", type=int, default=25, help="iterations between checkpoints")
+    p.add_argument("--w", type=cli.positive_float, nargs="+", default=[1.0, 5.0, 10.0], help="weighting factors b")
+    p.add_argument("--seeds", type=cli.nonnegative_int, nargs="+", default=[0, 1], help="training seeds")
+    p.add_argument("--iterations", type=cli.positive_int, default=300,
+                   help="PPO iterations per run (same budget for all)")
+    p.add_argument("--num-envs", type=cli.positive_int, default=4096, help="training worlds")
+    p.add_argument("--episodes", type=cli.positive_int, default=1024, help="evaluation episodes per run")
+    p.add_argument("--chunk", type=cli.positive_int, default=25, help="iterations between checkpoints")
     p.add_argument("--device", default="cuda", choices=["cpu", "cuda"], help="training and evaluation device")
-    p.add_argument("--start-state-episodes", type=int, default=0,
+    p.add_argument("--start-state-episodes", type=cli.nonnegative_int, default=0,
                    help="every run restarts a share of its episodes from scripted-oracle states (policies.train "
                         "--start-state-episodes; 0 = the paper's resets only)")
-    p.add_argument("--start-state-fraction", type=float, default=0.3, help="see policies.train")
+    p.add_argument("--start-state-fraction", type=cli.float_in(0.0, 1.0, low_open=True), default=0.3,
+                   help="see policies.train")
     p.add_argument("--start-state-phase", choices=["grasp", "all"], default="grasp", help="see policies.train")
     p.add_argument("--runs", type=Path, default=ROOT / "runs" / "curriculum", help="training run folders")
     p.add_argument("--json", type=Path, default=ROOT / "out" / "curriculum_comparison.json",
                    help="result file; the table and heatmaps are written beside it")
-    p.add_argument("--merge", nargs="+", default=None, metavar="JSON",
+    p.add_argument("--merge", type=Path, nargs="+", default=None, metavar="JSON",
                    help="only combine these result files (one per parallel process) into --json, table and heatmaps")
     p.add_argument("--refresh-from-runs", action="store_true",
                    help="with --merge: recompute the training-log columns from each row's run folder under --runs")
     args = p.parse_args(argv)
-    for c in args.configs:
-        if c not in REWARD_STAGES:
-            p.error(f"unknown reward configuration {c!r}; choose from {list(REWARD_STAGES)}")
+    with cli.refusing():
+        parts = check_arguments(args)
     if args.merge:  # combine per-process result files (configurations trained in parallel processes)
-        parts = [json.loads(Path(m).read_text()) for m in args.merge]
         rows = [r for part in parts for r in part["rows"]]
         if args.refresh_from_runs:
             for r in rows:
-                csv_path = args.runs / f"{r['config']}_w{float(r['w']):g}_s{r['seed']}" / "metrics.csv"
-                if not csv_path.exists():
-                    p.error(f"--refresh-from-runs: {csv_path} does not exist")
-                r.update(learning_progress(csv_path))
+                r.update(learning_progress(_run_metrics(args.runs, r)))
         configs = [c for c in REWARD_STAGES if any(r["config"] == c for r in rows)]
         ws = sorted({float(r["w"]) for r in rows})
-        result = {**{k: v for k, v in parts[0].items() if k != "rows"}, "rows": rows, "merged_from": args.merge}
+        result = {**{k: v for k, v in parts[0].items() if k != "rows"}, "rows": rows,
+                  "merged_from": [str(m) for m in args.merge]}
     else:
         rows = [run_one(c, w, s, args, args.runs) for c in args.configs for w in args.w for s in args.seeds]
         configs, ws = args.configs, args.w
@@ -148,7 +186,7 @@ def write_outputs(result: dict, configs: list[str], ws: list[float], json_path: 
     """The JSON, the three heatmaps (success, final return, training grasp rate) and the Markdown table."""
     rows = result["rows"]
     json_path.parent.mkdir(parents=True, exist_ok=True)
-    json_path.write_text(json.dumps(result, indent=2) + "\n")
+    atomic_write_json(json_path, result)
     stem = json_path.with_suffix("")
     heatmap(rows, configs, ws, "success_rate_paper", Path(f"{stem}_success.png"))
     heatmap(rows, configs, ws, "final_return_scaled", Path(f"{stem}_return.png"))
@@ -168,7 +206,7 @@ def write_outputs(result: dict, configs: list[str], ws: list[float], json_path: 
             lines.append(f"| {c} | {w:g} | {len(rs)} | {mean('success_rate_paper')} | {mean('success_rate_strict')} | "
                          f"{mean('final_return_scaled', '.3g')} | {mean('train_reach_rate')} | {mean('train_grasp_rate')} |")
     table = "\n".join(lines)
-    Path(f"{stem}.md").write_text(table + "\n")
+    atomic_write_text(Path(f"{stem}.md"), table + "\n")
     print(table)
 
 

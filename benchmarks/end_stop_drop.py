@@ -44,7 +44,7 @@ def drop(mass_kg: float, step_s: float, drop_m: float = 0.1, duration_s: float =
 
 
 def main(argv: list[str] | None = None) -> None:
-    p = ArgumentParser(description=__doc__.splitlines()[0])
+    p = ArgumentParser(prog="python benchmarks/end_stop_drop.py", description=__doc__.splitlines()[0])
     p.add_argument("--masses-kg", type=positive_float, nargs="+", default=[300.0, 500.0])
     p.add_argument("--steps-s", type=positive_float, nargs="+", default=[5e-3, 2e-3], help="coupling steps (s)")
     p.add_argument("--drop-m", type=positive_float, default=0.1, help="start height above the stop (m)")
@@ -62,6 +62,7 @@ def main(argv: list[str] | None = None) -> None:
     text = json.dumps(result, indent=2)
     print(text)
     if args.json:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
         atomic_write_text(args.json, text + "\n")
 
 

@@ -13,13 +13,13 @@ Two numbers per world count:
 
 from __future__ import annotations
 
-import argparse
-import json
 import time
 from pathlib import Path
 
 import torch
 
+from fidelity import cli
+from fidelity.files import atomic_write_json
 from fidelity.lowfi.env import make_env
 from fidelity.machine import machine_info
 from fidelity.task import OBS_DIM
@@ -81,14 +81,17 @@ def measure(num_worlds: int, device: str, seconds: float) -> dict:
 
 
 def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0],
-                                     formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    parser = cli.ArgumentParser(prog="python benchmarks/env_throughput.py", description=__doc__.splitlines()[0])
     parser.add_argument("--device", default="cpu", choices=["cpu", "cuda"], help="mujoco-warp device")
-    parser.add_argument("--worlds", type=int, nargs="+", default=None,
+    parser.add_argument("--worlds", type=cli.positive_int, nargs="+", default=None,
                         help="world counts to measure; none: 1 16 64 256 on cpu, 1024 4096 8192 16384 32768 on cuda")
-    parser.add_argument("--seconds", type=float, default=3.0, help="measuring time per row and mode")
+    parser.add_argument("--seconds", type=cli.positive_float, default=3.0, help="measuring time per row and mode")
     parser.add_argument("--json", type=Path, default=None, help="result file; none: out/env_throughput_<device>.json")
     args = parser.parse_args(argv)
+    out = args.json or ROOT / "out" / f"env_throughput_{args.device}.json"
+    with cli.refusing():
+        cli.refuse_missing_cuda(args.device)
+        cli.refuse_unwritable_file(out, "--json")
     worlds = args.worlds or ([1, 16, 64, 256] if args.device == "cpu" else [1024, 4096, 8192, 16384, 32768])
     rows = []
     for n in worlds:
@@ -98,9 +101,8 @@ def main(argv: list[str] | None = None) -> None:
               f"{row['control_steps_per_s']:12,.0f} control steps/s", flush=True)
     result = {"benchmark": "env_throughput", "device": machine_info(args.device),
               "physics_dt_s": 0.03, "substeps_per_control": 3, "policy": "MLP 256-256-128 (ELU)", "rows": rows}
-    out = args.json or ROOT / "out" / f"env_throughput_{args.device}.json"
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(result, indent=2) + "\n")
+    atomic_write_json(out, result)
     dev_name = result["device"]["gpu"] or result["device"]["cpu"]
     print(f"\n| worlds | physics steps/s | control steps/s (MLP in loop) |  ({dev_name})\n|---:|---:|---:|")
     for r in rows:

@@ -44,7 +44,16 @@ import numpy as np
 import torch
 from scipy.optimize import curve_fit
 
-from fidelity.cli import ArgumentParser, fail, positive_int, refuse_existing_output, refusing
+from fidelity.cli import (
+    ArgumentParser,
+    fail,
+    float_in,
+    nonnegative_int,
+    positive_int,
+    refuse_existing_output,
+    refuse_unwritable_dir,
+    refusing,
+)
 from fidelity.crane_drives import FUNCTIONS
 from fidelity.exudyn.env import ExudynVecEnv, make_sim_config
 from fidelity.exudyn.sim import ExudynSimConfig, ExudynWorld
@@ -424,14 +433,15 @@ def markdown(res: dict) -> str:
 
 
 def main(argv: list[str] | None = None) -> None:
-    p = ArgumentParser(description=__doc__.splitlines()[0])
+    p = ArgumentParser(prog="python benchmarks/exudyn_convergence.py", description=__doc__.splitlines()[0])
     p.add_argument("--cases", nargs="+", default=["2:0.25", "1:0.25", "0.5:0.125", "2:0.0625"],
                    help="STEP_MS:SUBSTEP_MS per case")
     p.add_argument("--episodes", type=positive_int, default=256, help="oracle episodes per case")
     p.add_argument("--num-envs", type=positive_int, default=32, help="worlds per chunk")
     p.add_argument("--workers", type=positive_int, default=2, help="Exudyn worker processes")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--step-command", type=float, default=0.6, help="valve command of the step responses")
+    p.add_argument("--seed", type=nonnegative_int, default=0)
+    p.add_argument("--step-command", type=float_in(-1.0, 1.0), default=0.6,
+                   help="valve command of the step responses, in [-1, 1], non-zero")
     p.add_argument("--json", type=Path, default=None, help="report; default out/exudyn_convergence.json")
     p.add_argument("--parts-only", action="store_true", help="compute the episode chunks only (no report)")
     p.add_argument("--report-only", action="store_true",
@@ -448,10 +458,15 @@ def main(argv: list[str] | None = None) -> None:
             raise ValueError("a case is given twice")
         if args.episodes % args.num_envs:
             raise ValueError(f"--episodes {args.episodes} is not a multiple of --num-envs {args.num_envs}")
-        if not -1.0 <= args.step_command <= 1.0 or args.step_command == 0:
+        if args.step_command == 0:
             raise ValueError("--step-command must be in [-1, 1] and non-zero")
+        modes = [f for f, on in (("--parts-only", args.parts_only), ("--report-only", args.report_only),
+                                 ("--responses-only", args.responses_only)) if on]
+        if len(modes) > 1:
+            raise ValueError(f"{' and '.join(modes)} exclude each other: pass one of them")
         out = args.json or ROOT / "out" / "exudyn_convergence.json"
         refuse_existing_output(out, "--json", args.force or args.parts_only or args.responses_only)
+        refuse_unwritable_dir(out.with_suffix(".parts"), "--json (its .parts folder)")
         for d in args.merge_parts:
             if not d.is_dir():
                 raise ValueError(f"--merge-parts {d}: not a folder")
@@ -495,6 +510,7 @@ def main(argv: list[str] | None = None) -> None:
                  scripted)
     if res is None:
         fail("a case has no episode chunk yet: run again (it resumes) or pass the other machines' --merge-parts")
+    out.parent.mkdir(parents=True, exist_ok=True)
     atomic_write_json(out, res)
     atomic_write_text(out.with_suffix(".md"), markdown(res))
     print(markdown(res))

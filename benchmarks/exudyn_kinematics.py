@@ -289,7 +289,7 @@ def summarize(calls: dict, solver: dict, budget_us: float) -> dict:
 
 
 def main(argv: list[str] | None = None) -> None:
-    ap = ArgumentParser(description=__doc__.splitlines()[0])
+    ap = ArgumentParser(prog="python benchmarks/exudyn_kinematics.py", description=__doc__.splitlines()[0])
     ap.add_argument("--backend", choices=BACKENDS, default="hydraulic", help="actuator back-end of the world")
     ap.add_argument("--step", type=positive_float, default=2e-3, help="Exudyn step = coupling step (s)")
     ap.add_argument("--seconds", type=positive_float, default=2.0, help="simulated seconds per solver run")

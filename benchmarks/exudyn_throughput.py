@@ -209,7 +209,7 @@ def fmu_to_hydraulic_wall_ratio(rows: list[dict]) -> dict:
 
 
 def main(argv: list[str] | None = None) -> None:
-    ap = ArgumentParser(description=__doc__.splitlines()[0])
+    ap = ArgumentParser(prog="python benchmarks/exudyn_throughput.py", description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=positive_float, default=5.0, help="simulated seconds per case")
     ap.add_argument("--step", type=positive_float, default=2e-3, help="Exudyn step = coupling step (s)")
     ap.add_argument("--repeat", type=positive_int, default=1, help="runs per case; each worker keeps its fastest")

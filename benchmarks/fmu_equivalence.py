@@ -45,13 +45,16 @@ ROOT = Path(__file__).resolve().parents[1]
 BACKENDS = ("hydraulic", "fmu")
 
 
-def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(description="FMU back-end vs native hydraulic back-end on the same seeded Exudyn "
-                                            "oracle episodes.", formatter_class=argparse.ArgumentDefaultsHelpFormatter)
-    p.add_argument("--episodes", type=int, default=64, help="episodes per back-end")
-    p.add_argument("--workers", type=int, default=2, help="Exudyn worker processes per back-end (one world each)")
-    p.add_argument("--seed", type=int, default=0, help="episode seed (the same for both back-ends)")
-    p.add_argument("--episode-steps", type=int, default=None, help="control periods per episode; none: the task's")
+def build_parser() -> cli.ArgumentParser:
+    p = cli.ArgumentParser(prog="python benchmarks/fmu_equivalence.py",
+                           description="FMU back-end vs native hydraulic back-end on the same seeded Exudyn oracle "
+                                       "episodes.")
+    p.add_argument("--episodes", type=cli.positive_int, default=64, help="episodes per back-end")
+    p.add_argument("--workers", type=cli.nonnegative_int, default=2,
+                   help="Exudyn worker processes per back-end (one world each)")
+    p.add_argument("--seed", type=cli.nonnegative_int, default=0, help="episode seed (the same for both back-ends)")
+    p.add_argument("--episode-steps", type=cli.positive_int, default=None,
+                   help="control periods per episode (at least 2); none: the task's")
     p.add_argument("--fmu-map", type=Path, default=None, metavar="MAP.toml",
                    help="FMU mapping of the fmu back-end (machine or single-FMU); none: the reference circuit FMU")
     p.add_argument("--json", type=Path, default=ROOT / "out" / "fmu_equivalence.json",
@@ -205,12 +208,14 @@ def markdown(res: dict) -> str:
 
 def main(argv: list[str] | None = None) -> dict:
     args = build_parser().parse_args(argv)
-    if args.episodes <= 0 or args.workers < 0 or (args.episode_steps is not None and args.episode_steps <= 1):
-        cli.fail("--episodes must be positive, --workers >= 0 and --episode-steps > 1")
     md_path = args.json.with_suffix(".md")
     with cli.refusing():
+        if args.episode_steps is not None and args.episode_steps <= 1:
+            raise cli.CliError(f"--episode-steps must be at least 2, got {args.episode_steps}")
         for p in (args.json, md_path):
             cli.refuse_existing_output(p, "--json", args.force)
+        if args.fmu_map is not None and not args.fmu_map.is_file():
+            raise cli.CliError(f"--fmu-map {args.fmu_map} does not exist")
     if args.fmu_map is not None:
         try:  # the mapping parses and every FMU validates, before any work
             check_actuation(ActuationConfig(backend="fmu", fmu_mapping=str(args.fmu_map)))

@@ -8,12 +8,13 @@ domain-randomized policy).
 
 from __future__ import annotations
 
-import argparse
-import json
 from pathlib import Path
 
+from fidelity import cli
+from fidelity.files import atomic_write_json, atomic_write_text
 from fidelity.machine import machine_info
 from policies import evaluate as ev
+from policies.checkpoint import CheckpointError
 
 ROOT = Path(__file__).resolve().parents[1]  # the checkout (default paths)
 
@@ -38,18 +39,28 @@ SCENARIOS: list[tuple[str, list[str], float | None]] = [
 ]
 
 
+SCENARIO_NAMES = tuple(name for name, _, _ in SCENARIOS)
+
+
 def main(argv: list[str] | None = None) -> None:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0],
-                                formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p = cli.ArgumentParser(prog="python benchmarks/generalization.py", description=__doc__.splitlines()[0])
     p.add_argument("--checkpoint", type=Path, default=ev.SHIPPED, help="policy to evaluate")
-    p.add_argument("--episodes", type=int, default=1024, help="episodes per scenario")
-    p.add_argument("--seed", type=int, default=2024, help="episode seed (the same for every scenario)")
+    p.add_argument("--episodes", type=cli.positive_int, default=1024, help="episodes per scenario")
+    p.add_argument("--seed", type=cli.nonnegative_int, default=2024, help="episode seed (the same for every scenario)")
     p.add_argument("--device", default="cuda", choices=["cpu", "cuda"], help="mujoco-warp device")
     p.add_argument("--only", nargs="*", default=None, help="scenario names to run; none: all")
     p.add_argument("--tag", default="paper_policy", help="name of the result (file name and table)")
     p.add_argument("--json", type=Path, default=None, help="result file; none: out/generalization_<tag>.json")
     args = p.parse_args(argv)
-    ev.validate_checkpoint(args.checkpoint)
+    out = args.json or ROOT / "out" / f"generalization_{args.tag}.json"
+    with cli.refusing(CheckpointError):
+        unknown = [name for name in args.only or () if name not in SCENARIO_NAMES]
+        if unknown:
+            raise cli.CliError(f"--only: unknown scenario {unknown[0]!r} (known: "
+                               f"{', '.join(repr(n) for n in SCENARIO_NAMES)})")
+        cli.refuse_missing_cuda(args.device)
+        cli.refuse_unwritable_file(out, "--json")
+        ev.validate_checkpoint(args.checkpoint)
     rows = []
     for name, flags, paper in SCENARIOS:
         if args.only and name not in args.only:
@@ -60,17 +71,16 @@ def main(argv: list[str] | None = None) -> None:
                      "success_rate_paper": r["success_rate_paper"], "success_rate_strict": r["success_rate_strict"],
                      "ci95_paper": r["ci95_paper"], "episodes": r["episodes"]})
         print(f"{name:32s} ours {r['success_rate_paper']:.3f} (strict {r['success_rate_strict']:.3f})  paper {paper}")
-    out = args.json or ROOT / "out" / f"generalization_{args.tag}.json"
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps({"benchmark": "generalization", "checkpoint": str(args.checkpoint),
-                               "machine": machine_info(args.device), "rows": rows}, indent=2) + "\n")
+    atomic_write_json(out, {"benchmark": "generalization", "checkpoint": str(args.checkpoint),
+                            "machine": machine_info(args.device), "rows": rows})
     lines = ["| scenario | paper | ours (paper criterion, 95 % CI) | ours (strict) |", "|---|---:|---:|---:|"]
     for r in rows:
         paper = "—" if r["paper_success"] is None else f"{r['paper_success']:.2f}"
         lo, hi = r["ci95_paper"]
         lines.append(f"| {r['scenario']} | {paper} | {r['success_rate_paper']:.3f} ({lo:.2f}–{hi:.2f}) | "
                      f"{r['success_rate_strict']:.3f} |")
-    out.with_suffix(".md").write_text("\n".join(lines) + "\n")
+    atomic_write_text(out.with_suffix(".md"), "\n".join(lines) + "\n")
     print("\n".join(lines))
 
 

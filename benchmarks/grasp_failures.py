@@ -26,18 +26,18 @@ Writes the JSON (per-episode rows + a summary per back-end) and a Markdown table
 
 from __future__ import annotations
 
-import argparse
-import json
 import statistics
 from pathlib import Path
 
 import numpy as np
 import torch
 
+from fidelity import cli
 from fidelity.env import Randomization
 from fidelity.exudyn.actuation import FUNCTIONS
 from fidelity.exudyn.env import ExudynVecEnv, make_sim_config
 from fidelity.lowfi.env import make_env
+from fidelity.files import atomic_write_json, atomic_write_text
 from fidelity.machine import machine_info
 from fidelity.spec import ACTIVE_JOINT_NAMES
 from fidelity.task import FAILURE_REASONS, TaskConfig
@@ -194,27 +194,25 @@ def table(summaries: dict[str, dict]) -> str:
 
 
 def main(argv: list[str] | None = None) -> dict:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0],
-                                formatter_class=argparse.ArgumentDefaultsHelpFormatter)
-    p.add_argument("--episodes", type=int, default=64, help="episodes per back-end")
-    p.add_argument("--seed", type=int, default=1, help="episode seed (the same on every back-end)")
-    p.add_argument("--num-envs", type=int, default=16, help="worlds per batch")
-    p.add_argument("--workers", type=int, default=2, help="Exudyn worker processes")
+    p = cli.ArgumentParser(prog="python benchmarks/grasp_failures.py", description=__doc__.splitlines()[0])
+    p.add_argument("--episodes", type=cli.positive_int, default=64, help="episodes per back-end")
+    p.add_argument("--seed", type=cli.nonnegative_int, default=1, help="episode seed (the same on every back-end)")
+    p.add_argument("--num-envs", type=cli.positive_int, default=16, help="worlds per batch")
+    p.add_argument("--workers", type=cli.nonnegative_int, default=2, help="Exudyn worker processes")
     p.add_argument("--checkpoint", type=Path, default=None, help=f"policy; none: {SHIPPED.relative_to(ROOT)}")
     p.add_argument("--backends", nargs="+", default=["ideal", "hydraulic"], choices=BACKENDS, help="back-ends to play")
-    p.add_argument("--pinch-gap-rad", type=float, default=0.2, help="jaw goal beyond the jaw angle that counts as "
+    p.add_argument("--pinch-gap-rad", type=cli.positive_float, default=0.2, help="jaw goal beyond the jaw angle that counts as "
                    "commanded closed (rad)")
-    p.add_argument("--pinch-min-steps", type=int, default=20, help="20 control steps = 1.8 s")
+    p.add_argument("--pinch-min-steps", type=cli.positive_int, default=20, help="20 control steps = 1.8 s")
     p.add_argument("--json", type=Path, default=ROOT / "out" / "grasp_failures.json",
                    help="result file; the Markdown table is written beside it")
     args = p.parse_args(argv)
-    if args.episodes <= 0 or args.num_envs <= 0 or args.pinch_min_steps <= 0:
-        p.error("--episodes, --num-envs and --pinch-min-steps must be positive")
-    if args.checkpoint is not None:
-        try:
+    with cli.refusing(CheckpointError):
+        if len(set(args.backends)) != len(args.backends):
+            raise cli.CliError(f"--backends repeats a value: {' '.join(args.backends)}")
+        cli.refuse_unwritable_file(args.json, "--json")
+        if args.checkpoint is not None:
             validate_checkpoint(args.checkpoint)
-        except CheckpointError as exc:
-            p.error(str(exc))
 
     per_backend = {b: play(b, args.episodes, args.seed, args.num_envs, args.workers, args.checkpoint,
                            args.pinch_gap_rad, args.pinch_min_steps) for b in args.backends}
@@ -223,9 +221,9 @@ def main(argv: list[str] | None = None) -> dict:
               "checkpoint": str(args.checkpoint or "shipped"), "pinch_gap_rad": args.pinch_gap_rad,
               "pinch_min_steps": args.pinch_min_steps, "summary": summaries, "episodes": per_backend}
     args.json.parent.mkdir(parents=True, exist_ok=True)
-    args.json.write_text(json.dumps(result, indent=2) + "\n")
+    atomic_write_json(args.json, result)
     md = table(summaries)
-    args.json.with_suffix(".md").write_text(md + "\n")
+    atomic_write_text(args.json.with_suffix(".md"), md + "\n")
     print(md)
     return result
 

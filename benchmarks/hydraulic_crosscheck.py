@@ -48,6 +48,7 @@ import exudyn as exu
 import exudyn.utilities as eu
 import numpy as np
 
+from fidelity import cli
 from fidelity.files import atomic_output, atomic_write_json
 from fidelity.spec import BOOM_ELEVATION_AT_ZERO_RAD, DEFAULT_SPEC, ForwarderSpec, cylinder_length_m
 from hydraulics import CylinderConfig, ModelCylinderActuator, SupplyConfig
@@ -503,17 +504,22 @@ def summary(result: dict, cfg: CrosscheckConfig) -> dict:
 
 
 def _parse(argv: list[str] | None) -> argparse.Namespace:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
-                                 formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    ap = cli.ArgumentParser(prog="python benchmarks/hydraulic_crosscheck.py", description=__doc__.split("\n\n")[0])
     ap.add_argument("--json", type=pathlib.Path, default=REPO / "out" / "hydraulic_crosscheck.json")
     ap.add_argument("--png", type=pathlib.Path, default=REPO / "out" / "hydraulic_crosscheck.png")
-    ap.add_argument("--h-ms", type=float, default=1.0, help="solver / coupling step of both systems (ms)")
-    ap.add_argument("--fine-h-ms", type=float, default=0.1, help="finer step for the convergence runs (ms)")
+    ap.add_argument("--h-ms", type=cli.positive_float, default=1.0, help="solver / coupling step of both systems (ms)")
+    ap.add_argument("--fine-h-ms", type=cli.positive_float, default=0.1,
+                    help="finer step for the convergence runs (ms)")
     args = ap.parse_args(argv)
-    for name in ("h_ms", "fine_h_ms"):
-        v = getattr(args, name)
-        if not (math.isfinite(v) and 0.0 < v <= SAMPLE_S * 1e3) or abs(SAMPLE_S * 1e3 / v - round(SAMPLE_S * 1e3 / v)) > 1e-9:
-            ap.error(f"--{name.replace('_', '-')} must divide {SAMPLE_S * 1e3:g} ms, got {v!r}")
+    with cli.refusing():
+        for name in ("h_ms", "fine_h_ms"):
+            v = getattr(args, name)
+            if v > SAMPLE_S * 1e3 or abs(SAMPLE_S * 1e3 / v - round(SAMPLE_S * 1e3 / v)) > 1e-9:
+                raise cli.CliError(f"--{name.replace('_', '-')} must divide {SAMPLE_S * 1e3:g} ms, got {v!r}")
+        if args.json.resolve() == args.png.resolve():
+            raise cli.CliError(f"--json and --png are the same file: {args.json}")
+        cli.refuse_unwritable_file(args.json, "--json")
+        cli.refuse_unwritable_file(args.png, "--png")
     return args
 
 
@@ -522,6 +528,8 @@ def main(argv: list[str] | None = None) -> int:
     cfg = CrosscheckConfig()
     result = crosscheck(cfg, args.h_ms * 1e-3, args.fine_h_ms * 1e-3)
     doc = summary(result, cfg)
+    for path in (args.json, args.png):
+        path.parent.mkdir(parents=True, exist_ok=True)
     atomic_write_json(args.json, doc)
     write_plot(result, cfg, args.png)
     for name, d in doc["differences"].items():

@@ -186,6 +186,7 @@ def main(argv: list[str] | None = None) -> dict:
               "chosen": chosen["case"] if chosen else None,
               "reference_energy_j": {s: ref[s]["energy_j"].round(1).tolist() for s in scripts},
               "machine": machine_info(args.device)}
+    args.json.parent.mkdir(parents=True, exist_ok=True)
     atomic_write_json(args.json, result)
     print(f"chosen: {result['chosen']} (wrote {args.json})")
     return result

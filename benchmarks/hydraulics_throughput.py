@@ -14,7 +14,6 @@ machine (CPU model from /proc/cpuinfo, core count) to ``--out`` (default ``out/h
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import os
@@ -26,6 +25,7 @@ import time
 
 import numpy as np
 
+from fidelity import cli
 from fidelity.exudyn.actuation import ActuationConfig, HydraulicActuation
 from fidelity.exudyn.model import ExudynForwarderModel, joint_frames
 from fidelity.files import atomic_write_json
@@ -94,13 +94,16 @@ def run_crane_actuation(steps: int, dt: float) -> float | None:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0],
-                                 formatter_class=argparse.ArgumentDefaultsHelpFormatter)
-    ap.add_argument("--steps", type=int, default=5000, help="integration steps of the single-cylinder test")
-    ap.add_argument("--dt", type=float, default=1e-3, help="step (s)")
-    ap.add_argument("--repeats", type=int, default=3, help="runs per case; the fastest is kept")
-    ap.add_argument("--out", default=str(REPO / "out" / "hydraulics_throughput.json"), help="result file")
+    ap = cli.ArgumentParser(prog="python benchmarks/hydraulics_throughput.py", description=__doc__.splitlines()[0])
+    ap.add_argument("--steps", type=cli.positive_int, default=5000,
+                    help="integration steps of the single-cylinder test")
+    ap.add_argument("--dt", type=cli.positive_float, default=1e-3, help="step (s)")
+    ap.add_argument("--repeats", type=cli.positive_int, default=3, help="runs per case; the fastest is kept")
+    ap.add_argument("--out", type=pathlib.Path, default=REPO / "out" / "hydraulics_throughput.json",
+                    help="result file")
     args = ap.parse_args(argv)
+    with cli.refusing():
+        cli.refuse_unwritable_file(args.out, "--out")
     cfg = CylinderConfig(bore_m=0.08, rod_m=0.05, stroke_m=0.6, valve=ValveConfig(rated_flow_m3_s=50 / 60000))
     supply = SupplyConfig()
     sim_s = args.steps * args.dt
@@ -162,7 +165,7 @@ def main(argv=None) -> int:
         "fmu_over_model_wall_time_ratio": ratio,
         "fmu3_over_model_wall_time_ratio": ratio3,
     }
-    out = pathlib.Path(args.out)
+    out = args.out
     out.parent.mkdir(parents=True, exist_ok=True)
     atomic_write_json(out, result)
     print(json.dumps(result, indent=2))

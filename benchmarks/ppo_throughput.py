@@ -24,7 +24,6 @@ benchmarks/results/ppo_throughput_h100.json`` (CPU check: ``--device cpu --num-e
 
 from __future__ import annotations
 
-import argparse
 import collections
 import contextlib
 import copy
@@ -38,6 +37,7 @@ from pathlib import Path
 
 import torch
 
+from fidelity import cli
 from fidelity.files import atomic_write_json
 from fidelity.machine import machine_info
 from fidelity.task import TaskConfig
@@ -255,25 +255,25 @@ def graph_check(runner) -> dict:
 
 
 def main(argv: list[str] | None = None) -> None:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0],
-                                formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p = cli.ArgumentParser(prog="python benchmarks/ppo_throughput.py", description=__doc__.splitlines()[0])
     p.add_argument("--device", default="cuda", choices=["cpu", "cuda"])
-    p.add_argument("--num-envs", type=int, nargs="+", default=[8192, 16384])
+    p.add_argument("--num-envs", type=cli.positive_int, nargs="+", default=[8192, 16384])
     p.add_argument("--variants", nargs="+", default=list(VARIANTS[:5]), choices=VARIANTS)
-    p.add_argument("--iterations", type=int, default=8, help="timed PPO iterations per variant")
-    p.add_argument("--warmup-iterations", type=int, default=2)
-    p.add_argument("--env-seconds", type=float, default=3.0, help="timing of the environment alone")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--iterations", type=cli.positive_int, default=8, help="timed PPO iterations per variant")
+    p.add_argument("--warmup-iterations", type=cli.nonnegative_int, default=2)
+    p.add_argument("--env-seconds", type=cli.positive_float, default=3.0, help="timing of the environment alone")
+    p.add_argument("--seed", type=cli.nonnegative_int, default=0)
     p.add_argument("--op-counts", action="store_true",
                    help="also count the torch operators per env step, rollout step and update mini-batch")
     p.add_argument("--label", default="", help="free text stored in the result (e.g. which code was measured)")
     p.add_argument("--json", type=Path, default=None, help="result file; none: out/ppo_throughput_<device>.json")
     args = p.parse_args(argv)
-    if args.device == "cuda" and not torch.cuda.is_available():
-        raise SystemExit("--device cuda: torch sees no CUDA GPU on this machine; use --device cpu")
-    if min(args.num_envs) <= 0 or args.iterations <= 0 or args.warmup_iterations < 0 or args.env_seconds <= 0:
-        raise SystemExit("--num-envs and --iterations must be positive, --warmup-iterations >= 0, --env-seconds > 0")
     out = args.json or ROOT / "out" / f"ppo_throughput_{args.device}.json"
+    with cli.refusing():
+        if len(set(args.variants)) != len(args.variants):
+            raise cli.CliError(f"--variants repeats a value: {' '.join(args.variants)}")
+        cli.refuse_missing_cuda(args.device)
+        cli.refuse_unwritable_file(out, "--json")
     out.parent.mkdir(parents=True, exist_ok=True)
     ppo = PPOConfig()
     result = {"benchmark": "ppo_throughput", "label": args.label, "machine": machine_info(args.device),

@@ -37,6 +37,11 @@ Single-FMU mapping (TOML, or JSON by suffix; ``hydraulics/fmus/hydraulic_cylinde
     [geometry]                              # optional: for equilibrium_state()
     area_a_m2 = 5.0265e-3                   # or bore_m/rod_m; motors: displacement_m3_rad, gear_ratio
 
+Every number must be finite; ``[geometry]`` values and the ``[parameters]`` the host knows by name (``bore_m``,
+``rod_m``, ``stroke_m``, volumes, pressures, ...: :data:`hydraulics.fmu.mapping.VALUE_RANGES`) must lie in their
+physical range (a rod thinner than its bore), else the mapping is refused with one line naming the entry, the value and
+the allowed range.
+
 An entry is ``"fmu_name"`` (SI), ``{ name, unit }`` (:mod:`hydraulics.units`) or ``{ name, scale, offset }``.
 Each unit is checked against the unit the FMU declares (dimension, factor, offset); a mismatch is refused with one
 line and the fix. ``scale`` is the way to flip a sign (``scale = -0.01`` on a % command) or to normalise a command

@@ -9,7 +9,9 @@ Two formats (the full description is in :mod:`hydraulics.fmu`):
   (that FMU on every function of its kind).
 
 Units are read here (an unknown unit is refused); whether they match the units the FMU declares is checked
-against the FMU in :mod:`hydraulics.fmu.validate`.
+against the FMU in :mod:`hydraulics.fmu.validate`. Every number is finite; the ``[geometry]`` entries and the
+``[parameters]`` the host knows by name (bores, rods, strokes, areas, displacements, volumes, pressures, ...) lie in
+their physical range (:data:`VALUE_RANGES`; a rod thinner than its bore), checked here, before any FMU is opened.
 """
 
 from __future__ import annotations
@@ -27,8 +29,8 @@ from ..units import DIMENSIONLESS, Dimension, UnitError, parse_unit
 from .errors import FmuError
 
 __all__ = ["INPUT_KEYS", "REQUIRED_INPUTS", "OUTPUT_KEYS", "STATE_KEYS", "GEOMETRY_KEYS", "FUNCTIONS",
-           "FUNCTION_KINDS", "SIZINGS", "VariableMap", "FmuMapping", "MachineMapping", "expected_dimension",
-           "load_mapping", "load_machine_mapping"]
+           "FUNCTION_KINDS", "SIZINGS", "ValueRange", "VALUE_RANGES", "VariableMap", "FmuMapping", "MachineMapping",
+           "expected_dimension", "load_mapping", "load_machine_mapping"]
 
 INPUT_KEYS = ("valve_command", "position", "velocity", "supply_pressure")
 REQUIRED_INPUTS = ("valve_command", "position", "velocity")
@@ -39,6 +41,78 @@ OUTPUT_KEYS = ("force", "pressure_a", "pressure_b", "flow_a", "flow_b", "pump_pr
 #: is read by ``get_state``, as a state entry it is set by ``reset(state)``
 STATE_KEYS = ("pressure_a", "pressure_b", "spool_position", "spool_velocity", "predicted_position")
 GEOMETRY_KEYS = ("area_a_m2", "area_b_m2", "bore_m", "rod_m", "displacement_m3_rad", "gear_ratio")
+
+
+@dataclass(frozen=True)
+class ValueRange:
+    """The allowed range of a ``[geometry]`` or ``[parameters]`` value (SI): ``low`` < / <= value < / <= ``high``."""
+
+    what: str
+    low: float = 0.0
+    high: float = math.inf
+    low_open: bool = True
+    high_open: bool = True
+
+    def __contains__(self, value: float) -> bool:
+        above = value > self.low if self.low_open else value >= self.low
+        below = value < self.high if self.high_open else value <= self.high
+        return math.isfinite(value) and above and below
+
+    def __str__(self) -> str:
+        if self.high == math.inf:
+            return f"a finite number {'>' if self.low_open else '>='} {self.low:g}"
+        return f"in {'(' if self.low_open else '['}{self.low:g}, {self.high:g}{')' if self.high_open else ']'}"
+
+
+_POSITIVE_M = ValueRange("a length, m")
+_POSITIVE_M3 = ValueRange("a volume, m³")
+_POSITIVE_PA = ValueRange("a pressure, Pa")
+_MODULUS = ValueRange("a bulk modulus, Pa")
+_SWITCH = ValueRange("a switch, 0 or 1", 0.0, 1.0, low_open=False, high_open=False)
+#: The physical range of every ``[geometry]`` key and of the ``[parameters]`` the host knows by name (the reference
+#: cylinder FMU's names, :func:`hydraulics.fmu.reference_cylinder_parameters`, and the common motor/valve ones);
+#: other parameter names need only be finite. ``rod_m`` must also be below ``bore_m`` and ``area_b_m2`` at most
+#: ``area_a_m2`` where both are given in the same table; ``relief_pressure_pa`` at least ``system_pressure_pa``
+#: and ``cavitation_transition_pa`` above ``cavitation_floor_pa`` in ``[parameters]``.
+VALUE_RANGES: dict[str, ValueRange] = {
+    "bore_m": ValueRange("the bore, m"),
+    "rod_m": ValueRange("the rod diameter, m", low_open=False),
+    "stroke_m": ValueRange("the stroke, m"),
+    "area_a_m2": ValueRange("the piston area, m²"),
+    "area_b_m2": ValueRange("the rod-side area, m²"),
+    "displacement_m3_rad": ValueRange("the displacement, m³/rad"),
+    "gear_ratio": ValueRange("the gear ratio"),
+    "hose_volume_a_m3": _POSITIVE_M3, "hose_volume_b_m3": _POSITIVE_M3, "dead_volume_m3": _POSITIVE_M3,
+    "motor_volume_m3": _POSITIVE_M3,
+    "internal_leakage_m3_s_pa": ValueRange("a leakage coefficient, m³/(s·Pa)", low_open=False),
+    "load_holding_a": _SWITCH, "load_holding_b": _SWITCH,
+    "oil_bulk_modulus_pa": _MODULUS, "cylinder_bulk_modulus_pa": _MODULUS, "hose_bulk_modulus_pa": _MODULUS,
+    "cavitation_floor_pa": _POSITIVE_PA, "cavitation_transition_pa": _POSITIVE_PA,
+    "min_modulus_fraction": ValueRange("a fraction", 0.0, 1.0, high_open=False),
+    "rated_flow_m3_s": ValueRange("a flow, m³/s"), "rated_pressure_drop_pa": _POSITIVE_PA,
+    "meter_out_factor": ValueRange("a flow ratio"), "deadband": ValueRange("a valve opening", 0.0, 1.0, low_open=False),
+    "spool_bandwidth_hz": ValueRange("a frequency, Hz"), "spool_damping": ValueRange("a damping ratio"),
+    "spool_time_constant_s": ValueRange("a time constant, s"), "laminar_transition_pa": _POSITIVE_PA,
+    "spool_leakage_m3_s_pa": ValueRange("a leakage coefficient, m³/(s·Pa)", low_open=False),
+    "friction_coulomb_n": ValueRange("a friction force, N", low_open=False),
+    "friction_static_n": ValueRange("a friction force, N", low_open=False),
+    "friction_stribeck_velocity_m_s": ValueRange("a velocity, m/s"),
+    "friction_tanh_velocity_m_s": ValueRange("a velocity, m/s"),
+    "friction_viscous_n_s_m": ValueRange("a damping coefficient, N·s/m", low_open=False),
+    "end_stop_stiffness_n_m": ValueRange("a stiffness, N/m"),
+    "end_stop_damping_n_s_m": ValueRange("a damping coefficient, N·s/m", low_open=False),
+    "end_stop_cushion_m": _POSITIVE_M,
+    "system_pressure_pa": _POSITIVE_PA, "relief_pressure_pa": _POSITIVE_PA, "margin_pressure_pa": _POSITIVE_PA,
+    "tank_pressure_pa": _POSITIVE_PA, "supply_pressure_pa": _POSITIVE_PA,
+    "pump_max_flow_m3_s": ValueRange("a flow, m³/s"),
+    "max_substep_s": ValueRange("a time step, s"),
+    "newton_iterations": ValueRange("an iteration count", 1.0, 20.0, low_open=False, high_open=False),
+}
+#: (smaller, larger, strict): in one table, ``smaller`` must lie below (``strict``) or at most at ``larger``
+_ORDERED = (("rod_m", "bore_m", True), ("area_b_m2", "area_a_m2", False),
+            ("system_pressure_pa", "relief_pressure_pa", False),
+            ("cavitation_floor_pa", "cavitation_transition_pa", True))
+
 #: "mapping": the FMU's parameters are the mapping's; "host": the host also sets the function's sizing under the
 #: reference FMU's parameter names (:func:`hydraulics.fmu.reference_cylinder_parameters`).
 SIZINGS = ("mapping", "host")
@@ -161,6 +235,31 @@ def _number(src: str, where: str, value: Any) -> float:
     return float(value)
 
 
+def _value(src: str, where: str, key: str, value: Any) -> float:
+    """A ``[geometry]`` or ``[parameters]`` value (SI): finite, and in :data:`VALUE_RANGES` where ``key`` is there."""
+    allowed = VALUE_RANGES.get(key)
+    if allowed is None:
+        return _number(src, where, value)
+    number = float(value) if isinstance(value, (bool, int, float)) else None
+    if number is None or number not in allowed:
+        raise _fail(src, f"{where} ({allowed.what}) must be {allowed}, got {value!r}")
+    return number
+
+
+def _ordered(src: str, where: dict[str, str], values: dict[str, float]) -> None:
+    """Refuse a rod not thinner than its bore, a rod-side area above the piston area, a relief pressure below the
+    system pressure, a cavitation transition not above its floor (:data:`_ORDERED`), where both are in one table."""
+    for smaller, larger, strict in _ORDERED:
+        if smaller in values and larger in values:
+            low, high = values[smaller], values[larger]
+            if low > high or (strict and low == high):
+                allowed = VALUE_RANGES[smaller]
+                bound = ValueRange(allowed.what, allowed.low, high, allowed.low_open, strict)
+                relation = "below" if strict else "at most"
+                raise _fail(src, f"{where[smaller]} ({allowed.what}) must be {bound} ({relation} {where[larger]} = "
+                                 f"{high!r}), got {low!r}")
+
+
 def _varmap(src: str, where: str, entry: Any, name: str | None = None) -> VariableMap:
     """``"fmu_name"`` or ``{ name = …, unit = … | scale = …, offset = … }`` (``name`` given: parameters)."""
     if isinstance(entry, str) and name is None:
@@ -207,15 +306,19 @@ def _sections(src: str, where: str, data: dict, kind: str):
         outputs[key] = _varmap(src, f"{where}outputs.{key}", entry)
     if "force" not in outputs:
         raise _fail(src, f"{where}outputs: required output 'force' is not mapped")
+    param_at: dict[str, str] = {}
     for key, entry in _table(src, f"{where}parameters", data.get("parameters", {})).items():
         at = f"{where}parameters.{key}"
         if isinstance(entry, dict):
             if "value" not in entry:
                 raise _fail(src, f"{at}: a parameter table needs a 'value' (SI)")
             vm = _varmap(src, at, {k: v for k, v in entry.items() if k != "value"}, name=key)
-            params[key] = (vm, _number(src, f"{at}.value", entry["value"]))
+            at, raw = f"{at}.value", entry["value"]
         else:
-            params[key] = (VariableMap(key), _number(src, at, entry))
+            vm, raw = VariableMap(key), entry
+        params[key] = (vm, _value(src, at, key, raw))
+        param_at[key] = at
+    _ordered(src, param_at, {k: v for k, (_, v) in params.items()})
     for key, entry in _table(src, f"{where}state", data.get("state", {})).items():
         if key not in STATE_KEYS:
             raise _fail(src, f"unknown state entry {where}state.{key} (known: {', '.join(STATE_KEYS)})")
@@ -225,7 +328,8 @@ def _sections(src: str, where: str, data: dict, kind: str):
     for key, value in _table(src, f"{where}geometry", data.get("geometry", {})).items():
         if key not in GEOMETRY_KEYS:
             raise _fail(src, f"unknown geometry entry {where}geometry.{key} (known: {', '.join(GEOMETRY_KEYS)})")
-        geometry[key] = _number(src, f"{where}geometry.{key}", value)
+        geometry[key] = _value(src, f"{where}geometry.{key}", key, value)
+    _ordered(src, {k: f"{where}geometry.{k}" for k in geometry}, geometry)
     return inputs, outputs, params, state, geometry
 
 

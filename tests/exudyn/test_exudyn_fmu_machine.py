@@ -274,6 +274,22 @@ def test_unit_mismatch_refused_at_env_construction(vendor_dir, capsys):
         check_actuation(ActuationConfig(backend="fmu", fmu_mapping=str(bad), fmu_path=str(bad)))
 
 
+@pytest.mark.parametrize("old,new,message", [
+    ("\nbore_m = 0.08\nrod_m = 0.05", "\nbore_m = -0.08\nrod_m = 0.05",
+     "functions.boom_lift.geometry.bore_m (the bore, m) must be a finite number > 0, got -0.08"),
+    ('value = 0.08, unit = "mm"', 'value = -0.08, unit = "mm"',
+     "functions.boom_lift.parameters.bore_m.value (the bore, m) must be a finite number > 0, got -0.08"),
+], ids=["geometry-bore", "parameter-bore"])
+def test_bad_geometry_refused_before_any_world(vendor_dir, capsys, old, new, message):
+    """A negative bore (in [geometry] or [parameters]) is one error line, exit code 2, before any world is built."""
+    bad = _edited(vendor_dir, "bad_bore.toml", lambda t: t.replace(old, new, 1))
+    with pytest.raises(FmuError, match=f"^mapping {re.escape(str(bad))}: {re.escape(message)}$"):
+        ExudynVecEnv(2, make_sim_config("fmu", fmu_mapping=str(bad)), workers=2)
+    with pytest.raises(SystemExit) as exit_:
+        exudyn_env.main(["--oracle", "--actuators", "fmu", "--fmu-map", str(bad), "--episodes", "1", "--workers", "0"])
+    assert exit_.value.code == 2 and capsys.readouterr().err == f"error: mapping {bad}: {message}\n"
+
+
 @pytest.mark.parametrize("switch,reason", [
     ("test.fail_at_s", r"FMU failure: boom_lift FMU 'vendor_cylinder.fmu' doStep failed at t = 0\.15 s: "
                        r"\[error\S*\] solver failure in chamber A at t = 0\.15 s \(test\.fail_at_s = 0\.15\)"),

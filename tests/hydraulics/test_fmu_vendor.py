@@ -261,6 +261,86 @@ def test_bad_mapping_refused_before_any_instance(vendor_dir, old, new, message):
         FmuActuator(machine.functions["boom_lift"])
 
 
+_GEOMETRY_BORE, _PARAMETER_BORE = "\nbore_m = 0.08\nrod_m = 0.05", 'value = 0.08, unit = "mm"'
+
+
+@pytest.mark.parametrize("old,new,message", [
+    (_GEOMETRY_BORE, "\nbore_m = -0.08\nrod_m = 0.05",
+     "functions.boom_lift.geometry.bore_m (the bore, m) must be a finite number > 0, got -0.08"),
+    (_GEOMETRY_BORE, "\nbore_m = 0\nrod_m = 0.05",
+     "functions.boom_lift.geometry.bore_m (the bore, m) must be a finite number > 0, got 0"),
+    (_GEOMETRY_BORE, "\nbore_m = nan\nrod_m = 0.05",
+     "functions.boom_lift.geometry.bore_m (the bore, m) must be a finite number > 0, got nan"),
+    (_GEOMETRY_BORE, "\nbore_m = 0.08\nrod_m = inf",
+     "functions.boom_lift.geometry.rod_m (the rod diameter, m) must be a finite number >= 0, got inf"),
+    (_GEOMETRY_BORE, "\nbore_m = 0.08\nrod_m = 0.08",
+     "functions.boom_lift.geometry.rod_m (the rod diameter, m) must be in [0, 0.08) (below "
+     "functions.boom_lift.geometry.bore_m = 0.08), got 0.08"),
+    (_GEOMETRY_BORE, "\narea_a_m2 = 5.0e-3\narea_b_m2 = 6.0e-3",
+     "functions.boom_lift.geometry.area_b_m2 (the rod-side area, m²) must be in (0, 0.005] (at most "
+     "functions.boom_lift.geometry.area_a_m2 = 0.005), got 0.006"),
+    (_PARAMETER_BORE, 'value = -0.08, unit = "mm"',
+     "functions.boom_lift.parameters.bore_m.value (the bore, m) must be a finite number > 0, got -0.08"),
+    (_PARAMETER_BORE, 'value = -inf, unit = "mm"',
+     "functions.boom_lift.parameters.bore_m.value (the bore, m) must be a finite number > 0, got -inf"),
+    (_PARAMETER_BORE, 'value = 0.04, unit = "mm"',
+     "functions.boom_lift.parameters.rod_m.value (the rod diameter, m) must be in [0, 0.04) (below "
+     "functions.boom_lift.parameters.bore_m.value = 0.04), got 0.05"),
+    ('value = 0.68, unit = "mm"', 'value = 0.0, unit = "mm"',
+     "functions.boom_lift.parameters.stroke_m.value (the stroke, m) must be a finite number > 0, got 0.0"),
+    ('value = 6.6667e-4, unit = "l/min"', 'value = -6.6667e-4, unit = "l/min"',
+     "functions.boom_lift.parameters.rated_flow_m3_s.value (a flow, m³/s) must be a finite number > 0, "
+     "got -0.00066667"),
+], ids=["geometry-bore-negative", "geometry-bore-zero", "geometry-bore-nan", "geometry-rod-inf", "geometry-rod-is-bore",
+        "geometry-area-b-above-a", "parameter-bore-negative", "parameter-bore-minus-inf", "parameter-rod-above-bore",
+        "parameter-stroke-zero", "parameter-flow-negative"])
+def test_bad_geometry_and_parameter_values_refused_when_parsed(vendor_dir, old, new, message):
+    """Geometry and the parameters the host knows by name lie in their physical range (SI), or the mapping is
+    refused as it is read, naming the entry, the allowed range and the value."""
+    path = _machine_text(vendor_dir, lambda t: t.replace(old, new, 1))
+    with pytest.raises(FmuError) as err:
+        load_machine_mapping(path)
+    assert str(err.value) == f"mapping {path}: {message}"
+
+
+def test_bad_values_of_a_single_fmu_file_and_a_motor_refused(vendor_dir):
+    single = vendor_dir / "bad_single.toml"
+    single.write_text((vendor_dir / "vendor_cylinder.toml").read_text().replace(
+        'value = 2.0e-4, unit = "l"', 'value = -2.0e-4, unit = "l"'))
+    with pytest.raises(FmuError, match=re.escape("parameters.dead_volume_m3.value (a volume, m³) must be a finite "
+                                                 "number > 0, got -0.0002")):
+        load_machine_mapping(single)
+    motor = vendor_dir / "bad_motor.toml"
+    motor.write_text((vendor_dir / "machine_vendor.toml").read_text().replace("gear_ratio = 12.0", "gear_ratio = 0.0"))
+    with pytest.raises(FmuError, match=re.escape("functions.slew.geometry.gear_ratio (the gear ratio) must be a "
+                                                 "finite number > 0, got 0.0")):
+        load_machine_mapping(motor)
+    # a base mapping's rod against a smaller bore set on top of it
+    override = vendor_dir / "bad_override.toml"
+    override.write_text((vendor_dir / "machine_vendor.toml").read_text().replace(
+        'bore_m = { name = "geometry.bore_mm", value = 0.063, unit = "mm" }\nrod_m = { name = "geometry.rod_mm", '
+        'value = 0.04, unit = "mm" }', 'bore_m = { name = "geometry.bore_mm", value = 0.045, unit = "mm" }'))
+    with pytest.raises(FmuError, match=re.escape("functions.jib_tilt.parameters.rod_m.value (the rod diameter, m) must "
+                                                 "be in [0, 0.045) (below functions.jib_tilt.parameters.bore_m.value "
+                                                 "= 0.045), got 0.05")):
+        load_machine_mapping(override)
+
+
+@pytest.mark.parametrize("old,new,message", [
+    (_GEOMETRY_BORE, "\nbore_m = -0.08\nrod_m = 0.05",
+     "functions.boom_lift.geometry.bore_m (the bore, m) must be a finite number > 0, got -0.08"),
+    (_GEOMETRY_BORE, "\nbore_m = 0\nrod_m = 0.05",
+     "functions.boom_lift.geometry.bore_m (the bore, m) must be a finite number > 0, got 0"),
+    (_PARAMETER_BORE, 'value = -0.08, unit = "mm"',
+     "functions.boom_lift.parameters.bore_m.value (the bore, m) must be a finite number > 0, got -0.08"),
+], ids=["geometry-bore-negative", "geometry-bore-zero", "parameter-bore-negative"])
+def test_check_command_refuses_bad_geometry_one_line(vendor_dir, capsys, old, new, message):
+    path = _machine_text(vendor_dir, lambda t: t.replace(old, new, 1))
+    assert main(["check", str(path)]) == 2
+    out = capsys.readouterr()
+    assert out.err == f"error: mapping {path}: {message}\n" and out.out == ""
+
+
 def test_unknown_function_kind_and_keys(vendor_dir):
     cases = [
         (lambda t: t.replace("[functions.boom_lift]", "[functions.boom]", 1),
