@@ -1,8 +1,7 @@
 #!/usr/bin/env bash
-# Device bootstrap, call 3 of 3 (carry .device/wheels [.device/cache .device/compiled .device/code]; stage1.sh ran
-# with .device/w1, then .device/w2):
-# unpack warp-lang, install the
-# py3.12 wheels into /tmp/site, restore the warp kernel cache. Source it: `. benchmarks/device/stage2.sh`.
+# Device bootstrap, call 2 of 2, after stage1.sh (carry .device/w2 .device/wheels [.device/cache .device/compiled
+# .device/code]; call 1 ran stage1.sh with .device/w1): unpack warp-lang, install the py3.12 wheels into /tmp/site,
+# restore the warp kernel cache. Source it in every later call too: `. benchmarks/device/stage2.sh`.
 set -eo pipefail
 if [ ! -d /tmp/site/warp ]; then
   mkdir -p /tmp/site
