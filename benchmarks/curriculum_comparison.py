@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
+from fidelity import cli
 from fidelity.machine import machine_info
 from fidelity.task import REWARD_STAGES
 from policies import evaluate as ev
@@ -173,4 +174,4 @@ def write_outputs(result: dict, configs: list[str], ws: list[float], json_path: 
 
 
 if __name__ == "__main__":
-    main()
+    cli.run_main(main)

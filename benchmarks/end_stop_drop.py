@@ -16,6 +16,7 @@ import json
 import math
 from pathlib import Path
 
+from fidelity import cli
 from fidelity.cli import ArgumentParser, positive_float, refuse_unwritable_file, refusing
 from fidelity.files import atomic_write_text
 from hydraulics.components import EndStopConfig, end_stop_force
@@ -66,4 +67,4 @@ def main(argv: list[str] | None = None) -> None:
 
 
 if __name__ == "__main__":
-    main()
+    cli.run_main(main)

@@ -20,6 +20,7 @@ from pathlib import Path
 
 import torch
 
+from fidelity import cli
 from fidelity.lowfi.env import make_env
 from fidelity.machine import machine_info
 from fidelity.task import OBS_DIM
@@ -109,4 +110,4 @@ def main(argv: list[str] | None = None) -> None:
 
 
 if __name__ == "__main__":
-    main()
+    cli.run_main(main)

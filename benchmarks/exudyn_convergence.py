@@ -44,6 +44,7 @@ import numpy as np
 import torch
 from scipy.optimize import curve_fit
 
+from fidelity import cli
 from fidelity.cli import ArgumentParser, fail, positive_int, refuse_existing_output, refusing
 from fidelity.crane_drives import FUNCTIONS
 from fidelity.exudyn.env import ExudynVecEnv, make_sim_config
@@ -501,4 +502,4 @@ def main(argv: list[str] | None = None) -> None:
 
 
 if __name__ == "__main__":
-    main()
+    cli.run_main(main)

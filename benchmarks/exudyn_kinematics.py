@@ -38,6 +38,7 @@ import exudyn as exu
 import exudyn.itemInterface as eii
 import numpy as np
 
+from fidelity import cli
 from fidelity.cli import (
     ArgumentParser,
     positive_float,
@@ -329,4 +330,4 @@ def main(argv: list[str] | None = None) -> None:
 
 
 if __name__ == "__main__":
-    main()
+    cli.run_main(main)

@@ -29,6 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
+from fidelity import cli
 from fidelity.cli import (
     ArgumentParser,
     CliError,
@@ -260,4 +261,4 @@ def main(argv: list[str] | None = None) -> None:
 
 
 if __name__ == "__main__":
-    main()
+    cli.run_main(main)

@@ -12,6 +12,7 @@ import argparse
 import json
 from pathlib import Path
 
+from fidelity import cli
 from fidelity.machine import machine_info
 from policies import evaluate as ev
 
@@ -75,4 +76,4 @@ def main(argv: list[str] | None = None) -> None:
 
 
 if __name__ == "__main__":
-    main()
+    cli.run_main(main)

@@ -34,6 +34,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from fidelity import cli
 from fidelity.env import Randomization
 from fidelity.exudyn.actuation import FUNCTIONS
 from fidelity.exudyn.env import ExudynVecEnv, make_sim_config
@@ -231,4 +232,4 @@ def main(argv: list[str] | None = None) -> dict:
 
 
 if __name__ == "__main__":
-    main()
+    cli.run_main(main)

@@ -48,6 +48,7 @@ import exudyn as exu
 import exudyn.utilities as eu
 import numpy as np
 
+from fidelity import cli
 from fidelity.files import atomic_output, atomic_write_json
 from fidelity.spec import BOOM_ELEVATION_AT_ZERO_RAD, DEFAULT_SPEC, ForwarderSpec, cylinder_length_m
 from hydraulics import CylinderConfig, ModelCylinderActuator, SupplyConfig
@@ -532,4 +533,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(cli.run_main(main))

@@ -33,6 +33,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from fidelity import cli
 from fidelity.cli import ArgumentParser, CliError, positive_float, refuse_missing_cuda, refuse_unwritable_file, refusing
 from fidelity.files import atomic_write_json
 from fidelity.lowfi.hydraulics.crane import FUNCTIONS, HydraulicDriveConfig
@@ -192,4 +193,4 @@ def main(argv: list[str] | None = None) -> dict:
 
 
 if __name__ == "__main__":
-    main()
+    cli.run_main(main)

@@ -26,6 +26,7 @@ import time
 
 import numpy as np
 
+from fidelity import cli
 from fidelity.exudyn.actuation import ActuationConfig, HydraulicActuation
 from fidelity.exudyn.model import ExudynForwarderModel, joint_frames
 from fidelity.files import atomic_write_json
@@ -170,4 +171,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    raise SystemExit(cli.run_main(main))

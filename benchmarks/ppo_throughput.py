@@ -38,6 +38,7 @@ from pathlib import Path
 
 import torch
 
+from fidelity import cli
 from fidelity.files import atomic_write_json
 from fidelity.machine import machine_info
 from fidelity.task import TaskConfig
@@ -321,4 +322,4 @@ def main(argv: list[str] | None = None) -> None:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(cli.run_main(main))

@@ -7,7 +7,12 @@ Every CLI checks its whole input before any work:
 * output paths with :func:`refuse_unwritable_dir` / :func:`refuse_unwritable_file` (the folder exists or can be
   created, is not a file, and a file can be created in it);
 * ``--device cuda`` with :func:`refuse_missing_cuda`;
-* a resumed run's stored settings against the command line with :func:`config_differences`.
+* a resumed run's stored settings against the command line with :func:`config_differences`;
+* one run at a time per output folder: :class:`FolderLock` (a second process on the same ``--out`` is refused, naming
+  the holder's pid).
+
+Every ``main()`` runs inside :func:`reporting` (:func:`entry_point` as a decorator, :func:`run_main` for a script's
+last line): Ctrl-C ends it with one line and exit code 130, a full disk with one line naming the file and exit code 1.
 
 Usage errors of :class:`ArgumentParser` (unknown flag, bad value) take the same one-line form. Checks raise
 :class:`CliError`; :func:`refusing` turns it (and the given error types) into the message and exit code 2.
@@ -17,6 +22,8 @@ Standard library only, so the checks cost nothing to import.
 from __future__ import annotations
 
 import argparse
+import fcntl
+import functools
 import math
 import os
 import sys
@@ -24,9 +31,17 @@ import tempfile
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import NoReturn
+from typing import NoReturn, TypeVar
+
+from fidelity.files import DISK_FULL_ERRNOS
 
 USAGE_EXIT_CODE = 2
+#: exit code of a run ended by a full disk
+FAILURE_EXIT_CODE = 1
+#: exit code of a run ended by Ctrl-C (128 + SIGINT, what a shell reports)
+INTERRUPT_EXIT_CODE = 130
+#: the lock file :class:`FolderLock` keeps in the folder it locks
+LOCK_NAME = ".lock"
 
 
 class CliError(ValueError):
@@ -202,3 +217,139 @@ def config_differences(stored: dict, current: dict) -> list[str]:
     run does not know is not compared: a setting added later counts as unchanged)."""
     return [f"{k}: {stored[k]!r} -> {current.get(k)!r}" for k in sorted(stored)
             if k in current and stored[k] != current[k]]
+
+
+# ------------------------------------------------------------------------------------------- one run per folder
+class FolderLock:
+    """An exclusive ``flock`` on ``folder/.lock`` (the file holds the holder's pid), held from :meth:`acquire` to
+    :meth:`release`; the lock is the kernel's, so a killed holder releases it. :meth:`acquire` creates the folder
+    (and :meth:`release` removes it again if it is still empty); a folder another process holds raises
+    :class:`CliError` naming that process's pid. Usable as a context manager."""
+
+    def __init__(self, folder: Path | str, flag: str = "--out") -> None:
+        self.folder, self.flag = Path(folder), flag
+        self.path = self.folder / LOCK_NAME
+        self._fd: int | None = None
+        self._created: list[Path] = []
+
+    def acquire(self) -> FolderLock:
+        missing = [p for p in (self.folder, *self.folder.parents) if not p.exists()]
+        self.folder.mkdir(parents=True, exist_ok=True)
+        self._created = missing
+        while True:
+            fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                holder = os.read(fd, 32).decode(errors="replace").strip() or "unknown"
+                os.close(fd)
+                self._remove_created()
+                raise CliError(f"{self.flag} {self.folder} is in use by another run (pid {holder}); wait for it to "
+                               f"end or use another {self.flag}") from None
+            try:  # a holder that released meanwhile removed the file: lock the new one instead
+                same = os.stat(self.path).st_ino == os.fstat(fd).st_ino
+            except FileNotFoundError:
+                same = False
+            if same:
+                break
+            os.close(fd)
+        os.ftruncate(fd, 0)
+        os.write(fd, f"{os.getpid()}\n".encode())
+        self._fd = fd
+        return self
+
+    def release(self) -> None:
+        if self._fd is None:
+            return
+        try:
+            self.path.unlink(missing_ok=True)  # while still held: a waiting process then locks a fresh file
+        finally:
+            os.close(self._fd)
+            self._fd = None
+        self._remove_created()
+
+    def _remove_created(self) -> None:
+        for p in self._created:  # innermost first
+            try:
+                p.rmdir()
+            except OSError:
+                break
+        self._created = []
+
+    def __enter__(self) -> FolderLock:
+        return self if self._fd is not None else self.acquire()
+
+    def __exit__(self, *exc) -> None:
+        self.release()
+
+
+# ------------------------------------------------------------------------------------------- interrupts, full disk
+def _chain(exc: BaseException) -> Iterator[BaseException]:
+    """``exc`` and the exceptions it was raised from or while handling."""
+    seen = set()
+    while exc is not None and id(exc) not in seen:
+        seen.add(id(exc))
+        yield exc
+        exc = exc.__cause__ or exc.__context__
+
+
+def _end_progress_bars() -> None:
+    """Close the progress bars still open (tqdm, if imported): the line after them starts on a line of its own."""
+    tqdm = sys.modules.get("tqdm")
+    for bar in list(getattr(getattr(tqdm, "tqdm", None), "_instances", ())):
+        try:
+            bar.close()
+        except Exception:  # noqa: BLE001 - a bar that cannot be closed leaves only a cosmetic blemish
+            pass
+
+
+@contextmanager
+def reporting(resumes: bool = False) -> Iterator[None]:
+    """Ctrl-C inside the block (also one that cut short the cleanup of another error) ends the process with one line
+    on stderr (``interrupted``, with ``; rerun the same command to resume`` where ``resumes``) and exit code
+    :data:`INTERRUPT_EXIT_CODE`; an error caused by a full disk or quota (``OSError`` ENOSPC/EDQUOT, as
+    :func:`fidelity.files.atomic_output` raises it for every failed write) with ``error: disk full: ...`` naming the
+    file and exit code :data:`FAILURE_EXIT_CODE`. Every other error passes through unchanged."""
+    try:
+        yield
+    except BaseException as exc:  # noqa: BLE001 - only the two cases below are handled, the rest is re-raised
+        if isinstance(exc, (SystemExit, GeneratorExit)):
+            raise
+        chain = list(_chain(exc))
+        interrupted = any(isinstance(e, KeyboardInterrupt) for e in chain)
+        full = next((e for e in chain if isinstance(e, OSError) and e.errno in DISK_FULL_ERRNOS), None)
+        if not interrupted and full is None:
+            raise
+        _end_progress_bars()
+        if interrupted:
+            hint = "; rerun the same command to resume" if resumes else ""
+            print(f"interrupted{hint}", file=sys.stderr, flush=True)
+            raise SystemExit(INTERRUPT_EXIT_CODE) from None
+        where = f"cannot write {full.filename}" if full.filename else "a write failed"
+        then = "; free some space and rerun the same command" + (" to resume" if resumes else "")
+        print(f"error: disk full: {where} ({full.strerror or os.strerror(full.errno)}){then}", file=sys.stderr,
+              flush=True)
+        raise SystemExit(FAILURE_EXIT_CODE) from None
+
+
+F = TypeVar("F", bound=Callable)
+
+
+def entry_point(resumes: bool = False) -> Callable[[F], F]:
+    """Decorator for a ``main()``: its whole run goes through :func:`reporting`."""
+
+    def wrap(main: F) -> F:
+        @functools.wraps(main)
+        def wrapped(*args, **kwargs):
+            with reporting(resumes):
+                return main(*args, **kwargs)
+
+        return wrapped  # type: ignore[return-value]
+
+    return wrap
+
+
+def run_main(main: Callable[[], object], resumes: bool = False) -> object:
+    """``main()`` through :func:`reporting` (a script's ``if __name__ == "__main__":`` line); returns its result."""
+    with reporting(resumes):
+        return main()

@@ -336,6 +336,7 @@ def run_oracle(episodes: int, seed: int = 0, device: str = "cpu", num_envs: int 
     }
 
 
+@cli.entry_point()
 def main(argv: list[str] | None = None) -> None:
     parser = cli.ArgumentParser(prog="python -m fidelity.oracle",
                                 description="Run the scripted IK oracle on the mujoco-warp environment.")

@@ -30,6 +30,15 @@ def state_digest(state: dict) -> str:
     return h.hexdigest()
 
 
+def file_sha256(path: Path | str) -> str:
+    """SHA-256 of a file's bytes (hex)."""
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
 def meta_path(path: Path) -> Path:
     return Path(path).with_suffix(".json")
 
@@ -57,6 +66,10 @@ def load_torch(path: Path | str, what: str = "file") -> dict:
         return torch.load(path, map_location="cpu", weights_only=True)
     except Exception as exc:  # noqa: BLE001 - any unpickling failure is a bad file
         text = str(exc)
+        code = re.search(r"GLOBAL ([\w.]+)", text)
+        if code:  # a torch archive whose pickle names a callable: unpickling it could run code
+            raise CheckpointError(f"{what} {path} holds Python objects other than tensors ({code.group(1)}), which "
+                                  "safe loading refuses: loading it could run code, so it is not loaded") from None
         kind = ("truncated or damaged zip archive" if "PytorchStreamReader" in text or "zip" in text
                 else "no torch zip archive" if "Weights only load failed" in text or "pickle" in text.lower()
                 else type(exc).__name__)
@@ -101,9 +114,20 @@ def _check_network(path: Path, name: str, state: dict, n_in: int, n_out: int, hi
                               f"its metadata (ppo.hidden_dims) says {list(hidden)}")
 
 
+def _check_finite(path: Path, name: str, state: dict) -> None:
+    """Refuse a network whose weights (or normalizer statistics) hold NaN or infinite values, naming the tensor."""
+    for key, value in state.items():
+        if isinstance(value, torch.Tensor) and value.is_floating_point() and not torch.isfinite(value).all():
+            bad = int((~torch.isfinite(value)).sum())
+            what = "NaN" if torch.isnan(value).any() else "infinite"
+            raise CheckpointError(f"checkpoint {path}: the {name}'s tensor {key} holds {what} values ({bad} of "
+                                  f"{value.numel()} not finite); it is not a usable policy")
+
+
 def validate_checkpoint(path: Path | str, obs_dim: int | None = None, num_actions: int | None = None) -> dict:
     """Load a checkpoint safely (``torch.load(weights_only=True)``) and check that its actor and critic fit this
-    task's observation/action layout and the network its metadata describes. Returns the loaded dict."""
+    task's observation/action layout and the network its metadata describes and hold only finite numbers. Returns
+    the loaded dict."""
     obs_dim = obs_dim or OBS_DIM
     num_actions = num_actions or NUM_ACTIONS
     path = Path(path)
@@ -117,6 +141,8 @@ def validate_checkpoint(path: Path | str, obs_dim: int | None = None, num_action
     hidden = meta.get("ppo", {}).get("hidden_dims", PPOConfig().hidden_dims)
     _check_network(path, "actor", data["actor_state_dict"], obs_dim, num_actions, hidden)
     _check_network(path, "critic", data["critic_state_dict"], obs_dim, 1, hidden)
+    for name in ("actor", "critic"):
+        _check_finite(path, name, data[f"{name}_state_dict"])
     return data
 
 

@@ -189,6 +189,7 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+@cli.entry_point()
 def main(argv: list[str] | None = None) -> None:
     args = build_parser().parse_args(argv)
     checkpoint = args.checkpoint or SHIPPED

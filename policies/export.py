@@ -36,6 +36,7 @@ def export(checkpoint: Path, out: Path) -> tuple[Path, Path]:
     return out / NAMES[0], out / NAMES[1]
 
 
+@cli.entry_point()
 def main(argv: list[str] | None = None) -> None:
     p = cli.ArgumentParser(prog="python -m policies.export", description=__doc__.splitlines()[0])
     p.add_argument("--checkpoint", type=Path, default=SHIPPED)

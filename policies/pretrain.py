@@ -142,6 +142,7 @@ def behaviour_clone(actor, obs: torch.Tensor, act: torch.Tensor, epochs: int = 2
     return losses
 
 
+@cli.entry_point()
 def main(argv: list[str] | None = None) -> None:
     p = cli.ArgumentParser(prog="python -m policies.pretrain", description=__doc__.splitlines()[0])
     p.add_argument("--device", default="cuda", choices=["cpu", "cuda"])

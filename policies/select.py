@@ -64,6 +64,7 @@ def candidates(run: Path, top: int, min_iteration: int = 0) -> list[tuple[Path, 
     return out
 
 
+@cli.entry_point()
 def main(argv: list[str] | None = None) -> None:
     p = cli.ArgumentParser(prog="python -m policies.select", description=__doc__.splitlines()[0])
     p.add_argument("--run", type=Path, required=True, help="a policies.train output folder")

@@ -299,7 +299,19 @@ def remove_run_files(out: Path, rank: int) -> None:
 # ---------------------------------------------------------------------------------------------------- training
 def train(args: argparse.Namespace) -> dict:
     """Run (or resume) the training of ``args`` (the parsed command line); returns the final progress. Bad input
-    ends the process (exit code 2, one line on stderr) before the environment is built."""
+    ends the process (exit code 2, one line on stderr) before the environment is built, and so does an ``--out``
+    that another run holds: rank 0 holds its lock (:class:`fidelity.cli.FolderLock`) throughout."""
+    with cli.refusing():
+        check_args(args)
+        lock = cli.FolderLock(args.out).acquire() if world()[1] == 0 else None
+    try:
+        return _train(args)
+    finally:
+        if lock is not None:
+            lock.release()
+
+
+def _train(args: argparse.Namespace) -> dict:
     out: Path = args.out
     world_size, rank, _ = world()
     main_rank = rank == 0
@@ -519,6 +531,7 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+@cli.entry_point(resumes=True)
 def main(argv: list[str] | None = None) -> None:
     argv = list(sys.argv[1:] if argv is None else argv)
     args = build_parser().parse_args(argv)

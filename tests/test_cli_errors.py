@@ -6,6 +6,7 @@ One case runs as a subprocess to check that no traceback reaches the terminal.
 """
 
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -39,6 +40,13 @@ def no_work(monkeypatch):
         monkeypatch.setattr(module, name, _no_work)
 
 
+class _RunsCode:
+    """Pickles as a call of ``os.system``: what a malicious checkpoint would hold."""
+
+    def __reduce__(self):
+        return os.system, ("echo this ran",)
+
+
 def _with_actor_or_critic(tmp: Path, name: str, net: str, layer: int, shape: tuple[int, int]) -> Path:
     data = torch.load(SHIPPED, weights_only=True)
     sd = data[f"{net}_state_dict"]
@@ -61,6 +69,10 @@ def files(tmp_path_factory) -> dict[str, str]:
     meta = json.loads(SHIPPED.with_suffix(".json").read_text())
     meta["ppo"]["hidden_dims"] = [64, 64]
     hidden.with_suffix(".json").write_text(json.dumps(meta))
+    nan = torch.load(SHIPPED, weights_only=True)  # a diverged policy: one NaN weight
+    nan["actor_state_dict"]["mlp.2.weight"][3, 5] = float("nan")
+    torch.save(nan, tmp / "nan.pt")
+    torch.save({"actor_state_dict": _RunsCode()}, tmp / "runs_code.pt")  # a pickle that calls os.system on loading
     damaged_meta = tmp / "damaged_meta.pt"
     damaged_meta.write_bytes(data)
     damaged_meta.with_suffix(".json").write_text('{"obs_dim": 5')
@@ -76,7 +88,7 @@ def files(tmp_path_factory) -> dict[str, str]:
     return {
         "tmp": str(tmp), "ft_other": str(other), "file": str(tmp / "plain.txt"), "ckpt": str(SHIPPED), "garbage": str(tmp / "garbage.pt"),
         "truncated": str(tmp / "truncated.pt"), "hidden": str(hidden), "damaged_meta": str(damaged_meta),
-        "ft_damaged": str(run),
+        "ft_damaged": str(run), "nan": str(tmp / "nan.pt"), "runs_code": str(tmp / "runs_code.pt"),
         "critic_in": str(_with_actor_or_critic(tmp, "critic_in.pt", "critic", 0, (256, 40))),
         "critic_out": str(_with_actor_or_critic(tmp, "critic_out.pt", "critic", -1, (3, 128))),
         "actor_out": str(_with_actor_or_critic(tmp, "actor_out.pt", "actor", -1, (4, 128))),
@@ -119,6 +131,10 @@ CASES = [
     ("evaluate", ["--checkpoint", "{actor_out}"], "the actor outputs 4 actions, this task needs 6"),
     ("evaluate", ["--checkpoint", "{hidden}"], "its metadata (ppo.hidden_dims) says [64, 64]"),
     ("evaluate", ["--checkpoint", "{damaged_meta}"], "is not readable JSON"),
+    ("evaluate", ["--checkpoint", "{nan}"],
+     "the actor's tensor mlp.2.weight holds NaN values (1 of 65536 not finite); it is not a usable policy"),
+    ("evaluate", ["--checkpoint", "{runs_code}"], "holds Python objects other than tensors (posix.system), which safe "
+     "loading refuses: loading it could run code, so it is not loaded"),
     # policies.pretrain, policies.select, policies.export
     ("pretrain", ["--device", "cpu", "--out", "{tmp}/bc", "--episodes", "0"], "must be a positive integer"),
     ("pretrain", ["--device", "cpu", "--out", "{tmp}/bc", "--beta0", "1.5"], "must lie in [0, 1]"),
@@ -136,6 +152,7 @@ CASES = [
     ("finetune", [*FT, "--dagger-lr", "0"], "argument --dagger-lr: must lie in (0, 1]"),
     ("finetune", ["--checkpoint", "{ckpt}", "--out", "{file}/ft"], "{file} is a file"),
     ("finetune", ["--checkpoint", "{critic_in}", "--out", "{tmp}/ft"], "the critic expects 40 observations"),
+    ("finetune", ["--checkpoint", "{nan}", "--out", "{tmp}/ft"], "tensor mlp.2.weight holds NaN values"),
     ("finetune", ["--checkpoint", "{ckpt}", "--out", "{ft_damaged}", "--workers", "0", "--num-envs", "2"],
      "progress.json is damaged (JSONDecodeError); pass --force"),
     ("finetune", FT_OTHER, "holds a run with other settings (seed: 5 -> 0); pass --force"),

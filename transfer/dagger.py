@@ -60,39 +60,87 @@ ROUNDS_DONE = "dagger_rounds_done"
 PREVIOUS = "last_previous.pt"
 
 
-def _rounds_done_of(path: Path) -> int | None:
-    """The committed-round count recorded in a round checkpoint's ``infos``; None for a file without one."""
-    infos = load_torch(path, "DAgger checkpoint").get("infos") or {}
-    return None if infos.get(ROUNDS_DONE) is None else int(infos[ROUNDS_DONE])
+DATA_KEYS = ("anchor_obs", "anchor_act", "obs", "act")
 
 
-def resume_start(out: Path, checkpoint: Path, rounds_done: int) -> Path:
-    """The actor round ``rounds_done`` starts from: the low-fi ``checkpoint`` for round 0, else the refit of the
-    last round committed in ``progress.json`` — ``last.pt``, or ``last_previous.pt`` when the run was killed after
-    ``last.pt`` got the next round's refit but before that round was recorded. Raises :class:`CheckpointError`
-    when neither holds it."""
-    if rounds_done == 0:
-        return checkpoint
-    last, previous = out / "last.pt", out / PREVIOUS
-    if last.exists():
-        r = _rounds_done_of(last)
-        if r is None or r == rounds_done:  # None: a checkpoint written before rounds were recorded in it
-            return last
-    if previous.exists() and _rounds_done_of(previous) == rounds_done:
-        return previous
-    raise CheckpointError(f"{out} holds no checkpoint of DAgger round {rounds_done} (progress.json records "
-                          f"{rounds_done} rounds); pass --force to start the run over")
+def _samples_of(rounds: list[dict]) -> int:
+    """Exudyn samples in the aggregate after the refits of ``rounds`` (the last refit's cumulative count)."""
+    refits = [r for r in rounds if r.get("samples") is not None]
+    return int(refits[-1]["samples"]) if refits else 0
 
 
 def committed_data(data: dict, rounds: list[dict]) -> dict:
     """The aggregate of the committed ``rounds``: Exudyn samples that a round killed before its record in
     ``progress.json`` had already saved are dropped (the resumed round collects them again)."""
-    refits = [r for r in rounds if r.get("samples") is not None]
-    n = int(refits[-1]["samples"]) if refits else 0  # cumulative sample count of the last committed refit
+    n = _samples_of(rounds)
     if data["obs"].shape[0] < n:
         raise CheckpointError(f"DAgger data holds {data['obs'].shape[0]} Exudyn samples, fewer than the {n} of the "
                               "rounds in progress.json; pass --force to start the run over")
     return {**data, "obs": data["obs"][:n], "act": data["act"][:n]}
+
+
+def _read_data(path: Path, log) -> dict | None:
+    """The aggregate in ``path``; None (reported through ``log``) when there is none or it is damaged."""
+    if not path.exists():
+        return None
+    try:
+        data = load_torch(path, "DAgger data")
+        if not isinstance(data, dict) or any(k not in data for k in DATA_KEYS):
+            raise CheckpointError(f"DAgger data {path} lacks {[k for k in DATA_KEYS if k not in data]}"
+                                  if isinstance(data, dict) else f"DAgger data {path} is not a dict")
+    except CheckpointError as exc:
+        log(f"resume: skipping {path.name}: {exc}")
+        return None
+    return data
+
+
+def _round_checkpoints(out: Path, committed: int, log) -> list[tuple[int, Path]]:
+    """The intact round checkpoints of ``out`` (``last.pt``, ``last_previous.pt``) as (rounds whose refits they
+    hold, path), for at most ``committed`` rounds; a damaged one is reported through ``log`` and left out."""
+    found = []
+    for path in (out / "last.pt", out / PREVIOUS):
+        if not path.exists():
+            continue
+        try:
+            loaded = validate_checkpoint(path)
+        except CheckpointError as exc:
+            log(f"resume: skipping {path.name}: {exc}")
+            continue
+        held = (loaded.get("infos") or {}).get(ROUNDS_DONE)
+        if held is None and path.name == "last.pt":  # a checkpoint written before rounds were recorded in it
+            held = committed
+        if held is not None and int(held) <= committed:  # a round ahead: killed before progress.json recorded it
+            found.append((int(held), path))
+    return found
+
+
+def resume_state(out: Path, checkpoint: Path, rounds: list[dict], log=print) -> tuple[int, Path, dict | None]:
+    """Where the DAgger rounds continue: (rounds kept, the actor the next round starts from, the aggregate cut to
+    the kept rounds or None when the anchor is to be collected again). The newest state whose actor and Exudyn
+    samples are both intact: the ``rounds`` committed in ``progress.json`` from ``last.pt`` (or
+    ``last_previous.pt`` when the run was killed after ``last.pt`` got the next round's refit but before that round
+    was recorded); with a damaged file an older round whose start ``last_previous.pt`` holds; else round 0 from the
+    low-fi ``checkpoint`` (with the anchor collected again when ``dagger_data.pt`` is damaged). Files passed over
+    are reported through ``log``."""
+    committed = len(rounds)
+    data = _read_data(out / "dagger_data.pt", log)
+    held = -1 if data is None else int(data["obs"].shape[0])
+    candidates = sorted(_round_checkpoints(out, committed, log), reverse=True) + [(0, checkpoint)]
+    r, path = next((r, p) for r, p in candidates if r == 0 or held >= _samples_of(rounds[:r]))
+    return r, path, None if data is None else committed_data(data, rounds[:r])
+
+
+def roll_back(progress: dict, rounds_kept: int) -> None:
+    """``progress`` as it was after the first ``rounds_kept`` DAgger rounds (resuming from an older state): their
+    records, step count and best measured round."""
+    rounds = progress["dagger_rounds"][:rounds_kept]
+    progress["dagger_rounds"] = rounds
+    progress.update(iterations_done=rounds_kept, env_steps=rounds[-1]["env_steps"] if rounds else 0)
+    progress.pop("best", None)
+    for r in rounds:  # the rule of dagger_phase: the best learner-driven score, ties to the later round
+        score = r["learner_success_paper"] + r["learner_success_strict"]
+        if r["learner_episodes"] > 0 and ("best" not in progress or score >= progress["best"]["score"]):
+            progress["best"] = {"iteration": r["round"], "score": score}
 
 
 def _write_round_csv(path: Path, rounds: list[dict]) -> None:
@@ -119,8 +167,16 @@ def dagger_phase(args, task, meta: dict, checkpoint: Path, progress: dict, make_
         progress["wall_time_s"]["finetune"] = time.time() - t0
         atomic_write_json(out / "progress.json", progress)
 
-    if data_path.exists():
-        data = committed_data(load_torch(data_path, "DAgger data"), rounds)  # damaged: CheckpointError naming it
+    committed = len(rounds)
+    kept, start, data = resume_state(out, checkpoint, rounds, print)
+    if kept < committed or (data is None and committed):
+        again = " with the anchor demonstrations collected again" if data is None else ""
+        print(f"resume: falling back to {start.name if kept else 'the low-fi checkpoint'} (DAgger round {kept}"
+              f"{again}; the run had reached round {committed})")
+        roll_back(progress, kept)
+        rounds = progress["dagger_rounds"]
+        save_progress()
+    if data is not None:
         if "anchor" not in progress and "anchor_stats" in data:  # killed between the anchor and its record
             progress["anchor"] = data["anchor_stats"]
     else:
@@ -134,8 +190,6 @@ def dagger_phase(args, task, meta: dict, checkpoint: Path, progress: dict, make_
     try:
         runner = DistributedOnPolicyRunner(RewardScaledEnv(env, ppo.reward_scale), ppo.train_cfg(), log_dir=None,
                                            device="cpu")
-        start = resume_start(out, checkpoint, len(rounds))
-        validate_checkpoint(start)
         runner.load(str(start), load_cfg={"actor": True, "critic": True, "optimizer": False, "iteration": False,
                                           "rnd": False}, map_location="cpu")
         freeze_actor_normalizer(runner)  # the low-fi observation statistics stay, as in the PPO fine-tune
@@ -177,9 +231,10 @@ def dagger_phase(args, task, meta: dict, checkpoint: Path, progress: dict, make_
                                              seed=args.seed + k, normalize=False)
                 stats.update(samples=int(data["obs"].shape[0]), mse_last_epoch=losses[-1])
                 save_torch(data, data_path)
-            if last.exists():  # this round's start stays on disk until the round is committed (progress.json)
-                atomic_copy(last, out / PREVIOUS)
+            if start not in (checkpoint, out / PREVIOUS):  # this round's start stays on disk until the round is
+                atomic_copy(start, out / PREVIOUS)  # committed (progress.json)
             runner.save(str(last), infos={ROUNDS_DONE: k + 1})
+            start = last
             save_checkpoint_meta(last, {**meta_out, "iteration": k + 1, "dagger_round": k + 1,
                                         "finetune_env_steps": steps})
             stats["wall_time_s"] = time.time() - t0

@@ -50,6 +50,7 @@ from hydraulics.fmu import FmuError
 from policies.checkpoint import (
     CheckpointError,
     chunk_checkpoints,
+    file_sha256,
     meta_path,
     newest_intact,
     read_meta,
@@ -75,10 +76,10 @@ from transfer.report import write_report
 ROOT = Path(__file__).resolve().parents[1]
 SHIPPED = ROOT / "policies" / "checkpoints" / "dart_dr.pt"
 MAX_WORLDS_PER_WORKER = 8  # beyond this a worker's step time makes the run impractical; raise --workers instead
-CONFIG_KEYS = ("actuators", "fmu", "fmu_map", "iterations", "num_envs", "seed", "checkpoint", "episodes",
-               "episode_steps", "chunk", "lr", "num_steps_per_env", "critic_warmup", "mini_batches", "init_std",
-               "method", "dagger_rounds", "dagger_episodes", "dagger_epochs", "dagger_lr", "beta0", "anchor_episodes",
-               "dagger_repeat")
+#: Flags that leave a run's result as it is (where it is written, worker processes, pausing, the progress display;
+#: ``--full`` only sets budget flags, which are stored). Every other flag is stored with the run (:data:`CONFIG_KEYS`)
+#: and a resume must repeat it.
+RUN_ONLY_FLAGS = frozenset({"out", "force", "workers", "max_chunks", "no_progress", "eval_only", "full"})
 
 
 class TransferError(ValueError):
@@ -181,6 +182,11 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+#: The settings stored with a run (``progress.json`` → ``config``): every flag of :func:`build_parser` but
+#: :data:`RUN_ONLY_FLAGS`.
+CONFIG_KEYS = tuple(k for k in vars(build_parser().parse_args([])) if k not in RUN_ONLY_FLAGS)
+
+
 # ---------------------------------------------------------------------------------------------------- validation
 def check_inputs(args: argparse.Namespace) -> tuple[Path, dict]:
     """All bad-input checks; returns (checkpoint, its metadata). Raises :class:`TransferError`."""
@@ -230,8 +236,17 @@ def check_inputs(args: argparse.Namespace) -> tuple[Path, dict]:
 
 
 def _config(args: argparse.Namespace) -> dict:
+    """The :data:`CONFIG_KEYS` settings of ``args`` (JSON values)."""
     d = {k: getattr(args, k) for k in CONFIG_KEYS}
     return {k: (str(v) if isinstance(v, Path) else v) for k, v in d.items()}
+
+
+def checkpoint_digests(checkpoint: Path) -> dict:
+    """SHA-256 of the checkpoint's content and of its metadata sidecar (None without one), stored with the run: a
+    resume whose ``--checkpoint`` file changed is refused."""
+    sidecar = meta_path(checkpoint)
+    return {"checkpoint_sha256": file_sha256(checkpoint),
+            "checkpoint_meta_sha256": file_sha256(sidecar) if sidecar.exists() else None}
 
 
 def _read_progress(path: Path) -> dict | None:
@@ -248,29 +263,56 @@ def _read_progress(path: Path) -> dict | None:
     return progress
 
 
-def prepare_out(args: argparse.Namespace) -> dict:
-    """Create ``--out``; return the progress to resume (or a fresh one). Refuses to overwrite without --force."""
+def _changed_checkpoint(old: dict, digests: dict, checkpoint: Path) -> str | None:
+    """What changed in ``checkpoint`` since the run recorded ``old`` began (None: nothing, or a run that recorded no
+    digests)."""
+    for key, what in (("checkpoint_sha256", "its content"), ("checkpoint_meta_sha256", "its metadata sidecar")):
+        if key in old and old[key] != digests[key]:
+            before, now = (d[:12] if d else "none" for d in (old[key], digests[key]))
+            return f"--checkpoint {checkpoint}: {what} changed since the run started (sha256 {before}... -> {now}...)"
+    return None
+
+
+def _clear(out: Path) -> None:
+    """Delete everything in ``out`` but the lock file of the run holding it."""
+    for p in out.iterdir():
+        if p.name == cli.LOCK_NAME:
+            continue
+        if p.is_dir() and not p.is_symlink():
+            shutil.rmtree(p)
+        else:
+            p.unlink()
+
+
+def prepare_out(args: argparse.Namespace, checkpoint: Path) -> dict:
+    """Create ``--out``; return the progress to resume (or a fresh one). Refuses to overwrite without --force, and
+    to resume a run with other settings or another ``checkpoint`` content (naming what differs)."""
     out: Path = args.out
     progress_path = out / "progress.json"
     cfg = _config(args)
-    if out.exists() and any(out.iterdir()):
+    digests = checkpoint_digests(checkpoint)
+    if out.exists() and any(p.name != cli.LOCK_NAME for p in out.iterdir()):
         old = None if args.force else _read_progress(progress_path)
-        # a setting added since the run started counts as its default (None)
-        diff = [] if old is None else cli.config_differences({**dict.fromkeys(CONFIG_KEYS), **old.get("config", {})},
-                                                             cfg)
+        # a setting added since the run started counts as its default
+        defaults = _config(build_parser().parse_args([]))
+        diff = [] if old is None else cli.config_differences({**defaults, **old.get("config", {})}, cfg)
+        changed = None if old is None else _changed_checkpoint(old, digests, checkpoint)
         if args.force:
-            shutil.rmtree(out)
+            _clear(out)
         elif old is None:
             raise TransferError(f"{out} is not empty and holds no fine-tuning run; pass --force to overwrite it")
         elif diff:
             raise TransferError(f"{out} holds a run with other settings ({'; '.join(diff)}); "
                                 "pass --force to overwrite it or use another --out")
+        elif changed:
+            raise TransferError(f"{changed}; pass the file the run started from, use another --out, or pass "
+                                "--force to start it over")
         elif old.get("done"):
             raise TransferError(f"{out} holds a finished run (report.json); pass --force to run it again")
         else:
-            return old
+            return {**old, "config": cfg, **digests}
     out.mkdir(parents=True, exist_ok=True)
-    return {"config": cfg, "phase": "before", "iterations_done": 0, "done": False, "wall_time_s": {}}
+    return {"config": cfg, **digests, "phase": "before", "iterations_done": 0, "done": False, "wall_time_s": {}}
 
 
 # ---------------------------------------------------------------------------------------------------- envs
@@ -422,8 +464,15 @@ def finetune_phase(args, task, meta: dict, checkpoint: Path, progress: dict) -> 
 
 # ---------------------------------------------------------------------------------------------------- main
 def run(args: argparse.Namespace) -> dict:
+    """Run (or resume) the fine-tuning of ``args``, holding ``--out``'s lock throughout (another process on the same
+    folder is refused: :class:`fidelity.cli.FolderLock`); returns the progress."""
     checkpoint, meta = check_inputs(args)
-    progress = prepare_out(args)
+    with cli.FolderLock(args.out):
+        return _phases(args, checkpoint, meta)
+
+
+def _phases(args: argparse.Namespace, checkpoint: Path, meta: dict) -> dict:
+    progress = prepare_out(args, checkpoint)
     # one torch thread count for every phase and every resumed process: float reductions (policy actions, refits,
     # PPO updates) depend on it, and a resumed run must compute what the uninterrupted one did
     configure_torch_threads("cpu")
@@ -478,20 +527,20 @@ def eval_only(args: argparse.Namespace) -> dict:
     """Evaluate ``--checkpoint`` (or the shipped policy) in Exudyn; writes ``--out/eval.json`` and returns it."""
     checkpoint, meta = check_inputs(args)
     configure_torch_threads("cpu")  # the thread count of a fine-tuning run's evaluations: the same episodes
-    args.out.mkdir(parents=True, exist_ok=True)
-    metrics = evaluate_phase(args, task_config(meta, args.episode_steps), checkpoint, "eval")
-
-    result = {"fidelity": f"exudyn-{args.actuators}", "seed": args.seed, "num_envs": args.num_envs,
-              "metrics": metrics, "machine": machine_info("cpu")}
-    with atomic_output(args.out / "eval.json") as tmp:
-        tmp.write_text(json.dumps(result, indent=2, default=float) + "\n")
+    with cli.FolderLock(args.out):
+        metrics = evaluate_phase(args, task_config(meta, args.episode_steps), checkpoint, "eval")
+        result = {"fidelity": f"exudyn-{args.actuators}", "seed": args.seed, "num_envs": args.num_envs,
+                  "metrics": metrics, "machine": machine_info("cpu")}
+        with atomic_output(args.out / "eval.json") as tmp:
+            tmp.write_text(json.dumps(result, indent=2, default=float) + "\n")
     return result
 
 
+@cli.entry_point(resumes=True)
 def main(argv: list[str] | None = None) -> None:
     args = build_parser().parse_args(argv)
     if args.eval_only:
-        with cli.refusing(TransferError, CheckpointError):
+        with cli.reporting(resumes=False), cli.refusing(TransferError, CheckpointError):  # nothing to resume
             m = eval_only(args)["metrics"]
         print(f"{m['episodes']} episodes: paper {m['success_rate_paper']:.3f}, strict {m['success_rate_strict']:.3f}, "
               f"{m['failure_reasons']}; wrote {args.out / 'eval.json'}")

@@ -187,6 +187,7 @@ def run_oracle(episodes: int, actuators: str = "hydraulic", workers: int = 2, se
     }
 
 
+@cli.entry_point()
 def main(argv: list[str] | None = None) -> None:
     parser = cli.ArgumentParser(prog="python -m fidelity.exudyn",
                                 description="Exudyn forwarder: run the scripted oracle and report success.")

@@ -26,6 +26,7 @@ from __future__ import annotations
 import math
 import multiprocessing as mp
 import os
+import signal
 import traceback
 from dataclasses import dataclass, field
 from typing import Literal
@@ -39,6 +40,7 @@ from fidelity.exudyn.actuation import ACTIVE_INDEX, ActuationConfig, HydraulicAc
 from fidelity.exudyn.contact import CompiledContactResult
 from fidelity.exudyn.model import ExudynForwarderModel, ExudynModelConfig, matrix_to_quat
 from fidelity.lowfi import mjcf
+from fidelity.processes import die_with_parent, sigint_ignored
 from fidelity.spec import DEFAULT_SPEC, ForwarderSpec
 from fidelity.task import SimState, TaskConfig
 from hydraulics.fmu import FmuError
@@ -375,8 +377,11 @@ def _rows_to_state(rows: list[dict[str, np.ndarray]]) -> SimState:
     return SimState(**out)
 
 
-def _worker(conn, spec: ForwarderSpec, config: ExudynSimConfig, control_dt_s: float, n: int) -> None:
-    """Worker process loop: owns ``n`` worlds; commands (name, payload) → reply."""
+def _worker(conn, spec: ForwarderSpec, config: ExudynSimConfig, control_dt_s: float, n: int, parent_pid: int) -> None:
+    """Worker process loop: owns ``n`` worlds; commands (name, payload) → reply. Ends with its parent (also one
+    killed with SIGKILL) and leaves Ctrl-C to it."""
+    die_with_parent(parent_pid)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # also when the parent started it outside its main thread
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     torch.set_num_threads(1)
     worlds: list[ExudynWorld | None] = [None] * n
@@ -473,8 +478,10 @@ class ExudynVecSim:
     # ------------------------------------------------------------------ workers
     def _start(self, k: int) -> None:
         parent, child = self.ctx.Pipe()
-        p = self.ctx.Process(target=_worker, args=(child, self.spec, self.cfg, self.control_dt_s, len(self.split[k])), daemon=True)
-        p.start()
+        p = self.ctx.Process(target=_worker, args=(child, self.spec, self.cfg, self.control_dt_s, len(self.split[k]),
+                                                   os.getpid()), daemon=True)
+        with sigint_ignored():  # the worker inherits the ignored SIGINT: Ctrl-C reaches this process, which closes it
+            p.start()
         child.close()
         self.procs[k], self.conns[k] = p, parent
 

@@ -288,6 +288,7 @@ def build_model(spec: ForwarderSpec = DEFAULT_SPEC, options: SimOptions = SimOpt
     return mujoco.MjModel.from_xml_string(build_mjcf(spec, options, timestep_s, servos))
 
 
+@cli.entry_point()
 def main(argv: list[str] | None = None) -> None:
     parser = cli.ArgumentParser(prog="python -m fidelity.lowfi.mjcf",
                                 description="Write the generated forwarder MJCF (open it in MuJoCo's viewer).")
