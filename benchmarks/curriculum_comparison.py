@@ -211,4 +211,4 @@ def write_outputs(result: dict, configs: list[str], ws: list[float], json_path: 
 
 
 if __name__ == "__main__":
-    main()
+    cli.run_main(main)

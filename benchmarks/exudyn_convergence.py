@@ -44,6 +44,7 @@ import numpy as np
 import torch
 from scipy.optimize import curve_fit
 
+from fidelity import cli
 from fidelity.cli import (
     ArgumentParser,
     fail,
@@ -517,4 +518,4 @@ def main(argv: list[str] | None = None) -> None:
 
 
 if __name__ == "__main__":
-    main()
+    cli.run_main(main)
