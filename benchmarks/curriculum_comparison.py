@@ -1,52 +1,125 @@
 """The paper's curriculum experiment (Fig. 6): reward configurations × weighting factor w × seeds, same budget.
 
-``python benchmarks/curriculum_comparison.py --device cuda --iterations 300 --seeds 0 1`` trains every combination of
-``--configs`` (default r1+r2+r3, r1r2+r3, r1+r2r3, r1r2r3) and ``--w`` (default 1 5 10) for the same number of PPO
-iterations (split evenly over each configuration's curriculum stages), evaluates the final stage's best model on
-fresh episodes, and writes ``--json`` (default ``out/curriculum_comparison.json``), a Markdown table and heatmap PNGs of
-the final return and success. Returns are comparable within one w only (b scales the rewards).
+``python benchmarks/curriculum_comparison.py --device cuda --iterations 380 --seeds 0 1 --parallel 4`` trains every
+combination of ``--configs`` (default r1+r2+r3, r1r2+r3, r1+r2r3, r1r2r3) and ``--w`` (default 1 5 10) with
+``--reward-variant`` (default ``release``: the paper's terms plus r4 for a released log, so that the comparison is
+about loading, not holding) for the same number of PPO iterations (split evenly over each configuration's
+curriculum stages), ``--parallel`` runs side by side (:mod:`policies.sweep`), evaluates each finished run's final
+stage best model on the same fresh episodes (``--eval-seed``), and writes ``--json`` (default
+``out/curriculum_comparison.json``), a Markdown table and heatmap PNGs. Returns are comparable within one w only
+(b scales the rewards).
+
+Resumable and mergeable: rerunning continues unfinished runs (``--time-limit-s`` pauses them) and keeps finished
+ones; the result lists every cell of the grid as done or pending. ``--merge A.json B.json`` combines result files of
+separate machines (a row per run; a run in several files counts once). The ``conclusion`` field ranks the
+configurations by their runs' mean strict success with 95 % t-intervals over runs (all w and seeds pooled) and gives
+the winner's margin over the runner-up with a Welch interval; it says so while cells are pending.
 """
 
 from __future__ import annotations
 
 import json
-import time
 from pathlib import Path
 
 import numpy as np
+from scipy import stats
 
 from fidelity import cli
 from fidelity.files import atomic_output, atomic_write_json, atomic_write_text
-from fidelity.machine import machine_info
-from fidelity.task import REWARD_STAGES
-from policies import evaluate as ev
-from policies import train as tr
+from fidelity.machine import provenance
+from fidelity.task import REWARD_STAGES, REWARD_VARIANTS
 from policies.logging import column_mean, metric_rows
+from policies.sweep import RunSpec, evaluate_best, read_progress, run_side_by_side
 
 ROOT = Path(__file__).resolve().parents[1]  # the checkout (default paths)
 
 
-def run_one(config: str, w: float, seed: int, args, out_root: Path) -> dict:
-    stages = len(REWARD_STAGES[config])
-    per_stage = max(1, args.iterations // stages)
-    out = out_root / f"{config}_w{w:g}_s{seed}"
-    targs = tr.build_parser().parse_args([
-        "--reward", config, "--w", str(w), "--num-envs", str(args.num_envs), "--device", args.device,
-        "--seed", str(seed), "--out", str(out), "--stage-iterations", *[str(per_stage)] * stages,
-        "--chunk", str(min(args.chunk, per_stage)),
-        *(["--start-state-episodes", str(args.start_state_episodes), "--start-state-fraction",
-           str(args.start_state_fraction), "--start-state-phase", args.start_state_phase]
-          if args.start_state_episodes else [])])
-    t0 = time.time()
-    progress = tr.train(targs)
-    best = progress["best"][str(stages - 1)]
-    ckpt = out / best["path"]
-    eargs = ev.build_parser().parse_args([])
-    result = ev.evaluate(ckpt, args.episodes, 1000 + seed, args.device, eargs, progress=False)
-    return {"config": config, "w": w, "seed": seed, "iterations": per_stage * stages,
-            "env_steps": progress.get("env_steps"), **learning_progress(out / "metrics.csv"),
-            "success_rate_paper": result["success_rate_paper"], "success_rate_strict": result["success_rate_strict"],
-            "ci95_paper": result["ci95_paper"], "wall_time_s": time.time() - t0}
+def run_name(variant: str, config: str, w: float, seed: int) -> str:
+    return f"{variant}/{config}_w{w:g}_s{seed}"
+
+
+def run_specs(args) -> list[RunSpec]:
+    specs = []
+    for c in args.configs:
+        stages = len(REWARD_STAGES[c])
+        per_stage = max(1, args.iterations // stages)
+        for w in args.w:
+            for seed in args.seeds:
+                specs.append(RunSpec(run_name(args.reward_variant, c, w, seed), (
+                    "--reward", c, "--reward-variant", args.reward_variant, "--w", str(w), "--num-envs",
+                    str(args.num_envs), "--seed", str(seed), "--stage-iterations", *[str(per_stage)] * stages,
+                    "--chunk", str(min(args.chunk, per_stage)),
+                    *(["--start-state-episodes", str(args.start_state_episodes), "--start-state-fraction",
+                       str(args.start_state_fraction), "--start-state-phase", args.start_state_phase]
+                      if args.start_state_episodes else []))))
+    return specs
+
+
+def run_row(args, config: str, w: float, seed: int) -> dict | None:
+    """The result row of a finished run (evaluated once, then read back), None while it is unfinished."""
+    out = args.runs / run_name(args.reward_variant, config, w, seed)
+    progress = read_progress(out)
+    if not progress or not progress.get("done"):
+        return None
+    ev = evaluate_best(out, len(REWARD_STAGES[config]) - 1, args.episodes, args.eval_seed, args.device)
+    if ev is None:
+        return None
+    return {"config": config, "reward_variant": args.reward_variant, "w": w, "seed": seed,
+            "iterations": progress.get("iterations_done"), "env_steps": progress.get("env_steps"),
+            **learning_progress(out / "metrics.csv"), "success_rate_paper": ev["success_rate_paper"],
+            "success_rate_strict": ev["success_rate_strict"], "ci95_paper": ev["ci95_paper"],
+            "ci95_strict": ev["ci95_strict"], "failure_reasons": ev["failure_reasons"],
+            "eval_episodes": args.episodes, "eval_seed": args.eval_seed, "wall_time_s": progress.get("wall_time_s")}
+
+
+def _t_interval(vals: list[float]) -> tuple[float, float] | None:
+    if len(vals) < 2:
+        return None
+    m, se = float(np.mean(vals)), float(np.std(vals, ddof=1) / np.sqrt(len(vals)))
+    h = float(stats.t.ppf(0.975, len(vals) - 1)) * se
+    return (m - h, m + h)
+
+
+def conclusion(rows: list[dict], cells_total: int) -> dict:
+    """Configurations ranked by the mean strict success of their runs (w and seeds pooled), with 95 % t-intervals
+    over runs, and the winner's margin over the runner-up (Welch t-interval)."""
+    by_config: dict[str, list[float]] = {}
+    for r in rows:
+        by_config.setdefault(r["config"], []).append(float(r["success_rate_strict"]))
+    ranking = sorted(({"config": c, "runs": len(v), "mean_strict": float(np.mean(v)), "ci95": _t_interval(v)}
+                      for c, v in by_config.items()), key=lambda e: -e["mean_strict"])
+    out: dict = {"cells_done": len(rows), "cells_total": cells_total, "complete": len(rows) == cells_total,
+                 "ranking": ranking}
+    if len(ranking) < 2:
+        out["text"] = "fewer than two configurations have finished runs: no comparison yet"
+        return out
+    a, b = by_config[ranking[0]["config"]], by_config[ranking[1]["config"]]
+    diff = float(np.mean(a) - np.mean(b))
+    interval = None
+    if len(a) >= 2 and len(b) >= 2:
+        va, vb = np.var(a, ddof=1) / len(a), np.var(b, ddof=1) / len(b)
+        se = float(np.sqrt(va + vb))
+        if se > 0:
+            dof = (va + vb) ** 2 / ((va**2 / (len(a) - 1)) + (vb**2 / (len(b) - 1)))
+            h = float(stats.t.ppf(0.975, dof)) * se
+            interval = (diff - h, diff + h)
+        else:
+            interval = (diff, diff)
+    out["margin_strict"] = {"winner": ranking[0]["config"], "runner_up": ranking[1]["config"], "difference": diff,
+                            "ci95": interval}
+    first = ranking[0]
+    text = (f"{first['config']} leads: mean strict success {first['mean_strict']:.3f} over {first['runs']} runs, "
+            f"{diff:+.3f} over {ranking[1]['config']}")
+    if interval is None:
+        text += " (too few runs for an interval)"
+    elif interval[0] > 0:
+        text += f" (95 % interval {interval[0]:+.3f} to {interval[1]:+.3f}: ahead)"
+    else:
+        text += f" (95 % interval {interval[0]:+.3f} to {interval[1]:+.3f} includes 0: not distinguishable)"
+    if not out["complete"]:
+        text += f"; incomplete: {len(rows)} of {cells_total} cells done"
+    out["text"] = text
+    return out
 
 
 def learning_progress(metrics_csv: Path) -> dict:
@@ -98,7 +171,8 @@ def heatmap(rows: list[dict], configs: list[str], ws: list[float], key: str, pat
 
 def _run_metrics(runs: Path, row: dict) -> Path:
     """The training log of a result row's run under ``runs``."""
-    return runs / f"{row['config']}_w{float(row['w']):g}_s{row['seed']}" / "metrics.csv"
+    return runs / run_name(row.get("reward_variant", "paper"), row["config"], float(row["w"]), row["seed"]) \
+        / "metrics.csv"
 
 
 def check_arguments(args) -> list[dict]:
@@ -135,17 +209,23 @@ def check_arguments(args) -> list[dict]:
     return parts
 
 
-def main(argv: list[str] | None = None) -> None:
+def build_parser() -> cli.ArgumentParser:
     p = cli.ArgumentParser(prog="python benchmarks/curriculum_comparison.py", description=__doc__.splitlines()[0])
     p.add_argument("--configs", nargs="+", default=list(REWARD_STAGES), help="reward configurations")
+    p.add_argument("--reward-variant", default="release", choices=list(REWARD_VARIANTS),
+                   help="terms added to every configuration (policies.train --reward-variant)")
     p.add_argument("--w", type=cli.positive_float, nargs="+", default=[1.0, 5.0, 10.0], help="weighting factors b")
     p.add_argument("--seeds", type=cli.nonnegative_int, nargs="+", default=[0, 1], help="training seeds")
-    p.add_argument("--iterations", type=cli.positive_int, default=300,
-                   help="PPO iterations per run (same budget for all)")
-    p.add_argument("--num-envs", type=cli.positive_int, default=4096, help="training worlds")
+    p.add_argument("--iterations", type=cli.positive_int, default=380,
+                   help="PPO iterations per run (same budget for all; 380 × 8192 envs × 32 steps ≈ 1e8 env steps)")
+    p.add_argument("--num-envs", type=cli.positive_int, default=8192, help="training worlds")
     p.add_argument("--episodes", type=cli.positive_int, default=1024, help="evaluation episodes per run")
-    p.add_argument("--chunk", type=cli.positive_int, default=25, help="iterations between checkpoints")
+    p.add_argument("--eval-seed", type=cli.nonnegative_int, default=777, help="seed of the evaluation episodes")
+    p.add_argument("--chunk", type=cli.positive_int, default=10, help="iterations between checkpoints")
     p.add_argument("--device", default="cuda", choices=["cpu", "cuda"], help="training and evaluation device")
+    p.add_argument("--parallel", type=cli.positive_int, default=4, help="training processes side by side")
+    p.add_argument("--time-limit-s", type=cli.nonnegative_float, default=0.0,
+                   help="pause every run at its next chunk after this long (0: run to the end); rerun to resume")
     p.add_argument("--start-state-episodes", type=cli.nonnegative_int, default=0,
                    help="every run restarts a share of its episodes from scripted-oracle states (policies.train "
                         "--start-state-episodes; 0 = the paper's resets only)")
@@ -156,30 +236,57 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--json", type=Path, default=ROOT / "out" / "curriculum_comparison.json",
                    help="result file; the table and heatmaps are written beside it")
     p.add_argument("--merge", type=Path, nargs="+", default=None, metavar="JSON",
-                   help="only combine these result files (one per parallel process) into --json, table and heatmaps")
+                   help="only combine these result files (of separate machines) into --json, table and heatmaps")
     p.add_argument("--refresh-from-runs", action="store_true",
                    help="with --merge: recompute the training-log columns from each row's run folder under --runs")
-    args = p.parse_args(argv)
+    return p
+
+
+def _key(r: dict) -> tuple:
+    return (r["config"], r.get("reward_variant", "paper"), float(r["w"]), int(r["seed"]))
+
+
+def main(argv: list[str] | None = None) -> None:
+    args = build_parser().parse_args(argv)
     with cli.refusing():
         parts = check_arguments(args)
-    if args.merge:  # combine per-process result files (configurations trained in parallel processes)
-        rows = [r for part in parts for r in part["rows"]]
+    if args.merge:  # combine result files of separate machines: one row per run
+        merged: dict[tuple, dict] = {}
+        for part in parts:
+            for r in part["rows"]:
+                merged[_key(r)] = r
+        rows = list(merged.values())
         if args.refresh_from_runs:
             for r in rows:
                 r.update(learning_progress(_run_metrics(args.runs, r)))
-        configs = [c for c in REWARD_STAGES if any(r["config"] == c for r in rows)]
-        ws = sorted({float(r["w"]) for r in rows})
-        result = {**{k: v for k, v in parts[0].items() if k != "rows"}, "rows": rows,
-                  "merged_from": [str(m) for m in args.merge]}
+        cells = {tuple(c) for part in parts for c in part.get("cells_total_keys", [])} | set(merged)
+        configs = [c for c in REWARD_STAGES if any(k[0] == c for k in cells)]
+        ws = sorted({k[2] for k in cells})
+        made = ("command", "commit", "machine")
+        result = {**{k: v for k, v in parts[0].items() if k not in ("rows", "cells", "parts", *made)},
+                  "parts": [{"file": str(m), **{k: part.get(k) for k in made}} for m, part in zip(args.merge, parts)],
+                  **provenance("cpu")}
+        result["cells_total_keys"] = sorted(cells)
     else:
-        rows = [run_one(c, w, s, args, args.runs) for c in args.configs for w in args.w for s in args.seeds]
+        args.runs.mkdir(parents=True, exist_ok=True)
+        failed = run_side_by_side(run_specs(args), args.runs, args.device, args.parallel, args.time_limit_s,
+                                  log=lambda m: print(m, flush=True))
+        cells = {(c, args.reward_variant, float(w), s) for c in args.configs for w in args.w for s in args.seeds}
+        rows = [r for c in args.configs for w in args.w for s in args.seeds
+                if (r := run_row(args, c, w, s)) is not None]
         configs, ws = args.configs, args.w
-        result = {"benchmark": "curriculum_comparison", "machine": machine_info(args.device),
-                  "num_envs": args.num_envs, "iterations_per_run": args.iterations,
+        result = {"benchmark": "curriculum_comparison", "reward_variant": args.reward_variant,
+                  "num_envs": args.num_envs, "iterations_per_run": args.iterations, "device": args.device,
                   "start_states": ({"episodes": args.start_state_episodes, "fraction": args.start_state_fraction,
                                     "phase": args.start_state_phase} if args.start_state_episodes else None),
-                  "env_steps_per_run": rows[0]["env_steps"] if rows else None, "rows": rows}
+                  "cells_total_keys": sorted(cells), "failed_runs": failed, **provenance(args.device)}
+    done = {_key(r) for r in rows}
+    result["cells"] = [{"config": c, "reward_variant": v, "w": w, "seed": s, "done": (c, v, w, s) in done}
+                       for c, v, w, s in sorted(cells)]
+    result["rows"] = rows
+    result["conclusion"] = conclusion(rows, len(cells))
     write_outputs(result, configs, ws, args.json)
+    print(result["conclusion"]["text"])
 
 
 def write_outputs(result: dict, configs: list[str], ws: list[float], json_path: Path) -> None:
@@ -205,6 +312,12 @@ def write_outputs(result: dict, configs: list[str], ws: list[float], json_path: 
 
             lines.append(f"| {c} | {w:g} | {len(rs)} | {mean('success_rate_paper')} | {mean('success_rate_strict')} | "
                          f"{mean('final_return_scaled', '.3g')} | {mean('train_reach_rate')} | {mean('train_grasp_rate')} |")
+    pending = [c for c in result.get("cells", []) if not c["done"]]
+    if pending:
+        lines += ["", f"Pending ({len(pending)} of {len(result['cells'])} runs): "
+                  + ", ".join(f"{c['config']} w {c['w']:g} seed {c['seed']}" for c in pending)]
+    if result.get("conclusion"):
+        lines += ["", f"Conclusion: {result['conclusion']['text']}"]
     table = "\n".join(lines)
     atomic_write_text(Path(f"{stem}.md"), table + "\n")
     print(table)

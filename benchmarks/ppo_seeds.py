@@ -5,7 +5,7 @@
 Every seed is one ``python -m policies.train`` process (``--parallel`` of them at a time on the one device) with the
 same settings; its run folder is ``RUNS/VARIANT_sSEED``. When a run has finished, the final curriculum stage's best
 model is evaluated by ``python -m policies.evaluate`` on ``--eval-episodes`` fresh episodes (``--eval-seed``). The
-summary (``--json``, default ``out/ppo_seeds.json``) has, per seed: the evaluation (both criteria, intervals,
+summary (``--json``, default ``out/ppo_seeds_VARIANT.json``, and a PNG of the curves beside it) has, per seed: the evaluation (both criteria, intervals,
 failure reasons), the training curve of both criteria against env steps, and the env steps and training wall time
 (collection + learning) until the training episodes' strict success first reached ``--target-strict``.
 
@@ -16,10 +16,7 @@ Resumable: rerun the same command; finished runs and evaluations are kept, pause
 
 from __future__ import annotations
 
-import json
-import subprocess
 import sys
-import time
 from pathlib import Path
 
 from fidelity import cli
@@ -27,7 +24,7 @@ from fidelity.cli import CliError
 from fidelity.files import atomic_output, atomic_write_json
 from fidelity.machine import emit_json, provenance
 from fidelity.task import REWARD_STAGES, REWARD_VARIANTS
-from policies.logging import metric_rows
+from policies.sweep import RunSpec, curve, evaluate_best, first_reaching, read_progress, run_side_by_side
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -36,67 +33,20 @@ def run_name(variant: str, seed: int) -> str:
     return f"{variant}_s{seed}"
 
 
-def train_command(args, seed: int, out: Path, extra: list[str]) -> list[str]:
-    return [sys.executable, "-m", "policies.train", "--reward", args.reward, "--reward-variant", args.reward_variant,
-            "--w", str(args.w), "--num-envs", str(args.num_envs), "--device", args.device, "--seed", str(seed),
-            "--stage-iterations", *map(str, args.stage_iterations), "--chunk", str(args.chunk),
-            *(["--time-limit-s", str(args.time_limit_s)] if args.time_limit_s else []), "--out", str(out), *extra]
+def specs(args, extra: list[str]) -> list[RunSpec]:
+    return [RunSpec(run_name(args.reward_variant, s), (
+        "--reward", args.reward, "--reward-variant", args.reward_variant, "--w", str(args.w), "--num-envs",
+        str(args.num_envs), "--seed", str(s), "--stage-iterations", *map(str, args.stage_iterations), "--chunk",
+        str(args.chunk), *extra)) for s in args.seeds]
 
 
-def read_progress(out: Path) -> dict | None:
-    try:
-        return json.loads((out / "progress.json").read_text())
-    except (OSError, ValueError):
-        return None
-
-
-def curve(out: Path) -> list[dict]:
-    """Per training iteration: env steps, training wall time (collection + learning, s), both success rates."""
-    points, wall = [], 0.0
-    for r in metric_rows(out / "metrics.csv"):
-        wall += sum(float(r.get(k) or 0.0) for k in ("Perf/collection_time", "Perf/learning_time"))
-
-        def num(key):
-            v = r.get(key)
-            return None if v in (None, "") else float(v)
-
-        points.append({"iteration": int(float(r["iteration"])), "stage": int(float(r.get("stage") or 0)),
-                       "env_steps": num("env_steps"), "wall_s": round(wall, 2),
-                       "paper": num("success_rate_paper"), "strict": num("success_rate_strict")})
-    return points
-
-
-def first_reaching(points: list[dict], key: str, target: float, window: int = 5) -> dict | None:
-    """The first point whose ``window``-iteration running mean of ``key`` reaches ``target`` (training episodes)."""
-    vals = []
-    for p in points:
-        if p[key] is not None:
-            vals.append(p[key])
-        if len(vals) >= window and sum(vals[-window:]) / window >= target:
-            return {"iteration": p["iteration"], "env_steps": p["env_steps"], "wall_s": p["wall_s"]}
-    return None
-
-
-def evaluate(args, out: Path, progress: dict) -> dict | None:
-    """Evaluate the run's final-stage best model (kept when its JSON exists). None if the run has none."""
-    last_stage = str(len(REWARD_STAGES[args.reward]) - 1)
-    best = progress.get("best", {}).get(last_stage)
-    if best is None:
-        return None
-    path = out / f"eval_{Path(best['path']).stem}_{args.eval_episodes}_seed{args.eval_seed}.json"
-    if not path.exists():
-        subprocess.run([sys.executable, "-m", "policies.evaluate", "--checkpoint", str(out / best["path"]),
-                        "--episodes", str(args.eval_episodes), "--seed", str(args.eval_seed), "--device",
-                        args.device, "--json", str(path)], check=True, stdout=subprocess.DEVNULL, cwd=ROOT)
-    result = json.loads(path.read_text())
-    return {"file": path.name, "checkpoint": best["path"], "checkpoint_iteration": best["iteration"],
-            **{k: result[k] for k in ("success_rate_paper", "success_rate_strict", "ci95_paper", "ci95_strict",
-                                      "failure_reasons", "nan_resets", "mean_time_to_success_s")}}
-
-
-def summarize(args, seeds_done: dict) -> dict:
+def summarize(args) -> dict:
     rows = []
-    for seed, (out, progress, ev) in seeds_done.items():
+    for seed in args.seeds:
+        out = args.runs / run_name(args.reward_variant, seed)
+        progress = read_progress(out)
+        ev = evaluate_best(out, len(REWARD_STAGES[args.reward]) - 1, args.eval_episodes, args.eval_seed,
+                           args.device) if progress and progress.get("done") else None
         points = curve(out)
         rows.append({"seed": seed, "run": out.name, "finished": bool(progress and progress.get("done")),
                      "env_steps": (progress or {}).get("env_steps"),
@@ -179,32 +129,9 @@ def main(argv: list[str] | None = None) -> int:
         cli.refuse_unwritable_dir(args.runs, "--runs")
         cli.refuse_unwritable_file(json_path, "--json")
     args.runs.mkdir(parents=True, exist_ok=True)
-    outs = {s: args.runs / run_name(args.reward_variant, s) for s in args.seeds}
-    pending = [s for s in args.seeds if not (read_progress(outs[s]) or {}).get("done")]
-    running: dict[int, subprocess.Popen] = {}
-    failed = []
-    t0 = time.time()
-    while pending or running:
-        while pending and len(running) < args.parallel:
-            s = pending.pop(0)
-            log = open(args.runs / f"{outs[s].name}.log", "a")
-            running[s] = subprocess.Popen(train_command(args, s, outs[s], extra), stdout=log,
-                                          stderr=subprocess.STDOUT, cwd=ROOT)
-            print(f"seed {s}: training ({outs[s]})", flush=True)
-        time.sleep(5)
-        for s, proc in list(running.items()):
-            if proc.poll() is not None:
-                del running[s]
-                state = "finished" if (read_progress(outs[s]) or {}).get("done") else f"stopped (exit {proc.returncode})"
-                print(f"seed {s}: {state} after {time.time() - t0:.0f} s", flush=True)
-                if proc.returncode:
-                    failed.append(s)
-    results = {}
-    for s in args.seeds:
-        progress = read_progress(outs[s])
-        ev = evaluate(args, outs[s], progress) if progress and progress.get("done") else None
-        results[s] = (outs[s], progress, ev)
-    summary = summarize(args, results)
+    failed = run_side_by_side(specs(args, extra), args.runs, args.device, args.parallel, args.time_limit_s,
+                              log=lambda m: print(m, flush=True))
+    summary = summarize(args)
     emit_json({k: v for k, v in summary.items() if k != "seeds"}
               | {"seeds": [{k: v for k, v in r.items() if k != "curve"} for r in summary["seeds"]]})
     json_path.parent.mkdir(parents=True, exist_ok=True)

@@ -28,14 +28,17 @@ def test_curriculum_comparison_and_generalization(tmp_path):
     assert (tmp_path / "cc_grasp.png").exists()
     # configurations trained in parallel processes are merged into one table
     other = json.loads(out.read_text())
-    other["rows"] = [{**row, "config": "r1+r2+r3", "w": 5.0, "success_rate_paper": 0.5}]
+    other["rows"] = [{**row, "config": "r1+r2+r3", "w": 5.0, "success_rate_paper": 0.5,
+                      "success_rate_strict": 0.25}]
     (tmp_path / "part2.json").write_text(json.dumps(other))
     curriculum_comparison.main(["--merge", str(out), str(tmp_path / "part2.json"), "--json", str(tmp_path / "m.json")])
     merged = json.loads((tmp_path / "m.json").read_text())
-    assert len(merged["rows"]) == 2 and merged["merged_from"] == [str(out), str(tmp_path / "part2.json")]
+    assert len(merged["rows"]) == 2 and [p["file"] for p in merged["parts"]] == [str(out), str(tmp_path / "part2.json")]
+    assert merged["conclusion"]["ranking"][0]["config"] == "r1+r2+r3" and merged["commit"]
+    assert merged["conclusion"]["cells_total"] == 2 and merged["conclusion"]["complete"]
     table = (tmp_path / "m.md").read_text()
     assert "| r1+r2+r3 | 5 | 1 | 0.500 |" in table and "| r1r2r3 | 10 | 1 |" in table
-    ckpt = tmp_path / "runs" / "r1r2r3_w10_s0" / "best_stage0.pt"
+    ckpt = tmp_path / "runs" / "release" / "r1r2r3_w10_s0" / "best_stage0.pt"
     gout = tmp_path / "gen.json"
     generalization.main(["--checkpoint", str(ckpt), "--episodes", "4", "--device", "cpu", "--json", str(gout),
                          "--only", "nominal", "log radius -50 %", "rough terrain (cubes ≤ 0.3 m)"])
@@ -44,13 +47,30 @@ def test_curriculum_comparison_and_generalization(tmp_path):
     assert rows[1]["paper_success"] == 0.18 and all(r["episodes"] == 4 for r in rows)
 
 
+def test_curriculum_conclusion_ranks_with_intervals_and_names_pending_cells():
+    rows = [{"config": "r1r2+r3", "w": w, "seed": s, "success_rate_strict": v}
+            for (w, s), v in zip([(1, 0), (1, 1), (10, 0), (10, 1)], [0.90, 0.94, 0.92, 0.96])]
+    rows += [{"config": "r1r2r3", "w": w, "seed": s, "success_rate_strict": v}
+             for (w, s), v in zip([(1, 0), (1, 1), (10, 0), (10, 1)], [0.10, 0.20, 0.0, 0.30])]
+    c = curriculum_comparison.conclusion(rows, cells_total=8)
+    assert c["complete"] and [e["config"] for e in c["ranking"]] == ["r1r2+r3", "r1r2r3"]
+    lo, hi = c["ranking"][0]["ci95"]
+    assert lo < 0.93 < hi and c["ranking"][0]["mean_strict"] == pytest.approx(0.93)
+    m = c["margin_strict"]
+    assert m["difference"] == pytest.approx(0.78) and m["ci95"][0] > 0 and "ahead" in c["text"]
+    close = curriculum_comparison.conclusion(rows[:2] + [{**rows[4], "success_rate_strict": 0.93},
+                                                         {**rows[5], "success_rate_strict": 0.91}], cells_total=12)
+    assert "not distinguishable" in close["text"] and "incomplete: 4 of 12" in close["text"]
+    assert not close["complete"]
+
+
 def test_curriculum_learning_progress_from_training_log(tmp_path):
     """Reach and grasp shares come from the exclusive outcome columns of the last 10 % of iterations."""
     import csv
 
     cols = ["iteration", "Train/mean_reward", "a_l", "outcome/never_reached", "outcome/never_grasped",
             "outcome/pushed_out_of_reach"]
-    run = tmp_path / "runs" / "r1r2+r3_w5_s1"
+    run = tmp_path / "runs" / "paper" / "r1r2+r3_w5_s1"
     run.mkdir(parents=True)
     with open(run / "metrics.csv", "w", newline="") as f:
         w = csv.writer(f)
@@ -85,6 +105,6 @@ def test_curriculum_comparison_passes_start_states_to_every_run(tmp_path):
                                 "--runs", str(tmp_path / "runs"), "--json", str(out)])
     data = json.loads(out.read_text())
     assert data["start_states"] == {"episodes": 8, "fraction": 0.4, "phase": "grasp"}
-    meta = json.loads((tmp_path / "runs" / "r1r2+r3_w10_s0" / "last.json").read_text())
+    meta = json.loads((tmp_path / "runs" / "release" / "r1r2+r3_w10_s0" / "last.json").read_text())
     assert meta["start_states"]["fraction"] == 0.4 and meta["start_states"]["phase"] == "grasp"
     assert meta["start_states"]["states"] < meta["start_states"]["recorded_states"]  # grasp phase only
