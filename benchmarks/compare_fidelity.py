@@ -108,7 +108,7 @@ def _merge(ms: list[dict]) -> dict:
     out.update(episodes=n, success_rate_paper=paper / n, success_rate_strict=strict / n,
                ci95_paper=list(wilson_interval(paper, n)), ci95_strict=list(wilson_interval(strict, n)),
                failure_reasons={k: sum(m["failure_reasons"][k] for m in ms) for k in ms[0]["failure_reasons"]},
-               solver_failures=sum(m["solver_failures"] for m in ms),
+               solver_failures=sum(m["solver_failures"] for m in ms), nan_resets=sum(m["nan_resets"] for m in ms),
                wall_time_s=sum(m["wall_time_s"] for m in ms), simulated_s=sum(m["simulated_s"] for m in ms))
     out["real_time_factor"] = out["simulated_s"] / out["wall_time_s"]
     cyc = [m["mean_cycle_time_s"] for m in ms if m["mean_cycle_time_s"] is not None]

@@ -25,19 +25,17 @@ import torch
 from fidelity import cli
 from fidelity.cli import CliError
 from fidelity.env import ROUGH_TERRAIN_CUBES, Randomization
+from fidelity.episodes import OUTCOMES, SOLVER_FAILURE, EpisodeScorer  # noqa: F401 - OUTCOMES: the result's outcomes
 from fidelity.lowfi.env import make_env
 from fidelity.lowfi.mjcf import SimOptions
 from fidelity.machine import emit_json, machine_info
-from fidelity.task import FAILURE_REASONS, TaskError, wilson_interval
+from fidelity.task import FAILURE_REASONS, TaskError, wilson_interval  # noqa: F401 - beside OUTCOMES
 from policies.checkpoint import CheckpointError, read_meta, validate_checkpoint
 from policies.config import PPOConfig
 from policies.distributed import DistributedOnPolicyRunner
 from policies.envs import RewardScaledEnv
 
 SHIPPED = Path(__file__).resolve().parent / "checkpoints" / "dart_dr.pt"
-#: The outcome of a world whose simulation broke (NaN/overflow): neither a success nor a task failure.
-SOLVER_FAILURE = "solver_failure"
-OUTCOMES = (*FAILURE_REASONS, SOLVER_FAILURE)
 #: Supported range of each scenario flag (generalization tests): (low, high).
 SCENARIO_RANGES = {"log_radius_scale": (0.2, 3.0), "log_length_scale": (0.2, 3.0), "ground_height_m": (0.0, 2.0),
                    "terrain_roughness_m": (0.0, 2.0), "incline_deg": (0.0, 30.0), "actuator_rate_scale": (0.05, 1.0),
@@ -103,55 +101,27 @@ def evaluate(checkpoint: Path, episodes: int, seed: int, device: str, scenario_a
 def play_episodes(env, policy, episodes: int, progress: bool = True) -> dict:
     """Play ``episodes`` episodes with ``policy`` in batches of ``env.num_envs`` worlds (each batch: reset all,
     ``env.max_episode_length`` steps). A world's outcome is that of its first episode end in the batch: a timeout
-    (success or a failure reason) or a broken world (``solver_failure``; its reset's remainder is not scored).
-    Returns episodes, success rates with Wilson CIs, mean time to success, ``failure_reasons`` over
-    :data:`OUTCOMES` and ``nan_resets`` (the solver failures)."""
-    n_env, dev, dt = env.num_envs, env.device, env.cfg.control_dt_s
-    counts = dict.fromkeys(OUTCOMES, 0)
-    n_paper = n_strict = n_total = 0
-    times: list[float] = []
-    with torch.inference_mode():
-        while n_total < episodes:
+    (success or a failure reason) or a broken world (``solver_failure``; its reset's remainder is not scored),
+    booked by :class:`fidelity.episodes.EpisodeScorer`. Returns episodes, success rates with Wilson CIs, mean time
+    to success, ``failure_reasons`` over :data:`OUTCOMES` and ``nan_resets`` (the solver failures)."""
+    with torch.inference_mode(), EpisodeScorer(env) as score:
+        while score.episodes < episodes:
             obs = env.reset()
-            first = torch.full((n_env,), -1.0, device=dev)
-            scored = torch.zeros(n_env, dtype=torch.bool, device=dev)
-            paper, strict, broken = (torch.zeros(n_env, dtype=torch.bool, device=dev) for _ in range(3))
-            reason = torch.full((n_env,), -1, dtype=torch.long, device=dev)
-            seen = getattr(env, "last_outcome", None)
-            for k in range(env.max_episode_length):
-                obs, _, done, _ = env.step(policy(obs))
-                out = getattr(env, "last_outcome", None)
-                if out is not seen:  # the env replaced it: some episodes ended in this step (no GPU sync needed)
-                    seen = out
-                    new = done.bool() & ~scored
-                    paper = torch.where(new, out["success_paper"], paper)
-                    strict = torch.where(new, out["success_strict"], strict)
-                    broken = torch.where(new, out["nan_reset"].to(dev), broken)
-                    reason = torch.where(new, out["reason"], reason)
-                    scored |= new
-                if k < env.max_episode_length - 1:
-                    ok = env.task.success_paper(env.sim.state()) & (first < 0) & ~scored
-                    first = torch.where(ok, torch.full_like(first, (k + 1) * dt), first)
-            take = min(n_env, episodes - n_total)
-            paper, strict, broken, reason = paper[:take], strict[:take], broken[:take], reason[:take]
-            paper, strict = paper & ~broken, strict & ~broken
-            reason = torch.where(broken, OUTCOMES.index(SOLVER_FAILURE), reason)
-            n_paper += int(paper.sum())
-            n_strict += int(strict.sum())
-            for i, name in enumerate(OUTCOMES):
-                counts[name] += int((reason == i).sum())
-            f = first[:take]
-            times += f[paper & (f > 0)].tolist()
-            n_total += take
+            score.start_batch(min(env.num_envs, episodes - score.episodes))
+            for _ in range(env.max_episode_length):
+                obs, _, done, extras = env.step(policy(obs))
+                score.step(done, extras)
+            score.end_batch()
             if progress:
-                print(f"evaluate: {n_total}/{episodes} episodes, paper {n_paper / n_total:.3f}, "
-                      f"strict {n_strict / n_total:.3f}", file=sys.stderr)
+                print(f"evaluate: {score.episodes}/{episodes} episodes, paper {score.paper / score.episodes:.3f}, "
+                      f"strict {score.strict / score.episodes:.3f}", file=sys.stderr)
+    n_paper, n_strict, n_total, times = score.paper, score.strict, score.episodes, score.times_s
     return {
         "episodes": n_total,
         "success_rate_paper": n_paper / n_total, "success_rate_strict": n_strict / n_total,
         "ci95_paper": wilson_interval(n_paper, n_total), "ci95_strict": wilson_interval(n_strict, n_total),
         "mean_time_to_success_s": sum(times) / len(times) if times else None,
-        "failure_reasons": counts, "nan_resets": counts[SOLVER_FAILURE],
+        "failure_reasons": score.counts, "nan_resets": score.counts[SOLVER_FAILURE],
     }
 
 

@@ -6,8 +6,12 @@ failure reasons, peak chamber pressures, hydraulic energy per loaded log, real-t
 first batch (grapple path of every world, qpos and chamber pressures of world 0) for plots, videos and the
 grapple-path comparison between fidelities.
 
+Outcomes, success rates, solver failures, energy and pressures are those of the scored episodes
+(:mod:`fidelity.episodes`): every world plays one scored episode per batch, ending at its first timeout or solver
+failure; what a world plays after its reset within the batch is not scored.
+
 Hydraulic energy: the pump energy of every coupling step, summed per control period by the Exudyn world
-(``ExudynVecSim.energy()``), summed over the episodes and divided by the number of loaded logs.
+(``ExudynVecSim.energy()``), summed over the scored episodes and divided by the number of loaded logs.
 """
 
 from __future__ import annotations
@@ -17,7 +21,8 @@ import time
 import numpy as np
 import torch
 
-from fidelity.task import FAILURE_REASONS, wilson_interval
+from fidelity.episodes import SOLVER_FAILURE, EpisodeScorer
+from fidelity.task import wilson_interval
 
 FUNCTIONS = ("slew", "boom_lift", "jib_tilt", "telescope", "rotator", "grapple")
 
@@ -33,73 +38,57 @@ def _period_energy_j(env) -> np.ndarray | None:
 def run_episodes(env, policy, episodes: int, hydraulic: bool | None = None, progress=None) -> tuple[dict, dict]:
     """Play ``episodes`` seeded episodes (the env's generator decides the initial states). Returns
     ``(metrics, traces)``; ``traces`` holds ``p_gb`` (N, T, 3) of the first batch, ``qpos`` (T, nq) and
-    ``pressures`` (T, 2, 6) Pa of world 0 of the first batch (``None`` without hydraulics), ``dt``."""
+    ``pressures`` (T, 2, 6) Pa of world 0 of the first batch (``None`` without hydraulics), ``dt``. The metrics
+    are those of the scored episodes (:class:`fidelity.episodes.EpisodeScorer`): ``failure_reasons`` over
+    :data:`fidelity.episodes.OUTCOMES`, ``nan_resets`` and ``solver_failures`` both the scored episodes ended by a
+    solver failure, energy and peak pressures of the scored episodes only."""
     n_env, T = env.num_envs, env.max_episode_length
     dt = env.cfg.control_dt_s
     if hydraulic is None:
         act = getattr(getattr(env.sim, "cfg", None), "actuation", None)
         hydraulic = act is not None and act.backend != "ideal"
     env.set_stage(env.cfg.num_stages - 1)
-    counts = {k: 0 for k in FAILURE_REASONS}
-    n_paper = n_strict = n_total = n_nan = n_solver = 0
-    times: list[float] = []
-    peak = np.zeros((2, 6))
-    energy_j, energy_ok = 0.0, True
+    energy_ok = True
     traces: dict = {"dt": dt}
     t0 = time.time()
-    with torch.inference_mode():
-        while n_total < episodes:
+    with torch.inference_mode(), EpisodeScorer(env) as score:
+        while score.episodes < episodes:
             obs = env.reset()
-            first = torch.full((n_env,), -1.0)
-            rec = n_total == 0
+            rec = score.episodes == 0
             p_gb, qpos, press = [], [], []
-            take = min(n_env, episodes - n_total)
+            score.start_batch(min(n_env, episodes - score.episodes))
             for k in range(T):
                 if rec:
                     p_gb.append(env.sim.state().p_gb.detach().cpu().numpy().copy())
                     if hasattr(env.sim, "qpos"):
                         qpos.append(env.sim.qpos()[0].detach().cpu().numpy().astype(np.float64).copy())
                 obs, _, done, extras = env.step(policy(obs))
-                n_solver += len(extras.get("solver_failures", []))
+                p = ej = None
                 if hydraulic:
-                    p = env.sim.pressures() if k < T - 1 else None
-                    if p is not None:
-                        peak = np.maximum(peak, p[:take].max(axis=0))
-                        if rec:
-                            press.append(p[0].copy())
+                    p = env.sim.pressures()
+                    if rec and k < T - 1:  # the last step's state is the next episode's reset state
+                        press.append(p[0].copy())
                     ej = _period_energy_j(env)
-                    if ej is None:
-                        energy_ok = False
-                    else:
-                        energy_j += float(ej[:take].sum())
-                if k < T - 1:
-                    ok = env.task.success_paper(env.sim.state()).cpu() & (first < 0)
-                    first = torch.where(ok, torch.full_like(first, (k + 1) * dt), first)
-            out = env.last_outcome
-            paper, strict = out["success_paper"][:take].cpu(), out["success_strict"][:take].cpu()
-            n_paper += int(paper.sum())
-            n_strict += int(strict.sum())
-            nan = out["nan_reset"][:take].cpu()
-            n_nan += int(nan.sum())
-            for i, name in enumerate(FAILURE_REASONS):
-                counts[name] += int(((out["reason"][:take].cpu() == i) & ~nan).sum())
-            f = first[:take]
-            times += f[paper & (f > 0)].tolist()
+                    energy_ok = energy_ok and ej is not None
+                score.step(done, extras, energy_j=ej, pressures_pa=p)
+            score.end_batch()
             if rec:
                 traces["p_gb"] = np.stack(p_gb, axis=1)  # (N, T, 3)
                 traces["qpos"] = np.stack(qpos) if qpos else None
                 traces["pressures"] = np.stack(press) if press else None
-            n_total += take
             if progress is not None:
-                progress(n_total, episodes, n_paper / n_total)
+                progress(score.episodes, episodes, score.paper / score.episodes)
     wall = time.time() - t0
+    n_paper, n_strict, n_total = score.paper, score.strict, score.episodes
+    energy_j, peak, times = score.energy_j, score.peak_pa, score.times_s
     sim_s = n_total * T * dt
     metrics = {
         "episodes": n_total, "episode_steps": T,
         "success_rate_paper": n_paper / n_total, "success_rate_strict": n_strict / n_total,
         "ci95_paper": list(wilson_interval(n_paper, n_total)), "ci95_strict": list(wilson_interval(n_strict, n_total)),
         "mean_cycle_time_s": sum(times) / len(times) if times else None,
-        "failure_reasons": counts, "nan_resets": n_nan, "solver_failures": n_solver,
+        "failure_reasons": score.counts, "nan_resets": score.counts[SOLVER_FAILURE],
+        "solver_failures": score.counts[SOLVER_FAILURE],
         "peak_pressure_pa": ({f"{fn}_{ch}": float(peak[c, j]) for j, fn in enumerate(FUNCTIONS)
                               for c, ch in enumerate("AB")} if hydraulic else None),
         "peak_pressure_max_pa": float(peak.max()) if hydraulic else None,

@@ -4,7 +4,8 @@ replay writer and the oracle CLI.
 * :class:`ExudynVecEnv` is :class:`fidelity.env.LogLoadingEnv` (same action mapping, observation, reward,
   success, extras and auto-reset code) over :class:`fidelity.exudyn.sim.ExudynVecSim`, whose worlds run in worker
   processes. A world whose solver fails ends its episode (counted in ``extras["log"]["/nan_resets"]``, the reason
-  in ``extras["solver_failures"]`` and :attr:`ExudynVecEnv.failure_log`) and is rebuilt; the env keeps running.
+  in ``extras["solver_failures"]`` and :attr:`ExudynVecEnv.failure_log`, one stderr line while
+  :attr:`ExudynVecEnv.print_failures`) and is rebuilt; the env keeps running.
 * :class:`ExudynEnv` is one world in this process with ``reset(seed)`` / ``step(action)``.
 * :class:`ReplayWriter` stores per-step qpos in the MuJoCo model's layout (9 crane joints + log pos/quat) to an
   ``.npz`` (key ``qpos``, plus ``dt``) that ``python -m fidelity.lowfi.render --qpos FILE`` renders with the same geometry.
@@ -15,9 +16,11 @@ Oracle CLI::
         --json benchmarks/results/exudyn_oracle.json [--replay episode.npz]
     python -m fidelity.exudyn --oracle --actuators fmu --fmu-map MAP.toml --episodes 16   # your FMUs (docs/fmu.md)
 
-The result has success (both criteria, Wilson 95 % intervals), failure reasons, solver failures with their
-messages, peak chamber pressure and the hydraulic energy per loaded log (None — printed "not available" — where an
-FMU function reports no energy).
+The result has success (both criteria, Wilson 95 % intervals), the outcomes (``failure_reasons`` over
+:data:`fidelity.episodes.OUTCOMES`, ``solver_failure`` included), solver failures with their messages, peak chamber
+pressure and the hydraulic energy per loaded log (None — printed "not available" — where an FMU function reports no
+energy), all of the scored episodes (:mod:`fidelity.episodes`: one per world and batch, ending at its first timeout
+or solver failure; what a reset world plays after that is not scored).
 """
 
 from __future__ import annotations
@@ -32,6 +35,7 @@ import torch
 
 from fidelity import cli
 from fidelity.env import LogLoadingEnv
+from fidelity.episodes import SOLVER_FAILURE, EpisodeScorer, solver_failure_line
 from fidelity.exudyn.actuation import ActuationConfig, ActuationError, check_actuation
 from fidelity.exudyn.model import ContactConfig, ExudynModelConfig
 from fidelity.exudyn.sim import ExudynSimConfig, ExudynVecSim
@@ -39,7 +43,7 @@ from fidelity.files import atomic_output
 from fidelity.machine import emit_json, machine_info
 from fidelity.oracle import Oracle
 from fidelity.spec import DEFAULT_SPEC, ForwarderSpec
-from fidelity.task import FAILURE_REASONS, TaskConfig, wilson_interval
+from fidelity.task import TaskConfig, wilson_interval
 from hydraulics.fmu import FmuError
 
 
@@ -51,12 +55,15 @@ def make_sim_config(actuators: str = "hydraulic", contact: bool = True, step_s: 
 
 
 class ExudynVecEnv(LogLoadingEnv):
-    """rsl-rl VecEnv of the log-loading task on N Exudyn worlds (``workers`` processes; 0 = in this process)."""
+    """rsl-rl VecEnv of the log-loading task on N Exudyn worlds (``workers`` processes; 0 = in this process).
+    :attr:`print_failures` (default True): print one stderr line per solver failure (an evaluator that scores
+    episodes turns it off and prints those of its scored episodes, :class:`fidelity.episodes.EpisodeScorer`)."""
 
     def __init__(self, num_envs: int, sim_config: ExudynSimConfig | None = None, workers: int = 0,
                  task_config: TaskConfig = TaskConfig(), seed: int = 0, spec: ForwarderSpec = DEFAULT_SPEC) -> None:
         sim_config = sim_config or make_sim_config()
         self.failure_log: list[tuple[int, str]] = []
+        self.print_failures = True
         sim = ExudynVecSim(num_envs, spec, sim_config, workers=workers, control_dt_s=task_config.control_dt_s)
         super().__init__(sim, task_config, seed=seed, spec=spec)
 
@@ -66,9 +73,9 @@ class ExudynVecEnv(LogLoadingEnv):
         new = self.sim.failure_log[n_before:]
         if new:
             self.failure_log += new
-            for i, reason in new:
-                print(f"[exudyn env {i}] episode ended by solver failure: {reason.splitlines()[0][:300]}",
-                      file=sys.stderr)
+            if self.print_failures:
+                for i, reason in new:
+                    print(solver_failure_line(i, reason), file=sys.stderr)
         extras["solver_failures"] = new
         return obs, reward, done, extras
 
@@ -121,7 +128,9 @@ def run_oracle(episodes: int, actuators: str = "hydraulic", workers: int = 2, se
                num_envs: int | None = None, replay: Path | None = None, episode_steps: int | None = None,
                progress: bool = True, memoryless: bool = False, fmu_mapping: str | None = None) -> dict:
     """Run the scripted oracle (:class:`fidelity.oracle.Oracle`; ``memoryless``: its state-only mode, the
-    imitation expert) on the Exudyn env; return success statistics, failures and the energy per loaded log.
+    imitation expert) on the Exudyn env; return success statistics, outcomes (over
+    :data:`fidelity.episodes.OUTCOMES`), solver failures and the energy per loaded log, all of the scored episodes
+    (:class:`fidelity.episodes.EpisodeScorer`).
     ``fmu_mapping``: a machine or single-FMU mapping for ``actuators="fmu"`` (docs/fmu.md)."""
     task = TaskConfig() if episode_steps is None else TaskConfig(episode_steps=episode_steps)
     num_envs = min(episodes, num_envs or max(1, workers))
@@ -129,48 +138,37 @@ def run_oracle(episodes: int, actuators: str = "hydraulic", workers: int = 2, se
     env = ExudynVecEnv(num_envs, make_sim_config(actuators, **extra), workers=workers, task_config=task,
                        seed=seed)
     oracle = Oracle(num_envs, env.device, env.spec, env.cfg.control_dt_s, memoryless=memoryless)
-    counts = {k: 0 for k in FAILURE_REASONS}
-    n_paper = n_strict = n_total = n_failed = 0
-    messages: dict[str, int] = {}  # solver-failure reason (first line) → count
-    energy_j = 0.0 if env.sim.energy_available and actuators != "ideal" else None
+    energy_on = env.sim.energy_available and actuators != "ideal"
     writer = ReplayWriter(env.sim) if replay else None
     t0 = time.time()
-    max_p = 0.0
     try:
-        while n_total < episodes:
-            env.reset()
-            oracle.reset(torch.ones(num_envs, dtype=torch.bool))
-            take = min(num_envs, episodes - n_total)
-            for k in range(env.max_episode_length):
-                if writer is not None and n_total == 0:
-                    writer.record()
-                _, _, done, extras = env.step(oracle.act(env.sim.state()))
-                n_failed += len(extras["solver_failures"])
-                for _, reason in extras["solver_failures"]:
-                    line = reason.splitlines()[0][:300]
-                    messages[line] = messages.get(line, 0) + 1
-                if actuators != "ideal":
-                    max_p = max(max_p, float(env.sim.pressures().max()))
-                if energy_j is not None:
-                    energy_j += float(env.sim.energy()[:take].sum())
-            out = env.last_outcome
-            sel = slice(0, take)
-            n_paper += int(out["success_paper"][sel].sum())
-            n_strict += int(out["success_strict"][sel].sum())
-            for i, name in enumerate(FAILURE_REASONS):
-                counts[name] += int(((out["reason"][sel] == i) & ~out["nan_reset"][sel]).sum())
-            n_total += take
-            if writer is not None and n_total == take:
-                writer.save(replay)
-            if progress:
-                per_log = ("not available" if energy_j is None else
-                           f"{energy_j / n_paper / 1e3:.1f} kJ" if n_paper else "–")
-                print(f"exudyn oracle ({actuators}): {n_total}/{episodes}, strict {n_strict / n_total:.3f}, paper "
-                      f"{n_paper / n_total:.3f}, energy per loaded log {per_log}, {time.time() - t0:.0f} s",
-                      file=sys.stderr)
+        with EpisodeScorer(env) as score:
+            while score.episodes < episodes:
+                env.reset()
+                oracle.reset(torch.ones(num_envs, dtype=torch.bool))
+                first = score.episodes == 0
+                score.start_batch(min(num_envs, episodes - score.episodes))
+                for _ in range(env.max_episode_length):
+                    if writer is not None and first:
+                        writer.record()
+                    _, _, done, extras = env.step(oracle.act(env.sim.state()))
+                    score.step(done, extras, energy_j=env.sim.energy() if energy_on else None,
+                               pressures_pa=env.sim.pressures() if actuators != "ideal" else None)
+                score.end_batch()
+                if writer is not None and first:
+                    writer.save(replay)
+                if progress:
+                    n_paper, n_total = score.paper, score.episodes
+                    per_log = ("not available" if not energy_on else
+                               f"{score.energy_j / n_paper / 1e3:.1f} kJ" if n_paper else "–")
+                    print(f"exudyn oracle ({actuators}): {n_total}/{episodes}, strict {score.strict / n_total:.3f}, "
+                          f"paper {n_paper / n_total:.3f}, energy per loaded log {per_log}, "
+                          f"{time.time() - t0:.0f} s", file=sys.stderr)
     finally:
         env.close()
     wall = time.time() - t0
+    n_paper, n_strict, n_total = score.paper, score.strict, score.episodes
+    energy_j = score.energy_j if energy_on else None
     sim_s = n_total * task.episode_steps * task.control_dt_s
     return {
         "episodes": n_total, "seed": seed, "actuators": actuators, "fmu_mapping": str(fmu_mapping) if fmu_mapping
@@ -178,8 +176,9 @@ def run_oracle(episodes: int, actuators: str = "hydraulic", workers: int = 2, se
         "episode_steps": task.episode_steps,
         "success_rate_paper": n_paper / n_total, "success_rate_strict": n_strict / n_total,
         "ci95_paper": wilson_interval(n_paper, n_total), "ci95_strict": wilson_interval(n_strict, n_total),
-        "failure_reasons": counts, "solver_failures": n_failed, "solver_failure_reasons": messages,
-        "peak_chamber_pressure_pa": max_p if actuators != "ideal" else None,
+        "failure_reasons": score.counts, "solver_failures": score.counts[SOLVER_FAILURE],
+        "solver_failure_reasons": score.failure_messages,
+        "peak_chamber_pressure_pa": float(score.peak_pa.max()) if actuators != "ideal" else None,
         "hydraulic_energy_j": energy_j, "loaded_logs": n_paper,
         "hydraulic_energy_per_loaded_log_j": energy_j / n_paper if energy_j is not None and n_paper else None,
         "wall_time_s": wall, "simulated_s": sim_s, "real_time_factor_total": sim_s / wall,

@@ -9,6 +9,10 @@ the C compiler at test time (not part of the product).
 * ``cylinder_basic``: the same model, FMI 2.0, without start-pressure parameters and without any unit declaration;
 * ``motor``: FMI 2.0 motor with gearbox (vendor_motor.h) in mA, rad, rpm, N·m, bar, cm³/rev, l/min, kW.
 
+Every cylinder has the test switches ``test.nan_at_s`` (its force output NaN from then on) and ``test.fail_at_s``
+(its doStep fails in every step past it; built with ``defines={"VENDOR_FAIL_ONCE_MARKER": '"path"'}``, only once for
+all instances together: in the first step past it of the first instance to get there).
+
 The variable tables below generate ``modelDescription.xml`` and the C header ``vendor_vars.h`` (value references,
 start values), so the two cannot drift apart. ``python tests/hydraulics/vendor_fmus/vendor.py`` builds them beside the
 mapping files of this folder.
@@ -229,8 +233,10 @@ class CompilerMissing(RuntimeError):
     """No C compiler on this machine."""
 
 
-def build(variant: str, out_dir: pathlib.Path) -> pathlib.Path:
-    """Compile and zip ``VARIANTS[variant]`` into ``out_dir``; returns the FMU path."""
+def build(variant: str, out_dir: pathlib.Path, defines: dict[str, str] | None = None) -> pathlib.Path:
+    """Compile and zip ``VARIANTS[variant]`` into ``out_dir``; returns the FMU path. ``defines``: C macros of the
+    build (name → value, passed as ``-Dname=value``), e.g. ``VENDOR_FAIL_ONCE_MARKER`` (a C string literal: the
+    marker file that makes the cylinder's ``test.fail_at_s`` switch fire once, vendor_cylinder.h)."""
     v = VARIANTS[variant]
     cc = find_compiler()
     if cc is None:
@@ -241,7 +247,8 @@ def build(variant: str, out_dir: pathlib.Path) -> pathlib.Path:
         (tmp / "vendor_vars.h").write_text(vars_header(v))
         so = tmp / f"{v.model_identifier}.so"
         cmd = [cc, *CFLAGS, "-fvisibility=hidden", "-Wno-unused-parameter", "-Wno-unused-function",
-               f'-DVENDOR_MODEL_HEADER="{v.header}"', f"-I{tmp}", f"-I{SRC}", str(_sources(v)[0]), "-o", str(so), "-lm"]
+               f'-DVENDOR_MODEL_HEADER="{v.header}"', *(f"-D{k}={val}" for k, val in (defines or {}).items()),
+               f"-I{tmp}", f"-I{SRC}", str(_sources(v)[0]), "-o", str(so), "-lm"]
         res = subprocess.run(cmd, capture_output=True, text=True)
         if res.returncode != 0:
             raise RuntimeError(f"building the {variant} test FMU failed ({' '.join(cmd)}):\n{res.stderr}")

@@ -79,6 +79,26 @@ static const char *model_init(Model *m) {
     return NULL;
 }
 
+#ifdef VENDOR_FAIL_ONCE_MARKER
+/* Build with -DVENDOR_FAIL_ONCE_MARKER="path": the test.fail_at_s switch fires once for all instances together, in
+ * the first instance to reach it, which leaves the marker file (every later instance, and every instance once the
+ * file exists, runs on). Each instance loads its own copy of the library, so the static flag is per instance. */
+static int fail_claimed(void) {
+    static int done = 0;
+    FILE *f;
+    if (done) return 0;
+    done = 1;
+    f = fopen(VENDOR_FAIL_ONCE_MARKER, "r");
+    if (f) { fclose(f); return 0; }
+    f = fopen(VENDOR_FAIL_ONCE_MARKER, "w");
+    if (f) fclose(f);
+    return 1;
+}
+#else
+/* Without VENDOR_FAIL_ONCE_MARKER the test.fail_at_s switch fires in every step past it. */
+static int fail_claimed(void) { return 1; }
+#endif
+
 /* Advance [t, t + h] with the inputs held; 0 on success, else a message in msg. */
 static int model_step(Model *m, double t, double h, char *msg, size_t n) {
     const double *r = m->r;
@@ -93,7 +113,7 @@ static int model_step(Model *m, double t, double h, char *msg, size_t n) {
     double va = fmax(v0 + aa * s, 0.1 * v0), vb = fmax(v0 + ab * (len - s), 0.1 * v0);
     int i, nsub = (int)ceil(h / 1e-4 - 1e-9);
     double hs;
-    if (r[VR_TEST_FAIL_AT_S] >= 0.0 && t + h > r[VR_TEST_FAIL_AT_S] + 1e-12) {
+    if (r[VR_TEST_FAIL_AT_S] >= 0.0 && t + h > r[VR_TEST_FAIL_AT_S] + 1e-12 && fail_claimed()) {
         snprintf(msg, n, "solver failure in chamber A at t = %.6g s (test.fail_at_s = %g): pressure diverged",
                  t, r[VR_TEST_FAIL_AT_S]);
         return 1;
