@@ -1,25 +1,27 @@
 #!/usr/bin/env bash
-# On the GPU machine after `. benchmarks/device/stage2.sh`: benchmarks/ppo_seeds.py jobs, detached (setsid) so they
-# keep running between calls while the machine stays warm. Every job is resumable: `start` again continues it, also
-# on a fresh machine from a carried .device/ckpt/NAME.tar.gz (what `pack` brought back).
-#   bash benchmarks/device/ppo_seeds_gpu.sh start NAME VARIANT [ppo_seeds.py args...]
-#   bash benchmarks/device/ppo_seeds_gpu.sh wait SECONDS      progress every minute; ends early once no job runs
-#   bash benchmarks/device/ppo_seeds_gpu.sh pack NAME...      $OUT/NAME.tar.gz (without chunk checkpoints), logs
-#   bash benchmarks/device/ppo_seeds_gpu.sh stop NAME...
+# On the GPU machine after `. benchmarks/device/stage2.sh`: training sweeps (benchmarks/ppo_seeds.py,
+# benchmarks/curriculum_comparison.py) as detached jobs (setsid) that keep running between calls while the machine
+# stays warm. Every job is resumable: `start` again continues it, also on a fresh machine from a carried
+# .device/ckpt/NAME.tar.gz (what `pack` brought back).
+#   bash benchmarks/device/sweep_gpu.sh start NAME ppo_seeds|curriculum_comparison [script args...]
+#   bash benchmarks/device/sweep_gpu.sh wait SECONDS      progress every minute; ends early once no job runs
+#   bash benchmarks/device/sweep_gpu.sh pack NAME...      $OUT/NAME.tar.gz (without chunk checkpoints), logs, kernels
+#   bash benchmarks/device/sweep_gpu.sh stop NAME...
 set -o pipefail
-python3 -c "import rsl_rl, mujoco_warp" 2>/dev/null || { echo "ppo_seeds_gpu.sh: source benchmarks/device/stage2.sh first"; exit 2; }
+python3 -c "import rsl_rl, mujoco_warp" 2>/dev/null || { echo "sweep_gpu.sh: source benchmarks/device/stage2.sh first"; exit 2; }
 J=/tmp/jobs; R=/tmp/runs; mkdir -p "$J" "$R" "${OUT:-/tmp/out}"
 export PYTHONUNBUFFERED=1 OMP_NUM_THREADS=2 MKL_NUM_THREADS=2
 verb=$1; shift
 case "$verb" in
   start)
-    name=$1; variant=$2; shift 2
+    name=$1; script=$2; shift 2
+    case "$script" in ppo_seeds|curriculum_comparison) ;; *) echo "sweep_gpu.sh: unknown sweep $script"; exit 2 ;; esac
     if [ -f "$J/$name.pid" ] && kill -0 "$(cat "$J/$name.pid")" 2>/dev/null; then echo "$name running"; exit 0; fi
     if [ -f ".device/ckpt/$name.tar.gz" ] && [ ! -d "$R/$name" ]; then
       tar -xzf ".device/ckpt/$name.tar.gz" -C "$R" && echo "$name restored from .device/ckpt/$name.tar.gz"
     fi
-    setsid nohup python3 benchmarks/ppo_seeds.py --device cuda --reward-variant "$variant" --runs "$R/$name" \
-      --json "$R/$name/summary.json" "$@" >>"$J/$name.log" 2>&1 < /dev/null &
+    setsid nohup python3 "benchmarks/$script.py" --device cuda --runs "$R/$name" --json "$R/$name/summary.json" "$@" \
+      >>"$J/$name.log" 2>&1 < /dev/null &
     echo $! >"$J/$name.pid"; echo "$name started (pid $!)"
     ;;
   wait)
@@ -29,7 +31,7 @@ case "$verb" in
       echo "--- $(date +%T) $(nvidia-smi --query-gpu=utilization.gpu,memory.used --format=csv,noheader)"
       alive=0
       for f in "$J"/*.pid; do kill -0 "$(cat "$f")" 2>/dev/null && alive=$((alive + 1)); done
-      for m in "$R"/*/*/metrics.csv; do
+      for m in "$R"/*/*/metrics.csv "$R"/*/*/*/metrics.csv; do
         [ -f "$m" ] || continue
         python3 - "$m" <<'PY' || true
 import csv, sys
@@ -53,10 +55,11 @@ PY
         --exclude='git' "$name"
     done
     tar -czf "$OUT/joblogs.tar.gz" -C "$J" . 2>/dev/null
+    [ -d /root/.cache/warp ] && tar -czf "$OUT/warpcache.tar.gz" -C /root/.cache warp  # kept if under 16 MiB
     ls -la "$OUT"
     ;;
   stop)
     for name in "$@"; do [ -f "$J/$name.pid" ] && kill -- -"$(cat "$J/$name.pid")" 2>/dev/null; echo "stopped $name"; done
     ;;
-  *) echo "usage: ppo_seeds_gpu.sh start|wait|pack|stop ..."; exit 2 ;;
+  *) echo "usage: sweep_gpu.sh start|wait|pack|stop ..."; exit 2 ;;
 esac
