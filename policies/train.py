@@ -73,6 +73,12 @@ RUN_FILES = ("progress.json", "metrics.csv", "curve.png", "last.pt", "last.json"
              "validated.json", "selection.json")
 
 
+def final_stage_score_key(reward_variant: str) -> str:
+    """The training metric that picks the final stage's best model: the paper's success for the paper's reward,
+    the strict success (released, at rest, in the bunk) for a variant that pays for the release."""
+    return "success_rate_paper" if reward_variant == "paper" else "success_rate_strict"
+
+
 def _rank(score: float | None) -> float:
     """Order of chunk scores; a chunk without a score (no episode ended) ranks lowest."""
     return float("-inf") if score is None else score
@@ -410,7 +416,7 @@ def _train(args: argparse.Namespace) -> dict:
             done += n
             if main_rank:  # rank 0 logs, scores and writes checkpoints
                 rows = metric_rows(out / "metrics.csv", done - n)
-                key = "success_rate_paper" if s == len(stages) - 1 else "Train/mean_reward"
+                key = final_stage_score_key(args.reward_variant) if s == len(stages) - 1 else "Train/mean_reward"
                 score = column_mean(rows, key)
                 if score is None:
                     score = column_mean(rows, "Train/mean_reward")  # None: no episode ended in the chunk

@@ -323,3 +323,10 @@ def test_runner_architecture_printed_once_per_configuration(capsys):
     assert out.count("Resolved observation sets") == 1
     DistributedOnPolicyRunner(env, replace(PPOConfig(), hidden_dims=[64, 64]).train_cfg(), log_dir=None, device="cpu")
     assert capsys.readouterr().out.count("Actor Model:") == 1  # another architecture is printed
+
+
+def test_final_stage_best_model_is_picked_by_strict_success_for_release_variants():
+    """The paper's criterion counts a log still held over the bunk; a variant that pays for the release picks its
+    final-stage model by the strict criterion."""
+    assert tr.final_stage_score_key("paper") == "success_rate_paper"
+    assert tr.final_stage_score_key("release") == tr.final_stage_score_key("grip-release") == "success_rate_strict"
