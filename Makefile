@@ -27,8 +27,8 @@ fmu: install
 # Main job on embedded defaults: the shipped low-fidelity policy (policies/checkpoints/dart_dr.pt), zero-shot in the
 # Exudyn model with the hydraulic actuators, fine-tuned there (DAgger, demo budget: 16 evaluation episodes before and
 # after, 2 refit rounds + 1 measuring round of 16 episodes, 128 low-fi anchor demonstrations), evaluated again;
-# report, plots and videos in out/transfer. Measured from a clean out/transfer: 6 min 25 s on a 2-core AMD EPYC CPU
-# with another two-process job beside it (zero-shot 61 s, fine-tuning 192 s, after 78 s; transfer/results/demo).
+# report, plots and videos in out/transfer. How long it takes: README.md (Set-up), from the committed run's report
+# (transfer/results/demo/report.md).
 # `make demo-full` runs the full budget (transfer.finetune --full: 64 evaluation episodes, 5 + 1 rounds of 64 episodes,
 # 1024 anchor demonstrations) into out/transfer_full.
 demo: install

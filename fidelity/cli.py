@@ -9,7 +9,9 @@ Every CLI checks its whole input before any work:
 * ``--device cuda`` with :func:`refuse_missing_cuda`;
 * a resumed run's stored settings against the command line with :func:`config_differences`.
 
-Usage errors of :class:`ArgumentParser` (unknown flag, bad value) take the same one-line form. Checks raise
+Usage errors of :class:`ArgumentParser` (unknown flag, bad value) take the same one-line form; its ``--help`` shows
+every option's default, and a parsed command line turns library start-up noise off (:mod:`fidelity.quiet`) unless
+``--verbose`` (:func:`add_verbose`) was given. Checks raise
 :class:`CliError`; :func:`refusing` turns it (and the given error types) into the message and exit code 2.
 Standard library only, so the checks cost nothing to import.
 """
@@ -17,6 +19,7 @@ Standard library only, so the checks cost nothing to import.
 from __future__ import annotations
 
 import argparse
+import copy
 import math
 import os
 import sys
@@ -25,6 +28,8 @@ from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 from typing import NoReturn
+
+from fidelity.quiet import quiet_libraries
 
 USAGE_EXIT_CODE = 2
 
@@ -61,15 +66,54 @@ def refusing(*errors: type[BaseException]) -> Iterator[None]:
         fail(exc)
 
 
-class ArgumentParser(argparse.ArgumentParser):
-    """``argparse.ArgumentParser`` whose usage errors are one line (``error: ...``, exit code 2) and whose
-    ``--help`` shows every default."""
+def shows_default(action: argparse.Action) -> bool:
+    """Whether ``--help`` must show the action's default: an option (not ``--help``) whose default is not None,
+    False or suppressed."""
+    d = action.default
+    return bool(action.option_strings) and not (d is None or d is False or d is argparse.SUPPRESS)
 
-    def __init__(self, *args, formatter_class=argparse.ArgumentDefaultsHelpFormatter, **kwargs) -> None:
+
+class DefaultsHelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
+    """Shows every default of :func:`shows_default` — also for an option without a help text, which
+    ``ArgumentDefaultsHelpFormatter`` leaves out — and omits ``(default: None)`` / ``(default: False)``."""
+
+    def _format_action(self, action: argparse.Action) -> str:
+        if not action.help and shows_default(action):
+            action = copy.copy(action)
+            action.help = "(default: %(default)s)"
+        return super()._format_action(action)
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        text = (action.help or "").strip()
+        if "%(default)" in text or not shows_default(action):
+            return text
+        return f"{text} (default: %(default)s)".strip()
+
+
+class ArgumentParser(argparse.ArgumentParser):
+    """``argparse.ArgumentParser`` whose usage errors are one line (``error: ...``, exit code 2), whose ``--help``
+    shows every default (:class:`DefaultsHelpFormatter`), and whose parsed command line turns library start-up noise
+    off (:func:`fidelity.quiet.quiet_libraries`) unless the parser has a ``--verbose`` flag (:func:`add_verbose`)
+    and it was given."""
+
+    def __init__(self, *args, formatter_class=DefaultsHelpFormatter, **kwargs) -> None:
         super().__init__(*args, formatter_class=formatter_class, **kwargs)
 
     def error(self, message: str) -> NoReturn:
         fail(f"{message} (see {self.prog} --help)")
+
+    def parse_known_args(self, args=None, namespace=None):
+        namespace, extras = super().parse_known_args(args, namespace)
+        quiet_libraries(verbose=bool(getattr(namespace, "verbose", False)))
+        return namespace, extras
+
+
+def add_verbose(parser: argparse.ArgumentParser) -> None:
+    """``--verbose``: keep the libraries' start-up output (Warp's banner and module loads, its CUDA-driver warning,
+    rsl-rl's network print)."""
+    parser.add_argument("--verbose", action="store_true",
+                        help="show the libraries' start-up output (Warp banner and module loads, CUDA-driver "
+                             "warning, rsl-rl network print)")
 
 
 # ------------------------------------------------------------------------------------------- numeric argparse types

@@ -68,10 +68,12 @@ def configure_torch_threads(device: str) -> None:
     torch.set_num_threads(int(os.environ.get("FORWARDER_TORCH_THREADS", "1")))
 
 
-def emit_json(result: dict, path: Path | None = None) -> None:
-    """Print a result as JSON and, if ``path`` is given, write it there atomically (creating the folder)."""
+def emit_json(result: dict, path: Path | None = None, echo: bool = True) -> None:
+    """Print a result as JSON (``echo``) and, if ``path`` is given, write it there atomically (creating the
+    folder)."""
     text = json.dumps(result, indent=2)
-    print(text)
+    if echo:
+        print(text)
     if path:
         Path(path).parent.mkdir(parents=True, exist_ok=True)
         atomic_write_text(path, text + "\n")

@@ -349,6 +349,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--memoryless", action="store_true", help="phase inferred from the state (DAgger expert)")
     parser.add_argument("--log-radius-scale", type=cli.float_in(0.2, 3.0), default=1.0,
                         help="log radius × this (generalization rows)")
+    cli.add_verbose(parser)
     args = parser.parse_args(argv)
     with cli.refusing():  # before the environment is built
         if args.backend == "mjc" and args.device != "cpu":

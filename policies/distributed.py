@@ -58,7 +58,8 @@ class DistributedOnPolicyRunner(OnPolicyRunner):
 
     rsl-rl prints the resolved observation sets and the actor/critic architecture every time a runner is built; a
     transfer run builds four (evaluation before, fine-tuning, evaluation after, the low-fi path of the report), so
-    the printout appears the first time a configuration is built in a process and is silenced after that.
+    the printout appears the first time a configuration is built in a process and is silenced after that. The
+    command-line entry points turn these prints off altogether unless ``--verbose`` (:mod:`fidelity.quiet`).
     """
 
     _printed_configs: set[str] = set()  # model configurations whose architecture this process has printed

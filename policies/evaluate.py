@@ -186,6 +186,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help=f"slow actuators: set-point lag (s, {supported('actuator_lag_s')})")
     p.add_argument("--actuators", default="servo", choices=["servo", "hydraulic"],
                    help="joint position servos, or the crane's hydraulic functions driving the joints")
+    cli.add_verbose(p)
     return p
 
 

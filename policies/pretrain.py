@@ -58,7 +58,7 @@ def rollout_labelled(env, actor, episodes: int, beta: float, generator: torch.Ge
     the executed crane-function actions (not the grapple) of oracle-driven worlds only (DART), in the oracle phases
     up to ``noise_until_phase`` (default: CLOSE, i.e. until the log is gripped); labels are never noisy. Returns
     (obs, labels, stats) where stats has the learner-driven worlds' paper/strict success (an on-policy evaluation
-    for free) and the oracle-driven worlds' strict success."""
+    for free) and the oracle-driven worlds' strict success (None without oracle-driven worlds)."""
     noise_until_phase = CLOSE if noise_until_phase is None else noise_until_phase
     oracle = Oracle(env.num_envs, env.device, env.spec, env.cfg.control_dt_s, memoryless=True)
     obs_l, act_l = [], []
@@ -102,7 +102,8 @@ def rollout_labelled(env, actor, episodes: int, beta: float, generator: torch.Ge
     stats = {"episodes": n, "beta": beta, "learner_episodes": n_learner,
              "learner_success_paper": ok_paper / max(n_learner, 1),
              "learner_success_strict": ok_strict / max(n_learner, 1),
-             "oracle_success_strict": ok_oracle / max(n - n_learner, 1)}
+             # None: no oracle-driven episode this round (beta 0), so no rate to report
+             "oracle_success_strict": ok_oracle / (n - n_learner) if n > n_learner else None}
     return torch.cat(obs_l), torch.cat(act_l), stats
 
 
@@ -177,6 +178,7 @@ def main(argv: list[str] | None = None) -> None:
                    help="with --dr: machine inclination drawn from [0, this] (0 = level; the oracle loads only "
                         "3-17 %% of the logs at 5-10 deg, measured on CPU)")
     p.add_argument("--out", type=Path, required=True)
+    cli.add_verbose(p)
     args = p.parse_args(argv)
     with cli.refusing():  # before the oracle's demonstrations
         if args.dr_max_incline_deg is not None and not args.dr:

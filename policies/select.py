@@ -76,6 +76,7 @@ def main(argv: list[str] | None = None) -> None:
                    help="validation seed (use another one for the final report)")
     p.add_argument("--device", default="cpu", choices=["cpu", "cuda"])
     p.add_argument("--num-envs", type=cli.positive_int, default=None)
+    cli.add_verbose(p)
     args = p.parse_args(argv)
 
     unique, seen = [], {}

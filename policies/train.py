@@ -516,6 +516,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--fast-update", action="store_true",
                    help="PPO update of policies.fast_runner: rsl-rl's algorithm with one host sync per update, each "
                         "mini-batch step replayed from a CUDA graph on a GPU (Adam's rounding differs in the last bits)")
+    cli.add_verbose(p)
     return p
 
 

@@ -2,7 +2,8 @@
 
 :func:`run_episodes` plays ``episodes`` episodes with the deterministic policy in batches of ``env.num_envs``
 worlds and returns the metrics of the transfer report (both success criteria with Wilson 95 % CIs, cycle time,
-failure reasons, peak chamber pressures, hydraulic energy per loaded log, real-time factor) plus traces of the
+failure reasons, peak chamber pressures, hydraulic energy per loaded log with a bootstrap 95 % interval over the
+episodes, real-time factor) plus traces of the
 first batch (grapple path of every world, qpos and chamber pressures of world 0) for plots, videos and the
 grapple-path comparison between fidelities.
 
@@ -45,6 +46,8 @@ def run_episodes(env, policy, episodes: int, hydraulic: bool | None = None, prog
     times: list[float] = []
     peak = np.zeros((2, 6))
     energy_j, energy_ok = 0.0, True
+    episode_energy_j: list[float] = []  # per episode, with its paper success: the energy interval
+    episode_loaded: list[bool] = []
     traces: dict = {"dt": dt}
     t0 = time.time()
     with torch.inference_mode():
@@ -54,6 +57,7 @@ def run_episodes(env, policy, episodes: int, hydraulic: bool | None = None, prog
             rec = n_total == 0
             p_gb, qpos, press = [], [], []
             take = min(n_env, episodes - n_total)
+            batch_energy_j = np.zeros(take)
             for k in range(T):
                 if rec:
                     p_gb.append(env.sim.state().p_gb.detach().cpu().numpy().copy())
@@ -72,6 +76,7 @@ def run_episodes(env, policy, episodes: int, hydraulic: bool | None = None, prog
                         energy_ok = False
                     else:
                         energy_j += float(ej[:take].sum())
+                        batch_energy_j += ej[:take]
                 if k < T - 1:
                     ok = env.task.success_paper(env.sim.state()).cpu() & (first < 0)
                     first = torch.where(ok, torch.full_like(first, (k + 1) * dt), first)
@@ -79,6 +84,8 @@ def run_episodes(env, policy, episodes: int, hydraulic: bool | None = None, prog
             paper, strict = out["success_paper"][:take].cpu(), out["success_strict"][:take].cpu()
             n_paper += int(paper.sum())
             n_strict += int(strict.sum())
+            episode_energy_j += batch_energy_j.tolist()
+            episode_loaded += paper.tolist()
             nan = out["nan_reset"][:take].cpu()
             n_nan += int(nan.sum())
             for i, name in enumerate(FAILURE_REASONS):
@@ -105,9 +112,28 @@ def run_episodes(env, policy, episodes: int, hydraulic: bool | None = None, prog
         "peak_pressure_max_pa": float(peak.max()) if hydraulic else None,
         "hydraulic_energy_j": energy_j if hydraulic and energy_ok else None,
         "hydraulic_energy_per_loaded_log_j": (energy_j / n_paper if hydraulic and energy_ok and n_paper else None),
+        "ci95_hydraulic_energy_per_loaded_log_j": (energy_per_log_interval(episode_energy_j, episode_loaded)
+                                                   if hydraulic and energy_ok and n_paper else None),
         "wall_time_s": wall, "simulated_s": sim_s, "real_time_factor": sim_s / wall if wall > 0 else None,
     }
     return metrics, traces
+
+
+def energy_per_log_interval(energy_j, loaded, level: float = 0.95, resamples: int = 2000,
+                            seed: int = 0) -> list[float] | None:
+    """Percentile-bootstrap interval (J) of the energy per loaded log, ``sum(energy) / sum(loaded)``, resampling
+    the episodes (``energy_j``: each episode's hydraulic energy, ``loaded``: whether it loaded its log by the paper
+    criterion); resamples without a loaded log are dropped. Seeded, so a report recomputes the same interval.
+    None with no loaded log."""
+    e = np.asarray(energy_j, dtype=float)
+    ok = np.asarray(loaded, dtype=float)
+    if e.size == 0 or ok.sum() == 0:
+        return None
+    idx = np.random.default_rng(seed).integers(0, e.size, size=(resamples, e.size))
+    logs = ok[idx].sum(axis=1)
+    ratios = e[idx].sum(axis=1)[logs > 0] / logs[logs > 0]
+    tail = 50.0 * (1.0 - level)
+    return [float(np.percentile(ratios, tail)), float(np.percentile(ratios, 100.0 - tail))]
 
 
 def path_rmse(a: np.ndarray, b: np.ndarray) -> float:

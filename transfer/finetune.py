@@ -33,7 +33,6 @@ from __future__ import annotations
 import argparse
 import json
 import shutil
-import sys
 import time
 from pathlib import Path
 
@@ -70,6 +69,8 @@ from policies.logging import CsvTensorboardWriter, column_mean, metric_rows, tru
 from transfer.config import ppo_config
 from transfer.dagger import dagger_phase
 from transfer.evaluation import run_episodes
+from transfer.progress import StepProgress
+from transfer.progress import bar as progress_bar
 from transfer.report import write_report
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -177,7 +178,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="only evaluate --checkpoint on the seeded episodes (the same ones as a fine-tuning run with "
                         "the same --num-envs/--seed/--episodes) and write --out/eval.json")
     p.add_argument("--no-video", action="store_true")
-    p.add_argument("--no-progress", action="store_true")
+    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    cli.add_verbose(p)
     return p
 
 
@@ -311,14 +313,22 @@ def chunk_success(metrics_csv: Path, first_iteration: int) -> float | None:
 
 
 # ---------------------------------------------------------------------------------------------------- phases
+EVAL_TITLES = {"before": "zero-shot evaluation (Exudyn)", "after": "evaluation after fine-tuning (Exudyn)",
+               "eval": "evaluation (Exudyn)"}
+
+
 def evaluate_phase(args, task, checkpoint: Path, name: str) -> dict:
     n = min(args.episodes, args.num_envs)
     env = make_exudyn_env(args, task, n)
     try:
         policy = load_policy(checkpoint, env)
-        msg = (lambda d, t, s: print(f"eval {name}: {d}/{t} episodes, paper {s:.3f}", file=sys.stderr)) \
-            if not args.no_progress else None
-        metrics, traces = run_episodes(env, policy, args.episodes, progress=msg)
+        # control steps of every batch of n worlds
+        with progress_bar(-(-args.episodes // n) * env.max_episode_length, EVAL_TITLES.get(name, name), "step",
+                          not args.no_progress) as bar:
+            def episodes_done(done: int, total: int, paper: float) -> None:
+                bar.set_postfix(episodes=f"{done}/{total}", paper=f"{paper:.2f}")
+
+            metrics, traces = run_episodes(StepProgress(env, bar), policy, args.episodes, progress=episodes_done)
     finally:
         env.close()
     with atomic_output(args.out / f"traces_{name}.npz") as tmp, open(tmp, "wb") as f:

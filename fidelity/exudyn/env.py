@@ -17,7 +17,13 @@ Oracle CLI::
 
 The result has success (both criteria, Wilson 95 % intervals), failure reasons, solver failures with their
 messages, peak chamber pressure and the hydraulic energy per loaded log (None — printed "not available" — where an
-FMU function reports no energy).
+FMU function reports no energy). stdout gets a short summary (:func:`oracle_summary`); the full result JSON goes to
+``--json`` (and to stdout with ``--print-json``).
+
+The two success criteria are different sets of episodes, so either rate can be the higher one: *paper* (Kurinov
+et al.) is the log's centre within 0.82 m of the target at the end of the episode; *strict* is the log released
+(jaws open), at rest and inside the bunk — a log lying in the bunk away from the target point passes strict and
+fails paper, one held in the grapple over the target passes paper and fails strict.
 """
 
 from __future__ import annotations
@@ -187,12 +193,35 @@ def run_oracle(episodes: int, actuators: str = "hydraulic", workers: int = 2, se
     }
 
 
+def oracle_summary(result: dict) -> str:
+    """Three lines for the terminal: both success rates with their 95 % intervals and what each criterion means,
+    the failure reasons, solver failures, peak pressure, energy per loaded log and speed."""
+    def rate(name: str) -> str:
+        lo, hi = result[f"ci95_{name}"]
+        return f"{name} {result[f'success_rate_{name}']:.3f} (95 % CI {lo:.2f}–{hi:.2f})"
+
+    failures = ", ".join(f"{k} {v}" for k, v in result["failure_reasons"].items() if v and k != "success") or "none"
+    energy = result["hydraulic_energy_per_loaded_log_j"]
+    pressure = result["peak_chamber_pressure_pa"]
+    return "\n".join([
+        f"exudyn oracle, {result['actuators']} actuators, {result['episodes']} episodes: {rate('paper')}, "
+        f"{rate('strict')}",
+        "  paper: log centre within 0.82 m of the target at the end; strict: released, at rest, inside the bunk "
+        "(different sets of episodes, so strict can exceed paper)",
+        f"  failures: {failures}; solver failures {result['solver_failures']}"
+        + (f"; peak chamber pressure {pressure / 1e6:.1f} MPa" if pressure is not None else "")
+        + (f"; energy per loaded log {energy / 1e3:.1f} kJ" if energy is not None else "")
+        + f"; {result['real_time_factor_total']:.1f}× real time ({result['wall_time_s']:.0f} s)"])
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = cli.ArgumentParser(prog="python -m fidelity.exudyn",
                                 description="Exudyn forwarder: run the scripted oracle and report success.")
     parser.add_argument("--oracle", action="store_true", help="run the scripted IK oracle (the only mode)")
-    parser.add_argument("--episodes", type=cli.positive_int, default=50)
-    parser.add_argument("--actuators", default="hydraulic", choices=["ideal", "hydraulic", "fmu"])
+    parser.add_argument("--episodes", type=cli.positive_int, default=50, help="oracle episodes")
+    parser.add_argument("--actuators", default="hydraulic", choices=["ideal", "hydraulic", "fmu"],
+                        help="ideal: joints follow the commands; hydraulic: the model valves, cylinders, motors and "
+                             "pump; fmu: FMUs (--fmu-map)")
     parser.add_argument("--fmu-map", type=Path, default=None, metavar="MAP.toml",
                         help="FMU mapping: a machine mapping ([functions.<name>]: those functions are FMUs, the "
                              "others native) or a single-FMU mapping (all cylinder functions); implies --actuators "
@@ -200,12 +229,15 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--workers", type=cli.nonnegative_int, default=2,
                         help="worker processes (one Exudyn system each; 0 = in this process)")
     parser.add_argument("--num-envs", type=cli.positive_int, default=None, help="worlds (default: = workers)")
-    parser.add_argument("--seed", type=cli.nonnegative_int, default=0)
+    parser.add_argument("--seed", type=cli.nonnegative_int, default=0, help="episode seed")
     parser.add_argument("--episode-steps", type=cli.positive_int, default=None,
                         help="override TaskConfig.episode_steps")
-    parser.add_argument("--json", type=Path, default=None, help="write the result JSON here")
+    parser.add_argument("--json", type=Path, default=None, help="write the full result JSON here")
+    parser.add_argument("--print-json", action="store_true",
+                        help="print the full result JSON on stdout instead of the summary")
     parser.add_argument("--replay", type=Path, default=None, help="write the first episode's qpos .npz here")
     parser.add_argument("--memoryless", action="store_true", help="the oracle's state-only mode (imitation expert)")
+    cli.add_verbose(parser)
     args = parser.parse_args(argv)
     with cli.refusing(FmuError, ActuationError):  # before any Exudyn world is built
         if not args.oracle:
@@ -225,7 +257,9 @@ def main(argv: list[str] | None = None) -> None:
     result["command"] = " ".join(["python -m fidelity.exudyn", *(sys.argv[1:] if argv is None else argv)])
     result["load_average_before"], result["load_average_after"] = list(load_before), list(os.getloadavg())
 
-    emit_json(result, args.json)
+    emit_json(result, args.json, echo=args.print_json)
+    if not args.print_json:
+        print(oracle_summary(result) + (f"\nwrote {args.json}" if args.json is not None else ""))
 
 
 if __name__ == "__main__":

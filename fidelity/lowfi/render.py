@@ -13,10 +13,9 @@ frame (:func:`burn_label`, with matplotlib's bundled DejaVu Sans; no extra depen
 
 from __future__ import annotations
 
-import argparse
 import math
 import os
-import sys
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -26,6 +25,7 @@ import numpy as np
 import torch
 from matplotlib import font_manager, ft2font
 
+from fidelity import cli
 from fidelity.lowfi.env import make_env
 from fidelity.lowfi.mjcf import LOG_BODY, TCP_SITE, build_model
 from fidelity.oracle import Oracle
@@ -125,13 +125,15 @@ def burn_label(frame: np.ndarray, text: str, size_px: int = 14) -> np.ndarray:
 
 def render_qpos(model, qpos: np.ndarray, width: int = 640, height: int = 360, camera: str = FOLLOW,
                 every: int = 1, label: str | None = None, dt_s: float | None = None,
-                follow: FollowCamera | None = None, shadows: bool = False, msaa_samples: int = 0) -> list[np.ndarray]:
+                follow: FollowCamera | None = None, shadows: bool = False, msaa_samples: int = 0,
+                on_frame: Callable[[], None] | None = None) -> list[np.ndarray]:
     """Render frames (H, W, 3 uint8) of a qpos trajectory (T, nq) of the generated forwarder model.
 
     ``camera``: :data:`FOLLOW` (the grapple-following :class:`FollowCamera`, settings ``follow``) or the name of a
     camera of the model. ``label``: text burned into every frame; with ``dt_s`` (s between qpos rows) the simulated
     time ``t = … s`` is appended. ``shadows`` and ``msaa_samples`` (multisample anti-aliasing) are off by default:
     with Mesa's software renderer they dominate the frame time. ``follow`` keeps its filter state between calls.
+    ``on_frame`` is called after every rendered frame (progress bars).
     """
     samples = model.vis.quality.offsamples
     model.vis.quality.offsamples = msaa_samples  # read when the renderer's framebuffer is made
@@ -162,6 +164,8 @@ def render_qpos(model, qpos: np.ndarray, width: int = 640, height: int = 360, ca
                 parts.append(f"t = {i * dt_s:5.1f} s")
             burn_label(frame, "   ".join(parts))
         frames.append(frame)
+        if on_frame is not None:
+            on_frame()
     renderer.close()
     return frames
 
@@ -187,28 +191,29 @@ def record_oracle_episode(seed: int = 0) -> tuple[object, np.ndarray]:
 
 
 def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(description="Render an episode of the forwarder to MP4/GIF.",
-                                     formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    parser = cli.ArgumentParser(prog="python -m fidelity.lowfi.render",
+                                description="Render an episode of the forwarder to MP4/GIF.")
     parser.add_argument("--out", type=Path, default=Path("out") / "episode.mp4", help="video file (.mp4 or .gif)")
-    parser.add_argument("--seed", type=int, default=0, help="episode seed of the oracle run")
+    parser.add_argument("--seed", type=cli.nonnegative_int, default=0, help="episode seed of the oracle run")
     parser.add_argument("--replay", type=Path, default=None,
                         help="render a recorded qpos trajectory (.npz with key 'qpos') instead of an oracle run")
-    parser.add_argument("--width", type=int, default=640, help="frame width (px)")
-    parser.add_argument("--height", type=int, default=360, help="frame height (px)")
-    parser.add_argument("--every", type=int, default=1, help="render every n-th control step")
+    parser.add_argument("--width", type=cli.positive_int, default=640, help="frame width (px)")
+    parser.add_argument("--height", type=cli.positive_int, default=360, help="frame height (px)")
+    parser.add_argument("--every", type=cli.positive_int, default=1, help="render every n-th control step")
     parser.add_argument("--camera", default=FOLLOW,
                         help=f"{FOLLOW} (tracks the grapple and the log) or a camera of the model, e.g. overview")
     parser.add_argument("--label", default=None, help="text burned into every frame (the simulated time follows)")
+    cli.add_verbose(parser)
     args = parser.parse_args(argv)
-    if args.every <= 0 or args.width <= 0 or args.height <= 0:
-        sys.exit("error: --every, --width and --height must be positive")
+    with cli.refusing():
+        cli.refuse_unwritable_file(args.out, "--out")
+        if args.replay is not None and not args.replay.is_file():
+            raise cli.CliError(f"--replay {args.replay} does not exist")
     if args.replay is not None:
-        if not args.replay.is_file():
-            sys.exit(f"replay file {args.replay} does not exist")
         qpos = np.load(args.replay)["qpos"]
         model = build_model()
         if qpos.ndim != 2 or qpos.shape[1] != model.nq:
-            sys.exit(f"replay qpos must have shape (T, {model.nq}), got {qpos.shape}")
+            cli.fail(f"--replay qpos must have shape (T, {model.nq}), got {qpos.shape}")
     else:
         model, qpos = record_oracle_episode(args.seed)
     label = args.label if args.label is not None else ("replay" if args.replay else "MuJoCo, scripted oracle")

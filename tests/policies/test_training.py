@@ -97,7 +97,10 @@ def test_export_matches_checkpoint(trained, tmp_path):
     from fidelity.lowfi.env import make_env
     from policies.export import export
 
-    jit_path, onnx_path = export(trained / "last.pt", tmp_path)
+    written = export(trained / "last.pt", tmp_path)
+    jit_path, onnx_path = written[:2]
+    assert [p.name for p in written[:2]] == ["policy_jit.pt", "policy.onnx"]
+    assert sorted(written) == sorted(tmp_path.iterdir())  # every file it wrote is listed
     env = make_env(3, seed=4)
     obs = env.get_observations()
     with torch.inference_mode():
@@ -311,9 +314,15 @@ def test_dr_demonstrations_on_a_level_machine():
         pretrain.main(["--device", "cpu", "--dr-max-incline-deg", "0", "--out", "/nonexistent/x"])
 
 
-def test_runner_architecture_printed_once_per_configuration(capsys):
-    """rsl-rl prints the observation sets and the actor/critic each time a runner is built (a transfer run builds
-    four); a second runner of the same configuration in the process is silent, another configuration prints."""
+def test_runner_architecture_printed_once_per_configuration(capsys, monkeypatch):
+    """With the library output on (``--verbose``), rsl-rl prints the observation sets and the actor/critic each time
+    a runner is built (a transfer run builds four); a second runner of the same configuration in the process is
+    silent, another configuration prints."""
+    import rsl_rl.algorithms.ppo
+    import rsl_rl.utils.utils
+
+    for module in (rsl_rl.algorithms.ppo, rsl_rl.utils.utils):  # an earlier command line in this process quietened
+        monkeypatch.delattr(module, "print", raising=False)     # them (fidelity.quiet): the builtin print again
     DistributedOnPolicyRunner._printed_configs.clear()  # whatever earlier tests built in this process
     env = RewardScaledEnv(make_env(2, device="cpu", backend="mjc", seed=0), 1.0)
     for cfg in (PPOConfig(), PPOConfig(), replace(PPOConfig(), learning_rate=1e-5)):  # lr: same architecture
@@ -323,3 +332,18 @@ def test_runner_architecture_printed_once_per_configuration(capsys):
     assert out.count("Resolved observation sets") == 1
     DistributedOnPolicyRunner(env, replace(PPOConfig(), hidden_dims=[64, 64]).train_cfg(), log_dir=None, device="cpu")
     assert capsys.readouterr().out.count("Actor Model:") == 1  # another architecture is printed
+
+
+def test_runner_prints_nothing_once_library_output_is_off(capsys):
+    """After a command line was parsed without ``--verbose`` (fidelity.quiet), building a runner prints nothing."""
+    import rsl_rl.algorithms.ppo
+    import rsl_rl.utils.utils
+
+    from fidelity import quiet
+
+    for module in (rsl_rl.algorithms.ppo, rsl_rl.utils.utils):
+        quiet._silence_prints(module)
+    DistributedOnPolicyRunner._printed_configs.clear()
+    env = RewardScaledEnv(make_env(2, device="cpu", backend="mjc", seed=0), 1.0)
+    DistributedOnPolicyRunner(env, PPOConfig().train_cfg(), log_dir=None, device="cpu")
+    assert capsys.readouterr().out == ""
