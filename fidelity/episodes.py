@@ -54,7 +54,8 @@ class EpisodeScorer:
     The first ``take`` worlds of a batch are scored; the others play along unscored. Totals: :attr:`episodes`,
     :attr:`paper` and :attr:`strict` (successes), :attr:`counts` (scored episodes per outcome of
     :data:`OUTCOMES`), :attr:`times_s` (time to the first paper success of each episode that ends as one, where it
-    came before the last step), :attr:`energy_j` (pump energy of the scored episodes), :attr:`peak_pa` ((2, 6)
+    came before the last step), :attr:`energy_j` (pump energy of the scored episodes; per episode, in order,
+    :attr:`episode_energy_j` with :attr:`episode_paper`, its paper success), :attr:`peak_pa` ((2, 6)
     highest chamber pressures A/B of the six functions in the scored episodes), :attr:`failure_messages` (first
     line of each scored solver failure → count) and :attr:`unscored_failures` (failures after a scored episode's
     end, or of unscored worlds).
@@ -69,6 +70,8 @@ class EpisodeScorer:
         self.episodes = self.paper = self.strict = 0
         self.times_s: list[float] = []
         self.energy_j = 0.0
+        self.episode_energy_j: list[float] = []
+        self.episode_paper: list[bool] = []
         self.peak_pa = np.zeros((2, 6))
         self.failure_messages: dict[str, int] = {}
         self.unscored_failures = 0
@@ -97,6 +100,7 @@ class EpisodeScorer:
         self._first = torch.full((n,), -1.0, device=dev)
         self._seen = getattr(self.env, "last_outcome", None)
         self._batch_unscored = 0
+        self._batch_energy_j = np.zeros(n)
         scored = np.zeros(n, dtype=bool)
         scored[:take] = True
         self._scored_host = scored
@@ -131,7 +135,9 @@ class EpisodeScorer:
                 else:
                     self._batch_unscored += 1
             if energy_j is not None:
-                self.energy_j += float(np.asarray(energy_j, dtype=float)[ran].sum())
+                e = np.where(ran, np.asarray(energy_j, dtype=float), 0.0)
+                self.energy_j += float(e.sum())
+                self._batch_energy_j += e
             if pressures_pa is not None:
                 still = (~self._ended).cpu().numpy() & self._scored_host
                 if still.any():
@@ -154,6 +160,8 @@ class EpisodeScorer:
         reason = torch.where(broken, OUTCOMES.index(SOLVER_FAILURE), self._reason[:t])
         self.paper += int(paper.sum())
         self.strict += int(strict.sum())
+        self.episode_energy_j += self._batch_energy_j[:t].tolist()
+        self.episode_paper += paper.cpu().tolist()
         for i, name in enumerate(OUTCOMES):
             self.counts[name] += int((reason == i).sum())
         f = self._first[:t]

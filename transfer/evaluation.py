@@ -2,7 +2,8 @@
 
 :func:`run_episodes` plays ``episodes`` episodes with the deterministic policy in batches of ``env.num_envs``
 worlds and returns the metrics of the transfer report (both success criteria with Wilson 95 % CIs, cycle time,
-failure reasons, peak chamber pressures, hydraulic energy per loaded log, real-time factor) plus traces of the
+failure reasons, peak chamber pressures, hydraulic energy per loaded log with a bootstrap 95 % interval over the
+episodes, real-time factor) plus traces of the
 first batch (grapple path of every world, qpos and chamber pressures of world 0) for plots, videos and the
 grapple-path comparison between fidelities.
 
@@ -94,9 +95,28 @@ def run_episodes(env, policy, episodes: int, hydraulic: bool | None = None, prog
         "peak_pressure_max_pa": float(peak.max()) if hydraulic else None,
         "hydraulic_energy_j": energy_j if hydraulic and energy_ok else None,
         "hydraulic_energy_per_loaded_log_j": (energy_j / n_paper if hydraulic and energy_ok and n_paper else None),
+        "ci95_hydraulic_energy_per_loaded_log_j": (energy_per_log_interval(score.episode_energy_j, score.episode_paper)
+                                                   if hydraulic and energy_ok and n_paper else None),
         "wall_time_s": wall, "simulated_s": sim_s, "real_time_factor": sim_s / wall if wall > 0 else None,
     }
     return metrics, traces
+
+
+def energy_per_log_interval(energy_j, loaded, level: float = 0.95, resamples: int = 2000,
+                            seed: int = 0) -> list[float] | None:
+    """Percentile-bootstrap interval (J) of the energy per loaded log, ``sum(energy) / sum(loaded)``, resampling
+    the episodes (``energy_j``: each episode's hydraulic energy, ``loaded``: whether it loaded its log by the paper
+    criterion); resamples without a loaded log are dropped. Seeded, so a report recomputes the same interval.
+    None with no loaded log."""
+    e = np.asarray(energy_j, dtype=float)
+    ok = np.asarray(loaded, dtype=float)
+    if e.size == 0 or ok.sum() == 0:
+        return None
+    idx = np.random.default_rng(seed).integers(0, e.size, size=(resamples, e.size))
+    logs = ok[idx].sum(axis=1)
+    ratios = e[idx].sum(axis=1)[logs > 0] / logs[logs > 0]
+    tail = 50.0 * (1.0 - level)
+    return [float(np.percentile(ratios, tail)), float(np.percentile(ratios, 100.0 - tail))]
 
 
 def path_rmse(a: np.ndarray, b: np.ndarray) -> float:
