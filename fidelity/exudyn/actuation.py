@@ -8,7 +8,7 @@ Back-ends (``ActuationConfig.backend``):
   grapple cylinders on ONE shared load-sensing pump (:class:`hydraulics.circuit.HydraulicCircuit`, stepped by the
   hydraulic core ``hydraulics/_core/core.c``).
 * ``fmu`` — the hydraulics as FMUs. By default (no ``fmu_mapping`` / ``fmu_path``) the whole circuit is ONE
-  co-simulation FMU, the reference circuit FMU (:class:`hydraulics.fmu_circuit.FmuCircuit`; the six functions on
+  co-simulation FMU, the reference circuit FMU (:class:`hydraulics.fmu.circuit.FmuCircuit`; the six functions on
   one load-sensing pump, built on demand with ``python -m hydraulics.fmus.build --circuit``), set to the same
   parameters as ``hydraulic`` and filling the same outputs, the friction/end-stop linearization included, with
   the same kinematics and servo layer around its step (compiled: the two halves of ``fwd_actuation_step``,
@@ -16,16 +16,14 @@ Back-ends (``ActuationConfig.backend``):
   (``fmu_mapping``: a machine mapping, or a single-FMU file = that FMU on every function of its kind; ``fmu_path``
   replaces a single-FMU file's FMU) the functions it names are FMU instances (:class:`hydraulics.fmu.FmuActuator`,
   cylinder or motor FMUs) and the others stay model actuators, all on the ONE load-sensing pump
-  (:class:`FmuPlan`, :meth:`HydraulicActuation._step_with_fmus`): the model functions step in the core's circuit
-  (slopes included: implicit friction, end stops and oil columns); an FMU function whose mapping has a
-  ``supply_flow`` output joins the pump — its flow of the last step is served first and the model functions share
-  the rest (flow sharing), its last outputs set its load-sensing demand (its ``pump_pressure`` output, else the
-  pressure of the chamber its valve command feeds + the margin), it gets the pump pressure as ``supply_pressure``
-  input where mapped, and its energy is its flow at the pump pressure (one-step lag in flow and demand, none in
-  energy). An FMU function without ``supply_flow`` supplies itself (``supply_pressure``: the system pressure; its
-  energy: its ``pump_power`` output, else none, and then the back-end's energy is not available:
-  :attr:`HydraulicActuation.energy_available`). FMU functions give no slopes, so their end stops stay explicit
-  (host-sized FMUs get the end stop softened to the coupling step, :func:`coupling_stable_end_stop`).
+  (:class:`hydraulics.fmu.plan.FmuPlan`, :class:`hydraulics.fmu.mixed.MixedCircuit`: flow sharing, load-sensing
+  demand and energy of the FMU functions there). An FMU function without ``supply_flow`` and without a
+  ``pump_power`` output leaves the back-end's energy not available (:attr:`HydraulicActuation.energy_available`).
+  FMU functions give no slopes, so their end stops stay explicit (host-sized FMUs get the end stop softened to the
+  coupling step, :func:`coupling_stable_end_stop`).
+
+The circuit of every hydraulic back-end comes from :func:`hydraulics.crane_circuit.build_crane_circuit`; this module
+adds the joint kinematics, the servo layer and the linearization of the actuator forces at the joints.
 
 Closed-loop cylinder kinematics: the lift (pillar→boom) and tilt (boom→jib) cylinders are mounted at the spec's
 pivot points. Each coupling step the bushing distance L(q), the stroke s = L − dead_length, the stroke rate
@@ -51,30 +49,22 @@ import ctypes
 import math
 import pathlib
 from dataclasses import dataclass, field, replace
-from typing import Any, Literal
+from typing import Literal
 
 import numpy as np
 
-import hydraulics.fmus as fmus_pkg
 from fidelity.crane_drives import FUNCTIONS, crane_actuator_configs
 from fidelity.exudyn._compiled import build
 from fidelity.exudyn.model import JointFrame, _axis_rotation
 from fidelity.servo import FEEDFORWARD_GAIN, JAW_SYNC_DAMPING_NMS_RAD, JAW_SYNC_STIFFNESS_NM_RAD, SERVO_TIME_CONSTANTS_S
 from fidelity.spec import ACTIVE_JOINT_NAMES, DEFAULT_SPEC, JOINT_NAMES, CylinderMount, ForwarderSpec
-from hydraulics._core.binding import layout as core_layout
-from hydraulics.actuator import ModelCylinderActuator, ModelMotorActuator
 from hydraulics.circuit import HydraulicCircuit
 from hydraulics.components import CylinderConfig, stribeck_friction, stribeck_friction_slope
-from hydraulics.fmu import (
-    REFERENCE_MAPPING,
-    FmuActuator,
-    MachineMapping,
-    load_machine_mapping,
-    reference_cylinder_parameters,
-    validate_machine_mapping,
-)
-from hydraulics.fmu_circuit import FmuCircuit
-from hydraulics.fmus.build import build_circuit_fmu, build_fmu, fmu_filename
+from hydraulics.crane_circuit import CircuitRestartPoint, build_crane_circuit
+from hydraulics.fmu import REFERENCE_MAPPING, FmuActuator, load_machine_mapping
+from hydraulics.fmu.circuit import FmuCircuit
+from hydraulics.fmu.mixed import MixedCircuit
+from hydraulics.fmu.plan import FmuPlan, plan_fmu_functions, reference_circuit_fmu
 from hydraulics.forwarder import FORWARDER_SUPPLY
 
 BACKENDS = ("ideal", "hydraulic", "fmu")
@@ -242,80 +232,21 @@ def uses_circuit_fmu(config: ActuationConfig) -> bool:
     return config.backend == "fmu" and not config.fmu_mapping and not config.fmu_path
 
 
-def circuit_fmu_path() -> pathlib.Path:
-    """The reference circuit FMU, built on demand into ``hydraulics/fmus/build/`` (cached by source hash)."""
-    return pathlib.Path(build_circuit_fmu(pathlib.Path(fmus_pkg.__file__).resolve().parent / "build"))
-
-
-def _reference_build(path: pathlib.Path) -> pathlib.Path:
-    """Build a reference cylinder FMU that ``path`` names in the package's build folder (cached); other paths are
-    returned as they are."""
-    build_dir = pathlib.Path(fmus_pkg.__file__).resolve().parent / "build"
-    for version in (2, 3):
-        if path.resolve() == (build_dir / fmu_filename(version)).resolve():
-            return pathlib.Path(build_fmu(build_dir, fmi_version=version))
-    return path
-
-
-def fmu_machine_mapping(config: ActuationConfig) -> MachineMapping | None:
-    """The machine mapping the ``fmu`` back-end runs (None: another back-end, or the reference circuit FMU).
-
-    ``fmu_mapping`` (default: the reference ``hydraulic_cylinder.toml``) is read with
-    :func:`hydraulics.fmu.load_machine_mapping`; ``fmu_path`` replaces a single-FMU file's FMU, and a single-FMU file
-    without an FMU path means the reference cylinder FMU. A reference cylinder FMU named in
-    ``hydraulics/fmus/build/`` is built on demand. Raises :class:`hydraulics.fmu.FmuError`
-    (mapping) or :class:`ActuationError`."""
+def check_actuation(config: ActuationConfig) -> FmuPlan | None:
+    """Validate what ``config`` will run before any simulation: for the ``fmu`` back-end with a mapping, the mapping
+    parses and every FMU validates (:func:`hydraulics.fmu.plan.plan_fmu_functions`). ``fmu_mapping`` (default: the
+    reference ``hydraulic_cylinder.toml``) is read with :func:`hydraulics.fmu.load_machine_mapping`; ``fmu_path``
+    replaces a single-FMU file's FMU. Returns the :class:`~hydraulics.fmu.plan.FmuPlan` (None for the other
+    back-ends and the reference circuit FMU). Raises :class:`hydraulics.fmu.FmuError` or :class:`ActuationError`
+    (one-line messages)."""
     if config.backend != "fmu" or uses_circuit_fmu(config):
         return None
     source = pathlib.Path(config.fmu_mapping) if config.fmu_mapping else REFERENCE_MAPPING
     machine = load_machine_mapping(source)
-    if config.fmu_path:
-        if not machine.single_file:
-            raise ActuationError(f"fmu_path (--fmu) replaces the FMU of a single-FMU mapping; {source} is a machine "
-                                 "mapping, whose functions name their FMUs")
-        machine = replace(machine, functions={n: replace(m, fmu_path=pathlib.Path(config.fmu_path))
-                                              for n, m in machine.functions.items()})
-    reference = pathlib.Path(fmus_pkg.__file__).resolve().parent / "build" / fmu_filename(2)
-    functions = {name: replace(m, fmu_path=_reference_build(pathlib.Path(m.fmu_path or reference)))
-                 for name, m in machine}
-    return replace(machine, functions=functions)
-
-
-@dataclass(frozen=True)
-class FmuPlan:
-    """What the ``fmu`` back-end with a mapping runs, validated before any FMU binary is loaded.
-
-    ``machine``: the functions the FMUs drive (the others stay model actuators); ``model_descriptions``: per
-    function its FMU's model description; ``shared``: the FMU functions on the shared pump (a ``supply_flow``
-    output); ``own_energy``: the FMU functions that supply themselves and report a ``pump_power``; ``no_energy``:
-    those that supply themselves without one (then the energy is not available)."""
-
-    machine: MachineMapping
-    model_descriptions: dict[str, Any]
-    shared: tuple[str, ...]
-    own_energy: tuple[str, ...]
-    no_energy: tuple[str, ...]
-
-    @property
-    def energy_available(self) -> bool:
-        """Every function's pump energy is known (model functions and FMUs on the shared pump always are)."""
-        return not self.no_energy
-
-
-def check_actuation(config: ActuationConfig) -> FmuPlan | None:
-    """Validate what ``config`` will run before any simulation: for the ``fmu`` back-end with a mapping, the mapping
-    parses and every FMU validates (archive, platform binary, variables, units against the declared ones;
-    :func:`hydraulics.fmu.validate_machine_mapping`). Returns the :class:`FmuPlan` (None for the other back-ends
-    and the reference circuit FMU). Raises :class:`hydraulics.fmu.FmuError` or :class:`ActuationError` (one-line
-    messages)."""
-    machine = fmu_machine_mapping(config)
-    if machine is None:
-        return None
-    validation = validate_machine_mapping(machine)
-    shared = tuple(n for n, m in machine if "supply_flow" in m.outputs)
-    own = tuple(n for n, m in machine if n not in shared and "pump_power" in m.outputs)
-    none = tuple(n for n, _ in machine if n not in shared and n not in own)
-    return FmuPlan(machine, validation.model_descriptions, shared, own, none)
+    if config.fmu_path and not machine.single_file:
+        raise ActuationError(f"fmu_path (--fmu) replaces the FMU of a single-FMU mapping; {source} is a machine "
+                             "mapping, whose functions name their FMUs")
+    return plan_fmu_functions(machine, config.fmu_path)
 
 
 class HydraulicActuation:
@@ -367,63 +298,29 @@ class HydraulicActuation:
                                          cfgs[n].friction.viscous] for n in FUNCTIONS], dtype=float)
         fmu_functions = self.plan.machine.functions if self.plan is not None else ()
         self.secant_mask = np.array([0.0 if n in fmu_functions else 1.0 for n in FUNCTIONS])
-        models = [ModelCylinderActuator(cfgs[n], self.supply) if isinstance(cfgs[n], CylinderConfig)
-                  else ModelMotorActuator(cfgs[n], self.supply) for n in FUNCTIONS]
-        self.fmus: dict[int, FmuActuator] = {}  # function index → its FMU (fmu back-end with a mapping)
-        self.native_circuit: HydraulicCircuit | None = None  # the model functions beside FMUs, on the shared pump
         #: every function's pump energy is known (False: an FMU function supplies itself without a pump_power)
         self.energy_available = self.plan is None or self.plan.energy_available
-        self.compiled_step: _CompiledActuation | None = None
         self._tau_servo = config.time_constants_s()
-        #: the model actuators whose core states the host steps (an FMU keeps its own)
-        self.model_actuators: list = list(models)
-        if config.backend == "hydraulic":
-            self.circuit = HydraulicCircuit(models, self.supply, names=list(FUNCTIONS))
-            self.actuators = models
-            self.compiled_step = _compiled_actuation(self) if compiled else None
-        elif circuit_fmu:
-            # the circuit FMU with the model circuit's parameter rows, supply and names; the model actuators stay
-            # for their configurations only (the FMU holds the state)
-            fmu_path = circuit_fmu_path()
-            self.circuit = FmuCircuit.from_circuit(HydraulicCircuit(models, self.supply, names=list(FUNCTIONS)),
-                                                   fmu_path, instance_name="forwarder_circuit")
-            self.actuators = models
-            self.model_actuators = []
-            self.compiled_step = _compiled_actuation(self) if compiled else None
-        else:
-            self.circuit = None
-            self.actuators = list(models)
-            self._build_fmus(cfgs)
-            native = [k for k in range(len(FUNCTIONS)) if k not in self.fmus]
-            self.model_actuators = [models[k] for k in native]
-            self._native_index = np.array(native, dtype=int)
-            self._shared_index = [FUNCTIONS.index(n) for n in self.plan.shared]
-            if native:
-                self.native_circuit = HydraulicCircuit([models[k] for k in native], self.supply,
-                                                       names=[FUNCTIONS[k] for k in native])
-            # flow the shared-pump FMUs drew in the last step (m³/s, ≥ 0): self._fmu_flow_m3_s
-            lay = core_layout()
-            n_out = len(lay.output)
-            #: one step's results of all six functions in the core's layout (rows, then the pump totals), which
-            #: the compiled joint mapping reads (``fwd_actuation_outputs``) as it reads the core's own
-            self.fmu_result = np.zeros(len(FUNCTIONS) * n_out + len(lay.total))
-            self._rows = self.fmu_result[:len(FUNCTIONS) * n_out].reshape(len(FUNCTIONS), n_out)
-            self._totals = self.fmu_result[len(FUNCTIONS) * n_out:]
-            self._col = {k: lay.out_index[k] for k in ("force", "pressure_a_pa", "pressure_b_pa",
-                                                       "force_position_slope", "force_velocity_slope")}
-            self._tot = {k: lay.total_index[k] for k in ("pump_pressure_pa", "pump_flow_m3_s", "pump_power_w",
-                                                         "pump_energy_j")}
-            self.compiled_step = _compiled_actuation(self) if compiled else None
+        #: the six functions on the shared pump: the model circuit, the circuit FMU (the FMU holds the state), or
+        #: the plan's FMU functions beside model functions
+        self.circuit = build_crane_circuit(cfgs, self.supply, fmu_plan=self.plan,
+                                           circuit_fmu=reference_circuit_fmu() if circuit_fmu else None)
+        mixed = isinstance(self.circuit, MixedCircuit)
+        #: the functions' actuators (the circuit FMU: none; it steps them all)
+        self.actuators: list = [] if isinstance(self.circuit, FmuCircuit) else self.circuit.actuators
+        #: function index → its FMU (fmu back-end with a mapping; the mixed circuit's)
+        self.fmus: dict[int, FmuActuator] = self.circuit.fmus if mixed else {}
+        #: the model functions beside FMUs, on the shared pump
+        self.native_circuit: HydraulicCircuit | None = self.circuit.model_circuit if mixed else None
+        self._restart_point = CircuitRestartPoint(self.circuit)
+        #: the corrector can repeat a step: every FMU saves and restores its state
+        self.can_restart = self._restart_point.can_restart
+        self.compiled_step: _CompiledActuation | None = _compiled_actuation(self) if compiled else None
         self.max_pressure_pa = 0.0
         self._last: ActuationOutput | None = None
-        self._fmu_flow_m3_s = 0.0
         #: the actuator lever arms and rates of the last step (the corrector's :meth:`rate_defect`)
         self._last_arm, self._last_vel = np.ones(6), np.zeros(6)
-        self._saved: tuple | None = None  # save_restart
-        fmu_objects = list(self.fmus.values()) + ([self.circuit] if isinstance(self.circuit, FmuCircuit) else [])
-        #: the corrector can repeat a step: every FMU saves and restores its state
-        self.can_restart = all(f.can_restart for f in fmu_objects)
-        self._fmu_objects = fmu_objects
+        self._saved_max_pressure_pa: float | None = None  # save_restart
         #: a compiled pre-step hook (fidelity.exudyn._compiled.coupling.CompiledPrestep) stepped the actuators
         #: last: :attr:`last` is built from the compiled output when read
         self.last_in_compiled_out = False
@@ -440,27 +337,6 @@ class HydraulicActuation:
     @last.setter
     def last(self, value: ActuationOutput | None) -> None:
         self._last, self.last_in_compiled_out = value, False
-
-    def _build_fmus(self, cfgs) -> None:
-        """One :class:`FmuActuator` per function of the plan; a host-sized cylinder gets its function's model
-        parameters under the reference FMU's names and its bore/rod as ``[geometry]``."""
-        plan = self.plan
-        try:
-            for name, mapping in plan.machine:
-                k, c = FUNCTIONS.index(name), cfgs[name]
-                params = None
-                if mapping.sizing == "host":
-                    mapping = replace(mapping, geometry={"bore_m": c.bore_m, "rod_m": c.rod_m})
-                    params = reference_cylinder_parameters(c, self.supply)
-                fmu = FmuActuator(mapping, parameters=params, instance_name=f"{name}_fmu",
-                                  model_description=plan.model_descriptions[name])
-                fmu.supply_pressure_pa = self.supply.system_pressure_pa  # until the shared pump sets it
-                fmu.tank_pressure_pa = self.supply.tank_pressure_pa
-                self.actuators[k] = self.fmus[k] = fmu
-        except BaseException:
-            for fmu in self.fmus.values():
-                fmu.close()
-            raise
 
     # ------------------------------------------------------------------ kinematics
     def kinematics(self, q: np.ndarray, qd: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -530,17 +406,10 @@ class HydraulicActuation:
         pos, _, _ = self.kinematics(q, np.zeros(9))
         pos = np.clip(pos, 0.0, self.stroke_max)
         loads = self.holding_loads(q, gravity_tau)
-        if isinstance(self.circuit, FmuCircuit):
-            self.circuit.reset(self.circuit.equilibrium_states(loads, pos))
+        if isinstance(self.circuit, MixedCircuit):  # FMU functions: exact equilibrium or settled against the load
+            self.circuit.initialize_at_rest(loads, pos)
         else:
-            for k, (a, f, p) in enumerate(zip(self.actuators, loads, pos)):
-                if k in self.fmus:  # [state] + [geometry]: the exact equilibrium; otherwise settled at the system
-                    a.supply_pressure_pa = self.supply.system_pressure_pa  # pressure against the load
-                    a.initialize_at_rest(float(f), float(p))
-                else:
-                    a.reset(a.equilibrium_state(float(f), float(p)))
-            if self.fmus:
-                self._fmu_flow_m3_s = 0.0  # no FMU flow before the episode's first step
+            self.circuit.reset(self.circuit.equilibrium_states(loads, pos))
         self.max_pressure_pa = 0.0
         self.last = None  # no step of this episode yet (as after construction)
 
@@ -556,16 +425,12 @@ class HydraulicActuation:
         return float(ok.min()), float(ok.max())
 
     def get_state(self) -> list:
-        if isinstance(self.circuit, FmuCircuit):
-            return self.circuit.get_state()
-        return [a.get_state() for a in self.actuators]
+        """Snapshot of the six functions' states (:meth:`hydraulics.circuit.HydraulicCircuit.get_state`)."""
+        return self.circuit.get_state()
 
     def set_state(self, states: list) -> None:
-        if isinstance(self.circuit, FmuCircuit):
-            self.circuit.set_state(states)
-            return
-        for a, st in zip(self.actuators, states):
-            a.set_state(st)
+        """Restore a snapshot from :meth:`get_state`."""
+        self.circuit.set_state(states)
 
     # ------------------------------------------------------------------ servo + step
     def valve_commands(self, goal: np.ndarray, goal_rate: np.ndarray, q: np.ndarray, arm: np.ndarray) -> np.ndarray:
@@ -602,19 +467,10 @@ class HydraulicActuation:
             vel_start = self.kinematics(q_eval, qd_start)[1]
         self._last_arm, self._last_vel = arm, vel
         u = self.valve_commands(goal, goal_rate, q, arm) if self.valve_override is None else self.valve_override
-        if self.circuit is not None:
-            out = self.circuit.step(u, pos, vel, dt)
-            force, pa, pb, power = out.force, out.pressure_a_pa, out.pressure_b_pa, out.pump_power_w
-            stiffness, damping = self.joint_linearization(
-                out.force_position_slope, self.friction_secant_slope(out.force_velocity_slope, vel_start, vel), arm)
-        else:
-            self._step_with_fmus(u, pos, vel, dt)
-            c, rows = self._col, self._rows
-            force, pa, pb = (rows[:, c[k]].copy() for k in ("force", "pressure_a_pa", "pressure_b_pa"))
-            power = float(self._totals[self._tot["pump_power_w"]])
-            stiffness, damping = self.joint_linearization(
-                rows[:, c["force_position_slope"]].copy(),
-                self.friction_secant_slope(rows[:, c["force_velocity_slope"]], vel_start, vel), arm)
+        out = self.circuit.step(u, pos, vel, dt)
+        force, pa, pb, power = out.force, out.pressure_a_pa, out.pressure_b_pa, out.pump_power_w
+        stiffness, damping = self.joint_linearization(
+            out.force_position_slope, self.friction_secant_slope(out.force_velocity_slope, vel_start, vel), arm)
         self.max_pressure_pa = max(self.max_pressure_pa, float(pa.max()), float(pb.max()))
         self.last = ActuationOutput(tau=self._to_joint(force, arm), pressure_a_pa=pa, pressure_b_pa=pb,
                                     pump_power_w=power, valve=u, joint_stiffness=stiffness, joint_damping=damping)
@@ -622,24 +478,19 @@ class HydraulicActuation:
 
     # ------------------------------------------------------------------ the corrector's restart point
     def save_restart(self, core_states: bool = True) -> None:
-        """Save the start of a step for :meth:`restart`: every FMU's state, the flow the shared-pump FMUs drew,
-        the peak pressure and (``core_states``; False where the compiled hook saves them itself) the model
-        actuators' core states."""
-        for f in self._fmu_objects:
-            f.save()
-        states = [a.core_state.copy() for a in self.model_actuators] if core_states else None
-        self._saved = (states, self._fmu_flow_m3_s, self.max_pressure_pa)
+        """Save the start of a step for :meth:`restart`: the circuit's restart point
+        (:class:`hydraulics.crane_circuit.CircuitRestartPoint`: every FMU's state, the flow the shared-pump FMUs
+        drew and, with ``core_states`` — False where the compiled hook saves them itself — the model actuators' core
+        states) and the peak pressure."""
+        self._restart_point.save(core_states)
+        self._saved_max_pressure_pa = self.max_pressure_pa
 
     def restart(self) -> None:
         """Back to the last :meth:`save_restart`: the next :meth:`step` repeats that step."""
-        if self._saved is None:
+        if self._saved_max_pressure_pa is None:
             raise ActuationError("restart without save_restart")
-        states, self._fmu_flow_m3_s, self.max_pressure_pa = self._saved
-        for f in self._fmu_objects:
-            f.restore()
-        if states is not None:
-            for a, st in zip(self.model_actuators, states):
-                a.core_state[:] = st
+        self.max_pressure_pa = self._saved_max_pressure_pa
+        self._restart_point.restore()
 
     def rate_defect(self, qd: np.ndarray) -> float:
         """The largest miss of the solved joint rates ``qd`` (9) against the actuator rates the last step moved at,
@@ -654,79 +505,10 @@ class HydraulicActuation:
                            qd[i["telescope"]], qd[i["rotator"]], arm[5] * float(qd[self.i_jaws].sum())])
         return float(np.abs(solved - vel).max()) / tol
 
-    def _fmu_demand_pa(self, k: int, u: float) -> float:
-        """The load-sensing demand (Pa) of the shared-pump FMU of function ``k`` for valve command ``u``, from its
-        last outputs: its ``pump_pressure`` (the pressure its own supply model delivers), else the pressure of the
-        chamber ``u`` feeds (A for u > 0, B for u < 0) + the LS margin, else the standby pressure."""
-        sp = self.supply
-        o = self.fmus[k].outputs
-        if "pump_pressure" in o:
-            return o["pump_pressure"]
-        fed = "pressure_a" if u > 0.0 else "pressure_b" if u < 0.0 else None
-        if fed in o:
-            return o[fed] + sp.margin_pressure_pa
-        return sp.tank_pressure_pa + sp.margin_pressure_pa
-
-    def _step_with_fmus(self, u, pos, vel, dt: float) -> np.ndarray:
-        """One coupling step of the FMU functions and the model functions on the shared load-sensing pump;
-        ``u``, ``pos``, ``vel``: (6,) valve commands, actuator positions and rates. Fills and returns
-        :attr:`fmu_result` (the core's layout: per function force, p_A, p_B — 0 where an FMU maps none — and the
-        friction/end-stop/oil slopes, none from FMUs; then the pump totals).
-
-        1. The model functions step in the core's circuit, their pump limited to Q_max minus the flow the
-           shared-pump FMUs drew in the last step (served first: their valves are inside the FMUs).
-        2. Pump pressure: the highest demand — the model functions' (the core's pump pressure) and the FMUs'
-           (:meth:`_fmu_demand_pa`, from their last outputs) — within the relief setting.
-        3. Each FMU steps; a shared-pump one with the pump pressure as its ``supply_pressure`` (where mapped), the
-           others with the system pressure.
-        4. Energy: the core's pump energy of the model functions + their compensators' throttling up to the pump
-           pressure ((p_P − p_core)·Q_model) + every shared-pump FMU's supply flow (≥ 0) at the pump pressure,
-           (p_P − p_T)·Q; self-supplied FMUs add their own ``pump_power`` (none: 0 here, and
-           :attr:`energy_available` is False)."""
-        sp = self.supply
-        rows, tot, c, t = self._rows, self._totals, self._col, self._tot
-        p_core, q_core, power = sp.tank_pressure_pa + sp.margin_pressure_pa, 0.0, 0.0
-        nc = self.native_circuit
-        if nc is not None:
-            ni, core = self._native_index, nc.core
-            core.struct.max_flow_m3_s = max(sp.max_flow_m3_s - self._fmu_flow_m3_s, 0.0)
-            core.inputs[0], core.inputs[1], core.inputs[2] = u[ni], pos[ni], vel[ni]
-            core.step(dt)  # HydraulicStepError on a non-finite input or state
-            rows[ni] = core.out
-            ct = core.totals
-            p_core, q_core, power = ct[t["pump_pressure_pa"]], ct[t["pump_flow_m3_s"]], ct[t["pump_power_w"]]
-        p_pump = p_core
-        for k in self._shared_index:
-            p_pump = max(p_pump, self._fmu_demand_pa(k, float(u[k])))
-        p_pump = min(p_pump, sp.relief_pressure_pa)
-        power += (p_pump - p_core) * q_core
-        shared, flow = self._shared_index, 0.0
-        cf, ca, cb = c["force"], c["pressure_a_pa"], c["pressure_b_pa"]
-        for k, fmu in self.fmus.items():
-            if k in shared:
-                fmu.supply_pressure_pa = p_pump
-            o = fmu.step(float(u[k]), float(pos[k]), float(vel[k]), dt)  # FmuError on a failed step
-            row = rows[k]
-            row[cf] = o.force
-            row[ca] = o.pressure_a_pa if math.isfinite(o.pressure_a_pa) else 0.0
-            row[cb] = o.pressure_b_pa if math.isfinite(o.pressure_b_pa) else 0.0
-            if k in shared:
-                q = max(o.supply_flow_m3_s, 0.0)
-                flow += q
-                power += (p_pump - sp.tank_pressure_pa) * q
-            elif o.pump_power_w is not None:
-                power += o.pump_power_w
-        self._fmu_flow_m3_s = flow
-        tot[t["pump_pressure_pa"]], tot[t["pump_flow_m3_s"]] = p_pump, q_core + flow
-        tot[t["pump_power_w"]], tot[t["pump_energy_j"]] = power, power * dt
-        return self.fmu_result
-
     def close(self) -> None:
-        if isinstance(self.circuit, FmuCircuit):
+        """Free the circuit's FMUs (nothing to free for the model circuit)."""
+        if isinstance(self.circuit, (FmuCircuit, MixedCircuit)):
             self.circuit.close()
-        for a in self.fmus.values():
-            a.close()
-        self.fmus.clear()
 
 
 class _CompiledActuation:
@@ -736,18 +518,18 @@ class _CompiledActuation:
     the actuators and the Python path see the same state. :attr:`circuit_out` holds the core's outputs of the last
     step (``hydraulics._core.binding.layout()``: per function, then the pump totals).
 
-    With the circuit FMU (:class:`hydraulics.fmu_circuit.FmuCircuit`) the FMU steps the circuit between the two
-    compiled halves of the same call (``fwd_actuation_inputs`` writes the valve commands, positions and velocities
-    into the FMU's input buffer, ``fwd_actuation_outputs`` reads its output buffer): the same arithmetic as the
-    model circuit's path, around three FMI calls. With FMU functions beside model functions (a machine mapping)
-    :meth:`HydraulicActuation._step_with_fmus` runs between the halves and fills :attr:`HydraulicActuation.fmu_result`
-    in the core's layout."""
+    With the circuit FMU (:class:`hydraulics.fmu.circuit.FmuCircuit`) or FMU functions beside model functions
+    (:class:`hydraulics.fmu.mixed.MixedCircuit`, a machine mapping) that circuit steps between the two compiled
+    halves of the same call (``fwd_actuation_inputs`` writes the valve commands, positions and velocities into the
+    circuit's input buffer, its ``advance`` steps, ``fwd_actuation_outputs`` reads its output buffer in the core's
+    layout): the same arithmetic as the model circuit's path around the circuit's step."""
 
     def __init__(self, act: HydraulicActuation, lib) -> None:
         self.lib = lib
-        self.fmu = act.circuit if isinstance(act.circuit, FmuCircuit) else None
-        #: FMU functions beside model functions (:meth:`HydraulicActuation._step_with_fmus` between the halves)
-        self.mixed = act if act.circuit is None else None
+        #: the circuit stepped between the compiled halves (None: the model circuit, stepped inside the C call)
+        self.fmu_circuit = act.circuit if isinstance(act.circuit, (FmuCircuit, MixedCircuit)) else None
+        #: FMU functions beside model functions (their model actuators' core states are the caller's to restart)
+        self.mixed = act.circuit if isinstance(act.circuit, MixedCircuit) else None
 
         def geom(k: CylinderKinematics) -> np.ndarray:
             ax = int(np.argmax(np.abs(k.frame.axis)))
@@ -763,23 +545,16 @@ class _CompiledActuation:
                       np.ascontiguousarray(act.friction_table), np.ascontiguousarray(act.secant_mask)]
         dp = build._dp
         lift, tilt, jl, ts, se, sr, qs, vs, fr, sec = (a.ctypes.data_as(dp) for a in self._keep)
-        if self.mixed is not None:  # the FMUs and the model functions' circuit fill a buffer in the core's layout
-            self.core = None
-            self.circuit_out = act.fmu_result
-            circuit, states = None, None
-            self._uvpa = np.zeros((4, 6))  # valve commands, positions, velocities, arms written by the C half
-            self._uva = tuple(r.ctypes.data for r in self._uvpa)
-            self._res = self.circuit_out.ctypes.data
-        elif self.fmu is None:
+        if self.fmu_circuit is None:
             self.core = core = act.circuit.core
             self.circuit_out = np.zeros_like(core.buffer)
             circuit, states = ctypes.pointer(core.struct), ctypes.addressof(core.state_pointers)
-        else:  # the circuit FMU steps the circuit; its output buffer is in the core's layout
+        else:  # the circuit FMU or the mixed circuit steps the circuit; its output buffer is in the core's layout
             self.core = None
-            self.circuit_out = self.fmu.buffer
+            self.circuit_out = self.fmu_circuit.buffer
             circuit, states = None, None
             self.arm = np.zeros(6)  # the kinematics write u, position, velocity straight into the FMU's input rows
-            self._uva = (*(r.ctypes.data for r in self.fmu.inputs), self.arm.ctypes.data)
+            self._uva = (*(r.ctypes.data for r in self.fmu_circuit.inputs), self.arm.ctypes.data)
             self._res = self.circuit_out.ctypes.data
         self.s = build.FwdActuation(circuit, states,
                                     self.circuit_out.ctypes.data_as(dp), lift, tilt, act.lift.mount.dead_length_m,
@@ -812,16 +587,10 @@ class _CompiledActuation:
         override 6 or None, out 53 as :attr:`out`), the start-of-step rates in ``self.s.qd_start``. Raises
         :class:`ActuationError` when the core rejects the step, FmuError when an FMU fails."""
         s = self._p[0]
-        if self.mixed is not None:  # the same C kinematics, servo layer and joint mapping around the mixed step
+        if self.fmu_circuit is not None:  # the same C kinematics, servo layer and joint mapping around its step
             u, pos, vel, arm = self._uva
             self.lib.fwd_actuation_inputs(s, goal, goal_rate, q, qd, valve_override, dt, u, pos, vel, arm)
-            uvpa = self._uvpa
-            self.mixed._step_with_fmus(uvpa[0], uvpa[1], uvpa[2], dt)  # FmuError on a failed FMU step
-            self.lib.fwd_actuation_outputs(s, self._res, u, arm, vel, out)
-        elif self.fmu is not None:  # the same C kinematics, servo layer and joint mapping around the FMU's step
-            u, pos, vel, arm = self._uva
-            self.lib.fwd_actuation_inputs(s, goal, goal_rate, q, qd, valve_override, dt, u, pos, vel, arm)
-            self.fmu.advance(dt)  # FmuError on a rejected step
+            self.fmu_circuit.advance(dt)  # FmuError on a failed FMU step
             self.lib.fwd_actuation_outputs(s, self._res, u, arm, vel, out)
         else:
             rc = self.lib.fwd_actuation_step(s, goal, goal_rate, q, qd, valve_override, dt, out)
@@ -831,7 +600,7 @@ class _CompiledActuation:
     @property
     def circuit_in_c(self) -> bool:
         """The model circuit, stepped inside the compiled call (no FMU between the two halves)."""
-        return self.mixed is None and self.fmu is None
+        return self.fmu_circuit is None
 
     def output(self) -> ActuationOutput:
         """The last step's :class:`ActuationOutput` (copies of :attr:`out`); updates :attr:`max_pressure_pa`."""

@@ -1,5 +1,5 @@
 """The reference cylinder FMU's parameters (``hydraulics/fmus/hydraulic_cylinder/``) for a model cylinder's config,
-and where its mappings are."""
+and where its mappings and builds are."""
 
 from __future__ import annotations
 
@@ -7,13 +7,15 @@ import pathlib
 
 from ..components import CylinderConfig, SupplyConfig
 
-__all__ = ["REFERENCE_MAPPING", "REFERENCE_MACHINE_MAPPING", "reference_cylinder_parameters"]
+__all__ = ["REFERENCE_BUILD_DIR", "REFERENCE_MAPPING", "REFERENCE_MACHINE_MAPPING", "reference_cylinder_parameters"]
 
 _FMUS = pathlib.Path(__file__).resolve().parent.parent / "fmus"
 #: The single-FMU mapping of the reference cylinder FMU.
 REFERENCE_MAPPING = _FMUS / "hydraulic_cylinder.toml"
 #: The machine mapping: the reference cylinder FMU on the crane's four cylinder functions, sized by the host.
 REFERENCE_MACHINE_MAPPING = _FMUS / "reference_machine.toml"
+#: Where the reference FMUs are built on demand (``hydraulics.fmus.build``).
+REFERENCE_BUILD_DIR = _FMUS / "build"
 
 
 def reference_cylinder_parameters(cfg: CylinderConfig, supply: SupplyConfig) -> dict[str, float]:

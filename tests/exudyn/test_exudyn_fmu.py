@@ -16,7 +16,8 @@ from fidelity.exudyn.model import ContactConfig, ExudynModelConfig
 from fidelity.exudyn.sim import ExudynSimConfig, ExudynWorld
 from fidelity.spec import DEFAULT_SPEC
 from hydraulics.fmu import FmuActuator, FmuError
-from hydraulics.fmu_circuit import FmuCircuit
+from hydraulics.fmu.circuit import FmuCircuit
+from hydraulics.fmu.mixed import MixedCircuit
 
 CYLINDER_MAPPING = pathlib.Path(fmus_pkg.__file__).resolve().parent / "hydraulic_cylinder.toml"
 
@@ -78,7 +79,7 @@ def test_single_fmu_mapping_drives_the_four_cylinders():
     for be, act in (("hydraulic", {}), ("fmu", {"fmu_mapping": str(CYLINDER_MAPPING)})):
         w = _world(be, **act)
         if be == "fmu":
-            assert w.act.circuit is None and sorted(w.act.fmus) == [1, 2, 3, 5]
+            assert isinstance(w.act.circuit, MixedCircuit) and sorted(w.act.fmus) == [1, 2, 3, 5]
             assert all(isinstance(a, FmuActuator) for a in w.act.fmus.values())
             assert w.act.native_circuit.names == ["slew", "rotator"] and w.act.energy_available
         out[be] = _scripted(w, 12)

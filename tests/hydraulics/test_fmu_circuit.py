@@ -12,7 +12,7 @@ import pytest
 
 from hydraulics._core.binding import layout
 from hydraulics.fmu import FmuError
-from hydraulics.fmu_circuit import FmuCircuit, circuit_variable_names
+from hydraulics.fmu.circuit import FmuCircuit, circuit_variable_names
 from hydraulics.fmus.build import build_circuit_fmu, circuit_fmu_filename, circuit_guid, forwarder_circuit_table
 from hydraulics.forwarder import FORWARDER_SUPPLY, build_forwarder_circuit
 

@@ -36,13 +36,14 @@ from fmpy import extract
 from fmpy.fmi2 import FMU2Slave
 from fmpy.fmi3 import FMU3Slave
 
-from ._core.binding import layout
-from .actuator import DEFAULT_BACK_PRESSURE_PA, ActuatorState
-from .circuit import CircuitOutput, HydraulicCircuit, check_step_inputs, check_vector, circuit_output
-from .components import SupplyConfig
-from .fmu import FmuError, validate_fmu
-from .fmu.restart import FmuRestartPoint, Restartable, supports_restart
-from .fmus.circuit_variables import CIRCUIT_FIELDS, CIRCUIT_PREFIX, INPUTS
+from .._core.binding import layout
+from ..actuator import DEFAULT_BACK_PRESSURE_PA, ActuatorState
+from ..circuit import CircuitOutput, HydraulicCircuit, check_step_inputs, check_vector, circuit_output
+from ..components import SupplyConfig
+from ..fmus.circuit_variables import CIRCUIT_FIELDS, CIRCUIT_PREFIX, INPUTS
+from .errors import FmuError
+from .restart import FmuRestartPoint, Restartable, supports_restart
+from .validate import validate_fmu
 
 __all__ = ["FmuCircuit", "circuit_variable_names"]
 
