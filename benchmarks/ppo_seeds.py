@@ -79,7 +79,8 @@ def plot(summary: dict, path: Path) -> None:
         axis.set_title(f"training episodes, {key}")
         axis.set_xlabel("environment steps")
         axis.grid(alpha=0.3)
-        axis.legend(loc="lower right")
+        if axis.get_legend_handles_labels()[0]:
+            axis.legend(loc="lower right")
     ax[0].set_ylabel("success rate")
     ax[0].set_ylim(0, 1)
     fig.suptitle(f"PPO from random weights, {summary['reward']} / {summary['reward_variant']}, w {summary['w']:g}")
@@ -145,4 +146,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(cli.run_main(main, resumes=True))

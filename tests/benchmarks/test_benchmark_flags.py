@@ -18,13 +18,12 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
 BENCHMARKS = ROOT / "benchmarks"
-#: checked in tests of its own (tests/policies)
-SKIPPED = {"ppo_seeds"}
+SKIPPED: set[str] = set()
 
 #: per script: the functions (module attributes, dotted) that do its work
 WORK: dict[str, tuple[str, ...]] = {
     "compare_fidelity": ("compare", "make_env"),
-    "curriculum_comparison": ("run_one", "write_outputs"),
+    "curriculum_comparison": ("run_side_by_side", "write_outputs"),
     "end_stop_drop": ("drop",),
     "env_throughput": ("measure",),
     "exudyn_convergence": ("run_chunk", "step_response", "chatter", "scripted_trajectory", "report"),
@@ -37,6 +36,7 @@ WORK: dict[str, tuple[str, ...]] = {
     "hydraulic_env_convergence": ("run_case",),
     "hydraulics_throughput": ("run_single", "run_circuit", "run_crane_actuation"),
     "ppo_throughput": ("make_training_env", "measure_env"),
+    "ppo_seeds": ("run_side_by_side",),
 }
 #: per script: its result-file flags and the flags that get it past the checks that come before them
 OUTPUTS: dict[str, tuple[tuple[str, ...], list[str]]] = {
@@ -54,6 +54,7 @@ OUTPUTS: dict[str, tuple[tuple[str, ...], list[str]]] = {
     "hydraulic_env_convergence": (("--json",), []),
     "hydraulics_throughput": (("--out",), []),
     "ppo_throughput": (("--json",), ["--device", "cpu"]),
+    "ppo_seeds": (("--json",), ["--device", "cpu"]),
 }
 _MODULES: dict[str, ModuleType] = {}
 
