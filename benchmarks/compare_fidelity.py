@@ -34,14 +34,13 @@ from fidelity.machine import machine_info
 from fidelity.task import TaskConfig, wilson_interval
 from hydraulics.fmu import FmuError
 from policies.checkpoint import CheckpointError, validate_checkpoint
-from policies.evaluate import load_policy
+from policies.evaluate import SHIPPED, load_policy
 from transfer.evaluation import path_rmse, run_episodes
 
 ROOT = Path(__file__).resolve().parents[1]  # the checkout (default paths)
 
 
 FIDELITIES = ("mjwarp", "mjc", "exudyn-ideal", "exudyn-hydraulic", "exudyn-fmu")
-SHIPPED = ROOT / "policies" / "checkpoints" / "dart_dr.pt"
 HIFI = ROOT / "transfer" / "checkpoints" / "hydraulic_dagger.pt"
 METRICS = ("success_rate_paper", "success_rate_strict", "ci95_paper", "ci95_strict", "mean_cycle_time_s",
            "grapple_path_rmse_m", "peak_pressure_pa", "peak_pressure_max_pa", "hydraulic_energy_per_loaded_log_j",

@@ -4,7 +4,7 @@
 
 One rigid main boom (the forwarder's ``j2`` revolute joint, boom mass and box inertia from ``fidelity.spec``,
 a payload point mass at the boom tip standing in for jib, telescope and grapple) is lifted by the lift cylinder
-(``spec.lift_cylinder`` mounts, the sized lift cylinder of ``hydraulics.forwarder``) in two Exudyn systems:
+(``spec.lift_cylinder`` mounts, the sized lift cylinder of ``fidelity.crane_drives``) in two Exudyn systems:
 
 (a) **core**: the cylinder force of :class:`hydraulics.ModelCylinderActuator` (the C hydraulic core), computed
     once per solver step in a pre-step user function from the stroke and stroke rate at the start of the step
@@ -50,10 +50,11 @@ import numpy as np
 
 from fidelity import cli
 from fidelity.files import atomic_output, atomic_write_json
-from fidelity.spec import BOOM_ELEVATION_AT_ZERO_RAD, DEFAULT_SPEC, ForwarderSpec, cylinder_length_m
+from fidelity.crane_drives import crane_sizing
+from fidelity.kinematics import cylinder_length_m
+from fidelity.spec import BOOM_ELEVATION_AT_ZERO_RAD, DEFAULT_SPEC, ForwarderSpec
 from hydraulics import CylinderConfig, ModelCylinderActuator, SupplyConfig
 from hydraulics.components import EndStopConfig, FrictionConfig
-from hydraulics.forwarder import forwarder_actuator_configs
 
 REPO = pathlib.Path(__file__).resolve().parents[1]  # the checkout (default paths)
 GRAVITY_M_S2 = 9.81
@@ -104,11 +105,8 @@ class CrosscheckConfig:
 
 
 def lift_cylinder_config() -> CylinderConfig:
-    """The sized boom-lift cylinder of the forwarder (``hydraulics.forwarder``)."""
-    for req, _row, cfg in forwarder_actuator_configs():
-        if req.joint == "j2":
-            return cfg
-    raise RuntimeError("no j2 cylinder in forwarder_actuator_configs()")
+    """The sized boom-lift cylinder of the forwarder (:func:`fidelity.crane_drives.crane_sizing`)."""
+    return crane_sizing(DEFAULT_SPEC)["boom_lift"].config
 
 
 def matched_cylinder_config(base: CylinderConfig, cfg: CrosscheckConfig) -> CylinderConfig:

@@ -26,6 +26,7 @@ import time
 import numpy as np
 
 from fidelity import cli
+from fidelity.crane_drives import crane_model_circuit
 from fidelity.exudyn.actuation import ActuationConfig, HydraulicActuation
 from fidelity.exudyn.model import ExudynForwarderModel, joint_frames
 from fidelity.files import atomic_write_json
@@ -33,7 +34,6 @@ from fidelity.spec import ACTIVE_JOINT_NAMES, DEFAULT_SPEC, JOINT_NAMES
 from hydraulics import CylinderConfig, ModelCylinderActuator, SupplyConfig, ValveConfig
 from hydraulics.fmu import FmuActuator, reference_cylinder_parameters
 from hydraulics.fmus.build import build_fmu
-from hydraulics.forwarder import build_forwarder_circuit
 
 REPO = pathlib.Path(__file__).resolve().parents[1]  # the checkout (default paths)
 
@@ -65,7 +65,7 @@ def run_single(act, steps: int, dt: float) -> float:
 
 
 def run_circuit(steps: int, dt: float) -> float:
-    circ = build_forwarder_circuit()
+    circ = crane_model_circuit(DEFAULT_SPEC)
     n = circ.n
     pos = np.array([0.0, 0.3, 0.25, 0.75, 0.0, 0.15])
     vel = np.zeros(n)

@@ -31,6 +31,8 @@ from typing import Literal
 
 import numpy as np
 
+from hydraulics.components import SupplyConfig
+
 DEG = math.pi / 180.0
 
 # Joint-zero conventions (see module docstring).
@@ -135,6 +137,46 @@ class LinkageDrive:
     joints: tuple[str, ...]
     lever_m: float  # stroke per joint angle, m/rad
     dead_length_m: float
+
+
+@dataclass(frozen=True)
+class DriveSpec:
+    """Hydraulic drive of one crane function: the data its actuator is sized from that no other part of the spec
+    holds. The required speed is the joint's servo speed (:attr:`ForwarderSpec.servos`), the range the joint
+    limits, the gear ratio the function's :class:`RotaryDrive`, the grapple's lever its :class:`LinkageDrive`
+    (:func:`fidelity.crane_drives.drive_requirement` assembles them).
+
+    Attributes:
+        name: hydraulic function (``hydraulics.crane_functions.FUNCTION_KINDS``: slew, boom_lift, jib_tilt, telescope,
+            rotator, grapple).
+        joints: the joint(s) it drives (grapple: both jaws).
+        kind: ``cylinder`` or ``motor``.
+        load: worst-case static load, N·m at the joint (lever cylinders, motors) or N (direct telescope cylinder).
+        sizing_lever_m: lever the joint load acts through on a lift/tilt cylinder, m (None: direct cylinder, motor,
+            or the grapple linkage's lever).
+        stroke_m: cylinder stroke, m (None: the telescope's joint range); it must cover the mount's length change
+            (lift/tilt) or the linkage's travel (grapple), :func:`fidelity.crane_drives.drive_requirement` checks.
+        min_bore_m: smallest bore allowed, m (telescope: buckling of the long rod).
+        load_holding_a: load-holding valve on the A side.
+        hose_volume_m3: hose volume of each chamber side, m³.
+        note: where the numbers come from.
+    """
+
+    name: str
+    joints: tuple[str, ...]
+    kind: Literal["cylinder", "motor"]
+    load: float
+    sizing_lever_m: float | None = None
+    stroke_m: float | None = None
+    min_bore_m: float = 0.0
+    load_holding_a: bool = False
+    hose_volume_m3: float = 2.0e-4
+    note: str = ""
+
+
+#: Load-sensing pump of the crane: system pressure 24 MPa, relief 26 MPa, LS margin 2 MPa, 180 l/min, tank 0.1 MPa.
+CRANE_SUPPLY = SupplyConfig(system_pressure_pa=24.0e6, relief_pressure_pa=26.0e6, margin_pressure_pa=2.0e6,
+                            max_flow_m3_s=180.0 / 60000.0, tank_pressure_pa=1.0e5)
 
 
 @dataclass(frozen=True)
@@ -274,6 +316,23 @@ class ForwarderSpec:
     slew_drive: RotaryDrive = RotaryDrive("slew", "j1", gear_ratio=12.0)
     rotator_drive: RotaryDrive = RotaryDrive("rotator", "j7", gear_ratio=1.0)
     grapple_drive: LinkageDrive = LinkageDrive("grapple", ("j8", "j9"), lever_m=0.12, dead_length_m=0.35)
+    # Hydraulic functions in circuit order: worst-case loads and what sizes each actuator (fidelity.crane_drives).
+    drives: tuple[DriveSpec, ...] = (
+        DriveSpec("slew", ("j1",), "motor", load=12.0e3,
+                  note="12 kN·m with the machine inclined 10°; motor + pinion on the slew ring"),
+        DriveSpec("boom_lift", ("j2",), "cylinder", load=45.0e3, sizing_lever_m=0.5, stroke_m=0.68,
+                  load_holding_a=True,
+                  note="lever 0.29–0.74 m over the range, 0.5 m used for sizing; stroke 0.65 m needed by the mounts"),
+        DriveSpec("jib_tilt", ("j3",), "cylinder", load=18.0e3, sizing_lever_m=0.4, stroke_m=0.40,
+                  load_holding_a=True, note="stroke 0.36 m needed by the mounts"),
+        DriveSpec("telescope", ("j4",), "cylinder", load=6.0e3, min_bore_m=0.05, hose_volume_m3=3.0e-4,
+                  note="direct; min bore 50 mm: Ø32 rod, Euler buckling ≈ 12 kN (2× load) at 1.5 m"),
+        DriveSpec("rotator", ("j7",), "motor", load=0.6e3, hose_volume_m3=3.0e-4, note="direct-drive rotator motor"),
+        DriveSpec("grapple", ("j8", "j9"), "cylinder", load=5.0e3, stroke_m=0.3141592653589793, hose_volume_m3=3.0e-4,
+                  note="one cylinder between both jaw levers: 5 kN·m per jaw, both jaws move; stroke = the "
+                       "linkage's travel 2 × 0.12 m × 75°"),
+    )
+    hydraulic_supply: SupplyConfig = CRANE_SUPPLY
     bunk: BunkSpec = field(default_factory=BunkSpec)
     log: LogSpec = field(default_factory=LogSpec)
     jaw_friction: float = 0.9
@@ -288,6 +347,16 @@ class ForwarderSpec:
             if j.name == name:
                 return j
         raise KeyError(f"no joint named {name!r}")
+
+    def drive(self, name: str) -> DriveSpec:
+        for d in self.drives:
+            if d.name == name:
+                return d
+        raise KeyError(f"no hydraulic drive named {name!r}")
+
+    def servo(self, joint: str) -> ServoSpec:
+        """The servo of active joint ``joint``."""
+        return self.servos[ACTIVE_JOINT_NAMES.index(joint)]
 
     def link(self, name: str) -> LinkSpec:
         for link in self.links:
@@ -385,28 +454,6 @@ def hook_position_m(spec: ForwarderSpec, q: np.ndarray) -> np.ndarray:
     r = g.pillar_offset_m + g.boom_length_m * np.cos(e) + tele * np.cos(phi)
     z = g.slew_height_m + g.pillar_height_m + g.boom_length_m * np.sin(e) + tele * np.sin(phi)
     return np.stack([r * np.cos(j1), r * np.sin(j1), z], axis=-1)
-
-
-def cylinder_length_m(spec: ForwarderSpec, mount: CylinderMount, joint_value: float) -> float:
-    """Bushing distance of a lift/tilt cylinder in the crane plane as a function of its joint value."""
-    if mount.joint == "j2":
-        # base on pillar, rod on boom; boom frame origin = boom pivot at pillar (offset, 0, height)
-        g = spec.geometry
-        pivot = np.array([g.pillar_offset_m, g.pillar_height_m])
-        a = np.array([mount.base_point_m[0], mount.base_point_m[2]]) - pivot
-        ang = BOOM_ELEVATION_AT_ZERO_RAD + joint_value
-    elif mount.joint == "j3":
-        pivot = np.array([spec.geometry.boom_length_m, 0.0])
-        a = np.array([mount.base_point_m[0], mount.base_point_m[2]]) - pivot
-        ang = JIB_ANGLE_AT_ZERO_RAD + joint_value
-    elif mount.joint == "j4":
-        return mount.dead_length_m + joint_value
-    else:
-        raise ValueError(f"no cylinder geometry for joint {mount.joint}")
-    c, s = math.cos(ang), math.sin(ang)
-    bx, bz = mount.rod_point_m[0], mount.rod_point_m[2]
-    b = np.array([c * bx - s * bz, s * bx + c * bz])
-    return float(np.linalg.norm(b - a))
 
 
 DEFAULT_SPEC = ForwarderSpec()

@@ -20,12 +20,16 @@ from dataclasses import dataclass, field
 
 from ._core.binding import load as _core
 
+#: Default pressure sub-step of the core inside one actuator/circuit step (``max_substep_s``), s.
+DEFAULT_SUBSTEP_S = 2.5e-4
+
 __all__ = [
     "FluidConfig",
     "ValveConfig",
     "FrictionConfig",
     "EndStopConfig",
     "SupplyConfig",
+    "DEFAULT_SUBSTEP_S",
     "CylinderConfig",
     "MotorConfig",
     "orifice_flow",
@@ -257,7 +261,7 @@ class CylinderConfig:
     fluid: FluidConfig = field(default_factory=FluidConfig)
     friction: FrictionConfig = field(default_factory=FrictionConfig)
     end_stop: EndStopConfig = field(default_factory=EndStopConfig)
-    max_substep_s: float = 2.5e-4
+    max_substep_s: float = DEFAULT_SUBSTEP_S
     newton_iterations: int = 2
 
     def __post_init__(self) -> None:
@@ -319,7 +323,7 @@ class MotorConfig:
     end_stop: EndStopConfig = field(
         default_factory=lambda: EndStopConfig(stiffness=5.0e7, damping=1.0e6, cushion_length=1e-3)
     )
-    max_substep_s: float = 2.5e-4
+    max_substep_s: float = DEFAULT_SUBSTEP_S
     newton_iterations: int = 2
 
     def __post_init__(self) -> None:

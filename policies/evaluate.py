@@ -35,6 +35,7 @@ from policies.config import PPOConfig
 from policies.distributed import DistributedOnPolicyRunner
 from policies.envs import RewardScaledEnv
 
+#: The shipped default policy (imported wherever the default checkpoint is needed).
 SHIPPED = Path(__file__).resolve().parent / "checkpoints" / "dart_dr.pt"
 #: Supported range of each scenario flag (generalization tests): (low, high).
 SCENARIO_RANGES = {"log_radius_scale": (0.2, 3.0), "log_length_scale": (0.2, 3.0), "ground_height_m": (0.0, 2.0),

@@ -18,7 +18,7 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 MODULES = ("fidelity.oracle", "fidelity.exudyn.env", "fidelity.lowfi.mjcf", "fidelity.lowfi.render",
            "policies.train", "policies.evaluate", "policies.pretrain", "policies.select", "policies.export",
-           "transfer.finetune", "transfer.report", "hydraulics.fmu.check", "hydraulics.fmus.build",
+           "transfer.finetune", "transfer.report", "fidelity.crane_fmu", "hydraulics.fmus.build",
            "hydraulics._core.binding")
 BENCHMARKS = tuple(sorted(p.stem for p in (ROOT / "benchmarks").glob("*.py")))
 

@@ -16,12 +16,13 @@ from pathlib import Path
 import numpy as np
 
 from fidelity import cli
+from fidelity.crane_drives import crane_supply
 from fidelity.files import atomic_write_json, atomic_write_text
 from fidelity.lowfi.env import make_env
 from fidelity.lowfi.mjcf import build_model
 from fidelity.lowfi.render import render_qpos, write_video
 from fidelity.machine import machine_info
-from hydraulics.forwarder import FORWARDER_SUPPLY
+from fidelity.spec import DEFAULT_SPEC
 from policies.evaluate import load_policy
 from transfer.config import ppo_config
 from transfer.evaluation import FUNCTIONS, path_rmse, run_episodes
@@ -108,7 +109,8 @@ FUNCTION_TITLES = {"slew": "slew (motor)", "boom_lift": "boom lift", "jib_tilt":
                    "rotator": "rotator (motor)", "grapple": "grapple"}
 
 
-def pressure_plot(out: Path, relief_pressure_pa: float = FORWARDER_SUPPLY.relief_pressure_pa) -> Path | None:
+def pressure_plot(out: Path, relief_pressure_pa: float = crane_supply(DEFAULT_SPEC).relief_pressure_pa
+                  ) -> Path | None:
     """Chamber pressures of episode 1 before and after fine-tuning: one panel per crane function (chamber/port A
     solid, B dashed; before grey, after coloured) with the relief setting drawn as a line (MPa)."""
     traces = {n: np.load(out / f"traces_{n}.npz") for n in ("before", "after")}
@@ -153,7 +155,9 @@ def lowfi_path(args, task, checkpoint: Path, n: int, bar=None) -> np.ndarray:
     return traces["p_gb"]
 
 
-def path_plot(out: Path, low: np.ndarray | None) -> tuple[Path, dict]:
+def path_plot(out: Path, low: np.ndarray | None, control_dt_s: float) -> tuple[Path, dict]:
+    """Grapple path of episode 1 (top view; height over time, one sample per control period ``control_dt_s``):
+    the low-fi policy in the low-fi env and the Exudyn runs before/after fine-tuning; with the path RMSEs."""
     traces = {n: np.load(out / f"traces_{n}.npz")["p_gb"] for n in ("before", "after")}
     plt = _plt()
     fig, ax = plt.subplots(1, 2, figsize=(10, 4))
@@ -162,7 +166,7 @@ def path_plot(out: Path, low: np.ndarray | None) -> tuple[Path, dict]:
         if p is None:
             continue
         ax[0].plot(p[0, :, 0], p[0, :, 1], label=name)
-        ax[1].plot(np.arange(p.shape[1]) * 0.09, p[0, :, 2], label=name)
+        ax[1].plot(np.arange(p.shape[1]) * control_dt_s, p[0, :, 2], label=name)
     ax[0].set_xlabel("x (m)")
     ax[0].set_ylabel("y (m)")
     ax[0].set_aspect("equal", adjustable="datalim")
@@ -353,7 +357,7 @@ def write_report(args, task, meta: dict, checkpoint: Path, progress: dict) -> di
             low, low_err = None, str(exc)[:300]
         bar.n = 2 + task.episode_steps
         bar.refresh()
-        gp, rmse = path_plot(out, low)
+        gp, rmse = path_plot(out, low, task.control_dt_s)
         plots["grapple_path"] = gp.name
         bar.update(1)
         fidelity_label = {"ideal": "Exudyn, ideal actuators", "hydraulic": "Exudyn, hydraulic actuators",

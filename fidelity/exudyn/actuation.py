@@ -9,7 +9,7 @@ Back-ends (``ActuationConfig.backend``):
   hydraulic core ``hydraulics/_core/core.c``).
 * ``fmu`` — the hydraulics as FMUs. By default (no ``fmu_mapping`` / ``fmu_path``) the whole circuit is ONE
   co-simulation FMU, the reference circuit FMU (:class:`hydraulics.fmu.circuit.FmuCircuit`; the six functions on
-  one load-sensing pump, built on demand with ``python -m hydraulics.fmus.build --circuit``), set to the same
+  one load-sensing pump, built on demand with ``python -m fidelity.crane_fmu build-circuit``), set to the same
   parameters as ``hydraulic`` and filling the same outputs, the friction/end-stop linearization included, with
   the same kinematics and servo layer around its step (compiled: the two halves of ``fwd_actuation_step``,
   ``fwd_actuation_inputs`` / ``fwd_actuation_outputs``; reference: the Python methods). With a mapping
@@ -53,19 +53,39 @@ from typing import Literal
 
 import numpy as np
 
-from fidelity.crane_drives import FUNCTIONS, crane_actuator_configs
+from fidelity.crane_drives import (
+    FUNCTIONS,
+    crane_actuator_configs,
+    crane_model_circuit,
+    crane_supply,
+    full_opening_speeds,
+)
 from fidelity.exudyn._compiled import build
-from fidelity.exudyn.model import JointFrame, _axis_rotation
-from fidelity.servo import FEEDFORWARD_GAIN, JAW_SYNC_DAMPING_NMS_RAD, JAW_SYNC_STIFFNESS_NM_RAD, SERVO_TIME_CONSTANTS_S
-from fidelity.spec import ACTIVE_JOINT_NAMES, DEFAULT_SPEC, JOINT_NAMES, CylinderMount, ForwarderSpec
+from fidelity.exudyn.model import EXUDYN_STEP_S
+from fidelity.kinematics import CylinderKinematics, JointFrame
+from fidelity.servo import (
+    FEEDFORWARD_GAIN,
+    JAW_SYNC_DAMPING_NMS_RAD,
+    JAW_SYNC_STIFFNESS_NM_RAD,
+    SERVO_TIME_CONSTANTS_S,
+)
+from fidelity.spec import (
+    ACTIVE_JOINT_NAMES,
+    DEFAULT_SPEC,
+    JOINT_NAMES,
+    ForwarderSpec,
+)
 from hydraulics.circuit import HydraulicCircuit
-from hydraulics.components import CylinderConfig, stribeck_friction, stribeck_friction_slope
+from hydraulics.components import (
+    DEFAULT_SUBSTEP_S,
+    stribeck_friction,
+    stribeck_friction_slope,
+)
 from hydraulics.crane_circuit import CircuitRestartPoint, build_crane_circuit
 from hydraulics.fmu import REFERENCE_MAPPING, FmuActuator, load_machine_mapping
 from hydraulics.fmu.circuit import FmuCircuit
 from hydraulics.fmu.mixed import MixedCircuit
 from hydraulics.fmu.plan import FmuPlan, plan_fmu_functions, reference_circuit_fmu
-from hydraulics.forwarder import FORWARDER_SUPPLY
 
 BACKENDS = ("ideal", "hydraulic", "fmu")
 ACTIVE_INDEX = tuple(JOINT_NAMES.index(n) for n in ACTIVE_JOINT_NAMES)  # active joints in the 9-vector
@@ -102,8 +122,10 @@ class ActuationConfig:
     jaw_sync_stiffness_nm_rad: float = JAW_SYNC_STIFFNESS_NM_RAD  # grapple jaw synchronizing linkage (hydraulic)
     jaw_sync_damping_nms_rad: float = JAW_SYNC_DAMPING_NMS_RAD
     feedforward_gain: float = FEEDFORWARD_GAIN
-    hydraulic_substep_s: float = 2.5e-4
-    coupling_step_s: float = 2.0e-3  # the Exudyn step = coupling step (sets the end-stop stability limits)
+    hydraulic_substep_s: float = DEFAULT_SUBSTEP_S
+    # the Exudyn step = coupling step (sets the end-stop stability limits); ExudynSimConfig refuses one unlike
+    # its model's step_s
+    coupling_step_s: float = EXUDYN_STEP_S
     fmu_mapping: str | None = None
     fmu_path: str | None = None
     rate_tolerance: float = 3.0e-3
@@ -142,43 +164,6 @@ def coupling_stable_end_stop(function: str, stop, step_s: float):
     k_max = 0.09 * inertia / (ratio2 * step_s ** 2)
     c_max = 0.3 * inertia / (ratio2 * step_s)
     return replace(stop, stiffness=min(stop.stiffness, k_max), damping=min(stop.damping, c_max))
-
-
-class CylinderKinematics:
-    """L(q), dL/dq of a cylinder between a link and its parent (both points fixed in their link frames).
-
-    The base point is expressed in the parent link frame; the rod point moves with the joint:
-    p_rod = offset + R_fixed·R_axis(q)·rod_point (parent frame).
-    """
-
-    def __init__(self, frames: tuple[JointFrame, ...], mount: CylinderMount) -> None:
-        names = [f.link for f in frames]
-        ir, ib = names.index(mount.rod_body), names.index(mount.base_body)
-        f = frames[ir]
-        if f.parent != ib or f.joint != mount.joint:
-            raise ActuationError(f"cylinder {mount.name}: rod body {mount.rod_body} must be the child of "
-                                 f"{mount.base_body} through {mount.joint}")
-        self.frame, self.mount = f, mount
-        self.base = np.asarray(mount.base_point_m, dtype=float)
-        self.rod = np.asarray(mount.rod_point_m, dtype=float)
-        self.offset = np.asarray(f.offset_m, dtype=float)
-        self.axis_parent = f.rotation @ np.asarray(f.axis, dtype=float)
-        self.axis_list = self.axis_parent.tolist()
-        self.off_minus_base = (self.offset - self.base).tolist()
-
-    def length(self, q: float) -> tuple[float, float]:
-        """Bushing distance L (m) and dL/dq (m/rad)."""
-        r = self.frame.rotation @ _axis_rotation(self.frame.axis, q)
-        rx, ry, rz = (r @ self.rod).tolist()
-        ox, oy, oz = self.off_minus_base
-        ax, ay, az = self.axis_list
-        dx, dy, dz = ox + rx, oy + ry, oz + rz
-        length = math.sqrt(dx * dx + dy * dy + dz * dz)
-        # dL/dq = d·(a × r)/L
-        return length, (dx * (ay * rz - az * ry) + dy * (az * rx - ax * rz) + dz * (ax * ry - ay * rx)) / length
-
-    def stroke(self, q: float) -> float:
-        return self.length(q)[0] - self.mount.dead_length_m
 
 
 @dataclass
@@ -259,7 +244,7 @@ class HydraulicActuation:
         library cannot be built). False: the Python kinematics and servo layer. The hydraulic circuit is the core's
         step either way (:class:`hydraulics.circuit.HydraulicCircuit`)."""
         self.spec, self.cfg, self.backend = spec, config, config.backend
-        self.supply = FORWARDER_SUPPLY
+        self.supply = crane_supply(spec)
         cfgs = crane_actuator_configs(spec, config.hydraulic_substep_s)
         circuit_fmu = uses_circuit_fmu(config)
         #: the functions FMUs drive and how (None: the model circuit or the circuit FMU); validated here, before
@@ -281,15 +266,7 @@ class HydraulicActuation:
                 self.i["jib_tilt"] != JOINT_NAMES.index(spec.tilt_cylinder.joint):
             raise ActuationError("lift/tilt cylinders must drive j2/j3")
         # full-opening actuator speeds (no load): cylinders (ext, retr) m/s, motors rad/s at the joint
-        self.speed_ext = np.zeros(6)
-        self.speed_ret = np.zeros(6)
-        for k, n in enumerate(FUNCTIONS):
-            c = cfgs[n]
-            q_rated = c.valve.rated_flow_m3_s
-            if isinstance(c, CylinderConfig):
-                self.speed_ext[k], self.speed_ret[k] = q_rated / c.area_a_m2, q_rated / c.area_b_m2
-            else:
-                self.speed_ext[k] = self.speed_ret[k] = q_rated / (c.displacement_m3_rad * c.gear_ratio)
+        self.speed_ext, self.speed_ret = full_opening_speeds(cfgs)
         self.stroke_max = np.array([getattr(cfgs[n], "stroke_m", math.inf) for n in FUNCTIONS])
         #: seal friction per function (coulomb, static, Stribeck velocity, tanh velocity, viscous; the core's
         #: friction law) and whether the host knows it (0: an FMU drives the function): the secant damping
@@ -304,7 +281,8 @@ class HydraulicActuation:
         #: the six functions on the shared pump: the model circuit, the circuit FMU (the FMU holds the state), or
         #: the plan's FMU functions beside model functions
         self.circuit = build_crane_circuit(cfgs, self.supply, fmu_plan=self.plan,
-                                           circuit_fmu=reference_circuit_fmu() if circuit_fmu else None)
+                                           circuit_fmu=reference_circuit_fmu(crane_model_circuit(spec))
+                                           if circuit_fmu else None)
         mixed = isinstance(self.circuit, MixedCircuit)
         #: the functions' actuators (the circuit FMU: none; it steps them all)
         self.actuators: list = [] if isinstance(self.circuit, FmuCircuit) else self.circuit.actuators

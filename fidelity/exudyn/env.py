@@ -43,7 +43,7 @@ from fidelity import cli
 from fidelity.env import LogLoadingEnv
 from fidelity.episodes import SOLVER_FAILURE, EpisodeScorer, solver_failure_line
 from fidelity.exudyn.actuation import ActuationConfig, ActuationError, check_actuation
-from fidelity.exudyn.model import ContactConfig, ExudynModelConfig
+from fidelity.exudyn.model import EXUDYN_STEP_S, ContactConfig, ExudynModelConfig
 from fidelity.exudyn.sim import ExudynSimConfig, ExudynVecSim
 from fidelity.files import atomic_output
 from fidelity.machine import emit_json, machine_info
@@ -53,7 +53,7 @@ from fidelity.task import TaskConfig, wilson_interval
 from hydraulics.fmu import FmuError
 
 
-def make_sim_config(actuators: str = "hydraulic", contact: bool = True, step_s: float = 2.0e-3,
+def make_sim_config(actuators: str = "hydraulic", contact: bool = True, step_s: float = EXUDYN_STEP_S,
                     **actuation) -> ExudynSimConfig:
     """Convenience: an :class:`ExudynSimConfig` for a back-end name (``ideal``/``hydraulic``/``fmu``)."""
     return ExudynSimConfig(model=ExudynModelConfig(step_s=step_s, contact=ContactConfig(enabled=contact)),

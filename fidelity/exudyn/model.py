@@ -49,12 +49,8 @@ import torch
 
 from fidelity.backend import capsule_mass_inertia
 from fidelity.exudyn.contact import ContactBox, LogContactModel, PenaltyContactConfig, ground_box
-from fidelity.spec import (
-    BOOM_ELEVATION_AT_ZERO_RAD,
-    DEFAULT_SPEC,
-    JIB_ANGLE_AT_ZERO_RAD,
-    ForwarderSpec,
-)
+from fidelity.kinematics import JointFrame, axis_rotation, joint_frames, rot_x, rot_y, rot_z  # noqa: F401
+from fidelity.spec import DEFAULT_SPEC, ForwarderSpec
 
 LINK_NAMES = ("pillar", "boom", "jib", "extension", "hook", "rotator", "grapple", "jaw_left", "jaw_right")
 GRAPPLE_LINK = LINK_NAMES.index("grapple")
@@ -63,21 +59,6 @@ CONTACT_MARGIN_M = 0.005  # jaw contact flag: sphere surface within this distanc
 
 class ExudynModelError(RuntimeError):
     """An Exudyn model that cannot be built or stepped as asked."""
-
-
-def rot_x(a: float) -> np.ndarray:
-    c, s = math.cos(a), math.sin(a)
-    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
-
-
-def rot_y(a: float) -> np.ndarray:
-    c, s = math.cos(a), math.sin(a)
-    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
-
-
-def rot_z(a: float) -> np.ndarray:
-    c, s = math.cos(a), math.sin(a)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
 def quat_to_matrix(q: np.ndarray) -> np.ndarray:
@@ -109,58 +90,6 @@ def matrix_to_quat(r: np.ndarray) -> np.ndarray:
     return -q if q[0] < 0 else q
 
 
-@dataclass(frozen=True)
-class JointFrame:
-    """Placement of one tree link: parent link (−1 = base), joint offset in the parent frame (m), fixed rotation
-    parent→joint frame, Exudyn joint type name, local unit axis (spec convention) and ``sign`` (q_exu = sign·q)."""
-
-    link: str
-    joint: str
-    parent: int
-    offset_m: tuple[float, float, float]
-    rotation: np.ndarray
-    exu_type: str
-    axis: tuple[float, float, float]
-    sign: float
-
-    @property
-    def prismatic(self) -> bool:
-        return self.exu_type.startswith("Prismatic")
-
-
-def joint_frames(spec: ForwarderSpec = DEFAULT_SPEC) -> tuple[JointFrame, ...]:
-    """The nine link placements of :func:`fidelity.lowfi.mjcf.build_mjcf`'s body tree, in :data:`LINK_NAMES` order."""
-    g = spec.geometry
-    eye = np.eye(3)
-    return (
-        JointFrame("pillar", "j1", -1, (0.0, 0.0, g.slew_height_m), eye, "RevoluteZ", (0, 0, 1), 1.0),
-        JointFrame("boom", "j2", 0, (g.pillar_offset_m, 0.0, g.pillar_height_m), rot_y(-BOOM_ELEVATION_AT_ZERO_RAD),
-                   "RevoluteY", (0, -1, 0), -1.0),
-        JointFrame("jib", "j3", 1, (g.boom_length_m, 0.0, 0.0), rot_y(-JIB_ANGLE_AT_ZERO_RAD), "RevoluteY",
-                   (0, -1, 0), -1.0),
-        JointFrame("extension", "j4", 2, (g.telescope_retracted_m, 0.0, 0.0), eye, "PrismaticX", (1, 0, 0), 1.0),
-        JointFrame("hook", "j5", 3, (0.0, 0.0, 0.0), eye, "RevoluteY", (0, -1, 0), -1.0),
-        JointFrame("rotator", "j6", 4, (0.0, 0.0, -g.hook_link_m), eye, "RevoluteX", (1, 0, 0), 1.0),
-        JointFrame("grapple", "j7", 5, (0.0, 0.0, -g.rotator_link_m), eye, "RevoluteZ", (0, 0, 1), 1.0),
-        JointFrame("jaw_left", "j8", 6, (0.0, g.jaw_pivot_half_spacing_m, -g.jaw_pivot_drop_m), eye, "RevoluteX",
-                   (-1, 0, 0), -1.0),
-        JointFrame("jaw_right", "j9", 6, (0.0, -g.jaw_pivot_half_spacing_m, -g.jaw_pivot_drop_m), eye,
-                   "RevoluteX", (1, 0, 0), 1.0),
-    )
-
-
-_AXIS_INDEX_SIGN: dict[tuple, tuple[int, float]] = {}
-
-
-def _axis_rotation(axis: tuple[float, float, float], angle: float) -> np.ndarray:
-    key = tuple(float(a) for a in axis)
-    hit = _AXIS_INDEX_SIGN.get(key)
-    if hit is None:
-        ax = int(np.argmax(np.abs(key)))
-        hit = _AXIS_INDEX_SIGN[key] = (ax, float(np.sign(key[ax])))
-    return (rot_x, rot_y, rot_z)[hit[0]](angle * hit[1])
-
-
 def forward_kinematics(frames: tuple[JointFrame, ...], q: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
     """World (R, p) of each link frame for joint values q (9, spec convention) — numpy mirror of the tree, used for
     cylinder geometry, gravity loads and contact flags (the tests check it against Exudyn and MuJoCo)."""
@@ -172,7 +101,7 @@ def forward_kinematics(frames: tuple[JointFrame, ...], q: np.ndarray) -> list[tu
         if f.prismatic:
             p = p + r @ (np.asarray(f.axis, dtype=float) * q[i])
         else:
-            r = r @ _axis_rotation(f.axis, q[i])
+            r = r @ axis_rotation(f.axis, q[i])
         out.append((r, p))
     return out
 
@@ -248,6 +177,10 @@ class ContactConfig:
     penalty: PenaltyContactConfig = field(default_factory=PenaltyContactConfig)
 
 
+#: The Exudyn step = co-simulation coupling step, s (ExudynModelConfig.step_s, ActuationConfig.coupling_step_s).
+EXUDYN_STEP_S = 2.0e-3
+
+
 @dataclass(frozen=True)
 class ExudynModelConfig:
     """Solver and model settings.
@@ -256,7 +189,7 @@ class ExudynModelConfig:
     passive_limit_stiffness / _damping: penalty stop of j5/j6 (N·m/rad, N·m·s/rad).
     """
 
-    step_s: float = 1.0e-3
+    step_s: float = EXUDYN_STEP_S
     spectral_radius: float = 0.8
     newton_tolerance: float = 1e-6
     contact: ContactConfig = field(default_factory=ContactConfig)

@@ -64,6 +64,9 @@ class ExudynSimConfig:
     def __post_init__(self) -> None:
         if self.hot_path not in HOT_PATHS:
             raise ValueError(f"unknown hot_path {self.hot_path!r}; choose one of {HOT_PATHS}")
+        if self.actuation.coupling_step_s != self.model.step_s:
+            raise ValueError(f"the Exudyn step is the coupling step: model.step_s = {self.model.step_s} s but "
+                             f"actuation.coupling_step_s = {self.actuation.coupling_step_s} s; give both the same")
 
 
 class ExudynWorld:

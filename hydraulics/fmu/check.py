@@ -1,8 +1,9 @@
-"""``python -m hydraulics.fmu check MAP.toml``: every FMU of a mapping on its own, beside the model actuator.
+"""``check MAP.toml`` (the crane's: ``python -m fidelity.crane_fmu check MAP.toml``): every FMU of a mapping on its
+own, beside the model actuator of a machine's sized drive.
 
 Validates every FMU of the mapping (a machine mapping or a single-FMU file; archive, platform binary, variables,
 units) before any instantiation, then per function: the FMU and the model actuator of that function
-(``hydraulics.forwarder`` sizing) each start at rest against the same static load (``--load-fraction`` of the
+(the machine's :class:`hydraulics.sizing.SizedDrive`) each start at rest against the same static load (``--load-fraction`` of the
 function's worst-case load, at mid-stroke / mid-range; the FMU through ``[state]`` or by settling), then drive a
 virtual mass (hydraulic natural frequency of the model actuator ≈ 4 Hz) through a valve step of ``--valve-step``.
 Printed side by side: holding force and pressures, speed and loaded-chamber pressure while moving (mean over the
@@ -22,12 +23,13 @@ import argparse
 import math
 import sys
 import warnings
+from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 
 from ..actuator import HydraulicActuator, ModelCylinderActuator, ModelMotorActuator
-from ..components import CylinderConfig, MotorConfig
-from ..forwarder import FORWARDER_SUPPLY, forwarder_actuator_configs
+from ..components import CylinderConfig, MotorConfig, SupplyConfig
 from ..fmus.build import BuildError, build_fmu, fmu_filename
+from ..sizing import SizedDrive
 from .actuator import FmuActuator
 from .errors import FmuError
 from .mapping import FmuMapping, load_machine_mapping
@@ -125,26 +127,26 @@ def _ratio(a: float | None, b: float | None) -> float | None:
     return abs(a) / abs(b)
 
 
-def check_function(name: str, mapping: FmuMapping, model_description, load_fraction: float = 0.5,
-                   valve_step: float = 0.4, dt: float = 1e-3, duration_s: float = 0.8) -> FunctionCheck:
-    """Run the check of one function (see module docstring)."""
-    rows = {req.name: (req, row, cfg) for req, row, cfg in forwarder_actuator_configs(FORWARDER_SUPPLY)}
-    req, row, cfg = rows[name]
+def check_function(name: str, mapping: FmuMapping, model_description, drives: Mapping[str, SizedDrive],
+                   supply: SupplyConfig, load_fraction: float = 0.5, valve_step: float = 0.4, dt: float = 1e-3,
+                   duration_s: float = 0.8) -> FunctionCheck:
+    """Run the check of function ``name`` (see module docstring) against ``drives[name]`` on ``supply``."""
+    row, cfg = drives[name].row, drives[name].config
     rotary = isinstance(cfg, MotorConfig)
     load = load_fraction * row.required_force
     position = 0.0 if rotary else 0.5 * cfg.stroke_m
-    model = ModelMotorActuator(cfg, FORWARDER_SUPPLY) if rotary else ModelCylinderActuator(cfg, FORWARDER_SUPPLY)
+    model = ModelMotorActuator(cfg, supply) if rotary else ModelCylinderActuator(cfg, supply)
     model.reset(model.equilibrium_state(load, position))
     mass = _virtual_mass(cfg, position)
     model_result = _drive(model, load, position, mass, valve_step, dt, duration_s, "equilibrium")
     params = None
     if mapping.sizing == "host":
-        params = reference_cylinder_parameters(cfg, FORWARDER_SUPPLY)
+        params = reference_cylinder_parameters(cfg, supply)
         mapping = replace(mapping, geometry={"bore_m": cfg.bore_m, "rod_m": cfg.rod_m})
     with FmuActuator(mapping, parameters=params, instance_name=f"{name}_check",
                      model_description=model_description) as fmu:
-        fmu.supply_pressure_pa = FORWARDER_SUPPLY.system_pressure_pa
-        fmu.tank_pressure_pa = FORWARDER_SUPPLY.tank_pressure_pa
+        fmu.supply_pressure_pa = supply.system_pressure_pa
+        fmu.tank_pressure_pa = supply.tank_pressure_pa
         settled = fmu.initialize_at_rest(load, position)
         how = ("equilibrium from [state]" if settled is None else
                f"settled in {settled.settle_time_s:.3g} s, residual {settled.residual:.3g} "
@@ -222,8 +224,10 @@ def _build_reference(machine) -> None:
             build_fmu(default, fmi_version=2 if path.name == fmu_filename(2) else 3)
 
 
-def main(argv: list[str] | None = None) -> int:
-    ap = _Parser(prog="python -m hydraulics.fmu", description="Check hydraulic FMUs and their mapping.")
+def main(argv: list[str] | None, drives: Mapping[str, SizedDrive], supply: SupplyConfig,
+         prog: str | None = None) -> int:
+    """The ``check`` command line against the machine's sized ``drives`` on ``supply``."""
+    ap = _Parser(prog=prog, description="Check hydraulic FMUs and their mapping.")
     sub = ap.add_subparsers(dest="command", required=True, parser_class=_Parser)
     c = sub.add_parser("check", help="validate every FMU of MAP.toml, then a valve step per function beside the "
                                      "model actuator")
@@ -249,8 +253,8 @@ def main(argv: list[str] | None = None) -> int:
     for name, mapping in machine:
         print()
         try:
-            check = check_function(name, mapping, validation.model_descriptions[name], args.load_fraction,
-                                   args.valve_step)
+            check = check_function(name, mapping, validation.model_descriptions[name], drives, supply,
+                                   args.load_fraction, args.valve_step)
         except FmuError as exc:  # the FMU failed while running: a flag of this function
             print(f"{name}: FLAG the FMU failed during the check: {' '.join(str(exc).split())}")
             flagged.append(name)

@@ -1,7 +1,7 @@
 """The whole hydraulic circuit as a co-simulation FMU (FMI 2.0 / 3.0, through fmpy), behind the interface of
 :class:`hydraulics.circuit.HydraulicCircuit`.
 
-The reference circuit FMU (``python -m hydraulics.fmus.build --circuit``; sources in
+The reference circuit FMU (``python -m fidelity.crane_fmu build-circuit``; sources in
 ``hydraulics/fmus/hydraulic_circuit/``) is the hydraulic core's circuit step compiled into an FMU: n functions on one
 load-sensing pump, with the flow sharing and compensator throttling of the model circuit. Its variables are named
 after the core's layout (:mod:`hydraulics.fmus.circuit_variables`): per function ``<f>.<parameter field>``,
@@ -111,8 +111,8 @@ class FmuCircuit(Restartable):
                 var = by_name.get(name)
                 if var is None:
                     raise FmuError(f"{self.fmu_path}: circuit FMU variable {name!r} is missing (the FMU does not "
-                                   "match this hydraulic core's layout; rebuild it: python -m hydraulics.fmus.build "
-                                   "--circuit)")
+                                   "match this hydraulic core's layout; rebuild it, for the crane: python -m "
+                                   "fidelity.crane_fmu build-circuit)")
                 if var.causality != causality or var.type not in _REAL:
                     raise FmuError(f"{self.fmu_path}: circuit FMU variable {name!r} has causality "
                                    f"{var.causality!r} and type {var.type}, expected {causality!r} Real/Float64")

@@ -24,7 +24,7 @@ import tomllib
 from dataclasses import dataclass, field, replace
 from typing import Any
 
-from ..forwarder import JOINT_REQUIREMENTS
+from ..crane_functions import FUNCTION_KINDS, FUNCTIONS
 from ..units import DIMENSIONLESS, Dimension, UnitError, parse_unit
 from .errors import FmuError
 
@@ -116,9 +116,6 @@ _ORDERED = (("rod_m", "bore_m", True), ("area_b_m2", "area_a_m2", False),
 #: "mapping": the FMU's parameters are the mapping's; "host": the host also sets the function's sizing under the
 #: reference FMU's parameter names (:func:`hydraulics.fmu.reference_cylinder_parameters`).
 SIZINGS = ("mapping", "host")
-#: The crane's hydraulic functions and the kind of actuator each one is (``hydraulics.forwarder``).
-FUNCTION_KINDS: dict[str, str] = {r.name: r.kind for r in JOINT_REQUIREMENTS}
-FUNCTIONS = tuple(FUNCTION_KINDS)
 
 _SINGLE_SECTIONS = ("fmu", "inputs", "outputs", "parameters", "state", "geometry")
 _FUNCTION_KEYS = ("fmu", "kind", "sizing", "mapping", "inputs", "outputs", "parameters", "state", "geometry")

@@ -7,6 +7,7 @@ import pathlib
 from dataclasses import dataclass, replace
 from typing import Any
 
+from ..circuit import HydraulicCircuit
 from ..fmus.build import build_circuit_fmu, build_fmu, fmu_filename
 from .mapping import MachineMapping
 from .reference import REFERENCE_BUILD_DIR
@@ -36,9 +37,10 @@ class FmuPlan:
         return not self.no_energy
 
 
-def reference_circuit_fmu() -> pathlib.Path:
-    """The reference circuit FMU, built on demand into ``hydraulics/fmus/build/`` (cached by source hash)."""
-    return pathlib.Path(build_circuit_fmu(REFERENCE_BUILD_DIR))
+def reference_circuit_fmu(circuit: HydraulicCircuit) -> pathlib.Path:
+    """The reference circuit FMU with ``circuit``'s functions, parameter rows and reset state as start values, built
+    on demand into ``hydraulics/fmus/build/`` (cached by source hash and table)."""
+    return pathlib.Path(build_circuit_fmu(REFERENCE_BUILD_DIR, circuit))
 
 
 def _reference_build(path: pathlib.Path) -> pathlib.Path:

@@ -5,9 +5,10 @@ from __future__ import annotations
 
 import pathlib
 
-from ..components import CylinderConfig, SupplyConfig
+from ..components import CylinderConfig, SupplyConfig, ValveConfig
 
-__all__ = ["REFERENCE_BUILD_DIR", "REFERENCE_MAPPING", "REFERENCE_MACHINE_MAPPING", "reference_cylinder_parameters"]
+__all__ = ["REFERENCE_BUILD_DIR", "REFERENCE_MAPPING", "REFERENCE_MACHINE_MAPPING", "REFERENCE_PARAMETER_NAMES",
+           "reference_cylinder_parameters"]
 
 _FMUS = pathlib.Path(__file__).resolve().parent.parent / "fmus"
 #: The single-FMU mapping of the reference cylinder FMU.
@@ -41,3 +42,9 @@ def reference_cylinder_parameters(cfg: CylinderConfig, supply: SupplyConfig) -> 
         "tank_pressure_pa": supply.tank_pressure_pa, "max_substep_s": cfg.max_substep_s,
         "newton_iterations": float(cfg.newton_iterations),
     }
+
+
+#: The parameter names :func:`reference_cylinder_parameters` sets, the same for every config (read off an arbitrary
+#: valid one).
+REFERENCE_PARAMETER_NAMES: tuple[str, ...] = tuple(reference_cylinder_parameters(
+    CylinderConfig(bore_m=0.1, rod_m=0.05, stroke_m=1.0, valve=ValveConfig(rated_flow_m3_s=1.0e-3)), SupplyConfig()))

@@ -20,11 +20,10 @@ from typing import Any
 
 from fmpy import read_model_description
 
-from ..forwarder import FORWARDER_SUPPLY, forwarder_actuator_configs
 from ..units import UnitError, check_unit, declared_unit
 from .errors import FmuError, FmuUnitWarning
 from .mapping import FmuMapping, MachineMapping, expected_dimension
-from .reference import reference_cylinder_parameters
+from .reference import REFERENCE_PARAMETER_NAMES
 
 __all__ = ["validate_fmu", "check_mapping", "validate_machine_mapping", "MachineValidation", "host_parameter_names"]
 
@@ -129,9 +128,7 @@ def check_mapping(md, mapping: FmuMapping, fmu_path: str | os.PathLike) -> list[
 
 def host_parameter_names(mapping: FmuMapping) -> tuple[str, ...]:
     """The parameter names a host with ``sizing = "host"`` sets (the reference cylinder FMU's sizing parameters)."""
-    cfgs = {req.name: cfg for req, _, cfg in forwarder_actuator_configs()}
-    cfg = cfgs.get(mapping.function) or cfgs["boom_lift"]
-    return tuple(reference_cylinder_parameters(cfg, FORWARDER_SUPPLY))
+    return REFERENCE_PARAMETER_NAMES
 
 
 def _warn(undeclared: list[str], where: str) -> None:

@@ -4,8 +4,9 @@ Usage::
 
     python -m hydraulics.fmus.build --out DIR                             # DIR/hydraulic_cylinder.fmu (FMI 2.0)
     python -m hydraulics.fmus.build --out DIR --fmi-version 3             # DIR/hydraulic_cylinder_fmi3.fmu
-    python -m hydraulics.fmus.build --circuit --out DIR                   # DIR/hydraulic_circuit.fmu (FMI 2.0)
-    python -m hydraulics.fmus.build --circuit --out DIR --fmi-version 3   # DIR/hydraulic_circuit_fmi3.fmu
+
+The circuit FMU is built for a given circuit (:func:`build_circuit_fmu`; the crane's: ``python -m fidelity.crane_fmu
+build-circuit``).
 
 Every FMU compiles the hydraulic core (``hydraulics/_core/core.c``, the one implementation of the model) and an
 instance logic with the FMI entry points of ``hydraulic_cylinder/`` (``hydraulic_cylinder.c`` for FMI 2.0,
@@ -14,11 +15,11 @@ identical.  The FMU's ``sources/`` folder holds every file it was compiled from.
 
 * Cylinder (``hydraulic_cylinder/cylinder_instance.h``): one valve-controlled cylinder on its own pump; the
   variable table ``VARIABLES`` below generates ``modelDescription.xml`` and the C header ``variables.h``.
-* Circuit (``hydraulic_circuit/circuit_instance.h``): the forwarder's six functions (slew, boom_lift, jib_tilt,
-  telescope, rotator, grapple; :func:`hydraulics.forwarder.build_forwarder_circuit`) on one load-sensing pump,
-  one call of the core's ``hc_circuit_step`` per step.  Its variable table is generated from the core's layout
-  (:mod:`hydraulics.fmus.circuit_variables`), with the forwarder's parameter rows and reset state as start
-  values, and generates ``modelDescription.xml`` and ``circuit_variables.h``.
+* Circuit (``hydraulic_circuit/circuit_instance.h``): the functions of a model circuit (the crane's six: slew,
+  boom_lift, jib_tilt, telescope, rotator, grapple; :func:`fidelity.crane_drives.crane_model_circuit`) on one
+  load-sensing pump, one call of the core's ``hc_circuit_step`` per step.  Its variable table is generated from the
+  core's layout (:mod:`hydraulics.fmus.circuit_variables`), with that circuit's parameter rows and reset state as
+  start values, and generates ``modelDescription.xml`` and ``circuit_variables.h``.
 
 The build is idempotent: if DIR already holds an FMU built from the same sources and table (hash in the GUID /
 instantiationToken), nothing is recompiled; a new FMU replaces the old one atomically (temporary file + rename in
@@ -43,7 +44,7 @@ import numpy as np
 
 from .._core.binding import CORE_HEADER, CORE_SOURCE, layout
 from ..components import EndStopConfig, FluidConfig, FrictionConfig, SupplyConfig, ValveConfig
-from ..forwarder import build_forwarder_circuit
+from ..circuit import HydraulicCircuit
 from .circuit_variables import CIRCUIT_FIELDS, CircuitTable, circuit_table
 from .circuit_variables import model_description_xml as circuit_model_description_xml
 from .circuit_variables import variables_header as circuit_variables_header
@@ -370,10 +371,9 @@ def circuit_fmu_filename(fmi_version: int = 2) -> str:
     return _CIRCUIT_FLAVOURS[_check_version(fmi_version)][0]
 
 
-def forwarder_circuit_table() -> CircuitTable:
-    """The circuit FMU's variable table: the core's layout with the forwarder circuit's parameter rows, reset
-    state and supply as start values (:func:`hydraulics.forwarder.build_forwarder_circuit`)."""
-    circuit = build_forwarder_circuit()
+def circuit_fmu_table(circuit: HydraulicCircuit) -> CircuitTable:
+    """The circuit FMU's variable table: the core's layout with ``circuit``'s names, parameter rows, reset state and
+    supply as start values."""
     core = circuit.core
     return circuit_table(layout(), circuit.names, core.params, np.stack(core.states),
                          {f: getattr(core.struct, f) for f in CIRCUIT_FIELDS})
@@ -386,9 +386,8 @@ def _circuit_sources(fmi_version: int) -> list[pathlib.Path]:
             CORE_HEADER]
 
 
-def circuit_guid(fmi_version: int = 2, table: CircuitTable | None = None) -> str:
+def circuit_guid(table: CircuitTable, fmi_version: int = 2) -> str:
     """GUID / instantiationToken of the circuit FMU: a hash of its sources, its variable table and the version."""
-    table = table or forwarder_circuit_table()
     h = hashlib.sha256(f"circuit-fmi{fmi_version}".encode())
     for p in _circuit_sources(fmi_version):
         h.update(p.name.encode() + b"\0" + p.read_bytes())
@@ -397,15 +396,16 @@ def circuit_guid(fmi_version: int = 2, table: CircuitTable | None = None) -> str
     return "{%s-%s-%s-%s-%s}" % (d[:8], d[8:12], d[12:16], d[16:20], d[20:32])
 
 
-def build_circuit_fmu(out_dir: str | pathlib.Path, force: bool = False, cc: str | None = None,
-                      fmi_version: int = 2) -> pathlib.Path:
-    """Compile and zip the circuit FMU into ``out_dir``; returns its path (``hydraulic_circuit.fmu``, FMI 2.0,
+def build_circuit_fmu(out_dir: str | pathlib.Path, circuit: HydraulicCircuit, force: bool = False,
+                      cc: str | None = None, fmi_version: int = 2) -> pathlib.Path:
+    """Compile and zip the circuit FMU of ``circuit`` (:func:`circuit_fmu_table`) into ``out_dir``; returns its path
+    (``hydraulic_circuit.fmu``, FMI 2.0,
     binaries/linux64, or ``hydraulic_circuit_fmi3.fmu``, FMI 3.0, binaries/x86_64-linux)."""
     fmu_name, c_file, _, _ = _CIRCUIT_FLAVOURS[_check_version(fmi_version)]
     plat = _FLAVOURS[fmi_version][3]
     fmu = pathlib.Path(out_dir) / fmu_name
-    table = forwarder_circuit_table()
-    g = circuit_guid(fmi_version, table)
+    table = circuit_fmu_table(circuit)
+    g = circuit_guid(table, fmi_version)
     if not force and _cached(fmu, g):
         return fmu
     return _compile_and_zip(fmu, CIRCUIT_DIR / c_file, [CIRCUIT_DIR, SRC_DIR, CORE_SOURCE.parent],
@@ -414,20 +414,26 @@ def build_circuit_fmu(out_dir: str | pathlib.Path, force: bool = False, cc: str 
                             _circuit_sources(fmi_version), plat, CIRCUIT_IDENTIFIER, cc)
 
 
-def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0],
+def main(argv: list[str] | None = None, circuit: HydraulicCircuit | None = None,
+         prog: str | None = None) -> int:
+    """The build command line; ``circuit``: the model circuit whose circuit FMU ``--circuit`` builds (None: no
+    ``--circuit`` option, the cylinder FMU only)."""
+    ap = argparse.ArgumentParser(prog=prog, description=__doc__.splitlines()[0],
                                  formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     ap.add_argument("--out", default=str(pathlib.Path(__file__).resolve().parent / "build"), help="output folder")
-    ap.add_argument("--circuit", action="store_true",
-                    help="build the circuit FMU (the forwarder's six functions on one pump) instead of the cylinder")
+    if circuit is not None:
+        ap.add_argument("--circuit", action="store_true",
+                        help="build the circuit FMU (the crane's six functions on one pump) instead of the cylinder")
     ap.add_argument("--force", action="store_true", help="rebuild even if up to date")
     ap.add_argument("--fmi-version", type=int, choices=FMI_VERSIONS, default=2,
                     help="FMI version: 2 -> hydraulic_cylinder.fmu / hydraulic_circuit.fmu, "
                          "3 -> hydraulic_cylinder_fmi3.fmu / hydraulic_circuit_fmi3.fmu")
     args = ap.parse_args(argv)
-    build = build_circuit_fmu if args.circuit else build_fmu
     try:
-        path = build(args.out, force=args.force, fmi_version=args.fmi_version)
+        if getattr(args, "circuit", False):
+            path = build_circuit_fmu(args.out, circuit, force=args.force, fmi_version=args.fmi_version)
+        else:
+            path = build_fmu(args.out, force=args.force, fmi_version=args.fmi_version)
     except (BuildError, OSError) as exc:
         raise SystemExit(f"error: {exc}") from exc
     print(path)

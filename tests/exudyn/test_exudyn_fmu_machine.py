@@ -23,10 +23,10 @@ from fidelity.exudyn.actuation import ActuationConfig, ActuationError, check_act
 from fidelity.exudyn.env import ExudynVecEnv, make_sim_config, run_oracle
 from fidelity.exudyn.model import ContactConfig, ExudynModelConfig
 from fidelity.exudyn.sim import ExudynSimConfig, ExudynWorld
+from fidelity.spec import CRANE_SUPPLY as FORWARDER_SUPPLY
 from fidelity.spec import DEFAULT_SPEC
 from fidelity.task import TaskConfig
 from hydraulics.fmu import FmuActuator, FmuError
-from hydraulics.forwarder import FORWARDER_SUPPLY
 from transfer.evaluation import run_episodes
 from transfer.report import _fmt
 

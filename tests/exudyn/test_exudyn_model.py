@@ -10,17 +10,16 @@ import pytest
 
 from fidelity.backend import ModelIndex
 from fidelity.exudyn.actuation import ActuationConfig, ActuationError, CylinderKinematics
-from fidelity.exudyn.model import ContactConfig, ExudynForwarderModel, ExudynModelConfig, joint_frames
+from fidelity.exudyn.model import EXUDYN_STEP_S, ContactConfig, ExudynForwarderModel, ExudynModelConfig, joint_frames
 from fidelity.exudyn.sim import ExudynSimConfig, ExudynWorld
+from fidelity.kinematics import cylinder_length_m
 from fidelity.lowfi import mjcf
-from fidelity.spec import DEFAULT_SPEC, cylinder_length_m
+from fidelity.spec import BOOM_ELEVATION_AT_ZERO_RAD, DEFAULT_SPEC, JIB_ANGLE_AT_ZERO_RAD
 
 SPEC = DEFAULT_SPEC
 
 
 def _hanging(q: np.ndarray) -> np.ndarray:
-    from fidelity.spec import BOOM_ELEVATION_AT_ZERO_RAD, JIB_ANGLE_AT_ZERO_RAD
-
     q = q.copy()
     q[4] = -(BOOM_ELEVATION_AT_ZERO_RAD + JIB_ANGLE_AT_ZERO_RAD + q[1] + q[2])
     q[5] = 0.0
@@ -49,13 +48,26 @@ def test_grapple_fk_matches_mujoco_within_1mm():
     assert worst_r < 1e-4
 
 
+def _plane_length(mount, q: float) -> float:
+    """Independent check: the bushing distance in the crane plane (x, z) from the spec's geometry."""
+    g = SPEC.geometry
+    if mount.joint == "j2":
+        pivot, ang = np.array([g.pillar_offset_m, g.pillar_height_m]), BOOM_ELEVATION_AT_ZERO_RAD + q
+    else:
+        pivot, ang = np.array([g.boom_length_m, 0.0]), JIB_ANGLE_AT_ZERO_RAD + q
+    a = np.array([mount.base_point_m[0], mount.base_point_m[2]]) - pivot
+    c, s = math.cos(ang), math.sin(ang)
+    bx, bz = mount.rod_point_m[0], mount.rod_point_m[2]
+    return float(np.linalg.norm(np.array([c * bx - s * bz, s * bx + c * bz]) - a))
+
+
 def test_cylinder_closed_loop_geometry_matches_spec_and_is_consistent():
     frames = joint_frames(SPEC)
     for mount in (SPEC.lift_cylinder, SPEC.tilt_cylinder):
         kin = CylinderKinematics(frames, mount)
         for q in np.linspace(SPEC.joint(mount.joint).lower, SPEC.joint(mount.joint).upper, 7):
             length, arm = kin.length(q)
-            assert length == pytest.approx(cylinder_length_m(SPEC, mount, q), abs=1e-12)
+            assert length == pytest.approx(_plane_length(mount, q), abs=1e-12) == cylinder_length_m(SPEC, mount, q)
             num = (kin.length(q + 1e-6)[0] - kin.length(q - 1e-6)[0]) / 2e-6
             assert arm == pytest.approx(num, rel=1e-5)
     # the moment arm varies with the angle, as on the real crane
@@ -153,3 +165,13 @@ def test_reachable_range_and_bad_backend_are_clear_errors():
     with pytest.raises(ActuationError, match="back-end"):
         ActuationConfig(backend="magic")
     assert math.isfinite(hi)
+
+
+def test_exudyn_step_is_defined_once_and_disagreeing_steps_are_refused():
+    """The model's step and the actuation's coupling step default to the one Exudyn step (the default command
+    lines' 2 ms); a sim config with two different steps is refused."""
+    cfg = ExudynSimConfig()
+    assert cfg.model.step_s == cfg.actuation.coupling_step_s == EXUDYN_STEP_S == 2.0e-3
+    with pytest.raises(ValueError, match="the Exudyn step is the coupling step"):
+        ExudynSimConfig(model=ExudynModelConfig(step_s=1e-3))
+    ExudynSimConfig(model=ExudynModelConfig(step_s=1e-3), actuation=ActuationConfig(coupling_step_s=1e-3))

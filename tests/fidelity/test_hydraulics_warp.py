@@ -11,9 +11,11 @@ import math
 import numpy as np
 import pytest
 
+from fidelity.crane_drives import crane_model_circuit
 from fidelity.lowfi.hydraulics.core import WarpCircuit
+from fidelity.spec import CRANE_SUPPLY as FORWARDER_SUPPLY
+from fidelity.spec import DEFAULT_SPEC
 from hydraulics._core.binding import layout
-from hydraulics.forwarder import FORWARDER_SUPPLY, build_forwarder_circuit
 from tests.hydraulics.test_core_reference import _floor, _script
 
 WORLDS = 4
@@ -31,7 +33,7 @@ def _worlds():
     rng = np.random.default_rng(7)
     circuits, inputs = [], []
     for w in range(WORLDS):
-        circ = build_forwarder_circuit()
+        circ = crane_model_circuit(DEFAULT_SPEC)
         for a, load in zip(circ.actuators, (300.0, 2.0e4, -4.0e3, 1.5e3, 20.0, 1.0e3)):
             a.reset(a.equilibrium_state(load * (1 + 0.3 * w), 0.0 if a.rotary else 0.25 + 0.02 * w))
         u, pos, vel = _script(STEPS + 40 * w, DT_S, seed=w)
@@ -167,7 +169,7 @@ def test_a_world_with_a_non_finite_input_is_rejected_alone():
 
 
 def test_bad_construction_is_refused():
-    circ = build_forwarder_circuit()
+    circ = crane_model_circuit(DEFAULT_SPEC)
     with pytest.raises(ValueError, match="core parameter rows"):
         WarpCircuit(circ.core.params[:, :5], None, 2)
     with pytest.raises(ValueError, match="num_worlds"):

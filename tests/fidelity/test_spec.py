@@ -73,7 +73,7 @@ def test_log_that_does_not_fit_is_rejected():
 
 
 def test_cylinder_mounts_have_positive_stroke():
-    from fidelity.spec import cylinder_length_m
+    from fidelity.kinematics import cylinder_length_m
 
     for mount in (DEFAULT_SPEC.lift_cylinder, DEFAULT_SPEC.tilt_cylinder):
         j = DEFAULT_SPEC.joint(mount.joint)

@@ -7,6 +7,14 @@ import math
 import numpy as np
 import pytest
 
+from fidelity.crane_drives import (
+    crane_model_actuators,
+    crane_model_circuit,
+    crane_sizing,
+    crane_sizing_table,
+    drive_requirements,
+)
+from fidelity.spec import CRANE_SUPPLY, DEFAULT_SPEC
 from hydraulics import (
     CylinderConfig,
     FluidConfig,
@@ -21,15 +29,8 @@ from hydraulics import (
 )
 from hydraulics.circuit import HydraulicCircuit
 from hydraulics.components import orifice_flow_derivative, valve_flow_coefficient
-from hydraulics.forwarder import (
-    FORWARDER_SUPPLY,
-    ISO3320_BORES_M,
-    JOINT_REQUIREMENTS,
-    build_forwarder_actuators,
-    build_forwarder_circuit,
-    forwarder_sizing,
-    sizing_table_markdown,
-)
+from hydraulics.crane_functions import FUNCTION_KINDS
+from hydraulics.sizing import ISO3320_BORES_M
 
 
 def test_orifice_turbulent_and_laminar_limits():
@@ -148,46 +149,47 @@ def test_unsaturated_pump_pressure_is_load_plus_margin():
 
 
 def test_forwarder_sizing_table():
-    rows = forwarder_sizing()
-    assert [r.name for r in rows] == [r.name for r in JOINT_REQUIREMENTS]
-    p_sys = FORWARDER_SUPPLY.system_pressure_pa
-    for req, row in zip(JOINT_REQUIREMENTS, rows):
+    rows = [s.row for s in crane_sizing(DEFAULT_SPEC).values()]
+    reqs = drive_requirements(DEFAULT_SPEC)
+    assert [r.name for r in rows] == [r.name for r in reqs] == list(FUNCTION_KINDS)
+    p_sys = CRANE_SUPPLY.system_pressure_pa
+    for req, row in zip(reqs, rows):
         assert row.static_pressure_pa <= 0.8 * p_sys
         if row.kind == "cylinder":
             assert any(abs(row.bore_m - b) < 1e-9 for b in ISO3320_BORES_M)
             aa = math.pi / 4 * row.bore_m**2
             ab = math.pi / 4 * (row.bore_m**2 - row.rod_m**2)
-            force = req.load / req.arm_m if req.arm_m else req.load
+            force = req.load / req.lever_m if req.lever_m else req.load
             assert row.static_pressure_pa == pytest.approx((force + 1e5 * ab) / aa)
             assert row.rated_flow_m3_s == pytest.approx(aa * row.actuator_speed)
-    table = sizing_table_markdown()
+    table = crane_sizing_table(DEFAULT_SPEC)
     for row in rows:
         assert row.name in table
 
 
 def test_forwarder_no_load_speed_matches_requirement(mass_load):
     """Full command, no load: each joint reaches its required speed (2 %), slowed only by seal friction."""
-    acts = build_forwarder_actuators()
-    for req, (name, act) in zip(JOINT_REQUIREMENTS, acts.items()):
+    acts = crane_model_actuators(DEFAULT_SPEC)
+    for req, (name, act) in zip(drive_requirements(DEFAULT_SPEC), acts.items()):
         if act.rotary:
             lo = act.config.angle_min_rad
             sim = mass_load(act, 5.0 if name == "rotator" else 2e3, position=lo + 0.05).run(1.0, 1.2, 1e-3)
             speed = np.mean([r[2] for r in sim.log[-400:]])  # average over several hydraulic periods
         else:
             sim = mass_load(act, 200.0, position=0.05 * act.config.stroke_m).run(1.0, 0.5, 1e-3)
-            k = (req.arm_m * req.stroke_rate_factor) if req.arm_m else 1.0
+            k = (req.lever_m * req.stroke_rate_factor) if req.lever_m else 1.0
             speed = np.mean([r[2] for r in sim.log[-100:]]) / k
         assert speed == pytest.approx(req.speed, rel=0.02), name
 
 
 def test_forwarder_circuit_closed_valves_hold_grapple(mass_load):
     """Grapple clamping at equilibrium with valves closed drifts < 5 mm in 5 s (leakage only)."""
-    act = build_forwarder_actuators()["grapple"]
+    act = crane_model_actuators(DEFAULT_SPEC)["grapple"]
     clamp = 30e3
     act.reset(act.equilibrium_state(clamp, 0.15))
     sim = mass_load(act, 300.0, load=clamp, position=0.15).run(0.0, 5.0, 5e-3)
     assert abs(sim.s - 0.15) < 5e-3
-    circ = build_forwarder_circuit()
+    circ = crane_model_circuit(DEFAULT_SPEC)
     assert circ.n == 6
 
 
@@ -196,4 +198,4 @@ def test_docs_show_current_sizing_table():
     readme = (pathlib.Path(__file__).resolve().parents[2] / "docs" / "hydraulics.md").read_text()
     start = readme.index("<!-- sizing-table:start -->") + len("<!-- sizing-table:start -->")
     end = readme.index("<!-- sizing-table:end -->")
-    assert readme[start:end].strip() == sizing_table_markdown().strip()
+    assert readme[start:end].strip() == crane_sizing_table(DEFAULT_SPEC).strip()

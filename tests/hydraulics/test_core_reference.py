@@ -15,7 +15,9 @@ from hydraulics._core import binding
 from hydraulics._core.binding import layout
 from hydraulics.circuit import HydraulicCircuit
 from hydraulics.components import end_stop_force, end_stop_slopes, stribeck_friction, stribeck_friction_slope
-from hydraulics.forwarder import FORWARDER_SUPPLY, build_forwarder_actuators
+from fidelity.crane_drives import crane_model_actuators
+from fidelity.spec import CRANE_SUPPLY as FORWARDER_SUPPLY
+from fidelity.spec import DEFAULT_SPEC
 from tests.hydraulics.reference_integrator import reference_circuit_step
 
 #: the oracle integrates the cavitation compliance (∫dp/β) by adaptive quadrature to 1e-13, the core by fixed
@@ -68,7 +70,7 @@ def _compare(core_row: dict, ref: dict, where: str) -> float:
 
 @pytest.mark.parametrize("seed", [0, 1])
 def test_forwarder_circuit_matches_reference_over_valve_sequence(seed):
-    acts = list(build_forwarder_actuators().values())
+    acts = list(crane_model_actuators(DEFAULT_SPEC).values())
     circ = HydraulicCircuit(acts, FORWARDER_SUPPLY)
     cfgs = [a.config for a in acts]
     for a in acts:
@@ -106,7 +108,7 @@ def test_friction_and_end_stop_slopes_are_the_derivatives_of_the_laws():
     """The slopes the implicit coupling uses (core outputs force_position_slope / force_velocity_slope) are the
     derivatives of the core's own friction and end-stop laws: central differences, in stick, Stribeck and sliding
     range, inside the cushion and beyond it, both stops."""
-    cfg = build_forwarder_actuators()["boom_lift"].config
+    cfg = crane_model_actuators(DEFAULT_SPEC)["boom_lift"].config
     fr, stop = cfg.friction, cfg.end_stop
     for v in (-0.3, -2e-3, -1e-4, 0.0, 3e-4, 4e-3, 0.05, 0.4):
         h = 1e-7 * max(abs(v), 1e-3)

@@ -13,8 +13,10 @@ import pytest
 from hydraulics._core.binding import layout
 from hydraulics.fmu import FmuError
 from hydraulics.fmu.circuit import FmuCircuit, circuit_variable_names
-from hydraulics.fmus.build import build_circuit_fmu, circuit_fmu_filename, circuit_guid, forwarder_circuit_table
-from hydraulics.forwarder import FORWARDER_SUPPLY, build_forwarder_circuit
+from fidelity.crane_drives import crane_model_circuit
+from fidelity.spec import CRANE_SUPPLY as FORWARDER_SUPPLY
+from fidelity.spec import DEFAULT_SPEC
+from hydraulics.fmus.build import build_circuit_fmu, circuit_fmu_filename, circuit_fmu_table, circuit_guid
 
 DT_S = 2.0e-3  # the Exudyn coupling step
 
@@ -23,7 +25,7 @@ DT_S = 2.0e-3  # the Exudyn coupling step
 def circuit_fmus(tmp_path_factory) -> dict[int, pathlib.Path]:
     """Both circuit FMUs, built once per test run (gcc)."""
     out = tmp_path_factory.mktemp("circuit_fmu")
-    return {v: build_circuit_fmu(out, fmi_version=v) for v in (2, 3)}
+    return {v: build_circuit_fmu(out, crane_model_circuit(DEFAULT_SPEC), fmi_version=v) for v in (2, 3)}
 
 
 def _rewrite(src: pathlib.Path, dst: pathlib.Path, edit=None, rename=None) -> pathlib.Path:
@@ -72,7 +74,7 @@ def _equal_outputs(a, b) -> None:
 def test_circuit_fmu_variables_follow_the_core_layout(circuit_fmus, tmp_path):
     from fmpy import read_model_description
 
-    native = build_forwarder_circuit()
+    native = crane_model_circuit(DEFAULT_SPEC)
     lay = layout()
     expected = circuit_variable_names(native.names)
     for version, path in circuit_fmus.items():
@@ -110,19 +112,20 @@ def test_circuit_fmu_variables_follow_the_core_layout(circuit_fmus, tmp_path):
                 "sources/circuit_variables.h"} <= names
         # idempotent: the same sources and table build nothing
         mtime = path.stat().st_mtime_ns
-        assert build_circuit_fmu(path.parent, fmi_version=version) == path and path.stat().st_mtime_ns == mtime
+        assert build_circuit_fmu(path.parent, crane_model_circuit(DEFAULT_SPEC), fmi_version=version) == path
+        assert path.stat().st_mtime_ns == mtime
     # the GUID follows the variable table (a changed start value is a new FMU)
-    table = forwarder_circuit_table()
+    table = circuit_fmu_table(crane_model_circuit(DEFAULT_SPEC))
     changed = dataclasses.replace(table, variables=(dataclasses.replace(table.variables[0], start=2.0),)
                                   + table.variables[1:])
-    assert circuit_guid(2, table) != circuit_guid(2, changed) and circuit_guid(2, table) != circuit_guid(3, table)
+    assert circuit_guid(table, 2) != circuit_guid(changed, 2) and circuit_guid(table, 2) != circuit_guid(table, 3)
 
 
 @pytest.mark.parametrize("version", [2, 3])
 def test_circuit_fmu_equals_the_model_circuit(circuit_fmus, version):
     """Same core, same parameters, same steps: the FMU's outputs and state are bit-identical to the model circuit's
     over a 2 s valve sequence with moving positions (flow sharing, relief and cavitation floor all reached)."""
-    native = build_forwarder_circuit()
+    native = crane_model_circuit(DEFAULT_SPEC)
     with FmuCircuit.from_circuit(native, circuit_fmus[version]) as fmu:
         assert fmu.names == native.names and _same_states(fmu.get_state(), native.get_state())
         scales, peak, energy_j = [], 0.0, 0.0
@@ -144,7 +147,7 @@ def test_circuit_fmu_equals_the_model_circuit(circuit_fmus, version):
 
 @pytest.mark.parametrize("version", [2, 3])
 def test_state_restore_replays_bit_for_bit(circuit_fmus, version):
-    native = build_forwarder_circuit()
+    native = crane_model_circuit(DEFAULT_SPEC)
     with FmuCircuit.from_circuit(native, circuit_fmus[version]) as fmu:
         for k in range(250):
             fmu.step(*_scripted_inputs(native, k * DT_S), DT_S)
@@ -165,7 +168,7 @@ def test_restart_point_repeats_a_step_bit_for_bit(circuit_fmus, version):
     """The coupling's corrector: save at a communication point (FMI state, saved in place at every step), step,
     restore, step again with other inputs, restore, and the first inputs give the first step's outputs exactly;
     the model circuit from the same state agrees. An FMU without canGetAndSetFMUstate says so."""
-    native = build_forwarder_circuit()
+    native = crane_model_circuit(DEFAULT_SPEC)
     with FmuCircuit.from_circuit(native, circuit_fmus[version]) as fmu:
         assert fmu.can_restart
         for k in range(200):
@@ -184,7 +187,7 @@ def test_restart_point_repeats_a_step_bit_for_bit(circuit_fmus, version):
 
 
 def test_equilibrium_initialization_as_the_model_circuit(circuit_fmus):
-    native = build_forwarder_circuit()
+    native = crane_model_circuit(DEFAULT_SPEC)
     loads = np.array([4.0e3, 60.0e3, -20.0e3, 3.0e3, -150.0, 4.0e3])  # N·m | N at each function
     lay = layout()
     p = native.core.params
@@ -209,7 +212,7 @@ def test_equilibrium_initialization_as_the_model_circuit(circuit_fmus):
 
 
 def test_bad_inputs_and_parameters_are_refused(circuit_fmus, capfd):
-    native = build_forwarder_circuit()
+    native = crane_model_circuit(DEFAULT_SPEC)
     with FmuCircuit.from_circuit(native, circuit_fmus[3]) as fmu:
         with pytest.raises(ValueError, match=r"valve commands must be in \[-1, 1\]"):
             fmu.step(np.full(6, 2.0), np.zeros(6), np.zeros(6), DT_S)
@@ -228,7 +231,7 @@ def test_bad_fmus_are_refused_with_one_line(circuit_fmus, tmp_path):
     missing = _rewrite(src, tmp_path / "missing.fmu", edit=lambda x: x.replace('name="grapple.force"',
                                                                               'name="grapple.force_kn"'))
     wrong_platform = _rewrite(src, tmp_path / "win.fmu", rename=("binaries/linux64/", "binaries/win64/"))
-    vr = forwarder_circuit_table().variables
+    vr = circuit_fmu_table(crane_model_circuit(DEFAULT_SPEC)).variables
     i = next(k for k, v in enumerate(vr) if v.name == "grapple.velocity")
     causality = _rewrite(src, tmp_path / "causality.fmu", edit=lambda x: x.replace(
         f'name="grapple.velocity" valueReference="{i}" description="{vr[i].description}" causality="input" '

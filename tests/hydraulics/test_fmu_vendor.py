@@ -1,6 +1,6 @@
 """Third-party-style FMUs (vendor_fmus/: other names and units, FMI 2.0 and 3.0, no state parameters, a motor)
 through machine mappings and FmuActuator: SI numbers against hand calculations, settling, energy, the refusals
-with their messages, and ``python -m hydraulics.fmu check``."""
+with their messages, and ``python -m fidelity.crane_fmu check``."""
 
 from __future__ import annotations
 
@@ -17,7 +17,10 @@ from vendor_fmus import vendor
 from hydraulics import ActuatorState
 from hydraulics.fmu import (FmuActuator, FmuError, FmuUnitWarning, load_machine_mapping, load_mapping,
                             validate_machine_mapping)
-from hydraulics.fmu.check import check_function, main
+from fidelity.crane_drives import crane_sizing
+from fidelity.crane_fmu import main
+from fidelity.spec import CRANE_SUPPLY, DEFAULT_SPEC
+from hydraulics.fmu.check import check_function
 from hydraulics.fmu.mapping import FUNCTIONS
 
 HERE = pathlib.Path(__file__).resolve().parent
@@ -491,7 +494,8 @@ def test_reference_machine_check_equals_the_model(reference_fmu, tmp_path):
         validation = validate_machine_mapping(machine)
     assert validation.undeclared_units == {}
     mds = validation.model_descriptions
-    check = check_function("boom_lift", machine.functions["boom_lift"], mds["boom_lift"])
+    check = check_function("boom_lift", machine.functions["boom_lift"], mds["boom_lift"], crane_sizing(DEFAULT_SPEC),
+                           CRANE_SUPPLY)
     assert check.flags == []
     assert check.fmu.speed == pytest.approx(check.model.speed, rel=1e-9) and check.model.speed > 0.05
     assert check.fmu.loaded_pressure_pa == pytest.approx(check.model.loaded_pressure_pa, rel=1e-9)

@@ -42,19 +42,18 @@ import mujoco
 import numpy as np
 import warp as wp
 
-from fidelity.crane_drives import FUNCTIONS, crane_actuator_configs
+from fidelity.crane_drives import (FUNCTIONS, crane_actuator_configs, crane_supply, full_opening_speeds,
+                                   model_actuators)
 from fidelity.lowfi.hydraulics.core import PRECISIONS, WarpCircuit
 from fidelity.servo import FEEDFORWARD_GAIN, JAW_SYNC_DAMPING_NMS_RAD, JAW_SYNC_STIFFNESS_NM_RAD, SERVO_TIME_CONSTANTS_S
 from fidelity.spec import ACTIVE_JOINT_NAMES, ForwarderSpec
 from hydraulics._core.binding import layout
-from hydraulics.actuator import DEFAULT_BACK_PRESSURE_PA, ModelCylinderActuator, ModelMotorActuator
+from hydraulics.actuator import DEFAULT_BACK_PRESSURE_PA
 from hydraulics.circuit import HydraulicCircuit
-from hydraulics.components import CylinderConfig
-from hydraulics.forwarder import FORWARDER_SUPPLY
+from hydraulics.components import DEFAULT_SUBSTEP_S
 
 __all__ = ["FUNCTIONS", "HydraulicDriveConfig", "crane_circuit", "cylinder_geometry", "CraneHydraulics"]
 
-#: the six functions, in hydraulics.forwarder JOINT_REQUIREMENTS order
 #: passive joints of the crane (free in the linearised joint response)
 PASSIVE_JOINTS = ("j5", "j6")
 
@@ -76,7 +75,7 @@ class HydraulicDriveConfig:
 
     mechanics_substeps: int = 2
     circuit_substeps: int = 60
-    hydraulic_substep_s: float = 2.5e-4
+    hydraulic_substep_s: float = DEFAULT_SUBSTEP_S
     velocity_probe: float = 1.0e-3
     servo_time_constants_s: tuple[float, ...] = SERVO_TIME_CONSTANTS_S
     feedforward_gain: float = FEEDFORWARD_GAIN
@@ -108,9 +107,8 @@ def crane_circuit(spec: ForwarderSpec, hydraulic_substep_s: float) -> tuple[Hydr
     """The crane's circuit in the C core and the actuator configs by function
     (:func:`fidelity.crane_drives.crane_actuator_configs`, the ones the Exudyn back-end builds)."""
     cfgs = crane_actuator_configs(spec, hydraulic_substep_s)
-    models = [ModelCylinderActuator(cfgs[n], FORWARDER_SUPPLY) if isinstance(cfgs[n], CylinderConfig)
-              else ModelMotorActuator(cfgs[n], FORWARDER_SUPPLY) for n in FUNCTIONS]
-    return HydraulicCircuit(models, FORWARDER_SUPPLY, names=list(FUNCTIONS)), cfgs
+    supply = crane_supply(spec)
+    return HydraulicCircuit(list(model_actuators(cfgs, supply).values()), supply, names=list(cfgs)), cfgs
 
 
 def cylinder_geometry(mj_model: mujoco.MjModel, spec: ForwarderSpec) -> np.ndarray:
@@ -484,14 +482,7 @@ class CraneHydraulics:
         self.k = kernels(config.precision)
         sc = self.k.scalar
         self.scalar, self.m, self.d = sc, m, d
-        speed_ext, speed_ret = np.zeros(6), np.zeros(6)
-        for k, n in enumerate(FUNCTIONS):
-            c = cfgs[n]
-            q_rated = c.valve.rated_flow_m3_s
-            if isinstance(c, CylinderConfig):
-                speed_ext[k], speed_ret[k] = q_rated / c.area_a_m2, q_rated / c.area_b_m2
-            else:
-                speed_ext[k] = speed_ret[k] = q_rated / (c.displacement_m3_rad * c.gear_ratio)
+        speed_ext, speed_ret = full_opening_speeds(cfgs)
         self.speed_ext_m_s, self.speed_ret_m_s = speed_ext, speed_ret  # stroke m/s, or joint rad/s (motors)
         tc = config.servo_time_constants_s
         tau7 = np.array([tc[0], tc[1], tc[2], tc[3], tc[4], tc[5], tc[5]])
@@ -522,7 +513,7 @@ class CraneHydraulics:
             self.fresh = wp.ones(n, dtype=int)  # reset since the last step
             self.energy = wp.zeros(n, dtype=sc)  # pump energy of the last control period, J
             self.failed = wp.zeros(n, dtype=int)  # a circuit step was rejected since the last reset
-        self._prel = sc(FORWARDER_SUPPLY.relief_pressure_pa)
+        self._prel = sc(self.c_circuit.supply.relief_pressure_pa)
         self.probe = sc(config.velocity_probe)
 
     def pre_step(self, index: int, count: int) -> None:

@@ -1,0 +1,46 @@
+"""The crane's FMU tools: the hydraulics library's FMU check and circuit-FMU build on the crane's sized drives
+(:mod:`fidelity.crane_drives`; the library itself knows no machine).
+
+Usage::
+
+    python -m fidelity.crane_fmu check MAP.toml [--valve-step 0.4] [--load-fraction 0.5]   # hydraulics.fmu.check
+    python -m fidelity.crane_fmu build-circuit [--out DIR] [--fmi-version 3] [--force]       # the circuit FMU
+    python -m fidelity.crane_fmu sizing                                                      # the sizing table
+
+``check``: every FMU of the mapping beside the model actuator of its function (:mod:`hydraulics.fmu.check`; exit
+code 0 pass, 1 flags, 2 bad input). ``build-circuit``: the reference circuit FMU with the crane's six functions as
+start values (:func:`hydraulics.fmus.build.build_circuit_fmu`; ``--circuit`` of :mod:`hydraulics.fmus.build`, the
+cylinder FMU without it). ``sizing``: the Markdown sizing table of hydraulics/README.md.
+"""
+
+from __future__ import annotations
+
+import sys
+
+from fidelity.crane_drives import (
+    crane_model_circuit,
+    crane_sizing,
+    crane_sizing_table,
+    crane_supply,
+)
+from fidelity.spec import DEFAULT_SPEC
+from hydraulics.fmu import check
+from hydraulics.fmus import build
+
+PROG = "python -m fidelity.crane_fmu"
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Dispatch ``build-circuit`` and ``sizing``; everything else is the ``check`` command line."""
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if argv[:1] == ["build-circuit"]:
+        return build.main(["--circuit", *argv[1:]], circuit=crane_model_circuit(DEFAULT_SPEC),
+                          prog=f"{PROG} build-circuit")
+    if argv[:1] == ["sizing"]:
+        print(crane_sizing_table(DEFAULT_SPEC))
+        return 0
+    return check.main(argv, crane_sizing(DEFAULT_SPEC), crane_supply(DEFAULT_SPEC), prog=PROG)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
