@@ -11,6 +11,10 @@ Every CLI checks its whole input before any work:
 * one run at a time per output folder: :class:`FolderLock` (a second process on the same ``--out`` is refused, naming
   the holder's pid).
 
+A command's settings can be a dataclass whose fields are its flags (:func:`option`, :func:`add_options`): the flag
+is the field's name, its help text the field's docstring, and :func:`options_from` reads the parsed values back into
+the dataclass.
+
 Every ``main()`` runs inside :func:`reporting` (:func:`entry_point` as a decorator, :func:`run_main` for a script's
 last line): Ctrl-C ends it with one line and exit code 130, a full disk with one line naming the file and exit code 1.
 
@@ -24,17 +28,21 @@ Standard library only, so the checks cost nothing to import.
 from __future__ import annotations
 
 import argparse
+import ast
 import copy
+import dataclasses
 import fcntl
 import functools
+import inspect
 import math
 import os
 import sys
 import tempfile
+import textwrap
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import NoReturn, TypeVar
+from typing import Any, NoReturn, TypeVar
 
 from fidelity.files import DISK_FULL_ERRNOS
 
@@ -186,6 +194,82 @@ def float_in(low: float, high: float, low_open: bool = False) -> Callable[[str],
 
     check.__name__ = f"float_in_{low:g}_{high:g}"
     return check
+
+
+# ------------------------------------------------------------------------------------------- dataclass options
+#: The key of a field's ``metadata`` that holds its :func:`option` settings.
+OPTION_KEY = "cli"
+
+
+def option(default: Any = dataclasses.MISSING, *, default_factory: Callable[[], Any] | Any = dataclasses.MISSING,
+           type: Callable[[str], Any] | None = None, choices: tuple | list | None = None,
+           nargs: str | int | None = None, metavar: str | None = None,
+           action: type[argparse.Action] | str | None = None, group: str | None = None) -> Any:
+    """A dataclass field that :func:`add_options` turns into the flag ``--field-name``: the argparse ``type`` (one of
+    this module's checks for a number), ``choices``, ``nargs``, ``metavar``, ``action`` and the help-text ``group``
+    it is listed under. A ``bool`` field with the default False is a switch (``store_true``); a field without a
+    default is a required flag. The help text is the field's docstring (:func:`field_docs`)."""
+    settings = {k: v for k, v in dict(type=type, choices=choices, nargs=nargs, metavar=metavar, action=action,
+                                      group=group).items() if v is not None}
+    return dataclasses.field(default=default, default_factory=default_factory, metadata={OPTION_KEY: settings})
+
+
+@functools.cache
+def field_docs(cls: type) -> dict[str, str]:
+    """The docstring of every field of the dataclass ``cls`` (the string literal right under the field), whitespace
+    collapsed to single spaces. Raises TypeError for a field without one."""
+    tree = ast.parse(textwrap.dedent(inspect.getsource(cls)))
+    body = next(n for n in tree.body if isinstance(n, ast.ClassDef)).body
+    docs = {}
+    for node, after in zip(body, body[1:]):
+        if (isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name) and isinstance(after, ast.Expr)
+                and isinstance(after.value, ast.Constant) and isinstance(after.value.value, str)):
+            docs[node.target.id] = " ".join(after.value.value.split())
+    missing = [f.name for f in dataclasses.fields(cls) if f.name not in docs]
+    if missing:
+        raise TypeError(f"{cls.__name__}: fields without a docstring: {', '.join(missing)}")
+    return docs
+
+
+def flag_name(field_name: str) -> str:
+    """``--field-name`` of the field ``field_name``."""
+    return "--" + field_name.replace("_", "-")
+
+
+def add_options(parser: argparse.ArgumentParser, cls: type) -> None:
+    """Add one flag per field of the dataclass ``cls`` to ``parser`` (:func:`option`): the field's name as the flag,
+    its default (a default factory's value) as the flag's, its docstring as the help text."""
+    docs = field_docs(cls)
+    groups: dict[str, argparse._ArgumentGroup] = {}
+    for f in dataclasses.fields(cls):
+        settings = dict(f.metadata.get(OPTION_KEY, {}))
+        group = settings.pop("group", None)
+        target = parser if group is None else groups.setdefault(group, parser.add_argument_group(group))
+        kwargs: dict[str, Any] = {"help": docs[f.name], **settings}
+        if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
+            kwargs["required"] = True
+        else:
+            kwargs["default"] = f.default_factory() if f.default is dataclasses.MISSING else f.default
+            if kwargs["default"] is False and "action" not in kwargs:
+                kwargs["action"] = "store_true"
+        target.add_argument(flag_name(f.name), dest=f.name, **kwargs)
+
+
+def options_from(cls: type, args: argparse.Namespace) -> Any:
+    """The dataclass ``cls`` holding the values of its flags in ``args`` (parsed by a parser of :func:`add_options`)."""
+    return cls(**{f.name: getattr(args, f.name) for f in dataclasses.fields(cls)})
+
+
+def json_values(options: Any) -> dict:
+    """The fields of the dataclass ``options`` as JSON values: a path as its string, a tuple as a list."""
+    def plain(value: Any) -> Any:
+        if isinstance(value, Path):
+            return str(value)
+        if isinstance(value, (list, tuple)):
+            return [plain(v) for v in value]
+        return value
+
+    return {f.name: plain(getattr(options, f.name)) for f in dataclasses.fields(options)}
 
 
 # ------------------------------------------------------------------------------------------- output paths

@@ -6,11 +6,19 @@ with observation normalization, horizon 32 steps × num_envs per iteration (samp
 5 epochs, adaptive learning rate (KL target 0.01). Rewards are multiplied by ``reward_scale`` before PPO sees them
 (r3 carries b³ = 1000, so raw returns reach 1e4 and their value-loss gradients would otherwise dominate the shared
 gradient-norm clip); this does not change the optimal policy.
+
+:class:`TrainConfig` holds the settings of a ``policies.train`` run that shape its result (stored with the run, and
+a resume must repeat them), :class:`TrainControl` those that only say where it is written and when it pauses; the
+command line of ``policies.train`` is made from their fields (:func:`fidelity.cli.add_options`).
 """
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+
+from fidelity import cli
+from fidelity.task import REWARD_STAGES, REWARD_VARIANTS
 
 
 @dataclass
@@ -59,3 +67,106 @@ class PPOConfig:
 
     def as_dict(self) -> dict:
         return asdict(self)
+
+
+@dataclass
+class TrainConfig:
+    """The settings of a ``policies.train`` run that shape its result: stored with the run (``progress.json`` →
+    ``config``, the checkpoint metadata); a resume must repeat them."""
+
+    reward: str = cli.option("r1r2+r3", choices=tuple(REWARD_STAGES))
+    """reward configuration"""
+    reward_variant: str = cli.option("paper", choices=tuple(REWARD_VARIANTS))
+    """terms added to the configuration: paper (as published), release (r4: pays for a log released at rest in the
+    bunk), grip-release (r4 and rg: both jaws on the log)"""
+    w: float = cli.option(10.0, type=cli.positive_float)
+    """weighting factor b (= w)"""
+    num_envs: int = cli.option(4096, type=cli.positive_int)
+    """simulated worlds per process"""
+    seed: int = cli.option(0, type=cli.nonnegative_int)
+    """seed of the weights, the action noise, the mini-batches and the episodes (rank r of a data-parallel run:
+    seed + r)"""
+    stage_iterations: list[int] = cli.option(default_factory=lambda: [150, 250], type=cli.positive_int, nargs="+")
+    """iterations per curriculum stage (one value = same for all)"""
+    chunk: int = cli.option(25, type=cli.positive_int)
+    """iterations between checkpoints / best-model checks"""
+    num_steps_per_env: int | None = cli.option(None, type=cli.positive_int)
+    """PPO horizon per iteration in control steps (default: PPOConfig's)"""
+    mini_batches: int | None = cli.option(None, type=cli.positive_int)
+    """PPO mini-batches per epoch (default: PPOConfig's)"""
+    lr: float | None = cli.option(None, type=cli.positive_float)
+    """PPO learning rate (default: PPOConfig's)"""
+    schedule: str | None = cli.option(None, choices=("adaptive", "fixed"))
+    """learning-rate schedule (adaptive: KL-targeted, may raise lr to 1e-2; fixed for fine-tuning)"""
+    desired_kl: float | None = cli.option(None, type=cli.positive_float)
+    """KL target of the adaptive schedule (default: PPOConfig's)"""
+    entropy_coef: float | None = cli.option(None, type=cli.nonnegative_float)
+    """PPO entropy bonus coefficient (default: PPOConfig's)"""
+    start_stage: int = cli.option(0, type=cli.nonnegative_int)
+    """begin at this curriculum stage (only with --init-from: the warm start stands in for the skipped stages)"""
+    critic_warmup: int = cli.option(0, type=cli.nonnegative_int)
+    """first N iterations train only the critic (use with --init-from; the actor weights stay, its observation
+    normalizer keeps adapting)"""
+    init_from: Path | None = cli.option(None, type=Path)
+    """start the actor from this checkpoint (e.g. policies.pretrain's behaviour clone)"""
+    init_critic: bool = cli.option(False)
+    """with --init-from: also take the critic (and its normalizer) from that checkpoint, e.g. when continuing a PPO
+    policy on the same reward"""
+    init_std: float | None = cli.option(None, type=cli.float_in(0.0, 2.0, low_open=True))
+    """with --init-from: reset the action std to this"""
+    adapt_actor_normalizer: bool = cli.option(False)
+    """with --init-from: let the actor's observation normalizer keep adapting (default: frozen)"""
+    start_state_episodes: int = cli.option(0, type=cli.nonnegative_int)
+    """record the scripted oracle's states in this many nominal episodes and restart a share of the training
+    episodes from them (exploration aid; 0 = the paper's resets only)"""
+    start_state_fraction: float = cli.option(0.3, type=cli.float_in(0.0, 1.0, low_open=True))
+    """with --start-state-episodes: share of the episodes restarted from a recorded state"""
+    start_state_phase: str = cli.option("grasp", choices=("grasp", "all"))
+    """restart from the oracle's states at the log before the lift (grasp), or from any of them"""
+    dr: bool = cli.option(False)
+    """domain randomization (log size/mass, friction, ground)"""
+    actuator_dr: bool = cli.option(False)
+    """slow-actuator randomization (set-point rate limit and lag per crane function, for hydraulics)"""
+    actuators: str = cli.option("servo", choices=("servo", "hydraulic"))
+    """joint position servos, or the crane's hydraulic functions (valves, cylinders, motors, the load-sensing pump)
+    driving the joints"""
+    device: str = cli.option("cuda", choices=("cpu", "cuda"))
+    """where the environment and the networks run (a GPU computes other rounding than the CPU)"""
+    fast_update: bool = cli.option(False)
+    """PPO update of policies.fast_runner: rsl-rl's algorithm with one host sync per update, each mini-batch step
+    replayed from a CUDA graph on a GPU (Adam's rounding differs in the last bits)"""
+
+    def ppo(self) -> PPOConfig:
+        """:class:`PPOConfig` with this run's overrides (a setting left at None keeps PPOConfig's value) and a
+        checkpoint every :attr:`chunk` iterations."""
+        ppo = PPOConfig()
+        if self.num_steps_per_env:
+            ppo = replace(ppo, num_steps_per_env=self.num_steps_per_env)
+        if self.mini_batches:
+            ppo = replace(ppo, num_mini_batches=self.mini_batches)
+        if self.lr:
+            ppo = replace(ppo, learning_rate=self.lr)
+        if self.schedule:
+            ppo = replace(ppo, schedule=self.schedule)
+        if self.desired_kl:
+            ppo = replace(ppo, desired_kl=self.desired_kl)
+        if self.entropy_coef is not None:
+            ppo = replace(ppo, entropy_coef=self.entropy_coef)
+        return replace(ppo, save_interval=self.chunk)
+
+
+@dataclass
+class TrainControl:
+    """The settings of a ``policies.train`` command that leave its result as it is: where it is written, whether an
+    earlier run there is deleted, when it pauses, how many processes it launches."""
+
+    out: Path = cli.option(type=Path)
+    """the run's folder (rerun the same command to resume the run in it)"""
+    force: bool = cli.option(False)
+    """start over: delete the run in --out (also one with other settings or a finished one)"""
+    time_limit_s: float = cli.option(0.0, type=cli.nonnegative_float)
+    """pause at the next chunk after this long"""
+    max_chunks: int = cli.option(0, type=cli.nonnegative_int)
+    """stop after this many chunks (resume later); 0 = no limit"""
+    gpus: int = cli.option(0, type=cli.nonnegative_int)
+    """launch N data-parallel processes (torchrun)"""

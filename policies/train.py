@@ -21,7 +21,7 @@ import os
 import shutil
 import sys
 import time
-from dataclasses import replace
+from dataclasses import fields
 from itertools import accumulate
 from pathlib import Path
 
@@ -29,8 +29,9 @@ from tqdm import tqdm
 
 from fidelity import cli
 from fidelity.cli import CliError
+from fidelity.env import LogLoadingEnv
 from fidelity.files import atomic_output, atomic_write_json, atomic_write_text
-from fidelity.task import REWARD_STAGES, REWARD_VARIANTS, TaskConfig, TaskError
+from fidelity.task import REWARD_STAGES, TaskConfig, TaskError
 from policies.checkpoint import (
     CheckpointError,
     chunk_checkpoints,
@@ -39,7 +40,7 @@ from policies.checkpoint import (
     save_checkpoint_meta,
     validate_checkpoint,
 )
-from policies.config import PPOConfig
+from policies.config import PPOConfig, TrainConfig, TrainControl
 from policies.distributed import (
     DistributedOnPolicyRunner,
     barrier,
@@ -57,16 +58,14 @@ from policies.envs import RewardScaledEnv, attach_start_states, make_training_en
 from policies.fast_runner import use_fast_ppo
 from policies.logging import CsvTensorboardWriter, column_mean, metric_rows, truncate_metrics
 
-#: Settings a resumed run must share with the run it continues (``progress.json`` → ``config``).
-CONFIG_KEYS = ("reward", "reward_variant", "w", "num_envs", "seed", "stage_iterations", "chunk", "num_steps_per_env",
-               "mini_batches",
-               "lr", "schedule", "desired_kl", "entropy_coef", "start_stage", "critic_warmup", "init_from",
-               "init_critic", "init_std", "adapt_actor_normalizer", "start_state_episodes", "start_state_fraction",
-               "start_state_phase", "dr", "actuator_dr", "actuators")
-#: Checkpoint metadata keys of runs whose progress.json has no ``config`` yet (compared on resume instead).
-_META_CONFIG = {"reward": "reward", "w": "w", "num_envs": "num_envs", "seed": "seed", "dr": "domain_randomization",
-                "actuator_dr": "actuator_randomization", "start_stage": "start_stage", "init_from": "init_from",
-                "init_critic": "init_critic", "world_size": "world_size"}
+#: Settings a resumed run must share with the run it continues (``progress.json`` → ``config``): every field of
+#: :class:`~policies.config.TrainConfig` and the number of processes.
+CONFIG_KEYS = (*(f.name for f in fields(TrainConfig)), "world_size")
+#: Checkpoint-metadata names of the settings named otherwise there.
+META_NAMES = {"dr": "domain_randomization", "actuator_dr": "actuator_randomization"}
+#: The checkpoint-metadata key of every :data:`CONFIG_KEYS` setting (a run whose progress.json holds no ``config``
+#: yet is compared by the ones its metadata holds).
+_META_CONFIG = {k: META_NAMES.get(k, k) for k in CONFIG_KEYS}
 #: What a run writes in ``--out`` (removed by ``--force``); start-state files are per rank.
 RUN_FILES = ("progress.json", "metrics.csv", "curve.png", "last.pt", "last.json", "best_stage*.pt", "best_stage*.json",
              "model_*.pt", "model_*.json", "events.out.tfevents.*", "rank*_params.sha256", "validated.pt",
@@ -124,76 +123,70 @@ def plot_curve(out: Path) -> Path | None:
     plt.close(fig)
     return path
 
-
 # ---------------------------------------------------------------------------------------------------- checks
-def stage_iterations(args: argparse.Namespace) -> list[int]:
+def settings(args: argparse.Namespace) -> tuple[TrainConfig, TrainControl]:
+    """The run settings and the process settings of a command line parsed by :func:`build_parser`."""
+    return cli.options_from(TrainConfig, args), cli.options_from(TrainControl, args)
+
+
+def stage_iterations(cfg: TrainConfig) -> list[int]:
     """Iterations per curriculum stage (0 for the stages ``--start-stage`` skips)."""
-    stages = REWARD_STAGES[args.reward]
-    iters = list(args.stage_iterations)
+    stages = REWARD_STAGES[cfg.reward]
+    iters = list(cfg.stage_iterations)
     if len(iters) == 1:
         iters = iters * len(stages)
     if len(iters) != len(stages):
-        raise CliError(f"--stage-iterations needs 1 or {len(stages)} values for {args.reward!r}, got {len(iters)}")
-    return [0 if k < args.start_stage else n for k, n in enumerate(iters)]
+        raise CliError(f"--stage-iterations needs 1 or {len(stages)} values for {cfg.reward!r}, got {len(iters)}")
+    return [0 if k < cfg.start_stage else n for k, n in enumerate(iters)]
+
+
+def check_config(cfg: TrainConfig, control: TrainControl) -> None:
+    """The setting combinations, the device and the output folder (before any work). Raises CliError."""
+    if cfg.reward not in REWARD_STAGES:
+        raise CliError(f"unknown reward configuration {cfg.reward!r}; choose one of {list(REWARD_STAGES)}")
+    for name in ("num_envs", "chunk"):
+        if getattr(cfg, name) <= 0:
+            raise CliError(f"{cli.flag_name(name)} must be positive, got {getattr(cfg, name)}")
+    if any(n <= 0 for n in cfg.stage_iterations):
+        raise CliError(f"--stage-iterations must be positive, got {cfg.stage_iterations}")
+    n_stages = len(REWARD_STAGES[cfg.reward])
+    if not 0 <= cfg.start_stage < n_stages:
+        raise CliError(f"--start-stage must be in 0..{n_stages - 1} for {cfg.reward!r}")
+    if cfg.start_stage and not cfg.init_from:
+        raise CliError("--start-stage skips curriculum stages; it needs a warm start (--init-from)")
+    stage_iterations(cfg)
+    if cfg.start_state_episodes < 0 or not 0.0 < cfg.start_state_fraction <= 1.0:
+        raise CliError("--start-state-episodes must be >= 0 and --start-state-fraction in (0, 1]")
+    if cfg.start_state_episodes and (cfg.dr or cfg.actuator_dr):
+        raise CliError("--start-state-episodes needs the nominal scene: drop --dr/--actuator-dr")
+    if cfg.actuator_dr and cfg.actuators != "servo":
+        raise CliError("--actuator-dr stands in for hydraulics in the servo env; drop it with --actuators hydraulic")
+    for name in ("init_critic", "init_std", "adapt_actor_normalizer"):
+        if getattr(cfg, name) and not cfg.init_from:
+            raise CliError(f"{cli.flag_name(name)} needs a warm start (--init-from)")
+    cli.refuse_missing_cuda(cfg.device)
+    cli.refuse_unwritable_dir(control.out)
 
 
 def check_args(args: argparse.Namespace) -> None:
-    """The flag combinations, the device and the output folder (before any work). Raises CliError."""
-    if args.reward not in REWARD_STAGES:
-        raise CliError(f"unknown reward configuration {args.reward!r}; choose one of {list(REWARD_STAGES)}")
-    for name in ("num_envs", "chunk"):
-        if getattr(args, name) <= 0:
-            raise CliError(f"--{name.replace('_', '-')} must be positive, got {getattr(args, name)}")
-    if any(n <= 0 for n in args.stage_iterations):
-        raise CliError(f"--stage-iterations must be positive, got {args.stage_iterations}")
-    n_stages = len(REWARD_STAGES[args.reward])
-    if not 0 <= args.start_stage < n_stages:
-        raise CliError(f"--start-stage must be in 0..{n_stages - 1} for {args.reward!r}")
-    if args.start_stage and not args.init_from:
-        raise CliError("--start-stage skips curriculum stages; it needs a warm start (--init-from)")
-    stage_iterations(args)
-    if args.start_state_episodes < 0 or not 0.0 < args.start_state_fraction <= 1.0:
-        raise CliError("--start-state-episodes must be >= 0 and --start-state-fraction in (0, 1]")
-    if args.start_state_episodes and (args.dr or args.actuator_dr):
-        raise CliError("--start-state-episodes needs the nominal scene: drop --dr/--actuator-dr")
-    if args.actuator_dr and args.actuators != "servo":
-        raise CliError("--actuator-dr stands in for hydraulics in the servo env; drop it with --actuators hydraulic")
-    for flag in ("init_critic", "init_std", "adapt_actor_normalizer"):
-        if getattr(args, flag) and not args.init_from:
-            raise CliError(f"--{flag.replace('_', '-')} needs a warm start (--init-from)")
-    cli.refuse_missing_cuda(args.device)
-    cli.refuse_unwritable_dir(args.out)
+    """:func:`check_config` of a command line parsed by :func:`build_parser`. Raises CliError."""
+    check_config(*settings(args))
 
 
-def ppo_settings(args: argparse.Namespace) -> PPOConfig:
-    ppo = PPOConfig()
-    if args.num_steps_per_env:
-        ppo = replace(ppo, num_steps_per_env=args.num_steps_per_env)
-    if args.mini_batches:
-        ppo = replace(ppo, num_mini_batches=args.mini_batches)
-    if args.lr:
-        ppo = replace(ppo, learning_rate=args.lr)
-    if args.schedule:
-        ppo = replace(ppo, schedule=args.schedule)
-    if args.desired_kl:
-        ppo = replace(ppo, desired_kl=args.desired_kl)
-    if args.entropy_coef is not None:
-        ppo = replace(ppo, entropy_coef=args.entropy_coef)
-    return replace(ppo, save_interval=args.chunk)
+def run_config(cfg: TrainConfig, world_size: int) -> dict:
+    """The settings a resumed run must share (:data:`CONFIG_KEYS`; JSON values)."""
+    return {**cli.json_values(cfg), "world_size": world_size}
 
 
-def run_config(args: argparse.Namespace, world_size: int) -> dict:
-    """The settings of this command that a resumed run must share (JSON values)."""
-    cfg = {k: getattr(args, k) for k in CONFIG_KEYS}
-    cfg["init_from"] = str(args.init_from) if args.init_from else None
-    cfg["stage_iterations"] = list(args.stage_iterations)
-    cfg["world_size"] = world_size
-    return cfg
+def checkpoint_meta(config: dict, ppo: PPOConfig, start_states: dict | None) -> dict:
+    """The metadata every checkpoint of the run carries: its settings (:func:`run_config`, named as
+    :data:`META_NAMES` says), the PPO settings and what the start states hold."""
+    return {**{META_NAMES.get(k, k): v for k, v in config.items()}, "ppo": ppo.as_dict(), "start_states": start_states}
 
 
 # ---------------------------------------------------------------------------------------------------- resume
-def _fresh_progress(args: argparse.Namespace, config: dict) -> dict:
-    return {"stage": args.start_stage, "stage_start_iteration": 0, "best": {}, "done": False, "wall_time_s": 0.0,
+def _fresh_progress(config: dict) -> dict:
+    return {"stage": config["start_stage"], "stage_start_iteration": 0, "best": {}, "done": False, "wall_time_s": 0.0,
             "iterations_done": 0, "config": config}
 
 
@@ -253,17 +246,17 @@ def roll_back(progress: dict, iterations: int, iters: list[int], per_iteration: 
             "done": False, "stage_switch_env_steps": switches}
 
 
-def prepare_run(args: argparse.Namespace, iters: list[int], world_size: int, per_iteration: int,
+def prepare_run(cfg: TrainConfig, control: TrainControl, iters: list[int], world_size: int, per_iteration: int,
                 log=print) -> tuple[dict, Path | None]:
     """(progress, checkpoint to resume from or None) — read-only; refuses a resume with other settings and falls
     back from damaged files to the newest intact checkpoint. Raises CliError."""
-    out = args.out
-    config = run_config(args, world_size)
-    if args.force:
-        return _fresh_progress(args, config), None
+    out = control.out
+    config = run_config(cfg, world_size)
+    if control.force:
+        return _fresh_progress(config), None
     progress = load_progress(out, log)
     if progress is None:
-        return _fresh_progress(args, config), None
+        return _fresh_progress(config), None
     diff = cli.config_differences(_stored_config(progress, out), config)
     if diff:
         raise CliError(f"{out} holds a run with other settings ({'; '.join(diff)}); rerun it with its own settings, "
@@ -301,239 +294,260 @@ def remove_run_files(out: Path, rank: int) -> None:
     if rank == 0 and (out / "git").is_dir():
         shutil.rmtree(out / "git")
 
-
 # ---------------------------------------------------------------------------------------------------- training
 def train(args: argparse.Namespace) -> dict:
-    """Run (or resume) the training of ``args`` (the parsed command line); returns the final progress. Bad input
-    ends the process (exit code 2, one line on stderr) before the environment is built, and so does an ``--out``
-    that another run holds: rank 0 holds its lock (:class:`fidelity.cli.FolderLock`) throughout."""
+    """:func:`run_training` of a command line parsed by :func:`build_parser`; returns the final progress."""
+    return run_training(*settings(args))
+
+
+def run_training(cfg: TrainConfig, control: TrainControl) -> dict:
+    """Run (or resume) the training ``cfg`` in ``control.out``; returns the final progress. Bad input ends the
+    process (exit code 2, one line on stderr) before the environment is built, and so does an ``--out`` that
+    another run holds: rank 0 holds its lock (:class:`fidelity.cli.FolderLock`) throughout."""
     with cli.refusing():
-        check_args(args)
-        lock = cli.FolderLock(args.out).acquire() if world()[1] == 0 else None
+        check_config(cfg, control)
+        lock = cli.FolderLock(control.out).acquire() if world()[1] == 0 else None
     try:
-        return _train(args)
+        return TrainingRun(cfg, control).learn()
     finally:
         if lock is not None:
             lock.release()
 
 
-def _train(args: argparse.Namespace) -> dict:
-    out: Path = args.out
-    world_size, rank, _ = world()
-    main_rank = rank == 0
-    log = print if main_rank else (lambda *_: None)
-    with cli.refusing(CheckpointError, TaskError):
-        check_args(args)
-        ppo = ppo_settings(args)
-        stages = REWARD_STAGES[args.reward]
-        iters = stage_iterations(args)
-        per_iteration = ppo.num_steps_per_env * args.num_envs * world_size
-        progress, resume = prepare_run(args, iters, world_size, per_iteration, log)
-        if args.init_from and resume is None and not progress.get("done"):  # a wrong warm start fails in seconds
-            validate_checkpoint(args.init_from)
-    if progress.get("done"):
-        print(f"{out} holds a finished run; nothing to do (use another --out, or --force to run it again)")
-        return progress
-    if args.force:
-        remove_run_files(out, rank)
-    out.mkdir(parents=True, exist_ok=True)
-    progress_path = out / "progress.json"
+class TrainingRun:
+    """This process's part of a training run: the curriculum stages chunk by chunk from the resume point, a
+    checkpoint and a best-model check after every chunk, each next stage from the best model of the one before.
+    Rank 0 logs, scores and writes the run's files; every rank computes the same update (all-reduced gradients)."""
 
-    task_cfg = TaskConfig(reward=args.reward, reward_variant=args.reward_variant, stage=progress["stage"],
-                          weight_b=args.w)
-    device = rank_device(args.device)
-    seed_everything(args.seed + rank)  # weights, action noise, minibatches, episode-phase spread
-    env = make_training_env(args.num_envs, device, task_cfg, args.seed + rank, domain_randomization=args.dr,
-                            actuator_randomization=args.actuator_dr, actuators=args.actuators)
-    start_info = None
-    if args.start_state_episodes:  # before the runner: it reads the first observations
-        start_info = attach_start_states(env, args.start_state_episodes, args.start_state_fraction,
-                                         out / f"start_states_rank{rank}.pt", args.start_state_phase)
-    wrapped = RewardScaledEnv(env, ppo.reward_scale)
-    runner = DistributedOnPolicyRunner(wrapped, ppo.train_cfg(), log_dir=str(out) if main_rank else None,
-                                       device=str(env.device))
-    use_sync_free_logger(runner)
-    if args.fast_update:  # the same PPO update with one host sync per update (CUDA graph on a GPU)
-        use_fast_ppo(runner)
-    if args.init_from and resume is None:  # warm start (e.g. behaviour cloning); recorded in the metadata
-        runner.load(str(args.init_from), load_cfg={"actor": True, "critic": args.init_critic, "optimizer": False,
-                                                   "iteration": False, "rnd": False}, map_location=str(env.device))
-        print(f"actor initialized from {args.init_from}")
-        if args.init_std:
-            set_action_std(runner, args.init_std)
-    if args.init_from and not args.adapt_actor_normalizer:
-        freeze_actor_normalizer(runner)  # the warm-started actor keeps its observation statistics
-    done = int(progress.get("iterations_done", 0))
-    if resume is not None:
-        runner.load(str(resume), map_location=str(env.device))
-        log(f"resumed from {resume.name} after {done} iterations, stage {progress['stage']}")
-    if main_rank:
-        dropped = truncate_metrics(out / "metrics.csv", done)  # rows of a chunk that was killed before its checkpoint
-        if dropped:
-            print(f"resume: dropped {dropped} metrics.csv rows after iteration {done}")
-    meta = {"reward": args.reward, "reward_variant": args.reward_variant, "w": args.w, "num_envs": args.num_envs,
-            "seed": args.seed, "ppo": ppo.as_dict(),
-            "domain_randomization": args.dr, "actuator_randomization": args.actuator_dr, "actuators": args.actuators,
-            "world_size": world_size, "start_stage": args.start_stage,
-            "init_from": str(args.init_from) if args.init_from else None, "init_critic": args.init_critic,
-            "start_states": start_info}
-    last = out / "last.pt"
+    def __init__(self, cfg: TrainConfig, control: TrainControl) -> None:
+        self.cfg, self.control, self.out = cfg, control, control.out
+        self.world_size, self.rank, _ = world()
+        self.main_rank = self.rank == 0
+        self.log = print if self.main_rank else (lambda *_: None)
+        self.ppo = cfg.ppo()
+        self.stages = REWARD_STAGES[cfg.reward]
+        self.iters = stage_iterations(cfg)
+        self.per_iteration = self.ppo.num_steps_per_env * cfg.num_envs * self.world_size
+        self.progress_path, self.last = self.out / "progress.json", self.out / "last.pt"
+        self.progress: dict = {}
+        self.done = 0  # iterations finished
+        self.chunks_run = 0  # chunks this process ran
 
-    def save_last(stage: int) -> None:
+    def learn(self) -> dict:
+        """Train from the resume point to the end of the last stage, or until ``--max-chunks`` / ``--time-limit-s``
+        pause the run; returns the progress."""
+        resume = self.resume_point()
+        if self.progress.get("done"):
+            print(f"{self.out} holds a finished run; nothing to do (use another --out, or --force to run it again)")
+            return self.progress
+        self.set_up(resume)
+        while self.progress["stage"] < len(self.stages) and not self.paused():
+            if not self.run_stage():
+                break  # paused within the stage: resume later
+            self.next_stage()
+        return self.finish()
+
+    # ------------------------------------------------------------------------------------------------ set-up
+    def resume_point(self) -> Path | None:
+        """Read the progress to continue (a fresh one without a run in ``--out``); returns the checkpoint to resume
+        from (None: a fresh start). Refuses a resume with other settings and a warm start that does not fit."""
+        with cli.refusing(CheckpointError, TaskError):
+            self.progress, resume = prepare_run(self.cfg, self.control, self.iters, self.world_size,
+                                                self.per_iteration, self.log)
+            if self.cfg.init_from and resume is None and not self.progress.get("done"):  # fails in seconds
+                validate_checkpoint(self.cfg.init_from)
+        return resume
+
+    def set_up(self, resume: Path | None) -> None:
+        """The output folder, the environment and the runner, its warm start or resumed state, the progress bar."""
+        if self.control.force:
+            remove_run_files(self.out, self.rank)
+        self.out.mkdir(parents=True, exist_ok=True)
+        self.env, start_states = self.make_env()
+        self.runner = self.make_runner()
+        if resume is None:
+            self.warm_start()
+        if self.cfg.init_from and not self.cfg.adapt_actor_normalizer:
+            freeze_actor_normalizer(self.runner)  # the warm-started actor keeps its observation statistics
+        self.done = int(self.progress.get("iterations_done", 0))
+        if resume is not None:
+            self.runner.load(str(resume), map_location=str(self.env.device))
+            self.log(f"resumed from {resume.name} after {self.done} iterations, stage {self.progress['stage']}")
+        if self.main_rank:
+            dropped = truncate_metrics(self.out / "metrics.csv", self.done)  # a chunk killed before its checkpoint
+            if dropped:
+                print(f"resume: dropped {dropped} metrics.csv rows after iteration {self.done}")
+        self.meta = checkpoint_meta(run_config(self.cfg, self.world_size), self.ppo, start_states)
+        total = sum(self.iters)
+        self.bar = tqdm(total=total, initial=min(total, self.done), desc="PPO", unit="it")
+        self.t_start = time.time() - self.progress.get("wall_time_s", 0.0)  # of the whole run, resumed parts included
+        self.t_started = time.time()  # of this process
+
+    def make_env(self) -> tuple[LogLoadingEnv, dict | None]:
+        """The training environment at the progress's stage (seeded per rank), with its start states if any."""
+        cfg = self.cfg
+        task_cfg = TaskConfig(reward=cfg.reward, reward_variant=cfg.reward_variant, stage=self.progress["stage"],
+                              weight_b=cfg.w)
+        device = rank_device(cfg.device)
+        seed_everything(cfg.seed + self.rank)  # weights, action noise, minibatches, episode-phase spread
+        env = make_training_env(cfg.num_envs, device, task_cfg, cfg.seed + self.rank,
+                                domain_randomization=cfg.dr, actuator_randomization=cfg.actuator_dr,
+                                actuators=cfg.actuators)
+        start_states = None
+        if cfg.start_state_episodes:  # before the runner: it reads the first observations
+            start_states = attach_start_states(env, cfg.start_state_episodes, cfg.start_state_fraction,
+                                               self.out / f"start_states_rank{self.rank}.pt", cfg.start_state_phase)
+        return env, start_states
+
+    def make_runner(self) -> DistributedOnPolicyRunner:
+        runner = DistributedOnPolicyRunner(RewardScaledEnv(self.env, self.ppo.reward_scale), self.ppo.train_cfg(),
+                                           log_dir=str(self.out) if self.main_rank else None,
+                                           device=str(self.env.device))
+        use_sync_free_logger(runner)
+        if self.cfg.fast_update:  # the same PPO update with one host sync per update (CUDA graph on a GPU)
+            use_fast_ppo(runner)
+        return runner
+
+    def warm_start(self) -> None:
+        """``--init-from`` (e.g. behaviour cloning): the actor (and with ``--init-critic`` the critic) of that
+        checkpoint; recorded in the metadata."""
+        cfg = self.cfg
+        if not cfg.init_from:
+            return
+        self.runner.load(str(cfg.init_from), load_cfg={"actor": True, "critic": cfg.init_critic, "optimizer": False,
+                                                       "iteration": False, "rnd": False},
+                         map_location=str(self.env.device))
+        print(f"actor initialized from {cfg.init_from}")
+        if cfg.init_std:
+            set_action_std(self.runner, cfg.init_std)
+
+    # ------------------------------------------------------------------------------------------------ stages
+    def paused(self) -> bool:
+        """Whether ``--max-chunks`` or ``--time-limit-s`` ends this process before the next chunk."""
+        c = self.control
+        return bool(c.max_chunks and self.chunks_run >= c.max_chunks) or bool(
+            c.time_limit_s and time.time() - self.t_started > c.time_limit_s)
+
+    def run_stage(self) -> bool:
+        """The chunks of the progress's stage from where the run stands; False when paused before its end."""
+        s = self.progress["stage"]
+        self.env.set_stage(s)
+        stage_end = sum(self.iters[: s + 1])
+        while self.done < stage_end and not self.paused():
+            self.run_chunk(s, stage_end)
+        return self.done >= stage_end
+
+    def run_chunk(self, stage: int, stage_end: int) -> None:
+        """Learn one chunk of iterations; rank 0 then scores it, keeps it as the stage's best model if it scored
+        highest so far, and saves it as the last checkpoint."""
+        cfg, runner = self.cfg, self.runner
+        n = min(self.ppo.save_interval, stage_end - self.done)
+        # critic warm-up (after a warm start): only the value function learns, the actor stays as initialized
+        warm = bool(cfg.critic_warmup) and self.done < cfg.critic_warmup
+        if warm:
+            n = min(n, cfg.critic_warmup - self.done)  # end the warm-up exactly at its iteration count
+        set_actor_trainable(runner, not warm)
+        CsvTensorboardWriter.default_extra = {"stage": stage, "env_steps_per_iteration": self.per_iteration}
+        runner.current_learning_iteration = self.done  # rsl-rl starts the next learn() at this index
+        # Spread the episode phases at the first learn() of every process, a resumed one included: the envs start
+        # afresh, and with all episodes in step the 32-step batches each hold one task phase only.
+        runner.learn(n, init_at_random_ep_len=(self.chunks_run == 0))
+        self.done += n
+        if self.main_rank:
+            score = self.save_best(stage, n)
+            self.progress.update(iterations_done=self.done, env_steps=self.done * self.per_iteration,
+                                 wall_time_s=time.time() - self.t_start)
+            self.save_last(stage)
+            self.bar.set_postfix(stage=stage, score="-" if score is None else f"{score:.3f}")
+        barrier()
+        self.chunks_run += 1
+        self.bar.n = self.done
+        self.bar.refresh()
+
+    def save_best(self, stage: int, n: int) -> float | None:
+        """Score the chunk of the last ``n`` iterations (the final stage by its success rate, the others by their
+        return) and save it as ``best_stage<stage>.pt`` if no earlier chunk of the stage scored higher; returns the
+        score (None: no episode ended in the chunk)."""
+        rows = metric_rows(self.out / "metrics.csv", self.done - n)
+        key = final_stage_score_key(self.cfg.reward_variant) if stage == len(self.stages) - 1 else "Train/mean_reward"
+        score = column_mean(rows, key)
+        if score is None:
+            score = column_mean(rows, "Train/mean_reward")
+        best = self.progress["best"].get(str(stage))
+        if best is None or _rank(score) >= _rank(best["score"]):
+            path = self.out / f"best_stage{stage}.pt"
+            self.runner.save(str(path))
+            save_checkpoint_meta(path, {**self.meta, "stage": stage, "iteration": self.done, "score": score,
+                                        "score_key": key})
+            self.progress["best"][str(stage)] = {"score": score, "iteration": self.done, "path": path.name}
+        return score
+
+    def save_last(self, stage: int) -> None:
         """last.pt, then last.json (with a copy of the progress), then progress.json — each atomically."""
-        runner.current_learning_iteration = done - 1  # the last finished iteration (resume checks it)
-        runner.save(str(last))
-        save_checkpoint_meta(last, {**meta, "stage": stage, "iteration": done, "progress": progress})
-        atomic_write_json(progress_path, progress)
+        self.runner.current_learning_iteration = self.done - 1  # the last finished iteration (resume checks it)
+        self.runner.save(str(self.last))
+        save_checkpoint_meta(self.last, {**self.meta, "stage": stage, "iteration": self.done,
+                                         "progress": self.progress})
+        atomic_write_json(self.progress_path, self.progress)
 
-    total = sum(iters)
-    bar = tqdm(total=total, initial=min(total, done), desc="PPO", unit="it")
-    t_start = time.time() - progress.get("wall_time_s", 0.0)
-    chunks_run, t_started = 0, time.time()
-    while progress["stage"] < len(stages):
-        if (args.max_chunks and chunks_run >= args.max_chunks) or (
-                args.time_limit_s and time.time() - t_started > args.time_limit_s):
-            break
-        s = progress["stage"]
-        env.set_stage(s)
-        stage_end = sum(iters[: s + 1])
-        while done < stage_end:
-            if (args.max_chunks and chunks_run >= args.max_chunks) or (
-                    args.time_limit_s and time.time() - t_started > args.time_limit_s):
-                break
-            n = min(ppo.save_interval, stage_end - done)
-            if args.critic_warmup and done < args.critic_warmup:
-                n = min(n, args.critic_warmup - done)  # end the warm-up exactly at its iteration count
-            # critic warm-up (after a warm start): only the value function learns, the actor stays as initialized
-            warm = bool(args.critic_warmup) and done < args.critic_warmup
-            set_actor_trainable(runner, not warm)
-            CsvTensorboardWriter.default_extra = {"stage": s, "env_steps_per_iteration": per_iteration}
-            runner.current_learning_iteration = done  # rsl-rl starts the next learn() at this index
-            # Spread the episode phases at the first learn() of every process, a resumed one included: the envs
-            # start afresh, and with all episodes in step the 32-step batches each hold one task phase only
-            # (two resumed runs lost 2–8 points of training success while the fresh run kept rising; likely cause).
-            runner.learn(n, init_at_random_ep_len=(chunks_run == 0))
-            done += n
-            if main_rank:  # rank 0 logs, scores and writes checkpoints
-                rows = metric_rows(out / "metrics.csv", done - n)
-                key = final_stage_score_key(args.reward_variant) if s == len(stages) - 1 else "Train/mean_reward"
-                score = column_mean(rows, key)
-                if score is None:
-                    score = column_mean(rows, "Train/mean_reward")  # None: no episode ended in the chunk
-                best = progress["best"].get(str(s))
-                if best is None or _rank(score) >= _rank(best["score"]):
-                    path = out / f"best_stage{s}.pt"
-                    runner.save(str(path))
-                    save_checkpoint_meta(path, {**meta, "stage": s, "iteration": done, "score": score,
-                                                "score_key": key})
-                    progress["best"][str(s)] = {"score": score, "iteration": done, "path": path.name}
-                progress.update(iterations_done=done, env_steps=done * per_iteration,
-                                wall_time_s=time.time() - t_start)
-                save_last(s)
-                bar.set_postfix(stage=s, score="-" if score is None else f"{score:.3f}")
+    def next_stage(self) -> None:
+        """After a stage's last chunk: every rank continues from rank 0's best model of that stage (logged), or the
+        run has reached its last stage's end."""
+        s = self.progress["stage"]
+        last_stage = s + 1 == len(self.stages)
+        if not last_stage:
             barrier()
-            chunks_run += 1
-            bar.n = done
-            bar.refresh()
-        if done < stage_end:  # stopped by --max-chunks: resume later
-            break
-        if s + 1 < len(stages):
-            barrier()
-            if not main_rank:  # every rank continues from rank 0's best model
-                progress = json.loads(progress_path.read_text())
-            best = progress["best"].get(str(s))
-            if best is None:  # resumed at the stage's end from a checkpoint older than its best model
-                print(f"\ncurriculum: stage {s} -> {s + 1} ({stages[s]} -> {stages[s + 1]}) from the resumed model "
-                      "(its best model is newer than the checkpoint)")
+            if not self.main_rank:
+                self.progress = json.loads(self.progress_path.read_text())
+            self.load_best(s)
+            self.progress["stage_switch_env_steps"] = (self.progress.get("stage_switch_env_steps", [])
+                                                       + [self.done * self.per_iteration])
+        self.progress["stage"] = s + 1
+        if self.main_rank:
+            if last_stage:
+                atomic_write_json(self.progress_path, self.progress)
             else:
-                best_path = out / best["path"]
-                print(f"\ncurriculum: stage {s} -> {s + 1} ({stages[s]} -> {stages[s + 1]}) from {best_path.name}")
-                runner.load(str(best_path), load_cfg={"actor": True, "critic": True, "optimizer": True,
-                                                      "iteration": False, "rnd": False})
-            progress["stage_switch_env_steps"] = progress.get("stage_switch_env_steps", []) + [done * per_iteration]
-        progress["stage"] = s + 1
-        if main_rank:
-            if s + 1 < len(stages):
-                save_last(s + 1)  # a resume after the switch continues from the best model, not the stage's last
-            else:
-                atomic_write_json(progress_path, progress)
-    bar.close()
-    digest = params_digest(runner.alg.get_policy())
-    atomic_write_text(out / f"rank{rank}_params.sha256", digest + "\n")  # identical on every rank (all-reduced grads)
-    if not main_rank:
-        return progress
-    if progress["stage"] < len(stages):
-        print(f"paused after {done} iterations (--max-chunks/--time-limit-s); rerun the same command to continue")
-        plot_curve(out)
-        return progress
-    progress["done"] = True
-    progress["wall_time_s"] = time.time() - t_start
-    atomic_write_json(progress_path, progress)
-    plot_curve(out)
-    return progress
+                self.save_last(s + 1)  # a resume after the switch continues from the best model, not the stage's last
+
+    def load_best(self, stage: int) -> None:
+        """Load ``stage``'s best model (weights and optimizer) for the next stage."""
+        switch = f"curriculum: stage {stage} -> {stage + 1} ({self.stages[stage]} -> {self.stages[stage + 1]})"
+        best = self.progress["best"].get(str(stage))
+        if best is None:  # resumed at the stage's end from a checkpoint older than its best model
+            print(f"\n{switch} from the resumed model (its best model is newer than the checkpoint)")
+            return
+        best_path = self.out / best["path"]
+        print(f"\n{switch} from {best_path.name}")
+        self.runner.load(str(best_path), load_cfg={"actor": True, "critic": True, "optimizer": True,
+                                                   "iteration": False, "rnd": False})
+
+    # ------------------------------------------------------------------------------------------------ end
+    def finish(self) -> dict:
+        """Every rank records its policy's digest; rank 0 marks a run that reached its end as done and draws the
+        curves. Returns the progress."""
+        self.bar.close()
+        digest = params_digest(self.runner.alg.get_policy())
+        atomic_write_text(self.out / f"rank{self.rank}_params.sha256", digest + "\n")  # identical on every rank
+        if not self.main_rank:
+            return self.progress
+        if self.progress["stage"] < len(self.stages):
+            print(f"paused after {self.done} iterations (--max-chunks/--time-limit-s); rerun the same command to "
+                  "continue")
+        else:
+            self.progress["done"] = True
+            self.progress["wall_time_s"] = time.time() - self.t_start
+            atomic_write_json(self.progress_path, self.progress)
+        plot_curve(self.out)
+        return self.progress
 
 
 def build_parser() -> argparse.ArgumentParser:
+    """The command line: one flag per field of :class:`~policies.config.TrainConfig` and
+    :class:`~policies.config.TrainControl`, and ``--verbose``."""
     p = cli.ArgumentParser(prog="python -m policies.train",
                            description="Train the log-loading policy with PPO (rsl-rl-lib) and the curriculum.")
-    p.add_argument("--reward", default="r1r2+r3", choices=list(REWARD_STAGES), help="reward configuration")
-    p.add_argument("--reward-variant", default="paper", choices=list(REWARD_VARIANTS),
-                   help="terms added to the configuration: paper (as published), release (r4: pays for a log "
-                        "released at rest in the bunk), grip-release (r4 and rg: both jaws on the log)")
-    p.add_argument("--w", type=cli.positive_float, default=10.0, help="weighting factor b (= w)")
-    p.add_argument("--num-envs", type=cli.positive_int, default=4096)
-    p.add_argument("--device", default="cuda", choices=["cpu", "cuda"])
-    p.add_argument("--seed", type=cli.nonnegative_int, default=0)
-    p.add_argument("--out", type=Path, required=True)
-    p.add_argument("--force", action="store_true",
-                   help="start over: delete the run in --out (also one with other settings or a finished one)")
-    p.add_argument("--stage-iterations", type=cli.positive_int, nargs="+", default=[150, 250],
-                   help="iterations per curriculum stage (one value = same for all)")
-    p.add_argument("--chunk", type=cli.positive_int, default=25,
-                   help="iterations between checkpoints / best-model checks")
-    p.add_argument("--num-steps-per-env", type=cli.positive_int, default=None)
-    p.add_argument("--mini-batches", type=cli.positive_int, default=None)
-    p.add_argument("--lr", type=cli.positive_float, default=None)
-    p.add_argument("--schedule", choices=["adaptive", "fixed"], default=None,
-                   help="learning-rate schedule (adaptive: KL-targeted, may raise lr to 1e-2; fixed for fine-tuning)")
-    p.add_argument("--desired-kl", type=cli.positive_float, default=None)
-    p.add_argument("--entropy-coef", type=cli.nonnegative_float, default=None)
-    p.add_argument("--start-stage", type=cli.nonnegative_int, default=0,
-                   help="begin at this curriculum stage (only with --init-from: the warm start stands in for the "
-                        "skipped stages)")
-    p.add_argument("--time-limit-s", type=cli.nonnegative_float, default=0.0,
-                   help="pause at the next chunk after this long")
-    p.add_argument("--max-chunks", type=cli.nonnegative_int, default=0,
-                   help="stop after this many chunks (resume later); 0 = no limit")
-    p.add_argument("--gpus", type=cli.nonnegative_int, default=0, help="launch N data-parallel processes (torchrun)")
-    p.add_argument("--critic-warmup", type=cli.nonnegative_int, default=0,
-                   help="first N iterations train only the critic (use with --init-from; the actor weights stay, "
-                        "its observation normalizer keeps adapting)")
-    p.add_argument("--init-from", type=Path, default=None,
-                   help="start the actor from this checkpoint (e.g. policies.pretrain's behaviour clone)")
-    p.add_argument("--init-critic", action="store_true",
-                   help="with --init-from: also take the critic (and its normalizer) from that checkpoint, e.g. when "
-                        "continuing a PPO policy on the same reward")
-    p.add_argument("--init-std", type=cli.float_in(0.0, 2.0, low_open=True), default=None,
-                   help="with --init-from: reset the action std to this")
-    p.add_argument("--adapt-actor-normalizer", action="store_true",
-                   help="with --init-from: let the actor's observation normalizer keep adapting (default: frozen)")
-    p.add_argument("--start-state-episodes", type=cli.nonnegative_int, default=0,
-                   help="record the scripted oracle's states in this many nominal episodes and restart a share of "
-                        "the training episodes from them (exploration aid; 0 = the paper's resets only)")
-    p.add_argument("--start-state-fraction", type=cli.float_in(0.0, 1.0, low_open=True), default=0.3,
-                   help="with --start-state-episodes: share of the episodes restarted from a recorded state")
-    p.add_argument("--start-state-phase", choices=["grasp", "all"], default="grasp",
-                   help="restart from the oracle's states at the log before the lift (grasp), or from any of them")
-    p.add_argument("--dr", action="store_true", help="domain randomization (log size/mass, friction, ground)")
-    p.add_argument("--actuator-dr", action="store_true",
-                   help="slow-actuator randomization (set-point rate limit and lag per crane function, for hydraulics)")
-    p.add_argument("--actuators", default="servo", choices=["servo", "hydraulic"],
-                   help="joint position servos, or the crane's hydraulic functions (valves, cylinders, motors, the "
-                        "load-sensing pump) driving the joints")
-    p.add_argument("--fast-update", action="store_true",
-                   help="PPO update of policies.fast_runner: rsl-rl's algorithm with one host sync per update, each "
-                        "mini-batch step replayed from a CUDA graph on a GPU (Adam's rounding differs in the last bits)")
+    cli.add_options(p, TrainConfig)
+    cli.add_options(p, TrainControl)
     cli.add_verbose(p)
     return p
 

@@ -34,6 +34,7 @@ import argparse
 import json
 import shutil
 import time
+from dataclasses import fields
 from pathlib import Path
 
 import numpy as np
@@ -67,126 +68,36 @@ from policies.distributed import (
 from policies.envs import RewardScaledEnv
 from policies.evaluate import load_policy
 from policies.logging import CsvTensorboardWriter, column_mean, metric_rows, truncate_metrics
-from transfer.config import ppo_config
+from transfer.config import DEMO_BUDGET, FULL_BUDGET  # noqa: F401 - the budgets of the command line (module doc)
+from transfer.config import ROOT, FinetuneConfig, FinetuneControl, ppo_config
 from transfer.dagger import dagger_phase
 from transfer.evaluation import run_episodes
 from transfer.progress import StepProgress
 from transfer.progress import bar as progress_bar
 from transfer.report import write_report
 
-ROOT = Path(__file__).resolve().parents[1]
 SHIPPED = ROOT / "policies" / "checkpoints" / "dart_dr.pt"
 MAX_WORLDS_PER_WORKER = 8  # beyond this a worker's step time makes the run impractical; raise --workers instead
-#: Flags that leave a run's result as it is (where it is written, worker processes, pausing, the progress display;
-#: ``--full`` only sets budget flags, which are stored). Every other flag is stored with the run (:data:`CONFIG_KEYS`)
-#: and a resume must repeat it.
-RUN_ONLY_FLAGS = frozenset({"out", "force", "workers", "max_chunks", "no_progress", "eval_only", "full"})
+#: The settings stored with a run (``progress.json`` → ``config``): every field of :class:`FinetuneConfig`.
+CONFIG_KEYS = tuple(f.name for f in fields(FinetuneConfig))
+#: Flags that leave a run's result as it is: the fields of :class:`FinetuneControl` and ``--verbose``
+#: (:func:`fidelity.cli.add_verbose`); a resume need not repeat them.
+RUN_ONLY_FLAGS = frozenset(f.name for f in fields(FinetuneControl)) | {"verbose"}
 
 
 class TransferError(ValueError):
     """Bad input detected before any simulation."""
 
 
-#: Evaluation and DAgger budget of the defaults (``make demo``) and of ``--full`` (the full fine-tuning runs).
-DEMO_BUDGET = {"episodes": 16, "dagger_rounds": 2, "dagger_episodes": 16, "anchor_episodes": 128}
-FULL_BUDGET = {"episodes": 64, "dagger_rounds": 5, "dagger_episodes": 64, "anchor_episodes": 1024}
-
-
-class _BudgetFlag(argparse.Action):
-    """Store a budget flag's value and note that it was given, so that ``--full`` (before or after it) keeps it."""
-
-    def __call__(self, parser, namespace, values, option_string=None) -> None:
-        setattr(namespace, self.dest, values)
-        namespace.budget_flags_given = getattr(namespace, "budget_flags_given", frozenset()) | {self.dest}
-
-
-class _FullBudget(argparse.Action):
-    """``--full``: :data:`FULL_BUDGET` for every budget flag not given on the command line."""
-
-    def __init__(self, option_strings, dest, **kwargs) -> None:
-        super().__init__(option_strings, dest, nargs=0, default=False, **kwargs)
-
-    def __call__(self, parser, namespace, values, option_string=None) -> None:
-        setattr(namespace, self.dest, True)
-        given = getattr(namespace, "budget_flags_given", frozenset())
-        for key, value in FULL_BUDGET.items():
-            if key not in given:
-                setattr(namespace, key, value)
-
-
 def build_parser() -> argparse.ArgumentParser:
+    """The command line: one flag per field of :class:`~transfer.config.FinetuneConfig` and
+    :class:`~transfer.config.FinetuneControl`, and ``--verbose``."""
     p = cli.ArgumentParser(prog="python -m transfer.finetune",
                            description="Zero-shot eval → fine-tuning → eval of a policy in the Exudyn model.")
-    p.add_argument("--actuators", default="hydraulic", choices=["ideal", "hydraulic", "fmu"])
-    p.add_argument("--fmu-map", type=Path, default=None, metavar="MAP.toml",
-                   help="FMU mapping (implies --actuators fmu): a machine mapping ([functions.<name>]: those "
-                        "functions are FMUs, the others native) or a single-FMU mapping (all cylinder functions)")
-    p.add_argument("--fmu", type=Path, default=None,
-                   help="the FMU of a single-FMU --fmu-map (replaces its [fmu] path)")
-    p.add_argument("--method", default="dagger", choices=["dagger", "ppo"],
-                   help="dagger: oracle-labelled refits (transfer.dagger, default); ppo: rsl-rl PPO")
-    p.add_argument("--iterations", type=cli.positive_int, default=300, help="PPO fine-tuning iterations (--method ppo)")
-    p.add_argument("--num-envs", type=cli.positive_int, default=16, help="Exudyn worlds for fine-tuning and evaluation")
-    p.add_argument("--workers", type=cli.nonnegative_int, default=2, help="worker processes (0 = in this process)")
-    p.add_argument("--seed", type=cli.nonnegative_int, default=0)
-    p.add_argument("--checkpoint", type=Path, default=None, help=f"low-fi policy (default: shipped {SHIPPED})")
-    p.add_argument("--out", type=Path, default=ROOT / "transfer" / "runs" / "finetune")
-    p.add_argument("--episodes", type=cli.positive_int, default=DEMO_BUDGET["episodes"], action=_BudgetFlag,
-                   help=f"evaluation episodes before and after (--full: {FULL_BUDGET['episodes']})")
-    p.add_argument("--full", action=_FullBudget,
-                   help="the full budget: " + ", ".join(f"--{k.replace('_', '-')} {v}" for k, v in FULL_BUDGET.items())
-                        + " (flags given explicitly keep their value)")
-    p.add_argument("--force", action="store_true", help="overwrite a previous (other or finished) run in --out")
-    p.add_argument("--episode-steps", type=cli.positive_int, default=None,
-                   help="override TaskConfig.episode_steps (tests)")
-    p.add_argument("--chunk", type=cli.positive_int, default=10,
-                   help="iterations between checkpoints (resume granularity)")
-    p.add_argument("--lr", type=cli.positive_float, default=5e-6, help="fine-tuning learning rate (fixed)")
-    p.add_argument("--critic-warmup", type=cli.nonnegative_int, default=20,
-                   help="first N iterations train only the critic (the hydraulic machine's values differ)")
-    p.add_argument("--mini-batches", type=cli.positive_int, default=1, help="PPO mini-batches per epoch")
-    p.add_argument("--init-std", type=cli.float_in(0.0, 2.0, low_open=True), default=None,
-                   help="reset the action std of the starting policy to this (e.g. 0.05 for a clone saved with the "
-                        "imitation's 0.2; default: keep the checkpoint's)")
-    p.add_argument("--num-steps-per-env", type=cli.positive_int, default=64,
-                   help="PPO horizon per iteration (control steps)")
-    g = p.add_argument_group("--method dagger (transfer.dagger)")
-    g.add_argument("--dagger-rounds", type=cli.positive_int, default=DEMO_BUDGET["dagger_rounds"],
-                   action=_BudgetFlag,
-                   help=f"refit rounds, plus one measuring round (--full: {FULL_BUDGET['dagger_rounds']})")
-    g.add_argument("--dagger-episodes", type=cli.positive_int, default=DEMO_BUDGET["dagger_episodes"],
-                   action=_BudgetFlag,
-                   help=f"Exudyn episodes per round (--full: {FULL_BUDGET['dagger_episodes']})")
-    g.add_argument("--dagger-epochs", type=cli.positive_int, default=5,
-                   help="refit epochs over the aggregate per round")
-    g.add_argument("--dagger-lr", type=cli.float_in(0.0, 1.0, low_open=True), default=1e-4,
-                   help="refit learning rate (cosine-decayed per round)")
-    g.add_argument("--beta0", type=cli.float_in(0.0, 1.0), default=0.5,
-                   help="oracle-driven share of round 0 (halves per round)")
-    g.add_argument("--anchor-episodes", type=cli.positive_int, default=DEMO_BUDGET["anchor_episodes"],
-                   action=_BudgetFlag,
-                   help="low-fi oracle demonstrations kept in the refit data, i.e. what the policy knew "
-                        f"(--full: {FULL_BUDGET['anchor_episodes']})")
-    g.add_argument("--dagger-repeat", type=cli.positive_int, default=4,
-                   help="weight (repetitions) of the Exudyn samples")
-    p.add_argument("--adapt-actor-normalizer", action="store_true",
-                   help="let the actor's observation normalizer adapt to Exudyn states (default: frozen)")
-    p.add_argument("--max-chunks", type=cli.nonnegative_int, default=0,
-                   help="stop after this many chunks (resume later)")
-    p.add_argument("--lowfi-backend", default="mjwarp", choices=["mjwarp", "mjc"],
-                   help="low-fi simulator for the grapple-path comparison")
-    p.add_argument("--eval-only", action="store_true",
-                   help="only evaluate --checkpoint on the seeded episodes (the same ones as a fine-tuning run with "
-                        "the same --num-envs/--seed/--episodes) and write --out/eval.json")
-    p.add_argument("--no-video", action="store_true")
-    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    cli.add_options(p, FinetuneConfig)
+    cli.add_options(p, FinetuneControl)
     cli.add_verbose(p)
     return p
-
-
-#: The settings stored with a run (``progress.json`` → ``config``): every flag of :func:`build_parser` but
-#: :data:`RUN_ONLY_FLAGS`.
-CONFIG_KEYS = tuple(k for k in vars(build_parser().parse_args([])) if k not in RUN_ONLY_FLAGS)
 
 
 # ---------------------------------------------------------------------------------------------------- validation
@@ -238,9 +149,8 @@ def check_inputs(args: argparse.Namespace) -> tuple[Path, dict]:
 
 
 def _config(args: argparse.Namespace) -> dict:
-    """The :data:`CONFIG_KEYS` settings of ``args`` (JSON values)."""
-    d = {k: getattr(args, k) for k in CONFIG_KEYS}
-    return {k: (str(v) if isinstance(v, Path) else v) for k, v in d.items()}
+    """The :class:`FinetuneConfig` settings of ``args`` (JSON values)."""
+    return cli.json_values(cli.options_from(FinetuneConfig, args))
 
 
 def checkpoint_digests(checkpoint: Path) -> dict:
@@ -296,7 +206,7 @@ def prepare_out(args: argparse.Namespace, checkpoint: Path) -> dict:
     if out.exists() and any(p.name != cli.LOCK_NAME for p in out.iterdir()):
         old = None if args.force else _read_progress(progress_path)
         # a setting added since the run started counts as its default
-        defaults = _config(build_parser().parse_args([]))
+        defaults = cli.json_values(FinetuneConfig())
         diff = [] if old is None else cli.config_differences({**defaults, **old.get("config", {})}, cfg)
         changed = None if old is None else _changed_checkpoint(old, digests, checkpoint)
         if args.force:

@@ -165,3 +165,24 @@ def test_atomic_writes_get_the_mode_of_a_plain_open(tmp_path):
     finally:
         os.umask(mask)
     assert (tmp_path / "result.json").stat().st_mode & 0o777 == (tmp_path / "plain.json").stat().st_mode & 0o777 == 0o644
+
+
+def test_a_run_from_before_progress_json_held_its_settings_is_compared_by_its_metadata(run, capsys):
+    """A run whose progress.json (and its copy in last.json) holds no ``config``: the settings its checkpoint
+    metadata names (then: reward, w, envs, seed, DR, start stage, warm start, processes) must match."""
+    old_meta_keys = {"reward", "w", "num_envs", "seed", "ppo", "domain_randomization", "actuator_randomization",
+                     "world_size", "start_stage", "init_from", "init_critic", "start_states", "stage", "iteration",
+                     "progress"}
+    progress = json.loads((run / "progress.json").read_text())
+    del progress["config"]
+    (run / "progress.json").write_text(json.dumps(progress))
+    meta = {k: v for k, v in json.loads((run / "last.json").read_text()).items() if k in old_meta_keys}
+    del meta["progress"]["config"]
+    (run / "last.json").write_text(json.dumps(meta))
+    with pytest.raises(SystemExit):
+        train(run, "--seed", "1", "--reward-variant", "release")
+    err = capsys.readouterr().err
+    assert "(seed: 0 -> 1);" in err  # the metadata knows no reward variant: not compared
+    train(run)
+    progress = finished(run)
+    assert progress["config"]["seed"] == 0 and progress["config"]["reward_variant"] == "paper"

@@ -19,11 +19,11 @@ libraries — only if they were built from exactly these sources and flags (the 
 
 from __future__ import annotations
 
-import argparse
 import ctypes
 import pathlib
 import warnings
 
+from fidelity import cli
 from hydraulics._core import binding as core
 from hydraulics._core.builder import CLibrary, CompiledBuildError, find_compiler
 
@@ -163,11 +163,15 @@ def load() -> ctypes.CDLL | None:
     return _LIB
 
 
-if __name__ == "__main__":
-    parser = argparse.ArgumentParser(description="Build the compiled hot path; --export copies it and the hydraulic "
-                                                 "core for a compiler-less machine ($FORWARDER_COMPILED_PREBUILT).",
-                                     formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+def main(argv: list[str] | None = None) -> None:
+    parser = cli.ArgumentParser(prog="python -m fidelity.exudyn._compiled.build",
+                                description="Build the compiled hot path; --export copies it and the hydraulic core "
+                                            "for a compiler-less machine ($FORWARDER_COMPILED_PREBUILT).")
     parser.add_argument("--export", type=pathlib.Path, default=None, metavar="DIR",
                         help="copy the built library here; none: only build it")
-    args = parser.parse_args()
+    args = parser.parse_args(argv)
     print(export(args.export) if args.export else build())
+
+
+if __name__ == "__main__":
+    cli.run_main(main)
