@@ -6,7 +6,8 @@
 
 Policies: ``--checkpoint`` (default: the shipped low-fi policy ``policies/checkpoints/dart_dr.pt``) runs on every
 fidelity; ``--hifi-checkpoint`` (default: ``transfer/checkpoints/hydraulic_dagger.pt`` when it exists) is run too,
-as a second policy. Metrics per (policy, fidelity): success (paper/strict, Wilson 95 % CI), mean cycle time,
+as a second policy. The episodes play through :func:`fidelity.episodes.run_episodes`. Metrics per (policy,
+fidelity): success (paper/strict, Wilson 95 % CI), mean time to success,
 grapple-path deviation from the mujoco-warp run of the same policy (time-aligned RMSE over the first batch),
 peak chamber pressures, hydraulic energy per loaded log ("not available" where an FMU function reports no
 energy), real-time factor. The ``exudyn-fmu`` row runs ``--fmu-map`` (a machine or single-FMU mapping; ``--fmu``
@@ -28,6 +29,7 @@ import torch
 from fidelity import cli
 from fidelity.exudyn.actuation import ActuationConfig, ActuationError, check_actuation
 from fidelity.exudyn.env import ExudynVecEnv, make_sim_config
+from fidelity.episodes import run_episodes
 from fidelity.files import atomic_output, atomic_write_json, atomic_write_text
 from fidelity.lowfi.env import make_env as make_lowfi
 from fidelity.machine import machine_info
@@ -35,14 +37,14 @@ from fidelity.task import TaskConfig, wilson_interval
 from hydraulics.fmu import FmuError
 from policies.checkpoint import CheckpointError, validate_checkpoint
 from policies.evaluate import SHIPPED, load_policy
-from transfer.evaluation import path_rmse, run_episodes
+from transfer.evaluation import path_rmse
 
 ROOT = Path(__file__).resolve().parents[1]  # the checkout (default paths)
 
 
 FIDELITIES = ("mjwarp", "mjc", "exudyn-ideal", "exudyn-hydraulic", "exudyn-fmu")
 HIFI = ROOT / "transfer" / "checkpoints" / "hydraulic_dagger.pt"
-METRICS = ("success_rate_paper", "success_rate_strict", "ci95_paper", "ci95_strict", "mean_cycle_time_s",
+METRICS = ("success_rate_paper", "success_rate_strict", "ci95_paper", "ci95_strict", "mean_time_to_success_s",
            "grapple_path_rmse_m", "peak_pressure_pa", "peak_pressure_max_pa", "hydraulic_energy_per_loaded_log_j",
            "real_time_factor", "episodes", "failure_reasons", "solver_failures")
 
@@ -110,8 +112,8 @@ def _merge(ms: list[dict]) -> dict:
                solver_failures=sum(m["solver_failures"] for m in ms), nan_resets=sum(m["nan_resets"] for m in ms),
                wall_time_s=sum(m["wall_time_s"] for m in ms), simulated_s=sum(m["simulated_s"] for m in ms))
     out["real_time_factor"] = out["simulated_s"] / out["wall_time_s"]
-    cyc = [m["mean_cycle_time_s"] for m in ms if m["mean_cycle_time_s"] is not None]
-    out["mean_cycle_time_s"] = sum(cyc) / len(cyc) if cyc else None
+    cyc = [m["mean_time_to_success_s"] for m in ms if m["mean_time_to_success_s"] is not None]
+    out["mean_time_to_success_s"] = sum(cyc) / len(cyc) if cyc else None
     rm = [m["grapple_path_rmse_m"] for m in ms if m.get("grapple_path_rmse_m") is not None]
     out["grapple_path_rmse_m"] = sum(rm) / len(rm) if rm else None
     if ms[0]["peak_pressure_pa"] is not None:
@@ -150,7 +152,9 @@ def compare(args: argparse.Namespace) -> dict:
                 t = time.time()
                 env = make_env(fid, n, seed, task, args)
                 try:
-                    m, tr = run_episodes(env, load_policy(ck, env), args.episodes)
+                    env.set_stage(env.cfg.num_stages - 1)
+                    result = run_episodes(env, load_policy(ck, env), args.episodes, traces=True)
+                    m, tr = result.to_dict(), result.traces
                 finally:
                     if hasattr(env, "close"):
                         env.close()
@@ -182,13 +186,13 @@ def _energy_cell(fidelity: str, m: dict) -> str:
 
 
 def markdown(res: dict) -> str:
-    lines = ["| policy | fidelity | success paper (95 % CI) | success strict | cycle time (s) | path RMSE vs mjwarp (m) "
+    lines = ["| policy | fidelity | success paper (95 % CI) | success strict | time to success (s) | path RMSE vs mjwarp (m) "
              "| peak pressure (MPa) | energy / log (kJ) | real-time factor |", "|---|---|---|---|---|---|---|---|---|"]
     f = lambda v, s="{:.2f}": "–" if v is None else s.format(v)  # noqa: E731
     for pname, p in res["policies"].items():
         for fid, m in p["fidelities"].items():
             lines.append(f"| {pname} | {fid} | {m['success_rate_paper']:.2f} ({m['ci95_paper'][0]:.2f}–"
-                         f"{m['ci95_paper'][1]:.2f}) | {m['success_rate_strict']:.2f} | {f(m['mean_cycle_time_s'])} | "
+                         f"{m['ci95_paper'][1]:.2f}) | {m['success_rate_strict']:.2f} | {f(m['mean_time_to_success_s'])} | "
                          f"{f(m['grapple_path_rmse_m'], '{:.3f}')} | "
                          f"{f(m['peak_pressure_max_pa'] and m['peak_pressure_max_pa'] / 1e6, '{:.1f}')} | "
                          f"{_energy_cell(fid, m)} | "

@@ -41,7 +41,6 @@ from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
-import torch
 from scipy.optimize import curve_fit
 
 from fidelity import cli
@@ -58,9 +57,10 @@ from fidelity.cli import (
 from fidelity.crane_drives import FUNCTIONS
 from fidelity.exudyn.env import ExudynVecEnv, make_sim_config
 from fidelity.exudyn.sim import ExudynSimConfig, ExudynWorld
+from fidelity.episodes import SOLVER_FAILURE, run_episodes
 from fidelity.files import atomic_write_json, atomic_write_text
 from fidelity.machine import machine_info
-from fidelity.oracle import Oracle
+from fidelity.oracle import Oracle, OracleActor
 from fidelity.spec import BOOM_ELEVATION_AT_ZERO_RAD, DEFAULT_SPEC, JIB_ANGLE_AT_ZERO_RAD
 from fidelity.task import TaskConfig, wilson_interval
 
@@ -97,34 +97,22 @@ def sim_config(h_s: float, sub_s: float, contact: bool = True) -> ExudynSimConfi
 
 # ---------------------------------------------------------------------------- 1. oracle episodes
 def run_chunk(h_s: float, sub_s: float, num_envs: int, workers: int, seed: int) -> dict:
-    """One batch of ``num_envs`` oracle episodes from seed ``seed``: per-episode records."""
+    """One batch of ``num_envs`` oracle episodes from seed ``seed``, played through
+    :func:`fidelity.episodes.run_episodes`: per-episode records (``cycle_time_s``: the time to success as a whole
+    number of control periods, −1 for an episode without one; ``failures``: the messages of the scored solver
+    failures)."""
     task = TaskConfig()
     env = ExudynVecEnv(num_envs, sim_config(h_s, sub_s), workers=workers, task_config=task, seed=seed)
     try:
         oracle = Oracle(num_envs, env.device, env.spec, task.control_dt_s)
-        env.reset(seed=seed)
-        oracle.reset(torch.ones(num_envs, dtype=torch.bool))
-        dt, T = task.control_dt_s, env.max_episode_length
-        first = np.full(num_envs, -1.0)
-        energy = np.zeros(num_envs)
-        peak = np.zeros(num_envs)
-        failures: list[str] = []
-        t0 = time.time()
-        for k in range(T):
-            _, _, _, extras = env.step(oracle.act(env.sim.state()))
-            failures += [f"world {i}: {r}" for i, r in extras["solver_failures"]]
-            if k < T - 1:
-                energy += np.asarray(env.sim.energy())
-                peak = np.maximum(peak, np.asarray(env.sim.pressures()).reshape(num_envs, -1).max(axis=1))
-                ok = env.task.success_paper(env.sim.state()).cpu().numpy() & (first < 0)
-                first[ok] = (k + 1) * dt
-        out = env.last_outcome
+        dt, t0 = task.control_dt_s, time.time()
+        r = run_episodes(env, OracleActor(oracle, env), num_envs, seed=seed, hydraulic=True)
         return {"seed": seed, "num_envs": num_envs, "wall_s": time.time() - t0,
-                "success_paper": out["success_paper"].cpu().numpy().astype(bool).tolist(),
-                "success_strict": out["success_strict"].cpu().numpy().astype(bool).tolist(),
-                "solver_failure": out["nan_reset"].cpu().numpy().astype(bool).tolist(),
-                "cycle_time_s": first.tolist(), "energy_j": energy.tolist(), "peak_pressure_pa": peak.tolist(),
-                "failures": failures}
+                "success_paper": r.episode_success_paper, "success_strict": r.episode_success_strict,
+                "solver_failure": [o == SOLVER_FAILURE for o in r.episode_outcome],
+                "cycle_time_s": [-1.0 if t is None else round(t / dt) * dt for t in r.episode_time_to_success_s],
+                "energy_j": r.episode_energy_j, "peak_pressure_pa": r.episode_peak_pressure_pa,
+                "failures": [msg for msg, n in r.solver_failure_reasons.items() for _ in range(n)]}
     finally:
         env.close()
 

@@ -1,9 +1,18 @@
-"""Scoring of evaluation episodes played in batches, shared by the evaluators (``policies.evaluate``,
-``transfer.evaluation`` and the Exudyn oracle ``python -m fidelity.exudyn --oracle``).
+"""The episode runner of every evaluator and the scoring of its episodes.
 
-A batch resets every world of a :class:`fidelity.env.LogLoadingEnv` and steps it ``env.max_episode_length``
-control periods. Every world plays one scored episode per batch, which ends at the world's first episode end in
-the batch:
+:func:`run_episodes` plays seeded episodes of a :class:`fidelity.env.LogLoadingEnv` with an actor and returns an
+:class:`EpisodeResult` (one schema, :meth:`EpisodeResult.to_dict`); ``policies.evaluate``, ``transfer.evaluation``,
+``benchmarks/compare_fidelity.py``, both oracle command lines (``python -m fidelity.oracle``,
+``python -m fidelity.exudyn --oracle``) and the convergence study's episodes play through it.
+
+An actor is a callable ``actor(obs) -> actions`` (obs: the env's observation TensorDict, actions (N, 6)); one with a
+``reset(mask)`` method (a stateful controller such as :class:`fidelity.oracle.OracleActor`, an rsl-rl policy) has it
+called with every world at the start of a batch and with the worlds whose episode ended after each step that ended
+some.
+
+A batch starts every world of the env at an episode start (``env.reset()``, or the worlds as they are where
+``reuse_fresh_worlds`` is set and all of them are at one) and steps it ``env.max_episode_length`` control periods.
+Every world plays one scored episode per batch, which ends at the world's first episode end in the batch:
 
 * a timeout: the outcome is that of the episode's end, success or a reason of
   :data:`fidelity.task.FAILURE_REASONS`;
@@ -14,23 +23,28 @@ The env resets an ended world at once and it plays on until the batch ends; noth
 reset is scored: not its outcome, not its solver failures (neither counted nor printed), not its hydraulic energy
 or chamber pressures. So the counts agree with each other: the outcomes sum to the episodes, the successes are
 the success rates times the episodes, ``counts[SOLVER_FAILURE]`` is the number of broken scored episodes and the
-energy is that of the scored episodes.
+energy is that of the scored episodes (:class:`EpisodeScorer` books them).
 """
 
 from __future__ import annotations
 
 import sys
+import time
+from dataclasses import dataclass, field
+from typing import Callable
 
 import numpy as np
 import torch
 
-from fidelity.task import FAILURE_REASONS
+from fidelity.task import FAILURE_REASONS, wilson_interval
 
 #: The outcome of a world whose simulation broke (NaN/overflow, solver or FMU failure): neither a success nor a task
 #: failure.
 SOLVER_FAILURE = "solver_failure"
 #: Every outcome of a scored episode.
 OUTCOMES = (*FAILURE_REASONS, SOLVER_FAILURE)
+#: The hydraulic functions in the order of the simulators' pressure columns.
+FUNCTIONS = ("slew", "boom_lift", "jib_tilt", "telescope", "rotator", "grapple")
 
 
 def solver_failure_line(world: int, reason: str) -> str:
@@ -56,7 +70,10 @@ class EpisodeScorer:
     :data:`OUTCOMES`), :attr:`times_s` (time to the first paper success of each episode that ends as one, where it
     came before the last step), :attr:`energy_j` (pump energy of the scored episodes; per episode, in order,
     :attr:`episode_energy_j` with :attr:`episode_paper`, its paper success), :attr:`peak_pa` ((2, 6)
-    highest chamber pressures A/B of the six functions in the scored episodes), :attr:`failure_messages` (first
+    highest chamber pressures A/B of the six functions in the scored episodes), the per-episode records
+    :attr:`episode_strict`, :attr:`episode_outcome` (a name of :data:`OUTCOMES`), :attr:`episode_time_s` (the
+    episode's entry of :attr:`times_s`, None for an episode without one) and :attr:`episode_peak_pa` (its highest
+    chamber pressure, 0 where none was measured), :attr:`failure_messages` (first
     line of each scored solver failure → count) and :attr:`unscored_failures` (failures after a scored episode's
     end, or of unscored worlds).
 
@@ -72,6 +89,10 @@ class EpisodeScorer:
         self.energy_j = 0.0
         self.episode_energy_j: list[float] = []
         self.episode_paper: list[bool] = []
+        self.episode_strict: list[bool] = []
+        self.episode_outcome: list[str] = []
+        self.episode_time_s: list[float | None] = []
+        self.episode_peak_pa: list[float] = []
         self.peak_pa = np.zeros((2, 6))
         self.failure_messages: dict[str, int] = {}
         self.unscored_failures = 0
@@ -101,6 +122,7 @@ class EpisodeScorer:
         self._seen = getattr(self.env, "last_outcome", None)
         self._batch_unscored = 0
         self._batch_energy_j = np.zeros(n)
+        self._batch_peak_pa = np.zeros(n)
         scored = np.zeros(n, dtype=bool)
         scored[:take] = True
         self._scored_host = scored
@@ -141,7 +163,11 @@ class EpisodeScorer:
             if pressures_pa is not None:
                 still = (~self._ended).cpu().numpy() & self._scored_host
                 if still.any():
-                    self.peak_pa = np.maximum(self.peak_pa, np.asarray(pressures_pa)[still].max(axis=0))
+                    p = np.asarray(pressures_pa)
+                    self.peak_pa = np.maximum(self.peak_pa, p[still].max(axis=0))
+                    self._batch_peak_pa = np.where(still, np.maximum(self._batch_peak_pa,
+                                                                     p.reshape(len(p), -1).max(axis=1)),
+                                                   self._batch_peak_pa)
         if self._k < env.max_episode_length - 1:  # the last step's state is the next episode's reset state
             ok = env.task.success_paper(env.sim.state()) & (self._first < 0) & ~self._ended
             self._first = torch.where(ok, torch.full_like(self._first, (self._k + 1) * env.cfg.control_dt_s),
@@ -162,12 +188,204 @@ class EpisodeScorer:
         self.strict += int(strict.sum())
         self.episode_energy_j += self._batch_energy_j[:t].tolist()
         self.episode_paper += paper.cpu().tolist()
+        self.episode_strict += strict.cpu().tolist()
+        self.episode_outcome += [OUTCOMES[i] for i in reason.cpu().tolist()]
+        self.episode_peak_pa += self._batch_peak_pa[:t].tolist()
         for i, name in enumerate(OUTCOMES):
             self.counts[name] += int((reason == i).sum())
         f = self._first[:t]
-        self.times_s += f[paper & (f > 0)].tolist()
+        timed = paper & (f > 0)
+        self.times_s += f[timed].tolist()
+        self.episode_time_s += [x if ok else None for x, ok in zip(f.cpu().tolist(), timed.cpu().tolist())]
         self.episodes += t
         self.unscored_failures += self._batch_unscored
         if self._batch_unscored and self._print_before is not None:
             print(f"[exudyn] {self._batch_unscored} more solver failure(s) in this batch, of worlds whose scored "
                   "episode had ended (not scored)", file=sys.stderr)
+
+
+def energy_per_log_interval(energy_j, loaded, level: float = 0.95, resamples: int = 2000,
+                            seed: int = 0) -> list[float] | None:
+    """Percentile-bootstrap interval (J) of the energy per loaded log, ``sum(energy) / sum(loaded)``, resampling
+    the episodes (``energy_j``: each episode's hydraulic energy, ``loaded``: whether it loaded its log by the paper
+    criterion); resamples without a loaded log are dropped. Seeded, so a report recomputes the same interval.
+    None with no loaded log."""
+    e = np.asarray(energy_j, dtype=float)
+    ok = np.asarray(loaded, dtype=float)
+    if e.size == 0 or ok.sum() == 0:
+        return None
+    idx = np.random.default_rng(seed).integers(0, e.size, size=(resamples, e.size))
+    logs = ok[idx].sum(axis=1)
+    ratios = e[idx].sum(axis=1)[logs > 0] / logs[logs > 0]
+    tail = 50.0 * (1.0 - level)
+    return [float(np.percentile(ratios, tail)), float(np.percentile(ratios, 100.0 - tail))]
+
+
+@dataclass
+class EpisodeResult:
+    """The scored episodes of a :func:`run_episodes` call (see the module docstring); :meth:`to_dict` is the result
+    schema every evaluator writes. Per-episode lists are in play order."""
+
+    episodes: int
+    episode_steps: int
+    control_dt_s: float
+    paper: int  #: episodes that succeeded by the paper criterion
+    strict: int  #: episodes that succeeded by the strict criterion
+    failure_reasons: dict[str, int]  #: scored episodes per outcome of :data:`OUTCOMES`
+    solver_failure_reasons: dict[str, int]  #: first line of each scored solver failure → count
+    unscored_solver_failures: int  #: solver failures after a scored episode's end or of unscored worlds
+    times_to_success_s: list[float]  #: time to the first paper success of each episode that ended as one
+    hydraulic: bool  #: chamber pressures (and the pump energy, where reported) were measured
+    hydraulic_energy_j: float | None  #: pump energy of the scored episodes; None: not measured or not reported
+    peak_pressure_pa: np.ndarray | None  #: (2, 6) highest chamber pressures A/B per function; None: not measured
+    episode_success_paper: list[bool]
+    episode_success_strict: list[bool]
+    episode_outcome: list[str]
+    episode_time_to_success_s: list[float | None]
+    episode_energy_j: list[float] | None  #: None where :attr:`hydraulic_energy_j` is
+    episode_peak_pressure_pa: list[float] | None  #: None where :attr:`peak_pressure_pa` is
+    wall_time_s: float
+    traces: dict | None = field(default=None, repr=False)  #: first batch's traces (``traces=True``)
+
+    @property
+    def success_rate_paper(self) -> float:
+        return self.paper / self.episodes
+
+    @property
+    def success_rate_strict(self) -> float:
+        return self.strict / self.episodes
+
+    @property
+    def solver_failures(self) -> int:
+        """Scored episodes ended by a solver failure."""
+        return self.failure_reasons[SOLVER_FAILURE]
+
+    @property
+    def mean_time_to_success_s(self) -> float | None:
+        t = self.times_to_success_s
+        return sum(t) / len(t) if t else None
+
+    @property
+    def simulated_s(self) -> float:
+        return self.episodes * self.episode_steps * self.control_dt_s
+
+    def energy_per_loaded_log(self) -> tuple[float | None, list[float] | None]:
+        """Hydraulic energy per loaded log (paper criterion, J) and its bootstrap 95 % interval
+        (:func:`energy_per_log_interval`); None without energy or without a loaded log."""
+        if self.hydraulic_energy_j is None or not self.paper:
+            return None, None
+        return (self.hydraulic_energy_j / self.paper,
+                energy_per_log_interval(self.episode_energy_j, self.episode_success_paper))
+
+    def to_dict(self) -> dict:
+        """The result schema: counts, rates with Wilson 95 % intervals, outcomes, solver failures, time to success,
+        peak pressures and energy per loaded log (None where not measured), wall time and real-time factor."""
+        per_log, per_log_ci = self.energy_per_loaded_log()
+        peak, wall = self.peak_pressure_pa, self.wall_time_s
+        return {
+            "episodes": self.episodes, "episode_steps": self.episode_steps,
+            "success_rate_paper": self.success_rate_paper, "success_rate_strict": self.success_rate_strict,
+            "ci95_paper": list(wilson_interval(self.paper, self.episodes)),
+            "ci95_strict": list(wilson_interval(self.strict, self.episodes)),
+            "mean_time_to_success_s": self.mean_time_to_success_s,
+            "failure_reasons": dict(self.failure_reasons), "nan_resets": self.solver_failures,
+            "solver_failures": self.solver_failures, "solver_failure_reasons": dict(self.solver_failure_reasons),
+            "peak_pressure_pa": (None if peak is None else {f"{fn}_{ch}": float(peak[c, j])
+                                                            for j, fn in enumerate(FUNCTIONS)
+                                                            for c, ch in enumerate("AB")}),
+            "peak_pressure_max_pa": None if peak is None else float(peak.max()),
+            "hydraulic_energy_j": self.hydraulic_energy_j, "loaded_logs": self.paper,
+            "hydraulic_energy_per_loaded_log_j": per_log, "ci95_hydraulic_energy_per_loaded_log_j": per_log_ci,
+            "wall_time_s": wall, "simulated_s": self.simulated_s,
+            "real_time_factor": self.simulated_s / wall if wall > 0 else None,
+        }
+
+
+def reports_hydraulics(env) -> bool:
+    """Whether the env's simulator reports chamber pressures and pump energy: an Exudyn world with hydraulic or FMU
+    actuators (its config's actuation back-end is not ``ideal``)."""
+    act = getattr(getattr(env.sim, "cfg", None), "actuation", None)
+    return act is not None and act.backend != "ideal"
+
+
+def _period_energy_j(env) -> np.ndarray | None:
+    """(N,) pump energy of each world's last control period (J), or None where the simulator reports none."""
+    energy = getattr(env.sim, "energy", None)
+    e = None if energy is None else energy()
+    return None if e is None else np.asarray(e)
+
+
+def _all_fresh(env) -> bool:
+    """Whether every world of the env is at the start of an episode."""
+    return bool((env.episode_length_buf == 0).all())
+
+
+def run_episodes(env, actor: Callable, episodes: int, *, seed: int | None = None, reuse_fresh_worlds: bool = False,
+                 hydraulic: bool | None = None, traces: bool = False,
+                 progress: Callable[[EpisodeScorer], None] | None = None) -> EpisodeResult:
+    """Play ``episodes`` scored episodes of ``env`` with ``actor`` in batches of ``env.num_envs`` worlds (see the
+    module docstring) and return their :class:`EpisodeResult`.
+
+    ``seed``: re-seed the env's generator at the first batch's ``env.reset`` (None: continue its stream).
+    ``reuse_fresh_worlds``: a batch whose worlds are all at an episode start (a new env, or every world timed out in
+    the last step) plays them as they are instead of calling ``env.reset()``, continuing the env's own draws.
+    ``hydraulic``: read the chamber pressures and pump energy after every step (None: :func:`reports_hydraulics`).
+    ``traces``: keep the first batch's traces in :attr:`EpisodeResult.traces`: ``p_gb`` (N, T, 3) grapple positions
+    of every world before each step, ``qpos`` (T, nq) of world 0 before each step (None where the simulator has no
+    qpos), ``pressures`` (T − 1, 2, 6) Pa of world 0 after each step but the last (None without ``hydraulic``) and
+    ``dt``. ``progress``: called with the :class:`EpisodeScorer` after each batch."""
+    n, T = env.num_envs, env.max_episode_length
+    hydraulic = reports_hydraulics(env) if hydraulic is None else hydraulic
+    reset_actor = getattr(actor, "reset", None)
+    energy_ok = hydraulic
+    trace: dict = {"dt": env.cfg.control_dt_s}
+    t0 = time.time()
+    with torch.inference_mode(), EpisodeScorer(env) as score:
+        while score.episodes < episodes:
+            first = score.episodes == 0
+            if (first and seed is not None) or not (reuse_fresh_worlds and _all_fresh(env)):
+                obs = env.reset(seed if first else None)
+            else:
+                obs = env.get_observations()
+            if reset_actor is not None:
+                reset_actor(torch.ones(n, dtype=torch.bool, device=env.device))
+            record = traces and first
+            p_gb, qpos, press = [], [], []
+            score.start_batch(min(n, episodes - score.episodes))
+            seen = getattr(env, "last_outcome", None)
+            for k in range(T):
+                if record:
+                    p_gb.append(env.sim.state().p_gb.detach().cpu().numpy().copy())
+                    if hasattr(env.sim, "qpos"):
+                        qpos.append(np.asarray(env.sim.qpos()[0].detach().cpu().numpy(), dtype=np.float64).copy())
+                obs, _, done, extras = env.step(actor(obs))
+                p = ej = None
+                if hydraulic:
+                    p = env.sim.pressures()
+                    if record and k < T - 1:  # the last step's state is the next episode's reset state
+                        press.append(np.array(p[0], dtype=np.float64))
+                    ej = _period_energy_j(env)
+                    energy_ok = energy_ok and ej is not None
+                score.step(done, extras, energy_j=ej, pressures_pa=p)
+                if reset_actor is not None:
+                    out = getattr(env, "last_outcome", None)
+                    if out is not seen:  # some episodes ended in this step
+                        seen = out
+                        reset_actor(done.bool())
+            score.end_batch()
+            if record:
+                trace.update(p_gb=np.stack(p_gb, axis=1), qpos=np.stack(qpos) if qpos else None,
+                             pressures=np.stack(press) if press else None)
+            if progress is not None:
+                progress(score)
+    return EpisodeResult(
+        episodes=score.episodes, episode_steps=T, control_dt_s=env.cfg.control_dt_s, paper=score.paper,
+        strict=score.strict, failure_reasons=score.counts, solver_failure_reasons=score.failure_messages,
+        unscored_solver_failures=score.unscored_failures, times_to_success_s=score.times_s, hydraulic=hydraulic,
+        hydraulic_energy_j=score.energy_j if energy_ok else None,
+        peak_pressure_pa=score.peak_pa if hydraulic else None,
+        episode_success_paper=score.episode_paper, episode_success_strict=score.episode_strict,
+        episode_outcome=score.episode_outcome, episode_time_to_success_s=score.episode_time_s,
+        episode_energy_j=score.episode_energy_j if energy_ok else None,
+        episode_peak_pressure_pa=score.episode_peak_pa if hydraulic else None,
+        wall_time_s=time.time() - t0, traces=trace if traces else None)

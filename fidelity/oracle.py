@@ -19,16 +19,17 @@ from __future__ import annotations
 
 import math
 import sys
-import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import torch
 
 from fidelity import cli
 from fidelity.env import Randomization
+from fidelity.episodes import run_episodes
 from fidelity.machine import emit_json, machine_info
 from fidelity.spec import BOOM_ELEVATION_AT_ZERO_RAD, DEFAULT_SPEC, JIB_ANGLE_AT_ZERO_RAD, ForwarderSpec
-from fidelity.task import FAILURE_REASONS, SimState, TaskConfig, wilson_interval
+from fidelity.task import SimState, TaskConfig
 
 APPROACH, DESCEND, CLOSE, LIFT, CARRY, LOWER, OPEN, RETRACT = range(8)
 PHASES = ("approach", "descend", "close", "lift", "carry", "lower", "open", "retract")
@@ -271,11 +272,28 @@ class Oracle:
         self.timer = torch.where(mask, torch.zeros_like(self.timer), self.timer)
 
 
+@dataclass
+class OracleActor:
+    """The oracle as an actor of :func:`fidelity.episodes.run_episodes`: it acts on the state of ``env``'s simulator
+    (not on the observation), and its ``reset`` restarts the phase register of the worlds whose episode ends."""
+
+    oracle: Oracle
+    env: object  #: the :class:`fidelity.env.LogLoadingEnv` the oracle drives
+
+    def __call__(self, obs) -> torch.Tensor:
+        return self.oracle.act(self.env.sim.state())
+
+    def reset(self, mask: torch.Tensor) -> None:
+        self.oracle.reset(mask)
+
+
 def run_oracle(episodes: int, seed: int = 0, device: str = "cpu", num_envs: int | None = None,
                backend: str = "mjwarp", progress: bool = True, memoryless: bool = False,
                log_radius_scale: float = 1.0) -> dict:
-    """Run the oracle for ``episodes`` randomized episodes (log radius × ``log_radius_scale``); return the success
-    statistics."""
+    """Run the oracle for ``episodes`` randomized episodes (log radius × ``log_radius_scale``) through
+    :func:`fidelity.episodes.run_episodes`; return the settings and the result schema
+    (:meth:`fidelity.episodes.EpisodeResult.to_dict`). The episodes are the env's own draws from ``seed``: a batch
+    starts from the worlds the last one's timeouts reset (``reuse_fresh_worlds``)."""
     # here, not at the top: importing mujoco_warp costs seconds, and the Exudyn side imports Oracle without it
     from fidelity.lowfi.env import make_env
 
@@ -285,55 +303,15 @@ def run_oracle(episodes: int, seed: int = 0, device: str = "cpu", num_envs: int 
     rand = Randomization(log_radius_scale=(log_radius_scale, log_radius_scale))
     env = make_env(num_envs, device=device, backend=backend, seed=seed, randomization=rand)
     oracle = Oracle(num_envs, env.device, env.spec, env.cfg.control_dt_s, memoryless=memoryless)
-    counts = {k: 0 for k in FAILURE_REASONS}
-    n_paper = n_strict = n_total = 0
-    times: list[float] = []
-    t0 = time.time()
-    while n_total < episodes:
-        oracle.reset(torch.ones(num_envs, dtype=torch.bool, device=env.device))
-        first_success = torch.full((num_envs,), -1.0, device=env.device)
-        for k in range(env.max_episode_length):
-            state = env.sim.state()
-            action = oracle.act(state)
-            _, _, done, extras = env.step(action)
-            if k < env.max_episode_length - 1:
-                ok = env.task.success_paper(env.sim.state()) & (first_success < 0)
-                first_success = torch.where(ok, torch.full_like(first_success, (k + 1) * env.cfg.control_dt_s),
-                                            first_success)
-        s, mask = env.last_done_state, env.last_done_mask
-        take = min(num_envs, episodes - n_total)
-        sel = torch.zeros(num_envs, dtype=torch.bool, device=env.device)
-        sel[:take] = True
-        paper = env.last_outcome["success_paper"][sel]
-        strict = env.last_outcome["success_strict"][sel]
-        reason = env.last_outcome["reason"][sel]
-        n_paper += int(paper.sum())
-        n_strict += int(strict.sum())
-        n_total += take
-        for i, name in enumerate(FAILURE_REASONS):
-            counts[name] += int((reason == i).sum())
-        times += [float(t) for t in first_success[sel][paper & (first_success[sel] > 0)].tolist()]
-        if progress:
-            print(f"oracle: {n_total}/{episodes} episodes, strict {n_strict / n_total:.3f}, "
-                  f"paper {n_paper / n_total:.3f}", file=sys.stderr)
-        del s, mask
 
-    return {
-        "episodes": n_total,
-        "seed": seed,
-        "device": str(env.device),
-        "machine": machine_info(str(env.device)),
-        "backend": backend,
-        "memoryless": memoryless,
-        "log_radius_scale": log_radius_scale,
-        "success_rate_paper": n_paper / n_total,
-        "success_rate_strict": n_strict / n_total,
-        "ci95_paper": wilson_interval(n_paper, n_total),
-        "ci95_strict": wilson_interval(n_strict, n_total),
-        "mean_time_to_success_s": sum(times) / len(times) if times else None,
-        "failure_reasons": counts,
-        "wall_time_s": time.time() - t0,
-    }
+    def report(score) -> None:
+        print(f"oracle: {score.episodes}/{episodes} episodes, strict {score.strict / score.episodes:.3f}, "
+              f"paper {score.paper / score.episodes:.3f}", file=sys.stderr)
+
+    result = run_episodes(env, OracleActor(oracle, env), episodes, reuse_fresh_worlds=True,
+                          progress=report if progress else None)
+    return {"seed": seed, "device": str(env.device), "machine": machine_info(str(env.device)), "backend": backend,
+            "memoryless": memoryless, "log_radius_scale": log_radius_scale, **result.to_dict()}
 
 
 @cli.entry_point()

@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import argparse
 import sys
-import time
 from pathlib import Path
 
 import torch
@@ -25,11 +24,11 @@ import torch
 from fidelity import cli
 from fidelity.cli import CliError
 from fidelity.env import ROUGH_TERRAIN_CUBES, Randomization
-from fidelity.episodes import OUTCOMES, SOLVER_FAILURE, EpisodeScorer  # noqa: F401 - OUTCOMES: the result's outcomes
+from fidelity.episodes import OUTCOMES, run_episodes  # noqa: F401 - OUTCOMES: the result's outcomes
 from fidelity.lowfi.env import make_env
 from fidelity.lowfi.mjcf import SimOptions
 from fidelity.machine import emit_json, machine_info
-from fidelity.task import FAILURE_REASONS, TaskError, wilson_interval  # noqa: F401 - beside OUTCOMES
+from fidelity.task import FAILURE_REASONS, TaskError  # noqa: F401 - beside OUTCOMES
 from policies.checkpoint import CheckpointError, read_meta, validate_checkpoint
 from policies.config import PPOConfig
 from policies.distributed import DistributedOnPolicyRunner
@@ -93,37 +92,22 @@ def evaluate(checkpoint: Path, episodes: int, seed: int, device: str, scenario_a
                    options=SimOptions(rough_cubes=cubes), actuators=actuators)
     env.set_stage(env.cfg.num_stages - 1)
     policy = load_policy(checkpoint, env)
-    t0 = time.time()
     stats = play_episodes(env, policy, episodes, progress)
     return {"checkpoint": str(checkpoint), "seed": seed, "scenario": scenario, "actuators": actuators, **stats,
-            "machine": machine_info(str(env.device)), "wall_time_s": time.time() - t0}
+            "machine": machine_info(str(env.device))}
 
 
 def play_episodes(env, policy, episodes: int, progress: bool = True) -> dict:
-    """Play ``episodes`` episodes with ``policy`` in batches of ``env.num_envs`` worlds (each batch: reset all,
-    ``env.max_episode_length`` steps). A world's outcome is that of its first episode end in the batch: a timeout
-    (success or a failure reason) or a broken world (``solver_failure``; its reset's remainder is not scored),
-    booked by :class:`fidelity.episodes.EpisodeScorer`. Returns episodes, success rates with Wilson CIs, mean time
-    to success, ``failure_reasons`` over :data:`OUTCOMES` and ``nan_resets`` (the solver failures)."""
-    with torch.inference_mode(), EpisodeScorer(env) as score:
-        while score.episodes < episodes:
-            obs = env.reset()
-            score.start_batch(min(env.num_envs, episodes - score.episodes))
-            for _ in range(env.max_episode_length):
-                obs, _, done, extras = env.step(policy(obs))
-                score.step(done, extras)
-            score.end_batch()
-            if progress:
-                print(f"evaluate: {score.episodes}/{episodes} episodes, paper {score.paper / score.episodes:.3f}, "
-                      f"strict {score.strict / score.episodes:.3f}", file=sys.stderr)
-    n_paper, n_strict, n_total, times = score.paper, score.strict, score.episodes, score.times_s
-    return {
-        "episodes": n_total,
-        "success_rate_paper": n_paper / n_total, "success_rate_strict": n_strict / n_total,
-        "ci95_paper": wilson_interval(n_paper, n_total), "ci95_strict": wilson_interval(n_strict, n_total),
-        "mean_time_to_success_s": sum(times) / len(times) if times else None,
-        "failure_reasons": score.counts, "nan_resets": score.counts[SOLVER_FAILURE],
-    }
+    """Play ``episodes`` episodes with ``policy`` through :func:`fidelity.episodes.run_episodes` (batches of
+    ``env.num_envs`` worlds, each reset and stepped ``env.max_episode_length`` times; a world's outcome is that of
+    its first episode end in the batch) and return the result schema
+    (:meth:`fidelity.episodes.EpisodeResult.to_dict`: episodes, success rates with Wilson CIs, mean time to success,
+    ``failure_reasons`` over :data:`OUTCOMES`, ``nan_resets`` = ``solver_failures``, …)."""
+    def report(score) -> None:
+        print(f"evaluate: {score.episodes}/{episodes} episodes, paper {score.paper / score.episodes:.3f}, "
+              f"strict {score.strict / score.episodes:.3f}", file=sys.stderr)
+
+    return run_episodes(env, policy, episodes, progress=report if progress else None).to_dict()
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -34,11 +34,18 @@ GOAL = 0.94  # paper criterion, the paper's best agent (Kurinov et al.)
 
 METRIC_ROWS = (("success_rate_paper", "success (paper)"), ("ci95_paper", "95 % CI (paper)"),
                ("success_rate_strict", "success (strict)"), ("ci95_strict", "95 % CI (strict)"),
-               ("episodes", "episodes"), ("mean_cycle_time_s", "mean cycle time (s)"),
+               ("episodes", "episodes"), ("mean_time_to_success_s", "mean time to success (s)"),
                ("peak_pressure_max_pa", "peak chamber pressure (MPa)"),
                ("hydraulic_energy_per_loaded_log_j", "hydraulic energy per loaded log (kJ)"),
                ("ci95_hydraulic_energy_per_loaded_log_j", "95 % interval, energy per loaded log (kJ)"),
                ("solver_failures", "solver failures"), ("real_time_factor", "real-time factor"))
+#: Metric keys of older result files → the result schema's name (:meth:`fidelity.episodes.EpisodeResult.to_dict`).
+OLD_KEYS = {"mean_cycle_time_s": "mean_time_to_success_s"}
+
+
+def current_keys(metrics: dict) -> dict:
+    """``metrics`` with the keys of older result files (:data:`OLD_KEYS`) renamed to the result schema's."""
+    return {OLD_KEYS.get(k, k): v for k, v in metrics.items()}
 
 
 def _plt():
@@ -240,14 +247,18 @@ def portable_path(path, out: Path, root: Path = ROOT, cwd: Path | None = None) -
 
 
 def portable_report(report: dict, out: Path, root: Path = ROOT, cwd: Path | None = None) -> dict:
-    """``report`` with its file paths made :func:`portable_path` and no oracle success rate (None) for a DAgger
-    round that had no oracle-driven episode (runs recorded 0.0 there)."""
+    """``report`` with its file paths made :func:`portable_path`, the metric keys of older runs renamed
+    (:func:`current_keys`) and no oracle success rate (None) for a DAgger round that had no oracle-driven episode
+    (runs recorded 0.0 there)."""
     def fix(d: dict | None, *keys: str) -> None:
         for k in keys:
             if d is not None and d.get(k) is not None:
                 d[k] = portable_path(d[k], out, root, cwd)
 
     report = json.loads(json.dumps(report))  # a deep copy
+    for side in ("before", "after"):
+        if isinstance(report.get(side), dict):
+            report[side] = current_keys(report[side])
     fix(report, "checkpoint", "fmu")
     fix(report.get("before"), "checkpoint")
     fix(report.get("after"), "checkpoint")
@@ -298,6 +309,7 @@ def markdown(report: dict) -> str:
              "", "| metric | before (zero-shot) | after fine-tuning |", "|---|---|---|"]
 
     def cell(metrics: dict, key: str) -> str:
+        metrics = current_keys(metrics)
         return _fmt(key, metrics[key]) if key in metrics else "not recorded"
 
     for key, label in METRIC_ROWS:

@@ -41,15 +41,15 @@ import torch
 
 from fidelity import cli
 from fidelity.env import LogLoadingEnv
-from fidelity.episodes import SOLVER_FAILURE, EpisodeScorer, solver_failure_line
+from fidelity.episodes import run_episodes, solver_failure_line
 from fidelity.exudyn.actuation import ActuationConfig, ActuationError, check_actuation
 from fidelity.exudyn.model import EXUDYN_STEP_S, ContactConfig, ExudynModelConfig
 from fidelity.exudyn.sim import ExudynSimConfig, ExudynVecSim
 from fidelity.files import atomic_output
 from fidelity.machine import emit_json, machine_info
-from fidelity.oracle import Oracle
+from fidelity.oracle import Oracle, OracleActor
 from fidelity.spec import DEFAULT_SPEC, ForwarderSpec
-from fidelity.task import TaskConfig, wilson_interval
+from fidelity.task import TaskConfig
 from hydraulics.fmu import FmuError
 
 
@@ -134,9 +134,10 @@ def run_oracle(episodes: int, actuators: str = "hydraulic", workers: int = 2, se
                num_envs: int | None = None, replay: Path | None = None, episode_steps: int | None = None,
                progress: bool = True, memoryless: bool = False, fmu_mapping: str | None = None) -> dict:
     """Run the scripted oracle (:class:`fidelity.oracle.Oracle`; ``memoryless``: its state-only mode, the
-    imitation expert) on the Exudyn env; return success statistics, outcomes (over
-    :data:`fidelity.episodes.OUTCOMES`), solver failures and the energy per loaded log, all of the scored episodes
-    (:class:`fidelity.episodes.EpisodeScorer`).
+    imitation expert) on the Exudyn env through :func:`fidelity.episodes.run_episodes`; return the settings and the
+    result schema (:meth:`fidelity.episodes.EpisodeResult.to_dict`: success statistics, outcomes over
+    :data:`fidelity.episodes.OUTCOMES`, solver failures with their messages, peak chamber pressure, the energy per
+    loaded log, all of the scored episodes). ``replay``: write world 0's first episode there (:class:`ReplayWriter`).
     ``fmu_mapping``: a machine or single-FMU mapping for ``actuators="fmu"`` (docs/fmu.md)."""
     task = TaskConfig() if episode_steps is None else TaskConfig(episode_steps=episode_steps)
     num_envs = min(episodes, num_envs or max(1, workers))
@@ -145,49 +146,28 @@ def run_oracle(episodes: int, actuators: str = "hydraulic", workers: int = 2, se
                        seed=seed)
     oracle = Oracle(num_envs, env.device, env.spec, env.cfg.control_dt_s, memoryless=memoryless)
     energy_on = env.sim.energy_available and actuators != "ideal"
-    writer = ReplayWriter(env.sim) if replay else None
     t0 = time.time()
+
+    def report(score) -> None:
+        n_paper, n_total = score.paper, score.episodes
+        per_log = ("not available" if not energy_on else
+                   f"{score.energy_j / n_paper / 1e3:.1f} kJ" if n_paper else "–")
+        print(f"exudyn oracle ({actuators}): {n_total}/{episodes}, strict {score.strict / n_total:.3f}, "
+              f"paper {n_paper / n_total:.3f}, energy per loaded log {per_log}, {time.time() - t0:.0f} s",
+              file=sys.stderr)
+
     try:
-        with EpisodeScorer(env) as score:
-            while score.episodes < episodes:
-                env.reset()
-                oracle.reset(torch.ones(num_envs, dtype=torch.bool))
-                first = score.episodes == 0
-                score.start_batch(min(num_envs, episodes - score.episodes))
-                for _ in range(env.max_episode_length):
-                    if writer is not None and first:
-                        writer.record()
-                    _, _, done, extras = env.step(oracle.act(env.sim.state()))
-                    score.step(done, extras, energy_j=env.sim.energy() if energy_on else None,
-                               pressures_pa=env.sim.pressures() if actuators != "ideal" else None)
-                score.end_batch()
-                if writer is not None and first:
-                    writer.save(replay)
-                if progress:
-                    n_paper, n_total = score.paper, score.episodes
-                    per_log = ("not available" if not energy_on else
-                               f"{score.energy_j / n_paper / 1e3:.1f} kJ" if n_paper else "–")
-                    print(f"exudyn oracle ({actuators}): {n_total}/{episodes}, strict {score.strict / n_total:.3f}, "
-                          f"paper {n_paper / n_total:.3f}, energy per loaded log {per_log}, "
-                          f"{time.time() - t0:.0f} s", file=sys.stderr)
+        result = run_episodes(env, OracleActor(oracle, env), episodes, hydraulic=actuators != "ideal",
+                              traces=replay is not None, progress=report if progress else None)
+        if replay is not None:
+            writer = ReplayWriter(env.sim)
+            writer.frames = list(result.traces["qpos"])
+            writer.save(replay)
     finally:
         env.close()
-    wall = time.time() - t0
-    n_paper, n_strict, n_total = score.paper, score.strict, score.episodes
-    energy_j = score.energy_j if energy_on else None
-    sim_s = n_total * task.episode_steps * task.control_dt_s
     return {
-        "episodes": n_total, "seed": seed, "actuators": actuators, "fmu_mapping": str(fmu_mapping) if fmu_mapping
-        else None, "memoryless": memoryless, "workers": workers, "num_envs": num_envs,
-        "episode_steps": task.episode_steps,
-        "success_rate_paper": n_paper / n_total, "success_rate_strict": n_strict / n_total,
-        "ci95_paper": wilson_interval(n_paper, n_total), "ci95_strict": wilson_interval(n_strict, n_total),
-        "failure_reasons": score.counts, "solver_failures": score.counts[SOLVER_FAILURE],
-        "solver_failure_reasons": score.failure_messages,
-        "peak_chamber_pressure_pa": float(score.peak_pa.max()) if actuators != "ideal" else None,
-        "hydraulic_energy_j": energy_j, "loaded_logs": n_paper,
-        "hydraulic_energy_per_loaded_log_j": energy_j / n_paper if energy_j is not None and n_paper else None,
-        "wall_time_s": wall, "simulated_s": sim_s, "real_time_factor_total": sim_s / wall,
+        "seed": seed, "actuators": actuators, "fmu_mapping": str(fmu_mapping) if fmu_mapping else None,
+        "memoryless": memoryless, "workers": workers, "num_envs": num_envs, **result.to_dict(),
         "machine": machine_info("cpu"),
     }
 
@@ -201,7 +181,7 @@ def oracle_summary(result: dict) -> str:
 
     failures = ", ".join(f"{k} {v}" for k, v in result["failure_reasons"].items() if v and k != "success") or "none"
     energy = result["hydraulic_energy_per_loaded_log_j"]
-    pressure = result["peak_chamber_pressure_pa"]
+    pressure = result["peak_pressure_max_pa"]
     return "\n".join([
         f"exudyn oracle, {result['actuators']} actuators, {result['episodes']} episodes: {rate('paper')}, "
         f"{rate('strict')}",
@@ -210,7 +190,7 @@ def oracle_summary(result: dict) -> str:
         f"  failures: {failures}; solver failures {result['solver_failures']}"
         + (f"; peak chamber pressure {pressure / 1e6:.1f} MPa" if pressure is not None else "")
         + (f"; energy per loaded log {energy / 1e3:.1f} kJ" if energy is not None else "")
-        + f"; {result['real_time_factor_total']:.1f}× real time ({result['wall_time_s']:.0f} s)"])
+        + f"; {result['real_time_factor']:.1f}× real time ({result['wall_time_s']:.0f} s)"])
 
 
 @cli.entry_point()

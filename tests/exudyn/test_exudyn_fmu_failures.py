@@ -92,7 +92,7 @@ def test_oracle_nan_force_counts_each_broken_world_once(faulty_fmu_mappings, cap
     assert res["failure_reasons"] == _counts(solver_failure=2)
     assert res["success_rate_paper"] == res["success_rate_strict"] == 0.0 and res["loaded_logs"] == 0
     assert res["hydraulic_energy_j"] < 0.8 * ref["energy"][:SHORT - 1].sum()
-    assert res["peak_chamber_pressure_pa"] == pytest.approx(ref["pressures"][scored].max(), rel=1e-12)
+    assert res["peak_pressure_max_pa"] == pytest.approx(ref["pressures"][scored].max(), rel=1e-12)
     assert res["hydraulic_energy_per_loaded_log_j"] is None
 
 
@@ -117,7 +117,7 @@ def test_oracle_failure_once_never_scores_the_restarted_episode(faulty_fmu_mappi
     assert STEP_ERROR_MESSAGE.match(next(iter(res["solver_failure_reasons"])))
     assert err.count(LINE) == 1 and "more solver failure" not in err
     peak = max(ref["pressures"][:steps - 1, 1].max(), ref["pressures"][:STEP_ERROR_PERIOD - 1, 0].max())
-    assert res["peak_chamber_pressure_pa"] == pytest.approx(peak, rel=1e-12)
+    assert res["peak_pressure_max_pa"] == pytest.approx(peak, rel=1e-12)
 
 
 ACTION = torch.tensor([[0.3, 0.6, -0.4, 0.5, 0.2, 0.0]]).repeat(2, 1)  # every function moving, boom up

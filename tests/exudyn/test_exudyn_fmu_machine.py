@@ -243,7 +243,7 @@ def test_oracle_loads_a_log_with_the_vendor_boom_lift(vendor_dir):
                      fmu_mapping=str(vendor_dir / "machine_boom_lift.toml"))
     assert res["solver_failures"] == 0 and res["solver_failure_reasons"] == {}
     assert res["success_rate_paper"] == 1.0, res["failure_reasons"]
-    assert res["peak_chamber_pressure_pa"] <= 29.0e6  # the vendor's proportional port relief opens at 280 bar
+    assert res["peak_pressure_max_pa"] <= 29.0e6  # the vendor's proportional port relief opens at 280 bar
     assert 50e3 < res["hydraulic_energy_per_loaded_log_j"] < 1e6
 
 

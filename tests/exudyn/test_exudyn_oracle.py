@@ -11,7 +11,7 @@ def test_oracle_loads_a_log_with_hydraulic_actuators():
     assert res["solver_failures"] == 0
     assert res["success_rate_paper"] == 1.0  # the log centre ends within 0.82 m of the bunk target
     assert res["failure_reasons"]["never_grasped"] == 0
-    assert res["peak_chamber_pressure_pa"] <= 26.0e6 * (1 + 1e-9)  # relief respected
+    assert res["peak_pressure_max_pa"] <= 26.0e6 * (1 + 1e-9)  # relief respected
 
 
 def test_memoryless_oracle_loads_logs_with_hydraulic_actuators():

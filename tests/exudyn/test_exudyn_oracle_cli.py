@@ -11,8 +11,8 @@ RESULT = {
     "episodes": 50, "actuators": "fmu", "success_rate_paper": 0.98, "success_rate_strict": 1.0,
     "ci95_paper": [0.895, 0.996], "ci95_strict": [0.929, 1.0],
     "failure_reasons": {**dict.fromkeys(FAILURE_REASONS, 0), "success": 49, "pushed_out_of_reach": 1},
-    "solver_failures": 0, "peak_chamber_pressure_pa": 26.0e6, "hydraulic_energy_per_loaded_log_j": 213.4e3,
-    "real_time_factor_total": 11.7, "wall_time_s": 41.0,
+    "solver_failures": 0, "peak_pressure_max_pa": 26.0e6, "hydraulic_energy_per_loaded_log_j": 213.4e3,
+    "real_time_factor": 11.7, "wall_time_s": 41.0,
 }
 
 

@@ -35,7 +35,7 @@ def test_end_to_end_with_resume(lowfi_checkpoint, tmp_path):
     rep = json.loads((out / "report.json").read_text())
     for phase in ("before", "after"):
         m = rep[phase]
-        for key in ("success_rate_paper", "success_rate_strict", "ci95_paper", "episodes", "mean_cycle_time_s",
+        for key in ("success_rate_paper", "success_rate_strict", "ci95_paper", "episodes", "mean_time_to_success_s",
                     "failure_reasons", "peak_pressure_pa", "hydraulic_energy_per_loaded_log_j"):
             assert key in m, (phase, key)
         assert m["episodes"] == 2 and len(m["ci95_paper"]) == 2

@@ -117,3 +117,16 @@ def test_transfer_readme_states_the_budget_defaults():
             "demonstrations") in make
     assert (f"{full['episodes']} evaluation episodes, {full['dagger_rounds']} + 1 rounds of {full['dagger_episodes']} "
             f"episodes, {full['anchor_episodes']} anchor demonstrations") in make
+
+
+def test_a_report_of_an_older_run_with_the_old_time_key_reads_the_same(tmp_path, demo_report):
+    """Runs written before the one result schema named the time to success ``mean_cycle_time_s``: the report
+    renders it in the same row and a rebuild writes it under the schema's name."""
+    old = copy.deepcopy(demo_report)
+    for side in ("before", "after"):
+        old[side]["mean_cycle_time_s"] = old[side].pop("mean_time_to_success_s")
+    assert report.markdown(old) == report.markdown(demo_report)
+    assert "| mean time to success (s) | 13.073 | 13.292 |" in report.markdown(old)
+    fixed = report.portable_report(old, tmp_path)
+    assert fixed["before"]["mean_time_to_success_s"] == pytest.approx(13.0725, abs=1e-4)
+    assert "mean_cycle_time_s" not in fixed["after"]
