@@ -27,9 +27,9 @@ from pathlib import Path
 import torch
 
 from fidelity import cli
+from fidelity.episodes import run_episodes
 from fidelity.exudyn.actuation import ActuationConfig, ActuationError, check_actuation
 from fidelity.exudyn.env import ExudynVecEnv, make_sim_config
-from fidelity.episodes import run_episodes
 from fidelity.files import atomic_output, atomic_write_json, atomic_write_text
 from fidelity.lowfi.env import make_env as make_lowfi
 from fidelity.machine import machine_info

@@ -55,9 +55,9 @@ from fidelity.cli import (
     refusing,
 )
 from fidelity.crane_drives import FUNCTIONS
+from fidelity.episodes import SOLVER_FAILURE, run_episodes
 from fidelity.exudyn.env import ExudynVecEnv, make_sim_config
 from fidelity.exudyn.sim import ExudynSimConfig, ExudynWorld
-from fidelity.episodes import SOLVER_FAILURE, run_episodes
 from fidelity.files import atomic_write_json, atomic_write_text
 from fidelity.machine import machine_info
 from fidelity.oracle import Oracle, OracleActor

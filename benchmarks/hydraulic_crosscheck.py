@@ -49,8 +49,8 @@ import exudyn.utilities as eu
 import numpy as np
 
 from fidelity import cli
-from fidelity.files import atomic_output, atomic_write_json
 from fidelity.crane_drives import crane_sizing
+from fidelity.files import atomic_output, atomic_write_json
 from fidelity.kinematics import cylinder_length_m
 from fidelity.spec import BOOM_ELEVATION_AT_ZERO_RAD, DEFAULT_SPEC, ForwarderSpec
 from hydraulics import CylinderConfig, ModelCylinderActuator, SupplyConfig

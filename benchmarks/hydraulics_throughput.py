@@ -134,7 +134,7 @@ def main(argv=None) -> int:
             record(name, wall, args.steps, "the same hydraulic core compiled into the FMU; cost dominated by fmpy "
                    + ("setReal/doStep/getReal" if version == 2 else "setFloat64/doStep/getFloat64"))
             row = rows[-1]
-        except Exception as exc:  # noqa: BLE001 - report, never fake
+        except Exception as exc:
             row["note"] = f"FMU path failed: {exc}"
             rows.append(row)
         fmu_rows[version] = row

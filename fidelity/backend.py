@@ -45,7 +45,7 @@ class ModelIndex:
     rough_geoms: tuple[int, ...]
 
     @staticmethod
-    def of(m: mujoco.MjModel) -> "ModelIndex":
+    def of(m: mujoco.MjModel) -> ModelIndex:
         def jid(n):
             return m.joint(n).id
 
@@ -90,7 +90,7 @@ class WorldParams:
     actuator_rate_scale: torch.Tensor | None = None  # (N, 7); None = 1 (the ideal servo)
     actuator_lag_s: torch.Tensor | None = None  # (N, 7); None = 0
 
-    def where(self, mask: torch.Tensor, other: "WorldParams") -> "WorldParams":
+    def where(self, mask: torch.Tensor, other: WorldParams) -> WorldParams:
         """Per world: this object's parameters where ``mask`` (N,) is set, ``other``'s elsewhere. A field that is
         None on one side takes the other side's value everywhere (e.g. no terrain cubes in one of them)."""
         out = {}
@@ -101,7 +101,7 @@ class WorldParams:
         return WorldParams(**out)
 
     @staticmethod
-    def nominal(spec: ForwarderSpec, n: int, device: torch.device | str) -> "WorldParams":
+    def nominal(spec: ForwarderSpec, n: int, device: torch.device | str) -> WorldParams:
         def full(v):
             return torch.full((n,), float(v), device=device)
 

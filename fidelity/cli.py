@@ -45,7 +45,6 @@ from pathlib import Path
 from typing import Any, NoReturn, TypeVar
 
 from fidelity.files import DISK_FULL_ERRNOS
-
 from fidelity.quiet import quiet_libraries
 
 USAGE_EXIT_CODE = 2
@@ -427,7 +426,7 @@ def _end_progress_bars() -> None:
     for bar in list(getattr(getattr(tqdm, "tqdm", None), "_instances", ())):
         try:
             bar.close()
-        except Exception:  # noqa: BLE001 - a bar that cannot be closed leaves only a cosmetic blemish
+        except Exception:
             pass
 
 
@@ -440,7 +439,7 @@ def reporting(resumes: bool = False) -> Iterator[None]:
     file and exit code :data:`FAILURE_EXIT_CODE`. Every other error passes through unchanged."""
     try:
         yield
-    except BaseException as exc:  # noqa: BLE001 - only the two cases below are handled, the rest is re-raised
+    except BaseException as exc:
         if isinstance(exc, (SystemExit, GeneratorExit)):
             raise
         chain = list(_chain(exc))

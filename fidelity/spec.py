@@ -399,7 +399,7 @@ class ForwarderSpec:
         g = self.geometry
         return g.pillar_offset_m + g.boom_length_m + g.telescope_retracted_m + self.joint("j4").upper
 
-    def with_log(self, **changes: float) -> "ForwarderSpec":
+    def with_log(self, **changes: float) -> ForwarderSpec:
         return replace(self, log=replace(self.log, **changes))
 
 

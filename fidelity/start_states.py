@@ -54,13 +54,13 @@ class StartStates:
     def __len__(self) -> int:
         return self.qpos.shape[0]
 
-    def to(self, device: torch.device | str) -> "StartStates":
+    def to(self, device: torch.device | str) -> StartStates:
         return StartStates(**{f.name: getattr(self, f.name).to(device) for f in fields(self)})
 
-    def select(self, index: torch.Tensor) -> "StartStates":
+    def select(self, index: torch.Tensor) -> StartStates:
         return StartStates(**{f.name: getattr(self, f.name)[index] for f in fields(self)})
 
-    def phase(self, name: str) -> "StartStates":
+    def phase(self, name: str) -> StartStates:
         """The states of one task phase: ``all``, or ``grasp`` — the tool point has come within the task's reach
         distance of the log but the log is not lifted yet (descending, aligning, closing: where PPO from random
         weights stalls, hovering over the log with open jaws)."""
@@ -80,7 +80,7 @@ class StartStates:
             torch.save({f.name: getattr(self, f.name).cpu() for f in fields(self)}, tmp)
 
     @staticmethod
-    def load(path: Path) -> "StartStates":
+    def load(path: Path) -> StartStates:
         """Read a file written by :meth:`save` (tensors only: ``weights_only=True``) and validate it."""
         path = Path(path)
         if not path.is_file():

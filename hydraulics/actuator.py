@@ -24,8 +24,15 @@ from dataclasses import dataclass
 import numpy as np
 
 from ._core.binding import CircuitCore, function_row, layout, new_state
-from .components import (CylinderConfig, EndStopConfig, FluidConfig, FrictionConfig, MotorConfig, SupplyConfig,
-                         ValveConfig)
+from .components import (
+    CylinderConfig,
+    EndStopConfig,
+    FluidConfig,
+    FrictionConfig,
+    MotorConfig,
+    SupplyConfig,
+    ValveConfig,
+)
 
 __all__ = [
     "ActuatorState",

@@ -37,7 +37,7 @@ class UnitError(ValueError):
     """An unknown unit, or a mapping unit that does not match the FMU's (the message is one line with the fix)."""
 
 
-def _dim(kg: int = 0, m: int = 0, s: int = 0, A: int = 0, K: int = 0, mol: int = 0, cd: int = 0,  # noqa: N803
+def _dim(kg: int = 0, m: int = 0, s: int = 0, A: int = 0, K: int = 0, mol: int = 0, cd: int = 0,
          rad: int = 0) -> Dimension:
     return (kg, m, s, A, K, mol, cd, rad)
 
@@ -58,12 +58,12 @@ class Unit:
     def from_si(self, si_value: float) -> float:
         return (si_value - self.offset) / self.factor
 
-    def _combine(self, other: "Unit", sign: int, name: str) -> "Unit":
+    def _combine(self, other: Unit, sign: int, name: str) -> Unit:
         dim = tuple(a + sign * b for a, b in zip(self.dimension, other.dimension))
         factor = self.factor * other.factor if sign > 0 else self.factor / other.factor
         return Unit(name, dim, factor)
 
-    def power(self, exponent: int, name: str) -> "Unit":
+    def power(self, exponent: int, name: str) -> Unit:
         return Unit(name, tuple(exponent * d for d in self.dimension), self.factor ** exponent,
                     self.offset if exponent == 1 else 0.0)
 

@@ -64,7 +64,7 @@ def load_torch(path: Path | str, what: str = "file") -> dict:
         raise CheckpointError(f"{what} {path} does not exist")
     try:
         return torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as exc:  # noqa: BLE001 - any unpickling failure is a bad file
+    except Exception as exc:
         text = str(exc)
         code = re.search(r"GLOBAL ([\w.]+)", text)
         if code:  # a torch archive whose pickle names a callable: unpickling it could run code

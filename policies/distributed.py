@@ -141,7 +141,7 @@ class SyncFreeLogger:
     per-iteration means) instead of over the last 100 episodes.
     """
 
-    def process_env_step(self, rewards, dones, extras, intrinsic_rewards=None) -> None:  # noqa: D401
+    def process_env_step(self, rewards, dones, extras, intrinsic_rewards=None) -> None:
         if self.writer is None:
             return
         if "episode" in extras:

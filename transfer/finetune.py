@@ -68,8 +68,7 @@ from policies.distributed import (
 from policies.envs import RewardScaledEnv
 from policies.evaluate import load_policy
 from policies.logging import CsvTensorboardWriter, column_mean, metric_rows, truncate_metrics
-from transfer.config import DEMO_BUDGET, FULL_BUDGET  # noqa: F401 - the budgets of the command line (module doc)
-from transfer.config import ROOT, FinetuneConfig, FinetuneControl, ppo_config
+from transfer.config import DEMO_BUDGET, FULL_BUDGET, ROOT, FinetuneConfig, FinetuneControl, ppo_config  # noqa: F401 - the budgets of the command line (module doc)
 from transfer.dagger import dagger_phase
 from transfer.evaluation import run_episodes
 from transfer.progress import StepProgress

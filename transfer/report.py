@@ -213,7 +213,7 @@ def videos(out: Path, fidelity: str, method: str, bar=None) -> dict:
             path = out / f"video_{name}.mp4"
             write_video(frames, path, 1.0 / dt_s)
             result[name] = {"path": path.name, "error": None}
-        except Exception as exc:  # noqa: BLE001 - headless GL missing: say so in the report, keep the run
+        except Exception as exc:
             result[name] = {"path": None, "error": str(exc).splitlines()[0][:300]}
     return result
 
@@ -365,7 +365,7 @@ def write_report(args, task, meta: dict, checkpoint: Path, progress: dict) -> di
         try:
             low = lowfi_path(args, task, checkpoint, n, bar)
             low_err = None
-        except Exception as exc:  # noqa: BLE001
+        except Exception as exc:
             low, low_err = None, str(exc)[:300]
         bar.n = 2 + task.episode_steps
         bar.refresh()

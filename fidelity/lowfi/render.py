@@ -48,7 +48,7 @@ def make_renderer(model, width: int = 640, height: int = 360):
 
     try:
         return mujoco.Renderer(model, height, width)
-    except Exception as exc:  # noqa: BLE001 - report which backend failed and how to fix it
+    except Exception as exc:
         raise RuntimeError(
             f"offscreen rendering failed with MUJOCO_GL={os.environ.get('MUJOCO_GL')}: {exc}. Install EGL "
             "(apt-get install libegl1 libgl1-mesa-dri) or OSMesa (libosmesa6) and set MUJOCO_GL=egl|osmesa."

@@ -15,8 +15,8 @@ import argparse
 import ctypes
 import math
 import pathlib
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Sequence
 
 import numpy as np
 

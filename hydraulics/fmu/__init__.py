@@ -69,8 +69,15 @@ from __future__ import annotations
 from ..units import UNIT_TABLE
 from .actuator import FmuActuator, FmuLog, SettleResult
 from .errors import FmuError, FmuUnitWarning
-from .mapping import (FUNCTION_KINDS, FUNCTIONS, FmuMapping, MachineMapping, VariableMap, load_machine_mapping,
-                      load_mapping)
+from .mapping import (
+                      FUNCTION_KINDS,
+                      FUNCTIONS,
+                      FmuMapping,
+                      MachineMapping,
+                      VariableMap,
+                      load_machine_mapping,
+                      load_mapping,
+)
 from .reference import REFERENCE_MACHINE_MAPPING, REFERENCE_MAPPING, reference_cylinder_parameters
 from .validate import MachineValidation, check_mapping, validate_fmu, validate_machine_mapping
 

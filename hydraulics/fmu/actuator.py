@@ -190,7 +190,7 @@ class FmuActuator(Restartable, HydraulicActuator):
         except FmuError:
             self.close()
             raise
-        except Exception as exc:  # noqa: BLE001 - fmpy raises plain Exceptions
+        except Exception as exc:
             self.close()
             raise self._error("cannot load/instantiate the FMU binary", str(exc), 0, with_time=False) from exc
         mi, mo = self.mapping.inputs, self.mapping.outputs
@@ -242,7 +242,7 @@ class FmuActuator(Restartable, HydraulicActuator):
         count = self.log.total
         try:
             return fn(*args)
-        except Exception as exc:  # noqa: BLE001 - fmpy FMICallException and ctypes errors
+        except Exception as exc:
             raise self._error(f"{what} failed", str(exc), count) from exc
 
     def _initialize(self, state: ActuatorState | None) -> None:
@@ -465,11 +465,11 @@ class FmuActuator(Restartable, HydraulicActuator):
         if fmu is not None:
             try:
                 fmu.terminate()
-            except Exception:  # noqa: BLE001
+            except Exception:
                 pass
             try:
                 fmu.freeInstance()
-            except Exception:  # noqa: BLE001
+            except Exception:
                 pass
         key = getattr(self, "_log_key", None)
         if key is not None:
@@ -480,7 +480,7 @@ class FmuActuator(Restartable, HydraulicActuator):
             shutil.rmtree(unzip, ignore_errors=True)
             self._unzip = None
 
-    def __enter__(self) -> "FmuActuator":
+    def __enter__(self) -> FmuActuator:
         return self
 
     def __exit__(self, *exc) -> None:
@@ -489,5 +489,5 @@ class FmuActuator(Restartable, HydraulicActuator):
     def __del__(self) -> None:
         try:
             self.close()
-        except Exception:  # noqa: BLE001
+        except Exception:
             pass

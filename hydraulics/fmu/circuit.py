@@ -29,7 +29,7 @@ import os
 import pathlib
 import shutil
 import tempfile
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 from fmpy import extract
@@ -173,7 +173,7 @@ class FmuCircuit(Restartable):
         try:
             extract(str(self.fmu_path), self._unzip)
             self._instantiate(instance_name)
-        except Exception as exc:  # noqa: BLE001 - fmpy and ctypes raise several types
+        except Exception as exc:
             self.close()
             raise FmuError(f"{self.fmu_path.name}: cannot load/instantiate the FMU binary: {exc}") from exc
         self.reset(initial_states)
@@ -215,7 +215,7 @@ class FmuCircuit(Restartable):
     def _call(self, what: str, fn, *args):
         try:
             return fn(*args)
-        except Exception as exc:  # noqa: BLE001 - fmpy FMICallException and ctypes errors
+        except Exception as exc:
             raise FmuError(f"{self.fmu_path.name}: {what} failed at t={self._t:.6g} s: {exc}") from exc
 
     def _check(self, what: str, status: int) -> None:
@@ -341,7 +341,7 @@ class FmuCircuit(Restartable):
 
     @classmethod
     def from_circuit(cls, circuit: HydraulicCircuit, fmu_path: str | os.PathLike,
-                     instance_name: str = "hydraulic_circuit") -> "FmuCircuit":
+                     instance_name: str = "hydraulic_circuit") -> FmuCircuit:
         """The FMU with the parameters, supply, function names and current state of a model circuit."""
         return cls(fmu_path, names=circuit.names, parameters=circuit.core.params, supply=circuit.supply,
                    initial_states=circuit.get_state(), instance_name=instance_name)
@@ -355,14 +355,14 @@ class FmuCircuit(Restartable):
             for fn in (fmu.terminate, fmu.freeInstance):
                 try:
                     fn()
-                except Exception:  # noqa: BLE001
+                except Exception:
                     pass
         unzip = getattr(self, "_unzip", None)
         if unzip:
             shutil.rmtree(unzip, ignore_errors=True)
             self._unzip = None
 
-    def __enter__(self) -> "FmuCircuit":
+    def __enter__(self) -> FmuCircuit:
         return self
 
     def __exit__(self, *exc) -> None:
@@ -371,5 +371,5 @@ class FmuCircuit(Restartable):
     def __del__(self) -> None:
         try:
             self.close()
-        except Exception:  # noqa: BLE001
+        except Exception:
             pass

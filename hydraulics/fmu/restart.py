@@ -96,5 +96,5 @@ class Restartable:
         if restart is not None:
             try:
                 restart.free()
-            except Exception:  # noqa: BLE001 - a failing FMU at close
+            except Exception:
                 pass

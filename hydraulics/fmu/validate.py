@@ -41,7 +41,7 @@ def _archive(fmu_path: pathlib.Path):
         raise FmuError(f"{fmu_path} is not an FMU (not a zip archive)")
     try:
         md = read_model_description(str(fmu_path), validate=True)
-    except Exception as exc:  # noqa: BLE001 - fmpy raises several types
+    except Exception as exc:
         raise FmuError(f"{fmu_path}: invalid modelDescription.xml: {' '.join(str(exc).split())}") from exc
     if not (md.fmiVersion.startswith("2.") or md.fmiVersion.startswith("3.")):
         raise FmuError(f"{fmu_path}: FMI version {md.fmiVersion} is not supported (need 2.0 or 3.0)")

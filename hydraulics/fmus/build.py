@@ -43,8 +43,8 @@ import zipfile
 import numpy as np
 
 from .._core.binding import CORE_HEADER, CORE_SOURCE, layout
-from ..components import EndStopConfig, FluidConfig, FrictionConfig, SupplyConfig, ValveConfig
 from ..circuit import HydraulicCircuit
+from ..components import EndStopConfig, FluidConfig, FrictionConfig, SupplyConfig, ValveConfig
 from .circuit_variables import CIRCUIT_FIELDS, CircuitTable, circuit_table
 from .circuit_variables import model_description_xml as circuit_model_description_xml
 from .circuit_variables import variables_header as circuit_variables_header

@@ -20,9 +20,9 @@ from fidelity.lowfi.env import make_env
 from fidelity.lowfi.hydraulics.crane import FUNCTIONS, HydraulicDriveConfig, crane_circuit
 from fidelity.lowfi.mjwarp import MjWarpSim
 from fidelity.spec import ACTIVE_JOINT_NAMES, BOOM_ELEVATION_AT_ZERO_RAD, DEFAULT_SPEC, JIB_ANGLE_AT_ZERO_RAD
+from fidelity.spec import CRANE_SUPPLY as FORWARDER_SUPPLY
 from fidelity.task import TaskError
 from hydraulics._core.binding import layout
-from fidelity.spec import CRANE_SUPPLY as FORWARDER_SUPPLY
 from policies import evaluate, train
 from policies.envs import make_training_env
 

@@ -1,9 +1,8 @@
 """Offscreen rendering works headless (EGL/Mesa on CPU) and shows the scene."""
 
+import mujoco
 import numpy as np
 import pytest
-
-import mujoco
 
 from fidelity.lowfi import mjcf
 from fidelity.lowfi.render import FollowCamera, burn_label, render_qpos, write_video

@@ -9,15 +9,14 @@ import math
 import numpy as np
 import pytest
 
-from hydraulics import (CylinderConfig, ModelCylinderActuator, ModelMotorActuator, MotorConfig, SupplyConfig,
-                        ValveConfig)
+from fidelity.crane_drives import crane_model_actuators
+from fidelity.spec import CRANE_SUPPLY as FORWARDER_SUPPLY
+from fidelity.spec import DEFAULT_SPEC
+from hydraulics import CylinderConfig, ModelCylinderActuator, ModelMotorActuator, MotorConfig, SupplyConfig, ValveConfig
 from hydraulics._core import binding
 from hydraulics._core.binding import layout
 from hydraulics.circuit import HydraulicCircuit
 from hydraulics.components import end_stop_force, end_stop_slopes, stribeck_friction, stribeck_friction_slope
-from fidelity.crane_drives import crane_model_actuators
-from fidelity.spec import CRANE_SUPPLY as FORWARDER_SUPPLY
-from fidelity.spec import DEFAULT_SPEC
 from tests.hydraulics.reference_integrator import reference_circuit_step
 
 #: the oracle integrates the cavitation compliance (∫dp/β) by adaptive quadrature to 1e-13, the core by fixed

@@ -10,8 +10,7 @@ import numpy as np
 import pytest
 
 from hydraulics import CylinderConfig, ModelCylinderActuator, SupplyConfig, ValveConfig
-from hydraulics.fmu import (FmuActuator, FmuError, VariableMap, load_mapping, reference_cylinder_parameters,
-                            validate_fmu)
+from hydraulics.fmu import FmuActuator, FmuError, VariableMap, load_mapping, reference_cylinder_parameters, validate_fmu
 
 MAPPING = pathlib.Path(__file__).resolve().parents[2] / "hydraulics" / "fmus" / "hydraulic_cylinder.toml"
 CFG = CylinderConfig(bore_m=0.08, rod_m=0.05, stroke_m=0.6, valve=ValveConfig(rated_flow_m3_s=50 / 60000))
@@ -158,7 +157,7 @@ def test_wrong_type_detected(reference_fmu, tmp_path):
 
 @pytest.mark.parametrize("name,value", [("bore_m", -0.08), ("stroke_m", 0.0), ("oil_bulk_modulus_pa", 0.0)])
 def test_out_of_range_parameters_rejected_by_fmu(reference_fmu, name, value):
-    with pytest.raises(FmuError, match=f"exitInitializationMode"):
+    with pytest.raises(FmuError, match="exitInitializationMode"):
         FmuActuator(MAPPING, fmu_path=reference_fmu, parameters={name: value})
 
 

@@ -9,8 +9,7 @@ import pytest
 from test_fmu import CFG, MAPPING, SUPPLY, _mapping, _rewrite, _run  # same valve test and helpers as FMI 2.0
 
 from hydraulics import ModelCylinderActuator
-from hydraulics.fmu import (FmuActuator, FmuError, VariableMap, load_mapping, reference_cylinder_parameters,
-                            validate_fmu)
+from hydraulics.fmu import FmuActuator, FmuError, VariableMap, load_mapping, reference_cylinder_parameters, validate_fmu
 
 
 @pytest.fixture(scope="session")

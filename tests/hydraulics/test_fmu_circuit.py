@@ -10,12 +10,12 @@ import zipfile
 import numpy as np
 import pytest
 
-from hydraulics._core.binding import layout
-from hydraulics.fmu import FmuError
-from hydraulics.fmu.circuit import FmuCircuit, circuit_variable_names
 from fidelity.crane_drives import crane_model_circuit
 from fidelity.spec import CRANE_SUPPLY as FORWARDER_SUPPLY
 from fidelity.spec import DEFAULT_SPEC
+from hydraulics._core.binding import layout
+from hydraulics.fmu import FmuError
+from hydraulics.fmu.circuit import FmuCircuit, circuit_variable_names
 from hydraulics.fmus.build import build_circuit_fmu, circuit_fmu_filename, circuit_fmu_table, circuit_guid
 
 DT_S = 2.0e-3  # the Exudyn coupling step

@@ -14,12 +14,18 @@ import numpy as np
 import pytest
 from vendor_fmus import vendor
 
-from hydraulics import ActuatorState
-from hydraulics.fmu import (FmuActuator, FmuError, FmuUnitWarning, load_machine_mapping, load_mapping,
-                            validate_machine_mapping)
 from fidelity.crane_drives import crane_sizing
 from fidelity.crane_fmu import main
 from fidelity.spec import CRANE_SUPPLY, DEFAULT_SPEC
+from hydraulics import ActuatorState
+from hydraulics.fmu import (
+    FmuActuator,
+    FmuError,
+    FmuUnitWarning,
+    load_machine_mapping,
+    load_mapping,
+    validate_machine_mapping,
+)
 from hydraulics.fmu.check import check_function
 from hydraulics.fmu.mapping import FUNCTIONS
 

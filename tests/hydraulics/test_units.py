@@ -10,8 +10,16 @@ import pytest
 from fmpy import read_model_description
 from test_fmu_vendor import vendor_dir  # noqa: F401 - the built vendor FMUs
 
-from hydraulics.units import (DIMENSIONLESS, UNIT_TABLE, Unit, UnitError, check_unit, declared_unit,
-                              dimension_name, parse_unit)
+from hydraulics.units import (
+    DIMENSIONLESS,
+    UNIT_TABLE,
+    Unit,
+    UnitError,
+    check_unit,
+    declared_unit,
+    dimension_name,
+    parse_unit,
+)
 
 PA = (1, -1, -2, 0, 0, 0, 0, 0)
 FLOW = (0, 3, -1, 0, 0, 0, 0, 0)

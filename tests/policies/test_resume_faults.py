@@ -3,8 +3,8 @@ truncated progress.json to its copy in last.json, metrics.csv is cut back to the
 with other settings is refused (``--force`` starts over). CPU, 8 worlds, 1-iteration chunks."""
 
 import csv
-import os
 import json
+import os
 import shutil
 from pathlib import Path
 

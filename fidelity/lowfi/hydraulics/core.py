@@ -48,7 +48,7 @@ def kernels(precision: str = "float64") -> SimpleNamespace:
     return _KERNELS[precision]
 
 
-def _build(scalar, module: str) -> SimpleNamespace:  # noqa: C901 - one literal port of core.c
+def _build(scalar, module: str) -> SimpleNamespace:
     lay = layout()
     F = {n: i for i, n in enumerate(lay.function)}
     S = {n: i for i, n in enumerate(lay.state)}
@@ -492,7 +492,7 @@ def _build(scalar, module: str) -> SimpleNamespace:  # noqa: C901 - one literal 
         scale = ONE
         if total > max_flow:
             scale = max_flow / total
-        finite = int(1)
+        finite = 1
         p_pump = pt + dpm  # standby
         for k in range(nf):
             for j in range(NS):

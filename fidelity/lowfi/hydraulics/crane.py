@@ -42,8 +42,7 @@ import mujoco
 import numpy as np
 import warp as wp
 
-from fidelity.crane_drives import (FUNCTIONS, crane_actuator_configs, crane_supply, full_opening_speeds,
-                                   model_actuators)
+from fidelity.crane_drives import FUNCTIONS, crane_actuator_configs, crane_supply, full_opening_speeds, model_actuators
 from fidelity.lowfi.hydraulics.core import PRECISIONS, WarpCircuit
 from fidelity.servo import FEEDFORWARD_GAIN, JAW_SYNC_DAMPING_NMS_RAD, JAW_SYNC_STIFFNESS_NM_RAD, SERVO_TIME_CONSTANTS_S
 from fidelity.spec import ACTIVE_JOINT_NAMES, ForwarderSpec
@@ -163,7 +162,7 @@ def kernels(precision: str) -> SimpleNamespace:
     return _KERNELS[precision]
 
 
-def _build(scalar, module: str) -> SimpleNamespace:  # noqa: C901 - the coupling kernels share their helpers
+def _build(scalar, module: str) -> SimpleNamespace:
     lay = layout()
     F = {n: i for i, n in enumerate(lay.function)}
     S = {n: i for i, n in enumerate(lay.state)}
