@@ -59,8 +59,8 @@ def provenance(device: str = "cpu") -> dict:
 def configure_torch_threads(device: str) -> None:
     """On the CPU, run torch single-threaded unless ``FORWARDER_TORCH_THREADS`` says otherwise.
 
-    Measured on the 2-core CI machine: a 256-256-128 MLP backward pass took ~200 ms with torch's default 2 OpenMP
-    threads and ~2 ms with 1 (thread contention with the simulator); small batched ops gain nothing from threads.
+    The small MLP's backward pass contends with the simulator for the cores when torch uses several OpenMP threads,
+    and small batched ops gain nothing from threads (docs/design.md, training).
     """
     if str(device).startswith("cuda"):
         return

@@ -146,18 +146,16 @@ class Oracle:
         b = self.spec.bunk
         in_bunk_xy = (p_l[:, 0] > b.x_min_m) & (p_l[:, 0] < b.x_max_m) & (p_l[:, 1].abs() < b.inner_half_width_m)
         log_rests = s.v_l.norm(dim=1) < 0.1
-        # "set down": the log within 12 cm of its resting height (the stateful oracle's 8 cm was the memoryless one's
-        # too: a clone that stops lowering a few cm short of the oracle's goal, 2 cm above rest, then sat on the
-        # boundary and never opened; measured on CPU, 256 episodes seed 1: memoryless paper success 96.9 → 98.8 %)
+        # "set down": the log within 12 cm of its resting height, so that a clone that stops lowering a few cm short
+        # of the oracle's goal is still told to open (docs/design.md, oracle)
         down = in_bunk_xy & ((p_l[:, 2] - self.tgt[2] < 0.12) | ((p_l[:, 2] - self.tgt[2] < 0.4) & log_rests & calm))
         # held: jaws closed around the log's axis line (a gripped log may slide along its axis, it stays held)
         rel = p_gb - p_l
         along = (rel * log_axis(s.H_l)).sum(dim=1)
         off_axis = (rel.square().sum(dim=1) - along.square()).clamp(min=0.0).sqrt()
-        # a thick log stops the jaws short of 85 % closure: jaws at rest past 45 % also hold it (measured on CPU,
-        # log radius +50 %, 64 episodes: 0 % paper success, the oracle kept closing and lifted the log it held),
-        # and so do jaws past 45 % that both touch the log: while the crane lifts they creep, and the rest test
-        # alone sent the oracle back to CLOSE, lowering the grapple again (+50 %: 21 → 43 %, 256 episodes seed 1)
+        # a thick log stops the jaws short of 85 % closure: jaws at rest past 45 % also hold it, and so do jaws past
+        # 45 % that both touch the log (while the crane lifts they creep, and the rest test alone would send the
+        # oracle back to CLOSE; docs/design.md, oracle)
         jaws_stopped_on_log = (jaw > 0.45) & ((s.qd[:, 5].abs() < 0.05) | s.jaw_contact.all(dim=1))
         in_grip = (off_axis < 0.25) & (along.abs() < 1.5) & ((jaw > 0.85) | jaws_stopped_on_log)
         near_unl = (p_l[:, :2] - self.unl[:2]).norm(dim=1) < 0.25
@@ -165,9 +163,8 @@ class Oracle:
         ph = torch.full_like(self.phase, APPROACH)
         # descend when aligned over the log; once below the approach height (0.7 m above the log) keep descending
         # with looser tolerances, a state-only hysteresis: on the hydraulic machine the rotator and the hanging
-        # grapple swing while the crane moves, the strict test flipped back to APPROACH and the grapple bobbed
-        # ~0.5 m above the log until the timeout (measured in Exudyn-hydraulic, 64 episodes seed 1: 40.6 % paper,
-        # 38 never grasped; the stateful oracle's phase register does not flip back)
+        # grapple swing while the crane moves, and the strict test alone flips back to APPROACH (the stateful
+        # oracle's phase register does not flip back; docs/design.md, oracle)
         aligned = (d_xy < 0.22) & (yaw_err < 0.12)
         on_the_way_down = (dz < 0.6) & (d_xy < 0.3) & (yaw_err < 0.35)
         ph = torch.where((aligned | on_the_way_down) & (jaw < 0.04), DESCEND, ph)

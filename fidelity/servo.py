@@ -6,8 +6,8 @@ values, defined once here (no simulator import)."""
 from __future__ import annotations
 
 #: position-feedback time constant τ_servo per function (slew, boom_lift, jib_tilt, telescope, rotator, grapple), s.
-#: The rotator motor (≈ 2.5 Hz oil-column resonance with the grapple inertia, little valve damping) limit-cycles at
-#: 0.15 s, measured; 0.3 s is steady.
+#: The rotator motor (oil-column resonance with the grapple inertia, little valve damping) needs the slower
+#: 0.3 s to stay out of a limit cycle (docs/design.md, hydraulics).
 SERVO_TIME_CONSTANTS_S: tuple[float, ...] = (0.15, 0.25, 0.25, 0.15, 0.3, 0.15)
 #: gain K_ff on the goal rate ġ (velocity feed-forward)
 FEEDFORWARD_GAIN: float = 1.0

@@ -1,7 +1,7 @@
 """Start states recorded along scripted-oracle episodes, to restart training episodes from (an exploration aid).
 
 Plain PPO through the paper's curriculum reaches the log and hovers over it with open jaws: it never finds the
-grasp by random exploration within 3.4e7 env steps (measured, NVIDIA H200). Restarting a share of the training
+grasp by random exploration within the budgets of docs/training.md. Restarting a share of the training
 episodes from states the scripted oracle (:mod:`fidelity.oracle`) passed through — grapple over the log, jaws
 closing, log lifted, log over the bunk — lets the learner meet the rewards of the later task phases early
 ("reset to demonstration states": Nair et al. 2018; the reverse curriculum of Florensa et al. 2017, which the

@@ -31,8 +31,8 @@ def seed_everything(seed: int) -> None:
     """Seed torch (CPU and CUDA), numpy and ``random`` for this process.
 
     rsl-rl-lib does not seed anything itself: without this the initial weights, the PPO action noise, the
-    minibatch shuffling and the random episode-length start differ between runs of the same ``--seed``
-    (measured: two CPU runs of ``--seed 0`` differed from the first iteration on). The envs have their own
+    minibatch shuffling and the random episode-length start differ between runs of the same ``--seed``. The envs
+    have their own
     generator (``LogLoadingEnv.generator``).
     """
     random.seed(seed)
@@ -135,8 +135,8 @@ class SyncFreeLogger:
     """Mixin for rsl-rl's ``Logger``: per-step episode bookkeeping without a GPU→CPU sync.
 
     rsl-rl's ``process_env_step`` calls ``nonzero()`` and ``.cpu()`` every environment step, which stalls the GPU
-    pipeline (measured: collection at ~200 k env steps/s against ~720 k env steps/s of the bare environment on an
-    H200). Here finished-episode returns and lengths are summed on the device and moved to the CPU once per
+    pipeline (docs/design.md, training). Here finished-episode returns and lengths are summed on the device and
+    moved to the CPU once per
     iteration; ``Train/mean_reward`` is then the mean over the episodes finished in the last iterations (deque of
     per-iteration means) instead of over the last 100 episodes.
     """
@@ -171,9 +171,9 @@ class SyncFreeLogger:
 def freeze_actor_normalizer(runner) -> None:
     """Stop the actor's running observation statistics from adapting (for fine-tuning a trained actor).
 
-    Measured on an H100: letting them adapt to the noisy first rollouts of PPO turned an 84 % behaviour clone into
-    a 0.3 % policy within 20 critic-only iterations — observations that hardly vary on the training path change
-    scale a lot. The critic's normalizer keeps adapting.
+    Observations that hardly vary on a clone's training path change scale a lot when the statistics adapt to the
+    noisy first rollouts of PPO, which undoes the clone (docs/design.md, training). The critic's normalizer keeps
+    adapting.
     """
     norm = runner.alg.actor.obs_normalizer
     if hasattr(norm, "until"):

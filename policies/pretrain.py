@@ -5,11 +5,10 @@ the oracle (:mod:`fidelity.oracle`) in the low-fidelity environment, records (ob
 PPO actor's observation normalizer and regresses its mean action on the oracle's (MSE). With ``--dagger-rounds R``
 it then runs DAgger (Ross et al. 2011): R rounds in which the *learner* drives (each world is handed to the oracle
 with probability β = ``beta0``·½^round), the oracle labels the very states the learner reaches, and the actor is
-refit on the growing data set. Plain cloning only sees the oracle's own states and compounds its errors (measured
-on CPU: 44.5 % paper success from 1024 episodes). The expert is the oracle's *memoryless* mode (phase inferred from
-the state): the default oracle's phase register and timers make its label depend on the trajectory, and DAgger
-with it got worse every round (measured: 38 → 15 → 2 % learner success), because a learner state off the oracle's
-own path gets a label from a phase that does not fit the state.
+refit on the growing data set. Plain cloning only sees the oracle's own states and compounds its errors
+(docs/training.md). The expert is the oracle's *memoryless* mode (phase inferred from the state): the default
+oracle's phase register and timers make its label depend on the trajectory, so a learner state off the oracle's
+own path would get a label from a phase that does not fit the state (docs/design.md, imitation).
 
 Saves an rsl-rl checkpoint ``runs/bc/bc.pt`` (+ metadata with the per-round learner success).
 ``python -m policies.train ... --init-from runs/bc/bc.pt`` then starts PPO from it. Results from a warm-started
@@ -79,8 +78,7 @@ def rollout_labelled(env, actor, episodes: int, beta: float, generator: torch.Ge
                 # release has gone); noise on it makes the oracle's labels contradict themselves
                 noise[:, 5] = 0.0
                 # and only until the log is gripped (approach, descent, closing: where cloned policies fail to
-                # grasp). Measured on CPU (1024 demonstrations): noise in every phase lifts paper success from
-                # 44.5 to 86.3 % but the clone never releases the log (0 % strict, 221/256 not released)
+                # grasp); noise in every phase teaches a clone that never releases (docs/training.md, DART table)
                 noise = noise * (oracle.phase <= noise_until_phase)[:, None]
                 drive = (label + noise).clamp(-1.0, 1.0)
             if beta < 1.0:
@@ -176,8 +174,8 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--dr", action="store_true",
                    help="demonstrations under the scene domain randomization (policies.envs, as policies.train --dr)")
     p.add_argument("--dr-max-incline-deg", type=cli.float_in(0.0, 10.0), default=None,
-                   help="with --dr: machine inclination drawn from [0, this] (0 = level; the oracle loads only "
-                        "3-17 %% of the logs at 5-10 deg, measured on CPU)")
+                   help="with --dr: machine inclination drawn from [0, this] (0 = level; the oracle loads few "
+                        "logs on an inclined machine, docs/design.md)")
     p.add_argument("--out", type=Path, required=True)
     cli.add_verbose(p)
     args = p.parse_args(argv)
@@ -206,9 +204,9 @@ def main(argv: list[str] | None = None) -> None:
         losses = behaviour_clone(actor, obs, act, epochs=args.epochs, seed=args.seed, batch=args.batch)
         env_steps = int(obs.shape[0])
         gen = torch.Generator(device=env.device).manual_seed(args.seed + 1)
-        # Each round's rollout also measures the policy that drove it (learner worlds); the best measured policy
-        # is kept (a last rollout with beta = 0 measures the final refit). Measured on CPU: refits can lose
-        # success (78 -> 51 %), so the result is the best round, not the last.
+        # Each round's rollout also scores the policy that drove it (learner worlds); the best scored policy is
+        # kept (a last rollout with beta = 0 scores the final refit): a refit can lose success, so the result is
+        # the best round, not the last (docs/design.md, imitation).
         best = None
         for k in range(args.dagger_rounds + 1 if args.dagger_rounds else 0):
             last = k == args.dagger_rounds
@@ -236,7 +234,7 @@ def main(argv: list[str] | None = None) -> None:
         else:
             selected = None
     # a cloned policy is precise: start PPO's exploration noise small, or the first updates undo the imitation
-    # (measured on CPU with std 0.8: the return fell from 19.6 to 10 in the first 150 PPO iterations)
+    # (docs/design.md, imitation)
     set_action_std(runner, args.std)
     path = args.out / "bc.pt"
     runner.save(str(path))

@@ -12,9 +12,8 @@ Contact design (why these settings):
 * Friction: jaw–log 0.9 (steel tines on bark), log–ground 0.6, log–bunk 0.6 (MuJoCo takes the max of a pair).
   A held log is caged, not only squeezed: at full closure the jaws' outward-angled arms hang vertically and their
   inward tips meet under the log, so it cannot slip out under gravity even where friction alone would not hold it.
-* Pyramidal friction cones with ``impratio`` 1. Measured in C MuJoCo at dt = 0.03 s: with elliptic cones and
-  impratio 10 (or 2–3) the servo-driven jaws touching the ground while hanging on the passive hook joints blew up
-  within 0.4–2.5 s (even at dt = 0.01 s); pyramidal cones were stable and a closing grapple lifted the log.
+* Pyramidal friction cones with ``impratio`` 1: elliptic cones with a larger ``impratio`` made the servo-driven
+  jaws touching the ground while hanging on the passive hook joints unstable (docs/design.md, contact).
 * The paper's physics step of 0.03 s is kept (3 steps per 0.09 s action). MuJoCo clamps contact time constants
   to 2·dt, so contacts are soft (cm-level penetration for the log on the ground); ``solimp`` close to 1 keeps
   penetration small. Joint armature (reflected hydraulic drive inertia) and implicit actuator damping keep the
