@@ -186,13 +186,15 @@ def _energy_cell(fidelity: str, m: dict) -> str:
 
 
 def markdown(res: dict) -> str:
-    lines = ["| policy | fidelity | success paper (95 % CI) | success strict | time to success (s) | path RMSE vs mjwarp (m) "
-             "| peak pressure (MPa) | energy / log (kJ) | real-time factor |", "|---|---|---|---|---|---|---|---|---|"]
+    lines = ["| policy | fidelity | success paper (95 % CI) | success strict | time to success (s) "
+             "| path RMSE vs mjwarp (m) | peak pressure (MPa) | energy / log (kJ) | real-time factor |",
+             "|---|---|---|---|---|---|---|---|---|"]
     f = lambda v, s="{:.2f}": "–" if v is None else s.format(v)  # noqa: E731
     for pname, p in res["policies"].items():
         for fid, m in p["fidelities"].items():
             lines.append(f"| {pname} | {fid} | {m['success_rate_paper']:.2f} ({m['ci95_paper'][0]:.2f}–"
-                         f"{m['ci95_paper'][1]:.2f}) | {m['success_rate_strict']:.2f} | {f(m['mean_time_to_success_s'])} | "
+                         f"{m['ci95_paper'][1]:.2f}) | {m['success_rate_strict']:.2f} | "
+                         f"{f(m['mean_time_to_success_s'])} | "
                          f"{f(m['grapple_path_rmse_m'], '{:.3f}')} | "
                          f"{f(m['peak_pressure_max_pa'] and m['peak_pressure_max_pa'] / 1e6, '{:.1f}')} | "
                          f"{_energy_cell(fid, m)} | "

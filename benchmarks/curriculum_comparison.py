@@ -311,7 +311,8 @@ def write_outputs(result: dict, configs: list[str], ws: list[float], json_path: 
                 return format(sum(vals) / len(vals), fmt) if vals else "—"
 
             lines.append(f"| {c} | {w:g} | {len(rs)} | {mean('success_rate_paper')} | {mean('success_rate_strict')} | "
-                         f"{mean('final_return_scaled', '.3g')} | {mean('train_reach_rate')} | {mean('train_grasp_rate')} |")
+                         f"{mean('final_return_scaled', '.3g')} | {mean('train_reach_rate')} | "
+                         f"{mean('train_grasp_rate')} |")
     pending = [c for c in result.get("cells", []) if not c["done"]]
     if pending:
         lines += ["", f"Pending ({len(pending)} of {len(result['cells'])} runs): "

@@ -410,7 +410,8 @@ def markdown(res: dict) -> str:
     for name, r in res["cases"].items():
         tr = r.get("scripted_trajectory_vs_finest")
         lines.append(f"| {name} | " + ("— | — |" if not tr else
-                                       f"{tr['max_joint_difference']:.1e} | {tr['max_pressure_difference_pa'] / 1e6:.3f} |"))
+                                       f"{tr['max_joint_difference']:.1e} | "
+                                       f"{tr['max_pressure_difference_pa'] / 1e6:.3f} |"))
     lines += ["", "Closed-valve chatter: share of steps with a joint-velocity sign change (largest speed).", "",
               "| case | " + " | ".join(CHATTER_JOINTS) + " |", "|---|" + "---|" * len(CHATTER_JOINTS)]
     for name, r in res["cases"].items():
@@ -436,7 +437,8 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--report-only", action="store_true",
                    help="write the report from the chunks present, computing no further episodes")
     p.add_argument("--responses-only", action="store_true",
-                   help="compute (and cache beside the chunks) the step responses, chatter and scripted trajectory only")
+                   help="compute (and cache beside the chunks) the step responses, chatter and scripted trajectory "
+                   "only")
     p.add_argument("--merge-parts", type=Path, nargs="*", default=[],
                    help="further parts folders (other machines) to merge")
     p.add_argument("--force", action="store_true", help="overwrite an existing report")

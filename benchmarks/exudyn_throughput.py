@@ -6,9 +6,10 @@ layer, the log lying under the grapple (contact runs); RTF = simulated time / wa
 copies of every case at the same time in N processes, each pinned to its own core (``os.sched_setaffinity``), so the
 figures are per core of a loaded machine (every core busy with one world); each case reports the RTF of the slowest
 and the median worker. ``--repeat`` runs each case several times and keeps each worker's best run (shared
-machines; the repeats go round the cases). One world of each back-end is built in the parent first, so first-use builds happen once. ``hot_path``:
-``compiled`` (``fidelity/exudyn/_compiled``, the default) or ``reference`` (the numpy/Python code of the same
-equations). A back-end that fails to build or to step is recorded with its error and the run goes on. ``fmu_to_hydraulic_wall_ratio``: the FMU back-end's wall time over the hydraulic back-end's
+machines; the repeats go round the cases). One world of each back-end is built in the parent first, so first-use
+builds happen once. ``hot_path``: ``compiled`` (``fidelity/exudyn/_compiled``, the default) or ``reference`` (the
+numpy/Python code of the same equations). A back-end that fails to build or to step is recorded with its error and
+the run goes on. ``fmu_to_hydraulic_wall_ratio``: the FMU back-end's wall time over the hydraulic back-end's
 (median workers, compiled hot path, same contact setting).
 
     python benchmarks/exudyn_throughput.py [--seconds 5] [--repeat 1] [--workers 1] [--backends ideal hydraulic fmu]

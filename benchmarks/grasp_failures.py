@@ -3,8 +3,8 @@
 (``--backends`` also takes ``mjwarp`` and ``mjwarp-slow50``: the low-fi env as trained and at half set-point speed.)
 
 A policy that transfers badly to Exudyn-hydraulic typically loses episodes as "never grasped" (reached the log,
-never lifted it). This script plays the same episodes (same seed → same initial states) with both back-ends and, per episode, measures the
-grasp attempt from the trajectory:
+never lifted it). This script plays the same episodes (same seed → same initial states) with both back-ends and,
+per episode, measures the grasp attempt from the trajectory:
 
 * ``offset_at_contact_m`` — tool point minus log centre (vertical ``dz``, horizontal ``dxy``) at the first step
   with both jaws on the log: how high above the log the jaws closed;
@@ -111,7 +111,8 @@ def play(backend: str, episodes: int, seed: int, num_envs: int, workers: int, ch
                 for i in range(take):
                     n = max(int(pinch[i]), 1)
                     rows.append({
-                        "episode": len(rows), "outcome": FAILURE_REASONS[int(reason[i])], "success_paper": bool(paper[i]),
+                        "episode": len(rows), "outcome": FAILURE_REASONS[int(reason[i])],
+                        "success_paper": bool(paper[i]),
                         "first_two_jaw_contact_step": int(first_both[i]),
                         "offset_at_contact_m": None if first_both[i] < 0 else
                         {"dz": float(offset[i, 0]), "dxy": float(offset[i, 1])},
@@ -175,7 +176,8 @@ def table(summaries: dict[str, dict]) -> str:
         return "–" if v is None else format(v * scale, fmt)
 
     lines = ["| back-end | episodes | success (paper) | never grasped | of which pinched | pinched (any outcome) "
-             "| median dz at contact: success / never grasped (m) | jaw misalignment at contact: success / never grasped (°) "
+             "| median dz at contact: success / never grasped (m) "
+             "| jaw misalignment at contact: success / never grasped (°) "
              "| j1–j4 goal tracking before contact: success / never grasped "
              "| jaw angle at pinch (rad) "
              "| grapple / boom-rod pressure at pinch (MPa) |",
@@ -185,7 +187,8 @@ def table(summaries: dict[str, dict]) -> str:
         trk = s["median_tracking_error_before_contact"]
         lines.append(f"| {name} | {s['episodes']} | {s['success_rate_paper']:.3f} | {s['never_grasped']} | "
                      f"{s['never_grasped_pinched']} | {s['pinched_any_outcome']} | {f(dz['success'])} / "
-                     f"{f(dz['never_grasped'])} | {f(mis['success'], fmt='.0f')} / {f(mis['never_grasped'], fmt='.0f')} | "
+                     f"{f(dz['never_grasped'])} | {f(mis['success'], fmt='.0f')} / "
+                     f"{f(mis['never_grasped'], fmt='.0f')} | "
                      f"{f(trk['success'], fmt='.3f')} / {f(trk['never_grasped'], fmt='.3f')} | "
                      f"{f(s['median_jaw_angle_at_pinch_rad'])} | "
                      f"{f(s['median_grapple_pressure_at_pinch_pa'], 1e-6, '.1f')} / "
@@ -201,8 +204,8 @@ def main(argv: list[str] | None = None) -> dict:
     p.add_argument("--workers", type=cli.nonnegative_int, default=2, help="Exudyn worker processes")
     p.add_argument("--checkpoint", type=Path, default=None, help=f"policy; none: {SHIPPED.relative_to(ROOT)}")
     p.add_argument("--backends", nargs="+", default=["ideal", "hydraulic"], choices=BACKENDS, help="back-ends to play")
-    p.add_argument("--pinch-gap-rad", type=cli.positive_float, default=0.2, help="jaw goal beyond the jaw angle that counts as "
-                   "commanded closed (rad)")
+    p.add_argument("--pinch-gap-rad", type=cli.positive_float, default=0.2,
+                   help="jaw goal beyond the jaw angle that counts as commanded closed (rad)")
     p.add_argument("--pinch-min-steps", type=cli.positive_int, default=20, help="20 control steps = 1.8 s")
     p.add_argument("--json", type=Path, default=ROOT / "out" / "grasp_failures.json",
                    help="result file; the Markdown table is written beside it")

@@ -111,8 +111,9 @@ def lift_cylinder_config() -> CylinderConfig:
 
 def matched_cylinder_config(base: CylinderConfig, cfg: CrosscheckConfig) -> CylinderConfig:
     """``base`` with every feature that Exudyn's HydraulicActuatorSimple lacks switched off."""
-    valve = replace(base.valve, rated_flow_m3_s=cfg.valve_flow_scale * base.valve.rated_flow_m3_s, meter_out_factor=1.0, deadband=0.0, spool_bandwidth_hz=cfg.spool_bandwidth_hz,
-                    spool_damping=1.0, laminar_transition_pa=cfg.laminar_transition_pa, spool_leakage_m3_s_pa=0.0)
+    valve = replace(base.valve, rated_flow_m3_s=cfg.valve_flow_scale * base.valve.rated_flow_m3_s, meter_out_factor=1.0,
+                    deadband=0.0, spool_bandwidth_hz=cfg.spool_bandwidth_hz, spool_damping=1.0,
+                    laminar_transition_pa=cfg.laminar_transition_pa, spool_leakage_m3_s_pa=0.0)
     fluid = replace(base.fluid, min_modulus_fraction=1.0, cavitation_floor_pa=1.0, cavitation_transition_pa=2.0)
     friction = FrictionConfig(coulomb=0.0, static=0.0, viscous=0.0)
     return replace(base, valve=valve, fluid=fluid, friction=friction, internal_leakage_m3_s_pa=0.0,
@@ -160,7 +161,8 @@ def static_cylinder_load_n(spec: ForwarderSpec, cfg: CrosscheckConfig) -> float:
                              + cfg.payload_kg * spec.geometry.boom_length_m * math.cos(e))
     d = 1e-6
     mount = spec.lift_cylinder
-    dl = (cylinder_length_m(spec, mount, cfg.joint_rad + d) - cylinder_length_m(spec, mount, cfg.joint_rad - d)) / (2 * d)
+    dl = (cylinder_length_m(spec, mount, cfg.joint_rad + d)
+          - cylinder_length_m(spec, mount, cfg.joint_rad - d)) / (2 * d)
     return moment / dl
 
 
@@ -491,7 +493,8 @@ def summary(result: dict, cfg: CrosscheckConfig) -> dict:
         "initial": {n: {k: r[k] for k in ("load_n", "initial_pressure_a_pa", "initial_pressure_b_pa")}
                     for n, r in runs.items()},
         "max_end_stop_force_n": {n: r["max_end_stop_force_n"] for n, r in runs.items() if "max_end_stop_force_n" in r},
-        "peak_pressure_pa": {n: float(max(r["pressure_a_pa"].max(), r["pressure_b_pa"].max())) for n, r in runs.items()},
+        "peak_pressure_pa": {n: float(max(r["pressure_a_pa"].max(), r["pressure_b_pa"].max()))
+                             for n, r in runs.items()},
         "min_pressure_pa": {n: float(min(r["pressure_a_pa"].min(), r["pressure_b_pa"].min())) for n, r in runs.items()},
         "final_stroke_m": {n: float(r["stroke_m"][-1]) for n, r in runs.items()},
         "differences": result["differences"],
@@ -531,7 +534,8 @@ def main(argv: list[str] | None = None) -> int:
     atomic_write_json(args.json, doc)
     write_plot(result, cfg, args.png)
     for name, d in doc["differences"].items():
-        print(name, "  ".join(f"{k}: rms {100 * v['rms_rel']:.2f} % max {100 * v['max_rel']:.2f} %" for k, v in d.items()))
+        print(name, "  ".join(f"{k}: rms {100 * v['rms_rel']:.2f} % max {100 * v['max_rel']:.2f} %"
+                              for k, v in d.items()))
     print("ringing Hz", {n: round(r["pressure_a_pa"], 2) for n, r in doc["ringing_hz"].items()})
     print(f"wrote {args.json} and {args.png}")
     return 0

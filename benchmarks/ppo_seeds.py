@@ -5,9 +5,10 @@
 Every seed is one ``python -m policies.train`` process (``--parallel`` of them at a time on the one device) with the
 same settings; its run folder is ``RUNS/VARIANT_sSEED``. When a run has finished, the final curriculum stage's best
 model is evaluated by ``python -m policies.evaluate`` on ``--eval-episodes`` fresh episodes (``--eval-seed``). The
-summary (``--json``, default ``out/ppo_seeds_VARIANT.json``, and a PNG of the curves beside it) has, per seed: the evaluation (both criteria, intervals,
-failure reasons), the training curve of both criteria against env steps, and the env steps and training wall time
-(collection + learning) until the training episodes' strict success first reached ``--target-strict``.
+summary (``--json``, default ``out/ppo_seeds_VARIANT.json``, and a PNG of the curves beside it) has, per seed: the
+evaluation (both criteria, intervals, failure reasons), the training curve of both criteria against env steps, and
+the env steps and training wall time (collection + learning) until the training episodes' strict success first
+reached ``--target-strict``.
 
 Resumable: rerun the same command; finished runs and evaluations are kept, paused runs continue
 (``--time-limit-s`` pauses every run at its next chunk after that long). Arguments after ``--`` go to every

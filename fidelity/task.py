@@ -155,7 +155,8 @@ class TaskConfig:
     def __post_init__(self) -> None:
         stage_terms(self.reward, self.reward_variant)  # raises TaskError for an unknown name
         if not 0 <= self.stage < len(REWARD_STAGES[self.reward]):
-            raise TaskError(f"reward {self.reward!r} has stages 0..{len(REWARD_STAGES[self.reward]) - 1}, got {self.stage}")
+            raise TaskError(f"reward {self.reward!r} has stages 0..{len(REWARD_STAGES[self.reward]) - 1}, "
+                            f"got {self.stage}")
         if self.episode_steps <= 0 or self.physics_steps_per_control <= 0 or not self.physics_dt_s > 0:
             raise TaskError("episode_steps, physics_steps_per_control and physics_dt_s must be positive")
         if len(self.goal_lead) != 7:

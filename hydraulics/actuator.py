@@ -243,8 +243,8 @@ class _ModelActuatorBase(HydraulicActuator):
     """Shared logic of the model actuators: one function of the core on its own pump.
 
     ``core_parameters`` (the core's parameter row) and ``core_state`` (the state block p_A, p_B, x_v, ẋ_v, t,
-    predicted position the core advances in place) are what a :class:`~hydraulics.circuit.HydraulicCircuit` steps; change the state
-    through :meth:`set_state` / :meth:`reset`."""
+    predicted position the core advances in place) are what a :class:`~hydraulics.circuit.HydraulicCircuit` steps;
+    change the state through :meth:`set_state` / :meth:`reset`."""
 
     def __init__(self, parameters: np.ndarray, supply: SupplyConfig) -> None:
         if layout().state != _STATE_FIELDS:

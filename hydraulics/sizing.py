@@ -190,7 +190,8 @@ def sizing_table_markdown(rows: Iterable[SizingRow], supply: SupplyConfig) -> st
         js = (f"{row.required_joint_speed:.2f} m/s" if linear
               else f"{math.degrees(row.required_joint_speed):.0f} °/s")
         lines.append(f"| {row.name} | {row.joint} | {act} | {load} | {row.static_pressure_pa / 1e6:.1f} MPa | "
-                     f"{100 * row.pressure_utilisation:.0f} % | {spd} | {row.rated_flow_m3_s * 60000:.1f} l/min | {js} |")
+                     f"{100 * row.pressure_utilisation:.0f} % | {spd} | {row.rated_flow_m3_s * 60000:.1f} l/min | "
+                     f"{js} |")
     total = sum(r.rated_flow_m3_s for r in rows) * 60000
     lines.append("")
     lines.append(f"Sum of rated flows: {total:.1f} l/min vs pump {supply.max_flow_m3_s * 60000:.0f} l/min "

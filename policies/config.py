@@ -52,7 +52,8 @@ class PPOConfig:
             "check_for_nan": False,  # the env resets broken worlds and returns finite obs/rewards; no per-step sync
             "logger": {"class_name": "policies.logging:CsvTensorboardWriter"},
             "algorithm": {
-                "class_name": "PPO", "learning_rate": self.learning_rate, "num_learning_epochs": self.num_learning_epochs,
+                "class_name": "PPO", "learning_rate": self.learning_rate,
+                "num_learning_epochs": self.num_learning_epochs,
                 "num_mini_batches": self.num_mini_batches, "schedule": self.schedule, "desired_kl": self.desired_kl,
                 "gamma": self.gamma, "lam": self.lam, "entropy_coef": self.entropy_coef,
                 "value_loss_coef": self.value_loss_coef, "clip_param": self.clip_param, "use_clipped_value_loss": True,

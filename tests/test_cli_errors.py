@@ -86,7 +86,8 @@ def files(tmp_path_factory) -> dict[str, str]:
     (other / "progress.json").write_text(json.dumps({"config": {**cfg, "seed": 5}, "phase": "finetune",
                                                      "iterations_done": 1, "done": False, "wall_time_s": {}}))
     return {
-        "tmp": str(tmp), "ft_other": str(other), "file": str(tmp / "plain.txt"), "ckpt": str(SHIPPED), "garbage": str(tmp / "garbage.pt"),
+        "tmp": str(tmp), "ft_other": str(other), "file": str(tmp / "plain.txt"), "ckpt": str(SHIPPED),
+        "garbage": str(tmp / "garbage.pt"),
         "truncated": str(tmp / "truncated.pt"), "hidden": str(hidden), "damaged_meta": str(damaged_meta),
         "ft_damaged": str(run), "nan": str(tmp / "nan.pt"), "runs_code": str(tmp / "runs_code.pt"),
         "critic_in": str(_with_actor_or_critic(tmp, "critic_in.pt", "critic", 0, (256, 40))),

@@ -86,7 +86,7 @@ def test_sigint_from_the_terminal_ends_a_run_with_workers_in_one_line(tmp_path):
     assert err.splitlines() == ["interrupted"] and out == ""
 
 
-# ------------------------------------------------------------------------------------------- workers die with the parent
+# ------------------------------------------------------------------------------------------ workers die with the parent
 def _children(pid: int) -> list[int]:
     found = []
     for d in Path("/proc").iterdir():

@@ -237,7 +237,8 @@ def task_config(meta: dict, episode_steps: int | None):
 
 
 #: The fine-tuning worlds draw their episodes from seed + this offset, so they never replay the evaluation episodes
-#: (which come from ``--seed``): with the same seed the first batch of training episodes was the evaluation's first batch.
+#: (which come from ``--seed``): with the same seed the first batch of training episodes was the evaluation's first
+#: batch.
 TRAIN_SEED_OFFSET = 10_000
 
 

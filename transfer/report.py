@@ -392,7 +392,8 @@ def write_report(args, task, meta: dict, checkpoint: Path, progress: dict) -> di
                          "dagger_episodes": args.dagger_episodes, "dagger_repeat": args.dagger_repeat} if dagger else
                         {"learning_rate": ppo.learning_rate, "num_steps_per_env": ppo.num_steps_per_env,
                          "critic_warmup_iterations": getattr(args, "critic_warmup", 0)}),
-                     "selected": {"file": progress.get("finetuned_from_file", "last.pt"), **(progress.get("best") or {})}},
+                     "selected": {"file": progress.get("finetuned_from_file", "last.pt"),
+                                  **(progress.get("best") or {})}},
         "goal_reached": after["success_rate_paper"] >= GOAL,
         "grapple_path_rmse_vs_lowfi_m": rmse, "lowfi_path_error": low_err,
         "plots": plots, "videos": vids,

@@ -72,7 +72,8 @@ class PenaltyContactConfig:
     near_distance_m: float = 1.6
 
     def __post_init__(self) -> None:
-        if min(self.stiffness_n_m, self.grapple_stiffness_n_m, self.tangential_stiffness_n_m, self.point_spacing_m, self.near_distance_m) <= 0:
+        if min(self.stiffness_n_m, self.grapple_stiffness_n_m, self.tangential_stiffness_n_m, self.point_spacing_m,
+               self.near_distance_m) <= 0:
             raise ContactModelError(f"contact stiffnesses, point spacing and near distance must be > 0: {self}")
         if min(self.damping_n_s_m, self.grapple_damping_n_s_m, self.tangential_damping_n_s_m, self.jaw_margin_m) < 0:
             raise ContactModelError(f"contact dampings and jaw margin must be >= 0: {self}")
@@ -391,8 +392,8 @@ class CompiledContactResult:
 
 
 class _CompiledContact:
-    """:meth:`LogContactModel.compute` in compiled C (``fwd_contact`` in ``fidelity/exudyn/_compiled/contact.c``), on the
-    model's own friction-state arrays (the two paths can be swapped at any step). ``lib`` is None when the library
+    """:meth:`LogContactModel.compute` in compiled C (``fwd_contact`` in ``fidelity/exudyn/_compiled/contact.c``), on
+    the model's own friction-state arrays (the two paths can be swapped at any step). ``lib`` is None when the library
     cannot be built (the model then keeps numpy)."""
 
     def __init__(self, model: LogContactModel) -> None:

@@ -1,7 +1,7 @@
 """Offscreen rendering of episodes with MuJoCo's renderer (EGL on GPU or Mesa on CPU, OSMesa as fallback).
 
-``python -m fidelity.lowfi.render --out episode.mp4`` runs one oracle episode in C MuJoCo and writes a video (MP4, or GIF
-by extension). :func:`render_qpos` renders any trajectory given in the MuJoCo model's qpos layout, e.g. a replay
+``python -m fidelity.lowfi.render --out episode.mp4`` runs one oracle episode in C MuJoCo and writes a video (MP4, or
+GIF by extension). :func:`render_qpos` renders any trajectory given in the MuJoCo model's qpos layout, e.g. a replay
 recorded in the Exudyn model, so both fidelities are seen with the same geometry.
 
 Camera ``follow`` (the default): a free camera that tracks the grapple's tool point and the log (looking at a point

@@ -6,7 +6,8 @@ its mapping are validated before its binary is loaded (:mod:`hydraulics.fmu.vali
 Modules: :mod:`~hydraulics.fmu.mapping` (mapping files), :mod:`~hydraulics.fmu.validate` (FMU + mapping checks,
 units against the FMU's declared units), :mod:`~hydraulics.fmu.actuator` (:class:`FmuActuator`),
 :mod:`~hydraulics.fmu.check` (every function's valve step beside the model actuator of a machine's sized drive; the
-crane's: ``python -m fidelity.crane_fmu check MAP.toml``), :mod:`~hydraulics.fmu.reference` (the reference cylinder FMU's parameters),
+crane's: ``python -m fidelity.crane_fmu check MAP.toml``), :mod:`~hydraulics.fmu.reference` (the reference cylinder
+FMU's parameters),
 :mod:`~hydraulics.fmu.plan` (:class:`FmuPlan`: which crane functions FMUs drive, validated),
 :mod:`~hydraulics.fmu.mixed` (:class:`MixedCircuit`: FMU functions beside model functions on one pump),
 :mod:`~hydraulics.fmu.circuit` (:class:`FmuCircuit`: the whole circuit as one FMU).

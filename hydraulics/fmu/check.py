@@ -1,15 +1,15 @@
 """``check MAP.toml`` (the crane's: ``python -m fidelity.crane_fmu check MAP.toml``): every FMU of a mapping on its
 own, beside the model actuator of a machine's sized drive.
 
-Validates every FMU of the mapping (a machine mapping or a single-FMU file; archive, platform binary, variables,
-units) before any instantiation, then per function: the FMU and the model actuator of that function
-(the machine's :class:`hydraulics.sizing.SizedDrive`) each start at rest against the same static load (``--load-fraction`` of the
-function's worst-case load, at mid-stroke / mid-range; the FMU through ``[state]`` or by settling), then drive a
-virtual mass (hydraulic natural frequency of the model actuator ≈ 4 Hz) through a valve step of ``--valve-step``.
-Printed side by side: holding force and pressures, speed and loaded-chamber pressure while moving (mean over the
-second half of the step), and the time to 63 % of that speed. Flagged: a reversed sign (a positive command must
-extend the cylinder / turn the motor towards +angle), and an implausible scale (holding force, pressure or speed
-off by 10× or more), an FMU that does not come to rest against the load.
+Validates every FMU of the mapping (a machine mapping or a single-FMU file; archive, platform binary, variables, units)
+before any instantiation, then per function: the FMU and the model actuator of that function (the machine's
+:class:`hydraulics.sizing.SizedDrive`) each start at rest against the same static load (``--load-fraction`` of the
+function's worst-case load, at mid-stroke / mid-range; the FMU through ``[state]`` or by settling), then drive a virtual
+mass (hydraulic natural frequency of the model actuator ≈ 4 Hz) through a valve step of ``--valve-step``. Printed side
+by side: holding force and pressures, speed and loaded-chamber pressure while moving (mean over the second half of the
+step), and the time to 63 % of that speed. Flagged: a reversed sign (a positive command must extend the cylinder / turn
+the motor towards +angle), and an implausible scale (holding force, pressure or speed off by 10× or more), an FMU that
+does not come to rest against the load.
 
 The reference cylinder FMU is built first (``hydraulics.fmus.build``; nothing is rebuilt when it is up to date)
 where a mapping names it at its default place, ``hydraulics/fmus/build/``.
@@ -116,7 +116,10 @@ def _drive(act: HydraulicActuator, load: float, position: float, mass: float, va
     half = speeds[n // 2:]
     speed = sum(half) / len(half)
     rise = next(((k + 1) * dt for k, x in enumerate(speeds) if speed != 0 and x / speed >= 0.63), None)
-    fin = (lambda x: x if x is not None and math.isfinite(x) else None)
+
+    def fin(x):
+        return x if x is not None and math.isfinite(x) else None
+
     return StepResult(hold_f, fin(hold_a), fin(hold_b), speed,
                       sum(loaded[n // 2:]) / len(loaded[n // 2:]) if len(loaded) == n else None, rise, settle)
 

@@ -163,7 +163,7 @@ def source_hash(fmi_version: int = 2) -> str:
 
 def guid(fmi_version: int = 2) -> str:
     d = source_hash(fmi_version)
-    return "{%s-%s-%s-%s-%s}" % (d[:8], d[8:12], d[12:16], d[16:20], d[20:32])
+    return f"{{{d[:8]}-{d[8:12]}-{d[12:16]}-{d[16:20]}-{d[20:32]}}}"
 
 
 def _fmt(x: float) -> str:
@@ -393,7 +393,7 @@ def circuit_guid(table: CircuitTable, fmi_version: int = 2) -> str:
         h.update(p.name.encode() + b"\0" + p.read_bytes())
     h.update(repr(table).encode())
     d = h.hexdigest()
-    return "{%s-%s-%s-%s-%s}" % (d[:8], d[8:12], d[12:16], d[16:20], d[20:32])
+    return f"{{{d[:8]}-{d[8:12]}-{d[12:16]}-{d[16:20]}-{d[20:32]}}}"
 
 
 def build_circuit_fmu(out_dir: str | pathlib.Path, circuit: HydraulicCircuit, force: bool = False,

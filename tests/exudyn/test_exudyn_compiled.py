@@ -180,7 +180,8 @@ def test_compiled_contact_matches_numpy_reference(kind):
 
 
 def _world(backend: str, contact: bool, compiled: bool) -> ExudynWorld:
-    w = ExudynWorld(SPEC, replace(make_sim_config(backend, contact=contact), hot_path="compiled" if compiled else "reference"))
+    w = ExudynWorld(SPEC, replace(make_sim_config(backend, contact=contact),
+                                  hot_path="compiled" if compiled else "reference"))
     assert (w.coupling is not None) == compiled
     return w
 

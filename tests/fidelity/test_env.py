@@ -105,7 +105,8 @@ def test_per_world_ground_height_and_terrain_cubes():
     z, ground = env.sim.state().p_l[:, 2], env.params.ground_z_m
     assert ground.unique().numel() == 4
     assert torch.allclose(z, ground + env.params.log_radius_m, atol=0.01), (z, ground)
-    env = make_env(4, seed=6, randomization=Randomization(rough_height_m=(0.2, 0.4)), options=SimOptions(rough_cubes=24))
+    env = make_env(4, seed=6, randomization=Randomization(rough_height_m=(0.2, 0.4)),
+                   options=SimOptions(rough_cubes=24))
     for _ in range(20):
         env.step(torch.zeros(4, 6))
     z = env.sim.state().p_l[:, 2]

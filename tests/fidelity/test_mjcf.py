@@ -5,8 +5,9 @@ import pytest
 
 mujoco = pytest.importorskip("mujoco")
 
-from fidelity.lowfi import mjcf
-from fidelity.spec import DEFAULT_SPEC, hook_position_m
+# after the importorskip: fidelity.lowfi.mjcf imports mujoco at module level, so the skip must come first
+from fidelity.lowfi import mjcf  # noqa: E402
+from fidelity.spec import DEFAULT_SPEC, hook_position_m  # noqa: E402
 
 
 @pytest.fixture(scope="module")

@@ -210,7 +210,8 @@ def _strain(p0: float, p: float, vol: float, body: float, vh: float, prm: Chambe
         a, b = lo, min(hi, prm.p_transition)
         for x0, x1 in ((a, min(b, prm.p_floor)), (max(a, prm.p_floor), b)):  # kink of φ at the floor
             if x1 > x0:
-                extra += quad(lambda x: 1.0 / _phi(x, prm) - 1.0, x0, x1, epsabs=1e-13 * (x1 - x0), epsrel=1e-13, limit=200)[0]
+                extra += quad(lambda x: 1.0 / _phi(x, prm) - 1.0, x0, x1, epsabs=1e-13 * (x1 - x0), epsrel=1e-13,
+                              limit=200)[0]
         extra = extra if p >= p0 else -extra
     return c * (p - p0) + extra / prm.beta_oil
 
@@ -246,7 +247,6 @@ def _valve(prm: ChamberParams, x: float, pa: float, pb: float, dp_c: float):
     """Valve flows into A and B, their self-derivatives, and edge data.
 
     Returns (QvA, dQvA/dpA, QvB, dQvB/dpB, q_in, dp_in, p_fed, q_out, p_out)."""
-    tr = prm.dp_tr
     pt = prm.p_tank
     if x > 0.0:  # P -> A, B -> T
         qin, dqin, dpin, qout, dqout = _metering(prm, x, pa, pb, dp_c)
@@ -470,7 +470,8 @@ def reference_circuit_step(cfgs, supply: SupplyConfig, states: list[list[float]]
                            dt: float) -> tuple[dict, dict]:
     """One circuit step of functions ``cfgs`` on pump ``supply``; ``states`` [p_A, p_B, x_v, ẋ_v(, predicted
     actuator position)] per function are advanced in place (the fifth entry is appended: the chambers are
-    corrected for the difference between it and the next step's start position). Positions/velocities at the joint (motors: joint angle, the gear applied here).
+    corrected for the difference between it and the next step's start position). Positions/velocities at the joint
+    (motors: joint angle, the gear applied here).
     Returns ``(functions, totals)``: per-function lists and the pump totals, named as the core's output and
     total tables."""
     prms = [params_for(c, supply) for c in cfgs]
@@ -489,7 +490,8 @@ def reference_circuit_step(cfgs, supply: SupplyConfig, states: list[list[float]]
         force, fric, stop = output_force(cfg, res.p_a, res.p_b, pos, vel, dt)
         slope_pos, slope_vel = output_slopes(cfg, pos, vel, dt)
         slope_pos -= r * r * oil_stiffness(prm, res.p_a, res.p_b, predicted)
-        rows.append(dict(force=force, force_position_slope=slope_pos, force_velocity_slope=slope_vel, pressure_a_pa=res.p_a, pressure_b_pa=res.p_b, flow_a_m3_s=res.flow_a_m3_s,
+        rows.append(dict(force=force, force_position_slope=slope_pos, force_velocity_slope=slope_vel,
+                         pressure_a_pa=res.p_a, pressure_b_pa=res.p_b, flow_a_m3_s=res.flow_a_m3_s,
                          flow_b_m3_s=res.flow_b_m3_s, meter_in_flow_m3_s=res.pump_flow_m3_s,
                          required_supply_pa=res.required_supply_pa, friction=fric, end_stop=stop,
                          spool_position=res.xv, valve_opening=res.opening, pump_energy_j=res.pump_energy_j,

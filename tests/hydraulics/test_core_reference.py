@@ -23,7 +23,8 @@ from tests.hydraulics.reference_integrator import reference_circuit_step
 #: Gauss-Legendre panels (1e-9 relative per sub-step): their differences accumulate over the long valve sequences
 RTOL = 1e-6
 #: absolute floors of the relative comparison (scale of each quantity where it passes through zero)
-FLOORS = {"force": 1e3, "friction": 1e2, "end_stop": 1e3, "force_position_slope": 1e3, "force_velocity_slope": 1e2, "pressure_a_pa": 1e5, "pressure_b_pa": 1e5,
+FLOORS = {"force": 1e3, "friction": 1e2, "end_stop": 1e3, "force_position_slope": 1e3, "force_velocity_slope": 1e2,
+          "pressure_a_pa": 1e5, "pressure_b_pa": 1e5,
           "required_supply_pa": 1e5, "spool_position": 1e-3, "valve_opening": 1e-3}
 FLOW_FLOOR_M3_S, ENERGY_FLOOR_J = 1e-5, 1e-2
 

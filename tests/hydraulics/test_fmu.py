@@ -100,7 +100,8 @@ def test_fmu_restart_point_repeats_a_step(fmu_act):
     fmu_act.step(-0.5, 0.25, -0.05, 1e-3)
     fmu_act.restore()
     b = fmu_act.step(0.3, 0.25, 0.02, 1e-3)
-    assert (a.force, a.pressure_a_pa, a.pressure_b_pa, a.time_s) == (b.force, b.pressure_a_pa, b.pressure_b_pa, b.time_s)
+    assert ((a.force, a.pressure_a_pa, a.pressure_b_pa, a.time_s)
+            == (b.force, b.pressure_a_pa, b.pressure_b_pa, b.time_s))
 
 
 def test_missing_and_not_zip(tmp_path):

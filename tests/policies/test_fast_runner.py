@@ -115,6 +115,7 @@ def test_checkpoint_keeps_rsl_rl_form(tmp_path):
     plain = _runner("adaptive")  # stock rsl-rl runner loads it
     plain.load(str(path))
     assert plain.alg.learning_rate == runner.alg.learning_rate
-    assert all(g["capturable"] is False for g in torch.load(path, weights_only=False)["optimizer_state_dict"]["param_groups"])
+    assert all(g["capturable"] is False
+               for g in torch.load(path, weights_only=False)["optimizer_state_dict"]["param_groups"])
     for a, b in zip(_state(runner.alg), _state(plain.alg)):
         assert torch.equal(a, b)

@@ -164,7 +164,8 @@ def test_atomic_writes_get_the_mode_of_a_plain_open(tmp_path):
         (tmp_path / "plain.json").write_text("{}")
     finally:
         os.umask(mask)
-    assert (tmp_path / "result.json").stat().st_mode & 0o777 == (tmp_path / "plain.json").stat().st_mode & 0o777 == 0o644
+    assert ((tmp_path / "result.json").stat().st_mode & 0o777
+            == (tmp_path / "plain.json").stat().st_mode & 0o777 == 0o644)
 
 
 def test_a_run_from_before_progress_json_held_its_settings_is_compared_by_its_metadata(run, capsys):

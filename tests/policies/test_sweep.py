@@ -34,7 +34,8 @@ def test_seed_study_trains_evaluates_summarizes_and_resumes(tmp_path, capsys):
     ev = row["evaluation"]
     assert ev["checkpoint"] == "best_stage1.pt" and sum(ev["failure_reasons"].values()) == 4
     assert [p["iteration"] for p in row["curve"]] == [0, 1] and row["curve"][1]["stage"] == 1
-    assert data["seeds_meeting_goal"] == f"{int(ev['success_rate_paper'] >= 0.94 and ev['success_rate_strict'] >= 0.9)} of 1"
+    assert data["seeds_meeting_goal"] == (
+        f"{int(ev['success_rate_paper'] >= 0.94 and ev['success_rate_strict'] >= 0.9)} of 1")
     meta = json.loads((runs / "grip-release_s3" / "last.json").read_text())
     assert meta["reward_variant"] == "grip-release" and meta["seed"] == 3
     assert (tmp_path / "seeds.png").stat().st_size > 3000

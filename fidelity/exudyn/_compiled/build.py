@@ -8,8 +8,9 @@ fails; the callers then keep the numpy/Python reference code of the kinematics, 
 (``fidelity.exudyn.contact.LogContactModel``, the methods of ``ExudynForwarderModel`` and ``HydraulicActuation``);
 the hydraulic circuit itself always runs on the core (:mod:`hydraulics._core.binding`).
 
-Cache: ``$FORWARDER_COMPILED_CACHE`` or ``$XDG_CACHE_HOME/forwarder-compiled`` (default ``~/.cache/forwarder-compiled``),
-one ``<hash>/libforwarder_compiled.so`` per source version (nothing is written into the repository).
+Cache: ``$FORWARDER_COMPILED_CACHE`` or ``$XDG_CACHE_HOME/forwarder-compiled``
+(default ``~/.cache/forwarder-compiled``), one ``<hash>/libforwarder_compiled.so`` per source version (nothing is
+written into the repository).
 
 Machines without a compiler (the GPU image): ``python -m fidelity.exudyn._compiled.build --export DIR`` on a machine
 with gcc writes ``DIR/<sources hash>/libforwarder_compiled.so`` and the hydraulic core
@@ -74,7 +75,8 @@ class FwdCoupling(ctypes.Structure):
 
 class FwdPrestep(ctypes.Structure):
     _fields_ = [("coupling", ctypes.POINTER(FwdCoupling)), ("act", ctypes.POINTER(FwdActuation)), ("d0", _dp),
-                ("control_dt", ctypes.c_double), ("rate_tolerance", ctypes.c_double), ("t0", ctypes.c_double), ("goal_prev", ctypes.c_double * 7), ("goal", ctypes.c_double * 7),
+                ("control_dt", ctypes.c_double), ("rate_tolerance", ctypes.c_double), ("t0", ctypes.c_double),
+                ("goal_prev", ctypes.c_double * 7), ("goal", ctypes.c_double * 7),
                 ("start_t", ctypes.c_double), ("prev_t", ctypes.c_double), ("start_qd", ctypes.c_double * 9),
                 ("prev_qd", ctypes.c_double * 9), ("goal_now", ctypes.c_double * 7),
                 ("goal_rate", ctypes.c_double * 7), ("energy_j", ctypes.c_double),

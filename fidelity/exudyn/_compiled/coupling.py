@@ -6,9 +6,9 @@ generalized joint forces on the grapple/jaw links and the passive joint stops â€
 the tree's joint P/D control (``fwd_joint_pd``: joint damping and the actuators' linearized oil columns,
 friction and end stops), with the same formulas as the reference methods of
 :class:`fidelity.exudyn.model.ExudynForwarderModel` (``crane_q``, ``log_state``, ``link_states``,
-``apply_contact_and_damping``, ``contact_joint_forces``, ``passive_limit_torque``, ``set_joint_pd``). Link poses/velocities come from the compiled forward kinematics of
-the tree (``fwd_link_states``, the frames of :func:`fidelity.exudyn.model.forward_kinematics`) instead of four
-Exudyn marker reads per link.
+``apply_contact_and_damping``, ``contact_joint_forces``, ``passive_limit_torque``, ``set_joint_pd``).
+Link poses/velocities come from the compiled forward kinematics of the tree (``fwd_link_states``, the frames of
+:func:`fidelity.exudyn.model.forward_kinematics`) instead of four Exudyn marker reads per link.
 """
 
 from __future__ import annotations

@@ -3,11 +3,11 @@
 Reference: ``hydraulics/_core/core.c`` (``hc_circuit_step`` and the laws it is made of). This file is the second
 implementation of that model, forced by the hardware (the C core runs on the host, the batched env on the GPU): the
 same equations in the same order and the same discretization (spool backward Euler, chambers by backward Euler on the
-oil volume balance in ∫dp/β with Newton on the 2×2 system per sub-step, cavitation floor, ideal port relief, flow sharing from the end-of-step
-demands, pump pressure = highest requirement, compensator throttling, Stribeck friction, cushioned end stops, the
-mass-conserving displacement correction and the force slopes). Every function below is named after its C
-counterpart. ``tests/fidelity/test_hydraulics_warp.py`` binds the two: same inputs → same pressures, forces,
-slopes and pump totals within 1e-5 relative in float64 (and a stated tolerance in float32).
+oil volume balance in ∫dp/β with Newton on the 2×2 system per sub-step, cavitation floor, ideal port relief, flow
+sharing from the end-of-step demands, pump pressure = highest requirement, compensator throttling, Stribeck friction,
+cushioned end stops, the mass-conserving displacement correction and the force slopes). Every function below is
+named after its C counterpart. ``tests/fidelity/test_hydraulics_warp.py`` binds the two: same inputs → same
+pressures, forces, slopes and pump totals within 1e-5 relative in float64 (and a stated tolerance in float32).
 
 Tables are the core's own: the parameter rows (``Layout.function``), state blocks (``Layout.state``), output rows
 (``Layout.output``) and circuit totals (``Layout.total``), with the column order read from the library

@@ -131,7 +131,7 @@ def _guid(v: Variant) -> str:
     for p in _sources(v):
         h.update(p.read_bytes())
     d = h.hexdigest()
-    return "{%s-%s-%s-%s-%s}" % (d[:8], d[8:12], d[12:16], d[16:20], d[20:32])
+    return f"{{{d[:8]}-{d[8:12]}-{d[12:16]}-{d[16:20]}-{d[20:32]}}}"
 
 
 def _c_name(name: str) -> str:
