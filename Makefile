@@ -42,6 +42,7 @@ demo-full: install
 	else MUJOCO_GL=egl $(PY) -m transfer.finetune --full --out out/transfer_full; fi
 
 test: install
+	$(VENV)/bin/ruff check .
 	$(PY) -m pytest -q
 
 bench-cpu: install

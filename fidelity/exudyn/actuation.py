@@ -196,7 +196,8 @@ class IdealActuation:
     def reset(self, q: np.ndarray, gravity_tau: np.ndarray) -> None:
         """Nothing to initialize (the PD error builds up the holding torque)."""
 
-    def step(self, goal: np.ndarray, goal_rate: np.ndarray, q: np.ndarray, qd: np.ndarray, dt: float) -> ActuationOutput:
+    def step(self, goal: np.ndarray, goal_rate: np.ndarray, q: np.ndarray, qd: np.ndarray,
+             dt: float) -> ActuationOutput:
         qa, qda = q[list(ACTIVE_INDEX)], qd[list(ACTIVE_INDEX)]
         tau = np.zeros(9)
         tau[list(ACTIVE_INDEX)] = np.clip(self.kp * (goal - qa) + self.kv * (goal_rate - qda), -self.limit, self.limit)
@@ -329,7 +330,8 @@ class HydraulicActuation:
         pos[3], vel[3] = q[i["telescope"]], qd[i["telescope"]]
         pos[4], vel[4] = q[i["rotator"]], qd[i["rotator"]]
         jq, jqd = q[self.i_jaws], qd[self.i_jaws]
-        pos[5], vel[5], arm[5] = self.lever * float((jq - self.jaw_lower).sum()), self.lever * float(jqd.sum()), self.lever
+        pos[5], vel[5], arm[5] = (self.lever * float((jq - self.jaw_lower).sum()), self.lever * float(jqd.sum()),
+                                  self.lever)
         return pos, vel, arm
 
     def joint_linearization(self, position_slope: np.ndarray, velocity_slope: np.ndarray,

@@ -8,7 +8,8 @@ replay writer and the oracle CLI.
   :attr:`ExudynVecEnv.print_failures`) and is rebuilt; the env keeps running.
 * :class:`ExudynEnv` is one world in this process with ``reset(seed)`` / ``step(action)``.
 * :class:`ReplayWriter` stores per-step qpos in the MuJoCo model's layout (9 crane joints + log pos/quat) to an
-  ``.npz`` (key ``qpos``, plus ``dt``) that ``python -m fidelity.lowfi.render --qpos FILE`` renders with the same geometry.
+  ``.npz`` (key ``qpos``, plus ``dt``) that ``python -m fidelity.lowfi.render --qpos FILE`` renders with the same
+  geometry.
 
 Oracle CLI::
 

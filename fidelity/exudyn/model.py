@@ -270,14 +270,14 @@ class ExudynForwarderModel:
         self.oJawSync = None  # jaw synchronization spring-damper (set_jaw_sync)
         g = spec.geometry
         self.mTCP = mbs.AddMarker(eii.MarkerKinematicTreeRigid(
-            objectNumber=self.oKT, linkNumber=GRAPPLE_LINK, localPosition=[0.0, 0.0, -g.jaw_pivot_drop_m - g.grasp_depth_m]))
+            objectNumber=self.oKT, linkNumber=GRAPPLE_LINK,
+            localPosition=[0.0, 0.0, -g.jaw_pivot_drop_m - g.grasp_depth_m]))
         self.mGrapple = mbs.AddMarker(eii.MarkerKinematicTreeRigid(objectNumber=self.oKT, linkNumber=GRAPPLE_LINK,
                                                                    localPosition=[0.0, 0.0, 0.0]))
         tips = jaw_tip_points(spec)
         self.mTips = [mbs.AddMarker(eii.MarkerKinematicTreeRigid(objectNumber=self.oKT, linkNumber=JAW_LINKS[k],
                                                                  localPosition=list(tips[k]))) for k in range(2)]
         # ---- log: free rigid body (Euler parameters), capsule along local x
-        lg = spec.log
         m, ax, tr = log_mass_inertia(spec)
         self.log_mass_kg = m
         contact = cfg.contact
@@ -354,7 +354,8 @@ class ExudynForwarderModel:
             [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
         ])
         d0, d1, d2, d3 = (float(t) for t in v[3:])  # ω = 2·G(e)·ė
-        omega = np.array([2.0 * (-e1 * d0 + e0 * d1 - e3 * d2 + e2 * d3), 2.0 * (-e2 * d0 + e3 * d1 + e0 * d2 - e1 * d3),
+        omega = np.array([2.0 * (-e1 * d0 + e0 * d1 - e3 * d2 + e2 * d3),
+                          2.0 * (-e2 * d0 + e3 * d1 + e0 * d2 - e1 * d3),
                           2.0 * (-e3 * d0 - e2 * d1 + e1 * d2 + e0 * d3)])
         return c[:3].copy(), rot, v[:3].copy(), omega
 

@@ -92,7 +92,8 @@ class ExudynWorld:
         self.max_pressure_pa = 0.0
         self.period_energy_j = 0.0  # pump energy of the last control period (J)
         if isinstance(self.act, HydraulicActuation):
-            self.model.set_jaw_sync(config.actuation.jaw_sync_stiffness_nm_rad, config.actuation.jaw_sync_damping_nms_rad)
+            self.model.set_jaw_sync(config.actuation.jaw_sync_stiffness_nm_rad,
+                                    config.actuation.jaw_sync_damping_nms_rad)
             for j in ("j2", "j3"):  # the library's strokes must cover the spec's joint range (no clamping)
                 lo, hi = self.act.reachable_joint_range(j)
                 jl = spec.joint(j)
@@ -236,7 +237,8 @@ class ExudynWorld:
             m.contact_tau = cp.contact_tau.copy()
         mbs.SetLoadParameter(m.lLogForce, "loadVector", cp.log_force.tolist())
         mbs.SetLoadParameter(m.lLogTorque, "loadVector", cp.log_torque.tolist())
-        mbs.SetObjectParameter(m.oKT, "jointForceVector", (m.sign * (out.tau + cp.passive_tau + cp.contact_tau)).tolist())
+        tau = m.sign * (out.tau + cp.passive_tau + cp.contact_tau)
+        mbs.SetObjectParameter(m.oKT, "jointForceVector", tau.tolist())
         cp.joint_pd(out.joint_stiffness, out.joint_damping, h)
         okt = m.oKT
         mbs.SetObjectParameter(okt, "jointPControlVector", cp.p_control.tolist())
@@ -433,7 +435,7 @@ def _worker(conn, spec: ForwarderSpec, config: ExudynSimConfig, control_dt_s: fl
                 conn.send(("ok", [w.max_pressure_pa if w else 0.0 for w in worlds]))
             else:
                 conn.send(("error", f"unknown command {cmd!r}"))
-        except Exception:  # noqa: BLE001 - report to the parent, keep serving
+        except Exception:
             conn.send(("error", traceback.format_exc()))
 
 
@@ -504,7 +506,7 @@ class ExudynVecSim:
     def _restart(self, k: int, reason: str) -> None:
         try:
             self.procs[k].kill()
-        except Exception:  # noqa: BLE001
+        except Exception:
             pass
         self._start(k)
         for i in self.split[k]:
@@ -621,7 +623,7 @@ class ExudynVecSim:
         for k in range(self.workers):
             try:
                 self._call(k, "close", None)
-            except Exception:  # noqa: BLE001
+            except Exception:
                 pass
             self.procs[k].join(timeout=5)
             if self.procs[k].is_alive():
