@@ -54,7 +54,8 @@ class JointSpec:
         lower, upper: limits in rad or m (paper table).
         active: driven by an actuator (False for the passive hook joints j5, j6).
         damping: viscous joint damping, N·m·s/rad or N·s/m (passive joints: the hook-link brake).
-        armature: reflected drive inertia added to the joint, kg·m² or kg (hydraulic motor, gear, oil).
+        armature: reflected drive inertia (hydraulic motor, gear, oil), kg·m² (hinge) or kg (slide), added to this
+            joint's own diagonal entry of the joint-space mass matrix only (MuJoCo's ``armature``).
     """
 
     name: str

@@ -150,7 +150,8 @@ class ActuationConfig:
 #: Minimal joint-side inertia seen by each function's end stop (kg·m² or kg, at the joint coordinate) and the
 #: joint-per-actuator ratio² (arm² of the cylinder; grapple: 2·lever², both jaws): used to keep the explicitly
 #: coupled end stops stable (slew: armature 2000 + crane; j2/j3 arms ≈ 0.3–0.7 m; telescope: extension + grapple
-#: chain ≈ 150 kg; rotator: armature 20 + grapple/jaws; grapple: jaw 2.5 + armature 20).
+#: chain ≈ 150 kg, its 200 kg armature not counted; rotator: armature 20 + grapple/jaws; grapple: jaw 2.5 +
+#: armature 20).
 _STOP_INERTIA = {"slew": (3000.0, 1.0), "boom_lift": (3000.0, 0.5), "jib_tilt": (2000.0, 0.5),
                  "telescope": (150.0, 1.0), "rotator": (30.0, 1.0), "grapple": (22.5, 2 * 0.12 ** 2)}
 
@@ -195,6 +196,10 @@ class IdealActuation:
 
     def reset(self, q: np.ndarray, gravity_tau: np.ndarray) -> None:
         """Nothing to initialize (the PD error builds up the holding torque)."""
+
+    def pressures(self) -> np.ndarray:
+        """(2, 6) chamber pressures A/B (Pa): zeros, the servos have no hydraulics."""
+        return np.zeros((2, len(FUNCTIONS)))
 
     def step(self, goal: np.ndarray, goal_rate: np.ndarray, q: np.ndarray, qd: np.ndarray, dt: float) -> ActuationOutput:
         qa, qda = q[list(ACTIVE_INDEX)], qd[list(ACTIVE_INDEX)]
@@ -296,6 +301,8 @@ class HydraulicActuation:
         self.compiled_step: _CompiledActuation | None = _compiled_actuation(self) if compiled else None
         self.max_pressure_pa = 0.0
         self._last: ActuationOutput | None = None
+        #: (2, 6) chamber pressures A/B (Pa) of the static initialization (:meth:`reset`; zeros before the first)
+        self._rest_pressures = np.zeros((2, len(FUNCTIONS)))
         #: the actuator lever arms and rates of the last step (the corrector's :meth:`rate_defect`)
         self._last_arm, self._last_vel = np.ones(6), np.zeros(6)
         self._saved_max_pressure_pa: float | None = None  # save_restart
@@ -388,8 +395,37 @@ class HydraulicActuation:
             self.circuit.initialize_at_rest(loads, pos)
         else:
             self.circuit.reset(self.circuit.equilibrium_states(loads, pos))
+        self._rest_pressures = self._circuit_pressures()
         self.max_pressure_pa = 0.0
         self.last = None  # no step of this episode yet (as after construction)
+
+    def _circuit_pressures(self) -> np.ndarray:
+        """(2, 6) chamber pressures A/B (Pa) of the circuit's current state, without stepping it: the model
+        functions' states, the circuit FMU's state outputs, and a cylinder FMU's mapped ``pressure_a`` /
+        ``pressure_b`` outputs (after its initialization or its last step; 0 where it maps none, as the mixed
+        circuit's step reports)."""
+        out = np.zeros((2, len(FUNCTIONS)))
+        if isinstance(self.circuit, MixedCircuit):
+            for k, a in enumerate(self.circuit.actuators):
+                if k in self.fmus:
+                    o = self.fmus[k].outputs
+                    out[0, k], out[1, k] = o.get("pressure_a", 0.0), o.get("pressure_b", 0.0)
+                else:
+                    st = a.get_state()
+                    out[0, k], out[1, k] = st.pressure_a_pa, st.pressure_b_pa
+            return out
+        for k, st in enumerate(self.circuit.get_state()):
+            out[0, k], out[1, k] = st.pressure_a_pa, st.pressure_b_pa
+        return out
+
+    def pressures(self) -> np.ndarray:
+        """(2, 6) chamber pressures A/B of the six functions (Pa, absolute): the last coupling step's, or — after
+        :meth:`reset`, before the episode's first step — those of the static initialization (the closed-valve
+        pressures that hold gravity, which the first step starts from)."""
+        last = self.last
+        if last is None or last.pressure_a_pa is None:
+            return self._rest_pressures.copy()
+        return np.stack([last.pressure_a_pa, last.pressure_b_pa])
 
     def reachable_joint_range(self, joint: str, n: int = 721) -> tuple[float, float]:
         """Joint interval in which the cylinder of ``joint`` (j2/j3) stays within its stroke (rad)."""

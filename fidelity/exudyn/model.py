@@ -12,12 +12,12 @@ y, jib −JIB_ANGLE_AT_ZERO about y) are the MJCF's. MuJoCo joint axes −y / �
 RevoluteX joints with a coordinate sign: ``q_exudyn = sign · q_spec`` (:data:`JointFrame.sign`); everything
 outside this module uses the spec convention. The trailer (with bunk and chassis) is the fixed base (world).
 
-Mass properties: the spec's link masses, COMs and uniform-box inertias. Joint armature (reflected drive inertia)
-is added as a rotary inertia ``I_a·a·aᵀ`` (a = joint axis) to the link moved by the joint; this is exact for j1,
-j2 (their axis is perpendicular to every parent axis) and for the others a rotating drive mass would behave the
-same way. The prismatic j4's armature (a reflected *mass* along the slide) has no minimal-coordinate equivalent in
-a KinematicTree and is left out. Joint damping (hook brake of j5/j6) is the tree's D-control with zero velocity
-offset (implicit in the solver).
+Mass properties: the spec's link masses, COMs and uniform-box inertias. Joint armature (reflected drive inertia,
+kg·m² for a revolute joint, kg for the prismatic j4) is added to that joint's own diagonal entry of the
+joint-space mass matrix and nowhere else, as MuJoCo's ``armature`` does: a constant diagonal mass matrix on the
+tree's coordinates (an Exudyn ``ObjectGenericODE2`` on the tree's node, :attr:`ExudynForwarderModel.oArmature`),
+so the system mass matrix is M_tree(q) + diag(armature). Joint damping (hook brake of j5/j6) is the tree's
+D-control with zero velocity offset (implicit in the solver).
 
 Joint limits: the active joints are limited by their actuators (PD goals inside the limits, hydraulic cylinder
 and motor end stops); passive j5/j6 get a one-sided penalty stop computed per coupling step
@@ -238,14 +238,15 @@ class ExudynForwarderModel:
 
     # ------------------------------------------------------------------ building
     def _link_inertia(self, i: int) -> tuple[float, np.ndarray, np.ndarray]:
-        f = self.frames[i]
-        link = self.spec.link(f.link)
-        joint = self.spec.joint(f.joint)
-        inertia = np.diag(link.inertia_kgm2)
-        if not f.prismatic and joint.armature:
-            a = np.asarray(f.axis, dtype=float)
-            inertia = inertia + joint.armature * np.outer(a, a)
-        return link.mass_kg, np.asarray(link.com_m, dtype=float), inertia
+        """Mass (kg), COM (m, link frame) and inertia about the COM (kg·m², link frame) of tree link ``i``."""
+        link = self.spec.link(self.frames[i].link)
+        return link.mass_kg, np.asarray(link.com_m, dtype=float), np.diag(link.inertia_kgm2)
+
+    def armature_diagonal(self) -> np.ndarray:
+        """Joint armature (9, tree order: kg·m² for revolute joints, kg for the prismatic j4): the constant
+        diagonal added to the tree's joint-space mass matrix (the same in the spec and the Exudyn sign
+        convention, since sign² = 1)."""
+        return np.array([self.spec.joint(f.joint).armature for f in self.frames], dtype=float)
 
     def _build(self) -> None:
         mbs, spec, cfg = self.mbs, self.spec, self.cfg
@@ -265,6 +266,10 @@ class ExudynForwarderModel:
             linkMasses=list(masses), jointForceVector=[0.0] * n, jointPositionOffsetVector=[0.0] * n,
             jointVelocityOffsetVector=[0.0] * n, jointPControlVector=[0.0] * n, jointDControlVector=list(damping),
             visualization=eii.VObjectKinematicTree(show=False)))
+        # joint armature: a constant diagonal mass matrix on the tree's coordinates (no stiffness, damping, force)
+        self.oArmature = mbs.AddObject(eii.ObjectGenericODE2(
+            nodeNumbers=[self.nKT], massMatrix=np.diag(self.armature_diagonal()),
+            visualization=eii.VObjectGenericODE2(show=False)))
         self._pd_d0 = np.asarray(damping, dtype=float)  # permanent joint damping (D control, no offset)
         self._pd_linearized = False
         self.oJawSync = None  # jaw synchronization spring-damper (set_jaw_sync)

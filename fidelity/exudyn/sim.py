@@ -362,11 +362,10 @@ class ExudynWorld:
         )
 
     def pressures(self) -> np.ndarray:
-        """(2, 6) chamber pressures A/B of the six functions (Pa; zeros for the ideal back-end)."""
-        last = getattr(self.act, "last", None)
-        if last is None or last.pressure_a_pa is None:
-            return np.zeros((2, 6))
-        return np.stack([last.pressure_a_pa, last.pressure_b_pa])
+        """(2, 6) chamber pressures A/B of the six functions (Pa; zeros for the ideal back-end): after the last
+        control period, or after :meth:`reset` the static initialization's holding pressures
+        (:meth:`HydraulicActuation.pressures`)."""
+        return self.act.pressures()
 
     def close(self) -> None:
         self.act.close()
@@ -605,7 +604,8 @@ class ExudynVecSim:
         return np.array([float(r.get("pump_energy_j", 0.0)) for r in self._rows])
 
     def pressures(self) -> np.ndarray:
-        """(N, 2, 6) last chamber pressures (Pa)."""
+        """(N, 2, 6) chamber pressures (Pa) of each world's last control period, or of its reset (the static
+        initialization's holding pressures; zeros for the ideal back-end)."""
         return np.stack([r["pressure"] for r in self._rows])
 
     def max_pressure_pa(self) -> float:

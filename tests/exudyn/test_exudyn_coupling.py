@@ -97,18 +97,18 @@ def _telescope_rate_extrema(step_s: float, substep_s: float, **actuation) -> np.
 
 
 def test_telescope_friction_reversals_converge_with_the_corrector():
-    """The telescope (light, seal friction 300-450 N against an oil column ringing at 23 Hz) rings for one and a
-    half periods after its valve closes and sticks: its rate reverses through the friction's 1 mm/s band within a
-    2 ms step. At the default step the corrector solves those steps again with the actuators at the solved rates:
-    the second and third rate extrema within 3 % and 15 % of the 0.5 ms ones; on the predictor alone they are off
-    by 8 % and 30 %."""
+    """The telescope (seal friction 300-450 N against its oil column; extension, grapple chain and the 200 kg
+    armature on its slide) rings after its valve closes, its rate reversing through the friction's 1 mm/s band: at
+    the default step with the corrector (steps solved again with the actuators at the solved rates where the
+    rates missed) the first three rate extrema are within 2 %, 3 % and 15 % of the 0.5 ms ones. With the armature
+    on the slide this response's reversals are slow enough for the predictor alone too (within 3 %)."""
     fine = _telescope_rate_extrema(5e-4, 1.25e-4)
     corrected = _telescope_rate_extrema(2e-3, 2.5e-4)
     predicted = _telescope_rate_extrema(2e-3, 2.5e-4, rate_tolerance=float("inf"))
     assert fine[0] < 0 < fine[1] and fine[2] < 0
     rel = lambda x: np.abs(x / fine - 1.0)  # noqa: E731
     assert rel(corrected)[0] < 0.02 and rel(corrected)[1] < 0.03 and rel(corrected)[2] < 0.15, corrected / fine
-    assert rel(predicted)[1] > 0.05 and rel(predicted)[2] > 0.2, predicted / fine
+    assert rel(predicted).max() < 0.03, predicted / fine
 
 
 def test_jaw_synchronization_stiffens_only_the_differential_mode():

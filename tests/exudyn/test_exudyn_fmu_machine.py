@@ -169,6 +169,10 @@ def test_vendor_boom_lift_beside_native_functions_on_the_shared_pump(vendor_dir)
     st, fmu_out = native.act.actuators[1].get_state(), act.fmus[1].outputs
     assert fmu_out["pressure_a"] == pytest.approx(st.pressure_a_pa, rel=1e-9)  # same equilibrium (bar round trip)
     assert fmu_out["pressure_b"] == pytest.approx(st.pressure_b_pa, rel=1e-9)
+    # reported before the first step: the FMU's outputs after its initialization, the model functions' states
+    p0, native_functions = w.pressures(), [0, 2, 3, 4, 5]
+    assert (p0[0, 1], p0[1, 1]) == (fmu_out["pressure_a"], fmu_out["pressure_b"])
+    assert np.array_equal(p0[:, native_functions], native.pressures()[:, native_functions])
 
     # one coupling step at a time with the valves fixed: boom lift opening P→A, the model functions closed
     q = Q_HOLD.copy()
