@@ -15,7 +15,7 @@ import mujoco
 import numpy as np
 import torch
 
-from fidelity.lowfi import mjcf
+from fidelity import names
 from fidelity.spec import ACTIVE_JOINT_NAMES, JOINT_NAMES, ForwarderSpec
 from fidelity.task import SimState
 
@@ -53,16 +53,16 @@ class ModelIndex:
         active_qpos = np.array([m.jnt_qposadr[jid(n)] for n in ACTIVE_JOINT_NAMES])
         active_qvel = np.array([m.jnt_dofadr[jid(n)] for n in ACTIVE_JOINT_NAMES])
         log_j = m.joint("log").id
-        gb = m.body(mjcf.GRAPPLE_BODY).id
-        rough = tuple(i for i in range(m.ngeom) if (m.geom(i).name or "").startswith(mjcf.ROUGH_GEOM_PREFIX))
+        gb = m.body(names.GRAPPLE_BODY).id
+        rough = tuple(i for i in range(m.ngeom) if (m.geom(i).name or "").startswith(names.ROUGH_GEOM_PREFIX))
         return ModelIndex(
             crane_qpos=crane_qpos, active_qpos=active_qpos, active_qvel=active_qvel,
             log_qpos=int(m.jnt_qposadr[log_j]), log_qvel=int(m.jnt_dofadr[log_j]),
-            grapple_body=gb, log_body=m.body(mjcf.LOG_BODY).id, root_of_grapple=int(m.body_rootid[gb]),
-            tcp_site=m.site(mjcf.TCP_SITE).id, jaw_tip_sites=tuple(m.site(s).id for s in mjcf.JAW_TIP_SITES),
-            log_geom=m.geom(mjcf.LOG_GEOM).id, ground_geom=m.geom(mjcf.GROUND_GEOM).id,
-            jaw_geoms_left=tuple(m.geom(g).id for g in mjcf.JAW_GEOMS if "left" in g),
-            jaw_geoms_right=tuple(m.geom(g).id for g in mjcf.JAW_GEOMS if "right" in g),
+            grapple_body=gb, log_body=m.body(names.LOG_BODY).id, root_of_grapple=int(m.body_rootid[gb]),
+            tcp_site=m.site(names.TCP_SITE).id, jaw_tip_sites=tuple(m.site(s).id for s in names.JAW_TIP_SITES),
+            log_geom=m.geom(names.LOG_GEOM).id, ground_geom=m.geom(names.GROUND_GEOM).id,
+            jaw_geoms_left=tuple(m.geom(g).id for g in names.JAW_GEOMS if "left" in g),
+            jaw_geoms_right=tuple(m.geom(g).id for g in names.JAW_GEOMS if "right" in g),
             rough_geoms=rough,
         )
 

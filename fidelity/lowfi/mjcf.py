@@ -32,6 +32,7 @@ import numpy as np
 
 from fidelity import cli
 from fidelity.files import atomic_write_text
+from fidelity.names import GRAPPLE_BODY, GROUND_GEOM, LOG_BODY, LOG_GEOM, ROUGH_GEOM_PREFIX, TCP_SITE, jaw_part
 from fidelity.spec import (
     ACTIVE_JOINT_NAMES,
     BOOM_ELEVATION_AT_ZERO_RAD,
@@ -46,15 +47,6 @@ STATIC_BITS = (1, 0)
 GRAPPLE_BITS = (2, 1)
 LOG_BITS = (1, 3)
 
-# Names other modules rely on.
-LOG_BODY = "log"
-LOG_GEOM = "log"
-GROUND_GEOM = "ground"
-GRAPPLE_BODY = "grapple"
-TCP_SITE = "tcp"
-JAW_TIP_SITES = ("jaw_left_tip", "jaw_right_tip")
-JAW_GEOMS = ("jaw_left_arm", "jaw_left_tip", "jaw_right_arm", "jaw_right_tip")
-ROUGH_GEOM_PREFIX = "rough"
 
 
 @dataclass(frozen=True)
@@ -131,15 +123,15 @@ def _jaw(parent: ET.Element, spec: ForwarderSpec, side: str) -> None:
     fr = (spec.jaw_friction, 0.02, 0.002)
     # upper arm: angled outwards (left jaw: towards +y) by jaw_arm_angle
     arm_dir = np.array([0.0, sgn * math.sin(g.jaw_arm_angle_rad), -math.cos(g.jaw_arm_angle_rad)])
-    _sub(body, "geom", name=f"jaw_{side}_arm", type="box", size=(half_w, thick, g.jaw_arm_length_m / 2),
+    _sub(body, "geom", name=jaw_part(side, "arm"), type="box", size=(half_w, thick, g.jaw_arm_length_m / 2),
          pos=arm_dir * g.jaw_arm_length_m / 2, quat=_quat_x(sgn * g.jaw_arm_angle_rad),
          contype=GRAPPLE_BITS[0], conaffinity=GRAPPLE_BITS[1], friction=fr, material="steel", mass="0")
     bend = arm_dir * g.jaw_arm_length_m
     tip_dir = np.array([0.0, -sgn * math.sin(g.jaw_tip_angle_rad), -math.cos(g.jaw_tip_angle_rad)])
-    _sub(body, "geom", name=f"jaw_{side}_tip", type="box", size=(half_w, thick, g.jaw_tip_length_m / 2),
+    _sub(body, "geom", name=jaw_part(side, "tip"), type="box", size=(half_w, thick, g.jaw_tip_length_m / 2),
          pos=bend + tip_dir * g.jaw_tip_length_m / 2, quat=_quat_x(-sgn * g.jaw_tip_angle_rad),
          contype=GRAPPLE_BITS[0], conaffinity=GRAPPLE_BITS[1], friction=fr, material="steel", mass="0")
-    _sub(body, "site", name=f"jaw_{side}_tip", pos=bend + tip_dir * g.jaw_tip_length_m, size="0.04",
+    _sub(body, "site", name=jaw_part(side, "tip"), pos=bend + tip_dir * g.jaw_tip_length_m, size="0.04",
          rgba="1 0 0 1", group="3")
 
 

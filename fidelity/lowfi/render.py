@@ -27,7 +27,8 @@ from matplotlib import font_manager, ft2font
 
 from fidelity import cli
 from fidelity.lowfi.env import make_env
-from fidelity.lowfi.mjcf import LOG_BODY, TCP_SITE, build_model
+from fidelity.lowfi.mjcf import build_model
+from fidelity.names import LOG_BODY, TCP_SITE
 from fidelity.oracle import Oracle
 from fidelity.task import TaskConfig
 

@@ -12,6 +12,7 @@ import mujoco
 import numpy as np
 import pytest
 
+from fidelity import names
 from fidelity.exudyn.model import ContactConfig, ExudynForwarderModel, ExudynModelConfig
 from fidelity.lowfi import mjcf
 from fidelity.spec import DEFAULT_SPEC, JOINT_NAMES, ForwarderSpec
@@ -47,7 +48,7 @@ def _without_armature(spec: ForwarderSpec) -> ForwarderSpec:
 def _mujoco_model(spec: ForwarderSpec):
     m = mjcf.build_model(spec)
     dof = np.array([m.jnt_dofadr[m.joint(n).id] for n in JOINT_NAMES])
-    log_dof = int(m.jnt_dofadr[m.joint(mjcf.LOG_BODY).id]) if _has_joint(m, mjcf.LOG_BODY) else None
+    log_dof = int(m.jnt_dofadr[m.joint(names.LOG_BODY).id]) if _has_joint(m, names.LOG_BODY) else None
     return m, mujoco.MjData(m), dof, log_dof
 
 
