@@ -31,8 +31,8 @@ from fidelity.episodes import run_episodes
 from fidelity.exudyn.actuation import ActuationConfig, ActuationError, check_actuation
 from fidelity.exudyn.env import ExudynVecEnv, make_sim_config
 from fidelity.files import atomic_output, atomic_write_json, atomic_write_text
+from fidelity.host import machine_info
 from fidelity.lowfi.env import make_env as make_lowfi
-from fidelity.machine import machine_info
 from fidelity.task import TaskConfig, wilson_interval
 from hydraulics.fmu import FmuError
 from policies.checkpoint import CheckpointError, validate_checkpoint

@@ -26,7 +26,7 @@ from scipy import stats
 
 from fidelity import cli
 from fidelity.files import atomic_output, atomic_write_json, atomic_write_text
-from fidelity.machine import provenance
+from fidelity.host import provenance
 from fidelity.task import REWARD_STAGES, REWARD_VARIANTS
 from policies.logging import column_mean, metric_rows
 from policies.sweep import RunSpec, evaluate_best, read_progress, run_side_by_side

@@ -20,8 +20,8 @@ import torch
 
 from fidelity import cli
 from fidelity.files import atomic_write_json
+from fidelity.host import machine_info
 from fidelity.lowfi.env import make_env
-from fidelity.machine import machine_info
 from fidelity.task import OBS_DIM
 
 ROOT = Path(__file__).resolve().parents[1]  # the checkout (default paths)

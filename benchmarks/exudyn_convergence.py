@@ -59,7 +59,7 @@ from fidelity.episodes import SOLVER_FAILURE, run_episodes
 from fidelity.exudyn.env import ExudynVecEnv, make_sim_config
 from fidelity.exudyn.sim import ExudynSimConfig, ExudynWorld
 from fidelity.files import atomic_write_json, atomic_write_text
-from fidelity.machine import machine_info
+from fidelity.host import machine_info
 from fidelity.oracle import Oracle, OracleActor
 from fidelity.spec import BOOM_ELEVATION_AT_ZERO_RAD, DEFAULT_SPEC, JIB_ANGLE_AT_ZERO_RAD
 from fidelity.task import TaskConfig, wilson_interval

@@ -44,7 +44,7 @@ from fidelity.exudyn.actuation import ACTIVE_INDEX
 from fidelity.exudyn.env import make_sim_config
 from fidelity.exudyn.sim import HOT_PATHS, ExudynWorld
 from fidelity.files import atomic_write_json
-from fidelity.machine import machine_info
+from fidelity.host import machine_info
 from fidelity.spec import BOOM_ELEVATION_AT_ZERO_RAD, DEFAULT_SPEC, JIB_ANGLE_AT_ZERO_RAD
 from fidelity.task import TaskConfig
 

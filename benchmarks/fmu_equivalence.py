@@ -34,7 +34,7 @@ from fidelity import cli
 from fidelity.exudyn.actuation import ActuationConfig, ActuationError, check_actuation
 from fidelity.exudyn.env import ExudynVecEnv, make_sim_config
 from fidelity.files import atomic_write_json, atomic_write_text
-from fidelity.machine import machine_info
+from fidelity.host import machine_info
 from fidelity.oracle import Oracle
 from fidelity.task import TaskConfig, wilson_interval
 from hydraulics._core.binding import LIBRARY as CORE_LIBRARY

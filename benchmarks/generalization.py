@@ -12,7 +12,7 @@ from pathlib import Path
 
 from fidelity import cli
 from fidelity.files import atomic_write_json, atomic_write_text
-from fidelity.machine import machine_info
+from fidelity.host import machine_info
 from policies import evaluate as ev
 from policies.checkpoint import CheckpointError
 

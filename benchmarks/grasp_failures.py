@@ -37,8 +37,8 @@ from fidelity.env import Randomization
 from fidelity.exudyn.actuation import FUNCTIONS
 from fidelity.exudyn.env import ExudynVecEnv, make_sim_config
 from fidelity.files import atomic_write_json, atomic_write_text
+from fidelity.host import machine_info
 from fidelity.lowfi.env import make_env
-from fidelity.machine import machine_info
 from fidelity.spec import ACTIVE_JOINT_NAMES
 from fidelity.task import FAILURE_REASONS, TaskConfig
 from policies.checkpoint import CheckpointError, validate_checkpoint

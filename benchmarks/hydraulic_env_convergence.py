@@ -36,9 +36,9 @@ import torch
 from fidelity import cli
 from fidelity.cli import ArgumentParser, CliError, positive_float, refuse_missing_cuda, refuse_unwritable_file, refusing
 from fidelity.files import atomic_write_json
+from fidelity.host import machine_info
 from fidelity.lowfi.hydraulics.crane import FUNCTIONS, HydraulicDriveConfig
 from fidelity.lowfi.mjwarp import MjWarpSim
-from fidelity.machine import machine_info
 from fidelity.spec import BOOM_ELEVATION_AT_ZERO_RAD, DEFAULT_SPEC, JIB_ANGLE_AT_ZERO_RAD
 from fidelity.task import TaskConfig
 

@@ -23,7 +23,7 @@ from pathlib import Path
 from fidelity import cli
 from fidelity.cli import CliError
 from fidelity.files import atomic_output, atomic_write_json
-from fidelity.machine import emit_json, provenance
+from fidelity.host import emit_json, provenance
 from fidelity.task import REWARD_STAGES, REWARD_VARIANTS
 from policies.sweep import RunSpec, curve, evaluate_best, first_reaching, read_progress, run_side_by_side
 

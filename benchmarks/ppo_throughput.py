@@ -39,7 +39,7 @@ import torch
 
 from fidelity import cli
 from fidelity.files import atomic_write_json
-from fidelity.machine import machine_info
+from fidelity.host import machine_info
 from fidelity.task import TaskConfig
 from policies.config import PPOConfig
 from policies.distributed import DistributedOnPolicyRunner, seed_everything, use_sync_free_logger

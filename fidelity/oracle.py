@@ -27,7 +27,7 @@ import torch
 from fidelity import cli
 from fidelity.env import Randomization
 from fidelity.episodes import run_episodes
-from fidelity.machine import emit_json, machine_info
+from fidelity.host import emit_json, machine_info
 from fidelity.spec import BOOM_ELEVATION_AT_ZERO_RAD, DEFAULT_SPEC, JIB_ANGLE_AT_ZERO_RAD, ForwarderSpec
 from fidelity.task import SimState, TaskConfig
 

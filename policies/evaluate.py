@@ -25,9 +25,9 @@ from fidelity import cli
 from fidelity.cli import CliError
 from fidelity.env import ROUGH_TERRAIN_CUBES, Randomization
 from fidelity.episodes import OUTCOMES, run_episodes  # noqa: F401 - OUTCOMES: the result's outcomes
+from fidelity.host import emit_json, machine_info
 from fidelity.lowfi.env import make_env
 from fidelity.lowfi.mjcf import SimOptions
-from fidelity.machine import emit_json, machine_info
 from fidelity.task import FAILURE_REASONS, TaskError  # noqa: F401 - beside OUTCOMES
 from policies.checkpoint import CheckpointError, read_meta, validate_checkpoint
 from policies.config import PPOConfig

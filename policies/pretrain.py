@@ -25,7 +25,7 @@ import torch
 from tensordict import TensorDict
 
 from fidelity import cli
-from fidelity.machine import machine_info
+from fidelity.host import machine_info
 from fidelity.oracle import CLOSE, RETRACT, Oracle
 from fidelity.task import REWARD_STAGES, TaskConfig
 from policies.checkpoint import save_checkpoint_meta

@@ -20,7 +20,7 @@ from pathlib import Path
 from fidelity import cli
 from fidelity.cli import CliError
 from fidelity.files import atomic_copy, atomic_write_json
-from fidelity.machine import machine_info
+from fidelity.host import machine_info
 from policies import evaluate as ev
 from policies.checkpoint import CheckpointError, meta_path, read_meta, state_digest, validate_checkpoint
 from policies.config import PPOConfig

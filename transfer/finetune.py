@@ -44,7 +44,7 @@ from fidelity import cli
 from fidelity.exudyn.actuation import ActuationConfig, ActuationError, check_actuation
 from fidelity.exudyn.env import ExudynVecEnv, make_sim_config
 from fidelity.files import atomic_copy, atomic_output, atomic_write_json
-from fidelity.machine import configure_torch_threads, machine_info
+from fidelity.host import configure_torch_threads, machine_info
 from fidelity.task import REWARD_STAGES, TaskConfig
 from hydraulics.fmu import FmuError
 from policies.checkpoint import (

@@ -47,7 +47,7 @@ from fidelity.exudyn.actuation import ActuationConfig, ActuationError, check_act
 from fidelity.exudyn.model import EXUDYN_STEP_S, ContactConfig, ExudynModelConfig
 from fidelity.exudyn.sim import ExudynSimConfig, ExudynVecSim
 from fidelity.files import atomic_output
-from fidelity.machine import emit_json, machine_info
+from fidelity.host import emit_json, machine_info
 from fidelity.oracle import Oracle, OracleActor
 from fidelity.spec import DEFAULT_SPEC, ForwarderSpec
 from fidelity.task import TaskConfig

@@ -3,11 +3,11 @@
 from __future__ import annotations
 
 from fidelity.env import LogLoadingEnv, Randomization
+from fidelity.host import configure_torch_threads
 from fidelity.lowfi import mjcf
 from fidelity.lowfi.hydraulics.crane import HydraulicDriveConfig
 from fidelity.lowfi.mjc import MjCSim
 from fidelity.lowfi.mjwarp import ACTUATORS, MjWarpSim
-from fidelity.machine import configure_torch_threads
 from fidelity.spec import DEFAULT_SPEC, ForwarderSpec
 from fidelity.task import TaskConfig, TaskError
 

@@ -1,4 +1,4 @@
-"""Describe the machine a result was measured on (CPU model, cores, GPU), for every result JSON."""
+"""Describe the computer a result was measured on (CPU model, cores, GPU) and how it was made, for every result JSON."""
 
 from __future__ import annotations
 
