@@ -71,7 +71,7 @@ def _jaw_contact_kernel_def():
         if i >= nacon[0] or dist[i] > 0.005:
             return
         g = geom[i]
-        other = -1
+        other = int(-1)  # noqa: UP018 - declared dynamic: a Warp kernel variable reassigned below
         if g[0] == log_geom:
             other = g[1]
         elif g[1] == log_geom:

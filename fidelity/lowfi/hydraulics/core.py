@@ -492,7 +492,7 @@ def _build(scalar, module: str) -> SimpleNamespace:
         scale = ONE
         if total > max_flow:
             scale = max_flow / total
-        finite = 1
+        finite = int(1)  # noqa: UP018 - declared dynamic: a Warp kernel variable the loop below assigns
         p_pump = pt + dpm  # standby
         for k in range(nf):
             for j in range(NS):
