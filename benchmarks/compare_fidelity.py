@@ -31,7 +31,7 @@ from fidelity.episodes import run_episodes
 from fidelity.exudyn.actuation import ActuationConfig, ActuationError, check_actuation
 from fidelity.exudyn.env import ExudynVecEnv, make_sim_config
 from fidelity.files import atomic_output, atomic_write_json, atomic_write_text
-from fidelity.host import machine_info
+from fidelity.host import provenance
 from fidelity.lowfi.env import make_env as make_lowfi
 from fidelity.task import TaskConfig, wilson_interval
 from hydraulics.fmu import FmuError
@@ -172,7 +172,7 @@ def compare(args: argparse.Namespace) -> dict:
     return {"episodes_per_seed": args.episodes, "seeds": args.seeds, "episode_steps": task.episode_steps,
             "num_envs": n, "workers": args.workers, "fmu_mapping": None if args.fmu_map is None else str(args.fmu_map),
             "fmu_path": None if args.fmu is None else str(args.fmu), "policies": results,
-            "machine": machine_info("cpu")}
+            **provenance("cpu")}
 
 
 def _energy_cell(fidelity: str, m: dict) -> str:

@@ -20,7 +20,7 @@ import torch
 
 from fidelity import cli
 from fidelity.files import atomic_write_json
-from fidelity.host import machine_info
+from fidelity.host import machine_info, made_by
 from fidelity.lowfi.env import make_env
 from fidelity.task import OBS_DIM
 
@@ -99,7 +99,7 @@ def main(argv: list[str] | None = None) -> None:
         rows.append(row)
         print(f"{n:6d} worlds: {row['physics_steps_per_s']:12,.0f} physics steps/s  "
               f"{row['control_steps_per_s']:12,.0f} control steps/s", flush=True)
-    result = {"benchmark": "env_throughput", "device": machine_info(args.device),
+    result = {"benchmark": "env_throughput", **made_by(), "device": machine_info(args.device),
               "physics_dt_s": 0.03, "substeps_per_control": 3, "policy": "MLP 256-256-128 (ELU)", "rows": rows}
     out.parent.mkdir(parents=True, exist_ok=True)
     atomic_write_json(out, result)

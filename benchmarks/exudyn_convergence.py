@@ -59,7 +59,7 @@ from fidelity.episodes import SOLVER_FAILURE, run_episodes
 from fidelity.exudyn.env import ExudynVecEnv, make_sim_config
 from fidelity.exudyn.sim import ExudynSimConfig, ExudynWorld
 from fidelity.files import atomic_write_json, atomic_write_text
-from fidelity.host import machine_info
+from fidelity.host import machine_info, provenance
 from fidelity.oracle import Oracle, OracleActor
 from fidelity.spec import BOOM_ELEVATION_AT_ZERO_RAD, DEFAULT_SPEC, JIB_ANGLE_AT_ZERO_RAD
 from fidelity.task import TaskConfig, wilson_interval
@@ -466,7 +466,7 @@ def main(argv: list[str] | None = None) -> None:
     meta = {"command": "python benchmarks/exudyn_convergence.py " + " ".join(argv if argv is not None else
                                                                              sys.argv[1:]),
             "episodes": args.episodes, "num_envs": args.num_envs, "seed": args.seed,
-            "step_command": args.step_command, "machine": machine_info("cpu"), "cpu_count": os.cpu_count()}
+            "step_command": args.step_command, **provenance("cpu"), "cpu_count": os.cpu_count()}
     for h, sub in cases if not (args.responses_only or args.report_only) else ():
         name = case_name(h, sub)
         for c in range(n_chunks):
@@ -490,7 +490,7 @@ def main(argv: list[str] | None = None) -> None:
             got = json.loads(cache.read_text())
         else:
             got = {"step_responses": {FUNCTIONS[k]: step_response(h, sub, k, args.step_command) for k in range(6)},
-                   "chatter": chatter(h, sub), "scripted": scripted_trajectory(h, sub), "machine": machine_info("cpu")}
+                   "chatter": chatter(h, sub), "scripted": scripted_trajectory(h, sub), **provenance("cpu")}
             cache.parent.mkdir(parents=True, exist_ok=True)
             atomic_write_json(cache, got)
         step_rows[name], chatter_rows[name], scripted[name] = got["step_responses"], got["chatter"], got["scripted"]

@@ -52,7 +52,7 @@ from fidelity.exudyn.actuation import ACTIVE_INDEX
 from fidelity.exudyn.env import make_sim_config
 from fidelity.exudyn.sim import ExudynWorld
 from fidelity.files import atomic_write_json
-from fidelity.host import machine_info
+from fidelity.host import provenance
 from fidelity.spec import BOOM_ELEVATION_AT_ZERO_RAD, DEFAULT_SPEC, JIB_ANGLE_AT_ZERO_RAD
 from fidelity.task import TaskConfig
 
@@ -314,7 +314,7 @@ def main(argv: list[str] | None = None) -> None:
               "repeat": args.repeat, "calls": args.calls, "warmup_s": args.warmup,
               "goal_real_time_factor": GOAL_REAL_TIME_FACTOR, "exudyn_version": exu.__version__,
               "calls_per_step": calls, "solver_per_step": solver, "summary": summary,
-              "machine": machine_info("cpu"), "load_average": {"before": load_before, "after": os.getloadavg()},
+              **provenance("cpu"), "load_average": {"before": load_before, "after": os.getloadavg()},
               "note": "µs of wall time per 2 ms coupling step, one process; call figures: min/median over `repeat` "
                       "loops of `calls` calls at one state; solver figures: best of `repeat` runs of the scripted "
                       "goal trajectory, extra = variant − baseline; ctypes figures include the Python call overhead"}

@@ -44,7 +44,7 @@ from fidelity.exudyn.actuation import ACTIVE_INDEX
 from fidelity.exudyn.env import make_sim_config
 from fidelity.exudyn.sim import HOT_PATHS, ExudynWorld
 from fidelity.files import atomic_write_json
-from fidelity.host import machine_info
+from fidelity.host import provenance
 from fidelity.spec import BOOM_ELEVATION_AT_ZERO_RAD, DEFAULT_SPEC, JIB_ANGLE_AT_ZERO_RAD
 from fidelity.task import TaskConfig
 
@@ -251,7 +251,7 @@ def main(argv: list[str] | None = None) -> None:
            "workers": args.workers, "repeat": args.repeat, "seconds": args.seconds, "step_s": args.step,
            "backends": args.backends, "hot_paths": args.hot_paths, "elapsed_s": elapsed,
            "first_build_errors": first_build_errors,
-           "machine": machine_info("cpu"), "load_average": {"before": load_before, "after": load_after},
+           **provenance("cpu"), "load_average": {"before": load_before, "after": load_after},
            "note": "per core: one world per process, `workers` processes at once, each pinned to its own core; "
                    "scripted sinusoidal joint goals; contact = penalty contact (fidelity.exudyn.contact), log lying "
                    "under the grapple; hot_path = compiled C (fidelity/exudyn/_compiled) or the numpy/Python "

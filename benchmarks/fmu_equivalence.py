@@ -34,7 +34,7 @@ from fidelity import cli
 from fidelity.exudyn.actuation import ActuationConfig, ActuationError, check_actuation
 from fidelity.exudyn.env import ExudynVecEnv, make_sim_config
 from fidelity.files import atomic_write_json, atomic_write_text
-from fidelity.host import machine_info
+from fidelity.host import provenance
 from fidelity.oracle import Oracle
 from fidelity.task import TaskConfig, wilson_interval
 from hydraulics._core.binding import LIBRARY as CORE_LIBRARY
@@ -173,7 +173,7 @@ def compare(args: argparse.Namespace) -> dict:
             "fmu_mapping": None if args.fmu_map is None else str(args.fmu_map),
             "hydraulic_core_source_hash": CORE_LIBRARY.source_hash(None),
             "circuit_fmu_guid": circuit_guid(2) if args.fmu_map is None else None,
-            "cylinder_fmu_guid": guid(2) if args.fmu_map is not None else None, "machine": machine_info("cpu")}
+            "cylinder_fmu_guid": guid(2) if args.fmu_map is not None else None, **provenance("cpu")}
 
 
 def markdown(res: dict) -> str:

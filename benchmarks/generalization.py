@@ -12,7 +12,7 @@ from pathlib import Path
 
 from fidelity import cli
 from fidelity.files import atomic_write_json, atomic_write_text
-from fidelity.host import machine_info
+from fidelity.host import provenance
 from policies import evaluate as ev
 from policies.checkpoint import CheckpointError
 
@@ -73,7 +73,7 @@ def main(argv: list[str] | None = None) -> None:
         print(f"{name:32s} ours {r['success_rate_paper']:.3f} (strict {r['success_rate_strict']:.3f})  paper {paper}")
     out.parent.mkdir(parents=True, exist_ok=True)
     atomic_write_json(out, {"benchmark": "generalization", "checkpoint": str(args.checkpoint),
-                            "machine": machine_info(args.device), "rows": rows})
+                            **provenance(args.device), "rows": rows})
     lines = ["| scenario | paper | ours (paper criterion, 95 % CI) | ours (strict) |", "|---|---:|---:|---:|"]
     for r in rows:
         paper = "—" if r["paper_success"] is None else f"{r['paper_success']:.2f}"

@@ -37,7 +37,7 @@ from fidelity.env import Randomization
 from fidelity.exudyn.actuation import FUNCTIONS
 from fidelity.exudyn.env import ExudynVecEnv, make_sim_config
 from fidelity.files import atomic_write_json, atomic_write_text
-from fidelity.host import machine_info
+from fidelity.host import provenance
 from fidelity.lowfi.env import make_env
 from fidelity.spec import ACTIVE_JOINT_NAMES
 from fidelity.task import FAILURE_REASONS, TaskConfig
@@ -220,7 +220,7 @@ def main(argv: list[str] | None = None) -> dict:
     per_backend = {b: play(b, args.episodes, args.seed, args.num_envs, args.workers, args.checkpoint,
                            args.pinch_gap_rad, args.pinch_min_steps) for b in args.backends}
     summaries = {b: summarize(rows) for b, rows in per_backend.items()}
-    result = {"benchmark": "grasp_failures", "machine": machine_info("cpu"), "seed": args.seed,
+    result = {"benchmark": "grasp_failures", **provenance("cpu"), "seed": args.seed,
               "checkpoint": str(args.checkpoint or "shipped"), "pinch_gap_rad": args.pinch_gap_rad,
               "pinch_min_steps": args.pinch_min_steps, "summary": summaries, "episodes": per_backend}
     args.json.parent.mkdir(parents=True, exist_ok=True)

@@ -51,6 +51,7 @@ import numpy as np
 from fidelity import cli
 from fidelity.crane_drives import crane_sizing
 from fidelity.files import atomic_output, atomic_write_json
+from fidelity.host import made_by
 from fidelity.kinematics import cylinder_length_m
 from fidelity.spec import BOOM_ELEVATION_AT_ZERO_RAD, DEFAULT_SPEC, ForwarderSpec
 from hydraulics import CylinderConfig, ModelCylinderActuator, SupplyConfig
@@ -466,7 +467,7 @@ def summary(result: dict, cfg: CrosscheckConfig) -> dict:
     cyl = matched_cylinder_config(lift_cylinder_config(), cfg)
     sup = matched_supply_config(cfg)
     return {
-        "benchmark": "hydraulic_crosscheck",
+        "benchmark": "hydraulic_crosscheck", **made_by(),
         "machine": _machine(),
         "setup": {
             "crosscheck_config": {k: getattr(cfg, k) for k in cfg.__dataclass_fields__},

@@ -36,7 +36,7 @@ import torch
 from fidelity import cli
 from fidelity.cli import ArgumentParser, CliError, positive_float, refuse_missing_cuda, refuse_unwritable_file, refusing
 from fidelity.files import atomic_write_json
-from fidelity.host import machine_info
+from fidelity.host import provenance
 from fidelity.lowfi.hydraulics.crane import FUNCTIONS, HydraulicDriveConfig
 from fidelity.lowfi.mjwarp import MjWarpSim
 from fidelity.spec import BOOM_ELEVATION_AT_ZERO_RAD, DEFAULT_SPEC, JIB_ANGLE_AT_ZERO_RAD
@@ -186,7 +186,7 @@ def main(argv: list[str] | None = None) -> dict:
               "worlds": len(START_POSES), "functions": list(FUNCTIONS), "cases": rows[1:],
               "chosen": chosen["case"] if chosen else None,
               "reference_energy_j": {s: ref[s]["energy_j"].round(1).tolist() for s in scripts},
-              "machine": machine_info(args.device)}
+              **provenance(args.device)}
     args.json.parent.mkdir(parents=True, exist_ok=True)
     atomic_write_json(args.json, result)
     print(f"chosen: {result['chosen']} (wrote {args.json})")

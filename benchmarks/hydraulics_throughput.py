@@ -30,6 +30,7 @@ from fidelity.crane_drives import crane_model_circuit
 from fidelity.exudyn.actuation import ActuationConfig, HydraulicActuation
 from fidelity.exudyn.model import ExudynForwarderModel, joint_frames
 from fidelity.files import atomic_write_json
+from fidelity.host import made_by
 from fidelity.spec import ACTIVE_JOINT_NAMES, DEFAULT_SPEC, JOINT_NAMES
 from hydraulics import CylinderConfig, ModelCylinderActuator, SupplyConfig, ValveConfig
 from hydraulics.fmu import FmuActuator, reference_cylinder_parameters
@@ -156,7 +157,7 @@ def main(argv=None) -> int:
     ratio = fmu_row["wall_s_per_simulated_s"] / (model / sim_s) if fmu_row.get("available") else None
     ratio3 = (fmu_rows[3]["wall_s_per_simulated_s"] / (model / sim_s)) if fmu_rows[3].get("available") else None
     result = {
-        "benchmark": "hydraulics_throughput",
+        "benchmark": "hydraulics_throughput", **made_by(),
         "machine": {"cpu_model": cpu_model(), "cpu_count": os.cpu_count(), "platform": platform.platform(),
                     "python": sys.version.split()[0]},
         "config": {"steps": args.steps, "dt_s": args.dt, "repeats": args.repeats, "timing": "best of repeats",

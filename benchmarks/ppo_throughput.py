@@ -39,7 +39,7 @@ import torch
 
 from fidelity import cli
 from fidelity.files import atomic_write_json
-from fidelity.host import machine_info
+from fidelity.host import machine_info, provenance
 from fidelity.task import TaskConfig
 from policies.config import PPOConfig
 from policies.distributed import DistributedOnPolicyRunner, seed_everything, use_sync_free_logger
@@ -276,7 +276,7 @@ def main(argv: list[str] | None = None) -> None:
         cli.refuse_unwritable_file(out, "--json")
     out.parent.mkdir(parents=True, exist_ok=True)
     ppo = PPOConfig()
-    result = {"benchmark": "ppo_throughput", "label": args.label, "machine": machine_info(args.device),
+    result = {"benchmark": "ppo_throughput", "label": args.label, **provenance(args.device),
               "gpu": machine_info(args.device)["gpu"], "torch": torch.__version__,
               "ppo": {"num_steps_per_env": ppo.num_steps_per_env, "num_learning_epochs": ppo.num_learning_epochs,
                       "num_mini_batches": ppo.num_mini_batches, "hidden_dims": ppo.hidden_dims,

@@ -51,9 +51,14 @@ def git_commit() -> str:
     return os.environ.get("FORWARDER_COMMIT", "unknown")
 
 
+def made_by() -> dict:
+    """The command that made a result (``python`` and this process's arguments) and the commit of the code."""
+    return {"command": " ".join(["python", *sys.argv]), "commit": git_commit()}
+
+
 def provenance(device: str = "cpu") -> dict:
     """What every result file names: the command that made it, the commit and the machine."""
-    return {"command": " ".join(["python", *sys.argv]), "commit": git_commit(), "machine": machine_info(device)}
+    return {**made_by(), "machine": machine_info(device)}
 
 
 def configure_torch_threads(device: str) -> None:

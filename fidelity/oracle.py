@@ -27,7 +27,7 @@ import torch
 from fidelity import cli
 from fidelity.env import Randomization
 from fidelity.episodes import run_episodes
-from fidelity.host import emit_json, machine_info
+from fidelity.host import emit_json, provenance
 from fidelity.spec import BOOM_ELEVATION_AT_ZERO_RAD, DEFAULT_SPEC, JIB_ANGLE_AT_ZERO_RAD, ForwarderSpec
 from fidelity.task import SimState, TaskConfig
 
@@ -307,7 +307,7 @@ def run_oracle(episodes: int, seed: int = 0, device: str = "cpu", num_envs: int 
 
     result = run_episodes(env, OracleActor(oracle, env), episodes, reuse_fresh_worlds=True,
                           progress=report if progress else None)
-    return {"seed": seed, "device": str(env.device), "machine": machine_info(str(env.device)), "backend": backend,
+    return {"seed": seed, "device": str(env.device), **provenance(str(env.device)), "backend": backend,
             "memoryless": memoryless, "log_radius_scale": log_radius_scale, **result.to_dict()}
 
 

@@ -25,7 +25,7 @@ from fidelity import cli
 from fidelity.cli import CliError
 from fidelity.env import ROUGH_TERRAIN_CUBES, Randomization
 from fidelity.episodes import OUTCOMES, run_episodes  # noqa: F401 - OUTCOMES: the result's outcomes
-from fidelity.host import emit_json, machine_info
+from fidelity.host import emit_json, provenance
 from fidelity.lowfi.env import make_env
 from fidelity.lowfi.mjcf import SimOptions
 from fidelity.task import FAILURE_REASONS, TaskError  # noqa: F401 - beside OUTCOMES
@@ -94,7 +94,7 @@ def evaluate(checkpoint: Path, episodes: int, seed: int, device: str, scenario_a
     policy = load_policy(checkpoint, env)
     stats = play_episodes(env, policy, episodes, progress)
     return {"checkpoint": str(checkpoint), "seed": seed, "scenario": scenario, "actuators": actuators, **stats,
-            "machine": machine_info(str(env.device))}
+            **provenance(str(env.device))}
 
 
 def play_episodes(env, policy, episodes: int, progress: bool = True) -> dict:

@@ -25,7 +25,7 @@ import torch
 from tensordict import TensorDict
 
 from fidelity import cli
-from fidelity.host import machine_info
+from fidelity.host import provenance
 from fidelity.oracle import CLOSE, RETRACT, Oracle
 from fidelity.task import REWARD_STAGES, TaskConfig
 from policies.checkpoint import save_checkpoint_meta
@@ -245,7 +245,7 @@ def main(argv: list[str] | None = None) -> None:
             "init_std": args.std, "ppo": ppo.as_dict(), "reward": args.reward, "w": args.w,
             "actuator_randomization": args.actuator_dr, "domain_randomization": args.dr,
             "dr_max_incline_deg": args.dr_max_incline_deg, "seed": args.seed, "device": str(env.device),
-            "machine": machine_info(str(env.device)),
+            **provenance(str(env.device)),
             "wall_time_s": time.time() - t0, "env_steps": env_steps}
     save_checkpoint_meta(path, meta)
     print(json.dumps({k: v for k, v in meta.items() if k != "ppo"}, indent=2))

@@ -20,7 +20,7 @@ from pathlib import Path
 from fidelity import cli
 from fidelity.cli import CliError
 from fidelity.files import atomic_copy, atomic_write_json
-from fidelity.host import machine_info
+from fidelity.host import provenance
 from policies import evaluate as ev
 from policies.checkpoint import CheckpointError, meta_path, read_meta, state_digest, validate_checkpoint
 from policies.config import PPOConfig
@@ -115,7 +115,7 @@ def main(argv: list[str] | None = None) -> None:
     atomic_write_json(meta_path(args.run / "validated.pt"), meta)
 
     summary = {"run": str(args.run), "episodes": args.episodes, "seed": args.seed, "winner": win,
-               "results": results, "machine": machine_info(args.device)}
+               "results": results, **provenance(args.device)}
     atomic_write_json(args.run / "selection.json", summary)
     print(json.dumps({"winner": win}))
 

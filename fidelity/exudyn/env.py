@@ -47,7 +47,7 @@ from fidelity.exudyn.actuation import ActuationConfig, ActuationError, check_act
 from fidelity.exudyn.model import EXUDYN_STEP_S, ContactConfig, ExudynModelConfig
 from fidelity.exudyn.sim import ExudynSimConfig, ExudynVecSim
 from fidelity.files import atomic_output
-from fidelity.host import emit_json, machine_info
+from fidelity.host import emit_json, provenance
 from fidelity.oracle import Oracle, OracleActor
 from fidelity.spec import DEFAULT_SPEC, ForwarderSpec
 from fidelity.task import TaskConfig
@@ -169,7 +169,7 @@ def run_oracle(episodes: int, actuators: str = "hydraulic", workers: int = 2, se
     return {
         "seed": seed, "actuators": actuators, "fmu_mapping": str(fmu_mapping) if fmu_mapping else None,
         "memoryless": memoryless, "workers": workers, "num_envs": num_envs, **result.to_dict(),
-        "machine": machine_info("cpu"),
+        **provenance("cpu"),
     }
 
 

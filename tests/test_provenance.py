@@ -1,0 +1,42 @@
+"""Every result a command writes names the command, the commit and the machine it was made with."""
+
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+from fidelity import host
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_provenance_names_command_commit_and_machine(monkeypatch):
+    monkeypatch.setattr(sys, "argv", ["benchmarks/x.py", "--episodes", "4"])
+    p = host.provenance("cpu")
+    assert p["command"] == "python benchmarks/x.py --episodes 4"
+    assert p["machine"]["cpu_cores"] >= 1 and p["machine"]["device"] == "cpu"
+    head = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "HEAD"], capture_output=True, text=True)
+    if head.returncode == 0:  # a checkout: the commit, marked when tracked files differ from it
+        assert re.fullmatch(head.stdout.strip() + r"(\+dirty)?", p["commit"])
+
+
+def test_commit_falls_back_to_the_environment_without_git(monkeypatch):
+    monkeypatch.setattr(host.subprocess, "run", lambda *a, **k: (_ for _ in ()).throw(OSError("no git")))
+    monkeypatch.setenv("FORWARDER_COMMIT", "abc1234")
+    assert host.git_commit() == "abc1234"
+    monkeypatch.delenv("FORWARDER_COMMIT")
+    assert host.git_commit() == "unknown"
+
+
+def test_every_result_writer_records_provenance():
+    """The scripts and commands that write result JSON build it with ``provenance`` (command, commit, machine),
+    not with the machine alone."""
+    writers = [*sorted((ROOT / "benchmarks").glob("*.py")),
+               *(ROOT / p for p in ("policies/evaluate.py", "policies/select.py", "fidelity/oracle.py",
+                                   "fidelity/exudyn/env.py"))]
+    for path in writers:
+        text = path.read_text()
+        if "atomic_write_json" not in text and "emit_json" not in text:
+            continue
+        assert '"machine": machine_info(' not in text, f"{path.name} records the machine without its command"
+        assert "provenance(" in text or "made_by()" in text, f"{path.name} writes results without provenance"
