@@ -66,7 +66,7 @@ from policies.distributed import (
     use_sync_free_logger,
 )
 from policies.envs import RewardScaledEnv
-from policies.evaluate import load_policy
+from policies.evaluate import SHIPPED, load_policy
 from policies.logging import CsvTensorboardWriter, column_mean, metric_rows, truncate_metrics
 from transfer.config import DEMO_BUDGET, FULL_BUDGET, ROOT, FinetuneConfig, FinetuneControl, ppo_config  # noqa: F401 - the budgets of the command line (module doc)
 from transfer.dagger import dagger_phase
@@ -75,7 +75,6 @@ from transfer.progress import StepProgress
 from transfer.progress import bar as progress_bar
 from transfer.report import write_report
 
-SHIPPED = ROOT / "policies" / "checkpoints" / "dart_dr.pt"
 MAX_WORLDS_PER_WORKER = 8  # beyond this a worker's step time makes the run impractical; raise --workers instead
 #: The settings stored with a run (``progress.json`` → ``config``): every field of :class:`FinetuneConfig`.
 CONFIG_KEYS = tuple(f.name for f in fields(FinetuneConfig))
