@@ -19,8 +19,9 @@ VENDOR_SRC = pathlib.Path(__file__).resolve().parents[1] / "hydraulics" / "vendo
 FAULTS = {"nan_force": ("test.nan_at_s", 0.5, False), "step_error_once": ("test.fail_at_s", 1.0, True)}
 
 
-def _vendor_builder():
-    """tests/hydraulics/vendor_fmus/vendor.py, the builder of the vendor test FMUs."""
+@pytest.fixture(scope="session")
+def vendor_builder():
+    """tests/hydraulics/vendor_fmus/vendor.py, the builder of the vendor test FMUs (imported once)."""
     name = "vendor_fmus_builder"
     if name not in sys.modules:
         spec = importlib.util.spec_from_file_location(name, VENDOR_SRC / "vendor.py")
@@ -30,10 +31,10 @@ def _vendor_builder():
 
 
 @pytest.fixture(scope="session")
-def _faulty_fmu_files(tmp_path_factory) -> tuple[dict[str, pathlib.Path], pathlib.Path]:
+def _faulty_fmu_files(tmp_path_factory, vendor_builder) -> tuple[dict[str, pathlib.Path], pathlib.Path]:
     """The vendor cylinder FMU built with the C compiler (once more with the fail-once marker) and its machine
     mappings (see :func:`faulty_fmu_mappings`); the marker file's path."""
-    vendor = _vendor_builder()
+    vendor = vendor_builder
     out = tmp_path_factory.mktemp("faulty_fmus")
     once = out / "once"
     once.mkdir()

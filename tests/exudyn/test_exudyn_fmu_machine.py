@@ -4,7 +4,6 @@ the episode as a solver failure with the FMU's message; energy "not available" (
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import math
 import pathlib
@@ -88,20 +87,10 @@ rated_flow_m3_s = { name = "valve.nominal_flow_l_min", value = 9.8e-4, unit = "l
 """
 
 
-def _vendor_module():
-    """tests/hydraulics/vendor_fmus/vendor.py (the builder of the vendor test FMUs)."""
-    name = "vendor_fmus_builder"
-    if name not in sys.modules:
-        spec = importlib.util.spec_from_file_location(name, VENDOR_SRC / "vendor.py")
-        sys.modules[name] = mod = importlib.util.module_from_spec(spec)
-        spec.loader.exec_module(mod)
-    return sys.modules[name]
-
-
 @pytest.fixture(scope="module")
-def vendor_dir(tmp_path_factory):
+def vendor_dir(tmp_path_factory, vendor_builder):
     """The vendor test FMUs built with the C compiler beside copies of their mapping files (and two more)."""
-    vendor = _vendor_module()
+    vendor = vendor_builder
     out = tmp_path_factory.mktemp("vendor_machine")
     try:
         for variant in vendor.VARIANTS:
