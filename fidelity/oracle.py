@@ -127,6 +127,19 @@ class Oracle:
         want = wrap_half_turn(yaw_target - s.q[:, 0])  # j7 = yaw - j1, inside [0, π)
         return want.clamp(self.rot_lo + 0.01, self.rot_hi - 0.01)
 
+    def _rotator_goal_near(self, s: SimState, yaw_target: torch.Tensor) -> torch.Tensor:
+        """j7 goal for ``yaw_target`` (mod π) that is the nearer of the two equivalent solutions to the current j7.
+
+        The carry yaw (log along the machine axis) needs j7 ≈ −j1 (mod π), which over the bunk (j1 ≈ 0) is at one of
+        the rotator's end stops, 0 or π: :meth:`_rotator_goal` alone flips between them as j1 changes sign, and the
+        rotator then turns half a revolution back and forth — into the log caged in the bunk while the jaws open,
+        where it stalls at the relief pressure (docs/design.md, oracle)."""
+        want = wrap_half_turn(yaw_target - s.q[:, 0])
+        alt = torch.where(want < 0.5 * math.pi, want + math.pi, want - math.pi)
+        q7 = s.q[:, 4]
+        pick = torch.where((alt - q7).abs() < (want - q7).abs(), alt, want)
+        return pick.clamp(self.rot_lo + 0.01, self.rot_hi - 0.01)
+
     def jaw_fraction(self, s: SimState) -> torch.Tensor:
         """Jaw closure, 0 = open (the oracle's open goal) … 1 = fully closed."""
         return (s.q[:, 5] - self.jaw_open) / (self.jaw_closed - self.jaw_open)
@@ -253,8 +266,9 @@ class Oracle:
         q_arm, _ = self.ik.solve(hook, s.q[:, 3])
         # ------------------------------------------------------------ rotator and jaws
         carry_yaw = torch.zeros(n, device=dev)  # log along the machine axis in the bunk
-        rot = torch.where(ph <= CLOSE, rot_goal_log, self._rotator_goal(s, carry_yaw))
-        rot = torch.where(ph == LIFT, s.q[:, 4], rot)
+        rot = torch.where(ph <= CLOSE, rot_goal_log, self._rotator_goal_near(s, carry_yaw))
+        # lifting, and opening around the log in the bunk (stakes and floor hold it): the rotator holds still
+        rot = torch.where((ph == LIFT) | (ph == OPEN), s.q[:, 4], rot)
         jaw = torch.where((ph >= CLOSE) & (ph <= LOWER), torch.full((n,), self.jaw_closed + 0.3, device=dev),
                           torch.full((n,), self.jaw_open, device=dev))
         q_des = torch.cat([q_arm, rot[:, None], jaw[:, None]], dim=1)
