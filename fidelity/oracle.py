@@ -137,7 +137,9 @@ class Oracle:
         want = wrap_half_turn(yaw_target - s.q[:, 0])
         alt = torch.where(want < 0.5 * math.pi, want + math.pi, want - math.pi)
         q7 = s.q[:, 4]
-        pick = torch.where((alt - q7).abs() < (want - q7).abs(), alt, want)
+        # the other solution counts only where it is (within 0.05 rad of) the rotator's range: at an end stop
+        in_range = (alt > self.rot_lo - 0.05) & (alt < self.rot_hi + 0.05)
+        pick = torch.where(in_range & ((alt - q7).abs() < (want - q7).abs()), alt, want)
         return pick.clamp(self.rot_lo + 0.01, self.rot_hi - 0.01)
 
     def jaw_fraction(self, s: SimState) -> torch.Tensor:
