@@ -70,12 +70,20 @@ class PenaltyContactConfig:
     point_spacing_m: float = 0.2
     jaw_margin_m: float = 0.005
     near_distance_m: float = 1.6
+    obstacle_stiffness_n_m: float = 2.0e5  # grapple/jaw boxes vs stakes, chassis, ground, bunk floor (per point)
+    obstacle_damping_n_s_m: float = 2.0e3
+    obstacle_point_spacing_m: float = 0.1  # surface points of the grapple/jaw boxes
+    obstacle_edge_spacing_m: float = 0.05  # edge points of the stakes (0.12 m wide)
+    obstacle_slip_velocity_m_s: float = 0.01  # regularization of the obstacle pairs' Coulomb friction
 
     def __post_init__(self) -> None:
         if min(self.stiffness_n_m, self.grapple_stiffness_n_m, self.tangential_stiffness_n_m, self.point_spacing_m,
-               self.near_distance_m) <= 0:
-            raise ContactModelError(f"contact stiffnesses, point spacing and near distance must be > 0: {self}")
-        if min(self.damping_n_s_m, self.grapple_damping_n_s_m, self.tangential_damping_n_s_m, self.jaw_margin_m) < 0:
+               self.near_distance_m, self.obstacle_stiffness_n_m, self.obstacle_point_spacing_m,
+               self.obstacle_edge_spacing_m, self.obstacle_slip_velocity_m_s) <= 0:
+            raise ContactModelError(f"contact stiffnesses, point spacings, near distance and slip velocity must be "
+                                    f"> 0: {self}")
+        if min(self.damping_n_s_m, self.grapple_damping_n_s_m, self.tangential_damping_n_s_m, self.jaw_margin_m,
+               self.obstacle_damping_n_s_m) < 0:
             raise ContactModelError(f"contact dampings and jaw margin must be >= 0: {self}")
 
 
@@ -458,6 +466,171 @@ class _CompiledContact:
         wrench = {k: (o[10 + 6 * i:13 + 6 * i].copy(), o[13 + 6 * i:16 + 6 * i].copy())
                   for i, k in enumerate(self.links)}
         return ContactResult(o[0:3].copy(), o[3:6].copy(), wrench, o[6:8] > 0.5, float(o[8]), int(o[9]))
+
+
+def box_surface_points(half_m: np.ndarray, spacing_m: float) -> np.ndarray:
+    """Points (k, 3, box frame) on the surface of a box of half extents ``half_m``: a grid of at most ``spacing_m``
+    per axis (corners, edges and faces included), the interior left out."""
+    axes = [np.linspace(-h, h, max(2, int(math.ceil(2 * h / spacing_m)) + 1)) for h in half_m]
+    g = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+    on_face = (np.abs(np.abs(g) - np.asarray(half_m)) < 1e-12).any(axis=1)
+    return g[on_face]
+
+
+def box_edge_points(half_m: np.ndarray, spacing_m: float) -> np.ndarray:
+    """Points (k, 3, box frame) on the 12 edges of a box of half extents ``half_m``, at most ``spacing_m`` apart."""
+    axes = [np.linspace(-h, h, max(2, int(math.ceil(2 * h / spacing_m)) + 1)) for h in half_m]
+    g = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+    n_extreme = (np.abs(np.abs(g) - np.asarray(half_m)) < 1e-12).sum(axis=1)
+    return g[n_extreme >= 2]
+
+
+@dataclass
+class ObstacleContactResult:
+    """Forces of one :meth:`CraneObstacleContact.compute`: per moving link (force, torque about the link origin;
+    world, N and N·m), the number of active point pairs and the deepest penetration (m)."""
+
+    link_wrench: dict[int, tuple[np.ndarray, np.ndarray]]
+    n_active: int
+    max_penetration_m: float
+
+
+class CraneObstacleContact:
+    """Penalty contact of the crane's colliding boxes (grapple body, jaw arms and tips: MuJoCo's contype-2 geoms)
+    with the static scene (bunk stakes, chassis, bunk floor, ground: MuJoCo's contype-1 geoms), box against box.
+
+    Geometry: each moving box carries a grid of surface points (spacing ≤ ``obstacle_point_spacing_m``) tested
+    against the static boxes, and each static box may carry its edge points (the stakes: their 12 edges, spacing ≤
+    ``obstacle_edge_spacing_m``) tested against the moving boxes — a stake edge pressing into a jaw's broad face
+    has no jaw point inside the stake. A point inside a box is pushed out through the nearest face (penetration =
+    depth below that face).
+
+    Force law per active (point, box) pair: f_n = max(k·δ − c·v_n, 0) along the face normal (compressive), and
+    Coulomb friction regularized by ``obstacle_slip_velocity_m_s`` v_ε, f_t = −μ·f_n·v_t/sqrt(|v_t|² + v_ε²) (no
+    stick state: the crane does not rest its weight on a stake, it pushes against it); μ = max of the pair's
+    frictions (MuJoCo's rule). Forces act on the moving link at the contact point (the opposite one on the static
+    side, which is fixed). Evaluated once per coupling step at the state of its start, like the log's contact.
+
+    Stiffness at the coupling step h: with n active points the contact spring is n·k; a jaw (≈ 60 kg reflected at its
+    tine, pivot inertia 22.5 kg·m² with the armature) against a stake edge (≈ 3–6 points at 0.05 m spacing) has
+    ω·h = sqrt(6·2e5/60)·0.002 ≈ 0.28 and c·h/m = 6·2e3·0.002/60 ≈ 0.4. MuJoCo's contacts are soft constraints, not
+    springs: ``solref`` (time constant τ = max(0.02 s, 2·dt), damping ratio 1) and ``solimp`` (d = 0.95…0.99, :class:`
+    fidelity.lowfi.mjcf.SimOptions`) give a quasi-static stiffness of about d/(1 − d)·m_eff/τ² per contact — for the
+    jaw's m_eff ≈ 60 kg 1.6e6 N/m at the servo env's dt = 0.03 s (τ = 0.06 s) and 6.6e6 N/m at the hydraulic env's
+    0.015 s — the same order as the penalty's n·k ≈ 1.2e6 N/m; both keep the jaw's penetration at the stall force
+    of the slew (≈ 4 kN at the jaw) to a few mm."""
+
+    def __init__(self, moving: list[ContactBox], static: list[ContactBox], static_edges: list[bool],
+                 config: PenaltyContactConfig = PenaltyContactConfig(), reach_m: float = 1.2,
+                 reach_origin_link: int = 6) -> None:
+        """``moving``: boxes on tree links; ``static``: world boxes (link −1); ``static_edges[i]``: static box i
+        carries edge points; ``reach_m``: every moving box lies within this distance of the origin of link
+        ``reach_origin_link`` (the broad phase: static boxes farther away are skipped)."""
+        if any(b.link < 0 for b in moving) or any(b.link >= 0 for b in static) or len(static_edges) != len(static):
+            raise ContactModelError("obstacle contact needs moving boxes on tree links, static boxes with link −1 and "
+                                    "one edge flag per static box")
+        c = config
+        self.cfg, self.reach_m, self.reach_link = c, reach_m, reach_origin_link
+        self.m_link = np.array([b.link for b in moving], dtype=int)
+        self.m_c = np.array([b.center_m for b in moving], dtype=float).reshape(-1, 3)
+        self.m_r = np.array([b.rotation for b in moving], dtype=float).reshape(-1, 3, 3)
+        self.m_h = np.array([b.half_m for b in moving], dtype=float).reshape(-1, 3)
+        self.m_mu = np.array([b.friction for b in moving], dtype=float)
+        # moving boxes' surface points in their link frames, and the box each belongs to
+        pts, owner = [], []
+        for i, b in enumerate(moving):
+            p = box_surface_points(self.m_h[i], c.obstacle_point_spacing_m)
+            pts.append(self.m_c[i] + p @ self.m_r[i].T)
+            owner.append(np.full(len(p), i))
+        self.m_pts = np.concatenate(pts)
+        self.m_owner = np.concatenate(owner)
+        self.s_c = np.array([b.center_m for b in static], dtype=float).reshape(-1, 3)
+        self.s_r = np.array([b.rotation for b in static], dtype=float).reshape(-1, 3, 3)
+        self.s_h = np.array([b.half_m for b in static], dtype=float).reshape(-1, 3)
+        self.s_mu = np.array([b.friction for b in static], dtype=float)
+        self.s_names = [b.name for b in static]
+        edges, e_owner = [np.zeros((0, 3))], [np.zeros(0, dtype=int)]
+        for i, flag in enumerate(static_edges):
+            if flag:
+                p = box_edge_points(self.s_h[i], c.obstacle_edge_spacing_m)
+                edges.append(self.s_c[i] + p @ self.s_r[i].T)
+                e_owner.append(np.full(len(p), i))
+        self.s_pts = np.concatenate(edges)
+        self.s_owner = np.concatenate(e_owner)
+        self.links = sorted(set(self.m_link.tolist()))
+
+    def near_static(self, origin: np.ndarray) -> np.ndarray:
+        """Indices of the static boxes within :attr:`reach_m` of ``origin`` (3, world, m)."""
+        d = np.einsum("bk,bkj->bj", origin[None, :] - self.s_c, self.s_r)
+        d -= np.minimum(np.maximum(d, -self.s_h), self.s_h)
+        return np.flatnonzero((d * d).sum(-1) < self.reach_m ** 2)
+
+    def _forces(self, pen, normal, v_rel, mu):
+        """Forces (k, 3) on the side the normal points to, for penetrations ``pen`` (k), normals (k, 3) and the
+        relative velocities (k, 3) of that side."""
+        c = self.cfg
+        vn = (v_rel * normal).sum(-1)
+        fn = np.maximum(c.obstacle_stiffness_n_m * pen - c.obstacle_damping_n_s_m * vn, 0.0)
+        vt = v_rel - vn[:, None] * normal
+        scale = mu * fn / np.sqrt((vt * vt).sum(-1) + c.obstacle_slip_velocity_m_s ** 2)
+        return fn[:, None] * normal - scale[:, None] * vt
+
+    def compute(self, links: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]]) -> ObstacleContactResult:
+        """Contact forces for the link states ``links`` (link → (R body→world, origin, origin velocity, angular
+        velocity), world; at least :attr:`links` and the reach link). Narrow phase only for the (moving box, static
+        box) pairs whose world bounding boxes overlap."""
+        wrench = {k: (np.zeros(3), np.zeros(3)) for k in self.links}
+        near = self.near_static(links[self.reach_link][1])
+        if near.size == 0:
+            return ObstacleContactResult(wrench, 0, 0.0)
+        rl = np.array([links[k][0] for k in self.m_link])
+        ol = np.array([links[k][1] for k in self.m_link])
+        bc = ol + np.einsum("bij,bj->bi", rl, self.m_c)  # moving boxes: world centres, rotations, AABB half sizes
+        br = np.einsum("bij,bjk->bik", rl, self.m_r)
+        be = np.einsum("bij,bj->bi", np.abs(br), self.m_h)
+        sc, se = self.s_c[near], np.einsum("bij,bj->bi", np.abs(self.s_r[near]), self.s_h[near])
+        overlap = (np.abs(bc[:, None, :] - sc[None, :, :]) <= (be[:, None, :] + se[None, :, :])).all(-1)
+        mi, si = np.nonzero(overlap)
+        if mi.size == 0:
+            return ObstacleContactResult(wrench, 0, 0.0)
+        forces, points, owners, n_act, max_pen = [], [], [], 0, 0.0
+        for b, j in zip(mi.tolist(), si.tolist()):
+            s_box = int(near[j])
+            k = int(self.m_link[b])
+            _, o, v, w = links[k]
+            mu = max(float(self.m_mu[b]), float(self.s_mu[s_box]))
+            # the moving box's points inside the static box
+            pw = ol[b] + self.m_pts[self.m_owner == b] @ rl[b].T
+            pen, nrm, _ = _sphere_box(pw, 0.0, self.s_c[s_box:s_box + 1], self.s_r[s_box:s_box + 1],
+                                      self.s_h[s_box:s_box + 1])
+            act = pen[0] > 0.0
+            if act.any():
+                p = pw[act]
+                forces.append(self._forces(pen[0, act], nrm[0, act], v + _cross(w[None, :], p - o), mu))
+                points.append(p)
+                owners.append(np.full(len(p), b))
+                n_act, max_pen = n_act + len(p), max(max_pen, float(pen[0, act].max()))
+            # the static box's edge points inside the moving box: the force on the (fixed) edge point for the
+            # normal from the box to the point and the point's velocity relative to the box; the box gets −F
+            sp = self.s_pts[self.s_owner == s_box]
+            if len(sp):
+                pen, nrm, _ = _sphere_box(sp, 0.0, bc[b:b + 1], br[b:b + 1], self.m_h[b:b + 1])
+                act = pen[0] > 0.0
+                if act.any():
+                    p = sp[act]
+                    v_box = v + _cross(w[None, :], p - o)
+                    forces.append(-self._forces(pen[0, act], nrm[0, act], -v_box, mu))
+                    points.append(p)
+                    owners.append(np.full(len(p), b))
+                    n_act, max_pen = n_act + len(p), max(max_pen, float(pen[0, act].max()))
+        if n_act:
+            f, p, b = np.concatenate(forces), np.concatenate(points), np.concatenate(owners)
+            lk = self.m_link[b]
+            for k in np.unique(lk):
+                s = lk == k
+                o = links[int(k)][1]
+                wrench[int(k)] = (f[s].sum(0), _cross(p[s] - o[None, :], f[s]).sum(0))
+        return ObstacleContactResult(wrench, n_act, max_pen)
 
 
 def ground_box(spec: ForwarderSpec = DEFAULT_SPEC) -> ContactBox:

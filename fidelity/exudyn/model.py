@@ -48,7 +48,13 @@ import numpy as np
 import torch
 
 from fidelity.backend import capsule_mass_inertia
-from fidelity.exudyn.contact import ContactBox, LogContactModel, PenaltyContactConfig, ground_box
+from fidelity.exudyn.contact import (
+    ContactBox,
+    CraneObstacleContact,
+    LogContactModel,
+    PenaltyContactConfig,
+    ground_box,
+)
 from fidelity.kinematics import JointFrame, axis_rotation, joint_frames, rot_x, rot_y, rot_z  # noqa: F401
 from fidelity.spec import DEFAULT_SPEC, ForwarderSpec
 
@@ -158,6 +164,11 @@ def static_boxes(spec: ForwarderSpec = DEFAULT_SPEC) -> list[BoxGeom]:
             out.append(BoxGeom(f"stake_{i}{side}", -1, np.array([x, y, b.floor_top_z_m + b.stake_height_m / 2]), eye,
                                np.array([sx, sy, b.stake_height_m / 2])))
     return out
+
+
+def replace_friction(box: ContactBox, friction: float) -> ContactBox:
+    """``box`` with the friction coefficient ``friction``."""
+    return ContactBox(box.name, box.link, box.center_m, box.rotation, box.half_m, friction, box.jaw, box.floor)
 
 
 def box_distance(point: np.ndarray, box_center: np.ndarray, box_rot: np.ndarray, half: np.ndarray) -> np.ndarray:
@@ -319,6 +330,9 @@ class ExudynForwarderModel:
         self.contact = self._make_contact_model()
         self.log_sphere_x_m = self.contact.axis_x_m
         self.last_contact = None
+        self.obstacles = self._make_obstacle_contacts()
+        self.obstacle_tau = np.zeros(9)
+        self.last_obstacle_contact: list = []
 
     def _make_contact_model(self) -> LogContactModel:
         """The numpy penalty contact (:mod:`fidelity.exudyn.contact`) with this model's boxes. Friction per pair is
@@ -342,6 +356,50 @@ class ExudynForwarderModel:
                 tines[b.link] = np.array(corners)
         return LogContactModel(spec, static, moving, tines, self.cfg.contact.penalty, grapple_link=GRAPPLE_LINK,
                                compiled=self.compiled)
+
+    def _make_obstacle_contacts(self) -> list[CraneObstacleContact]:
+        """The grapple/jaw boxes against the static scene, MuJoCo's contype-2 × contype-1 pairs that the log contact
+        does not cover: every box against the stakes (with their edge points) and the chassis; the grapple body and
+        the jaw arms against the ground and the bunk floor (the jaw tips meet those through their corner points in
+        the log contact model, :meth:`_make_contact_model`). Friction per pair is MuJoCo's max rule."""
+        spec, cfg = self.spec, self.cfg.contact.penalty
+        gl = self.grapple_box
+        boxes = [ContactBox(gl.name, GRAPPLE_LINK, gl.center_m, gl.rotation, gl.half_m, spec.jaw_friction)]
+        boxes += [ContactBox(b.name, b.link, b.center_m, b.rotation, b.half_m, spec.jaw_friction,
+                             jaw=JAW_LINKS.index(b.link)) for b in self.jaw_box_geoms]
+        scene = {b.name: ContactBox(b.name, -1, b.center_m, b.rotation, b.half_m, spec.bunk.friction)
+                 for b in static_boxes(spec)}
+        walls = [b for name, b in scene.items() if name.startswith("stake_")] + [scene["chassis"]]
+        g = ground_box(spec)
+        floors = [replace_friction(g, spec.ground_friction), scene["bunk_floor"]]
+        upper = [b for b in boxes if not b.name.endswith("_tip")]
+        return [CraneObstacleContact(boxes, walls, [b.name.startswith("stake_") for b in walls], cfg,
+                                     reach_origin_link=GRAPPLE_LINK),
+                CraneObstacleContact(upper, floors, [False, False], cfg, reach_origin_link=GRAPPLE_LINK)]
+
+    def apply_obstacle_contact(self) -> np.ndarray:
+        """Evaluate the grapple/jaw contact with the static scene at the current state and keep its generalized joint
+        forces (9, spec convention) in :attr:`obstacle_tau` for the next step (explicit, like the log contact);
+        returns them. Skipped (zeros) when contact is disabled or the grapple is farther than the reach of every
+        obstacle."""
+        tau = self.obstacle_tau
+        tau[:] = 0.0
+        self.last_obstacle_contact = []
+        if not self.cfg.contact.enabled:
+            return tau
+        gp = np.asarray(self.mbs.GetMarkerOutput(self.mGrapple, exu.OutputVariableType.Position))
+        if not any(o.near_static(gp).size for o in self.obstacles):
+            return tau
+        links = self.link_states()
+        wrench: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+        for o in self.obstacles:
+            res = o.compute(links)
+            self.last_obstacle_contact.append(res)
+            for k, (f, t) in res.link_wrench.items():
+                f0, t0 = wrench.get(k, (np.zeros(3), np.zeros(3)))
+                wrench[k] = (f0 + f, t0 + t)
+        tau += self.contact_joint_forces(wrench)
+        return tau
 
     def log_state(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Log centre (3), rotation body→world (3, 3), linear velocity (3) and angular velocity (3), all world,
@@ -481,6 +539,8 @@ class ExudynForwarderModel:
         self.contact.reset()
         self.last_contact = None
         self.contact_tau = np.zeros(9)
+        self.obstacle_tau[:] = 0.0
+        self.last_obstacle_contact = []
 
     def _clear_coupling_loads(self) -> None:
         """Put every load the co-simulation hook writes back to its value in a freshly built system: log force

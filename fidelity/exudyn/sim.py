@@ -179,6 +179,7 @@ class ExudynWorld:
         goal = self.goal_prev + frac * (self.goal - self.goal_prev)
         rate = (self.goal - self.goal_prev) / self.control_dt_s
         m.apply_contact_and_damping(h, self.log_damping)  # sets m.contact_tau (contact on the grapple/jaw links)
+        m.apply_obstacle_contact()  # sets m.obstacle_tau (grapple/jaw boxes vs stakes, chassis, floor, ground)
         passive = m.passive_limit_torque(q, qd)
         if self.corrects:
             self.act.save_restart()
@@ -194,7 +195,7 @@ class ExudynWorld:
         m = self.model
         out = self._actuate(goal, rate, q, qd_end, h, qd)
         self.period_energy_j += getattr(out, "pump_power_w", 0.0) * h  # hydraulic energy drawn from the pump
-        m.set_joint_forces(out.tau + passive + m.contact_tau)
+        m.set_joint_forces(out.tau + passive + m.contact_tau + m.obstacle_tau)
         q_ref = q + (0.5 * (qd + qd_end) if self.hydraulic else qd) * h
         m.set_joint_pd(out.joint_stiffness, out.joint_damping, q_ref, qd_end)
 
@@ -237,7 +238,7 @@ class ExudynWorld:
             m.contact_tau = cp.contact_tau.copy()
         mbs.SetLoadParameter(m.lLogForce, "loadVector", cp.log_force.tolist())
         mbs.SetLoadParameter(m.lLogTorque, "loadVector", cp.log_torque.tolist())
-        tau = m.sign * (out.tau + cp.passive_tau + cp.contact_tau)
+        tau = m.sign * (out.tau + cp.passive_tau + cp.contact_tau + m.apply_obstacle_contact())
         mbs.SetObjectParameter(m.oKT, "jointForceVector", tau.tolist())
         cp.joint_pd(out.joint_stiffness, out.joint_damping, h)
         okt = m.oKT
@@ -268,6 +269,7 @@ class ExudynWorld:
         self._pn_h, self._pn_pending = h, self.corrects
         act.last_in_compiled_out = True
         act.max_pressure_pa = ps.s.max_pressure_pa
+        m.apply_obstacle_contact()  # grapple/jaw boxes vs the static scene, added in _write_joint_inputs
         if cp.contact_evaluated():
             m.last_contact = CompiledContactResult(cp.contact_out.copy(), cp.model.contact.links)
             m.contact_tau = cp.contact_tau.copy()
@@ -278,8 +280,10 @@ class ExudynWorld:
 
     def _write_joint_inputs(self) -> None:
         """The compiled hook's joint force vector and P/D control into the tree."""
-        mbs, okt, ps = self.model.mbs, self.model.oKT, self.prestep
-        mbs.SetObjectParameter(okt, "jointForceVector", ps.joint_force.tolist())
+        m = self.model
+        mbs, okt, ps = m.mbs, m.oKT, self.prestep
+        force = ps.joint_force + m.sign * m.obstacle_tau if m.last_obstacle_contact else ps.joint_force
+        mbs.SetObjectParameter(okt, "jointForceVector", force.tolist())
         mbs.SetObjectParameter(okt, "jointPControlVector", ps.p_control.tolist())
         mbs.SetObjectParameter(okt, "jointDControlVector", ps.d_control.tolist())
         mbs.SetObjectParameter(okt, "jointPositionOffsetVector", ps.position_offset.tolist())

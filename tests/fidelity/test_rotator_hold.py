@@ -40,7 +40,8 @@ def rotator_hold_record(env, steps: int) -> tuple[torch.Tensor, torch.Tensor, to
 
 def assert_rotator_holds(phases: torch.Tensor, j7: torch.Tensor, p_max: torch.Tensor) -> None:
     """Every world reaches OPEN; from then on (OPEN, RETRACT: the log rests in the bunk) the rotator's chambers stay
-    below :data:`HOLD_PRESSURE_BOUND_PA`, and while the jaws open it turns by less than :data:`OPEN_TRAVEL_BOUND_RAD`."""
+    below :data:`HOLD_PRESSURE_BOUND_PA`, and while the jaws open it turns by less than
+    :data:`OPEN_TRAVEL_BOUND_RAD`."""
     released = phases >= oracle.OPEN
     assert released.any(dim=0).all(), "a world never released its log: the check would be vacuous"
     for w in range(phases.shape[1]):
