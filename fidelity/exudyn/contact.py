@@ -63,27 +63,24 @@ class PenaltyContactConfig:
 
     stiffness_n_m: float = 2.0e5
     damping_n_s_m: float = 1.0e3
-    grapple_stiffness_n_m: float = 1.0e6  # log vs jaw/grapple boxes and jaw tines vs floor
+    grapple_stiffness_n_m: float = 1.0e6  # log vs jaw/grapple boxes; jaw/grapple boxes vs floor, ground, stakes
     grapple_damping_n_s_m: float = 2.0e3
     tangential_stiffness_n_m: float = 1.0e5
     tangential_damping_n_s_m: float = 5.0e2
     point_spacing_m: float = 0.2
     jaw_margin_m: float = 0.005
     near_distance_m: float = 1.6
-    obstacle_stiffness_n_m: float = 2.0e5  # grapple/jaw boxes vs stakes, chassis, ground, bunk floor (per point)
-    obstacle_damping_n_s_m: float = 2.0e3
     obstacle_point_spacing_m: float = 0.1  # surface points of the grapple/jaw boxes
     obstacle_edge_spacing_m: float = 0.05  # edge points of the stakes (0.12 m wide)
     obstacle_slip_velocity_m_s: float = 0.01  # regularization of the obstacle pairs' Coulomb friction
 
     def __post_init__(self) -> None:
         if min(self.stiffness_n_m, self.grapple_stiffness_n_m, self.tangential_stiffness_n_m, self.point_spacing_m,
-               self.near_distance_m, self.obstacle_stiffness_n_m, self.obstacle_point_spacing_m,
+               self.near_distance_m, self.obstacle_point_spacing_m,
                self.obstacle_edge_spacing_m, self.obstacle_slip_velocity_m_s) <= 0:
             raise ContactModelError(f"contact stiffnesses, point spacings, near distance and slip velocity must be "
                                     f"> 0: {self}")
-        if min(self.damping_n_s_m, self.grapple_damping_n_s_m, self.tangential_damping_n_s_m, self.jaw_margin_m,
-               self.obstacle_damping_n_s_m) < 0:
+        if min(self.damping_n_s_m, self.grapple_damping_n_s_m, self.tangential_damping_n_s_m, self.jaw_margin_m) < 0:
             raise ContactModelError(f"contact dampings and jaw margin must be >= 0: {self}")
 
 
@@ -511,14 +508,16 @@ class CraneObstacleContact:
     frictions (MuJoCo's rule). Forces act on the moving link at the contact point (the opposite one on the static
     side, which is fixed). Evaluated once per coupling step at the state of its start, like the log's contact.
 
-    Stiffness at the coupling step h: with n active points the contact spring is n·k; a jaw (≈ 60 kg reflected at its
-    tine, pivot inertia 22.5 kg·m² with the armature) against a stake edge (≈ 3–6 points at 0.05 m spacing) has
-    ω·h = sqrt(6·2e5/60)·0.002 ≈ 0.28 and c·h/m = 6·2e3·0.002/60 ≈ 0.4. MuJoCo's contacts are soft constraints, not
-    springs: ``solref`` (time constant τ = max(0.02 s, 2·dt), damping ratio 1) and ``solimp`` (d = 0.95…0.99, :class:`
-    fidelity.lowfi.mjcf.SimOptions`) give a quasi-static stiffness of about d/(1 − d)·m_eff/τ² per contact — for the
-    jaw's m_eff ≈ 60 kg 1.6e6 N/m at the servo env's dt = 0.03 s (τ = 0.06 s) and 6.6e6 N/m at the hydraulic env's
-    0.015 s — the same order as the penalty's n·k ≈ 1.2e6 N/m; both keep the jaw's penetration at the stall force
-    of the slew (≈ 4 kN at the jaw) to a few mm."""
+    Stiffness: the grapple's steel contact of the log model, ``grapple_stiffness_n_m`` k = 1e6 N/m and
+    ``grapple_damping_n_s_m`` c = 2e3 N·s/m per point. At the coupling step h = 2 ms a jaw (≈ 60 kg reflected at its
+    tine, pivot inertia 22.5 kg·m² with the armature) against a stake edge with n ≈ 3–6 active points has
+    ω·h = sqrt(n·k/60)·h ≤ 0.63 and c·h/m ≤ 0.4. MuJoCo's contacts are soft constraints, not springs: ``solref``
+    (time constant τ = max(0.02 s, 2·dt), damping ratio 1) and ``solimp`` (impedance d = 0.95…0.99 over 1 mm,
+    :class:`fidelity.lowfi.mjcf.SimOptions`) hold a pushed contact with a quasi-static stiffness of about
+    d/(1 − d)·m_eff/τ² — for m_eff ≈ 60 kg 1.6e6 N/m at the servo env's dt = 0.03 s, 6.6e6 N/m at the hydraulic
+    env's 0.015 s, the order of the penalty's n·k. Measured with the grapple body pushed into a stake by the slew
+    servo at its 40 kN·m limit (``tests/exudyn/test_exudyn_stake_contact.py``): 1.0 mm penetration in mujoco-warp,
+    6.3 mm in Exudyn, the slew stalled at the same angle (0.447 rad) in both."""
 
     def __init__(self, moving: list[ContactBox], static: list[ContactBox], static_edges: list[bool],
                  config: PenaltyContactConfig = PenaltyContactConfig(), reach_m: float = 1.2,
@@ -570,7 +569,7 @@ class CraneObstacleContact:
         relative velocities (k, 3) of that side."""
         c = self.cfg
         vn = (v_rel * normal).sum(-1)
-        fn = np.maximum(c.obstacle_stiffness_n_m * pen - c.obstacle_damping_n_s_m * vn, 0.0)
+        fn = np.maximum(c.grapple_stiffness_n_m * pen - c.grapple_damping_n_s_m * vn, 0.0)
         vt = v_rel - vn[:, None] * normal
         scale = mu * fn / np.sqrt((vt * vt).sum(-1) + c.obstacle_slip_velocity_m_s ** 2)
         return fn[:, None] * normal - scale[:, None] * vt
