@@ -41,6 +41,7 @@ from fidelity.exudyn.contact import CompiledContactResult
 from fidelity.exudyn.model import ExudynForwarderModel, ExudynModelConfig, matrix_to_quat
 from fidelity.lowfi import mjcf
 from fidelity.processes import die_with_parent, sigint_ignored
+from fidelity.servo import clamping_goals
 from fidelity.spec import DEFAULT_SPEC, ForwarderSpec
 from fidelity.task import SimState, TaskConfig
 from hydraulics.fmu import FmuError
@@ -333,8 +334,12 @@ class ExudynWorld:
         return q
 
     def set_goal(self, goal: np.ndarray) -> None:
+        """The next control period's active-joint goals (7, spec convention); the hydraulic back-ends' servo layer
+        sees a jaw goal at the closed end as clamping (:func:`fidelity.servo.clamping_goals`)."""
         self.goal_prev = self.goal
         self.goal = np.asarray(goal, dtype=float).reshape(7).copy()
+        if self.hydraulic:
+            self.goal = clamping_goals(self.goal, self.spec.joint("j8").upper)
 
     def step(self) -> bool:
         """One control period; False (with :attr:`error`) if the solver failed."""

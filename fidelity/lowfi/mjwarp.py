@@ -23,6 +23,7 @@ import torch
 from fidelity.backend import ModelIndex, SimError, WorldParams, capsule_mass_inertia
 from fidelity.lowfi import mjcf
 from fidelity.lowfi.hydraulics.crane import CraneHydraulics, HydraulicDriveConfig
+from fidelity.servo import clamping_goals
 from fidelity.spec import DEFAULT_SPEC, ForwarderSpec
 from fidelity.task import SimState, TaskConfig
 from hydraulics._core.binding import layout
@@ -170,6 +171,7 @@ class MjWarpSim:
         self._jaw_count = wp.to_torch(self._jaw_count_wp)
         self._m_fields = {f: t(getattr(m, f)) for f in batched}
         self.hydraulics = None
+        self._jaw_upper_rad = spec.joint("j8").upper
         if hyd is not None:
             with wp.ScopedDevice(self.wp_device):
                 self.hydraulics = CraneHydraulics(self.mj_model, m, d, spec, hyd, n, self.wp_device,
@@ -273,6 +275,10 @@ class MjWarpSim:
 
     # ------------------------------------------------------------------ API
     def set_goals(self, goals: torch.Tensor) -> None:
+        """The active-joint goals (N, 7): the servos' set-points, or the goals the hydraulic servo layer tracks (a
+        jaw goal at the closed end as clamping, :func:`fidelity.servo.clamping_goals`)."""
+        if self.hydraulics is not None:
+            goals = clamping_goals(goals, self._jaw_upper_rad)
         self._goal.copy_(goals)
 
     def step(self) -> None:
