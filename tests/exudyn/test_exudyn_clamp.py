@@ -5,7 +5,8 @@ the cylinder's end stop. The grapple closes at its full speed onto a log lying i
 at the closed end of the jaw range; the servo layer then keeps the valve open towards closing
 (:func:`fidelity.servo.clamping_goals`) and the cylinder clamps at the pump's stall pressure in both simulators.
 Before, the position feedback parked the valve in its deadband as the jaws reached their end stop, and the chambers
-kept the pressures of the last milliseconds of valve motion: 24 kN in mujoco-warp against 45 kN in Exudyn here."""
+kept the pressures of the last milliseconds of valve motion: 39.0 kN in mujoco-warp against 44.4 kN in Exudyn here
+(80.9 kN in both with clamping)."""
 
 from __future__ import annotations
 
@@ -81,8 +82,12 @@ def test_same_closing_command_gives_the_same_clamp_force(radius_scale):
     assert ex > 0.9 * (relief * a_a - spec.hydraulic_supply.tank_pressure_pa * a_b), ex
 
 
-def test_without_clamping_the_parked_valve_leaves_the_clamp_force_undetermined(monkeypatch):
-    """The check fails without the servo layer's clamping (the jaw goal at the closed end tracked as a position)."""
+def test_without_clamping_the_parked_valve_traps_an_arbitrary_clamp_force(monkeypatch):
+    """Without the servo layer's clamping (the jaw goal at the closed end tracked as a position) the valve parks in
+    its deadband and the clamp force is what the chambers trapped — below the stall force in both simulators, and
+    not the same (measured 39.0 kN in mujoco-warp, 44.4 kN in Exudyn)."""
     monkeypatch.setattr(servo, "GRAPPLE_CLAMP_OVERTRAVEL_RAD", 0.0)
     mj, ex = both(DEFAULT_SPEC)
-    assert abs(mj - ex) > 0.10 * ex, (mj, ex)
+    a_a, a_b = grapple_areas_m2(DEFAULT_SPEC)
+    stall = DEFAULT_SPEC.hydraulic_supply.relief_pressure_pa * a_a
+    assert max(mj, ex) < 0.7 * stall and abs(mj - ex) > 0.05 * ex, (mj, ex)
