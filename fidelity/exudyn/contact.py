@@ -524,7 +524,7 @@ class CraneObstacleContact:
                  reach_origin_link: int = 6) -> None:
         """``moving``: boxes on tree links; ``static``: world boxes (link −1); ``static_edges[i]``: static box i
         carries edge points; ``reach_m``: every moving box lies within this distance of the origin of link
-        ``reach_origin_link`` (the broad phase: static boxes farther away are skipped)."""
+        ``reach_origin_link`` at every joint angle (the broad phase: static boxes farther away are skipped)."""
         if any(b.link < 0 for b in moving) or any(b.link >= 0 for b in static) or len(static_edges) != len(static):
             raise ContactModelError("obstacle contact needs moving boxes on tree links, static boxes with link −1 and "
                                     "one edge flag per static box")
@@ -558,11 +558,29 @@ class CraneObstacleContact:
         self.s_owner = np.concatenate(e_owner)
         self.links = sorted(set(self.m_link.tolist()))
 
-    def near_static(self, origin: np.ndarray) -> np.ndarray:
-        """Indices of the static boxes within :attr:`reach_m` of ``origin`` (3, world, m)."""
-        d = np.einsum("bk,bkj->bj", origin[None, :] - self.s_c, self.s_r)
-        d -= np.minimum(np.maximum(d, -self.s_h), self.s_h)
-        return np.flatnonzero((d * d).sum(-1) < self.reach_m ** 2)
+        # broad phase: each static box's world bounding box grown by the reach, as plain floats (a handful of boxes)
+        ext = np.einsum("bij,bj->bi", np.abs(self.s_r), self.s_h) + reach_m
+        self._reach_boxes = [(tuple((c - e).tolist()), tuple((c + e).tolist())) for c, e in zip(self.s_c, ext)]
+        self.s_ext = ext - reach_m  # static boxes' world bounding-box half sizes
+
+    def near_static(self, origin) -> list[int]:
+        """Indices of the static boxes whose bounding box, grown by :attr:`reach_m`, holds ``origin`` (3, world, m):
+        the only ones a moving box can touch."""
+        x, y, z = (float(v) for v in origin)
+        return [i for i, (lo, hi) in enumerate(self._reach_boxes)
+                if lo[0] < x < hi[0] and lo[1] < y < hi[1] and lo[2] < z < hi[2]]
+
+    def overlapping(self, poses: dict[int, tuple[np.ndarray, np.ndarray]], near: list[int]) -> bool:
+        """Whether a moving box's world bounding box overlaps one of the static boxes ``near``, for the link poses
+        ``poses`` (link → (R body→world, origin), world)."""
+        if not near:
+            return False
+        rl = np.array([poses[k][0] for k in self.m_link])
+        ol = np.array([poses[k][1] for k in self.m_link])
+        bc = ol + np.einsum("bij,bj->bi", rl, self.m_c)
+        be = np.einsum("bij,bjk,bk->bi", np.abs(rl), np.abs(self.m_r), self.m_h)
+        sc, se = self.s_c[near], self.s_ext[near]
+        return bool((np.abs(bc[:, None, :] - sc[None, :, :]) <= (be[:, None, :] + se[None, :, :])).all(-1).any())
 
     def _forces(self, pen, normal, v_rel, mu):
         """Forces (k, 3) on the side the normal points to, for penetrations ``pen`` (k), normals (k, 3) and the
@@ -574,12 +592,14 @@ class CraneObstacleContact:
         scale = mu * fn / np.sqrt((vt * vt).sum(-1) + c.obstacle_slip_velocity_m_s ** 2)
         return fn[:, None] * normal - scale[:, None] * vt
 
-    def compute(self, links: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]]) -> ObstacleContactResult:
+    def compute(self, links: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]],
+                near: list[int] | None = None) -> ObstacleContactResult:
         """Contact forces for the link states ``links`` (link → (R body→world, origin, origin velocity, angular
-        velocity), world; at least :attr:`links` and the reach link). Narrow phase only for the (moving box, static
-        box) pairs whose world bounding boxes overlap."""
+        velocity), world; at least :attr:`links` and the reach link); ``near``: :meth:`near_static` of the reach
+        link's origin (computed when None). Narrow phase only for the (moving box, static box) pairs whose world
+        bounding boxes overlap."""
         wrench = {k: (np.zeros(3), np.zeros(3)) for k in self.links}
-        near = self.near_static(links[self.reach_link][1])
+        near = np.array(self.near_static(links[self.reach_link][1]) if near is None else near, dtype=int)
         if near.size == 0:
             return ObstacleContactResult(wrench, 0, 0.0)
         rl = np.array([links[k][0] for k in self.m_link])
@@ -587,7 +607,7 @@ class CraneObstacleContact:
         bc = ol + np.einsum("bij,bj->bi", rl, self.m_c)  # moving boxes: world centres, rotations, AABB half sizes
         br = np.einsum("bij,bjk->bik", rl, self.m_r)
         be = np.einsum("bij,bj->bi", np.abs(br), self.m_h)
-        sc, se = self.s_c[near], np.einsum("bij,bj->bi", np.abs(self.s_r[near]), self.s_h[near])
+        sc, se = self.s_c[near], self.s_ext[near]
         overlap = (np.abs(bc[:, None, :] - sc[None, :, :]) <= (be[:, None, :] + se[None, :, :])).all(-1)
         mi, si = np.nonzero(overlap)
         if mi.size == 0:

@@ -373,9 +373,33 @@ class ExudynForwarderModel:
         g = ground_box(spec)
         floors = [replace_friction(g, spec.ground_friction), scene["bunk_floor"]]
         upper = [b for b in boxes if not b.name.endswith("_tip")]
+
+        def reach(bs: list[ContactBox]) -> float:
+            """Largest distance of a box corner from the grapple origin at any jaw angle (m, + 1 cm)."""
+            r = 0.0
+            for b in bs:
+                corners = b.center_m + np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)]
+                                                ) * b.half_m @ b.rotation.T
+                pivot = 0.0 if b.link == GRAPPLE_LINK else float(np.linalg.norm(self.frames[b.link].offset_m))
+                r = max(r, pivot + float(np.linalg.norm(corners, axis=1).max()))
+            return r + 0.01
+
         return [CraneObstacleContact(boxes, walls, [b.name.startswith("stake_") for b in walls], cfg,
-                                     reach_origin_link=GRAPPLE_LINK),
-                CraneObstacleContact(upper, floors, [False, False], cfg, reach_origin_link=GRAPPLE_LINK)]
+                                     reach_m=reach(boxes), reach_origin_link=GRAPPLE_LINK),
+                CraneObstacleContact(upper, floors, [False, False], cfg, reach_m=reach(upper),
+                                     reach_origin_link=GRAPPLE_LINK)]
+
+    def _grapple_poses(self, q: np.ndarray) -> dict[int, tuple[np.ndarray, np.ndarray]]:
+        """World (R, origin) of the grapple and jaw links: the grapple's from Exudyn, the jaws' from it and the jaw
+        angles of ``q`` (9, spec convention)."""
+        ovt, gm = exu.OutputVariableType, self.mbs.GetMarkerOutput
+        rg = np.asarray(gm(self.mGrapple, ovt.RotationMatrix)).reshape(3, 3)
+        og = np.asarray(gm(self.mGrapple, ovt.Position))
+        out = {GRAPPLE_LINK: (rg, og)}
+        for k in JAW_LINKS:
+            f = self.frames[k]
+            out[k] = (rg @ f.rotation @ axis_rotation(f.axis, float(q[k])), og + rg @ np.asarray(f.offset_m))
+        return out
 
     def apply_obstacle_contact(self) -> np.ndarray:
         """Evaluate the grapple/jaw contact with the static scene at the current state and keep its generalized joint
@@ -387,13 +411,17 @@ class ExudynForwarderModel:
         self.last_obstacle_contact = []
         if not self.cfg.contact.enabled:
             return tau
-        gp = np.asarray(self.mbs.GetMarkerOutput(self.mGrapple, exu.OutputVariableType.Position))
-        if not any(o.near_static(gp).size for o in self.obstacles):
+        gp = self.mbs.GetMarkerOutput(self.mGrapple, exu.OutputVariableType.Position)
+        near = [o.near_static(gp) for o in self.obstacles]
+        if not any(near):
+            return tau
+        poses = self._grapple_poses(self.crane_q())
+        if not any(o.overlapping(poses, n) for o, n in zip(self.obstacles, near)):
             return tau
         links = self.link_states()
         wrench: dict[int, tuple[np.ndarray, np.ndarray]] = {}
-        for o in self.obstacles:
-            res = o.compute(links)
+        for o, n in zip(self.obstacles, near):
+            res = o.compute(links, n)
             self.last_obstacle_contact.append(res)
             for k, (f, t) in res.link_wrench.items():
                 f0, t0 = wrench.get(k, (np.zeros(3), np.zeros(3)))
