@@ -1,6 +1,7 @@
 """The same policy on every fidelity, on the same seeded episodes.
 
-``python benchmarks/compare_fidelity.py [--fidelities mjwarp mjc exudyn-ideal exudyn-hydraulic exudyn-fmu]
+``python benchmarks/compare_fidelity.py [--fidelities mjwarp mjwarp-hydraulic mjc exudyn-ideal exudyn-hydraulic
+exudyn-fmu]
 [--episodes N] [--seeds S ...] [--checkpoint CKPT] [--hifi-checkpoint CKPT] [--fmu-map MAP.toml [--fmu PATH]]
 [--workers W] [--num-envs N] [--episode-steps T] [--json OUT] [--force]``
 
@@ -42,11 +43,21 @@ from transfer.evaluation import path_rmse
 ROOT = Path(__file__).resolve().parents[1]  # the checkout (default paths)
 
 
-FIDELITIES = ("mjwarp", "mjc", "exudyn-ideal", "exudyn-hydraulic", "exudyn-fmu")
+FIDELITIES = ("mjwarp", "mjwarp-hydraulic", "mjc", "exudyn-ideal", "exudyn-hydraulic", "exudyn-fmu")
+#: the mujoco-warp fidelities whose grapple paths the others are compared with (``grapple_path_rmse_m``: mjwarp;
+#: ``grapple_path_rmse_like_m``: the one of :data:`LIKE_ACTUATION`)
+REFERENCES = ("mjwarp", "mjwarp-hydraulic")
+#: fidelity → the mujoco-warp fidelity of like actuation (ideal servos / the hydraulic functions)
+LIKE_ACTUATION = {"exudyn-ideal": "mjwarp", "exudyn-hydraulic": "mjwarp-hydraulic", "exudyn-fmu": "mjwarp-hydraulic"}
+#: the grapple-path RMSE between like actuation that the default policy should stay under (m)
+PATH_RMSE_TARGET_M = 0.3
+#: fidelities whose chamber pressures are measured
+HYDRAULIC = ("mjwarp-hydraulic", "exudyn-hydraulic", "exudyn-fmu")
 HIFI = ROOT / "transfer" / "checkpoints" / "hydraulic_dagger.pt"
 METRICS = ("success_rate_paper", "success_rate_strict", "ci95_paper", "ci95_strict", "mean_time_to_success_s",
            "grapple_path_rmse_m", "peak_pressure_pa", "peak_pressure_max_pa", "hydraulic_energy_per_loaded_log_j",
-           "real_time_factor", "episodes", "failure_reasons", "solver_failures")
+           "real_time_factor", "episodes", "failure_reasons", "solver_failures", "grapple_path_rmse_like_m",
+           "like_actuation_reference", "relief_arrivals", "relief_arrivals_per_loaded_log")
 
 
 def build_parser() -> cli.ArgumentParser:
@@ -79,9 +90,10 @@ def build_parser() -> cli.ArgumentParser:
 
 
 def make_env(fidelity: str, n: int, seed: int, task, args):
-    if fidelity == "mjwarp":
+    if fidelity in ("mjwarp", "mjwarp-hydraulic"):
         device = args.device or ("cuda" if torch.cuda.is_available() else "cpu")
-        return make_lowfi(n, device=device, task_config=task, seed=seed)
+        actuators = "hydraulic" if fidelity == "mjwarp-hydraulic" else "servo"
+        return make_lowfi(n, device=device, task_config=task, seed=seed, actuators=actuators)
     if fidelity == "mjc":
         return make_lowfi(n, device="cpu", backend="mjc", task_config=task, seed=seed)
 
@@ -116,6 +128,12 @@ def _merge(ms: list[dict]) -> dict:
     out["mean_time_to_success_s"] = sum(cyc) / len(cyc) if cyc else None
     rm = [m["grapple_path_rmse_m"] for m in ms if m.get("grapple_path_rmse_m") is not None]
     out["grapple_path_rmse_m"] = sum(rm) / len(rm) if rm else None
+    like = [m["grapple_path_rmse_like_m"] for m in ms if m.get("grapple_path_rmse_like_m") is not None]
+    out["grapple_path_rmse_like_m"] = sum(like) / len(like) if like else None
+    if ms[0].get("relief_arrivals") is not None:
+        out["relief_arrivals"] = {k: sum(m["relief_arrivals"][k] for m in ms) for k in ms[0]["relief_arrivals"]}
+        out["relief_arrivals_per_loaded_log"] = ({k: v / paper for k, v in out["relief_arrivals"].items()} if paper
+                                                 else None)
     if ms[0]["peak_pressure_pa"] is not None:
         out["peak_pressure_pa"] = {k: max(m["peak_pressure_pa"][k] for m in ms) for k in ms[0]["peak_pressure_pa"]}
         out["peak_pressure_max_pa"] = max(m["peak_pressure_max_pa"] for m in ms)
@@ -144,8 +162,8 @@ def compare(args: argparse.Namespace) -> dict:
     results: dict = {}
     for pname, ck in policies.items():
         results[pname] = {"checkpoint": str(ck), "fidelities": {}}
-        ref_paths: dict[int, object] = {}
-        order = (["mjwarp"] if "mjwarp" in args.fidelities else []) + [f for f in args.fidelities if f != "mjwarp"]
+        ref_paths: dict[str, dict[int, object]] = {r: {} for r in REFERENCES}
+        order = [r for r in REFERENCES if r in args.fidelities] + [f for f in args.fidelities if f not in REFERENCES]
         for fid in order:
             per_seed = []
             for seed in args.seeds:
@@ -158,9 +176,13 @@ def compare(args: argparse.Namespace) -> dict:
                 finally:
                     if hasattr(env, "close"):
                         env.close()
-                if fid == "mjwarp":
-                    ref_paths[seed] = tr["p_gb"]
-                m["grapple_path_rmse_m"] = path_rmse(tr["p_gb"], ref_paths[seed]) if seed in ref_paths else None
+                if fid in REFERENCES:
+                    ref_paths[fid][seed] = tr["p_gb"]
+                ref = ref_paths["mjwarp"]
+                m["grapple_path_rmse_m"] = path_rmse(tr["p_gb"], ref[seed]) if seed in ref else None
+                like = ref_paths[LIKE_ACTUATION[fid]] if fid in LIKE_ACTUATION else {}
+                m["like_actuation_reference"] = LIKE_ACTUATION.get(fid)
+                m["grapple_path_rmse_like_m"] = path_rmse(tr["p_gb"], like[seed]) if seed in like else None
                 m["seed"] = seed
                 per_seed.append(m)
                 print(f"{pname} {fid} seed {seed}: paper {m['success_rate_paper']:.3f} strict "
@@ -169,10 +191,29 @@ def compare(args: argparse.Namespace) -> dict:
             merged["per_seed"] = [{k: v for k, v in m.items() if k in ("seed", "success_rate_paper",
                                                                        "success_rate_strict")} for m in per_seed]
             results[pname]["fidelities"][fid] = merged
+        results[pname]["like_actuation_path_rmse_m"] = like_actuation_summary(results[pname]["fidelities"])
     return {"episodes_per_seed": args.episodes, "seeds": args.seeds, "episode_steps": task.episode_steps,
             "num_envs": n, "workers": args.workers, "fmu_mapping": None if args.fmu_map is None else str(args.fmu_map),
             "fmu_path": None if args.fmu is None else str(args.fmu), "policies": results,
             **provenance("cpu")}
+
+
+def like_actuation_summary(fidelities: dict) -> dict:
+    """Per Exudyn fidelity that ran with its like-actuation reference: the reference, the grapple-path RMSE (m, mean
+    over seeds) and whether it is under :data:`PATH_RMSE_TARGET_M`."""
+    out = {}
+    for fid, m in fidelities.items():
+        rmse = m.get("grapple_path_rmse_like_m")
+        if rmse is not None:
+            out[fid] = {"reference": m["like_actuation_reference"], "path_rmse_m": rmse,
+                        "target_m": PATH_RMSE_TARGET_M, "pass": rmse < PATH_RMSE_TARGET_M}
+    return out
+
+
+def _relief_cell(m: dict) -> str:
+    """Relief arrivals per loaded log, all functions together ("–" where not counted or no log was loaded)."""
+    per_log = m.get("relief_arrivals_per_loaded_log")
+    return "–" if per_log is None else f"{sum(per_log.values()):.1f}"
 
 
 def _energy_cell(fidelity: str, m: dict) -> str:
@@ -181,14 +222,21 @@ def _energy_cell(fidelity: str, m: dict) -> str:
     e = m["hydraulic_energy_per_loaded_log_j"]
     if e is not None:
         return f"{e / 1e3:.1f}"
-    hydraulic = fidelity in ("exudyn-hydraulic", "exudyn-fmu")
+    hydraulic = fidelity in HYDRAULIC
     return "not available" if hydraulic and m.get("hydraulic_energy_j") is None else "–"
+
+
+def _like_cell(m: dict) -> str:
+    """Path RMSE against the like-actuation reference, with the reference's name ("–" where there is none)."""
+    rmse = m.get("grapple_path_rmse_like_m")
+    return "–" if rmse is None else f"{rmse:.3f} ({m['like_actuation_reference']})"
 
 
 def markdown(res: dict) -> str:
     lines = ["| policy | fidelity | success paper (95 % CI) | success strict | time to success (s) "
-             "| path RMSE vs mjwarp (m) | peak pressure (MPa) | energy / log (kJ) | real-time factor |",
-             "|---|---|---|---|---|---|---|---|---|"]
+             "| path RMSE vs mjwarp (m) | path RMSE vs like actuation (m) | peak pressure (MPa) | energy / log (kJ) "
+             "| relief arrivals / log | real-time factor |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
     f = lambda v, s="{:.2f}": "–" if v is None else s.format(v)  # noqa: E731
     for pname, p in res["policies"].items():
         for fid, m in p["fidelities"].items():
@@ -196,8 +244,9 @@ def markdown(res: dict) -> str:
                          f"{m['ci95_paper'][1]:.2f}) | {m['success_rate_strict']:.2f} | "
                          f"{f(m['mean_time_to_success_s'])} | "
                          f"{f(m['grapple_path_rmse_m'], '{:.3f}')} | "
+                         f"{_like_cell(m)} | "
                          f"{f(m['peak_pressure_max_pa'] and m['peak_pressure_max_pa'] / 1e6, '{:.1f}')} | "
-                         f"{_energy_cell(fid, m)} | "
+                         f"{_energy_cell(fid, m)} | {_relief_cell(m)} | "
                          f"{f(m['real_time_factor'], '{:.1f}')} |")
     return "\n".join(lines) + "\n"
 
@@ -231,7 +280,7 @@ def main(argv: list[str] | None = None) -> dict:
         for flag, values in (("--fidelities", args.fidelities), ("--seeds", args.seeds)):
             if len(set(values)) != len(values):
                 raise cli.CliError(f"{flag} repeats a value: {' '.join(map(str, values))}")
-        if "mjwarp" in args.fidelities:
+        if any(r in args.fidelities for r in REFERENCES):
             cli.refuse_missing_cuda(args.device or "cpu")
         cli.refuse_existing_output(args.json, "--json", args.force)
     if args.fmu is not None and args.fmu_map is None:

@@ -36,6 +36,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
+from fidelity.crane_drives import crane_supply
 from fidelity.task import FAILURE_REASONS, wilson_interval
 
 #: The outcome of a world whose simulation broke (NaN/overflow, solver or FMU failure): neither a success nor a task
@@ -45,6 +46,9 @@ SOLVER_FAILURE = "solver_failure"
 OUTCOMES = (*FAILURE_REASONS, SOLVER_FAILURE)
 #: The hydraulic functions in the order of the simulators' pressure columns.
 FUNCTIONS = ("slew", "boom_lift", "jib_tilt", "telescope", "rotator", "grapple")
+#: A chamber is at relief when its pressure is within this much of the supply's relief setting (Pa): the ideal port
+#: relief of the hydraulic core caps a chamber at the setting; the band takes in a sample taken while it settles.
+RELIEF_BAND_PA = 0.5e6
 
 
 def solver_failure_line(world: int, reason: str) -> str:
@@ -73,7 +77,8 @@ class EpisodeScorer:
     highest chamber pressures A/B of the six functions in the scored episodes), the per-episode records
     :attr:`episode_strict`, :attr:`episode_outcome` (a name of :data:`OUTCOMES`), :attr:`episode_time_s` (the
     episode's entry of :attr:`times_s`, None for an episode without one) and :attr:`episode_peak_pa` (its highest
-    chamber pressure, 0 where none was measured), :attr:`failure_messages` (first
+    chamber pressure, 0 where none was measured), :attr:`relief_arrivals` ((6,) arrivals of a chamber at relief per
+    function in the scored episodes, with ``relief_pressure_pa``; see :meth:`step`), :attr:`failure_messages` (first
     line of each scored solver failure → count) and :attr:`unscored_failures` (failures after a scored episode's
     end, or of unscored worlds).
 
@@ -81,8 +86,12 @@ class EpisodeScorer:
     prints none of its failures; the scorer prints one line per scored solver failure
     (:func:`solver_failure_line`) and, after a batch with unscored failures, one line with their number."""
 
-    def __init__(self, env) -> None:
+    def __init__(self, env, relief_pressure_pa: float | None = None) -> None:
+        """``relief_pressure_pa``: the supply's relief setting (Pa), for :attr:`relief_arrivals`; None: not
+        counted."""
         self.env = env
+        self.relief_pressure_pa = relief_pressure_pa
+        self.relief_arrivals = np.zeros(6, dtype=np.int64)
         self.counts = dict.fromkeys(OUTCOMES, 0)
         self.episodes = self.paper = self.strict = 0
         self.times_s: list[float] = []
@@ -123,6 +132,7 @@ class EpisodeScorer:
         self._batch_unscored = 0
         self._batch_energy_j = np.zeros(n)
         self._batch_peak_pa = np.zeros(n)
+        self._at_relief = np.zeros((n, 2, 6), dtype=bool)  # a chamber at relief in the last sample (reset: not)
         scored = np.zeros(n, dtype=bool)
         scored[:take] = True
         self._scored_host = scored
@@ -133,7 +143,11 @@ class EpisodeScorer:
         the period just stepped as the simulator reports it after the step and ``pressures_pa`` (N, 2, 6) the
         chamber pressures after it (either None: not measured). A world's energy counts in the steps its scored
         episode runs in, the one it ends in included (an Exudyn world reset at its end reports 0 for it); its
-        pressures count while the episode still runs after the step (an ended world's are its reset state's)."""
+        pressures count while the episode still runs after the step (an ended world's are its reset state's).
+        A relief arrival (with ``relief_pressure_pa``) is a chamber within :data:`RELIEF_BAND_PA` of the relief
+        setting after a step that was below that before it (the first sample after the reset compares with the
+        reset state taken as below); the pressures are samples at the end of control periods, so an arrival and
+        its release within one period are not seen."""
         env = self.env
         running = ~self._ended  # the worlds whose scored episode ran in this step
         out = getattr(env, "last_outcome", None)
@@ -165,6 +179,11 @@ class EpisodeScorer:
                 if still.any():
                     p = np.asarray(pressures_pa)
                     self.peak_pa = np.maximum(self.peak_pa, p[still].max(axis=0))
+                    if self.relief_pressure_pa is not None:
+                        at = p >= self.relief_pressure_pa - RELIEF_BAND_PA
+                        arrived = at & ~self._at_relief & still[:, None, None]
+                        self.relief_arrivals += arrived.sum(axis=(0, 1))
+                        self._at_relief = at
                     self._batch_peak_pa = np.where(still, np.maximum(self._batch_peak_pa,
                                                                      p.reshape(len(p), -1).max(axis=1)),
                                                    self._batch_peak_pa)
@@ -246,6 +265,8 @@ class EpisodeResult:
     episode_peak_pressure_pa: list[float] | None  #: None where :attr:`peak_pressure_pa` is
     wall_time_s: float
     traces: dict | None = field(default=None, repr=False)  #: first batch's traces (``traces=True``)
+    relief_pressure_pa: float | None = None  #: the relief setting the arrivals count against; None: not counted
+    relief_arrivals: np.ndarray | None = None  #: (6,) chamber arrivals at relief per function (:class:`EpisodeScorer`)
 
     @property
     def success_rate_paper(self) -> float:
@@ -298,21 +319,46 @@ class EpisodeResult:
             "hydraulic_energy_per_loaded_log_j": per_log, "ci95_hydraulic_energy_per_loaded_log_j": per_log_ci,
             "wall_time_s": wall, "simulated_s": self.simulated_s,
             "real_time_factor": self.simulated_s / wall if wall > 0 else None,
+            **self.relief_dict(),
         }
+
+    def relief_dict(self) -> dict:
+        """``relief_pressure_pa``, ``relief_arrivals`` (function → arrivals of a chamber at relief in the scored
+        episodes) and ``relief_arrivals_per_loaded_log`` (function → arrivals / paper successes; None without a
+        loaded log); all None where the arrivals were not counted."""
+        if self.relief_arrivals is None:
+            return {"relief_pressure_pa": None, "relief_arrivals": None, "relief_arrivals_per_loaded_log": None}
+        hits = {fn: int(n) for fn, n in zip(FUNCTIONS, self.relief_arrivals)}
+        return {"relief_pressure_pa": self.relief_pressure_pa, "relief_arrivals": hits,
+                "relief_arrivals_per_loaded_log": ({fn: n / self.paper for fn, n in hits.items()} if self.paper
+                                                   else None)}
 
 
 def reports_hydraulics(env) -> bool:
     """Whether the env's simulator reports chamber pressures and pump energy: an Exudyn world with hydraulic or FMU
-    actuators (its config's actuation back-end is not ``ideal``)."""
+    actuators (its config's actuation back-end is not ``ideal``) or a mujoco-warp world with hydraulic actuators."""
+    if getattr(env.sim, "hydraulics", None) is not None:
+        return True
     act = getattr(getattr(env.sim, "cfg", None), "actuation", None)
     return act is not None and act.backend != "ideal"
+
+
+def relief_pressure_pa(env) -> float:
+    """The relief setting of the crane's supply (Pa; the spec's :attr:`~fidelity.spec.ForwarderSpec.hydraulic_supply`,
+    which the hydraulic back-ends of both simulators run on)."""
+    return float(crane_supply(env.spec).relief_pressure_pa)
+
+
+def _host(x) -> np.ndarray:
+    """A simulator reading (numpy array or torch tensor on any device) as a numpy array."""
+    return x.detach().cpu().numpy() if isinstance(x, torch.Tensor) else np.asarray(x)
 
 
 def _period_energy_j(env) -> np.ndarray | None:
     """(N,) pump energy of each world's last control period (J), or None where the simulator reports none."""
     energy = getattr(env.sim, "energy", None)
     e = None if energy is None else energy()
-    return None if e is None else np.asarray(e)
+    return None if e is None else _host(e)
 
 
 def _all_fresh(env) -> bool:
@@ -340,7 +386,8 @@ def run_episodes(env, actor: Callable, episodes: int, *, seed: int | None = None
     energy_ok = hydraulic
     trace: dict = {"dt": env.cfg.control_dt_s}
     t0 = time.time()
-    with torch.inference_mode(), EpisodeScorer(env) as score:
+    relief = relief_pressure_pa(env) if hydraulic else None
+    with torch.inference_mode(), EpisodeScorer(env, relief) as score:
         while score.episodes < episodes:
             first = score.episodes == 0
             if (first and seed is not None) or not (reuse_fresh_worlds and _all_fresh(env)):
@@ -361,7 +408,7 @@ def run_episodes(env, actor: Callable, episodes: int, *, seed: int | None = None
                 obs, _, done, extras = env.step(actor(obs))
                 p = ej = None
                 if hydraulic:
-                    p = env.sim.pressures()
+                    p = _host(env.sim.pressures())
                     if record and k < T - 1:  # the last step's state is the next episode's reset state
                         press.append(np.array(p[0], dtype=np.float64))
                     ej = _period_energy_j(env)
@@ -388,4 +435,5 @@ def run_episodes(env, actor: Callable, episodes: int, *, seed: int | None = None
         episode_outcome=score.episode_outcome, episode_time_to_success_s=score.episode_time_s,
         episode_energy_j=score.episode_energy_j if energy_ok else None,
         episode_peak_pressure_pa=score.episode_peak_pa if hydraulic else None,
-        wall_time_s=time.time() - t0, traces=trace if traces else None)
+        wall_time_s=time.time() - t0, traces=trace if traces else None, relief_pressure_pa=relief,
+        relief_arrivals=score.relief_arrivals.copy() if hydraulic else None)

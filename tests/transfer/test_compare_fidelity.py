@@ -28,11 +28,18 @@ def test_compare_all_fidelities(lowfi_checkpoint, tmp_path):
         for key in cf.METRICS:
             assert key in m, (name, key)
         assert m["episodes"] == 2 and m["real_time_factor"] > 0
-        hyd = name in ("exudyn-hydraulic", "exudyn-fmu")
+        hyd = name in ("mjwarp-hydraulic", "exudyn-hydraulic", "exudyn-fmu")
         assert (m["peak_pressure_max_pa"] is not None) == hyd, name
+        assert (m["relief_arrivals"] is not None) == hyd, name
+        assert (m["grapple_path_rmse_like_m"] is not None) == (name in cf.LIKE_ACTUATION), name
     assert fids["mjwarp"]["grapple_path_rmse_m"] == 0.0
+    assert fids["mjwarp-hydraulic"]["grapple_path_rmse_m"] > 0.0  # the hydraulic drives move the crane otherwise
     assert fids["mjc"]["grapple_path_rmse_m"] is not None
-    assert out.with_suffix(".md").read_text().count("| lowfi |") == 5
+    like = res["policies"]["lowfi"]["like_actuation_path_rmse_m"]
+    assert {k: v["reference"] for k, v in like.items()} == cf.LIKE_ACTUATION
+    assert like["exudyn-ideal"]["path_rmse_m"] == fids["exudyn-ideal"]["grapple_path_rmse_like_m"]
+    assert like["exudyn-hydraulic"]["pass"] == (like["exudyn-hydraulic"]["path_rmse_m"] < 0.3)
+    assert out.with_suffix(".md").read_text().count("| lowfi |") == 6
     assert out.with_suffix(".png").stat().st_size > 0
 
 
