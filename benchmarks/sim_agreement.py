@@ -1,6 +1,6 @@
 """Cross-simulator agreement: the batched hydraulic mujoco-warp env and the Exudyn hydraulic model, machine as shipped.
 
-    python benchmarks/sim_agreement.py [--duration-s 5.04] [--oracle-episodes 8] [--seed 0] [--workers 2]
+    python benchmarks/sim_agreement.py [--duration-s 5.04] [--oracle-episodes 16] [--seed 0] [--workers 2]
         [--exudyn-fine-step-ms 1] [--json out/sim_agreement.json]
 
 Both simulators run the same machine (``fidelity.spec``: joint armature on, every contact of each simulator on, the
@@ -28,9 +28,11 @@ Checks (``checks`` in the JSON, each with value, threshold and pass): every scri
 ≥ :data:`PHASE_AGREEMENT_MIN`.
 
 Physics only one simulator has is measured separately (``one_sided``): the crane–stake contact of mujoco-warp (the
-control periods in which a crane geom touches a stake, and over the bunk the same metrics over the interval before
-its first stake contact); the Exudyn step error (the scripted cases once more at ``--exudyn-fine-step-ms``, the same
-metrics between the two Exudyn runs), which bounds how much of a difference the Exudyn step explains.
+control periods in which a crane geom touches a stake; over the bunk the same metrics over the interval before its
+first stake contact, and for mujoco-warp with the stakes touching the log only,
+``mjcf.SimOptions.crane_stake_contact=False``, against Exudyn and against itself with them); the Exudyn step error
+(the scripted cases once more at ``--exudyn-fine-step-ms``, the same metrics between the two Exudyn runs), which
+bounds how much of a difference the Exudyn step explains.
 """
 
 from __future__ import annotations
@@ -48,6 +50,7 @@ from fidelity.exudyn.env import ExudynVecEnv, make_sim_config
 from fidelity.exudyn.sim import ExudynVecSim
 from fidelity.files import atomic_write_json
 from fidelity.host import provenance
+from fidelity.lowfi import mjcf
 from fidelity.lowfi.env import make_env as make_lowfi
 from fidelity.lowfi.hydraulics.crane import HydraulicDriveConfig
 from fidelity.lowfi.mjwarp import MjWarpSim
@@ -137,8 +140,9 @@ def _joint_limits(spec=DEFAULT_SPEC) -> tuple[np.ndarray, np.ndarray]:
 class _MjWarpRun:
     """The scripted case in the batched hydraulic mujoco-warp env (its shipped settings)."""
 
-    def __init__(self, n: int) -> None:
-        self.sim = MjWarpSim(n, "cpu", actuators="hydraulic", hydraulic=HydraulicDriveConfig())
+    def __init__(self, n: int, crane_stake_contact: bool = True) -> None:
+        self.sim = MjWarpSim(n, "cpu", actuators="hydraulic", hydraulic=HydraulicDriveConfig(),
+                             options=mjcf.SimOptions(crane_stake_contact=crane_stake_contact))
         names = [self.sim.mj_model.geom(i).name for i in range(self.sim.mj_model.ngeom)]
         self.stakes = torch.tensor([i for i, g in enumerate(names) if g.startswith("stake")])
         ix = self.sim.index
@@ -281,6 +285,7 @@ def scripted(duration_s: float, fine_step_s: float | None) -> dict:
     for start in STARTS:
         n = len(STARTS[start])
         mj = _MjWarpRun(n)
+        mj_free = _MjWarpRun(n, crane_stake_contact=False) if start == "over" else None
         ex = _ExudynRun(n, None)
         fine = _ExudynRun(n, fine_step_s) if fine_step_s is not None else None
         try:
@@ -303,6 +308,11 @@ def scripted(duration_s: float, fine_step_s: float | None) -> dict:
                 if any(f is not None for f in first):
                     k = min(f for f in first if f is not None)
                     row["before_stake_contact"] = {"steps": k, **differences(a, b, k)} if k > 0 else None
+                if mj_free is not None:
+                    a0 = play(mj_free, start, script, duration_s)
+                    row["without_mjwarp_stake_contact"] = {
+                        "mjwarp_vs_exudyn": differences(a0, b), "stake_contact_effect_in_mjwarp": differences(a, a0),
+                        "mjwarp_stake_contact_steps": a0["stake_contact"].sum(axis=0).tolist()}
                 if fine is not None:
                     c = play(fine, start, script, duration_s)
                     row["exudyn_step_error"] = {"step_s": [ex.sim.cfg.model.step_s, fine_step_s],
@@ -415,8 +425,11 @@ def agreement(args) -> dict:
         "one_sided": {
             "crane_stake_contact": "mujoco-warp collides the crane's links, jaws and grapple with the bunk stakes; "
                                    "per case mjwarp_stake_contact_steps (control periods with a crane-stake contact "
-                                   "per world) and, where there is one, before_stake_contact (the metrics up to the "
-                                   "first one).",
+                                   "per world), where there is one before_stake_contact (the metrics up to the "
+                                   "first one) and, over the bunk, without_mjwarp_stake_contact: mujoco-warp with "
+                                   "the stakes touching the log only (mjcf.SimOptions.crane_stake_contact=False) "
+                                   "against Exudyn, and the stake contact's effect inside mujoco-warp (with against "
+                                   "without).",
             "exudyn_step_error": "per case exudyn_step_error: the same metrics between Exudyn at its shipped step "
                                  "and at the fine step.",
         },
@@ -429,7 +442,7 @@ def build_parser() -> cli.ArgumentParser:
                            description="Agreement of the hydraulic mujoco-warp env and the Exudyn hydraulic model "
                                        "(machine as shipped): scripted valve and goal cases, the oracle.")
     p.add_argument("--duration-s", type=cli.positive_float, default=5.04, help="length of each scripted case (s)")
-    p.add_argument("--oracle-episodes", type=cli.nonnegative_int, default=8,
+    p.add_argument("--oracle-episodes", type=cli.nonnegative_int, default=16,
                    help="oracle worlds in each simulator (0: no oracle run)")
     p.add_argument("--seed", type=cli.nonnegative_int, default=0, help="episode seed of the oracle run")
     p.add_argument("--workers", type=cli.positive_int, default=2, help="Exudyn worker processes of the oracle run")

@@ -57,6 +57,9 @@ class SimOptions:
     :attr:`fidelity.task.TaskConfig.physics_dt_s`).
     rough_cubes: number of terrain cubes reserved for the rough-ground scenario (0 = flat ground only);
     their heights are set per world at reset (hidden below ground when unused).
+    crane_stake_contact: the crane (links, jaws, grapple) collides with the bunk stakes (True, the machine as
+    shipped); False: the stakes touch the log only (contype 0 / conaffinity 1), for measuring the stake contact's
+    share of a difference between simulators (``benchmarks/sim_agreement.py``).
     """
 
     iterations: int = 12
@@ -66,6 +69,7 @@ class SimOptions:
     solimp: tuple[float, float, float] = (0.95, 0.99, 0.001)
     rough_cubes: int = 0
     rough_cube_half_m: float = 0.25
+    crane_stake_contact: bool = True
 
 
 def _fmt(v) -> str:
@@ -135,8 +139,9 @@ def _jaw(parent: ET.Element, spec: ForwarderSpec, side: str) -> None:
          rgba="1 0 0 1", group="3")
 
 
-def _bunk(base: ET.Element, spec: ForwarderSpec) -> None:
+def _bunk(base: ET.Element, spec: ForwarderSpec, crane_stake_contact: bool = True) -> None:
     b = spec.bunk
+    stake_bits = STATIC_BITS if crane_stake_contact else (0, 1)  # the latter: touched by the log only
     cx = b.center_x_m
     _sub(base, "geom", name="bunk_floor", type="box",
          size=(b.length_m / 2, b.inner_half_width_m + 0.1, b.floor_thickness_m / 2),
@@ -146,8 +151,8 @@ def _bunk(base: ET.Element, spec: ForwarderSpec) -> None:
     for i, x in enumerate(b.stake_x_m):
         for side, y in (("l", b.inner_half_width_m + sy), ("r", -(b.inner_half_width_m + sy))):
             _sub(base, "geom", name=f"stake_{i}{side}", type="box", size=(sx, sy, b.stake_height_m / 2),
-                 pos=(x, y, b.floor_top_z_m + b.stake_height_m / 2), contype=STATIC_BITS[0],
-                 conaffinity=STATIC_BITS[1], friction=(b.friction, 0.02, 0.002), material="bunk")
+                 pos=(x, y, b.floor_top_z_m + b.stake_height_m / 2), contype=stake_bits[0],
+                 conaffinity=stake_bits[1], friction=(b.friction, 0.02, 0.002), material="bunk")
 
 
 def build_mjcf(spec: ForwarderSpec = DEFAULT_SPEC, options: SimOptions = SimOptions(),
@@ -199,7 +204,7 @@ def build_mjcf(spec: ForwarderSpec = DEFAULT_SPEC, options: SimOptions = SimOpti
         for y in (-1.05, 1.05):
             _sub(base, "geom", type="cylinder", size=(0.45, 0.2), pos=(x, y, 0.45), quat=_quat_x(math.pi / 2),
                  contype="0", conaffinity="0", group="1", rgba="0.1 0.1 0.1 1", mass="0")
-    _bunk(base, spec)
+    _bunk(base, spec, options.crane_stake_contact)
 
     pillar = _sub(base, "body", name="pillar", pos=(0, 0, g.slew_height_m))
     _inertial(pillar, spec, "pillar")

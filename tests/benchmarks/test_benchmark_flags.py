@@ -37,6 +37,7 @@ WORK: dict[str, tuple[str, ...]] = {
     "hydraulics_throughput": ("run_single", "run_circuit", "run_crane_actuation"),
     "ppo_throughput": ("make_training_env", "measure_env"),
     "ppo_seeds": ("run_side_by_side",),
+    "sim_agreement": ("agreement",),
 }
 #: per script: its result-file flags and the flags that get it past the checks that come before them
 OUTPUTS: dict[str, tuple[tuple[str, ...], list[str]]] = {
@@ -55,6 +56,7 @@ OUTPUTS: dict[str, tuple[tuple[str, ...], list[str]]] = {
     "hydraulics_throughput": (("--out",), []),
     "ppo_throughput": (("--json",), ["--device", "cpu"]),
     "ppo_seeds": (("--json",), ["--device", "cpu"]),
+    "sim_agreement": (("--json",), []),
 }
 _MODULES: dict[str, ModuleType] = {}
 
@@ -155,6 +157,9 @@ def test_unwritable_output_refused_before_any_work(monkeypatch, capsys, tmp_path
     ("ppo_throughput", ["--device", "cpu", "--warmup-iterations", "-1"],
      "argument --warmup-iterations: must be an integer >= 0, got '-1'"),
     ("ppo_throughput", ["--device", "cpu", "--variants", "rsl", "rsl"], "--variants repeats a value: rsl rsl"),
+    ("sim_agreement", ["--duration-s", "0.05"], "--duration-s must be at least one control period (0.09 s), got 0.05"),
+    ("sim_agreement", ["--exudyn-fine-step-ms", "0.7"], "--exudyn-fine-step-ms 0.0007 s does not divide the control"),
+    ("sim_agreement", ["--oracle-episodes", "-1"], "argument --oracle-episodes: must be an integer >= 0, got '-1'"),
 ])
 def test_bad_flag_refused_before_any_work(monkeypatch, capsys, tmp_path, name, argv, message):
     monkeypatch.chdir(tmp_path)  # relative paths of the cases resolve here; defaults stay where they are

@@ -82,3 +82,39 @@ def test_a_stateful_actor_is_reset_per_world_when_its_episode_ends():
     assert masks == [every, broken, others, every, every]
     assert res.failure_reasons[SOLVER_FAILURE] == 1 and res.episodes == 8
     assert res.episode_outcome[2] == SOLVER_FAILURE and res.episode_outcome.count(SOLVER_FAILURE) == 1
+
+
+def test_relief_arrivals_are_the_upward_crossings_of_the_relief_band(monkeypatch):
+    """The hydraulic mujoco-warp env, one world, the oracle for 60 steps: the runner reports the pressures of a
+    hydraulic env, and its relief arrivals per function are the samples that enter the band below the relief
+    setting from below it, recounted from the traced pressures (world 0, every step of the scored episode). The
+    setting is lowered to 8 MPa through the runner's look-up so that the short episode has arrivals to count."""
+    import numpy as np
+
+    from fidelity import episodes
+    from fidelity.task import TaskConfig
+
+    relief = 8.0e6
+    monkeypatch.setattr(episodes, "relief_pressure_pa", lambda env: relief)
+    env = make_env(1, device="cpu", seed=3, task_config=TaskConfig(episode_steps=60), actuators="hydraulic")
+    actor = oracle.OracleActor(oracle.Oracle(1, env.device, env.spec, env.cfg.control_dt_s), env)
+    res = run_episodes(env, actor, 1, traces=True)
+    d = res.to_dict()
+    assert res.hydraulic and d["peak_pressure_max_pa"] > relief and d["relief_pressure_pa"] == relief
+    at = res.traces["pressures"] >= relief - episodes.RELIEF_BAND_PA  # (T - 1, 2, 6)
+    expected = at.copy()
+    expected[1:] &= ~at[:-1]
+    counts = expected.sum(axis=(0, 1))
+    assert d["relief_arrivals"] == {fn: int(n) for fn, n in zip(episodes.FUNCTIONS, counts)}
+    assert sum(d["relief_arrivals"].values()) > 0
+    per_log = d["relief_arrivals_per_loaded_log"]
+    assert (per_log is None) == (d["loaded_logs"] == 0)
+    if per_log is not None:
+        assert per_log == {fn: n / d["loaded_logs"] for fn, n in d["relief_arrivals"].items()}
+    assert np.isfinite(d["hydraulic_energy_j"]) and d["hydraulic_energy_j"] > 0
+
+
+def test_a_servo_env_counts_no_relief_arrivals():
+    env = make_env(1, device="cpu", seed=3)
+    d = run_episodes(env, lambda obs: torch.zeros(1, 6), 1).to_dict()
+    assert d["relief_arrivals"] is None and d["relief_arrivals_per_loaded_log"] is None

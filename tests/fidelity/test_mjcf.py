@@ -63,3 +63,26 @@ def test_cli_writes_model(tmp_path):
     mjcf.main(["--out", str(out)])
     model = mujoco.MjModel.from_xml_path(str(out))
     assert model.nu == 7
+
+
+def test_stakes_without_crane_contact_touch_the_log_only(model):
+    """``crane_stake_contact=False`` changes the six stakes' collision bits and nothing else: a stake then pairs with
+    the log (its contype 1 meets their conaffinity 1) and with no crane geom (the grapple's contype 2 meets
+    conaffinity 1 nowhere, their contype 0 meets its conaffinity 1 nowhere)."""
+    free = mjcf.build_model(options=mjcf.SimOptions(crane_stake_contact=False))
+    stakes = [i for i in range(model.ngeom) if model.geom(i).name.startswith("stake")]
+    assert len(stakes) == 6
+    others = [i for i in range(model.ngeom) if i not in stakes]
+    np.testing.assert_array_equal(free.geom_contype[others], model.geom_contype[others])
+    np.testing.assert_array_equal(free.geom_conaffinity[others], model.geom_conaffinity[others])
+    assert (model.geom_contype[stakes] == 1).all() and (model.geom_conaffinity[stakes] == 0).all()
+    log = model.geom("log").id
+    crane = [i for i in others if i != log and model.geom_conaffinity[i] > 0]  # the static scene has none
+    assert crane
+
+    def pairs(m, a, b):
+        return bool((m.geom_contype[a] & m.geom_conaffinity[b]) or (m.geom_contype[b] & m.geom_conaffinity[a]))
+
+    assert pairs(free, stakes[0], log) and pairs(model, stakes[0], log)
+    assert any(pairs(model, stakes[0], g) for g in crane)
+    assert not any(pairs(free, s, g) for s in stakes for g in crane)
