@@ -1,7 +1,7 @@
 """Cross-simulator agreement: the batched hydraulic mujoco-warp env and the Exudyn hydraulic model, machine as shipped.
 
     python benchmarks/sim_agreement.py [--duration-s 5.04] [--oracle-episodes 16] [--seed 0] [--workers 2]
-        [--exudyn-fine-step-ms 1] [--json out/sim_agreement.json]
+        [--exudyn-fine-step-ms 1] [--mjwarp-fine-case 12:20:0.125] [--json out/sim_agreement.json]
 
 Both simulators run the same machine (``fidelity.spec``: joint armature on, every contact of each simulator on, the
 shipped hydraulic settings: :class:`fidelity.lowfi.hydraulics.crane.HydraulicDriveConfig` and
@@ -31,14 +31,17 @@ Physics only one simulator has is measured separately (``one_sided``): the crane
 control periods in which a crane geom touches a stake; over the bunk the same metrics over the interval before its
 first stake contact, and for mujoco-warp with the stakes touching the log only,
 ``mjcf.SimOptions.crane_stake_contact=False``, against Exudyn and against itself with them); the Exudyn step error
-(the scripted cases once more at ``--exudyn-fine-step-ms``, the same metrics between the two Exudyn runs), which
-bounds how much of a difference the Exudyn step explains.
+(the scripted cases once more at ``--exudyn-fine-step-ms``, the same metrics between the two Exudyn runs) and the
+mujoco-warp step error (once more with ``--mjwarp-fine-case`` sub-stepping, against the shipped run and against
+Exudyn), which bound how much of a difference each simulator's step explains.
 """
 
 from __future__ import annotations
 
+import argparse
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -122,12 +125,11 @@ def valve_script(start: str, t_s: float, slew_sign: np.ndarray) -> np.ndarray:
 
 def goal_rate(start: str, t_s: float, slew_sign: np.ndarray) -> np.ndarray:
     """(worlds, 7) joint-goal rates as shares of the spec's action speeds at time ``t_s`` (JOINTS order)."""
-    if start == "beside":
+    if start == "beside":  # the slew away from the trailer (into its end stop), not towards the stakes
         r = np.array([1.0, 1.0, -1.0, 1.0, 1.0, 1.0, 1.0])
-        r = r if t_s < 1.5 else -r if t_s < 3.0 else 0.0 * r
-    else:
-        r = np.zeros(7)
-        r[0] = 1.0 if t_s < 2.5 else -1.0 if t_s < 4.0 else 0.0
+        return np.tile(r if t_s < 1.5 else -r if t_s < 3.0 else 0.0 * r, (len(slew_sign), 1))
+    r = np.zeros(7)
+    r[0] = 1.0 if t_s < 2.5 else -1.0 if t_s < 4.0 else 0.0
     out = np.tile(r, (len(slew_sign), 1))
     out[:, 0] *= slew_sign
     return out
@@ -140,8 +142,8 @@ def _joint_limits(spec=DEFAULT_SPEC) -> tuple[np.ndarray, np.ndarray]:
 class _MjWarpRun:
     """The scripted case in the batched hydraulic mujoco-warp env (its shipped settings)."""
 
-    def __init__(self, n: int, crane_stake_contact: bool = True) -> None:
-        self.sim = MjWarpSim(n, "cpu", actuators="hydraulic", hydraulic=HydraulicDriveConfig(),
+    def __init__(self, n: int, crane_stake_contact: bool = True, drive: HydraulicDriveConfig | None = None) -> None:
+        self.sim = MjWarpSim(n, "cpu", actuators="hydraulic", hydraulic=drive or HydraulicDriveConfig(),
                              options=mjcf.SimOptions(crane_stake_contact=crane_stake_contact))
         names = [self.sim.mj_model.geom(i).name for i in range(self.sim.mj_model.ngeom)]
         self.stakes = torch.tensor([i for i, g in enumerate(names) if g.startswith("stake")])
@@ -278,14 +280,30 @@ def check(value: float, threshold: float, at_most: bool) -> dict:
                                                                   value >= threshold)}
 
 
-def scripted(duration_s: float, fine_step_s: float | None) -> dict:
-    """Every scripted case (start × script) in both simulators (and Exudyn at the fine step)."""
+def drive_case(text: str) -> HydraulicDriveConfig | None:
+    """``MECH:CIRCUIT:SUB_MS`` (as ``benchmarks/hydraulic_env_convergence.py``) → the shipped drive settings with
+    that MuJoCo, circuit and pressure sub-stepping; ``none`` → None."""
+    if text == "none":
+        return None
+    try:
+        mech, circ, sub = text.split(":")
+        return replace(HydraulicDriveConfig(), mechanics_substeps=int(mech), circuit_substeps=int(circ),
+                       hydraulic_substep_s=float(sub) * 1e-3)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(f"expected MECH:CIRCUIT:SUB_MS (e.g. 12:20:0.125) or none, got {text!r}"
+                                         + (f" ({exc})" if "must" in str(exc) else "")) from None
+
+
+def scripted(duration_s: float, fine_step_s: float | None, fine_drive: HydraulicDriveConfig | None = None) -> dict:
+    """Every scripted case (start × script) in both simulators (and Exudyn at the fine step, mujoco-warp at the
+    fine drive settings)."""
     relief = float(DEFAULT_SPEC.hydraulic_supply.relief_pressure_pa)
     cases = {}
     for start in STARTS:
         n = len(STARTS[start])
         mj = _MjWarpRun(n)
         mj_free = _MjWarpRun(n, crane_stake_contact=False) if start == "over" else None
+        mj_fine = _MjWarpRun(n, drive=fine_drive) if fine_drive is not None else None
         ex = _ExudynRun(n, None)
         fine = _ExudynRun(n, fine_step_s) if fine_step_s is not None else None
         try:
@@ -317,6 +335,10 @@ def scripted(duration_s: float, fine_step_s: float | None) -> dict:
                     c = play(fine, start, script, duration_s)
                     row["exudyn_step_error"] = {"step_s": [ex.sim.cfg.model.step_s, fine_step_s],
                                                 **differences(b, c)}
+                if mj_fine is not None:
+                    f = play(mj_fine, start, script, duration_s)
+                    row["mjwarp_step_error"] = differences(a, f)
+                    row["mjwarp_fine_vs_exudyn"] = differences(f, b)
                 row["checks"] = {"joints": check(d["joint_rms_of_travel_max"], JOINT_RMS_OF_TRAVEL_MAX, True),
                                  "pump_energy": check(d["pump_energy_difference"], PUMP_ENERGY_MAX, True)}
                 cases[name] = row
@@ -349,13 +371,25 @@ class _Recorder:
         self.actor.reset(mask)
 
 
-def oracle_closed_loop(episodes: int, seed: int, workers: int) -> dict:
-    """The oracle on ``episodes`` worlds of the seeded task in both simulators (one batch each)."""
+def _phase_agreement(a: dict, b: dict) -> dict:
+    """Phase agreement of two oracle runs: overall, per world, and the first step of each world where they differ."""
+    same = a["phases"] == b["phases"]  # (steps, worlds)
+    return {"phase_agreement": float(same.mean()),
+            "phase_agreement_per_world": np.round(same.mean(axis=0), 4).tolist(),
+            "first_phase_difference_step": [int(np.argmin(c)) if not c.all() else None for c in same.T]}
+
+
+def oracle_closed_loop(episodes: int, seed: int, workers: int, fine_drive: HydraulicDriveConfig | None = None) -> dict:
+    """The oracle on ``episodes`` worlds of the seeded task in both simulators (one batch each; with ``fine_drive``
+    also in mujoco-warp at that sub-stepping, reported as ``mjwarp_step_error`` and ``mjwarp_fine_vs_exudyn``)."""
     task = TaskConfig()
     envs = {"mjwarp_hydraulic": lambda: make_lowfi(episodes, device="cpu", task_config=task, seed=seed,
                                                    actuators="hydraulic"),
             "exudyn_hydraulic": lambda: ExudynVecEnv(episodes, make_sim_config("hydraulic"),
                                                      workers=min(workers, episodes), task_config=task, seed=seed)}
+    if fine_drive is not None:
+        envs["mjwarp_hydraulic_fine"] = lambda: make_lowfi(episodes, device="cpu", task_config=task, seed=seed,
+                                                           actuators="hydraulic", hydraulic=fine_drive)
     runs = {}
     for name, make in envs.items():
         env = make()
@@ -369,22 +403,17 @@ def oracle_closed_loop(episodes: int, seed: int, workers: int) -> dict:
         print(f"oracle {name}: paper {res.success_rate_paper:.3f}, {res.wall_time_s:.0f} s", file=sys.stderr,
               flush=True)
     a, b = runs["mjwarp_hydraulic"], runs["exudyn_hydraulic"]
-    same = a["phases"] == b["phases"]  # (steps, worlds)
     ea, eb = np.array(a["result"].episode_energy_j), np.array(b["result"].episode_energy_j)
     qa, qb = a["joints"], b["joints"]
     travel = np.maximum(np.ptp(qb, axis=0), TRAVEL_FLOOR)
     rms = np.sqrt(((qa - qb) ** 2).mean(axis=0)) / travel
-    first_split = [int(np.argmin(same[:, i])) if not same[:, i].all() else None for i in range(episodes)]
     out = {
-        "episodes": episodes, "seed": seed, "steps": int(same.shape[0]),
-        "phase_agreement": float(same.mean()),
-        "phase_agreement_per_world": np.round(same.mean(axis=0), 4).tolist(),
-        "first_phase_difference_step": first_split,
+        "episodes": episodes, "seed": seed, "steps": int(qa.shape[0]), **_phase_agreement(a, b),
         "phase_steps": {sim: {ph: int((r["phases"] == i).sum()) for i, ph in enumerate(PHASES)}
                         for sim, r in runs.items()},
         "success_paper": {sim: r["result"].success_rate_paper for sim, r in runs.items()},
         "success_strict": {sim: r["result"].success_rate_strict for sim, r in runs.items()},
-        "pump_energy_j": {"mjwarp_hydraulic": np.round(ea, 1).tolist(), "exudyn_hydraulic": np.round(eb, 1).tolist()},
+        "pump_energy_j": {sim: np.round(r["result"].episode_energy_j, 1).tolist() for sim, r in runs.items()},
         "pump_energy_difference_per_world": np.round(np.abs(ea - eb) / np.maximum(np.abs(eb), 1.0), 4).tolist(),
         "joint_rms_of_travel": {j: float(rms[:, i].max()) for i, j in enumerate(JOINTS)},
         "grapple_path_rmse_m": path_rmse(a["result"].traces["p_gb"], b["result"].traces["p_gb"]),
@@ -392,6 +421,14 @@ def oracle_closed_loop(episodes: int, seed: int, workers: int) -> dict:
         "relief": {sim: r["result"].relief_dict() for sim, r in runs.items()},
         "wall_s": {sim: round(r["result"].wall_time_s, 1) for sim, r in runs.items()},
     }
+    if fine_drive is not None:
+        f = runs["mjwarp_hydraulic_fine"]
+        ef = np.array(f["result"].episode_energy_j)
+        for key, (x, ex) in (("mjwarp_step_error", (a, ea)), ("mjwarp_fine_vs_exudyn", (b, eb))):
+            out[key] = {**_phase_agreement(f, x), "grapple_path_rmse_m": path_rmse(f["result"].traces["p_gb"],
+                                                                                   x["result"].traces["p_gb"]),
+                        "pump_energy_difference_per_world": np.round(np.abs(ef - ex) / np.maximum(np.abs(ex), 1.0),
+                                                                     4).tolist()}
     out["checks"] = {"phase_agreement": check(out["phase_agreement"], PHASE_AGREEMENT_MIN, False)}
     return out
 
@@ -399,8 +436,9 @@ def oracle_closed_loop(episodes: int, seed: int, workers: int) -> dict:
 def agreement(args) -> dict:
     """The scripted cases and the oracle, with every check and the one-sided physics."""
     fine = args.exudyn_fine_step_ms * 1e-3 if args.exudyn_fine_step_ms else None
-    cases = scripted(args.duration_s, fine)
-    oracle = oracle_closed_loop(args.oracle_episodes, args.seed, args.workers) if args.oracle_episodes else None
+    cases = scripted(args.duration_s, fine, args.mjwarp_fine_case)
+    oracle = (oracle_closed_loop(args.oracle_episodes, args.seed, args.workers, args.mjwarp_fine_case)
+              if args.oracle_episodes else None)
     checks = {f"{n}.{c}": v for n, row in cases.items() for c, v in row["checks"].items()}
     if oracle is not None:
         checks.update({f"oracle.{c}": v for c, v in oracle["checks"].items()})
@@ -413,6 +451,9 @@ def agreement(args) -> dict:
             "control_dt_s": TaskConfig().control_dt_s, "duration_s": args.duration_s,
             "mjwarp_hydraulic": {k: getattr(HydraulicDriveConfig(), k)
                                  for k in HydraulicDriveConfig.__dataclass_fields__},
+            "mjwarp_fine": None if args.mjwarp_fine_case is None else {
+                k: getattr(args.mjwarp_fine_case, k) for k in ("mechanics_substeps", "circuit_substeps",
+                                                               "hydraulic_substep_s")},
             "exudyn_hydraulic": {"step_s": sim.model.step_s, "contact": sim.model.contact.enabled,
                                  "hot_path": sim.hot_path},
             "armature": {j.name: j.armature for j in DEFAULT_SPEC.joints},
@@ -432,6 +473,9 @@ def agreement(args) -> dict:
                                    "without).",
             "exudyn_step_error": "per case exudyn_step_error: the same metrics between Exudyn at its shipped step "
                                  "and at the fine step.",
+            "mjwarp_step_error": "per case mjwarp_step_error: the same metrics between the mujoco-warp env at its "
+                                 "shipped sub-stepping and at the fine one (setup.mjwarp_fine), and "
+                                 "mjwarp_fine_vs_exudyn: the fine mujoco-warp run against Exudyn.",
         },
         "checks": checks, "pass": all(c["pass"] for c in checks.values()),
     }
@@ -448,6 +492,10 @@ def build_parser() -> cli.ArgumentParser:
     p.add_argument("--workers", type=cli.positive_int, default=2, help="Exudyn worker processes of the oracle run")
     p.add_argument("--exudyn-fine-step-ms", type=cli.nonnegative_float, default=1.0,
                    help="Exudyn step of the step-error runs (ms; 0: none)")
+    p.add_argument("--mjwarp-fine-case", type=drive_case, default=drive_case("12:20:0.125"),
+                   metavar="MECH:CIRCUIT:SUB_MS",
+                   help="mujoco-warp sub-stepping of the step-error runs: MuJoCo steps per physics step, circuit "
+                        "steps per MuJoCo step, pressure sub-step in ms (none: no such runs)")
     p.add_argument("--json", type=Path, default=ROOT / "out" / "sim_agreement.json")
     return p
 

@@ -159,6 +159,9 @@ def test_unwritable_output_refused_before_any_work(monkeypatch, capsys, tmp_path
     ("ppo_throughput", ["--device", "cpu", "--variants", "rsl", "rsl"], "--variants repeats a value: rsl rsl"),
     ("sim_agreement", ["--duration-s", "0.05"], "--duration-s must be at least one control period (0.09 s), got 0.05"),
     ("sim_agreement", ["--exudyn-fine-step-ms", "0.7"], "--exudyn-fine-step-ms 0.0007 s does not divide the control"),
+    ("sim_agreement", ["--mjwarp-fine-case", "0:20:0.125"],
+     "argument --mjwarp-fine-case: expected MECH:CIRCUIT:SUB_MS (e.g. 12:20:0.125) or none, got '0:20:0.125' "
+     "(mechanics_substeps must be an integer >= 1, got 0)"),
     ("sim_agreement", ["--oracle-episodes", "-1"], "argument --oracle-episodes: must be an integer >= 0, got '-1'"),
 ])
 def test_bad_flag_refused_before_any_work(monkeypatch, capsys, tmp_path, name, argv, message):
