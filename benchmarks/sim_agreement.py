@@ -28,9 +28,9 @@ Checks (``checks`` in the JSON, each with value, threshold and pass): every scri
 ≥ :data:`PHASE_AGREEMENT_MIN`.
 
 Physics only one simulator has is measured separately (``one_sided``): the crane–stake contact of mujoco-warp (the
-control periods in which a crane geom touches a stake; over the bunk the same metrics over the interval before its
-first stake contact, and for mujoco-warp with the stakes touching the log only,
-``mjcf.SimOptions.crane_stake_contact=False``, against Exudyn and against itself with them); the Exudyn step error
+control periods at whose end a crane geom touches a stake; over the bunk the same metrics for mujoco-warp with the
+stakes touching the log only, ``mjcf.SimOptions.crane_stake_contact=False``, against Exudyn and against itself with
+them); the Exudyn step error
 (the scripted cases once more at ``--exudyn-fine-step-ms``, the same metrics between the two Exudyn runs) and the
 mujoco-warp step error (once more with ``--mjwarp-fine-case`` sub-stepping, against the shipped run and against
 Exudyn), which bound how much of a difference each simulator's step explains.
@@ -253,26 +253,25 @@ def relief_arrivals(pressures: np.ndarray, relief_pa: float) -> dict[str, int]:
     return {fn: int(n) for fn, n in zip(FUNCTIONS, arrived.sum(axis=(0, 1, 2)))}
 
 
-def differences(a: dict, b: dict, steps: int | None = None) -> dict:
-    """Joint, energy and pressure differences of run ``a`` against run ``b`` (the reference) over the first
-    ``steps`` control periods (None: all): per joint the worst world's RMS difference relative to the joint's travel
-    in ``b``; the worst world's pump-energy difference relative to ``b``'s (energies over the whole run)."""
-    qa, qb = a["joints"][: None if steps is None else steps + 1], b["joints"][: None if steps is None else steps + 1]
+def differences(a: dict, b: dict) -> dict:
+    """Joint, energy and pressure differences of run ``a`` against run ``b`` (the reference): per joint the worst
+    world's RMS difference over time relative to the joint's travel in ``b``; the worst world's pump-energy
+    difference relative to ``b``'s; per function the worst world's RMS chamber-pressure difference relative to
+    ``b``'s RMS gauge pressure (both chambers)."""
+    qa, qb = a["joints"], b["joints"]
     travel = np.maximum(np.ptp(qb, axis=0), TRAVEL_FLOOR)  # (worlds, 7)
     rms = np.sqrt(((qa - qb) ** 2).mean(axis=0)) / travel
-    pa, pb = a["pressures"][:steps], b["pressures"][:steps]
+    pa, pb = a["pressures"], b["pressures"]
     gauge = np.sqrt(((pb - TANK_PA) ** 2).mean(axis=(0, 2)))  # (worlds, 6)
     prms = np.sqrt(((pa - pb) ** 2).mean(axis=(0, 2))) / np.maximum(gauge, 1e5)
-    out = {"joint_rms_of_travel": {j: float(rms[:, i].max()) for i, j in enumerate(JOINTS)},
-           "joint_rms_of_travel_max": float(rms.max()),
-           "joint_travel": {j: np.round(travel[:, i], 4).tolist() for i, j in enumerate(JOINTS)},
-           "final_joints_a": np.round(qa[-1], 4).tolist(), "final_joints_b": np.round(qb[-1], 4).tolist(),
-           "pressure_rms_of_gauge": {fn: float(prms[:, i].max()) for i, fn in enumerate(FUNCTIONS)}}
-    if steps is None:
-        e = np.abs(a["energy_j"] - b["energy_j"]) / np.maximum(np.abs(b["energy_j"]), 1.0)
-        out.update(pump_energy_a_j=np.round(a["energy_j"], 1).tolist(), pump_energy_b_j=np.round(b["energy_j"], 1)
-                   .tolist(), pump_energy_difference=float(e.max()))
-    return out
+    e = np.abs(a["energy_j"] - b["energy_j"]) / np.maximum(np.abs(b["energy_j"]), 1.0)
+    return {"joint_rms_of_travel": {j: float(rms[:, i].max()) for i, j in enumerate(JOINTS)},
+            "joint_rms_of_travel_max": float(rms.max()),
+            "joint_travel": {j: np.round(travel[:, i], 4).tolist() for i, j in enumerate(JOINTS)},
+            "final_joints_a": np.round(qa[-1], 4).tolist(), "final_joints_b": np.round(qb[-1], 4).tolist(),
+            "pressure_rms_of_gauge": {fn: float(prms[:, i].max()) for i, fn in enumerate(FUNCTIONS)},
+            "pump_energy_a_j": np.round(a["energy_j"], 1).tolist(), "pump_energy_b_j": np.round(b["energy_j"], 1)
+            .tolist(), "pump_energy_difference": float(e.max())}
 
 
 def check(value: float, threshold: float, at_most: bool) -> dict:
@@ -321,11 +320,10 @@ def scripted(duration_s: float, fine_step_s: float | None, fine_drive: Hydraulic
                        "start_jaw_tip_z_m": {"mjwarp_hydraulic": a["start_jaw_tip_z_m"],
                                              "exudyn_hydraulic": b["start_jaw_tip_z_m"]},
                        "mjwarp_stake_contact_steps": contact.sum(axis=0).tolist()}
-                first = [int(np.argmax(c)) if c.any() else None for c in contact.T]
-                row["mjwarp_first_stake_contact_step"] = first
-                if any(f is not None for f in first):
-                    k = min(f for f in first if f is not None)
-                    row["before_stake_contact"] = {"steps": k, **differences(a, b, k)} if k > 0 else None
+                # the first control period at whose end a crane geom touches a stake (a touch that ends within a
+                # period is not seen: the contact list is the last MuJoCo step's)
+                row["mjwarp_first_stake_contact_step"] = [int(np.argmax(c)) + 1 if c.any() else None
+                                                          for c in contact.T]
                 if mj_free is not None:
                     a0 = play(mj_free, start, script, duration_s)
                     row["without_mjwarp_stake_contact"] = {
@@ -466,8 +464,8 @@ def agreement(args) -> dict:
         "one_sided": {
             "crane_stake_contact": "mujoco-warp collides the crane's links, jaws and grapple with the bunk stakes; "
                                    "per case mjwarp_stake_contact_steps (control periods with a crane-stake contact "
-                                   "per world), where there is one before_stake_contact (the metrics up to the "
-                                   "first one) and, over the bunk, without_mjwarp_stake_contact: mujoco-warp with "
+                                   "per world, seen at the end of each period) and mjwarp_first_stake_contact_step "
+                                   "and, over the bunk, without_mjwarp_stake_contact: mujoco-warp with "
                                    "the stakes touching the log only (mjcf.SimOptions.crane_stake_contact=False) "
                                    "against Exudyn, and the stake contact's effect inside mujoco-warp (with against "
                                    "without).",

@@ -42,8 +42,11 @@ def test_differences_are_relative_to_the_reference_travel(sa):
     assert d["pump_energy_difference"] == pytest.approx(10.0 / 990.0)
     assert sa.check(d["joint_rms_of_travel_max"], 0.02, True)["pass"]
     assert not sa.check(0.0201, 0.02, True)["pass"] and sa.check(0.96, 0.95, False)["pass"]
-    head = sa.differences(_run(a, [0, 0]), _run(b, [0, 0]), steps=3)  # the first 3 periods: no energies
-    assert "pump_energy_difference" not in head and head["joint_rms_of_travel"]["j1"] == pytest.approx(0.01 / 0.3)
+    p = np.full((10, 2, 2, 6), 11.0e6)
+    p[:, :, 0, 2] = 12.0e6  # the jib's chamber A 1 MPa off in a, both chambers' RMS gauge pressure ≈ 11.4 MPa in b
+    d = sa.differences(_run(a, [1000.0, 500.0], p), _run(b, [990.0, 500.0], np.full((10, 2, 2, 6), 11.0e6)))
+    assert d["pressure_rms_of_gauge"]["jib_tilt"] == pytest.approx(np.sqrt(0.5) * 1.0 / 10.9)
+    assert d["pressure_rms_of_gauge"]["slew"] == 0.0
 
 
 def test_relief_arrivals_count_entries_into_the_band(sa):
