@@ -345,7 +345,8 @@ def reports_hydraulics(env) -> bool:
 
 def relief_pressure_pa(env) -> float:
     """The relief setting of the crane's supply (Pa; the spec's :attr:`~fidelity.spec.ForwarderSpec.hydraulic_supply`,
-    which the hydraulic back-ends of both simulators run on)."""
+    which the hydraulic back-ends of both simulators run on; an FMU function with a supply of its own is counted
+    against the same setting)."""
     return float(crane_supply(env.spec).relief_pressure_pa)
 
 
