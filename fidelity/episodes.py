@@ -36,7 +36,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
-from fidelity.crane_drives import crane_supply
+from fidelity.crane_drives import FUNCTIONS, crane_supply
 from fidelity.task import FAILURE_REASONS, wilson_interval
 
 #: The outcome of a world whose simulation broke (NaN/overflow, solver or FMU failure): neither a success nor a task
@@ -44,8 +44,6 @@ from fidelity.task import FAILURE_REASONS, wilson_interval
 SOLVER_FAILURE = "solver_failure"
 #: Every outcome of a scored episode.
 OUTCOMES = (*FAILURE_REASONS, SOLVER_FAILURE)
-#: The hydraulic functions in the order of the simulators' pressure columns.
-FUNCTIONS = ("slew", "boom_lift", "jib_tilt", "telescope", "rotator", "grapple")
 #: A chamber is at relief when its pressure is within this much of the supply's relief setting (Pa): the ideal port
 #: relief of the hydraulic core caps a chamber at the setting; the band takes in a sample taken while it settles.
 RELIEF_BAND_PA = 0.5e6
