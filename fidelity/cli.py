@@ -54,6 +54,8 @@ FAILURE_EXIT_CODE = 1
 INTERRUPT_EXIT_CODE = 130
 #: the lock file :class:`FolderLock` keeps in the folder it locks
 LOCK_NAME = ".lock"
+#: the shipped paper forwarder, the default of ``--machine`` (:func:`add_machine`)
+PAPER_MACHINE_FILE = Path(__file__).resolve().parent / "machines" / "paper_forwarder.toml"
 
 
 class CliError(ValueError):
@@ -136,6 +138,23 @@ def add_verbose(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--verbose", action="store_true",
                         help="show the libraries' start-up output (Warp banner and module loads, CUDA-driver "
                              "warning, rsl-rl network print)")
+
+
+def machine_file(text: str) -> Path:
+    """argparse type of ``--machine``: a machine file that exists (its content is checked when it is loaded,
+    :func:`fidelity.machine.machine_from_args`)."""
+    path = Path(text)
+    if not path.is_file():
+        raise argparse.ArgumentTypeError(f"machine file {text!r} does not exist" if not path.exists()
+                                         else f"{text!r} is not a file")
+    return path
+
+
+def add_machine(parser: argparse.ArgumentParser) -> None:
+    """``--machine FILE``: the machine file (TOML, ``docs/machines.md``) the command builds its crane from; the
+    shipped paper forwarder by default. Read it with :func:`fidelity.machine.machine_from_args`."""
+    parser.add_argument("--machine", type=machine_file, default=PAPER_MACHINE_FILE, metavar="FILE",
+                        help="machine file (TOML) describing the crane, bunk and log; see docs/machines.md")
 
 
 # ------------------------------------------------------------------------------------------- numeric argparse types

@@ -18,8 +18,8 @@ from fidelity.spec import (
     ForwarderSpec,
 )
 
-__all__ = ["rot_x", "rot_y", "rot_z", "JointFrame", "joint_frames", "axis_rotation", "CylinderKinematics",
-           "cylinder_length_m"]
+__all__ = ["rot_x", "rot_y", "rot_z", "JointFrame", "joint_frames", "axis_rotation", "forward_kinematics",
+           "gravity_torques", "CylinderKinematics", "cylinder_length_m"]
 
 
 def rot_x(a: float) -> np.ndarray:
@@ -88,6 +88,55 @@ def axis_rotation(axis: tuple[float, float, float], angle: float) -> np.ndarray:
         ax = int(np.argmax(np.abs(key)))
         hit = _AXIS_INDEX_SIGN[key] = (ax, float(np.sign(key[ax])))
     return (rot_x, rot_y, rot_z)[hit[0]](angle * hit[1])
+
+
+def forward_kinematics(frames: tuple[JointFrame, ...], q: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
+    """World (R, p) of each link frame for joint values q (9, spec convention) — numpy mirror of the tree, used for
+    cylinder geometry, gravity loads and contact flags (the tests check it against Exudyn and MuJoCo)."""
+    out: list[tuple[np.ndarray, np.ndarray]] = []
+    for i, f in enumerate(frames):
+        rp, pp = (np.eye(3), np.zeros(3)) if f.parent < 0 else out[f.parent]
+        r = rp @ f.rotation
+        p = pp + rp @ np.asarray(f.offset_m)
+        if f.prismatic:
+            p = p + r @ (np.asarray(f.axis, dtype=float) * q[i])
+        else:
+            r = r @ axis_rotation(f.axis, q[i])
+        out.append((r, p))
+    return out
+
+
+def gravity_torques(spec: ForwarderSpec, frames: tuple[JointFrame, ...], q: np.ndarray,
+                    gravity_m_s2: tuple[float, float, float] | np.ndarray, payload_kg: float = 0.0) -> np.ndarray:
+    """Generalized gravity forces (9, spec convention, N·m or N) of the crane links at pose q (9): τ_i = Σ_{k below i}
+    m_k g·∂p_com,k/∂q_i. ``payload_kg``: a point mass at the tool-centre point of the grapple (a held log; 0 = the
+    crane alone)."""
+    fk = forward_kinematics(frames, q)
+    g = np.asarray(gravity_m_s2, dtype=float)
+    masses = [spec.link(f.link).mass_kg for f in frames]
+    points = [r @ np.asarray(spec.link(f.link).com_m) + p for f, (r, p) in zip(frames, fk)]
+    chains = []  # each body's joint chain: itself and every link above it
+    for k, f in enumerate(frames):
+        chain, j = {k}, f.parent
+        while j >= 0:
+            chain.add(j)
+            j = frames[j].parent
+        chains.append(chain)
+    if payload_kg:
+        grapple = next(k for k, f in enumerate(frames) if f.link == "grapple")
+        r, p = fk[grapple]
+        geo = spec.geometry
+        masses.append(payload_kg)
+        points.append(r @ np.array([0.0, 0.0, -(geo.jaw_pivot_drop_m + geo.grasp_depth_m)]) + p)
+        chains.append(chains[grapple])
+    tau = np.zeros(len(frames))
+    for i, f in enumerate(frames):
+        r, p = fk[i]
+        axis = r @ np.asarray(f.axis, dtype=float)
+        for k in range(len(masses)):
+            if i in chains[k]:
+                tau[i] += masses[k] * g @ (axis if f.prismatic else np.cross(axis, points[k] - p))
+    return tau
 
 
 class CylinderKinematics:

@@ -71,16 +71,18 @@ class JointSpec:
 class LinkSpec:
     """A rigid body of the crane.
 
-    ``box_half_m`` is the simplified link shape (half extents, link frame): it is the collision/visual box and the
-    uniform-density body whose inertia about the COM is used (the URDF inertias are in CAD frames that this
-    model does not share). ``com_m`` and ``box_center_m`` are in the link frame (origin at the joint that
-    moves the link).
+    ``box_half_m`` is the simplified link shape (half extents, link frame): it is the collision/visual box and,
+    unless ``principal_inertia_kgm2`` is given, the uniform-density body whose inertia about the COM is used (the
+    URDF inertias are in CAD frames that this model does not share). ``com_m`` and ``box_center_m`` are in the
+    link frame (origin at the joint that moves the link). ``principal_inertia_kgm2``: inertia about the COM along
+    the link-frame axes (kg·m²), for a link whose mass is not spread like a uniform box.
     """
 
     name: str
     mass_kg: float
     box_half_m: tuple[float, float, float]
     box_center_m: tuple[float, float, float]
+    principal_inertia_kgm2: tuple[float, float, float] | None = None
 
     @property
     def com_m(self) -> tuple[float, float, float]:
@@ -88,7 +90,9 @@ class LinkSpec:
 
     @property
     def inertia_kgm2(self) -> tuple[float, float, float]:
-        """Principal inertia about the COM of a uniform box, kg·m²."""
+        """Principal inertia about the COM (kg·m²): ``principal_inertia_kgm2``, else that of a uniform box."""
+        if self.principal_inertia_kgm2 is not None:
+            return self.principal_inertia_kgm2
         a, b, c = (2.0 * h for h in self.box_half_m)
         m = self.mass_kg
         return (m * (b * b + c * c) / 12.0, m * (a * a + c * c) / 12.0, m * (a * a + b * b) / 12.0)
@@ -425,6 +429,8 @@ def validate_spec(spec: ForwarderSpec) -> None:
     for link in spec.links:
         if link.mass_kg <= 0 or min(link.box_half_m) <= 0:
             raise SpecError(f"link {link.name}: mass and box size must be positive")
+        if link.principal_inertia_kgm2 is not None and min(link.principal_inertia_kgm2) <= 0:
+            raise SpecError(f"link {link.name}: principal inertias must be positive")
     for s, name in zip(spec.servos, ACTIVE_JOINT_NAMES):
         if s.kp <= 0 or s.kv < 0 or s.force_limit <= 0 or s.speed <= 0:
             raise SpecError(f"servo of {name}: kp, force_limit, speed must be positive and kv >= 0")

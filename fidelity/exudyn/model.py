@@ -49,7 +49,16 @@ import torch
 
 from fidelity.backend import capsule_mass_inertia
 from fidelity.exudyn.contact import ContactBox, LogContactModel, PenaltyContactConfig, ground_box
-from fidelity.kinematics import JointFrame, axis_rotation, joint_frames, rot_x, rot_y, rot_z  # noqa: F401
+from fidelity.kinematics import (  # noqa: F401
+    JointFrame,
+    axis_rotation,
+    forward_kinematics,
+    gravity_torques,
+    joint_frames,
+    rot_x,
+    rot_y,
+    rot_z,
+)
 from fidelity.spec import DEFAULT_SPEC, ForwarderSpec
 
 LINK_NAMES = ("pillar", "boom", "jib", "extension", "hook", "rotator", "grapple", "jaw_left", "jaw_right")
@@ -88,22 +97,6 @@ def matrix_to_quat(r: np.ndarray) -> np.ndarray:
         q = np.array([(r[1, 0] - r[0, 1]) / s, (r[0, 2] + r[2, 0]) / s, (r[1, 2] + r[2, 1]) / s, 0.25 * s])
     q /= np.linalg.norm(q)
     return -q if q[0] < 0 else q
-
-
-def forward_kinematics(frames: tuple[JointFrame, ...], q: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
-    """World (R, p) of each link frame for joint values q (9, spec convention) — numpy mirror of the tree, used for
-    cylinder geometry, gravity loads and contact flags (the tests check it against Exudyn and MuJoCo)."""
-    out: list[tuple[np.ndarray, np.ndarray]] = []
-    for i, f in enumerate(frames):
-        rp, pp = (np.eye(3), np.zeros(3)) if f.parent < 0 else out[f.parent]
-        r = rp @ f.rotation
-        p = pp + rp @ np.asarray(f.offset_m)
-        if f.prismatic:
-            p = p + r @ (np.asarray(f.axis, dtype=float) * q[i])
-        else:
-            r = r @ axis_rotation(f.axis, q[i])
-        out.append((r, p))
-    return out
 
 
 @dataclass(frozen=True)
@@ -671,19 +664,7 @@ class ExudynForwarderModel:
     def gravity_torques(self, q: np.ndarray) -> np.ndarray:
         """Generalized gravity forces (9, spec convention, N·m or N) of the crane links at pose q (log excluded):
         τ_i = Σ_{k below i} m_k g·∂p_com,k/∂q_i."""
-        frames = forward_kinematics(self.frames, q)
-        g = np.asarray(self.cfg.gravity_m_s2, dtype=float)
-        coms = [r @ np.asarray(self.spec.link(f.link).com_m) + p for f, (r, p) in zip(self.frames, frames)]
-        tau = np.zeros(9)
-        for i, f in enumerate(self.frames):
-            r, p = frames[i]
-            axis = r @ np.asarray(f.axis, dtype=float)
-            for k in range(i, 9):
-                if i not in self._ancestors[k]:
-                    continue
-                w = self.spec.link(self.frames[k].link).mass_kg * g
-                tau[i] += w @ (axis if f.prismatic else np.cross(axis, coms[k] - p))
-        return tau
+        return gravity_torques(self.spec, self.frames, q, self.cfg.gravity_m_s2)
 
     def log_sphere_centers(self, log_pose: np.ndarray | None = None) -> np.ndarray:
         pose = self.log_pose() if log_pose is None else log_pose
