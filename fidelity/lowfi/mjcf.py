@@ -32,6 +32,7 @@ import numpy as np
 
 from fidelity import cli
 from fidelity.files import atomic_write_text
+from fidelity.machine import machine_from_args
 from fidelity.names import GRAPPLE_BODY, GROUND_GEOM, LOG_BODY, LOG_GEOM, ROUGH_GEOM_PREFIX, TCP_SITE, jaw_part
 from fidelity.spec import (
     ACTIVE_JOINT_NAMES,
@@ -286,14 +287,16 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--out", type=Path, default=Path("forwarder.xml"), help="output MJCF path")
     parser.add_argument("--rough-cubes", type=cli.nonnegative_int, default=0,
                         help="terrain cubes reserved for rough ground")
+    cli.add_machine(parser)
     args = parser.parse_args(argv)
     with cli.refusing():
         cli.refuse_unwritable_file(args.out, "--out")
-    xml = build_mjcf(DEFAULT_SPEC, SimOptions(rough_cubes=args.rough_cubes))
+    machine = machine_from_args(args)
+    xml = build_mjcf(machine.spec, SimOptions(rough_cubes=args.rough_cubes))
     mujoco.MjModel.from_xml_string(xml)  # fail here, not in the viewer, if it does not compile
     args.out.parent.mkdir(parents=True, exist_ok=True)
     atomic_write_text(args.out, xml)
-    print(f"wrote {args.out} ({len(xml)} bytes)")
+    print(f"wrote {args.out} ({len(xml)} bytes, machine {machine.name})")
 
 
 if __name__ == "__main__":
