@@ -24,7 +24,7 @@ import json
 import math
 import tomllib
 from collections.abc import Callable
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, replace
 from pathlib import Path
 from typing import Any
 
@@ -53,7 +53,7 @@ from fidelity.spec import (
     SpecError,
     hook_position_m,
 )
-from fidelity.task import ResetConfig
+from fidelity.task import ResetConfig, TaskConfig
 from hydraulics.components import SupplyConfig
 from hydraulics.crane_functions import FUNCTION_KINDS
 
@@ -86,6 +86,8 @@ class Machine:
         log_distribution: where the log starts (the task's reset region, machine frame).
         sha256: SHA-256 of the file's content as data (keys sorted; comments and layout do not count).
         path: the file it was read from.
+        fmu_mapping: the FMU mapping (``docs/fmu.md``) the Exudyn FMU back-end uses for this machine when none is
+            given on the command line (``[fmu] mapping``, relative to the machine file); None: the reference one.
     """
 
     name: str
@@ -94,10 +96,15 @@ class Machine:
     log_distribution: ResetConfig
     sha256: str
     path: Path
+    fmu_mapping: Path | None = None
 
     def record(self) -> dict:
         """What a run folder or checkpoint records of the machine: name, content hash, file."""
         return {"name": self.name, "sha256": self.sha256, "file": str(self.path)}
+
+    def task_config(self, base: TaskConfig | None = None) -> TaskConfig:
+        """``base`` (default ``TaskConfig()``) with this machine's log start region as its reset distribution."""
+        return replace(base or TaskConfig(), reset=self.log_distribution)
 
 
 # ------------------------------------------------------------------------------------------- value checks
@@ -316,10 +323,13 @@ _LOG_DISTRIBUTION_KEYS = {"lateral_m": Key("lateral_m", _vector(2), sign="positi
 _CONTACT_KEYS = {"jaw_friction": Key("jaw_friction", sign="nonnegative"),
                  "ground_friction": Key("ground_friction", sign="nonnegative")}
 _MACHINE_KEYS = {"name": Key("name", _string), "description": Key("description", _string, required=False)}
+_FMU_KEYS = {"mapping": Key("mapping", _string)}
 
 #: The tables of a machine file, in the order the docs list them.
 TABLES = ("machine", "geometry", "joints", "links", "cylinders", "rotary_drives", "grapple_linkage", "drives",
-          "hydraulic_supply", "bunk", "log", "log_distribution", "contact")
+          "hydraulic_supply", "bunk", "log", "log_distribution", "contact", "fmu")
+#: The tables a machine file may leave out.
+OPTIONAL_TABLES = ("fmu",)
 
 
 def _drives(data: Any) -> tuple[DriveSpec, ...]:
@@ -342,11 +352,11 @@ def _drives(data: Any) -> tuple[DriveSpec, ...]:
     return tuple(drives)
 
 
-def _build(data: dict) -> tuple[str, str, ForwarderSpec, ResetConfig]:
+def _build(data: dict) -> tuple[str, str, ForwarderSpec, ResetConfig, str | None]:
     unknown = [t for t in data if t not in TABLES]
     if unknown:
         raise MachineError(f"unknown table [{unknown[0]}] (known: {', '.join(TABLES)})")
-    missing = [t for t in TABLES if t not in data]
+    missing = [t for t in TABLES if t not in data and t not in OPTIONAL_TABLES]
     if missing:
         raise MachineError(f"missing table [{missing[0]}] (needs: {', '.join(TABLES)})")
     head = _read_table("[machine]", data["machine"], _MACHINE_KEYS)
@@ -383,7 +393,8 @@ def _build(data: dict) -> tuple[str, str, ForwarderSpec, ResetConfig]:
         spec = ForwarderSpec(**kwargs)
     except SpecError as exc:
         raise MachineError(str(exc)) from None
-    return head["name"], head.get("description", ""), spec, distribution
+    fmu = _read_table("[fmu]", data["fmu"], _FMU_KEYS)["mapping"] if "fmu" in data else None
+    return head["name"], head.get("description", ""), spec, distribution, fmu
 
 
 # ------------------------------------------------------------------------------------------- physics checks
@@ -486,7 +497,10 @@ def load_machine(path: Path | str = PAPER_MACHINE_FILE) -> Machine:
     except tomllib.TOMLDecodeError as exc:
         raise MachineError(f"machine file {path} is not valid TOML ({exc})") from None
     try:
-        name, description, spec, distribution = _build(data)
+        name, description, spec, distribution, fmu = _build(data)
+        fmu_mapping = None if fmu is None else (path.parent / fmu)
+        if fmu_mapping is not None and not fmu_mapping.is_file():
+            raise MachineError(f"[fmu] mapping {fmu!r}: {fmu_mapping} does not exist")
         try:
             crane_sizing(spec)
         except (DriveSpecError, ValueError) as exc:
@@ -497,7 +511,7 @@ def load_machine(path: Path | str = PAPER_MACHINE_FILE) -> Machine:
             raise MachineError(problems[0] + more)
     except MachineError as exc:
         raise MachineError(f"machine file {path}: {exc}") from None
-    return Machine(name, description, spec, distribution, _content_sha256(data), path)
+    return Machine(name, description, spec, distribution, _content_sha256(data), path, fmu_mapping)
 
 
 def machine_from_args(args: Any) -> Machine:

@@ -28,6 +28,7 @@ from fidelity import cli
 from fidelity.env import Randomization
 from fidelity.episodes import run_episodes
 from fidelity.host import emit_json, provenance
+from fidelity.machine import Machine, load_machine, machine_from_args
 from fidelity.spec import BOOM_ELEVATION_AT_ZERO_RAD, DEFAULT_SPEC, JIB_ANGLE_AT_ZERO_RAD, ForwarderSpec
 from fidelity.task import SimState, TaskConfig
 
@@ -286,19 +287,22 @@ class OracleActor:
 
 def run_oracle(episodes: int, seed: int = 0, device: str = "cpu", num_envs: int | None = None,
                backend: str = "mjwarp", progress: bool = True, memoryless: bool = False,
-               log_radius_scale: float = 1.0) -> dict:
+               log_radius_scale: float = 1.0, machine: Machine | None = None) -> dict:
     """Run the oracle for ``episodes`` randomized episodes (log radius × ``log_radius_scale``) through
     :func:`fidelity.episodes.run_episodes`; return the settings and the result schema
     (:meth:`fidelity.episodes.EpisodeResult.to_dict`). The episodes are the env's own draws from ``seed``: a batch
-    starts from the worlds the last one's timeouts reset (``reuse_fresh_worlds``)."""
+    starts from the worlds the last one's timeouts reset (``reuse_fresh_worlds``). ``machine``: the crane, bunk and
+    log start region (default: the shipped paper forwarder)."""
     # here, not at the top: importing mujoco_warp costs seconds, and the Exudyn side imports Oracle without it
     from fidelity.lowfi.env import make_env
 
     if log_radius_scale <= 0:
         raise ValueError(f"log_radius_scale must be positive, got {log_radius_scale}")
+    machine = machine or load_machine()
     num_envs = min(episodes, num_envs or (64 if device == "cpu" else 1024))
     rand = Randomization(log_radius_scale=(log_radius_scale, log_radius_scale))
-    env = make_env(num_envs, device=device, backend=backend, seed=seed, randomization=rand)
+    env = make_env(num_envs, device=device, backend=backend, seed=seed, randomization=rand, spec=machine.spec,
+                   task_config=machine.task_config())
     oracle = Oracle(num_envs, env.device, env.spec, env.cfg.control_dt_s, memoryless=memoryless)
 
     def report(score) -> None:
@@ -307,7 +311,8 @@ def run_oracle(episodes: int, seed: int = 0, device: str = "cpu", num_envs: int 
 
     result = run_episodes(env, OracleActor(oracle, env), episodes, reuse_fresh_worlds=True,
                           progress=report if progress else None)
-    return {"seed": seed, "device": str(env.device), **provenance(str(env.device)), "backend": backend,
+    return {"seed": seed, "device": str(env.device), **provenance(str(env.device)), "forwarder": machine.record(),
+            "backend": backend,
             "memoryless": memoryless, "log_radius_scale": log_radius_scale, **result.to_dict()}
 
 
@@ -325,8 +330,10 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--memoryless", action="store_true", help="phase inferred from the state (DAgger expert)")
     parser.add_argument("--log-radius-scale", type=cli.float_in(0.2, 3.0), default=1.0,
                         help="log radius × this (generalization rows)")
+    cli.add_machine(parser)
     cli.add_verbose(parser)
     args = parser.parse_args(argv)
+    machine = machine_from_args(args)
     with cli.refusing():  # before the environment is built
         if args.backend == "mjc" and args.device != "cpu":
             raise cli.CliError("--backend mjc runs on the CPU only (--device cpu)")
@@ -334,7 +341,7 @@ def main(argv: list[str] | None = None) -> None:
         if args.json:
             cli.refuse_unwritable_file(args.json, "--json")
     result = run_oracle(args.episodes, args.seed, args.device, args.num_envs, args.backend,
-                        memoryless=args.memoryless, log_radius_scale=args.log_radius_scale)
+                        memoryless=args.memoryless, log_radius_scale=args.log_radius_scale, machine=machine)
 
     emit_json(result, args.json)
 

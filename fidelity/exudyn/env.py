@@ -48,6 +48,7 @@ from fidelity.exudyn.model import EXUDYN_STEP_S, ContactConfig, ExudynModelConfi
 from fidelity.exudyn.sim import ExudynSimConfig, ExudynVecSim
 from fidelity.files import atomic_output
 from fidelity.host import emit_json, provenance
+from fidelity.machine import Machine, load_machine, machine_from_args
 from fidelity.oracle import Oracle, OracleActor
 from fidelity.spec import DEFAULT_SPEC, ForwarderSpec
 from fidelity.task import TaskConfig
@@ -133,18 +134,21 @@ class ReplayWriter:
 
 def run_oracle(episodes: int, actuators: str = "hydraulic", workers: int = 2, seed: int = 0,
                num_envs: int | None = None, replay: Path | None = None, episode_steps: int | None = None,
-               progress: bool = True, memoryless: bool = False, fmu_mapping: str | None = None) -> dict:
+               progress: bool = True, memoryless: bool = False, fmu_mapping: str | None = None,
+               machine: Machine | None = None) -> dict:
     """Run the scripted oracle (:class:`fidelity.oracle.Oracle`; ``memoryless``: its state-only mode, the
     imitation expert) on the Exudyn env through :func:`fidelity.episodes.run_episodes`; return the settings and the
     result schema (:meth:`fidelity.episodes.EpisodeResult.to_dict`: success statistics, outcomes over
     :data:`fidelity.episodes.OUTCOMES`, solver failures with their messages, peak chamber pressure, the energy per
     loaded log, all of the scored episodes). ``replay``: write world 0's first episode there (:class:`ReplayWriter`).
-    ``fmu_mapping``: a machine or single-FMU mapping for ``actuators="fmu"`` (docs/fmu.md)."""
-    task = TaskConfig() if episode_steps is None else TaskConfig(episode_steps=episode_steps)
+    ``fmu_mapping``: a machine or single-FMU mapping for ``actuators="fmu"`` (docs/fmu.md). ``machine``: the crane,
+    bunk and log start region (default: the shipped paper forwarder)."""
+    machine = machine or load_machine()
+    task = machine.task_config(TaskConfig() if episode_steps is None else TaskConfig(episode_steps=episode_steps))
     num_envs = min(episodes, num_envs or max(1, workers))
     extra = {"fmu_mapping": str(fmu_mapping)} if fmu_mapping else {}
     env = ExudynVecEnv(num_envs, make_sim_config(actuators, **extra), workers=workers, task_config=task,
-                       seed=seed)
+                       seed=seed, spec=machine.spec)
     oracle = Oracle(num_envs, env.device, env.spec, env.cfg.control_dt_s, memoryless=memoryless)
     energy_on = env.sim.energy_available and actuators != "ideal"
     t0 = time.time()
@@ -169,7 +173,7 @@ def run_oracle(episodes: int, actuators: str = "hydraulic", workers: int = 2, se
     return {
         "seed": seed, "actuators": actuators, "fmu_mapping": str(fmu_mapping) if fmu_mapping else None,
         "memoryless": memoryless, "workers": workers, "num_envs": num_envs, **result.to_dict(),
-        **provenance("cpu"),
+        **provenance("cpu"), "forwarder": machine.record(),
     }
 
 
@@ -218,14 +222,18 @@ def main(argv: list[str] | None = None) -> None:
                         help="print the full result JSON on stdout instead of the summary")
     parser.add_argument("--replay", type=Path, default=None, help="write the first episode's qpos .npz here")
     parser.add_argument("--memoryless", action="store_true", help="the oracle's state-only mode (imitation expert)")
+    cli.add_machine(parser)
     cli.add_verbose(parser)
     args = parser.parse_args(argv)
+    machine = machine_from_args(args)
     with cli.refusing(FmuError, ActuationError):  # before any Exudyn world is built
         if not args.oracle:
             raise cli.CliError("nothing to do: pass --oracle")
         for flag, path in (("--json", args.json), ("--replay", args.replay)):
             if path is not None:
                 cli.refuse_unwritable_file(path, flag)
+        if args.fmu_map is None and args.actuators == "fmu" and machine.fmu_mapping is not None:
+            args.fmu_map = machine.fmu_mapping  # the machine file's FMU mapping
         if args.fmu_map is not None:
             if args.actuators == "hydraulic":  # the default: --fmu-map implies fmu
                 args.actuators = "fmu"
@@ -234,7 +242,7 @@ def main(argv: list[str] | None = None) -> None:
             check_actuation(ActuationConfig(backend="fmu", fmu_mapping=str(args.fmu_map)))  # parses, validates
     load_before = os.getloadavg()
     result = run_oracle(args.episodes, args.actuators, args.workers, args.seed, args.num_envs, args.replay,
-                        args.episode_steps, memoryless=args.memoryless, fmu_mapping=args.fmu_map)
+                        args.episode_steps, memoryless=args.memoryless, fmu_mapping=args.fmu_map, machine=machine)
     result["command"] = " ".join(["python -m fidelity.exudyn", *(sys.argv[1:] if argv is None else argv)])
     result["load_average_before"], result["load_average_after"] = list(load_before), list(os.getloadavg())
 
