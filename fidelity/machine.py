@@ -98,9 +98,13 @@ class Machine:
     path: Path
     fmu_mapping: Path | None = None
 
+    def identity(self) -> dict:
+        """Name and content hash: what a checkpoint and a resumed run compare (the file's place does not count)."""
+        return {"name": self.name, "sha256": self.sha256}
+
     def record(self) -> dict:
-        """What a run folder or checkpoint records of the machine: name, content hash, file."""
-        return {"name": self.name, "sha256": self.sha256, "file": str(self.path)}
+        """What a result file records of the machine: name, content hash, file."""
+        return {**self.identity(), "file": str(self.path)}
 
     def task_config(self, base: TaskConfig | None = None) -> TaskConfig:
         """``base`` (default ``TaskConfig()``) with this machine's log start region as its reset distribution."""

@@ -6,6 +6,7 @@ from __future__ import annotations
 import hashlib
 import json
 import re
+import sys
 from pathlib import Path
 
 import torch
@@ -19,6 +20,26 @@ REQUIRED_KEYS = ("actor_state_dict", "critic_state_dict")
 
 class CheckpointError(ValueError):
     """A checkpoint that is missing, unreadable or made for another observation/action layout or network."""
+
+
+def check_machine(path: Path | str, machine: dict, warn=None) -> None:
+    """Check that the checkpoint at ``path`` fits the machine ``machine`` (:meth:`fidelity.machine.Machine.identity`,
+    name and content hash) it is about to run on: a checkpoint whose metadata records another observation layout is
+    refused (:class:`CheckpointError`); one trained on a machine with another content hash (other geometry, masses,
+    drives) is run, with one warning line through ``warn`` (default: stderr). A checkpoint without a machine record
+    (written before checkpoints recorded it) is taken as is."""
+    path = Path(path)
+    meta = read_meta(path)
+    layout = meta.get("observation_layout")
+    if layout is not None and layout != [list(x) for x in OBSERVATION_LAYOUT]:
+        raise CheckpointError(f"checkpoint {path} was made for another observation layout ({len(layout)} entries in "
+                              f"{meta_path(path).name}, this task has {len(OBSERVATION_LAYOUT)}); it cannot run here")
+    trained = meta.get("forwarder")
+    if isinstance(trained, dict) and trained.get("sha256") != machine["sha256"]:
+        line = (f"warning: checkpoint {path} was trained on machine {trained.get('name')!r} "
+                f"(sha256 {str(trained.get('sha256'))[:12]}), this run uses {machine['name']!r} "
+                f"(sha256 {machine['sha256'][:12]}): other geometry, masses or drives")
+        (warn or (lambda text: print(text, file=sys.stderr, flush=True)))(line)
 
 
 def state_digest(state: dict) -> str:

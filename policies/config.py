@@ -124,6 +124,9 @@ class TrainConfig:
     """with --start-state-episodes: share of the episodes restarted from a recorded state"""
     start_state_phase: str = cli.option("grasp", choices=("grasp", "all"))
     """restart from the oracle's states at the log before the lift (grasp), or from any of them"""
+    machine: Path = cli.option(cli.PAPER_MACHINE_FILE, type=cli.machine_file, metavar="FILE")
+    """machine file (TOML) describing the crane, bunk and log; see docs/machines.md (recorded by name and content
+    hash)"""
     dr: bool = cli.option(False)
     """domain randomization (log size/mass, friction, ground)"""
     actuator_dr: bool = cli.option(False)

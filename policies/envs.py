@@ -12,17 +12,19 @@ from rsl_rl.env import VecEnv
 from fidelity.env import ROUGH_TERRAIN_CUBES, Randomization
 from fidelity.lowfi.env import make_env
 from fidelity.lowfi.mjcf import SimOptions
+from fidelity.spec import DEFAULT_SPEC, ForwarderSpec
 from fidelity.start_states import StartStates, record_start_states
 
 
 def make_training_env(num_envs: int, device: str, task_cfg, seed: int, domain_randomization: bool = False,
                       actuator_randomization: bool = False, dr_max_incline_deg: float | None = None,
-                      actuators: str = "servo"):
+                      actuators: str = "servo", spec: ForwarderSpec = DEFAULT_SPEC):
     """The low-fidelity mujoco-warp environment; ``domain_randomization`` enables the DR ranges (scene),
     ``actuator_randomization`` the slow-actuator ranges (:data:`ACTUATOR_DR`); both may be combined.
     ``dr_max_incline_deg`` narrows the DR's machine inclination range to [0, this] (0: level machine).
     ``actuators``: ``servo`` (the joint position servos) or ``hydraulic`` (the crane's hydraulic functions,
-    :mod:`fidelity.lowfi.hydraulics`; the slow-actuator ranges stand in for them and are refused with them)."""
+    :mod:`fidelity.lowfi.hydraulics`; the slow-actuator ranges stand in for them and are refused with them).
+    ``spec``: the machine (:attr:`fidelity.machine.Machine.spec`)."""
     if actuator_randomization and actuators != "servo":
         raise ValueError("slow-actuator randomization stands in for hydraulics in the servo env; the hydraulic "
                          "actuators do not take it")
@@ -37,7 +39,7 @@ def make_training_env(num_envs: int, device: str, task_cfg, seed: int, domain_ra
     # DR trains on rough ground too: the model then carries terrain cubes (same count as the rough-terrain test)
     options = SimOptions(rough_cubes=ROUGH_TERRAIN_CUBES) if domain_randomization else None
     return make_env(num_envs, device=device, task_config=task_cfg, seed=seed, randomization=rand, options=options,
-                    actuators=actuators)
+                    actuators=actuators, spec=spec)
 
 
 #: Slow-actuator randomization for hydraulic transfer: each crane function's servo set-point moves at a random

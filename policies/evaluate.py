@@ -28,8 +28,9 @@ from fidelity.episodes import OUTCOMES, run_episodes  # noqa: F401 - OUTCOMES: t
 from fidelity.host import emit_json, provenance
 from fidelity.lowfi.env import make_env
 from fidelity.lowfi.mjcf import SimOptions
+from fidelity.machine import Machine, load_machine, machine_from_args
 from fidelity.task import FAILURE_REASONS, TaskError  # noqa: F401 - beside OUTCOMES
-from policies.checkpoint import CheckpointError, read_meta, validate_checkpoint
+from policies.checkpoint import CheckpointError, check_machine, read_meta, validate_checkpoint
 from policies.config import PPOConfig
 from policies.distributed import DistributedOnPolicyRunner
 from policies.envs import RewardScaledEnv
@@ -83,18 +84,24 @@ def scenario_from_args(args: argparse.Namespace) -> tuple[dict, object, int]:
 
 
 def evaluate(checkpoint: Path, episodes: int, seed: int, device: str, scenario_args: argparse.Namespace,
-             num_envs: int | None = None, progress: bool = True, actuators: str = "servo") -> dict:
-    """``actuators``: ``servo`` (the joint position servos) or ``hydraulic`` (the crane's hydraulic functions)."""
+             num_envs: int | None = None, progress: bool = True, actuators: str = "servo",
+             machine: Machine | None = None) -> dict:
+    """``actuators``: ``servo`` (the joint position servos) or ``hydraulic`` (the crane's hydraulic functions).
+    ``machine``: the crane, bunk and log start region (default: the shipped paper forwarder); a checkpoint trained
+    on another machine is run with a warning (:func:`policies.checkpoint.check_machine`)."""
+    machine = machine or load_machine()
     scenario, randomization, cubes = scenario_from_args(scenario_args)
     validate_checkpoint(checkpoint)  # before the env is built
+    check_machine(checkpoint, machine.identity())
     num_envs = min(episodes, num_envs or (64 if device == "cpu" else 1024))
     env = make_env(num_envs, device=device, seed=seed, randomization=randomization,
-                   options=SimOptions(rough_cubes=cubes), actuators=actuators)
+                   options=SimOptions(rough_cubes=cubes), actuators=actuators, spec=machine.spec,
+                   task_config=machine.task_config())
     env.set_stage(env.cfg.num_stages - 1)
     policy = load_policy(checkpoint, env)
     stats = play_episodes(env, policy, episodes, progress)
     return {"checkpoint": str(checkpoint), "seed": seed, "scenario": scenario, "actuators": actuators, **stats,
-            **provenance(str(env.device))}
+            **provenance(str(env.device)), "forwarder": machine.record()}
 
 
 def play_episodes(env, policy, episodes: int, progress: bool = True) -> dict:
@@ -141,6 +148,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help=f"slow actuators: set-point lag (s, {supported('actuator_lag_s')})")
     p.add_argument("--actuators", default="servo", choices=["servo", "hydraulic"],
                    help="joint position servos, or the crane's hydraulic functions driving the joints")
+    cli.add_machine(p)
     cli.add_verbose(p)
     return p
 
@@ -149,6 +157,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> None:
     args = build_parser().parse_args(argv)
     checkpoint = args.checkpoint or SHIPPED
+    machine = machine_from_args(args)
     with cli.refusing(TaskError):  # everything before the environment is built
         scenario_from_args(args)
         if args.actuators != "servo" and (args.actuator_rate_scale is not None or args.actuator_lag_s is not None):
@@ -162,8 +171,12 @@ def main(argv: list[str] | None = None) -> None:
         except CheckpointError as exc:
             hint = "" if args.checkpoint else " (no shipped policy found; pass --checkpoint)"
             raise CliError(f"{exc}{hint}") from None
+        try:
+            check_machine(checkpoint, machine.identity())
+        except CheckpointError as exc:
+            raise CliError(str(exc)) from None
     result = evaluate(checkpoint, args.episodes, args.seed, args.device, args, args.num_envs,
-                      actuators=args.actuators)
+                      actuators=args.actuators, machine=machine)
     emit_json(result, args.json)
 
 

@@ -26,6 +26,7 @@ from tensordict import TensorDict
 
 from fidelity import cli
 from fidelity.host import provenance
+from fidelity.machine import machine_from_args
 from fidelity.oracle import CLOSE, RETRACT, Oracle
 from fidelity.task import REWARD_STAGES, TaskConfig
 from policies.checkpoint import save_checkpoint_meta
@@ -177,8 +178,10 @@ def main(argv: list[str] | None = None) -> None:
                    help="with --dr: machine inclination drawn from [0, this] (0 = level; the oracle loads few "
                         "logs on an inclined machine, docs/design.md)")
     p.add_argument("--out", type=Path, required=True)
+    cli.add_machine(p)
     cli.add_verbose(p)
     args = p.parse_args(argv)
+    machine = machine_from_args(args)
     with cli.refusing():  # before the oracle's demonstrations
         if args.dr_max_incline_deg is not None and not args.dr:
             raise cli.CliError("--dr-max-incline-deg needs --dr")
@@ -187,9 +190,9 @@ def main(argv: list[str] | None = None) -> None:
     args.out.mkdir(parents=True, exist_ok=True)
     t0 = time.time()
     env = make_training_env(min(args.num_envs, args.episodes), args.device,
-                            TaskConfig(reward=args.reward, weight_b=args.w), args.seed,
+                            machine.task_config(TaskConfig(reward=args.reward, weight_b=args.w)), args.seed,
                             domain_randomization=args.dr, actuator_randomization=args.actuator_dr,
-                            dr_max_incline_deg=args.dr_max_incline_deg)
+                            dr_max_incline_deg=args.dr_max_incline_deg, spec=machine.spec)
     noise_gen = torch.Generator(device=env.device).manual_seed(args.seed + 7)
     obs, act, stats = collect_demonstrations(env, args.episodes, noise_std=args.noise_std, generator=noise_gen,
                                              noise_until_phase=CLOSE if args.noise_phases == "grasp" else RETRACT)
@@ -245,7 +248,7 @@ def main(argv: list[str] | None = None) -> None:
             "init_std": args.std, "ppo": ppo.as_dict(), "reward": args.reward, "w": args.w,
             "actuator_randomization": args.actuator_dr, "domain_randomization": args.dr,
             "dr_max_incline_deg": args.dr_max_incline_deg, "seed": args.seed, "device": str(env.device),
-            **provenance(str(env.device)),
+            **provenance(str(env.device)), "forwarder": machine.identity(),
             "wall_time_s": time.time() - t0, "env_steps": env_steps}
     save_checkpoint_meta(path, meta)
     print(json.dumps({k: v for k, v in meta.items() if k != "ppo"}, indent=2))

@@ -31,9 +31,11 @@ from fidelity import cli
 from fidelity.cli import CliError
 from fidelity.env import LogLoadingEnv
 from fidelity.files import atomic_output, atomic_write_json, atomic_write_text
+from fidelity.machine import Machine, MachineError, load_machine
 from fidelity.task import REWARD_STAGES, TaskConfig, TaskError
 from policies.checkpoint import (
     CheckpointError,
+    check_machine,
     chunk_checkpoints,
     newest_intact,
     read_meta,
@@ -60,7 +62,7 @@ from policies.logging import CsvTensorboardWriter, column_mean, metric_rows, tru
 
 #: Settings a resumed run must share with the run it continues (``progress.json`` → ``config``): every field of
 #: :class:`~policies.config.TrainConfig` and the number of processes.
-CONFIG_KEYS = (*(f.name for f in fields(TrainConfig)), "world_size")
+CONFIG_KEYS = (*(f.name for f in fields(TrainConfig) if f.name != "machine"), "forwarder", "world_size")
 #: Checkpoint-metadata names of the settings named otherwise there.
 META_NAMES = {"dr": "domain_randomization", "actuator_dr": "actuator_randomization"}
 #: The checkpoint-metadata key of every :data:`CONFIG_KEYS` setting (a run whose progress.json holds no ``config``
@@ -140,8 +142,18 @@ def stage_iterations(cfg: TrainConfig) -> list[int]:
     return [0 if k < cfg.start_stage else n for k, n in enumerate(iters)]
 
 
+def train_machine(cfg: TrainConfig) -> Machine:
+    """The machine of the run's ``--machine`` file. Raises CliError for a bad file."""
+    try:
+        return load_machine(cfg.machine)
+    except MachineError as exc:
+        raise CliError(str(exc)) from None
+
+
 def check_config(cfg: TrainConfig, control: TrainControl) -> None:
-    """The setting combinations, the device and the output folder (before any work). Raises CliError."""
+    """The setting combinations, the machine file, the device and the output folder (before any work). Raises
+    CliError."""
+    train_machine(cfg)
     if cfg.reward not in REWARD_STAGES:
         raise CliError(f"unknown reward configuration {cfg.reward!r}; choose one of {list(REWARD_STAGES)}")
     for name in ("num_envs", "chunk"):
@@ -174,8 +186,11 @@ def check_args(args: argparse.Namespace) -> None:
 
 
 def run_config(cfg: TrainConfig, world_size: int) -> dict:
-    """The settings a resumed run must share (:data:`CONFIG_KEYS`; JSON values)."""
-    return {**cli.json_values(cfg), "world_size": world_size}
+    """The settings a resumed run must share (:data:`CONFIG_KEYS`; JSON values; the machine file as ``forwarder``,
+    its name and content hash, :meth:`fidelity.machine.Machine.identity`: the file's place does not count)."""
+    config = cli.json_values(cfg)
+    del config["machine"]
+    return {**config, "forwarder": train_machine(cfg).identity(), "world_size": world_size}
 
 
 def checkpoint_meta(config: dict, ppo: PPOConfig, start_states: dict | None) -> dict:
@@ -356,6 +371,8 @@ class TrainingRun:
                                                 self.per_iteration, self.log)
             if self.cfg.init_from and resume is None and not self.progress.get("done"):  # fails in seconds
                 validate_checkpoint(self.cfg.init_from)
+                check_machine(self.cfg.init_from, train_machine(self.cfg).identity(),
+                              warn=self.log if self.main_rank else (lambda _: None))
         return resume
 
     def set_up(self, resume: Path | None) -> None:
@@ -386,13 +403,14 @@ class TrainingRun:
     def make_env(self) -> tuple[LogLoadingEnv, dict | None]:
         """The training environment at the progress's stage (seeded per rank), with its start states if any."""
         cfg = self.cfg
-        task_cfg = TaskConfig(reward=cfg.reward, reward_variant=cfg.reward_variant, stage=self.progress["stage"],
-                              weight_b=cfg.w)
+        machine = train_machine(cfg)
+        task_cfg = machine.task_config(TaskConfig(reward=cfg.reward, reward_variant=cfg.reward_variant,
+                                                  stage=self.progress["stage"], weight_b=cfg.w))
         device = rank_device(cfg.device)
         seed_everything(cfg.seed + self.rank)  # weights, action noise, minibatches, episode-phase spread
         env = make_training_env(cfg.num_envs, device, task_cfg, cfg.seed + self.rank,
                                 domain_randomization=cfg.dr, actuator_randomization=cfg.actuator_dr,
-                                actuators=cfg.actuators)
+                                actuators=cfg.actuators, spec=machine.spec)
         start_states = None
         if cfg.start_state_episodes:  # before the runner: it reads the first observations
             start_states = attach_start_states(env, cfg.start_state_episodes, cfg.start_state_fraction,

@@ -74,6 +74,9 @@ class FinetuneConfig:
     transfer.finetune.TRAIN_SEED_OFFSET)"""
     checkpoint: Path | None = cli.option(None, type=Path)
     """low-fi policy (default: the shipped policies/checkpoints/dart_dr.pt)"""
+    machine: Path = cli.option(cli.PAPER_MACHINE_FILE, type=cli.machine_file, metavar="FILE")
+    """machine file (TOML) describing the crane, bunk and log; see docs/machines.md (recorded by name and content
+    hash)"""
     episodes: int = cli.option(DEMO_BUDGET["episodes"], type=cli.positive_int, action=BudgetFlag)
     """evaluation episodes before and after (--full: %(full)s)"""
     episode_steps: int | None = cli.option(None, type=cli.positive_int)

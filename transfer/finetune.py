@@ -45,10 +45,12 @@ from fidelity.exudyn.actuation import ActuationConfig, ActuationError, check_act
 from fidelity.exudyn.env import ExudynVecEnv, make_sim_config
 from fidelity.files import atomic_copy, atomic_output, atomic_write_json
 from fidelity.host import configure_torch_threads, machine_info
+from fidelity.machine import Machine, MachineError, load_machine
 from fidelity.task import REWARD_STAGES, TaskConfig
 from hydraulics.fmu import FmuError
 from policies.checkpoint import (
     CheckpointError,
+    check_machine,
     chunk_checkpoints,
     file_sha256,
     meta_path,
@@ -76,8 +78,9 @@ from transfer.progress import bar as progress_bar
 from transfer.report import write_report
 
 MAX_WORLDS_PER_WORKER = 8  # beyond this a worker's step time makes the run impractical; raise --workers instead
-#: The settings stored with a run (``progress.json`` → ``config``): every field of :class:`FinetuneConfig`.
-CONFIG_KEYS = tuple(f.name for f in fields(FinetuneConfig))
+#: The settings stored with a run (``progress.json`` → ``config``): every field of :class:`FinetuneConfig`, the
+#: machine file as ``forwarder`` (its name and content hash).
+CONFIG_KEYS = (*(f.name for f in fields(FinetuneConfig) if f.name != "machine"), "forwarder")
 #: Flags that leave a run's result as it is: the fields of :class:`FinetuneControl` and ``--verbose``
 #: (:func:`fidelity.cli.add_verbose`); a resume need not repeat them.
 RUN_ONLY_FLAGS = frozenset(f.name for f in fields(FinetuneControl)) | {"verbose"}
@@ -99,8 +102,19 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 # ---------------------------------------------------------------------------------------------------- validation
+def run_machine(args: argparse.Namespace) -> Machine:
+    """The machine of ``--machine``. Raises :class:`TransferError` for a bad file."""
+    try:
+        return load_machine(args.machine)
+    except MachineError as exc:
+        raise TransferError(str(exc)) from None
+
+
 def check_inputs(args: argparse.Namespace) -> tuple[Path, dict]:
-    """All bad-input checks; returns (checkpoint, its metadata). Raises :class:`TransferError`."""
+    """All bad-input checks; returns (checkpoint, its metadata with ``--machine``'s identity). Raises
+    :class:`TransferError`; a checkpoint trained on another machine than ``--machine`` is run with a warning
+    (:func:`policies.checkpoint.check_machine`)."""
+    machine = run_machine(args)
     if args.fmu is not None or args.fmu_map is not None:
         if args.actuators == "hydraulic":
             args.actuators = "fmu"
@@ -140,15 +154,19 @@ def check_inputs(args: argparse.Namespace) -> tuple[Path, dict]:
         raise TransferError(f"{exc}{hint}") from exc
     try:
         meta = read_meta(ckpt)
+        check_machine(ckpt, machine.identity())
         cli.refuse_unwritable_dir(args.out)
     except (CheckpointError, cli.CliError) as exc:
         raise TransferError(str(exc)) from None
-    return Path(ckpt), meta
+    return Path(ckpt), {**meta, "forwarder": machine.identity()}  # what the fine-tuned checkpoints record
 
 
 def _config(args: argparse.Namespace) -> dict:
-    """The :class:`FinetuneConfig` settings of ``args`` (JSON values)."""
-    return cli.json_values(cli.options_from(FinetuneConfig, args))
+    """The :class:`FinetuneConfig` settings of ``args`` (JSON values; the machine file as ``forwarder``, its name and
+    content hash: the file's place does not count)."""
+    config = cli.json_values(cli.options_from(FinetuneConfig, args))
+    del config["machine"]
+    return {**config, "forwarder": run_machine(args).identity()}
 
 
 def checkpoint_digests(checkpoint: Path) -> dict:
@@ -226,13 +244,15 @@ def prepare_out(args: argparse.Namespace, checkpoint: Path) -> dict:
 
 
 # ---------------------------------------------------------------------------------------------------- envs
-def task_config(meta: dict, episode_steps: int | None):
+def task_config(meta: dict, episode_steps: int | None, machine: Machine | None = None) -> TaskConfig:
+    """The task the policy of ``meta`` was trained for at its last curriculum stage, with ``machine``'s log start
+    region (default: the paper forwarder's)."""
     reward = meta.get("reward", "r1r2+r3")
     kw = dict(reward=reward, reward_variant=meta.get("reward_variant", "paper"), stage=len(REWARD_STAGES[reward]) - 1,
               weight_b=float(meta.get("w", 10.0)))
     if episode_steps:
         kw["episode_steps"] = episode_steps
-    return TaskConfig(**kw)
+    return (machine or load_machine()).task_config(TaskConfig(**kw))
 
 
 #: The fine-tuning worlds draw their episodes from seed + this offset, so they never replay the evaluation episodes
@@ -255,7 +275,7 @@ def fmu_settings(args) -> dict:
 def make_exudyn_env(args, task, num_envs: int, seed_offset: int = 0):
     sim_cfg = make_sim_config(args.actuators, **fmu_settings(args))
     return ExudynVecEnv(num_envs, sim_cfg, workers=min(args.workers, num_envs), task_config=task,
-                        seed=args.seed + seed_offset)
+                        seed=args.seed + seed_offset, spec=run_machine(args).spec)
 
 
 def chunk_success(metrics_csv: Path, first_iteration: int) -> float | None:
@@ -396,7 +416,7 @@ def _phases(args: argparse.Namespace, checkpoint: Path, meta: dict) -> dict:
     # PPO updates) depend on it, and a resumed run must compute what the uninterrupted one did
     configure_torch_threads("cpu")
     out: Path = args.out
-    task = task_config(meta, args.episode_steps)
+    task = task_config(meta, args.episode_steps, run_machine(args))
     ppath = out / "progress.json"
 
     def save():
@@ -447,7 +467,7 @@ def eval_only(args: argparse.Namespace) -> dict:
     checkpoint, meta = check_inputs(args)
     configure_torch_threads("cpu")  # the thread count of a fine-tuning run's evaluations: the same episodes
     with cli.FolderLock(args.out):
-        metrics = evaluate_phase(args, task_config(meta, args.episode_steps), checkpoint, "eval")
+        metrics = evaluate_phase(args, task_config(meta, args.episode_steps, run_machine(args)), checkpoint, "eval")
         result = {"fidelity": f"exudyn-{args.actuators}", "seed": args.seed, "num_envs": args.num_envs,
                   "metrics": metrics, "machine": machine_info("cpu")}
         with atomic_output(args.out / "eval.json") as tmp:

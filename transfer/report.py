@@ -22,6 +22,7 @@ from fidelity.host import machine_info
 from fidelity.lowfi.env import make_env
 from fidelity.lowfi.mjcf import build_model
 from fidelity.lowfi.render import render_qpos, write_video
+from fidelity.machine import load_machine
 from fidelity.spec import DEFAULT_SPEC
 from policies.evaluate import load_policy
 from transfer.config import ppo_config
@@ -156,7 +157,8 @@ def pressure_plot(out: Path, relief_pressure_pa: float = crane_supply(DEFAULT_SP
 def lowfi_path(args, task, checkpoint: Path, n: int, bar=None) -> np.ndarray:
     """Grapple path (n, T, 3) of the low-fi env on the same seeded initial states (first batch); ``bar``: a tqdm
     bar advanced per control step."""
-    env = make_env(n, device="cpu", backend=args.lowfi_backend, task_config=task, seed=args.seed)
+    env = make_env(n, device="cpu", backend=args.lowfi_backend, task_config=task, seed=args.seed,
+                   spec=load_machine(args.machine).spec)
     policy = load_policy(checkpoint, env)
     _, traces = run_episodes(env if bar is None else StepProgress(env, bar), policy, n, hydraulic=False)
     return traces["p_gb"]
