@@ -33,9 +33,10 @@ from fidelity.exudyn.env import ExudynVecEnv, make_sim_config
 from fidelity.files import atomic_output, atomic_write_json, atomic_write_text
 from fidelity.host import provenance
 from fidelity.lowfi.env import make_env as make_lowfi
+from fidelity.machine import load_machine, machine_from_args
 from fidelity.task import TaskConfig, wilson_interval
 from hydraulics.fmu import FmuError
-from policies.checkpoint import CheckpointError, validate_checkpoint
+from policies.checkpoint import CheckpointError, check_machine, validate_checkpoint
 from policies.evaluate import SHIPPED, load_policy
 from transfer.evaluation import path_rmse
 
@@ -75,19 +76,22 @@ def build_parser() -> cli.ArgumentParser:
     p.add_argument("--json", type=Path, default=ROOT / "out" / "compare_fidelity.json",
                    help="result JSON; the .md table and .png plot are written beside it")
     p.add_argument("--force", action="store_true", help="overwrite an existing --json result (and its .md/.png)")
+    cli.add_machine(p)
     return p
 
 
 def make_env(fidelity: str, n: int, seed: int, task, args):
     if fidelity == "mjwarp":
         device = args.device or ("cuda" if torch.cuda.is_available() else "cpu")
-        return make_lowfi(n, device=device, task_config=task, seed=seed)
+        return make_lowfi(n, device=device, task_config=task, seed=seed, spec=load_machine(args.machine).spec)
     if fidelity == "mjc":
-        return make_lowfi(n, device="cpu", backend="mjc", task_config=task, seed=seed)
+        return make_lowfi(n, device="cpu", backend="mjc", task_config=task, seed=seed,
+                          spec=load_machine(args.machine).spec)
 
     act = fidelity.split("-", 1)[1]
     return ExudynVecEnv(n, make_sim_config(act, **(fmu_settings(args) if act == "fmu" else {})),
-                        workers=min(args.workers, n), task_config=task, seed=seed)
+                        workers=min(args.workers, n), task_config=task, seed=seed,
+                        spec=load_machine(args.machine).spec)
 
 
 def fmu_settings(args) -> dict:
@@ -139,7 +143,8 @@ def policy_checkpoints(args: argparse.Namespace) -> dict[str, Path]:
 def compare(args: argparse.Namespace) -> dict:
     policies = policy_checkpoints(args)
     kw = {"episode_steps": args.episode_steps} if args.episode_steps else {}
-    task = TaskConfig(stage=1, **kw)
+    machine = load_machine(args.machine)
+    task = machine.task_config(TaskConfig(stage=1, **kw))
     n = min(args.episodes, args.num_envs or 8)
     results: dict = {}
     for pname, ck in policies.items():
@@ -172,7 +177,7 @@ def compare(args: argparse.Namespace) -> dict:
     return {"episodes_per_seed": args.episodes, "seeds": args.seeds, "episode_steps": task.episode_steps,
             "num_envs": n, "workers": args.workers, "fmu_mapping": None if args.fmu_map is None else str(args.fmu_map),
             "fmu_path": None if args.fmu is None else str(args.fmu), "policies": results,
-            **provenance("cpu")}
+            **provenance("cpu"), "forwarder": machine.record()}
 
 
 def _energy_cell(fidelity: str, m: dict) -> str:
@@ -246,9 +251,11 @@ def main(argv: list[str] | None = None) -> dict:
             check_actuation(ActuationConfig(backend="fmu", **fmu_settings(args)))
         except (FmuError, ActuationError, OSError) as exc:
             cli.fail(f"FMU/mapping problem: {exc}")
+    machine = machine_from_args(args)
     try:
         for ck in policy_checkpoints(args).values():
             validate_checkpoint(ck)
+            check_machine(ck, machine.identity())
     except CheckpointError as exc:
         hint = "" if args.checkpoint else " (no shipped low-fidelity policy yet; pass --checkpoint)"
         cli.fail(f"{exc}{hint}")

@@ -7,6 +7,9 @@ Usage::
     python -m fidelity.crane_fmu build-circuit [--out DIR] [--fmi-version 3] [--force]       # the circuit FMU
     python -m fidelity.crane_fmu sizing                                                      # the sizing table
 
+Each takes ``--machine FILE`` (:func:`fidelity.cli.add_machine`): the drives are those of that machine file's
+crane (default: the shipped paper forwarder).
+
 ``check``: every FMU of the mapping beside the model actuator of its function (:mod:`hydraulics.fmu.check`; exit
 code 0 pass, 1 flags, 2 bad input). ``build-circuit``: the reference circuit FMU with the crane's six functions as
 start values (:func:`hydraulics.fmus.build.build_circuit_fmu`; ``--circuit`` of :mod:`hydraulics.fmus.build`, the
@@ -17,13 +20,14 @@ from __future__ import annotations
 
 import sys
 
+from fidelity import cli
 from fidelity.crane_drives import (
     crane_model_circuit,
     crane_sizing,
     crane_sizing_table,
     crane_supply,
 )
-from fidelity.spec import DEFAULT_SPEC
+from fidelity.machine import machine_from_args
 from hydraulics.fmu import check
 from hydraulics.fmus import build
 
@@ -31,15 +35,19 @@ PROG = "python -m fidelity.crane_fmu"
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Dispatch ``build-circuit`` and ``sizing``; everything else is the ``check`` command line."""
+    """Read ``--machine``, then dispatch ``build-circuit`` and ``sizing``; everything else is the ``check`` command
+    line."""
     argv = sys.argv[1:] if argv is None else list(argv)
+    machine_flag = cli.ArgumentParser(prog=PROG, add_help=False)
+    cli.add_machine(machine_flag)
+    known, argv = machine_flag.parse_known_args(argv)
+    spec = machine_from_args(known).spec
     if argv[:1] == ["build-circuit"]:
-        return build.main(["--circuit", *argv[1:]], circuit=crane_model_circuit(DEFAULT_SPEC),
-                          prog=f"{PROG} build-circuit")
+        return build.main(["--circuit", *argv[1:]], circuit=crane_model_circuit(spec), prog=f"{PROG} build-circuit")
     if argv[:1] == ["sizing"]:
-        print(crane_sizing_table(DEFAULT_SPEC))
+        print(crane_sizing_table(spec))
         return 0
-    return check.main(argv, crane_sizing(DEFAULT_SPEC), crane_supply(DEFAULT_SPEC), prog=PROG)
+    return check.main(argv, crane_sizing(spec), crane_supply(spec), prog=PROG)
 
 
 if __name__ == "__main__":
