@@ -10,6 +10,7 @@ from dataclasses import dataclass, fields
 import pytest
 
 from fidelity import cli
+from fidelity.machine import load_machine
 from policies import train as tr
 from policies.config import TrainConfig, TrainControl
 from transfer import finetune as ft
@@ -42,7 +43,8 @@ def test_every_field_is_a_flag_with_its_default_and_docstring(build, classes, re
 
 
 def test_train_stores_every_run_setting_and_the_world_size():
-    assert tr.CONFIG_KEYS == (*(f.name for f in fields(TrainConfig)), "world_size")
+    # the machine file is stored as its name and content hash (forwarder), not its path
+    assert tr.CONFIG_KEYS == (*(f.name for f in fields(TrainConfig) if f.name != "machine"), "forwarder", "world_size")
     assert not {f.name for f in fields(TrainControl)} & set(tr.CONFIG_KEYS)
     cfg, _ = tr.settings(tr.build_parser().parse_args(["--out", "x", "--init-from", "a.pt", "--dr"]))
     config = tr.run_config(cfg, 2)
@@ -54,9 +56,11 @@ def test_train_stores_every_run_setting_and_the_world_size():
 
 
 def test_finetune_stores_every_run_setting():
-    assert ft.CONFIG_KEYS == tuple(f.name for f in fields(FinetuneConfig))
+    assert ft.CONFIG_KEYS == (*(f.name for f in fields(FinetuneConfig) if f.name != "machine"), "forwarder")
     args = ft.build_parser().parse_args(["--checkpoint", "c.pt", "--verbose", "--workers", "0"])
-    assert ft._config(args) == {**cli.json_values(FinetuneConfig()), "checkpoint": "c.pt"}  # no process setting
+    defaults = {k: v for k, v in cli.json_values(FinetuneConfig()).items() if k != "machine"}
+    forwarder = load_machine().identity()
+    assert ft._config(args) == {**defaults, "checkpoint": "c.pt", "forwarder": forwarder}  # no process setting
 
 
 def test_a_field_without_docstring_is_refused():
