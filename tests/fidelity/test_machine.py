@@ -7,6 +7,7 @@ import math
 import pathlib
 import re
 
+import mujoco
 import numpy as np
 import pytest
 
@@ -198,3 +199,37 @@ def test_mjcf_command_takes_a_machine_file(tmp_path, capsys):
     with pytest.raises(SystemExit):
         mjcf.main(["--out", str(tmp_path / "c.xml"), "--machine", str(tmp_path / "missing.toml")])
     assert "argument --machine: machine file" in capsys.readouterr().err
+
+
+# ------------------------------------------------------------------------------------------- the large forwarder
+LARGE_FILE = PAPER_MACHINE_FILE.with_name("large_forwarder.toml")
+
+
+def test_large_forwarder_is_another_machine_that_builds_everywhere():
+    large = load_machine(LARGE_FILE)
+    s = large.spec
+    assert large.name == "large-forwarder" and large.sha256 != PAPER.sha256
+    assert s.max_reach_m == pytest.approx(9.95) and DEFAULT_SPEC.max_reach_m == pytest.approx(6.42)
+    assert s.log.mass_kg == pytest.approx(354.19, abs=0.01) and s.bunk.inner_half_width_m == 1.40
+    model = mujoco.MjModel.from_xml_string(build_mjcf(s))
+    boom = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "boom")
+    assert model.body_mass[boom] == pytest.approx(420.0)
+    sized = crane_sizing(s)
+    assert (sized["boom_lift"].row.bore_m, sized["boom_lift"].row.rod_m) == (0.11, 0.07)
+    assert (sized["jib_tilt"].row.bore_m, sized["jib_tilt"].row.rod_m) == (0.1, 0.063)
+    assert holding_problems(s) == [] and holding_problems(s, s.log.mass_kg) == []
+    cfg = ExudynModelConfig(contact=ContactConfig(enabled=False))
+    q = _hanging(np.array([0.3, 0.2, -0.1, 0.7, 0.0, 0.0, 0.5, 0.1, 0.1]))
+    ours = ExudynForwarderModel(s, cfg).gravity_torques(q)
+    assert abs(ours[1]) > 2 * abs(ExudynForwarderModel(DEFAULT_SPEC, cfg).gravity_torques(q)[1])
+
+
+def test_paper_tilt_mounts_on_the_large_crane_pass_through_dead_centre(tmp_path):
+    """The first design of the large crane (the paper's tilt pivots with its wider j3 range) is refused."""
+    text = LARGE_FILE.read_text()
+    old = "base_point_m = [3.10, 0.0, 0.65]\nrod_body = \"jib\"\nrod_point_m = [-0.50, 0.0, 0.10]\ndead_length_m = 1.22"
+    assert old in text
+    path = tmp_path / "large.toml"
+    path.write_text(text.replace(old, "base_point_m = [2.20, 0.0, 0.35]\nrod_body = \"jib\"\n"
+                                      "rod_point_m = [-0.25, 0.0, 0.30]\ndead_length_m = 1.18"))
+    assert _refusal(path).startswith("drive jib_tilt cannot hold the crane's own weight: it needs ")
