@@ -171,8 +171,8 @@ def main(argv: list[str] | None = None) -> None:
         except CheckpointError as exc:
             hint = "" if args.checkpoint else " (no shipped policy found; pass --checkpoint)"
             raise CliError(f"{exc}{hint}") from None
-        try:
-            check_machine(checkpoint, machine.identity())
+        try:  # a policy for another observation layout is refused here; evaluate() warns about another machine
+            check_machine(checkpoint, machine.identity(), warn=lambda _: None)
         except CheckpointError as exc:
             raise CliError(str(exc)) from None
     result = evaluate(checkpoint, args.episodes, args.seed, args.device, args, args.num_envs,

@@ -371,8 +371,7 @@ class TrainingRun:
                                                 self.per_iteration, self.log)
             if self.cfg.init_from and resume is None and not self.progress.get("done"):  # fails in seconds
                 validate_checkpoint(self.cfg.init_from)
-                check_machine(self.cfg.init_from, train_machine(self.cfg).identity(),
-                              warn=self.log if self.main_rank else (lambda _: None))
+                check_machine(self.cfg.init_from, train_machine(self.cfg).identity(), warn=self.log)
         return resume
 
     def set_up(self, resume: Path | None) -> None:
