@@ -233,3 +233,13 @@ def test_paper_tilt_mounts_on_the_large_crane_pass_through_dead_centre(tmp_path)
     path.write_text(text.replace(old, "base_point_m = [2.20, 0.0, 0.35]\nrod_body = \"jib\"\n"
                                       "rod_point_m = [-0.25, 0.0, 0.30]\ndead_length_m = 1.18"))
     assert _refusal(path).startswith("drive jib_tilt cannot hold the crane's own weight: it needs ")
+
+
+def test_a_machine_file_may_name_its_fmu_mapping(tmp_path):
+    (tmp_path / "maps").mkdir()
+    (tmp_path / "maps" / "boom.toml").write_text("# an FMU mapping (read by the FMU back-end, not here)\n")
+    m = load_machine(_edited(tmp_path, "[contact]", "[fmu]\nmapping = \"maps/boom.toml\"\n\n[contact]"))
+    assert m.fmu_mapping == tmp_path / "maps" / "boom.toml" and PAPER.fmu_mapping is None
+    assert m.spec == PAPER.spec and m.sha256 != PAPER.sha256
+    missing = _edited(tmp_path, "[contact]", "[fmu]\nmapping = \"maps/none.toml\"\n\n[contact]")
+    assert _refusal(missing) == f"[fmu] mapping 'maps/none.toml': {tmp_path / 'maps' / 'none.toml'} does not exist"

@@ -4,8 +4,11 @@ policy on another observation layout is refused and on another machine warned ab
 
 from __future__ import annotations
 
+import importlib
+import importlib.util
 import json
 import shutil
+import sys
 from pathlib import Path
 
 import pytest
@@ -20,6 +23,7 @@ from policies.config import TrainConfig, TrainControl
 from transfer import finetune
 
 PAPER = load_machine()
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def _other_machine(tmp_path: Path) -> Path:
@@ -90,15 +94,37 @@ def test_finetune_records_the_machine_and_its_checkpoints_carry_it(tmp_path):
     assert meta["forwarder"] == load_machine(args.machine).identity()
 
 
-@pytest.mark.parametrize("parser", [
-    lambda: evaluate.build_parser(),
-    lambda: train_mod.build_parser(),
-    lambda: finetune.build_parser(),
-])
-def test_every_command_defaults_to_the_paper_machine(parser):
-    p = parser()
-    action = next(a for a in p._actions if "--machine" in a.option_strings)
-    assert action.default == cli.PAPER_MACHINE_FILE and action.type is cli.machine_file
+class _Parser(BaseException):
+    """Carries the parser out of a ``main`` (a BaseException: no ``except Exception`` of a command stops it)."""
+
+    def __init__(self, parser) -> None:
+        super().__init__()
+        self.parser = parser
+
+
+def _main(name: str):
+    if name.endswith(".py"):
+        spec = importlib.util.spec_from_file_location("machine_flag_" + Path(name).stem, ROOT / name)
+        module = importlib.util.module_from_spec(spec)
+        sys.modules[spec.name] = module
+        spec.loader.exec_module(module)
+        return module.main
+    return importlib.import_module(name).main
+
+
+@pytest.mark.parametrize("name", ["fidelity.lowfi.mjcf", "fidelity.oracle", "fidelity.exudyn.env", "policies.train",
+                                  "policies.pretrain", "policies.evaluate", "transfer.finetune", "fidelity.crane_fmu",
+                                  "benchmarks/compare_fidelity.py"])
+def test_every_entry_point_takes_the_one_machine_flag(name, monkeypatch):
+    """The first parser each command reads has ``--machine`` with the shared type and the paper file as default."""
+    def hand_back(self, args=None, namespace=None):
+        raise _Parser(self)
+
+    monkeypatch.setattr(cli.ArgumentParser, "parse_known_args", hand_back)
+    with pytest.raises(_Parser) as caught:
+        _main(name)([])
+    (action,) = [a for a in caught.value.parser._actions if "--machine" in a.option_strings]
+    assert action.default == cli.PAPER_MACHINE_FILE and action.type is cli.machine_file and action.metavar == "FILE"
 
 
 def test_evaluate_refuses_a_policy_for_another_layout_before_any_work(tmp_path, capsys):
