@@ -12,6 +12,7 @@ from pathlib import Path
 import torch
 
 from fidelity.files import atomic_output, atomic_write_json
+from fidelity.machine import PAPER_MACHINE_FILE, load_machine
 from fidelity.task import NUM_ACTIONS, OBS_DIM, OBSERVATION_LAYOUT
 from policies.config import PPOConfig
 
@@ -27,7 +28,8 @@ def check_machine(path: Path | str, machine: dict, warn=None) -> None:
     name and content hash) it is about to run on: a checkpoint whose metadata records another observation layout is
     refused (:class:`CheckpointError`); one trained on a machine with another content hash (other geometry, masses,
     drives) is run, with one warning line through ``warn`` (default: stderr). A checkpoint without a machine record
-    (written before checkpoints recorded it) is taken as is."""
+    was written before checkpoints recorded it, when the paper forwarder was the only machine: it counts as trained
+    on that one."""
     path = Path(path)
     meta = read_meta(path)
     layout = meta.get("observation_layout")
@@ -35,7 +37,9 @@ def check_machine(path: Path | str, machine: dict, warn=None) -> None:
         raise CheckpointError(f"checkpoint {path} was made for another observation layout ({len(layout)} entries in "
                               f"{meta_path(path).name}, this task has {len(OBSERVATION_LAYOUT)}); it cannot run here")
     trained = meta.get("forwarder")
-    if isinstance(trained, dict) and trained.get("sha256") != machine["sha256"]:
+    if not isinstance(trained, dict):
+        trained = load_machine(PAPER_MACHINE_FILE).identity()
+    if trained.get("sha256") != machine["sha256"]:
         line = (f"warning: checkpoint {path} was trained on machine {trained.get('name')!r} "
                 f"(sha256 {str(trained.get('sha256'))[:12]}), this run uses {machine['name']!r} "
                 f"(sha256 {machine['sha256'][:12]}): other geometry, masses or drives")

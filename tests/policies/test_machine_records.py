@@ -60,8 +60,12 @@ def test_a_policy_for_another_observation_layout_is_refused(tmp_path):
         check_machine(ck, PAPER.identity(), warn=pytest.fail)
 
 
-def test_a_checkpoint_without_a_machine_record_is_taken_as_is(tmp_path):
-    check_machine(_checkpoint(tmp_path, reward="r1r2+r3"), PAPER.identity(), warn=pytest.fail)
+def test_a_checkpoint_without_a_machine_record_counts_as_the_paper_forwarders(tmp_path):
+    ck = _checkpoint(tmp_path, reward="r1r2+r3")
+    check_machine(ck, PAPER.identity(), warn=pytest.fail)
+    lines: list[str] = []
+    check_machine(ck, load_machine(_other_machine(tmp_path)).identity(), warn=lines.append)
+    assert len(lines) == 1 and "was trained on machine 'paper-forwarder'" in lines[0]
 
 
 def test_training_runs_record_the_machine_by_name_and_content_not_by_place(tmp_path):
