@@ -329,6 +329,33 @@ _CONTACT_KEYS = {"jaw_friction": Key("jaw_friction", sign="nonnegative"),
 _MACHINE_KEYS = {"name": Key("name", _string), "description": Key("description", _string, required=False)}
 _FMU_KEYS = {"mapping": Key("mapping", _string)}
 
+#: What the fixed layout of the crane (docs/machines.md) sets: per table, key → the only value it may have.
+_LAYOUT = {
+    "[cylinders.lift]": {"joint": "j2", "base_body": "pillar", "rod_body": "boom"},
+    "[cylinders.tilt]": {"joint": "j3", "base_body": "boom", "rod_body": "jib"},
+    "[cylinders.telescope]": {"joint": "j4", "base_body": "jib", "rod_body": "extension"},
+    "[rotary_drives.slew]": {"joint": "j1"},
+    "[rotary_drives.rotator]": {"joint": "j7"},
+    "[grapple_linkage]": {"joints": ("j8", "j9")},
+    "[drives.slew]": {"joints": ("j1",)},
+    "[drives.boom_lift]": {"joints": ("j2",)},
+    "[drives.jib_tilt]": {"joints": ("j3",)},
+    "[drives.telescope]": {"joints": ("j4",)},
+    "[drives.rotator]": {"joints": ("j7",)},
+    "[drives.grapple]": {"joints": ("j8", "j9")},
+}
+
+
+def _layout(where: str, values: dict[str, Any]) -> dict[str, Any]:
+    """``values`` of table ``where``, refused where they differ from the crane's fixed layout (:data:`_LAYOUT`)."""
+    for key, want in _LAYOUT.get(where, {}).items():
+        if values[key] != want:
+            shown = list(want) if isinstance(want, tuple) else want
+            got = list(values[key]) if isinstance(values[key], tuple) else values[key]
+            raise MachineError(f"{where} {key} must be {shown!r} (the crane's layout is fixed), got {got!r}")
+    return values
+
+
 #: The tables of a machine file, in the order the docs list them.
 TABLES = ("machine", "geometry", "joints", "links", "cylinders", "rotary_drives", "grapple_linkage", "drives",
           "hydraulic_supply", "bunk", "log", "log_distribution", "contact", "fmu")
@@ -341,7 +368,7 @@ def _drives(data: Any) -> tuple[DriveSpec, ...]:
     drives = []
     for name, kind in FUNCTION_KINDS.items():
         where = f"[drives.{name}]"
-        values = _read_table(where, tables[name], _DRIVE_KEYS)
+        values = _layout(where, _read_table(where, tables[name], _DRIVE_KEYS))
         if values["kind"] != kind:
             raise MachineError(f"{where} kind must be {kind!r} (the {name} function), got {values['kind']!r}")
         t = tables[name]
@@ -367,7 +394,7 @@ def _build(data: dict) -> tuple[str, str, ForwarderSpec, ResetConfig, str | None
     joints, servos = _joints(data["joints"])
     cylinders = _subtables("cylinders", data["cylinders"], tuple(_CYLINDERS))
     rotary = _subtables("rotary_drives", data["rotary_drives"], tuple(_ROTARY))
-    linkage = _read_table("[grapple_linkage]", data["grapple_linkage"], _LINKAGE_KEYS)
+    linkage = _layout("[grapple_linkage]", _read_table("[grapple_linkage]", data["grapple_linkage"], _LINKAGE_KEYS))
     try:
         supply = SupplyConfig(**_read_table("[hydraulic_supply]", data["hydraulic_supply"], _SUPPLY_KEYS))
     except ValueError as exc:
@@ -378,9 +405,11 @@ def _build(data: dict) -> tuple[str, str, ForwarderSpec, ResetConfig, str | None
     kwargs = dict(
         geometry=CraneGeometry(**_read_table("[geometry]", data["geometry"], _geometry_keys())),
         joints=joints, links=_links(data["links"]), servos=servos,
-        **{field: CylinderMount(name=n, **_read_table(f"[cylinders.{n}]", cylinders[n], _CYLINDER_KEYS))
+        **{field: CylinderMount(name=n, **_layout(f"[cylinders.{n}]",
+                                                  _read_table(f"[cylinders.{n}]", cylinders[n], _CYLINDER_KEYS)))
            for n, field in _CYLINDERS.items()},
-        **{field: RotaryDrive(name=n, **_read_table(f"[rotary_drives.{n}]", rotary[n], _ROTARY_KEYS))
+        **{field: RotaryDrive(name=n, **_layout(f"[rotary_drives.{n}]",
+                                                _read_table(f"[rotary_drives.{n}]", rotary[n], _ROTARY_KEYS)))
            for n, field in _ROTARY.items()},
         grapple_drive=LinkageDrive(name="grapple", **linkage),
         drives=_drives(data["drives"]), hydraulic_supply=supply,

@@ -172,6 +172,11 @@ def test_paper_tilt_cylinder_cannot_hold_a_log_at_the_far_jib_down_corner():
      "log start (x 1.5 m, y ±5 m) lies at bearing ±73.3°, outside the slew range"),
     ("load_nm = 45.0e3", "load_nm = 4.0e3", "drive boom_lift cannot hold the crane's own weight: it needs "),
     ("length_m = 4.0", "length_m = 4.5", "log of 4.5 m does not fit in the bunk of 4.40 m"),
+    ('joint = "j2"\nbase_body = "pillar"', 'joint = "j3"\nbase_body = "pillar"',
+     "[cylinders.lift] joint must be 'j2' (the crane's layout is fixed), got 'j3'"),
+    ('joints = ["j2"]', 'joints = ["j2", "j3"]',
+     "[drives.boom_lift] joints must be ['j2'] (the crane's layout is fixed), got ['j2', 'j3']"),
+    ('rod_body = "boom"', 'rod_body = "jib"', "[cylinders.lift] rod_body must be 'boom'"),
 ])
 def test_a_bad_machine_file_is_refused_with_one_line(tmp_path, old, new, message):
     assert message in _refusal(_edited(tmp_path, old, new))
