@@ -52,12 +52,13 @@ def drive_requirement(spec: ForwarderSpec, name: str) -> DriveRequirement:
     joint_range = j.upper - j.lower
     common = {"name": d.name, "joint": "+".join(d.joints), "kind": d.kind, "load": d.load,
               "speed": spec.servo(j.name).speed, "joint_range": joint_range, "min_bore_m": d.min_bore_m,
-              "load_holding_a": d.load_holding_a, "hose_volume_m3": d.hose_volume_m3}
+              "load_holding_a": d.load_holding_a, "hose_volume_m3": d.hose_volume_m3,
+              "rated_flow_m3_s": d.rated_flow_m3_s}
     if d.kind == "motor":
         rotary = [r for r in (spec.slew_drive, spec.rotator_drive) if r.joint == j.name]
         if len(rotary) != 1:
             raise DriveSpecError(f"drive {name}: no rotary drive (gear ratio) on joint {j.name}")
-        return DriveRequirement(**common, gear_ratio=rotary[0].gear_ratio)
+        return DriveRequirement(**common, gear_ratio=rotary[0].gear_ratio, displacement_cm3_rev=d.displacement_cm3_rev)
     if d.joints == spec.grapple_drive.joints:
         factor = float(len(d.joints))
         lever = spec.grapple_drive.lever_m
@@ -65,7 +66,8 @@ def drive_requirement(spec: ForwarderSpec, name: str) -> DriveRequirement:
         stroke = travel if d.stroke_m is None else d.stroke_m
         if stroke < travel - 1e-12:
             raise DriveSpecError(f"drive {name}: stroke {stroke} m is shorter than the linkage's travel {travel:.6g} m")
-        return DriveRequirement(**common, lever_m=lever, stroke_rate_factor=factor, stroke_m=stroke)
+        return DriveRequirement(**common, lever_m=lever, stroke_rate_factor=factor, stroke_m=stroke, bore_m=d.bore_m,
+                                rod_m=d.rod_m)
     mount = _mount(spec, j.name)
     if mount is None:
         raise DriveSpecError(f"drive {name}: no cylinder mount on joint {j.name}")
@@ -74,7 +76,7 @@ def drive_requirement(spec: ForwarderSpec, name: str) -> DriveRequirement:
     if max(lengths) - min(lengths) > stroke:
         raise DriveSpecError(f"drive {name}: stroke {stroke} m is shorter than the mount's length change "
                              f"{max(lengths) - min(lengths):.4g} m over the range of {j.name}")
-    return DriveRequirement(**common, lever_m=d.sizing_lever_m, stroke_m=stroke)
+    return DriveRequirement(**common, lever_m=d.sizing_lever_m, stroke_m=stroke, bore_m=d.bore_m, rod_m=d.rod_m)
 
 
 def drive_requirements(spec: ForwarderSpec) -> tuple[DriveRequirement, ...]:

@@ -305,6 +305,10 @@ _DRIVE_KEYS = {"joints": Key("joints", _strings), "kind": Key("kind", _string),
                "min_bore_m": Key("min_bore_m", required=False, sign="nonnegative"),
                "load_holding_a": Key("load_holding_a", _boolean, required=False),
                "hose_volume_m3": Key("hose_volume_m3", required=False, sign="positive"),
+               "bore_m": Key("bore_m", required=False, sign="positive"),
+               "rod_m": Key("rod_m", required=False, sign="positive"),
+               "displacement_cm3_rev": Key("displacement_cm3_rev", required=False, sign="positive"),
+               "rated_flow_l_min": Key("rated_flow_m3_s", _l_min, required=False, sign="positive"),
                "note": Key("note", _string, required=False)}
 _SUPPLY_KEYS = {"system_pressure_pa": Key("system_pressure_pa", sign="positive"),
                 "relief_pressure_pa": Key("relief_pressure_pa", sign="positive"),
@@ -379,6 +383,12 @@ def _drives(data: Any) -> tuple[DriveSpec, ...]:
             raise MachineError(f"{where} {other} given, {what}: use {want}")
         if want not in t:
             raise MachineError(f"{where}: missing key {want!r} (the worst-case static load)")
+        sizes = ("bore_m", "rod_m") if kind == "cylinder" else ("displacement_cm3_rev",)
+        wrong = [k for k in ("bore_m", "rod_m", "displacement_cm3_rev") if k in t and k not in sizes]
+        if wrong:
+            raise MachineError(f"{where} {wrong[0]} does not apply to a {kind} (its sizes: {', '.join(sizes)})")
+        if "rod_m" in t and "bore_m" not in t:
+            raise MachineError(f"{where} rod_m needs bore_m (a given cylinder)")
         drives.append(DriveSpec(name=name, **values))
     return tuple(drives)
 

@@ -164,6 +164,9 @@ class DriveSpec:
         min_bore_m: smallest bore allowed, m (telescope: buckling of the long rod).
         load_holding_a: load-holding valve on the A side.
         hose_volume_m3: hose volume of each chamber side, m³.
+        bore_m, rod_m, displacement_cm3_rev, rated_flow_m3_s: sizing overrides: the machine's own cylinder (m), motor
+            (cm³/rev) or valve rated flow (m³/s) instead of the sized ones (None: sized,
+            :class:`hydraulics.sizing.DriveRequirement`).
         note: where the numbers come from.
     """
 
@@ -176,6 +179,10 @@ class DriveSpec:
     min_bore_m: float = 0.0
     load_holding_a: bool = False
     hose_volume_m3: float = 2.0e-4
+    bore_m: float | None = None
+    rod_m: float | None = None
+    displacement_cm3_rev: float | None = None
+    rated_flow_m3_s: float | None = None
     note: str = ""
 
 

@@ -55,6 +55,11 @@ class DriveRequirement:
         min_bore_m: smallest bore allowed, m.
         load_holding_a: load-holding valve on the A side.
         hose_volume_m3: hose volume of each chamber side, m³.
+        bore_m, rod_m: a given cylinder (the machine's own) instead of the smallest standard bore that holds the load
+            (rod: the standard rod nearest 0.63·bore when only the bore is given); it must still hold the load at
+            ≤ 80 % of system pressure.
+        displacement_cm3_rev: a given motor displacement, cm³/rev (the same condition).
+        rated_flow_m3_s: a given valve rated flow, m³/s, instead of the flow that gives ``speed`` at full command.
     """
 
     name: str
@@ -70,6 +75,10 @@ class DriveRequirement:
     min_bore_m: float = 0.0
     load_holding_a: bool = False
     hose_volume_m3: float = 2.0e-4
+    bore_m: float | None = None
+    rod_m: float | None = None
+    displacement_cm3_rev: float | None = None
+    rated_flow_m3_s: float | None = None
 
 
 @dataclass(frozen=True)
@@ -107,35 +116,50 @@ def _nearest_rod(bore: float) -> float:
 
 def size_drive(req: DriveRequirement, supply: SupplyConfig,
                mechanical_efficiency: float = MECHANICAL_EFFICIENCY) -> SizingRow:
-    """Size one drive against ``req`` on ``supply`` (see module docstring); ValueError when no standard size
-    holds the load."""
+    """Size one drive against ``req`` on ``supply`` (see module docstring; a size or flow the requirement gives is
+    taken as given); ValueError when no standard size, or the given one, holds the load."""
     p_allow = PRESSURE_UTILISATION_LIMIT * supply.system_pressure_pa
     pt = supply.tank_pressure_pa
     if req.kind == "cylinder":
         force = req.load / req.lever_m if req.lever_m else req.load
-        for bore in ISO3320_BORES_M:
-            if bore < req.min_bore_m - 1e-12:
+        if req.rod_m is not None and req.bore_m is None:
+            raise ValueError(f"{req.name}: a given rod needs a given bore")
+        for bore in (req.bore_m,) if req.bore_m is not None else ISO3320_BORES_M:
+            if bore < req.min_bore_m - 1e-12 and req.bore_m is None:
                 continue
-            rod = _nearest_rod(bore)
+            rod = req.rod_m if req.rod_m is not None else _nearest_rod(bore)
+            if not 0 < rod < bore:
+                raise ValueError(f"{req.name}: rod {rod} m must be thinner than the bore {bore} m")
             aa = math.pi / 4 * bore**2
             ab = math.pi / 4 * (bore**2 - rod**2)
             p = (force + pt * ab) / aa
             if p <= p_allow:
                 break
         else:
+            if req.bore_m is not None:
+                raise ValueError(f"{req.name}: the given bore {bore * 1e3:.4g} mm needs {p / 1e6:.3g} MPa for "
+                                 f"{force / 1e3:.4g} kN, above the {p_allow / 1e6:.3g} MPa allowed")
             raise ValueError(f"{req.name}: no ISO 3320 bore holds {force:.4g} N at {p_allow:.4g} Pa")
         v = req.speed * (req.lever_m * req.stroke_rate_factor if req.lever_m else 1.0)
+        if req.rated_flow_m3_s is not None:
+            v = req.rated_flow_m3_s / aa
         return SizingRow(req.name, req.joint, req.kind, force, bore, rod, None, 1.0, req.stroke_m, p,
                          p / supply.system_pressure_pa, v, aa * v, req.speed)
     if req.kind == "motor":
-        for disp in MOTOR_DISPLACEMENTS_CM3_REV:
+        given = req.displacement_cm3_rev is not None
+        for disp in (req.displacement_cm3_rev,) if given else MOTOR_DISPLACEMENTS_CM3_REV:
             d = disp * 1e-6 / (2 * math.pi)
             p = req.load / (req.gear_ratio * mechanical_efficiency * d) + pt
             if p <= p_allow:
                 break
         else:
+            if given:
+                raise ValueError(f"{req.name}: the given motor of {disp:g} cm³/rev needs {p / 1e6:.3g} MPa for "
+                                 f"{req.load / 1e3:.4g} kN·m, above the {p_allow / 1e6:.3g} MPa allowed")
             raise ValueError(f"{req.name}: no motor displacement holds {req.load:.4g} N·m")
         wm = req.gear_ratio * req.speed
+        if req.rated_flow_m3_s is not None:
+            wm = req.rated_flow_m3_s / d
         return SizingRow(req.name, req.joint, req.kind, req.load, None, None, disp, req.gear_ratio, None, p,
                          p / supply.system_pressure_pa, wm, d * wm, req.speed)
     raise ValueError(f"{req.name}: unknown actuator kind {req.kind!r}")

@@ -248,3 +248,39 @@ def test_a_machine_file_may_name_its_fmu_mapping(tmp_path):
     assert m.spec == PAPER.spec and m.sha256 != PAPER.sha256
     missing = _edited(tmp_path, "[contact]", "[fmu]\nmapping = \"maps/none.toml\"\n\n[contact]")
     assert _refusal(missing) == f"[fmu] mapping 'maps/none.toml': {tmp_path / 'maps' / 'none.toml'} does not exist"
+
+
+def test_sizing_overrides_take_the_machines_own_cylinder_motor_and_valve(tmp_path):
+    path = _edited(tmp_path, "stroke_m = 0.68\n", "stroke_m = 0.68\nbore_m = 0.125\n")
+    path.write_text(path.read_text().replace("stroke_m = 0.40\n", "stroke_m = 0.40\nrated_flow_l_min = 30.0\n")
+                    .replace('kind = "motor"\nload_nm = 12.0e3', 'kind = "motor"\nload_nm = 12.0e3\n'
+                             'displacement_cm3_rev = 500'))
+    m = load_machine(path)
+    rows = {n: s.row for n, s in crane_sizing(m.spec).items()}
+    paper = {n: s.row for n, s in crane_sizing(DEFAULT_SPEC).items()}
+    lift = rows["boom_lift"]
+    assert (lift.bore_m, lift.rod_m) == (0.125, 0.08) and paper["boom_lift"].bore_m == 0.08
+    area = math.pi / 4 * 0.125**2
+    assert lift.static_pressure_pa == pytest.approx((90e3 + 1e5 * (area - math.pi / 4 * 0.08**2)) / area)
+    assert lift.rated_flow_m3_s == pytest.approx(area * 0.5 * 20 * math.pi / 180)  # the joint speed at 0.5 m
+    tilt = rows["jib_tilt"]
+    assert tilt.rated_flow_m3_s == pytest.approx(30.0 / 60000) and tilt.bore_m == paper["jib_tilt"].bore_m
+    assert tilt.actuator_speed == pytest.approx(30.0 / 60000 / (math.pi / 4 * tilt.bore_m**2))
+    assert rows["slew"].displacement_cm3_rev == 500 and paper["slew"].displacement_cm3_rev == 400
+    for name in ("telescope", "rotator", "grapple"):
+        assert rows[name] == paper[name]
+
+
+@pytest.mark.parametrize("old, new, message", [
+    ("stroke_m = 0.68\n", "stroke_m = 0.68\nbore_m = 0.063\n",
+     "boom_lift: the given bore 63 mm needs 28.9 MPa for 90 kN, above the 19.2 MPa allowed"),
+    ("stroke_m = 0.68\n", "stroke_m = 0.68\nrod_m = 0.05\n", "[drives.boom_lift] rod_m needs bore_m"),
+    ("stroke_m = 0.68\n", "stroke_m = 0.68\nbore_m = 0.1\nrod_m = 0.12\n",
+     "boom_lift: rod 0.12 m must be thinner than the bore 0.1 m"),
+    ('kind = "motor"\nload_nm = 12.0e3', 'kind = "motor"\nload_nm = 12.0e3\nbore_m = 0.1',
+     "[drives.slew] bore_m does not apply to a motor (its sizes: displacement_cm3_rev)"),
+    ('kind = "motor"\nload_nm = 12.0e3', 'kind = "motor"\nload_nm = 12.0e3\ndisplacement_cm3_rev = 100',
+     "slew: the given motor of 100 cm³/rev needs 68.4 MPa for 12 kN·m, above the 19.2 MPa allowed"),
+])
+def test_a_sizing_override_that_does_not_hold_the_load_is_refused(tmp_path, old, new, message):
+    assert message in _refusal(_edited(tmp_path, old, new))
