@@ -361,7 +361,7 @@ def write_report(args, task, meta: dict, checkpoint: Path, progress: dict) -> di
                       not getattr(args, "no_progress", False)) as bar:
         plots = {"success_vs_iteration": success_curve(out, before, after, progress["iterations_done"], per_it,
                                                        dagger, best_at).name}
-        pp = pressure_plot(out)
+        pp = pressure_plot(out, crane_supply(load_machine(args.machine).spec).relief_pressure_pa)
         plots["pressure_traces"] = pp.name if pp else None
         bar.update(2)
         try:
