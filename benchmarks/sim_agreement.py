@@ -490,7 +490,7 @@ def build_parser() -> cli.ArgumentParser:
     p.add_argument("--workers", type=cli.positive_int, default=2, help="Exudyn worker processes of the oracle run")
     p.add_argument("--exudyn-fine-step-ms", type=cli.nonnegative_float, default=1.0,
                    help="Exudyn step of the step-error runs (ms; 0: none)")
-    p.add_argument("--mjwarp-fine-case", type=drive_case, default=drive_case("12:20:0.125"),
+    p.add_argument("--mjwarp-fine-case", type=drive_case, default="12:20:0.125",
                    metavar="MECH:CIRCUIT:SUB_MS",
                    help="mujoco-warp sub-stepping of the step-error runs: MuJoCo steps per physics step, circuit "
                         "steps per MuJoCo step, pressure sub-step in ms (none: no such runs)")
