@@ -27,16 +27,16 @@ from pathlib import Path
 
 import torch
 
-from fidelity import cli
 from fidelity.episodes import run_episodes
 from fidelity.exudyn.actuation import ActuationConfig, ActuationError, check_actuation
 from fidelity.exudyn.env import ExudynVecEnv, make_sim_config
-from fidelity.files import atomic_output, atomic_write_json, atomic_write_text
-from fidelity.host import provenance
 from fidelity.lowfi.env import make_env as make_lowfi
-from fidelity.machine import load_machine, machine_from_args
+from fidelity.machine import add_machine, load_machine, machine_from_args
 from fidelity.task import TaskConfig, wilson_interval
 from hydraulics.fmu import FmuError
+from infra import cli
+from infra.files import atomic_output, atomic_write_json, atomic_write_text
+from infra.host import provenance
 from policies.checkpoint import CheckpointError, check_machine, validate_checkpoint
 from policies.evaluate import SHIPPED, load_policy
 from transfer.evaluation import path_rmse
@@ -87,7 +87,7 @@ def build_parser() -> cli.ArgumentParser:
     p.add_argument("--json", type=Path, default=ROOT / "out" / "compare_fidelity.json",
                    help="result JSON; the .md table and .png plot are written beside it")
     p.add_argument("--force", action="store_true", help="overwrite an existing --json result (and its .md/.png)")
-    cli.add_machine(p)
+    add_machine(p)
     return p
 
 

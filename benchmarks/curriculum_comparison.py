@@ -24,10 +24,10 @@ from pathlib import Path
 import numpy as np
 from scipy import stats
 
-from fidelity import cli
-from fidelity.files import atomic_output, atomic_write_json, atomic_write_text
-from fidelity.host import provenance
 from fidelity.task import REWARD_STAGES, REWARD_VARIANTS
+from infra import cli
+from infra.files import atomic_output, atomic_write_json, atomic_write_text
+from infra.host import provenance
 from policies.logging import column_mean, metric_rows
 from policies.sweep import RunSpec, evaluate_best, read_progress, run_side_by_side
 
@@ -176,7 +176,7 @@ def _run_metrics(runs: Path, row: dict) -> Path:
 
 
 def check_arguments(args) -> list[dict]:
-    """Refuse bad input before any training (:class:`fidelity.cli.CliError`); returns the ``--merge`` result files
+    """Refuse bad input before any training (:class:`infra.cli.CliError`); returns the ``--merge`` result files
     read (empty without ``--merge``)."""
     unknown = [c for c in args.configs if c not in REWARD_STAGES]
     if unknown:

@@ -16,11 +16,11 @@ import json
 import math
 from pathlib import Path
 
-from fidelity import cli
-from fidelity.cli import ArgumentParser, positive_float, refuse_unwritable_file, refusing
-from fidelity.files import atomic_write_text
-from fidelity.host import made_by
 from hydraulics.components import EndStopConfig, end_stop_force
+from infra import cli
+from infra.cli import ArgumentParser, positive_float, refuse_unwritable_file, refusing
+from infra.files import atomic_write_text
+from infra.host import made_by
 
 GRAVITY_M_S2 = 9.81
 

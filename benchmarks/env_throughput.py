@@ -18,11 +18,11 @@ from pathlib import Path
 
 import torch
 
-from fidelity import cli
-from fidelity.files import atomic_write_json
-from fidelity.host import machine_info, made_by
 from fidelity.lowfi.env import make_env
 from fidelity.task import OBS_DIM
+from infra import cli
+from infra.files import atomic_write_json
+from infra.host import machine_info, made_by
 
 ROOT = Path(__file__).resolve().parents[1]  # the checkout (default paths)
 

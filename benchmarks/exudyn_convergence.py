@@ -43,8 +43,15 @@ from pathlib import Path
 import numpy as np
 from scipy.optimize import curve_fit
 
-from fidelity import cli
-from fidelity.cli import (
+from fidelity.crane_drives import FUNCTIONS
+from fidelity.episodes import SOLVER_FAILURE, run_episodes
+from fidelity.exudyn.env import ExudynVecEnv, make_sim_config
+from fidelity.exudyn.sim import ExudynSimConfig, ExudynWorld
+from fidelity.oracle import Oracle, OracleActor
+from fidelity.spec import BOOM_ELEVATION_AT_ZERO_RAD, DEFAULT_SPEC, JIB_ANGLE_AT_ZERO_RAD
+from fidelity.task import TaskConfig, wilson_interval
+from infra import cli
+from infra.cli import (
     ArgumentParser,
     fail,
     float_in,
@@ -54,15 +61,8 @@ from fidelity.cli import (
     refuse_unwritable_dir,
     refusing,
 )
-from fidelity.crane_drives import FUNCTIONS
-from fidelity.episodes import SOLVER_FAILURE, run_episodes
-from fidelity.exudyn.env import ExudynVecEnv, make_sim_config
-from fidelity.exudyn.sim import ExudynSimConfig, ExudynWorld
-from fidelity.files import atomic_write_json, atomic_write_text
-from fidelity.host import machine_info, provenance
-from fidelity.oracle import Oracle, OracleActor
-from fidelity.spec import BOOM_ELEVATION_AT_ZERO_RAD, DEFAULT_SPEC, JIB_ANGLE_AT_ZERO_RAD
-from fidelity.task import TaskConfig, wilson_interval
+from infra.files import atomic_write_json, atomic_write_text
+from infra.host import machine_info, provenance
 
 ROOT = Path(__file__).resolve().parents[1]
 CHATTER_JOINTS = {"j2": 1, "j4": 3, "j7": 6, "j8": 7}

@@ -30,8 +30,13 @@ from pathlib import Path
 
 import numpy as np
 
-from fidelity import cli
-from fidelity.cli import (
+from fidelity.exudyn.actuation import ACTIVE_INDEX
+from fidelity.exudyn.env import make_sim_config
+from fidelity.exudyn.sim import HOT_PATHS, ExudynWorld
+from fidelity.spec import BOOM_ELEVATION_AT_ZERO_RAD, DEFAULT_SPEC, JIB_ANGLE_AT_ZERO_RAD
+from fidelity.task import TaskConfig
+from infra import cli
+from infra.cli import (
     ArgumentParser,
     CliError,
     positive_float,
@@ -40,13 +45,8 @@ from fidelity.cli import (
     refuse_step,
     refusing,
 )
-from fidelity.exudyn.actuation import ACTIVE_INDEX
-from fidelity.exudyn.env import make_sim_config
-from fidelity.exudyn.sim import HOT_PATHS, ExudynWorld
-from fidelity.files import atomic_write_json
-from fidelity.host import provenance
-from fidelity.spec import BOOM_ELEVATION_AT_ZERO_RAD, DEFAULT_SPEC, JIB_ANGLE_AT_ZERO_RAD
-from fidelity.task import TaskConfig
+from infra.files import atomic_write_json
+from infra.host import provenance
 
 ROOT = Path(__file__).resolve().parents[1]  # the checkout (default paths)
 BACKENDS = ("ideal", "hydraulic", "fmu")

@@ -30,16 +30,16 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from fidelity import cli
 from fidelity.exudyn.actuation import ActuationConfig, ActuationError, check_actuation
 from fidelity.exudyn.env import ExudynVecEnv, make_sim_config
-from fidelity.files import atomic_write_json, atomic_write_text
-from fidelity.host import provenance
 from fidelity.oracle import Oracle
 from fidelity.task import TaskConfig, wilson_interval
 from hydraulics._core.binding import LIBRARY as CORE_LIBRARY
 from hydraulics.fmu import FmuError
 from hydraulics.fmus.build import circuit_guid, guid
+from infra import cli
+from infra.files import atomic_write_json, atomic_write_text
+from infra.host import provenance
 
 ROOT = Path(__file__).resolve().parents[1]
 BACKENDS = ("hydraulic", "fmu")

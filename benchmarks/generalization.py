@@ -10,9 +10,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from fidelity import cli
-from fidelity.files import atomic_write_json, atomic_write_text
-from fidelity.host import provenance
+from infra import cli
+from infra.files import atomic_write_json, atomic_write_text
+from infra.host import provenance
 from policies import evaluate as ev
 from policies.checkpoint import CheckpointError
 

@@ -32,15 +32,15 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from fidelity import cli
 from fidelity.env import Randomization
 from fidelity.exudyn.actuation import FUNCTIONS
 from fidelity.exudyn.env import ExudynVecEnv, make_sim_config
-from fidelity.files import atomic_write_json, atomic_write_text
-from fidelity.host import provenance
 from fidelity.lowfi.env import make_env
 from fidelity.spec import ACTIVE_JOINT_NAMES
 from fidelity.task import FAILURE_REASONS, TaskConfig
+from infra import cli
+from infra.files import atomic_write_json, atomic_write_text
+from infra.host import provenance
 from policies.checkpoint import CheckpointError, validate_checkpoint
 from policies.evaluate import SHIPPED, load_policy
 

@@ -48,14 +48,14 @@ import exudyn as exu
 import exudyn.utilities as eu
 import numpy as np
 
-from fidelity import cli
 from fidelity.crane_drives import crane_sizing
-from fidelity.files import atomic_output, atomic_write_json
-from fidelity.host import made_by
 from fidelity.kinematics import cylinder_length_m
 from fidelity.spec import BOOM_ELEVATION_AT_ZERO_RAD, DEFAULT_SPEC, ForwarderSpec
 from hydraulics import CylinderConfig, ModelCylinderActuator, SupplyConfig
 from hydraulics.components import EndStopConfig, FrictionConfig
+from infra import cli
+from infra.files import atomic_output, atomic_write_json
+from infra.host import made_by
 
 REPO = pathlib.Path(__file__).resolve().parents[1]  # the checkout (default paths)
 GRAVITY_M_S2 = 9.81

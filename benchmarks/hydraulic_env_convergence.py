@@ -33,14 +33,14 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from fidelity import cli
-from fidelity.cli import ArgumentParser, CliError, positive_float, refuse_missing_cuda, refuse_unwritable_file, refusing
-from fidelity.files import atomic_write_json
-from fidelity.host import provenance
 from fidelity.lowfi.hydraulics.crane import FUNCTIONS, HydraulicDriveConfig
 from fidelity.lowfi.mjwarp import MjWarpSim
 from fidelity.spec import BOOM_ELEVATION_AT_ZERO_RAD, DEFAULT_SPEC, JIB_ANGLE_AT_ZERO_RAD
 from fidelity.task import TaskConfig
+from infra import cli
+from infra.cli import ArgumentParser, CliError, positive_float, refuse_missing_cuda, refuse_unwritable_file, refusing
+from infra.files import atomic_write_json
+from infra.host import provenance
 
 ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_CASES = ("1:30:1", "1:60:0.5", "1:120:0.25", "2:10:1", "2:15:1", "2:20:1", "2:20:0.5", "2:30:0.5",

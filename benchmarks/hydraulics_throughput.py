@@ -25,16 +25,16 @@ import time
 
 import numpy as np
 
-from fidelity import cli
 from fidelity.crane_drives import crane_model_circuit
 from fidelity.exudyn.actuation import ActuationConfig, HydraulicActuation
 from fidelity.exudyn.model import ExudynForwarderModel, joint_frames
-from fidelity.files import atomic_write_json
-from fidelity.host import made_by
 from fidelity.spec import ACTIVE_JOINT_NAMES, DEFAULT_SPEC, JOINT_NAMES
 from hydraulics import CylinderConfig, ModelCylinderActuator, SupplyConfig, ValveConfig
 from hydraulics.fmu import FmuActuator, reference_cylinder_parameters
 from hydraulics.fmus.build import build_fmu
+from infra import cli
+from infra.files import atomic_write_json
+from infra.host import made_by
 
 REPO = pathlib.Path(__file__).resolve().parents[1]  # the checkout (default paths)
 

@@ -20,11 +20,11 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from fidelity import cli
-from fidelity.cli import CliError
-from fidelity.files import atomic_output, atomic_write_json
-from fidelity.host import emit_json, provenance
 from fidelity.task import REWARD_STAGES, REWARD_VARIANTS
+from infra import cli
+from infra.cli import CliError
+from infra.files import atomic_output, atomic_write_json
+from infra.host import emit_json, provenance
 from policies.sweep import RunSpec, curve, evaluate_best, first_reaching, read_progress, run_side_by_side
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -37,10 +37,10 @@ from pathlib import Path
 
 import torch
 
-from fidelity import cli
-from fidelity.files import atomic_write_json
-from fidelity.host import machine_info, provenance
 from fidelity.task import TaskConfig
+from infra import cli
+from infra.files import atomic_write_json
+from infra.host import machine_info, provenance
 from policies.config import PPOConfig
 from policies.distributed import DistributedOnPolicyRunner, seed_everything, use_sync_free_logger
 from policies.envs import RewardScaledEnv, make_training_env

@@ -47,12 +47,9 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from fidelity import cli
 from fidelity.episodes import RELIEF_BAND_PA, run_episodes
 from fidelity.exudyn.env import ExudynVecEnv, make_sim_config
 from fidelity.exudyn.sim import ExudynVecSim
-from fidelity.files import atomic_write_json
-from fidelity.host import provenance
 from fidelity.lowfi import mjcf
 from fidelity.lowfi.env import make_env as make_lowfi
 from fidelity.lowfi.hydraulics.crane import HydraulicDriveConfig
@@ -60,6 +57,9 @@ from fidelity.lowfi.mjwarp import MjWarpSim
 from fidelity.oracle import PHASES, CraneIK, Oracle, OracleActor
 from fidelity.spec import BOOM_ELEVATION_AT_ZERO_RAD, DEFAULT_SPEC, JIB_ANGLE_AT_ZERO_RAD
 from fidelity.task import TaskConfig
+from infra import cli
+from infra.files import atomic_write_json
+from infra.host import provenance
 from transfer.evaluation import path_rmse
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -7,7 +7,7 @@ Usage::
     python -m fidelity.crane_fmu build-circuit [--out DIR] [--fmi-version 3] [--force]       # the circuit FMU
     python -m fidelity.crane_fmu sizing                                                      # the sizing table
 
-Each takes ``--machine FILE`` (:func:`fidelity.cli.add_machine`): the drives are those of that machine file's
+Each takes ``--machine FILE`` (:func:`infra.add_machine`): the drives are those of that machine file's
 crane (default: the shipped paper forwarder).
 
 ``check``: every FMU of the mapping beside the model actuator of its function (:mod:`hydraulics.fmu.check`; exit
@@ -20,16 +20,16 @@ from __future__ import annotations
 
 import sys
 
-from fidelity import cli
 from fidelity.crane_drives import (
     crane_model_circuit,
     crane_sizing,
     crane_sizing_table,
     crane_supply,
 )
-from fidelity.machine import machine_from_args
+from fidelity.machine import add_machine, machine_from_args
 from hydraulics.fmu import check
 from hydraulics.fmus import build
+from infra import cli
 
 PROG = "python -m fidelity.crane_fmu"
 
@@ -39,7 +39,7 @@ def main(argv: list[str] | None = None) -> int:
     line."""
     argv = sys.argv[1:] if argv is None else list(argv)
     machine_flag = cli.ArgumentParser(prog=PROG, add_help=False)
-    cli.add_machine(machine_flag)
+    add_machine(machine_flag)
     known, argv = machine_flag.parse_known_args(argv)
     spec = machine_from_args(known).spec
     if argv[:1] == ["build-circuit"]:

@@ -18,6 +18,7 @@ exactly ``ForwarderSpec()``. The file format is documented in ``docs/machines.md
 
 from __future__ import annotations
 
+import argparse
 import hashlib
 import itertools
 import json
@@ -30,7 +31,6 @@ from typing import Any
 
 import numpy as np
 
-from fidelity import cli
 from fidelity.crane_drives import DriveSpecError, crane_sizing
 from fidelity.kinematics import CylinderKinematics, gravity_torques, joint_frames
 from fidelity.spec import (
@@ -56,12 +56,14 @@ from fidelity.spec import (
 from fidelity.task import ResetConfig, TaskConfig
 from hydraulics.components import SupplyConfig
 from hydraulics.crane_functions import FUNCTION_KINDS
+from infra import cli
 
-__all__ = ["MachineError", "Machine", "PAPER_MACHINE_FILE", "load_machine", "machine_from_args", "reach_problems",
+__all__ = ["MachineError", "Machine", "PAPER_MACHINE_FILE", "add_machine", "load_machine", "machine_file",
+           "machine_from_args", "reach_problems",
            "holding_problems", "LINK_NAMES", "GRAVITY_M_S2"]
 
 #: The shipped paper forwarder.
-PAPER_MACHINE_FILE = cli.PAPER_MACHINE_FILE
+PAPER_MACHINE_FILE = Path(__file__).resolve().parent / "machines" / "paper_forwarder.toml"
 #: The links a machine file describes, in spec order.
 LINK_NAMES = ("base", "pillar", "boom", "jib", "extension", "hook", "rotator", "grapple", "jaw_left", "jaw_right")
 #: Gravity of the holding check, m/s² (world z up).
@@ -558,7 +560,25 @@ def load_machine(path: Path | str = PAPER_MACHINE_FILE) -> Machine:
 
 
 def machine_from_args(args: Any) -> Machine:
-    """The machine of a parsed command line's ``--machine`` (:func:`fidelity.cli.add_machine`); a bad file ends the
+    """The machine of a parsed command line's ``--machine`` (:func:`infra.add_machine`); a bad file ends the
     command with one line ``error: ...`` (exit code 2)."""
     with cli.refusing(MachineError):
         return load_machine(args.machine)
+
+
+# ------------------------------------------------------------------------------------------- the --machine flag
+def machine_file(text: str) -> Path:
+    """argparse type of ``--machine``: a machine file that exists (its content is checked when it is loaded,
+    :func:`fidelity.machine.machine_from_args`)."""
+    path = Path(text)
+    if not path.is_file():
+        raise argparse.ArgumentTypeError(f"machine file {text!r} does not exist" if not path.exists()
+                                         else f"{text!r} is not a file")
+    return path
+
+
+def add_machine(parser: argparse.ArgumentParser) -> None:
+    """``--machine FILE``: the machine file (TOML, ``docs/machines.md``) the command builds its crane from; the
+    shipped paper forwarder by default. Read it with :func:`fidelity.machine.machine_from_args`."""
+    parser.add_argument("--machine", type=machine_file, default=PAPER_MACHINE_FILE, metavar="FILE",
+                        help="machine file (TOML) describing the crane, bunk and log; see docs/machines.md")

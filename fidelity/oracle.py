@@ -24,13 +24,13 @@ from pathlib import Path
 
 import torch
 
-from fidelity import cli
 from fidelity.env import Randomization
 from fidelity.episodes import run_episodes
-from fidelity.host import emit_json, provenance
-from fidelity.machine import Machine, load_machine, machine_from_args
+from fidelity.machine import Machine, add_machine, load_machine, machine_from_args
 from fidelity.spec import BOOM_ELEVATION_AT_ZERO_RAD, DEFAULT_SPEC, JIB_ANGLE_AT_ZERO_RAD, ForwarderSpec
 from fidelity.task import SimState, TaskConfig
+from infra import cli
+from infra.host import emit_json, provenance
 
 APPROACH, DESCEND, CLOSE, LIFT, CARRY, LOWER, OPEN, RETRACT = range(8)
 PHASES = ("approach", "descend", "close", "lift", "carry", "lower", "open", "retract")
@@ -346,7 +346,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--memoryless", action="store_true", help="phase inferred from the state (DAgger expert)")
     parser.add_argument("--log-radius-scale", type=cli.float_in(0.2, 3.0), default=1.0,
                         help="log radius × this (generalization rows)")
-    cli.add_machine(parser)
+    add_machine(parser)
     cli.add_verbose(parser)
     args = parser.parse_args(argv)
     machine = machine_from_args(args)

@@ -20,9 +20,9 @@ from pathlib import Path
 
 import torch
 
-from fidelity.files import atomic_output
 from fidelity.oracle import Oracle
 from fidelity.task import TaskError
+from infra.files import atomic_output
 
 
 @dataclass

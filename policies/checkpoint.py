@@ -11,9 +11,9 @@ from pathlib import Path
 
 import torch
 
-from fidelity.files import atomic_output, atomic_write_json
 from fidelity.machine import PAPER_MACHINE_FILE, load_machine
 from fidelity.task import NUM_ACTIONS, OBS_DIM, OBSERVATION_LAYOUT
+from infra.files import atomic_output, atomic_write_json
 from policies.config import PPOConfig
 
 REQUIRED_KEYS = ("actor_state_dict", "critic_state_dict")

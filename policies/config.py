@@ -9,7 +9,7 @@ gradient-norm clip); this does not change the optimal policy.
 
 :class:`TrainConfig` holds the settings of a ``policies.train`` run that shape its result (stored with the run, and
 a resume must repeat them), :class:`TrainControl` those that only say where it is written and when it pauses; the
-command line of ``policies.train`` is made from their fields (:func:`fidelity.cli.add_options`).
+command line of ``policies.train`` is made from their fields (:func:`infra.cli.add_options`).
 """
 
 from __future__ import annotations
@@ -17,8 +17,9 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
-from fidelity import cli
+from fidelity.machine import PAPER_MACHINE_FILE, machine_file
 from fidelity.task import REWARD_STAGES, REWARD_VARIANTS
+from infra import cli
 
 
 @dataclass
@@ -124,7 +125,7 @@ class TrainConfig:
     """with --start-state-episodes: share of the episodes restarted from a recorded state"""
     start_state_phase: str = cli.option("grasp", choices=("grasp", "all"))
     """restart from the oracle's states at the log before the lift (grasp), or from any of them"""
-    machine: Path = cli.option(cli.PAPER_MACHINE_FILE, type=cli.machine_file, metavar="FILE")
+    machine: Path = cli.option(PAPER_MACHINE_FILE, type=machine_file, metavar="FILE")
     """machine file (TOML) describing the crane, bunk and log; see docs/machines.md (recorded by name and content
     hash)"""
     dr: bool = cli.option(False)

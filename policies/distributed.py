@@ -20,7 +20,7 @@ import numpy as np
 import torch
 from rsl_rl.runners import OnPolicyRunner
 
-from fidelity.files import atomic_output
+from infra.files import atomic_output
 from policies.checkpoint import state_digest
 
 # NVLink multicast stays off on the shared GPU hosts (see the device notes)
@@ -59,7 +59,7 @@ class DistributedOnPolicyRunner(OnPolicyRunner):
     rsl-rl prints the resolved observation sets and the actor/critic architecture every time a runner is built; a
     transfer run builds four (evaluation before, fine-tuning, evaluation after, the low-fi path of the report), so
     the printout appears the first time a configuration is built in a process and is silenced after that. The
-    command-line entry points turn these prints off altogether unless ``--verbose`` (:mod:`fidelity.quiet`).
+    command-line entry points turn these prints off altogether unless ``--verbose`` (:mod:`infra.quiet`).
     """
 
     _printed_configs: set[str] = set()  # model configurations whose architecture this process has printed

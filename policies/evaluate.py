@@ -21,15 +21,15 @@ from pathlib import Path
 
 import torch
 
-from fidelity import cli
-from fidelity.cli import CliError
 from fidelity.env import ROUGH_TERRAIN_CUBES, Randomization
 from fidelity.episodes import OUTCOMES, run_episodes  # noqa: F401 - OUTCOMES: the result's outcomes
-from fidelity.host import emit_json, provenance
 from fidelity.lowfi.env import make_env
 from fidelity.lowfi.mjcf import SimOptions
-from fidelity.machine import Machine, load_machine, machine_from_args
+from fidelity.machine import Machine, add_machine, load_machine, machine_from_args
 from fidelity.task import FAILURE_REASONS, TaskError  # noqa: F401 - beside OUTCOMES
+from infra import cli
+from infra.cli import CliError
+from infra.host import emit_json, provenance
 from policies.checkpoint import CheckpointError, check_machine, read_meta, validate_checkpoint
 from policies.config import PPOConfig
 from policies.distributed import DistributedOnPolicyRunner
@@ -148,7 +148,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help=f"slow actuators: set-point lag (s, {supported('actuator_lag_s')})")
     p.add_argument("--actuators", default="servo", choices=["servo", "hydraulic"],
                    help="joint position servos, or the crane's hydraulic functions driving the joints")
-    cli.add_machine(p)
+    add_machine(p)
     cli.add_verbose(p)
     return p
 

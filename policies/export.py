@@ -14,8 +14,8 @@ import shutil
 import tempfile
 from pathlib import Path
 
-from fidelity import cli
 from fidelity.lowfi.env import make_env
+from infra import cli
 from policies.checkpoint import CheckpointError, validate_checkpoint
 from policies.evaluate import SHIPPED, load_runner
 

@@ -8,7 +8,7 @@ from pathlib import Path
 
 from rsl_rl.utils.log_writer import LogWriter
 
-from fidelity.files import atomic_write_text
+from infra.files import atomic_write_text
 
 
 def _iteration(row: dict) -> int | None:

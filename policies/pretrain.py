@@ -24,11 +24,11 @@ from pathlib import Path
 import torch
 from tensordict import TensorDict
 
-from fidelity import cli
-from fidelity.host import provenance
-from fidelity.machine import machine_from_args
+from fidelity.machine import add_machine, machine_from_args
 from fidelity.oracle import CLOSE, RETRACT, Oracle
 from fidelity.task import REWARD_STAGES, TaskConfig
+from infra import cli
+from infra.host import provenance
 from policies.checkpoint import save_checkpoint_meta
 from policies.config import PPOConfig
 from policies.distributed import DistributedOnPolicyRunner, set_action_std
@@ -178,7 +178,7 @@ def main(argv: list[str] | None = None) -> None:
                    help="with --dr: machine inclination drawn from [0, this] (0 = level; the oracle loads few "
                         "logs on an inclined machine, docs/design.md)")
     p.add_argument("--out", type=Path, required=True)
-    cli.add_machine(p)
+    add_machine(p)
     cli.add_verbose(p)
     args = p.parse_args(argv)
     machine = machine_from_args(args)

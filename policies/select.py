@@ -17,10 +17,10 @@ import re
 import sys
 from pathlib import Path
 
-from fidelity import cli
-from fidelity.cli import CliError
-from fidelity.files import atomic_copy, atomic_write_json
-from fidelity.host import provenance
+from infra import cli
+from infra.cli import CliError
+from infra.files import atomic_copy, atomic_write_json
+from infra.host import provenance
 from policies import evaluate as ev
 from policies.checkpoint import CheckpointError, meta_path, read_meta, state_digest, validate_checkpoint
 from policies.config import PPOConfig

@@ -27,12 +27,12 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from fidelity import cli
-from fidelity.cli import CliError
 from fidelity.env import LogLoadingEnv
-from fidelity.files import atomic_output, atomic_write_json, atomic_write_text
 from fidelity.machine import Machine, MachineError, load_machine
 from fidelity.task import REWARD_STAGES, TaskConfig, TaskError
+from infra import cli
+from infra.cli import CliError
+from infra.files import atomic_output, atomic_write_json, atomic_write_text
 from policies.checkpoint import (
     CheckpointError,
     check_machine,
@@ -318,7 +318,7 @@ def train(args: argparse.Namespace) -> dict:
 def run_training(cfg: TrainConfig, control: TrainControl) -> dict:
     """Run (or resume) the training ``cfg`` in ``control.out``; returns the final progress. Bad input ends the
     process (exit code 2, one line on stderr) before the environment is built, and so does an ``--out`` that
-    another run holds: rank 0 holds its lock (:class:`fidelity.cli.FolderLock`) throughout."""
+    another run holds: rank 0 holds its lock (:class:`infra.cli.FolderLock`) throughout."""
     with cli.refusing():
         check_config(cfg, control)
         lock = cli.FolderLock(control.out).acquire() if world()[1] == 0 else None

@@ -21,8 +21,8 @@ from pathlib import Path
 import pytest
 import torch
 
-from fidelity import cli, files
-from fidelity.files import atomic_write_json
+from infra import cli, files
+from infra.files import atomic_write_json
 from policies import evaluate
 from policies import train as tr
 from policies.checkpoint import save_torch
@@ -203,7 +203,7 @@ def test_disk_full_during_training_ends_in_one_line_and_keeps_the_run(tmp_path, 
 # ------------------------------------------------------------------------------------------- one run per --out
 def hold_lock(folder: Path) -> subprocess.Popen:
     """Another process holding ``folder``'s lock (until killed)."""
-    code = (f"import sys, time\nfrom fidelity.cli import FolderLock\nFolderLock({str(folder)!r}).acquire()\n"
+    code = (f"import sys, time\nfrom infra.cli import FolderLock\nFolderLock({str(folder)!r}).acquire()\n"
             "print('held', flush=True)\ntime.sleep(300)\n")
     p = subprocess.Popen([sys.executable, "-c", code], cwd=ROOT, stdout=subprocess.PIPE, text=True,
                          env={**os.environ, "PYTHONPATH": str(ROOT)})

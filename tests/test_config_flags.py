@@ -9,8 +9,8 @@ from dataclasses import dataclass, fields
 
 import pytest
 
-from fidelity import cli
 from fidelity.machine import load_machine
+from infra import cli
 from policies import train as tr
 from policies.config import TrainConfig, TrainControl
 from transfer import finetune as ft

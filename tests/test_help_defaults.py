@@ -78,7 +78,7 @@ def test_help_shows_every_default(name, monkeypatch):
 
 
 def test_an_option_without_help_text_still_shows_its_default():
-    from fidelity import cli
+    from infra import cli
 
     p = cli.ArgumentParser(prog="x")
     p.add_argument("--episodes", type=int, default=50)

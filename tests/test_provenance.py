@@ -5,7 +5,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from fidelity import host
+from infra import host
 
 ROOT = Path(__file__).resolve().parents[1]
 

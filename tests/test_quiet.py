@@ -12,14 +12,14 @@ from pathlib import Path
 
 import pytest
 
-from fidelity.quiet import CUDA_DRIVER_WARNING, cuda_driver_present, stderr_without
+from infra.quiet import CUDA_DRIVER_WARNING, cuda_driver_present, stderr_without
 
 ROOT = Path(__file__).resolve().parents[1]
 
 # parse a command line, then import Warp (as a command that imports it late) and load one kernel module
 SCRIPT = """
 import sys
-from fidelity import cli
+from infra import cli
 p = cli.ArgumentParser(prog="probe")
 cli.add_verbose(p)
 p.parse_args(sys.argv[1:])
@@ -71,7 +71,7 @@ def test_stderr_without_drops_only_the_named_lines(capfd):
 
 @pytest.mark.parametrize("flag", [[], ["--verbose"]])
 def test_a_parsed_command_line_without_warp_does_not_import_it(flag):
-    code = ("import sys; from fidelity import cli; p = cli.ArgumentParser(prog='x'); cli.add_verbose(p); "
+    code = ("import sys; from infra import cli; p = cli.ArgumentParser(prog='x'); cli.add_verbose(p); "
             "p.parse_args(sys.argv[1:]); print('warp' in sys.modules)")
     r = subprocess.run([sys.executable, "-c", code, *flag], cwd=ROOT, capture_output=True, text=True, timeout=120)
     assert r.returncode == 0 and r.stdout.strip() == "False", r.stderr

@@ -2,7 +2,7 @@
 
 :class:`FinetuneConfig` holds the settings of a ``transfer.finetune`` run that shape its result (stored with the run,
 and a resume must repeat them), :class:`FinetuneControl` those that leave it as it is; the command line of
-``transfer.finetune`` is made from their fields (:func:`fidelity.cli.add_options`).
+``transfer.finetune`` is made from their fields (:func:`infra.cli.add_options`).
 """
 
 from __future__ import annotations
@@ -11,7 +11,8 @@ import argparse
 from dataclasses import dataclass, replace
 from pathlib import Path
 
-from fidelity import cli
+from fidelity.machine import PAPER_MACHINE_FILE, machine_file
+from infra import cli
 from policies.config import PPOConfig
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -74,7 +75,7 @@ class FinetuneConfig:
     transfer.finetune.TRAIN_SEED_OFFSET)"""
     checkpoint: Path | None = cli.option(None, type=Path)
     """low-fi policy (default: the shipped policies/checkpoints/dart_dr.pt)"""
-    machine: Path = cli.option(cli.PAPER_MACHINE_FILE, type=cli.machine_file, metavar="FILE")
+    machine: Path = cli.option(PAPER_MACHINE_FILE, type=machine_file, metavar="FILE")
     """machine file (TOML) describing the crane, bunk and log; see docs/machines.md (recorded by name and content
     hash)"""
     episodes: int = cli.option(DEMO_BUDGET["episodes"], type=cli.positive_int, action=BudgetFlag)

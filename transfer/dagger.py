@@ -35,7 +35,7 @@ from pathlib import Path
 import torch
 from tqdm import tqdm
 
-from fidelity.files import atomic_copy, atomic_output, atomic_write_json
+from infra.files import atomic_copy, atomic_output, atomic_write_json
 from policies.checkpoint import CheckpointError, load_torch, save_checkpoint_meta, save_torch, validate_checkpoint
 from policies.distributed import DistributedOnPolicyRunner, freeze_actor_normalizer, seed_everything
 from policies.envs import RewardScaledEnv, make_training_env

@@ -40,14 +40,14 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from fidelity import cli
 from fidelity.exudyn.actuation import ActuationConfig, ActuationError, check_actuation
 from fidelity.exudyn.env import ExudynVecEnv, make_sim_config
-from fidelity.files import atomic_copy, atomic_output, atomic_write_json
-from fidelity.host import configure_torch_threads, machine_info
 from fidelity.machine import Machine, MachineError, load_machine
 from fidelity.task import REWARD_STAGES, TaskConfig
 from hydraulics.fmu import FmuError
+from infra import cli
+from infra.files import atomic_copy, atomic_output, atomic_write_json
+from infra.host import configure_torch_threads, machine_info
 from policies.checkpoint import (
     CheckpointError,
     check_machine,
@@ -82,7 +82,7 @@ MAX_WORLDS_PER_WORKER = 8  # beyond this a worker's step time makes the run impr
 #: machine file as ``forwarder`` (its name and content hash).
 CONFIG_KEYS = (*(f.name for f in fields(FinetuneConfig) if f.name != "machine"), "forwarder")
 #: Flags that leave a run's result as it is: the fields of :class:`FinetuneControl` and ``--verbose``
-#: (:func:`fidelity.cli.add_verbose`); a resume need not repeat them.
+#: (:func:`infra.cli.add_verbose`); a resume need not repeat them.
 RUN_ONLY_FLAGS = frozenset(f.name for f in fields(FinetuneControl)) | {"verbose"}
 
 
@@ -404,7 +404,7 @@ def finetune_phase(args, task, meta: dict, checkpoint: Path, progress: dict) -> 
 # ---------------------------------------------------------------------------------------------------- main
 def run(args: argparse.Namespace) -> dict:
     """Run (or resume) the fine-tuning of ``args``, holding ``--out``'s lock throughout (another process on the same
-    folder is refused: :class:`fidelity.cli.FolderLock`); returns the progress."""
+    folder is refused: :class:`infra.cli.FolderLock`); returns the progress."""
     checkpoint, meta = check_inputs(args)
     with cli.FolderLock(args.out):
         return _phases(args, checkpoint, meta)

@@ -15,15 +15,15 @@ from pathlib import Path
 
 import numpy as np
 
-from fidelity import cli
 from fidelity.crane_drives import crane_supply
-from fidelity.files import atomic_write_json, atomic_write_text
-from fidelity.host import machine_info
 from fidelity.lowfi.env import make_env
 from fidelity.lowfi.mjcf import build_model
 from fidelity.lowfi.render import render_qpos, write_video
 from fidelity.machine import load_machine
 from fidelity.spec import DEFAULT_SPEC
+from infra import cli
+from infra.files import atomic_write_json, atomic_write_text
+from infra.host import machine_info
 from policies.evaluate import load_policy
 from transfer.config import ppo_config
 from transfer.evaluation import FUNCTIONS, path_rmse, run_episodes

@@ -40,19 +40,19 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from fidelity import cli
 from fidelity.env import LogLoadingEnv
 from fidelity.episodes import run_episodes, solver_failure_line
 from fidelity.exudyn.actuation import ActuationConfig, ActuationError, check_actuation
 from fidelity.exudyn.model import EXUDYN_STEP_S, ContactConfig, ExudynModelConfig
 from fidelity.exudyn.sim import ExudynSimConfig, ExudynVecSim
-from fidelity.files import atomic_output
-from fidelity.host import emit_json, provenance
-from fidelity.machine import Machine, load_machine, machine_from_args
+from fidelity.machine import Machine, add_machine, load_machine, machine_from_args
 from fidelity.oracle import Oracle, OracleActor
 from fidelity.spec import DEFAULT_SPEC, ForwarderSpec
 from fidelity.task import TaskConfig
 from hydraulics.fmu import FmuError
+from infra import cli
+from infra.files import atomic_output
+from infra.host import emit_json, provenance
 
 
 def make_sim_config(actuators: str = "hydraulic", contact: bool = True, step_s: float = EXUDYN_STEP_S,
@@ -222,7 +222,7 @@ def main(argv: list[str] | None = None) -> None:
                         help="print the full result JSON on stdout instead of the summary")
     parser.add_argument("--replay", type=Path, default=None, help="write the first episode's qpos .npz here")
     parser.add_argument("--memoryless", action="store_true", help="the oracle's state-only mode (imitation expert)")
-    cli.add_machine(parser)
+    add_machine(parser)
     cli.add_verbose(parser)
     args = parser.parse_args(argv)
     machine = machine_from_args(args)

@@ -40,11 +40,11 @@ from fidelity.exudyn.actuation import ACTIVE_INDEX, ActuationConfig, HydraulicAc
 from fidelity.exudyn.contact import CompiledContactResult
 from fidelity.exudyn.model import ExudynForwarderModel, ExudynModelConfig, matrix_to_quat
 from fidelity.lowfi import mjcf
-from fidelity.processes import die_with_parent, sigint_ignored
 from fidelity.servo import clamping_goals
 from fidelity.spec import DEFAULT_SPEC, ForwarderSpec
 from fidelity.task import SimState, TaskConfig
 from hydraulics.fmu import FmuError
+from infra.processes import die_with_parent, sigint_ignored
 
 HotPath = Literal["compiled", "reference"]
 HOT_PATHS: tuple[str, ...] = ("compiled", "reference")

@@ -3,13 +3,13 @@
 from __future__ import annotations
 
 from fidelity.env import LogLoadingEnv, Randomization
-from fidelity.host import configure_torch_threads
 from fidelity.lowfi import mjcf
 from fidelity.lowfi.hydraulics.crane import HydraulicDriveConfig
 from fidelity.lowfi.mjc import MjCSim
 from fidelity.lowfi.mjwarp import ACTUATORS, MjWarpSim
 from fidelity.spec import DEFAULT_SPEC, ForwarderSpec
 from fidelity.task import TaskConfig, TaskError
+from infra.host import configure_torch_threads
 
 
 def make_env(num_envs: int, device: str = "cpu", backend: str = "mjwarp", task_config: TaskConfig = TaskConfig(),

@@ -30,9 +30,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from fidelity import cli
-from fidelity.files import atomic_write_text
-from fidelity.machine import machine_from_args
+from fidelity.machine import add_machine, machine_from_args
 from fidelity.names import GRAPPLE_BODY, GROUND_GEOM, LOG_BODY, LOG_GEOM, ROUGH_GEOM_PREFIX, TCP_SITE, jaw_part
 from fidelity.spec import (
     ACTIVE_JOINT_NAMES,
@@ -42,6 +40,8 @@ from fidelity.spec import (
     ForwarderSpec,
 )
 from fidelity.task import TaskConfig
+from infra import cli
+from infra.files import atomic_write_text
 
 # Collision bit masks (see module docstring).
 STATIC_BITS = (1, 0)
@@ -292,7 +292,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--out", type=Path, default=Path("forwarder.xml"), help="output MJCF path")
     parser.add_argument("--rough-cubes", type=cli.nonnegative_int, default=0,
                         help="terrain cubes reserved for rough ground")
-    cli.add_machine(parser)
+    add_machine(parser)
     args = parser.parse_args(argv)
     with cli.refusing():
         cli.refuse_unwritable_file(args.out, "--out")

@@ -25,12 +25,12 @@ import numpy as np
 import torch
 from matplotlib import font_manager, ft2font
 
-from fidelity import cli
 from fidelity.lowfi.env import make_env
 from fidelity.lowfi.mjcf import build_model
 from fidelity.names import LOG_BODY, TCP_SITE
 from fidelity.oracle import Oracle
 from fidelity.task import TaskConfig
+from infra import cli
 
 FOLLOW = "follow"  # camera name of the grapple-following free camera
 

@@ -19,12 +19,13 @@ Exit code 0: every function passes; 1: flags (listed); 2: bad input (one ``error
 
 from __future__ import annotations
 
-import argparse
 import math
 import sys
 import warnings
 from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
+
+from infra import cli
 
 from ..actuator import HydraulicActuator, ModelCylinderActuator, ModelMotorActuator
 from ..components import CylinderConfig, MotorConfig, SupplyConfig
@@ -41,21 +42,6 @@ __all__ = ["StepResult", "FunctionCheck", "check_function", "main"]
 SCALE_LIMIT = 10.0
 _NATURAL_FREQUENCY_HZ = 4.0
 _BULK_MODULUS_PA = 1.0e9  # effective (oil + hoses), only to size the virtual mass
-
-
-class _UsageError(Exception):
-    """Bad command-line input (one line)."""
-
-
-class _Parser(argparse.ArgumentParser):
-    """One-line usage errors; ``--help`` shows the defaults."""
-
-    def __init__(self, *args, **kwargs) -> None:
-        kwargs.setdefault("formatter_class", argparse.ArgumentDefaultsHelpFormatter)
-        super().__init__(*args, **kwargs)
-
-    def error(self, message: str):  # one line, exit code 2
-        raise _UsageError(message)
 
 
 @dataclass(frozen=True)
@@ -206,18 +192,6 @@ def report(check: FunctionCheck) -> str:
     return "\n".join(lines)
 
 
-def _finite(lo: float, hi: float, name: str):
-    def parse(text: str) -> float:
-        try:
-            value = float(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{name} must be a number, got {text!r}") from None
-        if not (math.isfinite(value) and lo < value <= hi):
-            raise argparse.ArgumentTypeError(f"{name} must be in ({lo:g}, {hi:g}], got {text!r}")
-        return value
-    return parse
-
-
 def _build_reference(machine) -> None:
     """Build the reference cylinder FMU where the mapping names it at its default place (idempotent)."""
     default = (REFERENCE_MAPPING.parent / "build").resolve()
@@ -230,14 +204,14 @@ def _build_reference(machine) -> None:
 def main(argv: list[str] | None, drives: Mapping[str, SizedDrive], supply: SupplyConfig,
          prog: str | None = None) -> int:
     """The ``check`` command line against the machine's sized ``drives`` on ``supply``."""
-    ap = _Parser(prog=prog, description="Check hydraulic FMUs and their mapping.")
-    sub = ap.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    ap = cli.ArgumentParser(prog=prog, description="Check hydraulic FMUs and their mapping.")
+    sub = ap.add_subparsers(dest="command", required=True, parser_class=cli.ArgumentParser)
     c = sub.add_parser("check", help="validate every FMU of MAP.toml, then a valve step per function beside the "
                                      "model actuator")
     c.add_argument("mapping", help="machine mapping ([functions.<name>] tables) or single-FMU mapping file")
-    c.add_argument("--valve-step", type=_finite(0.0, 1.0, "--valve-step"), default=0.4,
+    c.add_argument("--valve-step", type=cli.float_in(0.0, 1.0, low_open=True), default=0.4,
                    help="valve command of the step, in (0, 1]")
-    c.add_argument("--load-fraction", type=_finite(0.0, 1.0, "--load-fraction"), default=0.5,
+    c.add_argument("--load-fraction", type=cli.float_in(0.0, 1.0, low_open=True), default=0.5,
                    help="static load as a fraction of the function's worst-case load, in (0, 1]")
     try:
         args = ap.parse_args(argv)
@@ -246,7 +220,9 @@ def main(argv: list[str] | None, drives: Mapping[str, SizedDrive], supply: Suppl
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
             validation = validate_machine_mapping(machine)
-    except (_UsageError, FmuError, BuildError) as exc:
+    except cli.UsageExit:  # the parser printed its one line
+        return 2
+    except (FmuError, BuildError) as exc:
         print(f"error: {' '.join(str(exc).split())}", file=sys.stderr)
         return 2
     for w in caught:

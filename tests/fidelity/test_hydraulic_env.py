@@ -12,7 +12,6 @@ import pytest
 import torch
 import warp as wp
 
-from fidelity.cli import CliError
 from fidelity.exudyn.actuation import ActuationConfig, HydraulicActuation
 from fidelity.exudyn.model import joint_frames
 from fidelity.lowfi import mjcf
@@ -23,6 +22,7 @@ from fidelity.spec import ACTIVE_JOINT_NAMES, BOOM_ELEVATION_AT_ZERO_RAD, DEFAUL
 from fidelity.spec import CRANE_SUPPLY as FORWARDER_SUPPLY
 from fidelity.task import TaskError
 from hydraulics._core.binding import layout
+from infra.cli import CliError
 from policies import evaluate, train
 from policies.envs import make_training_env
 

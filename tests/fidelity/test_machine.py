@@ -11,7 +11,6 @@ import mujoco
 import numpy as np
 import pytest
 
-from fidelity import cli
 from fidelity.crane_drives import crane_sizing, crane_sizing_table
 from fidelity.exudyn.model import ContactConfig, ExudynForwarderModel, ExudynModelConfig
 from fidelity.kinematics import forward_kinematics, gravity_torques, joint_frames
@@ -20,6 +19,7 @@ from fidelity.lowfi.mjcf import build_mjcf
 from fidelity.machine import PAPER_MACHINE_FILE, MachineError, holding_problems, load_machine
 from fidelity.spec import BOOM_ELEVATION_AT_ZERO_RAD, DEFAULT_SPEC, JIB_ANGLE_AT_ZERO_RAD, ForwarderSpec
 from fidelity.task import ResetConfig
+from infra import cli
 
 PAPER = load_machine()
 TEXT = PAPER_MACHINE_FILE.read_text()
@@ -49,7 +49,7 @@ def _refusal(path: pathlib.Path) -> str:
 
 # ------------------------------------------------------------------------------------------- the paper forwarder
 def test_paper_file_is_the_default_and_builds_the_python_spec():
-    assert cli.PAPER_MACHINE_FILE == PAPER_MACHINE_FILE and PAPER_MACHINE_FILE.is_file()
+    assert PAPER_MACHINE_FILE == PAPER_MACHINE_FILE and PAPER_MACHINE_FILE.is_file()
     assert PAPER.name == "paper-forwarder"
     assert PAPER.spec == ForwarderSpec() == DEFAULT_SPEC
     assert PAPER.log_distribution == ResetConfig()

@@ -470,8 +470,10 @@ def test_check_command_flags_reversed_sign_and_scale(vendor_dir, capsys):
 
 @pytest.mark.parametrize("argv,message", [
     (["check", "nope.toml"], "error: mapping file not found: nope.toml"),
-    (["check", "MAP", "--valve-step", "2"], "error: argument --valve-step: --valve-step must be in (0, 1], got '2'"),
-    (["check"], "error: the following arguments are required: mapping"),
+    (["check", "MAP", "--valve-step", "2"], "error: argument --valve-step: must lie in (0, 1], got '2' "
+                                          "(see python -m fidelity.crane_fmu check --help)"),
+    (["check"], "error: the following arguments are required: mapping "
+                "(see python -m fidelity.crane_fmu check --help)"),
 ])
 def test_check_command_bad_input_one_line(argv, message, capsys, vendor_dir):
     argv = [str(vendor_dir / "machine_boom_lift.toml") if a == "MAP" else a for a in argv]

@@ -14,7 +14,7 @@ from policies.config import PPOConfig
 from policies.fast_runner import FastPPO, adaptive_learning_rate, use_fast_ppo
 
 N, OBS, ACT = 32, 53, 6
-torch.set_num_threads(1)  # small CPU ops: threads only contend (see fidelity.host.configure_torch_threads)
+torch.set_num_threads(1)  # small CPU ops: threads only contend (see infra.host.configure_torch_threads)
 
 
 class RandomEnv(VecEnv):

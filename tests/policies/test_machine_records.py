@@ -13,9 +13,9 @@ from pathlib import Path
 
 import pytest
 
-from fidelity import cli
-from fidelity.machine import PAPER_MACHINE_FILE, load_machine
+from fidelity.machine import PAPER_MACHINE_FILE, load_machine, machine_file
 from fidelity.task import OBSERVATION_LAYOUT
+from infra import cli
 from policies import evaluate
 from policies import train as train_mod
 from policies.checkpoint import CheckpointError, check_machine
@@ -128,7 +128,7 @@ def test_every_entry_point_takes_the_one_machine_flag(name, monkeypatch):
     with pytest.raises(_Parser) as caught:
         _main(name)([])
     (action,) = [a for a in caught.value.parser._actions if "--machine" in a.option_strings]
-    assert action.default == cli.PAPER_MACHINE_FILE and action.type is cli.machine_file and action.metavar == "FILE"
+    assert action.default == PAPER_MACHINE_FILE and action.type is machine_file and action.metavar == "FILE"
 
 
 def test_evaluate_refuses_a_policy_for_another_layout_before_any_work(tmp_path, capsys):

@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 import torch
 
-from fidelity.files import atomic_output
+from infra.files import atomic_output
 from policies import train as tr
 from policies.checkpoint import CheckpointError, load_torch, save_torch
 from policies.logging import read_metrics, truncate_metrics

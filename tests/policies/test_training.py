@@ -322,7 +322,7 @@ def test_runner_architecture_printed_once_per_configuration(capsys, monkeypatch)
     import rsl_rl.utils.utils
 
     for module in (rsl_rl.algorithms.ppo, rsl_rl.utils.utils):  # an earlier command line in this process quietened
-        monkeypatch.delattr(module, "print", raising=False)     # them (fidelity.quiet): the builtin print again
+        monkeypatch.delattr(module, "print", raising=False)     # them (infra.quiet): the builtin print again
     DistributedOnPolicyRunner._printed_configs.clear()  # whatever earlier tests built in this process
     env = RewardScaledEnv(make_env(2, device="cpu", backend="mjc", seed=0), 1.0)
     for cfg in (PPOConfig(), PPOConfig(), replace(PPOConfig(), learning_rate=1e-5)):  # lr: same architecture
@@ -342,11 +342,11 @@ def test_final_stage_best_model_is_picked_by_strict_success_for_release_variants
 
 
 def test_runner_prints_nothing_once_library_output_is_off(capsys):
-    """After a command line was parsed without ``--verbose`` (fidelity.quiet), building a runner prints nothing."""
+    """After a command line was parsed without ``--verbose`` (infra.quiet), building a runner prints nothing."""
     import rsl_rl.algorithms.ppo
     import rsl_rl.utils.utils
 
-    from fidelity import quiet
+    from infra import quiet
 
     for module in (rsl_rl.algorithms.ppo, rsl_rl.utils.utils):
         quiet._silence_prints(module)

@@ -18,7 +18,7 @@ from pathlib import Path
 import pytest
 import torch
 
-from fidelity import cli, files
+from infra import cli, files
 from transfer import finetune as ft
 from transfer.dagger import PREVIOUS
 

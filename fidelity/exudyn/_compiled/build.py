@@ -24,9 +24,9 @@ import ctypes
 import pathlib
 import warnings
 
-from fidelity import cli
 from hydraulics._core import binding as core
 from hydraulics._core.builder import CLibrary, CompiledBuildError, find_compiler
+from infra import cli
 
 SRC_DIR = pathlib.Path(__file__).resolve().parent
 SOURCES = ("hydraulics.c", "contact.c", "kinematics.c", "coupling.c")

@@ -1,6 +1,6 @@
 """Library start-up noise off for the command-line entry points (``--verbose`` brings it back).
 
-:func:`quiet_libraries` (called by :meth:`fidelity.cli.ArgumentParser.parse_known_args` once the command line
+:func:`quiet_libraries` (called by :meth:`infra.cli.ArgumentParser.parse_known_args` once the command line
 parsed, so every entry point gets it) turns off:
 
 * Warp's informational log (the ``Warp … initialized`` banner with its device list and one ``Module … load on

@@ -19,7 +19,7 @@ Every ``main()`` runs inside :func:`reporting` (:func:`entry_point` as a decorat
 last line): Ctrl-C ends it with one line and exit code 130, a full disk with one line naming the file and exit code 1.
 
 Usage errors of :class:`ArgumentParser` (unknown flag, bad value) take the same one-line form; its ``--help`` shows
-every option's default, and a parsed command line turns library start-up noise off (:mod:`fidelity.quiet`) unless
+every option's default, and a parsed command line turns library start-up noise off (:mod:`infra.quiet`) unless
 ``--verbose`` (:func:`add_verbose`) was given. Checks raise
 :class:`CliError`; :func:`refusing` turns it (and the given error types) into the message and exit code 2.
 Standard library only, so the checks cost nothing to import.
@@ -44,8 +44,8 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any, NoReturn, TypeVar
 
-from fidelity.files import DISK_FULL_ERRNOS
-from fidelity.quiet import quiet_libraries
+from infra.files import DISK_FULL_ERRNOS
+from infra.quiet import quiet_libraries
 
 USAGE_EXIT_CODE = 2
 #: exit code of a run ended by a full disk
@@ -55,7 +55,6 @@ INTERRUPT_EXIT_CODE = 130
 #: the lock file :class:`FolderLock` keeps in the folder it locks
 LOCK_NAME = ".lock"
 #: the shipped paper forwarder, the default of ``--machine`` (:func:`add_machine`)
-PAPER_MACHINE_FILE = Path(__file__).resolve().parent / "machines" / "paper_forwarder.toml"
 
 
 class CliError(ValueError):
@@ -117,7 +116,7 @@ class DefaultsHelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
 class ArgumentParser(argparse.ArgumentParser):
     """``argparse.ArgumentParser`` whose usage errors are one line (``error: ...``, exit code 2), whose ``--help``
     shows every default (:class:`DefaultsHelpFormatter`), and whose parsed command line turns library start-up noise
-    off (:func:`fidelity.quiet.quiet_libraries`) unless the parser has a ``--verbose`` flag (:func:`add_verbose`)
+    off (:func:`infra.quiet.quiet_libraries`) unless the parser has a ``--verbose`` flag (:func:`add_verbose`)
     and it was given."""
 
     def __init__(self, *args, formatter_class=DefaultsHelpFormatter, **kwargs) -> None:
@@ -138,23 +137,6 @@ def add_verbose(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--verbose", action="store_true",
                         help="show the libraries' start-up output (Warp banner and module loads, CUDA-driver "
                              "warning, rsl-rl network print)")
-
-
-def machine_file(text: str) -> Path:
-    """argparse type of ``--machine``: a machine file that exists (its content is checked when it is loaded,
-    :func:`fidelity.machine.machine_from_args`)."""
-    path = Path(text)
-    if not path.is_file():
-        raise argparse.ArgumentTypeError(f"machine file {text!r} does not exist" if not path.exists()
-                                         else f"{text!r} is not a file")
-    return path
-
-
-def add_machine(parser: argparse.ArgumentParser) -> None:
-    """``--machine FILE``: the machine file (TOML, ``docs/machines.md``) the command builds its crane from; the
-    shipped paper forwarder by default. Read it with :func:`fidelity.machine.machine_from_args`."""
-    parser.add_argument("--machine", type=machine_file, default=PAPER_MACHINE_FILE, metavar="FILE",
-                        help="machine file (TOML) describing the crane, bunk and log; see docs/machines.md")
 
 
 # ------------------------------------------------------------------------------------------- numeric argparse types
@@ -454,7 +436,7 @@ def reporting(resumes: bool = False) -> Iterator[None]:
     """Ctrl-C inside the block (also one that cut short the cleanup of another error) ends the process with one line
     on stderr (``interrupted``, with ``; rerun the same command to resume`` where ``resumes``) and exit code
     :data:`INTERRUPT_EXIT_CODE`; an error caused by a full disk or quota (``OSError`` ENOSPC/EDQUOT, as
-    :func:`fidelity.files.atomic_output` raises it for every failed write) with ``error: disk full: ...`` naming the
+    :func:`infra.files.atomic_output` raises it for every failed write) with ``error: disk full: ...`` naming the
     file and exit code :data:`FAILURE_EXIT_CODE`. Every other error passes through unchanged."""
     try:
         yield

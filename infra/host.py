@@ -11,7 +11,7 @@ from pathlib import Path
 
 import torch
 
-from fidelity.files import atomic_write_text
+from infra.files import atomic_write_text
 
 
 def cpu_model() -> str:
