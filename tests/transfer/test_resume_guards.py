@@ -80,7 +80,10 @@ def test_every_flag_that_changes_the_result_is_stored_with_the_run():
     keys = set(ft.CONFIG_KEYS)
     assert {"adapt_actor_normalizer", "lowfi_backend", "no_video", "init_std", "method", "checkpoint"} <= keys
     assert keys.isdisjoint(ft.RUN_ONLY_FLAGS)
-    assert keys | ft.RUN_ONLY_FLAGS == set(vars(ft.build_parser().parse_args([])))  # nothing listed twice or missed
+    # the machine file is stored as the forwarder it describes (name + content hash), not as its path
+    assert "forwarder" in keys and "machine" not in keys
+    flags = set(vars(ft.build_parser().parse_args([])))
+    assert (keys - {"forwarder"}) | {"machine"} | ft.RUN_ONLY_FLAGS == flags  # nothing listed twice or missed
 
 
 def test_resume_with_the_adapt_flag_is_refused_naming_it(own_checkpoint, ppo_run, capsys):
