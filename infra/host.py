@@ -35,15 +35,22 @@ def machine_info(device: str = "cpu") -> dict:
     return info
 
 
-def git_commit() -> str:
-    """The checkout's commit (``git rev-parse HEAD``), else ``FORWARDER_COMMIT`` (a copy without ``.git``, e.g. a
-    GPU machine's working tree), else ``"unknown"``; ``+dirty`` marks uncommitted changes to tracked files."""
-    root = Path(__file__).resolve().parents[1]
+#: Folders of committed result files (relative to the checkout); changes there do not mark a commit ``+dirty``.
+RESULT_FOLDERS = ("benchmarks/results", "transfer/results")
+
+
+def git_commit(root: Path | None = None) -> str:
+    """The commit of the checkout (or of the git work tree ``root``): ``git rev-parse HEAD``, else
+    ``FORWARDER_COMMIT`` (a copy without ``.git``, e.g. a GPU machine's working tree), else ``"unknown"``. ``+dirty``
+    marks uncommitted changes to tracked files other than the committed results (:data:`RESULT_FOLDERS`: a benchmark
+    run writes there, so a run after another would otherwise read as made on changed code)."""
+    root = Path(__file__).resolve().parents[1] if root is None else Path(root)
     try:
         head = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True, text=True,
                               timeout=10)
         if head.returncode == 0:
-            dirty = subprocess.run(["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no"],
+            dirty = subprocess.run(["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no", "--",
+                                    ".", *(f":(exclude){f}" for f in RESULT_FOLDERS)],
                                    capture_output=True, text=True, timeout=10).stdout.strip()
             return head.stdout.strip() + ("+dirty" if dirty else "")
     except (OSError, subprocess.SubprocessError):

@@ -40,3 +40,19 @@ def test_every_result_writer_records_provenance():
             continue
         assert '"machine": machine_info(' not in text, f"{path.name} records the machine without its command"
         assert "provenance(" in text or "made_by()" in text, f"{path.name} writes results without provenance"
+
+
+def test_a_changed_result_file_does_not_mark_the_commit_dirty_but_changed_code_does(tmp_path):
+    def git(*args):
+        subprocess.run(["git", "-C", str(tmp_path), *args], check=True, capture_output=True)
+    (tmp_path / "benchmarks" / "results").mkdir(parents=True)
+    (tmp_path / "benchmarks" / "results" / "r.json").write_text("{}")
+    (tmp_path / "code.py").write_text("x = 1\n")
+    git("init", "-q")
+    git("add", ".")
+    git("-c", "user.name=t", "-c", "user.email=t@t", "commit", "-qm", "c")
+    head = subprocess.run(["git", "-C", str(tmp_path), "rev-parse", "HEAD"], capture_output=True, text=True)
+    (tmp_path / "benchmarks" / "results" / "r.json").write_text('{"a": 1}')  # a benchmark run wrote a result
+    assert host.git_commit(tmp_path) == head.stdout.strip()
+    (tmp_path / "code.py").write_text("x = 2\n")
+    assert host.git_commit(tmp_path) == head.stdout.strip() + "+dirty"
