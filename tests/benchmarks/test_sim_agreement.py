@@ -6,6 +6,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
+
+from fidelity.lowfi.mjwarp import MjWarpSim
+from fidelity.spec import DEFAULT_SPEC
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -64,10 +68,7 @@ def test_relief_arrivals_count_entries_into_the_band(sa):
 def test_start_poses_put_the_grapple_where_the_cases_say(sa):
     """Beside the trailer the grapple is outside the bunk's width; over it the jaw tips are below the stake tops,
     inside the bunk's length."""
-    import torch
 
-    from fidelity.lowfi.mjwarp import MjWarpSim
-    from fidelity.spec import DEFAULT_SPEC
 
     b = DEFAULT_SPEC.bunk
     for start in sa.STARTS:

@@ -1,11 +1,13 @@
 """fidelity.episodes.run_episodes is the one episode runner: the same seeded episodes give the same numbers through
 every entry point, and a stateful actor's reset hook sees every world's episode start."""
 
+import numpy as np
 import torch
 
-from fidelity import oracle
+from fidelity import episodes, oracle
 from fidelity.episodes import OUTCOMES, SOLVER_FAILURE, run_episodes
 from fidelity.lowfi.env import make_env
+from fidelity.task import TaskConfig
 from policies import evaluate
 from transfer import evaluation
 
@@ -63,7 +65,6 @@ def test_a_stateful_actor_is_reset_per_world_when_its_episode_ends():
     """4 worlds, 20-step episodes, 2 batches; world 2 breaks at step 5 of the first batch: the hook gets every world
     at each batch start, world 2 alone after the step that ended its episode, the others at their timeouts (world 2's
     next episode runs on, unscored) and every world at the second batch's timeouts."""
-    from fidelity.task import TaskConfig
 
     env = make_env(4, device="cpu", seed=2, task_config=TaskConfig(episode_steps=20))
     actor = _Counting(env)
@@ -89,10 +90,7 @@ def test_relief_arrivals_are_the_upward_crossings_of_the_relief_band(monkeypatch
     hydraulic env, and its relief arrivals per function are the samples that enter the band below the relief
     setting from below it, recounted from the traced pressures (world 0, every step of the scored episode). The
     setting is lowered to 8 MPa through the runner's look-up so that the short episode has arrivals to count."""
-    import numpy as np
 
-    from fidelity import episodes
-    from fidelity.task import TaskConfig
 
     relief = 8.0e6
     monkeypatch.setattr(episodes, "relief_pressure_pa", lambda env: relief)
