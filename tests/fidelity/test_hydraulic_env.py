@@ -252,3 +252,35 @@ def test_actuators_flag_on_train_and_evaluate(tmp_path):
         evaluate.build_parser().parse_args(["--actuators", "pneumatic"])
     with pytest.raises(ValueError, match="slow-actuator"):
         make_training_env(2, "cpu", None, 0, actuator_randomization=True, actuators="hydraulic")
+
+
+def test_fused_mechanics_step_is_the_per_launch_path_bit_for_bit():
+    """One launch per MuJoCo step (a thread per world looping over the circuit steps) gives the per-launch path's
+    joint states, chamber states, pump energy and applied forces exactly, over goal steps that open every valve,
+    a masked reset in between, and a scripted valve override."""
+    n = 4
+    envs = [make_env(n, device="cpu", seed=5, actuators="hydraulic", hydraulic=HydraulicDriveConfig(fused=f))
+            for f in (True, False)]
+    actions = torch.rand(8, n, 6, generator=torch.Generator().manual_seed(11)) * 2 - 1
+    records = []
+    for e in envs:
+        e.reset(seed=9)
+        rows = []
+        for t in range(8):
+            if t == 4:
+                mask = torch.zeros(n, dtype=torch.bool)
+                mask[2] = True
+                e._reset_worlds(mask)
+            if t == 6:
+                e.sim.hydraulics.valve_override.assign(
+                    np.array([[0.8, math.nan, -0.5, math.nan, math.nan, math.nan]] * n))
+            e.step(actions[t])
+            h = e.sim.hydraulics
+            rows.append([wp.to_torch(a).clone() for a in (h.q, h.qd, h.circuit.state, h.circuit.out, h.energy,
+                                                            h.tau_app)]
+                        + [e.sim.state().q.clone(), e.sim.pressures().clone()])
+        records.append(rows)
+    for t, (fused, launches) in enumerate(zip(*records)):
+        for a, b in zip(fused, launches):
+            assert torch.equal(torch.nan_to_num(a, nan=-7.0), torch.nan_to_num(b, nan=-7.0)), t
+    assert (records[0][-1][4] > 0).all()  # the valves opened: the pump did work in every world

@@ -39,8 +39,9 @@ _KERNELS: dict[str, SimpleNamespace] = {}
 
 
 def kernels(precision: str = "float64") -> SimpleNamespace:
-    """The three kernels of one circuit step (``flow_demand``, ``integrate``, ``pump``) in ``precision``, built
-    once per process (Warp caches the compiled module on disk)."""
+    """The three kernels of one circuit step (``flow_demand``, ``integrate``, ``pump``) and the whole step with
+    the velocity probe for one world as a function (``circuit_step``, for kernels that loop over the sub-steps in
+    one thread) in ``precision``, built once per process (Warp caches the compiled module on disk)."""
     if precision not in PRECISIONS:
         raise ValueError(f"unknown precision {precision!r}; choose one of {tuple(PRECISIONS)}")
     if precision not in _KERNELS:
@@ -304,11 +305,11 @@ def _build(scalar, module: str) -> SimpleNamespace:
         return ba * P[k, AREA_A] * P[k, AREA_A] / va + bb * P[k, AREA_B] * P[k, AREA_B] / vb
 
     # ------------------------------------------------------------------ kernels
-    @kernel
-    def flow_demand(P: wp.array2d(dtype=scalar), state: wp.array3d(dtype=scalar), u: wp.array2d(dtype=scalar),
-                    dt: scalar, dpm: scalar, out: wp.array3d(dtype=scalar)):
-        """Meter-in flow each function would take unsaturated at its end-of-step opening (core.c flow_demand)."""
-        w, k = wp.tid()
+    @func
+    def flow_demand_one(P: wp.array2d(dtype=scalar), state: wp.array3d(dtype=scalar), u: wp.array2d(dtype=scalar),
+                        dt: scalar, dpm: scalar, out: wp.array3d(dtype=scalar), w: int, k: int):
+        """Meter-in flow function k of world w would take unsaturated at its end-of-step opening (core.c
+        flow_demand)."""
         n, h = substeps(P, k, dt)
         xv = state[w, k, S_XV]
         xvd = state[w, k, S_XVD]
@@ -317,14 +318,13 @@ def _build(scalar, module: str) -> SimpleNamespace:
         x = hc_valve_opening(xv, P[k, DEADBAND])
         out[w, k, O_DEMAND] = hc_orifice_flow(P[k, C_IN], wp.abs(x), dpm, P[k, LAM_TR])
 
-    @kernel
-    def integrate(P: wp.array2d(dtype=scalar), state: wp.array3d(dtype=scalar), u: wp.array2d(dtype=scalar),
-                  position: wp.array2d(dtype=scalar), velocity: wp.array2d(dtype=scalar), dt: scalar, pt: scalar,
-                  prel: scalar, dpm: scalar, max_flow: scalar, next_state: wp.array3d(dtype=scalar),
-                  out: wp.array3d(dtype=scalar)):
-        """One function over dt at the circuit's flow scale: displacement correction, sub-steps, force and slopes
-        (the body of core.c's per-function loop in hc_circuit_step, with integrate and output_force)."""
-        w, k = wp.tid()
+    @func
+    def integrate_one(P: wp.array2d(dtype=scalar), state: wp.array3d(dtype=scalar), u: wp.array2d(dtype=scalar),
+                      position: wp.array2d(dtype=scalar), velocity: wp.array2d(dtype=scalar), dt: scalar, pt: scalar,
+                      prel: scalar, dpm: scalar, max_flow: scalar, next_state: wp.array3d(dtype=scalar),
+                      out: wp.array3d(dtype=scalar), w: int, k: int):
+        """Function k of world w over dt at the circuit's flow scale: displacement correction, sub-steps, force and
+        slopes (the body of core.c's per-function loop in hc_circuit_step, with integrate and output_force)."""
         nf = out.shape[1]
         total = ZERO
         for j in range(nf):
@@ -473,14 +473,13 @@ def _build(scalar, module: str) -> SimpleNamespace:
         out[w, k, O_KVEL] = stop_dvel - hc_stribeck_friction_slope(jv, P[k, FR_C], P[k, FR_S], P[k, FR_SV],
                                                                    P[k, FR_TV], P[k, FR_V])
 
-    @kernel
-    def pump(state: wp.array3d(dtype=scalar), next_state: wp.array3d(dtype=scalar), u: wp.array2d(dtype=scalar),
-             position: wp.array2d(dtype=scalar), velocity: wp.array2d(dtype=scalar), dt: scalar, pt: scalar,
-             prel: scalar, dpm: scalar, max_flow: scalar, out: wp.array3d(dtype=scalar),
-             totals: wp.array2d(dtype=scalar), status: wp.array(dtype=int)):
-        """The circuit part of hc_circuit_step per world: input and result checks, pump pressure = highest
+    @func
+    def pump_one(state: wp.array3d(dtype=scalar), next_state: wp.array3d(dtype=scalar), u: wp.array2d(dtype=scalar),
+                 position: wp.array2d(dtype=scalar), velocity: wp.array2d(dtype=scalar), dt: scalar, pt: scalar,
+                 prel: scalar, dpm: scalar, max_flow: scalar, out: wp.array3d(dtype=scalar),
+                 totals: wp.array2d(dtype=scalar), status: wp.array(dtype=int), w: int):
+        """The circuit part of hc_circuit_step for world w: input and result checks, pump pressure = highest
         requirement, compensator throttling, totals, and the state commit."""
-        w = wp.tid()
         nf = out.shape[1]
         for k in range(nf):
             if not (wp.isfinite(u[w, k]) and wp.isfinite(position[w, k]) and wp.isfinite(velocity[w, k])):
@@ -524,7 +523,54 @@ def _build(scalar, module: str) -> SimpleNamespace:
         totals[w, T_PW] = e_pump / dt
         status[w] = 0
 
-    return SimpleNamespace(flow_demand=flow_demand, integrate=integrate, pump=pump, scalar=scalar)
+    @func
+    def circuit_step(P: wp.array2d(dtype=scalar), state: wp.array3d(dtype=scalar),
+                     next_state: wp.array3d(dtype=scalar), u: wp.array2d(dtype=scalar),
+                     position: wp.array2d(dtype=scalar), velocity: wp.array2d(dtype=scalar),
+                     probe_velocity: wp.array2d(dtype=scalar), probe_state: wp.array3d(dtype=scalar),
+                     probe_out: wp.array3d(dtype=scalar), out: wp.array3d(dtype=scalar),
+                     totals: wp.array2d(dtype=scalar), status: wp.array(dtype=int), dt: scalar, pt: scalar,
+                     prel: scalar, dpm: scalar, max_flow: scalar, w: int):
+        """One circuit step of world w with the velocity probe, in one thread: the same functions in the same
+        order as :meth:`WarpCircuit.step` with ``velocity_probe`` (all demands, then every function, the probe
+        from the same demands, then the pump and the commit), so the results are the same to the last bit."""
+        nf = out.shape[1]
+        for k in range(nf):
+            flow_demand_one(P, state, u, dt, dpm, out, w, k)
+        for k in range(nf):
+            integrate_one(P, state, u, position, velocity, dt, pt, prel, dpm, max_flow, next_state, out, w, k)
+        for k in range(nf):
+            for c in range(out.shape[2]):
+                probe_out[w, k, c] = out[w, k, c]
+        for k in range(nf):
+            integrate_one(P, state, u, position, probe_velocity, dt, pt, prel, dpm, max_flow, probe_state,
+                          probe_out, w, k)
+        pump_one(state, next_state, u, position, velocity, dt, pt, prel, dpm, max_flow, out, totals, status, w)
+
+    @kernel
+    def flow_demand(P: wp.array2d(dtype=scalar), state: wp.array3d(dtype=scalar), u: wp.array2d(dtype=scalar),
+                    dt: scalar, dpm: scalar, out: wp.array3d(dtype=scalar)):
+        w, k = wp.tid()
+        flow_demand_one(P, state, u, dt, dpm, out, w, k)
+
+    @kernel
+    def integrate(P: wp.array2d(dtype=scalar), state: wp.array3d(dtype=scalar), u: wp.array2d(dtype=scalar),
+                  position: wp.array2d(dtype=scalar), velocity: wp.array2d(dtype=scalar), dt: scalar, pt: scalar,
+                  prel: scalar, dpm: scalar, max_flow: scalar, next_state: wp.array3d(dtype=scalar),
+                  out: wp.array3d(dtype=scalar)):
+        w, k = wp.tid()
+        integrate_one(P, state, u, position, velocity, dt, pt, prel, dpm, max_flow, next_state, out, w, k)
+
+    @kernel
+    def pump(state: wp.array3d(dtype=scalar), next_state: wp.array3d(dtype=scalar), u: wp.array2d(dtype=scalar),
+             position: wp.array2d(dtype=scalar), velocity: wp.array2d(dtype=scalar), dt: scalar, pt: scalar,
+             prel: scalar, dpm: scalar, max_flow: scalar, out: wp.array3d(dtype=scalar),
+             totals: wp.array2d(dtype=scalar), status: wp.array(dtype=int)):
+        w = wp.tid()
+        pump_one(state, next_state, u, position, velocity, dt, pt, prel, dpm, max_flow, out, totals, status, w)
+
+    return SimpleNamespace(flow_demand=flow_demand, integrate=integrate, pump=pump, circuit_step=circuit_step,
+                           scalar=scalar)
 
 
 @dataclass(frozen=True)
@@ -573,7 +619,8 @@ class WarpCircuit:
             self.probe_velocity = wp.zeros((nw, n), dtype=sc)
             self.probe_state = wp.zeros_like(self.next_state)
             self.probe_out = wp.zeros_like(self.out)
-        self._supply = tuple(sc(v) for v in (supply.tank_pressure_pa, supply.relief_pressure_pa,
+        #: tank, relief, margin pressures (Pa) and the pump's flow limit (m³/s) in the kernels' type
+        self.supply_scalars = tuple(sc(v) for v in (supply.tank_pressure_pa, supply.relief_pressure_pa,
                                              supply.margin_pressure_pa, supply.max_flow_m3_s))
 
     @staticmethod
@@ -594,7 +641,7 @@ class WarpCircuit:
         not depend on the other functions' velocities (the flow-sharing scale comes from the spool openings, the
         pump pressure follows the flows), so one probe gives every function's own response."""
         k, sc = self.k, self.k.scalar
-        pt, prel, dpm, qmax = self._supply
+        pt, prel, dpm, qmax = self.supply_scalars
         dt = sc(dt_s)
         shape = (self.num_worlds, self.n)
         with wp.ScopedDevice(self.device):

@@ -44,6 +44,7 @@ import warp as wp
 
 from fidelity.crane_drives import FUNCTIONS, crane_actuator_configs, crane_supply, full_opening_speeds, model_actuators
 from fidelity.lowfi.hydraulics.core import PRECISIONS, WarpCircuit
+from fidelity.lowfi.hydraulics.core import kernels as circuit_kernels
 from fidelity.servo import FEEDFORWARD_GAIN, JAW_SYNC_DAMPING_NMS_RAD, JAW_SYNC_STIFFNESS_NM_RAD, SERVO_TIME_CONSTANTS_S
 from fidelity.spec import ACTIVE_JOINT_NAMES, ForwarderSpec
 from hydraulics._core.binding import layout
@@ -69,7 +70,9 @@ class HydraulicDriveConfig:
     setting the convergence check (``benchmarks/hydraulic_env_convergence.py``) accepted.
     servo_time_constants_s (per function, :data:`FUNCTIONS` order), feedforward_gain, jaw_sync_stiffness_nm_rad and
     jaw_sync_damping_nms_rad: the servo layer and grapple linkage, defaults from :mod:`fidelity.servo` (as the Exudyn
-    back-end's ``ActuationConfig``). precision: the circuit's floating-point type on the device.
+    back-end's ``ActuationConfig``). precision: the circuit's floating-point type on the device. fused: one kernel
+    launch per MuJoCo step and world (a thread loops over the circuit steps), or ``False`` for a launch per circuit
+    step and stage (the reference the fused path is bound to, bit for bit, by ``tests/fidelity/test_hydraulic_env.py``).
     """
 
     mechanics_substeps: int = 2
@@ -81,6 +84,7 @@ class HydraulicDriveConfig:
     jaw_sync_stiffness_nm_rad: float = JAW_SYNC_STIFFNESS_NM_RAD
     jaw_sync_damping_nms_rad: float = JAW_SYNC_DAMPING_NMS_RAD
     precision: str = "float64"
+    fused: bool = True
 
     def __post_init__(self) -> None:
         for name in ("mechanics_substeps", "circuit_substeps"):
@@ -158,11 +162,12 @@ _KERNELS: dict[str, SimpleNamespace] = {}
 def kernels(precision: str) -> SimpleNamespace:
     """The coupling kernels in ``precision``, built once per process."""
     if precision not in _KERNELS:
-        _KERNELS[precision] = _build(PRECISIONS[precision], f"fidelity_lowfi_hydraulics_crane_{precision}")
+        _KERNELS[precision] = _build(PRECISIONS[precision], circuit_kernels(precision).circuit_step,
+                                     f"fidelity_lowfi_hydraulics_crane_{precision}")
     return _KERNELS[precision]
 
 
-def _build(scalar, module: str) -> SimpleNamespace:
+def _build(scalar, circuit_step, module: str) -> SimpleNamespace:
     lay = layout()
     F = {n: i for i, n in enumerate(lay.function)}
     S = {n: i for i, n in enumerate(lay.state)}
@@ -254,18 +259,17 @@ def _build(scalar, module: str) -> SimpleNamespace:
                 t4 -= A[w, c, r] * x[w, c]
             x[w, r] = t4 / A[w, r, r]
 
-    @kernel
-    def begin_step(qpos: wp.array2d(dtype=float), qvel: wp.array2d(dtype=float), M: wp.array2d(dtype=float),
-                   qadr: wp.array(dtype=int), dadr: wp.array(dtype=int), m_active: wp.array2d(dtype=int),
-                   m_cross: wp.array2d(dtype=int), m_passive: wp.array(dtype=int), h_mech: scalar,
-                   fresh: wp.array(dtype=int), tau_app: wp.array2d(dtype=scalar), v_target: wp.array2d(dtype=scalar),
-                   q: wp.array2d(dtype=scalar), qd: wp.array2d(dtype=scalar), v_start: wp.array2d(dtype=scalar),
-                   inertia: wp.array3d(dtype=scalar), rest: wp.array2d(dtype=scalar)):
+    @func
+    def begin_one(qpos: wp.array2d(dtype=float), qvel: wp.array2d(dtype=float), M: wp.array2d(dtype=float),
+                  qadr: wp.array(dtype=int), dadr: wp.array(dtype=int), m_active: wp.array2d(dtype=int),
+                  m_cross: wp.array2d(dtype=int), m_passive: wp.array(dtype=int), h_mech: scalar,
+                  fresh: wp.array(dtype=int), tau_app: wp.array2d(dtype=scalar), v_target: wp.array2d(dtype=scalar),
+                  q: wp.array2d(dtype=scalar), qd: wp.array2d(dtype=scalar), v_start: wp.array2d(dtype=scalar),
+                  inertia: wp.array3d(dtype=scalar), rest: wp.array2d(dtype=scalar), w: int):
         """Start of a MuJoCo step in world w: the linearised joint response of the active joints (their inertia
         with the passive hook joints free, the Schur complement of MuJoCo's mass matrix; the generalised force the
         rest of the model put on them in the last step, inertia × observed acceleration − the applied force) and
         the joint state the sub-cycling starts from."""
-        w = wp.tid()
         m55 = mass(M, m_passive[0], w)
         m65 = mass(M, m_passive[1], w)
         m66 = mass(M, m_passive[2], w)
@@ -292,17 +296,17 @@ def _build(scalar, module: str) -> SimpleNamespace:
             q[w, i] = scalar(qpos[w, qadr[i]])
             v_start[w, i] = scalar(qvel[w, dadr[i]])
 
-    @kernel
-    def inputs(g: wp.array2d(dtype=scalar), q: wp.array2d(dtype=scalar), qd: wp.array2d(dtype=scalar),
-               goal_prev: wp.array2d(dtype=float), goal: wp.array2d(dtype=float), override: wp.array2d(dtype=scalar),
-               frac: scalar, control_dt: scalar, jaw_lower: wp.array(dtype=scalar), lever: scalar,
-               tau_servo: wp.array(dtype=scalar), ff_gain: scalar, speed_ext: wp.array(dtype=scalar),
-               speed_ret: wp.array(dtype=scalar), probe: scalar, u: wp.array2d(dtype=scalar),
-               position: wp.array2d(dtype=scalar), velocity: wp.array2d(dtype=scalar),
-               probe_velocity: wp.array2d(dtype=scalar), arm: wp.array2d(dtype=scalar)):
+    @func
+    def inputs_one(g: wp.array2d(dtype=scalar), q: wp.array2d(dtype=scalar), qd: wp.array2d(dtype=scalar),
+                   goal_prev: wp.array2d(dtype=float), goal: wp.array2d(dtype=float),
+                   override: wp.array2d(dtype=scalar), frac: scalar, control_dt: scalar,
+                   jaw_lower: wp.array(dtype=scalar), lever: scalar, tau_servo: wp.array(dtype=scalar),
+                   ff_gain: scalar, speed_ext: wp.array(dtype=scalar), speed_ret: wp.array(dtype=scalar),
+                   probe: scalar, u: wp.array2d(dtype=scalar), position: wp.array2d(dtype=scalar),
+                   velocity: wp.array2d(dtype=scalar), probe_velocity: wp.array2d(dtype=scalar),
+                   arm: wp.array2d(dtype=scalar), w: int, k: int):
         """Kinematics and servo layer of world w, function k: the circuit's inputs (fwd_actuation_inputs), and the
         velocity of the probe step (held velocity + probe)."""
-        w, k = wp.tid()
         p, v, a = kinematics(g, q, qd, jaw_lower, lever, w, k)
         position[w, k] = p
         velocity[w, k] = v
@@ -321,19 +325,18 @@ def _build(scalar, module: str) -> SimpleNamespace:
             speed = speed_ext[k]
         u[w, k] = wp.clamp(want / speed, -ONE, ONE)
 
-    @kernel
-    def advance_joints(out: wp.array3d(dtype=scalar), probe_out: wp.array3d(dtype=scalar), probe: scalar,
-                       arm: wp.array2d(dtype=scalar), totals: wp.array2d(dtype=scalar), status: wp.array(dtype=int),
-                       inertia: wp.array3d(dtype=scalar), rest: wp.array2d(dtype=scalar), h: scalar, sync_k: scalar,
-                       sync_d: scalar, q: wp.array2d(dtype=scalar), qd: wp.array2d(dtype=scalar),
-                       tau_prev: wp.array2d(dtype=scalar), work: wp.array3d(dtype=scalar),
-                       dv: wp.array2d(dtype=scalar), energy: wp.array(dtype=scalar), failed: wp.array(dtype=int)):
+    @func
+    def advance_one(out: wp.array3d(dtype=scalar), probe_out: wp.array3d(dtype=scalar), probe: scalar,
+                    arm: wp.array2d(dtype=scalar), totals: wp.array2d(dtype=scalar), status: wp.array(dtype=int),
+                    inertia: wp.array3d(dtype=scalar), rest: wp.array2d(dtype=scalar), h: scalar, sync_k: scalar,
+                    sync_d: scalar, q: wp.array2d(dtype=scalar), qd: wp.array2d(dtype=scalar),
+                    tau_prev: wp.array2d(dtype=scalar), work: wp.array3d(dtype=scalar),
+                    dv: wp.array2d(dtype=scalar), energy: wp.array(dtype=scalar), failed: wp.array(dtype=int), w: int):
         """One circuit step of world w: the active joints move by the linearised response to the cylinder forces
         (their mean over the step, trapezoidal: the start is the last step's force at the velocity reached, the end
         this step's force linearised in the velocity, τ(q̇) = τ_end − R·(q̇ − q̇_held), R = −∂τ/∂q̇ where it resists
         motion) and to the jaw linkage (implicit), (M + h·R/2)·Δq̇ = h·(f_rest + (τ_start + τ_end)/2), then
         q += h·q̇; pump energy and rejected circuit steps are recorded."""
-        w = wp.tid()
         if status[w] != 0:
             failed[w] = 1
             return
@@ -386,15 +389,14 @@ def _build(scalar, module: str) -> SimpleNamespace:
                 tau_prev[w, A_JAW_L] = tau_prev[w, A_JAW_L] - rj
                 tau_prev[w, A_JAW_R] = tau_prev[w, A_JAW_R] - rj
 
-    @kernel
-    def end_step(qpos: wp.array2d(dtype=float), qadr: wp.array(dtype=int), dadr: wp.array(dtype=int),
-                 h_mech: scalar, q: wp.array2d(dtype=scalar), v_start: wp.array2d(dtype=scalar),
-                 inertia: wp.array3d(dtype=scalar), rest: wp.array2d(dtype=scalar), failed: wp.array(dtype=int),
-                 fresh: wp.array(dtype=int), tau_app: wp.array2d(dtype=scalar), v_target: wp.array2d(dtype=scalar),
-                 qfrc_applied: wp.array2d(dtype=float)):
+    @func
+    def end_one(qpos: wp.array2d(dtype=float), qadr: wp.array(dtype=int), dadr: wp.array(dtype=int),
+                h_mech: scalar, q: wp.array2d(dtype=scalar), v_start: wp.array2d(dtype=scalar),
+                inertia: wp.array3d(dtype=scalar), rest: wp.array2d(dtype=scalar), failed: wp.array(dtype=int),
+                fresh: wp.array(dtype=int), tau_app: wp.array2d(dtype=scalar), v_target: wp.array2d(dtype=scalar),
+                qfrc_applied: wp.array2d(dtype=float), w: int):
         """Joint forces of world w that move MuJoCo's semi-implicit step to where the sub-cycled response ended,
         τ = M·(q̇_target − q̇)/H − f_rest with q̇_target = (q_end − q)/H (zero where the circuit was rejected)."""
-        w = wp.tid()
         for i in range(7):
             v_target[w, i] = (q[w, i] - scalar(qpos[w, qadr[i]])) / h_mech
         for i in range(7):
@@ -406,6 +408,93 @@ def _build(scalar, module: str) -> SimpleNamespace:
             tau_app[w, i] = tau
             qfrc_applied[w, dadr[i]] = float(tau)
         fresh[w] = 0
+
+    @kernel
+    def begin_step(qpos: wp.array2d(dtype=float), qvel: wp.array2d(dtype=float), M: wp.array2d(dtype=float),
+                   qadr: wp.array(dtype=int), dadr: wp.array(dtype=int), m_active: wp.array2d(dtype=int),
+                   m_cross: wp.array2d(dtype=int), m_passive: wp.array(dtype=int), h_mech: scalar,
+                   fresh: wp.array(dtype=int), tau_app: wp.array2d(dtype=scalar), v_target: wp.array2d(dtype=scalar),
+                   q: wp.array2d(dtype=scalar), qd: wp.array2d(dtype=scalar), v_start: wp.array2d(dtype=scalar),
+                   inertia: wp.array3d(dtype=scalar), rest: wp.array2d(dtype=scalar)):
+        w = wp.tid()
+        begin_one(qpos, qvel, M, qadr, dadr, m_active, m_cross, m_passive, h_mech, fresh, tau_app, v_target, q, qd,
+                  v_start, inertia, rest, w)
+
+    @kernel
+    def inputs(g: wp.array2d(dtype=scalar), q: wp.array2d(dtype=scalar), qd: wp.array2d(dtype=scalar),
+               goal_prev: wp.array2d(dtype=float), goal: wp.array2d(dtype=float), override: wp.array2d(dtype=scalar),
+               frac: scalar, control_dt: scalar, jaw_lower: wp.array(dtype=scalar), lever: scalar,
+               tau_servo: wp.array(dtype=scalar), ff_gain: scalar, speed_ext: wp.array(dtype=scalar),
+               speed_ret: wp.array(dtype=scalar), probe: scalar, u: wp.array2d(dtype=scalar),
+               position: wp.array2d(dtype=scalar), velocity: wp.array2d(dtype=scalar),
+               probe_velocity: wp.array2d(dtype=scalar), arm: wp.array2d(dtype=scalar)):
+        w, k = wp.tid()
+        inputs_one(g, q, qd, goal_prev, goal, override, frac, control_dt, jaw_lower, lever, tau_servo, ff_gain,
+                   speed_ext, speed_ret, probe, u, position, velocity, probe_velocity, arm, w, k)
+
+    @kernel
+    def advance_joints(out: wp.array3d(dtype=scalar), probe_out: wp.array3d(dtype=scalar), probe: scalar,
+                       arm: wp.array2d(dtype=scalar), totals: wp.array2d(dtype=scalar), status: wp.array(dtype=int),
+                       inertia: wp.array3d(dtype=scalar), rest: wp.array2d(dtype=scalar), h: scalar, sync_k: scalar,
+                       sync_d: scalar, q: wp.array2d(dtype=scalar), qd: wp.array2d(dtype=scalar),
+                       tau_prev: wp.array2d(dtype=scalar), work: wp.array3d(dtype=scalar),
+                       dv: wp.array2d(dtype=scalar), energy: wp.array(dtype=scalar), failed: wp.array(dtype=int)):
+        w = wp.tid()
+        advance_one(out, probe_out, probe, arm, totals, status, inertia, rest, h, sync_k, sync_d, q, qd, tau_prev,
+                    work, dv, energy, failed, w)
+
+    @kernel
+    def end_step(qpos: wp.array2d(dtype=float), qadr: wp.array(dtype=int), dadr: wp.array(dtype=int),
+                 h_mech: scalar, q: wp.array2d(dtype=scalar), v_start: wp.array2d(dtype=scalar),
+                 inertia: wp.array3d(dtype=scalar), rest: wp.array2d(dtype=scalar), failed: wp.array(dtype=int),
+                 fresh: wp.array(dtype=int), tau_app: wp.array2d(dtype=scalar), v_target: wp.array2d(dtype=scalar),
+                 qfrc_applied: wp.array2d(dtype=float)):
+        w = wp.tid()
+        end_one(qpos, qadr, dadr, h_mech, q, v_start, inertia, rest, failed, fresh, tau_app, v_target, qfrc_applied,
+                w)
+
+    @kernel
+    def mechanics_step(  # MuJoCo state and the coupling's constants
+            qpos: wp.array2d(dtype=float), qvel: wp.array2d(dtype=float), M: wp.array2d(dtype=float),
+            qadr: wp.array(dtype=int), dadr: wp.array(dtype=int), m_active: wp.array2d(dtype=int),
+            m_cross: wp.array2d(dtype=int), m_passive: wp.array(dtype=int), g: wp.array2d(dtype=scalar),
+            goal_prev: wp.array2d(dtype=float), goal: wp.array2d(dtype=float), override: wp.array2d(dtype=scalar),
+            jaw_lower: wp.array(dtype=scalar), lever: scalar, tau_servo: wp.array(dtype=scalar), ff_gain: scalar,
+            speed_ext: wp.array(dtype=scalar), speed_ret: wp.array(dtype=scalar), probe: scalar, sync_k: scalar,
+            sync_d: scalar, index: int, count: int, sub: int, h_mech: scalar, h: scalar, control_dt: scalar,
+            # the circuit (WarpCircuit's arrays and supply)
+            P: wp.array2d(dtype=scalar), cstate: wp.array3d(dtype=scalar), next_state: wp.array3d(dtype=scalar),
+            u: wp.array2d(dtype=scalar), position: wp.array2d(dtype=scalar), velocity: wp.array2d(dtype=scalar),
+            probe_velocity: wp.array2d(dtype=scalar), probe_state: wp.array3d(dtype=scalar),
+            probe_out: wp.array3d(dtype=scalar), out: wp.array3d(dtype=scalar), totals: wp.array2d(dtype=scalar),
+            status: wp.array(dtype=int), pt: scalar, prel: scalar, dpm: scalar, max_flow: scalar,
+            # the coupling's state
+            fresh: wp.array(dtype=int), tau_app: wp.array2d(dtype=scalar), v_target: wp.array2d(dtype=scalar),
+            q: wp.array2d(dtype=scalar), qd: wp.array2d(dtype=scalar), v_start: wp.array2d(dtype=scalar),
+            inertia: wp.array3d(dtype=scalar), rest: wp.array2d(dtype=scalar), arm: wp.array2d(dtype=scalar),
+            tau_prev: wp.array2d(dtype=scalar), work: wp.array3d(dtype=scalar), dv: wp.array2d(dtype=scalar),
+            energy: wp.array(dtype=scalar), failed: wp.array(dtype=int), qfrc_applied: wp.array2d(dtype=float)):
+        """MuJoCo step ``index`` of ``count`` in a control period for world w in one thread: begin_step, then
+        ``sub`` times (inputs of every function, the circuit step with its velocity probe, advance_joints), then
+        end_step — the same functions in the same order as the per-launch path of :meth:`CraneHydraulics.pre_step`,
+        so the results are the same to the last bit, without a launch per circuit step."""
+        w = wp.tid()
+        if index == 0:
+            energy[w] = ZERO
+        begin_one(qpos, qvel, M, qadr, dadr, m_active, m_cross, m_passive, h_mech, fresh, tau_app, v_target, q, qd,
+                  v_start, inertia, rest, w)
+        for j in range(sub):
+            # the goal ramp's fraction, in double as the per-launch path computes it on the host
+            frac = scalar(wp.float64(index * sub + j) / wp.float64(count * sub))
+            for k in range(6):
+                inputs_one(g, q, qd, goal_prev, goal, override, frac, control_dt, jaw_lower, lever, tau_servo,
+                           ff_gain, speed_ext, speed_ret, probe, u, position, velocity, probe_velocity, arm, w, k)
+            circuit_step(P, cstate, next_state, u, position, velocity, probe_velocity, probe_state, probe_out, out,
+                         totals, status, h, pt, prel, dpm, max_flow, w)
+            advance_one(out, probe_out, probe, arm, totals, status, inertia, rest, h, sync_k, sync_d, q, qd,
+                        tau_prev, work, dv, energy, failed, w)
+        end_one(qpos, qadr, dadr, h_mech, q, v_start, inertia, rest, failed, fresh, tau_app, v_target, qfrc_applied,
+                w)
 
     @kernel
     def static_init(P: wp.array2d(dtype=scalar), g: wp.array2d(dtype=scalar), qadr: wp.array(dtype=int),
@@ -457,7 +546,7 @@ def _build(scalar, module: str) -> SimpleNamespace:
             state[w, k, S_PRED] = scalar(wp.nan)
 
     return SimpleNamespace(begin_step=begin_step, inputs=inputs, advance_joints=advance_joints, end_step=end_step,
-                           static_init=static_init, scalar=scalar)
+                           mechanics_step=mechanics_step, static_init=static_init, scalar=scalar)
 
 
 class CraneHydraulics:
@@ -519,6 +608,9 @@ class CraneHydraulics:
         """Sub-cycled circuit and the joint forces for MuJoCo step ``index`` of the ``count`` in a control period."""
         k, c, d, sc, cfg = self.k, self.circuit, self.d, self.scalar, self.config
         n, hm = self.num_worlds, sc(self.mechanics_dt_s)
+        if cfg.fused:
+            self._mechanics_step(index, count)
+            return
         with wp.ScopedDevice(c.device):
             if index == 0:
                 self.energy.zero_()
@@ -544,6 +636,21 @@ class CraneHydraulics:
                       inputs=[d.qpos, self.qadr, self.dadr, hm, self.q, self.v_start, self.inertia, self.rest,
                               self.failed],
                       outputs=[self.fresh, self.tau_app, self.v_target, d.qfrc_applied])
+
+    def _mechanics_step(self, index: int, count: int) -> None:
+        k, c, d, sc, cfg = self.k, self.circuit, self.d, self.scalar, self.config
+        pt, prel, dpm, qmax = c.supply_scalars
+        with wp.ScopedDevice(c.device):
+            wp.launch(k.mechanics_step, dim=self.num_worlds, inputs=[
+                d.qpos, d.qvel, d.M, self.qadr, self.dadr, self.m_active, self.m_cross, self.m_passive,
+                self.geometry, self.goal_prev, self.goal, self.valve_override, self.jaw_lower, self.lever,
+                self.tau_servo, sc(cfg.feedforward_gain), self.speed_ext, self.speed_ret, self.probe,
+                sc(cfg.jaw_sync_stiffness_nm_rad), sc(cfg.jaw_sync_damping_nms_rad), index, count,
+                cfg.circuit_substeps, sc(self.mechanics_dt_s), sc(self.circuit_dt_s), sc(self.control_dt_s),
+                c.params, c.state, c.next_state, c.u, c.position, c.velocity, c.probe_velocity, c.probe_state,
+                c.probe_out, c.out, c.totals, c.status, pt, prel, dpm, qmax,
+                self.fresh, self.tau_app, self.v_target, self.q, self.qd, self.v_start, self.inertia, self.rest,
+                self.arm, self.tau_prev, self.work, self.dv, self.energy, self.failed, d.qfrc_applied])
 
     def end_period(self) -> None:
         """After the last MuJoCo step of a control period: the goal reached becomes the next ramp's start."""
