@@ -60,7 +60,7 @@ def _hydraulic(actuators: str, launches: str) -> HydraulicDriveConfig | None:
 
 
 def measure(num_worlds: int, device: str, seconds: float, actuators: str = "servo",
-            launches: str = "fused") -> dict:
+            launches: str = "per-launch") -> dict:
     env = make_env(num_worlds, device=device, seed=0, actuators=actuators,
                    hydraulic=_hydraulic(actuators, launches))
     sim, dev = env.sim, env.device
@@ -144,8 +144,9 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--seconds", type=cli.positive_float, default=3.0, help="measuring time per row and mode")
     parser.add_argument("--actuators", nargs="+", choices=["servo", "hydraulic"], default=["servo"],
                         help="actuator kinds to measure at every world count, in this order")
-    parser.add_argument("--hydraulic-launches", nargs="+", choices=list(LAUNCHES), default=["fused"],
-                        help="hydraulic env kernel layouts to measure (fused: a launch per MuJoCo step)")
+    parser.add_argument("--hydraulic-launches", nargs="+", choices=list(LAUNCHES), default=["per-launch"],
+                        help="hydraulic env kernel layouts to measure (fused: a launch per MuJoCo step; per-launch: "
+                             "the default HydraulicDriveConfig, a launch per circuit step and stage)")
     parser.add_argument("--profile", action="store_true",
                         help="also record the GPU time per kernel per control step of every measured env (cuda)")
     parser.add_argument("--json", type=Path, default=None, help="result file; none: out/env_throughput_<device>.json")
@@ -157,7 +158,7 @@ def main(argv: list[str] | None = None) -> None:
         cli.refuse_missing_cuda(args.device)
         cli.refuse_unwritable_file(out, "--json")
     worlds = args.worlds or ([1, 16, 64, 256] if args.device == "cpu" else [1024, 4096, 8192, 16384, 32768])
-    kinds = [(a, m) for a in args.actuators for m in (args.hydraulic_launches if a == "hydraulic" else ["fused"])]
+    kinds = [(a, m) for a in args.actuators for m in (args.hydraulic_launches if a == "hydraulic" else [""])]
     rows, profiles = [], []
     for n in worlds:
         for actuators, launches in kinds:

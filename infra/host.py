@@ -40,10 +40,13 @@ RESULT_FOLDERS = ("benchmarks/results", "transfer/results")
 
 
 def git_commit(root: Path | None = None) -> str:
-    """The commit of the checkout (or of the git work tree ``root``): ``git rev-parse HEAD``, else
-    ``FORWARDER_COMMIT`` (a copy without ``.git``, e.g. a GPU machine's working tree), else ``"unknown"``. ``+dirty``
-    marks uncommitted changes to tracked files other than the committed results (:data:`RESULT_FOLDERS`: a benchmark
-    run writes there, so a run after another would otherwise read as made on changed code)."""
+    """The commit of the checkout (or of the git work tree ``root``): ``FORWARDER_COMMIT`` where it is set (a copy
+    of a checkout, e.g. a GPU machine's working tree, whose own ``.git``, if any, is not the project's history),
+    else ``git rev-parse HEAD``, else ``"unknown"``. ``+dirty`` marks uncommitted changes to tracked files other
+    than the committed results (:data:`RESULT_FOLDERS`: a benchmark run writes there, so a run after another would
+    otherwise read as made on changed code)."""
+    if os.environ.get("FORWARDER_COMMIT"):
+        return os.environ["FORWARDER_COMMIT"]
     root = Path(__file__).resolve().parents[1] if root is None else Path(root)
     try:
         head = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True, text=True,
@@ -55,7 +58,7 @@ def git_commit(root: Path | None = None) -> str:
             return head.stdout.strip() + ("+dirty" if dirty else "")
     except (OSError, subprocess.SubprocessError):
         pass
-    return os.environ.get("FORWARDER_COMMIT", "unknown")
+    return "unknown"
 
 
 def made_by() -> dict:

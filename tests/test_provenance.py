@@ -20,11 +20,19 @@ def test_provenance_names_command_commit_and_machine(monkeypatch):
         assert re.fullmatch(head.stdout.strip() + r"(\+dirty)?", p["commit"])
 
 
-def test_commit_falls_back_to_the_environment_without_git(monkeypatch):
-    monkeypatch.setattr(host.subprocess, "run", lambda *a, **k: (_ for _ in ()).throw(OSError("no git")))
+def test_commit_from_the_environment_wins_over_a_copied_trees_own_git(monkeypatch, tmp_path):
+    """A copied working tree may carry a ``.git`` of its own (not the project's history): the commit named in
+    ``FORWARDER_COMMIT`` is the one recorded; without git and without it the commit is unknown."""
+    subprocess.run(["git", "init", "-q", str(tmp_path)], check=True)
+    (tmp_path / "f.py").write_text("x = 1\n")
+    subprocess.run(["git", "-C", str(tmp_path), "add", "."], check=True)
+    subprocess.run(["git", "-C", str(tmp_path), "-c", "user.name=t", "-c", "user.email=t@t", "commit", "-qm", "c"],
+                   check=True)
     monkeypatch.setenv("FORWARDER_COMMIT", "abc1234")
-    assert host.git_commit() == "abc1234"
+    assert host.git_commit(tmp_path) == "abc1234"
     monkeypatch.delenv("FORWARDER_COMMIT")
+    assert host.git_commit(tmp_path) != "abc1234"
+    monkeypatch.setattr(host.subprocess, "run", lambda *a, **k: (_ for _ in ()).throw(OSError("no git")))
     assert host.git_commit() == "unknown"
 
 

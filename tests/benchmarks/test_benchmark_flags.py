@@ -138,6 +138,8 @@ def test_unwritable_output_refused_before_any_work(monkeypatch, capsys, tmp_path
      "--refresh-from-runs recomputes the rows of --merge files: pass --merge JSON ..."),
     ("env_throughput", ["--worlds", "16", "0"], "argument --worlds: must be a positive integer, got '0'"),
     ("env_throughput", ["--seconds", "inf"], "argument --seconds: must be a finite number, got 'inf'"),
+    ("env_throughput", ["--profile"], "--profile times kernels on the GPU: it needs --device cuda"),
+    ("env_throughput", ["--actuators", "pneumatic"], "argument --actuators: invalid choice: 'pneumatic'"),
     ("exudyn_convergence", ["--step-command", "1.5"], "argument --step-command: must lie in [-1, 1], got '1.5'"),
     ("exudyn_convergence", ["--seed", "-1"], "argument --seed: must be an integer >= 0, got '-1'"),
     ("exudyn_convergence", ["--parts-only", "--report-only"],

@@ -71,8 +71,11 @@ class HydraulicDriveConfig:
     servo_time_constants_s (per function, :data:`FUNCTIONS` order), feedforward_gain, jaw_sync_stiffness_nm_rad and
     jaw_sync_damping_nms_rad: the servo layer and grapple linkage, defaults from :mod:`fidelity.servo` (as the Exudyn
     back-end's ``ActuationConfig``). precision: the circuit's floating-point type on the device. fused: one kernel
-    launch per MuJoCo step and world (a thread loops over the circuit steps), or ``False`` for a launch per circuit
-    step and stage (the reference the fused path is bound to, bit for bit, by ``tests/fidelity/test_hydraulic_env.py``).
+    launch per MuJoCo step with a thread per world looping over the circuit steps and functions, instead of a
+    launch per circuit step and stage with a thread per world and function (the default); both give the same
+    results bit for bit (``tests/fidelity/test_hydraulic_env.py``). The default is the faster layout on a GPU
+    (docs/results.md, hydraulic env throughput): each circuit step is a long chain of dependent float64
+    operations, and the per-world thread runs six functions' chains one after the other on a sixth of the threads.
     """
 
     mechanics_substeps: int = 2
@@ -84,7 +87,7 @@ class HydraulicDriveConfig:
     jaw_sync_stiffness_nm_rad: float = JAW_SYNC_STIFFNESS_NM_RAD
     jaw_sync_damping_nms_rad: float = JAW_SYNC_DAMPING_NMS_RAD
     precision: str = "float64"
-    fused: bool = True
+    fused: bool = False
 
     def __post_init__(self) -> None:
         for name in ("mechanics_substeps", "circuit_substeps"):
