@@ -61,9 +61,19 @@ def git_commit(root: Path | None = None) -> str:
     return "unknown"
 
 
+def command_line() -> str:
+    """This process's command: ``python -m MODULE ARGS`` for a module run with ``-m`` (``sys.argv[0]`` is then the
+    module's file), else ``python SCRIPT ARGS``."""
+    spec = getattr(sys.modules.get("__main__"), "__spec__", None)
+    head = sys.argv[0] if sys.argv else ""
+    if spec is not None and spec.name and spec.origin and head and os.path.abspath(head) == spec.origin:
+        head = f"-m {spec.name.removesuffix('.__main__')}"
+    return " ".join(["python", head, *sys.argv[1:]])
+
+
 def made_by() -> dict:
-    """The command that made a result (``python`` and this process's arguments) and the commit of the code."""
-    return {"command": " ".join(["python", *sys.argv]), "commit": git_commit()}
+    """The command that made a result (:func:`command_line`) and the commit of the code."""
+    return {"command": command_line(), "commit": git_commit()}
 
 
 def provenance(device: str = "cpu") -> dict:

@@ -20,6 +20,19 @@ def test_provenance_names_command_commit_and_machine(monkeypatch):
         assert re.fullmatch(head.stdout.strip() + r"(\+dirty)?", p["commit"])
 
 
+def test_a_module_run_is_recorded_as_python_dash_m(tmp_path):
+    """``python -m fidelity.oracle --help``-style runs are recorded with ``-m MODULE``, not the module's file."""
+    script = "from infra.host import command_line; print(command_line())"
+    (tmp_path / "probe_cmd.py").write_text(script)
+    env = {**__import__("os").environ, "PYTHONPATH": f"{tmp_path}:{ROOT}"}
+    as_module = subprocess.run([sys.executable, "-m", "probe_cmd", "--episodes", "4"], capture_output=True, text=True,
+                               env=env, cwd=tmp_path)
+    assert as_module.stdout.strip() == "python -m probe_cmd --episodes 4", as_module.stderr
+    as_script = subprocess.run([sys.executable, "probe_cmd.py", "--x"], capture_output=True, text=True, env=env,
+                               cwd=tmp_path)
+    assert as_script.stdout.strip() == "python probe_cmd.py --x", as_script.stderr
+
+
 def test_commit_from_the_environment_wins_over_a_copied_trees_own_git(monkeypatch, tmp_path):
     """A copied working tree may carry a ``.git`` of its own (not the project's history): the commit named in
     ``FORWARDER_COMMIT`` is the one recorded; without git and without it the commit is unknown."""

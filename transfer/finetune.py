@@ -47,7 +47,7 @@ from fidelity.task import REWARD_STAGES, TaskConfig
 from hydraulics.fmu import FmuError
 from infra import cli
 from infra.files import atomic_copy, atomic_output, atomic_write_json
-from infra.host import configure_torch_threads, machine_info
+from infra.host import configure_torch_threads, provenance
 from policies.checkpoint import (
     CheckpointError,
     check_machine,
@@ -469,7 +469,7 @@ def eval_only(args: argparse.Namespace) -> dict:
     with cli.FolderLock(args.out):
         metrics = evaluate_phase(args, task_config(meta, args.episode_steps, run_machine(args)), checkpoint, "eval")
         result = {"fidelity": f"exudyn-{args.actuators}", "seed": args.seed, "num_envs": args.num_envs,
-                  "metrics": metrics, "machine": machine_info("cpu")}
+                  "metrics": metrics, **provenance("cpu")}
         with atomic_output(args.out / "eval.json") as tmp:
             tmp.write_text(json.dumps(result, indent=2, default=float) + "\n")
     return result

@@ -23,7 +23,7 @@ from fidelity.machine import load_machine
 from fidelity.spec import DEFAULT_SPEC
 from infra import cli
 from infra.files import atomic_write_json, atomic_write_text
-from infra.host import machine_info
+from infra.host import provenance
 from policies.evaluate import load_policy
 from transfer.config import ppo_config
 from transfer.evaluation import FUNCTIONS, path_rmse, run_episodes
@@ -399,7 +399,7 @@ def write_report(args, task, meta: dict, checkpoint: Path, progress: dict) -> di
         "goal_reached": after["success_rate_paper"] >= GOAL,
         "grapple_path_rmse_vs_lowfi_m": rmse, "lowfi_path_error": low_err,
         "plots": plots, "videos": vids,
-        "wall_time_s": {**progress["wall_time_s"], "report": time.time() - t0}, "machine": machine_info("cpu"),
+        "wall_time_s": {**progress["wall_time_s"], "report": time.time() - t0}, **provenance("cpu"),
     }
     report = portable_report(report, out, cwd=Path.cwd())
     atomic_write_json(out / "report.json", report)
