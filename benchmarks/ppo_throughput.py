@@ -9,14 +9,12 @@ spread as the trainer spreads them, so episodes end and reset in every step) is 
   ``ppo_env_steps_per_s`` (environment steps per second of the whole loop: rollout, returns, update, logging) and
   ``ratio`` = ppo_env_steps_per_s / env_control_steps_per_s. Variants:
   ``rsl``: the runner as ``policies.train`` builds it (rsl-rl-lib ``OnPolicyRunner`` via
-  ``DistributedOnPolicyRunner``, the sync-free logger, the CSV/TensorBoard writer); ``fast_eager`` / ``fast``:
-  the same runner with :class:`policies.fast_runner.FastPPO` (eager / one CUDA graph per mini-batch step);
-  ``+tf32``: TF32 matrix products; ``+bf16``: rsl-rl's bf16 autocast in the update (``use_mixed_precision``).
+  ``DistributedOnPolicyRunner``, the sync-free logger, the CSV/TensorBoard writer); ``+tf32``: TF32 matrix
+  products; ``+bf16``: rsl-rl's bf16 autocast in the update (``use_mixed_precision``).
 
 Each variant row also holds a profile of its iterations: seconds per iteration of collection, returns, update and
 logging (phase boundaries synchronized), and the host synchronizations of one extra iteration found with
-``torch.cuda.set_sync_debug_mode`` (source line → count per iteration; warp's own are not seen). ``fast`` also
-reports how far one CUDA-graph update lands from the eager update of the same rollout (capturable Adam rounding).
+``torch.cuda.set_sync_debug_mode`` (source line → count per iteration; warp's own are not seen).
 
 ``python benchmarks/ppo_throughput.py --device cuda --num-envs 8192 16384 --json
 benchmarks/results/ppo_throughput_h100.json`` (CPU check: ``--device cpu --num-envs 32 --iterations 2``).
@@ -26,7 +24,6 @@ from __future__ import annotations
 
 import collections
 import contextlib
-import copy
 import gc
 import sys
 import tempfile
@@ -44,11 +41,10 @@ from infra.host import machine_info, provenance
 from policies.config import PPOConfig
 from policies.distributed import DistributedOnPolicyRunner, seed_everything, use_sync_free_logger
 from policies.envs import RewardScaledEnv, make_training_env
-from policies.fast_runner import use_fast_ppo
 from policies.logging import CsvTensorboardWriter
 
 ROOT = Path(__file__).resolve().parents[1]  # the checkout (default paths)
-VARIANTS = ("rsl", "fast_eager", "fast", "fast+tf32", "fast+bf16", "rsl+tf32")
+VARIANTS = ("rsl", "rsl+tf32", "rsl+bf16")
 
 
 def _sync(device: torch.device) -> None:
@@ -148,12 +144,9 @@ def host_syncs(runner, device: torch.device) -> dict:
 
 def measure_variant(env, variant: str, ppo: PPOConfig, env_rate: float, args, log_root: Path) -> dict:
     dev = env.device
-    fast = variant.startswith("fast")
     log_dir = tempfile.mkdtemp(prefix=f"{variant}_", dir=log_root)
     with _tf32("tf32" in variant):
         runner = _runner(env, ppo, log_dir, args.seed)
-        if fast:
-            use_fast_ppo(runner, use_cuda_graph=(variant != "fast_eager"))
         if "bf16" in variant:
             runner.alg.use_mixed_precision = True
         timer = PhaseTimer(runner, dev)
@@ -166,17 +159,13 @@ def measure_variant(env, variant: str, ppo: PPOConfig, env_rate: float, args, lo
         wall = time.perf_counter() - t0
         phases = dict(timer.t)
         syncs = host_syncs(runner, dev)
-        check = graph_check(runner) if variant == "fast" and dev.type == "cuda" else None
     steps = args.iterations * ppo.num_steps_per_env * env.num_envs
     rate = steps / wall
     per_it = {k: v / args.iterations for k, v in phases.items()}
     per_it["collection"] = wall / args.iterations - sum(per_it.values())
     row = {"variant": variant, "ppo_env_steps_per_s": rate, "ratio": rate / env_rate,
            "iterations_timed": args.iterations, "seconds_per_iteration": wall / args.iterations,
-           "profile_s_per_iteration": per_it, "host_syncs": syncs,
-           "update_mode": getattr(runner.alg, "last_update_mode", "rsl-rl")}
-    if check is not None:
-        row["graph_vs_eager_update"] = check
+           "profile_s_per_iteration": per_it, "host_syncs": syncs}
     del runner, timer
     gc.collect()
     if dev.type == "cuda":
@@ -194,7 +183,7 @@ def _top_level_ops(fn) -> int:
 
 def op_counts(env, runner, steps: int = 8) -> dict:
     """Torch operators per environment step, per PPO rollout step (act + step + bookkeeping) and per mini-batch of
-    the update (rsl-rl's and the eager FastPPO's) — the CPU launch work that a GPU waits for when it outruns it."""
+    the update — the CPU launch work that a GPU waits for when it outruns it."""
     alg, obs = runner.alg, runner.env.get_observations()
 
     def env_steps():
@@ -219,46 +208,14 @@ def op_counts(env, runner, steps: int = 8) -> dict:
     mbs = alg.num_learning_epochs * alg.num_mini_batches
     alg.train_mode()
     out["rsl_update_per_minibatch"] = _top_level_ops(alg.update) / mbs
-    rollout(n_roll)
-    fast = use_fast_ppo(runner, use_cuda_graph=False)
-    out["fast_eager_update_per_minibatch"] = _top_level_ops(fast.update) / mbs
     return out
-
-
-def graph_check(runner) -> dict:
-    """One rollout; the CUDA-graph update and the eager update from the same state: largest weight difference."""
-    alg = runner.alg
-    alg.use_cuda_graph = True
-    env = runner.env
-    obs = env.get_observations()
-    with torch.inference_mode():
-        for _ in range(runner.cfg["num_steps_per_env"]):
-            actions = alg.act(obs)
-            obs, rew, done, extras = env.step(actions)
-            alg.process_env_step(obs, rew, done, extras)
-        alg.compute_returns(obs)
-    alg.train_mode()
-    snap = copy.deepcopy(alg.save())
-    torch.manual_seed(123)
-    loss_graph = alg.update()
-    lr_graph = alg.learning_rate
-    p_graph = [p.detach().clone() for p in (*alg.actor.parameters(), *alg.critic.parameters())]
-    alg.load(snap, None, True)
-    alg.use_cuda_graph = False
-    torch.manual_seed(123)
-    loss_eager = alg.update()
-    p_eager = [p.detach() for p in (*alg.actor.parameters(), *alg.critic.parameters())]
-    diff = max(float((a - b).abs().max()) for a, b in zip(p_graph, p_eager))
-    scale = max(float(b.abs().max()) for b in p_eager)
-    return {"max_abs_weight_difference": diff, "max_abs_weight": scale, "lr_graph": lr_graph,
-            "lr_eager": alg.learning_rate, "losses_graph": loss_graph, "losses_eager": loss_eager}
 
 
 def main(argv: list[str] | None = None) -> None:
     p = cli.ArgumentParser(prog="python benchmarks/ppo_throughput.py", description=__doc__.splitlines()[0])
     p.add_argument("--device", default="cuda", choices=["cpu", "cuda"])
     p.add_argument("--num-envs", type=cli.positive_int, nargs="+", default=[8192, 16384])
-    p.add_argument("--variants", nargs="+", default=list(VARIANTS[:5]), choices=VARIANTS)
+    p.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=VARIANTS)
     p.add_argument("--iterations", type=cli.positive_int, default=8, help="timed PPO iterations per variant")
     p.add_argument("--warmup-iterations", type=cli.nonnegative_int, default=2)
     p.add_argument("--env-seconds", type=cli.positive_float, default=3.0, help="timing of the environment alone")

@@ -137,9 +137,6 @@ class TrainConfig:
     driving the joints"""
     device: str = cli.option("cuda", choices=("cpu", "cuda"))
     """where the environment and the networks run (a GPU computes other rounding than the CPU)"""
-    fast_update: bool = cli.option(False)
-    """PPO update of policies.fast_runner: rsl-rl's algorithm with one host sync per update, each mini-batch step
-    replayed from a CUDA graph on a GPU (Adam's rounding differs in the last bits)"""
 
     def ppo(self) -> PPOConfig:
         """:class:`PPOConfig` with this run's overrides (a setting left at None keeps PPOConfig's value) and a

@@ -57,7 +57,6 @@ from policies.distributed import (
     world,
 )
 from policies.envs import RewardScaledEnv, attach_start_states, make_training_env
-from policies.fast_runner import use_fast_ppo
 from policies.logging import CsvTensorboardWriter, column_mean, metric_rows, truncate_metrics
 
 #: Settings a resumed run must share with the run it continues (``progress.json`` → ``config``): every field of
@@ -421,8 +420,6 @@ class TrainingRun:
                                            log_dir=str(self.out) if self.main_rank else None,
                                            device=str(self.env.device))
         use_sync_free_logger(runner)
-        if self.cfg.fast_update:  # the same PPO update with one host sync per update (CUDA graph on a GPU)
-            use_fast_ppo(runner)
         return runner
 
     def warm_start(self) -> None:
