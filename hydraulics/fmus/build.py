@@ -44,7 +44,7 @@ import numpy as np
 
 from .._core.binding import CORE_HEADER, CORE_SOURCE, layout
 from ..circuit import HydraulicCircuit
-from ..components import EndStopConfig, FluidConfig, FrictionConfig, SupplyConfig, ValveConfig
+from ..components import CylinderConfig, EndStopConfig, FluidConfig, FrictionConfig, SupplyConfig, ValveConfig
 from .circuit_variables import CIRCUIT_FIELDS, CircuitTable, circuit_table
 from .circuit_variables import model_description_xml as circuit_model_description_xml
 from .circuit_variables import variables_header as circuit_variables_header
@@ -61,6 +61,7 @@ _COMMON_SOURCES = ("cylinder_instance.h",)
 
 _fl, _fr, _es, _sp = FluidConfig(), FrictionConfig(), EndStopConfig(), SupplyConfig()
 _va = ValveConfig(rated_flow_m3_s=50.0 / 60000.0)
+_cy = CylinderConfig  # its class defaults: the core's sub-step and Newton iterations
 
 # (name, causality, start, unit, description); inputs first, then outputs, then parameters.
 VARIABLES: list[tuple[str, str, float | None, str, str]] = [
@@ -114,8 +115,8 @@ VARIABLES: list[tuple[str, str, float | None, str, str]] = [
     ("margin_pressure_pa", "parameter", _sp.margin_pressure_pa, "Pa", "LS margin"),
     ("pump_max_flow_m3_s", "parameter", _sp.max_flow_m3_s, "m3/s", "pump maximum flow"),
     ("tank_pressure_pa", "parameter", _sp.tank_pressure_pa, "Pa", "tank pressure"),
-    ("max_substep_s", "parameter", 2.5e-4, "s", "maximum internal sub-step"),
-    ("newton_iterations", "parameter", 2.0, "1", "Newton iterations per sub-step"),
+    ("max_substep_s", "parameter", _cy.max_substep_s, "s", "maximum internal sub-step"),
+    ("newton_iterations", "parameter", float(_cy.newton_iterations), "1", "Newton iterations per sub-step"),
     ("initial_pressure_a_pa", "parameter", 1.0e6, "Pa", "pressure A at initialization"),
     ("initial_pressure_b_pa", "parameter", 1.0e6, "Pa", "pressure B at initialization"),
     ("initial_spool_position", "parameter", 0.0, "1", "spool position at initialization"),
