@@ -2,10 +2,12 @@
 # On the GPU machine after `. benchmarks/device/stage2.sh`: training sweeps (benchmarks/ppo_seeds.py,
 # benchmarks/curriculum_comparison.py) as detached jobs (setsid) that keep running between calls while the machine
 # stays warm. Every job is resumable: `start` again continues it, also on a fresh machine from a carried
-# .device/ckpt/NAME.tar.gz (what `pack` brought back).
+# .device/ckpt/NAME.*.tar.gz (what `pack` brought back: one archive per run folder, each under the 16 MiB a command's
+# files may have to come back).
 #   bash benchmarks/device/sweep_gpu.sh start NAME ppo_seeds|curriculum_comparison [script args...]
 #   bash benchmarks/device/sweep_gpu.sh wait SECONDS      progress every minute; ends early once no job runs
-#   bash benchmarks/device/sweep_gpu.sh pack NAME...      $OUT/NAME.tar.gz (without chunk checkpoints), logs, kernels
+#   bash benchmarks/device/sweep_gpu.sh pack NAME...      $OUT/NAME.RUN.tar.gz per run folder (its last checkpoint,
+#                                                          progress, metrics; no chunk checkpoints), the summary, logs
 #   bash benchmarks/device/sweep_gpu.sh stop NAME...
 set -o pipefail
 python3 -c "import rsl_rl, mujoco_warp" 2>/dev/null || { echo "sweep_gpu.sh: source benchmarks/device/stage2.sh first"; exit 2; }
@@ -17,8 +19,10 @@ case "$verb" in
     name=$1; script=$2; shift 2
     case "$script" in ppo_seeds|curriculum_comparison) ;; *) echo "sweep_gpu.sh: unknown sweep $script"; exit 2 ;; esac
     if [ -f "$J/$name.pid" ] && kill -0 "$(cat "$J/$name.pid")" 2>/dev/null; then echo "$name running"; exit 0; fi
-    if [ -f ".device/ckpt/$name.tar.gz" ] && [ ! -d "$R/$name" ]; then
-      tar -xzf ".device/ckpt/$name.tar.gz" -C "$R" && echo "$name restored from .device/ckpt/$name.tar.gz"
+    if [ ! -d "$R/$name" ]; then
+      for part in .device/ckpt/"$name".*tar.gz; do
+        [ -f "$part" ] && tar -xzf "$part" -C "$R" && echo "$name: restored $part"
+      done
     fi
     setsid nohup python3 "benchmarks/$script.py" --device cuda --runs "$R/$name" --json "$R/$name/summary.json" "$@" \
       >>"$J/$name.log" 2>&1 < /dev/null &
@@ -51,8 +55,15 @@ PY
     ;;
   pack)
     for name in "$@"; do
-      [ -d "$R/$name" ] && tar -czf "$OUT/$name.tar.gz" -C "$R" --exclude='model_*.pt' --exclude='events.*' \
-        --exclude='git' "$name"
+      [ -d "$R/$name" ] || continue
+      n=$(ls -d "$R/$name"/*/ 2>/dev/null | wc -l)
+      [ "$n" -gt 5 ] && echo "sweep_gpu.sh: $name has $n runs; at most 8 files come back from a command: pack fewer"
+      for run in "$R/$name"/*/; do  # one archive per run: each must come back on its own (size limit per file)
+        run=$(basename "$run")
+        tar -czf "$OUT/$name.$run.tar.gz" -C "$R" --exclude='model_*.pt' --exclude='events.*' --exclude='git' \
+          --exclude='last_previous.pt' --exclude='start_states_*.pt' "$name/$run"
+      done
+      tar -czf "$OUT/$name.summary.tar.gz" -C "$R" --exclude='*/*/*' "$name"  # the summary JSON/PNG beside the runs
     done
     tar -czf "$OUT/joblogs.tar.gz" -C "$J" . 2>/dev/null
     [ -d /root/.cache/warp ] && tar -czf "$OUT/warpcache.tar.gz" -C /root/.cache warp  # kept if under 16 MiB
