@@ -75,7 +75,8 @@ def build_parser() -> cli.ArgumentParser:
                         "is not given either")
     p.add_argument("--fmu-map", type=Path, default=None, metavar="MAP.toml",
                    help="FMU mapping of exudyn-fmu: a machine mapping (the functions it names are FMUs, the others "
-                        "native) or a single-FMU mapping (all cylinder functions); none: the reference circuit FMU")
+                        "on the model) or a single-FMU mapping (all cylinder functions); none: the reference circuit "
+                        "FMU")
     p.add_argument("--fmu", type=Path, default=None, help="the FMU of a single-FMU --fmu-map (replaces its path)")
     p.add_argument("--workers", type=cli.nonnegative_int, default=2,
                    help="Exudyn worker processes (0 = in this process)")

@@ -1,19 +1,19 @@
-"""The FMU back-end against the native hydraulic back-end of the Exudyn crane, on the same seeded oracle episodes.
+"""The FMU back-end against the model hydraulic back-end of the Exudyn crane, on the same seeded oracle episodes.
 
 ``python benchmarks/fmu_equivalence.py [--episodes 64] [--workers 2] [--seed 0] [--episode-steps T]
 [--fmu-map MAP.toml] [--json out/fmu_equivalence.json] [--force]``
 
 Both back-ends (``ActuationConfig(backend="hydraulic")`` and ``backend="fmu"``: without ``--fmu-map`` the reference
-circuit FMU with the forwarder's six functions on one pump; with it, the mapping's FMU functions beside the native
+circuit FMU with the forwarder's six functions on one pump; with it, the mapping's FMU functions beside the model
 ones on the shared pump, e.g. ``hydraulics/fmus/reference_machine.toml``: the reference cylinder FMU on the four
 cylinders, validated before any work) play the scripted oracle (:class:`fidelity.oracle.Oracle`) on
 :class:`fidelity.exudyn.env.ExudynVecEnv` with the same seed, so episode i starts from the same state on both;
-their batches alternate (one batch native, the same batch FMU) so a change of the machine's load hits both.
+their batches alternate (one batch model, the same batch FMU) so a change of the machine's load hits both.
 Reported per back-end: success (paper and strict criteria, Wilson 95 % interval), hydraulic energy per loaded log
 (pump energy of every coupling step summed over the episodes, divided by the loaded logs), wall time of the episode
 loop; and between them: whether each success rate lies in the other's interval, the relative energy difference,
-per episode the RMS of (p_fmu − p_native) over the RMS of p_native for all twelve chambers at every control period
-(max and mean over the episodes), the largest joint-coordinate difference, and the wall-time ratio FMU / native.
+per episode the RMS of (p_fmu − p_model) over the RMS of p_model for all twelve chambers at every control period
+(max and mean over the episodes), the largest joint-coordinate difference, and the wall-time ratio FMU / model.
 
 Writes ``--json`` and a Markdown table beside it (``.md``), atomically; an existing result is refused before any
 work unless ``--force`` is given.
@@ -47,7 +47,7 @@ BACKENDS = ("hydraulic", "fmu")
 
 def build_parser() -> cli.ArgumentParser:
     p = cli.ArgumentParser(prog="python benchmarks/fmu_equivalence.py",
-                           description="FMU back-end vs native hydraulic back-end on the same seeded Exudyn oracle "
+                           description="FMU back-end vs model hydraulic back-end on the same seeded Exudyn oracle "
                                        "episodes.")
     p.add_argument("--episodes", type=cli.positive_int, default=64, help="episodes per back-end")
     p.add_argument("--workers", type=cli.nonnegative_int, default=2,
@@ -140,30 +140,30 @@ def compare(args: argparse.Namespace) -> dict:
             for b in BACKENDS:  # the same batch on both back-ends, one after the other
                 runs[b].batch(take)
             done += take
-            nat, fmu = runs["hydraulic"], runs["fmu"]
-            print(f"{done}/{args.episodes} episodes: paper native {sum(nat.paper)}, fmu {sum(fmu.paper)}; wall "
-                  f"{nat.wall_s:.0f} s native, {fmu.wall_s:.0f} s fmu", file=sys.stderr)
+            model, fmu = runs["hydraulic"], runs["fmu"]
+            print(f"{done}/{args.episodes} episodes: paper model {sum(model.paper)}, fmu {sum(fmu.paper)}; wall "
+                  f"{model.wall_s:.0f} s model, {fmu.wall_s:.0f} s fmu", file=sys.stderr)
         m = {b: r.metrics(task) for b, r in runs.items()}
-        nat, fmu = runs["hydraulic"], runs["fmu"]
+        model, fmu = runs["hydraulic"], runs["fmu"]
         rel_rms, dq = [], []
-        for pn, pf, qn, qf in zip(nat.pressures, fmu.pressures, nat.qpos, fmu.qpos):
-            rel_rms.append(float(np.sqrt(np.mean((pf - pn) ** 2)) / np.sqrt(np.mean(pn ** 2))))
-            dq.append(float(np.abs(qf - qn).max()))
+        for pm, pf, qm, qf in zip(model.pressures, fmu.pressures, model.qpos, fmu.qpos):
+            rel_rms.append(float(np.sqrt(np.mean((pf - pm) ** 2)) / np.sqrt(np.mean(pm ** 2))))
+            dq.append(float(np.abs(qf - qm).max()))
     finally:
         for r in runs.values():
             r.close()
-    mn, mf = m["hydraulic"], m["fmu"]
-    en, ef = mn["hydraulic_energy_per_loaded_log_j"], mf["hydraulic_energy_per_loaded_log_j"]
+    mm, mf = m["hydraulic"], m["fmu"]
+    em, ef = mm["hydraulic_energy_per_loaded_log_j"], mf["hydraulic_energy_per_loaded_log_j"]
     comparison = {
-        "success_paper_each_within_others_ci95": _inside(mn["success_rate_paper"], mf["ci95_paper"])
-        and _inside(mf["success_rate_paper"], mn["ci95_paper"]),
-        "success_strict_each_within_others_ci95": _inside(mn["success_rate_strict"], mf["ci95_strict"])
-        and _inside(mf["success_rate_strict"], mn["ci95_strict"]),
-        "same_outcome_episodes": sum(a == b for a, b in zip(nat.paper, fmu.paper)),
-        "energy_per_loaded_log_rel_diff": (ef - en) / en if en and ef is not None else None,
+        "success_paper_each_within_others_ci95": _inside(mm["success_rate_paper"], mf["ci95_paper"])
+        and _inside(mf["success_rate_paper"], mm["ci95_paper"]),
+        "success_strict_each_within_others_ci95": _inside(mm["success_rate_strict"], mf["ci95_strict"])
+        and _inside(mf["success_rate_strict"], mm["ci95_strict"]),
+        "same_outcome_episodes": sum(a == b for a, b in zip(model.paper, fmu.paper)),
+        "energy_per_loaded_log_rel_diff": (ef - em) / em if em and ef is not None else None,
         "pressure_rel_rms_max": max(rel_rms), "pressure_rel_rms_mean": float(np.mean(rel_rms)),
         "joint_coordinate_max_abs_diff": max(dq),
-        "wall_time_ratio_fmu_to_native": mf["wall_time_s"] / mn["wall_time_s"],
+        "wall_time_ratio_fmu_to_model": mf["wall_time_s"] / mm["wall_time_s"],
     }
     return {"episodes": args.episodes, "seed": args.seed, "workers": args.workers, "num_envs": num_envs,
             "episode_steps": task.episode_steps, "control_dt_s": task.control_dt_s, "backends": m,
@@ -181,7 +181,7 @@ def markdown(res: dict) -> str:
     f = lambda v, s: "–" if v is None else s.format(v)  # noqa: E731
     fmu = "the reference circuit FMU" if res.get("fmu_mapping") is None else f"`{res['fmu_mapping']}`"
     lines = [f"Same {res['episodes']} seeded Exudyn oracle episodes (seed {res['seed']}, {res['workers']} workers), "
-             f"native hydraulics vs {fmu}, machine: {res['machine']['cpu']} ({res['machine']['cpu_cores']} cores).",
+             f"model hydraulics vs {fmu}, machine: {res['machine']['cpu']} ({res['machine']['cpu_cores']} cores).",
              "",
              "| back-end | success paper (95 % CI) | success strict (95 % CI) | energy / loaded log (kJ) | "
              "peak pressure (MPa) | wall time (s) | real-time factor |", "|---|---|---|---|---|---|---|"]
@@ -197,12 +197,12 @@ def markdown(res: dict) -> str:
               f"| success (paper) each within the other's 95 % CI | {c['success_paper_each_within_others_ci95']} |",
               f"| success (strict) each within the other's 95 % CI | {c['success_strict_each_within_others_ci95']} |",
               f"| episodes with the same outcome | {c['same_outcome_episodes']} / {res['episodes']} |",
-              f"| energy per loaded log, (FMU − native) / native | "
+              f"| energy per loaded log, (FMU − model) / model | "
               f"{f(c['energy_per_loaded_log_rel_diff'], '{:.2e}')} |",
               f"| pressure RMS difference / RMS pressure, max over episodes | {c['pressure_rel_rms_max']:.2e} |",
               f"| pressure RMS difference / RMS pressure, mean over episodes | {c['pressure_rel_rms_mean']:.2e} |",
               f"| largest joint-coordinate difference (rad or m) | {c['joint_coordinate_max_abs_diff']:.2e} |",
-              f"| wall time FMU / native | {c['wall_time_ratio_fmu_to_native']:.2f} |"]
+              f"| wall time FMU / model | {c['wall_time_ratio_fmu_to_model']:.2f} |"]
     return "\n".join(lines) + "\n"
 
 

@@ -58,10 +58,10 @@ class FinetuneConfig:
     ``config``); a resume must repeat them."""
 
     actuators: str = cli.option("hydraulic", choices=("ideal", "hydraulic", "fmu"))
-    """the Exudyn model's actuators: ideal joint drives, the native hydraulic circuit, or FMUs (--fmu-map)"""
+    """the Exudyn model's actuators: ideal joint drives, the model hydraulic circuit, or FMUs (--fmu-map)"""
     fmu_map: Path | None = cli.option(None, type=Path, metavar="MAP.toml")
     """FMU mapping (implies --actuators fmu): a machine mapping ([functions.<name>]: those functions are FMUs, the
-    others native) or a single-FMU mapping (all cylinder functions)"""
+    others on the model) or a single-FMU mapping (all cylinder functions)"""
     fmu: Path | None = cli.option(None, type=Path)
     """the FMU of a single-FMU --fmu-map (replaces its [fmu] path)"""
     method: str = cli.option("dagger", choices=("dagger", "ppo"))

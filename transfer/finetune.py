@@ -5,7 +5,7 @@
 [--force]``
 
 FMUs (docs/fmu.md): ``--fmu-map`` (implies ``--actuators fmu``) is a machine mapping — the functions it names are
-FMUs, the others stay native, all on the shared pump — or a single-FMU mapping (that FMU on every cylinder
+FMUs, the others stay on the model, all on the shared pump — or a single-FMU mapping (that FMU on every cylinder
 function); ``--fmu PATH`` replaces a single-FMU mapping's FMU. The mapping and every FMU are validated before any
 simulation.
 

@@ -3,7 +3,7 @@
 # and .device/parts when an earlier call left episode chunks): install the py3.12 wheels into /tmp/site, unpack the
 # checkout snapshot .device/code/wt.tgz (the committed state the numbers belong to), then
 #   1. benchmarks/exudyn_throughput.py: one world on the idle machine, then one world per core on all cores;
-#   2. with FMU_EQ=1, benchmarks/fmu_equivalence.py (64 episodes, native vs the reference circuit FMU);
+#   2. with FMU_EQ=1, benchmarks/fmu_equivalence.py (64 episodes, model vs the reference circuit FMU);
 #   3. benchmarks/exudyn_convergence.py --parts-only over CASES with one Exudyn worker per core, resuming from the
 #      carried chunks (.device/parts/conv_parts.tgz) and stopping at CONV_S seconds; every finished chunk comes back
 #      in $OUT/conv_parts.tgz (merge here with --merge-parts).

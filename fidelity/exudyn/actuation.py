@@ -294,8 +294,9 @@ class HydraulicActuation:
         self.actuators: list = [] if isinstance(self.circuit, FmuCircuit) else self.circuit.actuators
         #: function index → its FMU (fmu back-end with a mapping; the mixed circuit's)
         self.fmus: dict[int, FmuActuator] = self.circuit.fmus if mixed else {}
-        #: the model functions beside FMUs, on the shared pump
-        self.native_circuit: HydraulicCircuit | None = self.circuit.model_circuit if mixed else None
+        #: the model functions beside FMUs, on the shared pump (the mixed circuit's ``model_circuit``); None where
+        #: FMUs drive every function, or without a mapping (:attr:`circuit`: the whole model or the circuit FMU)
+        self.model_circuit_beside_fmus: HydraulicCircuit | None = self.circuit.model_circuit if mixed else None
         self._restart_point = CircuitRestartPoint(self.circuit)
         #: the corrector can repeat a step: every FMU saves and restores its state
         self.can_restart = self._restart_point.can_restart

@@ -209,8 +209,8 @@ def main(argv: list[str] | None = None) -> None:
                              "pump; fmu: FMUs (--fmu-map)")
     parser.add_argument("--fmu-map", type=Path, default=None, metavar="MAP.toml",
                         help="FMU mapping: a machine mapping ([functions.<name>]: those functions are FMUs, the "
-                             "others native) or a single-FMU mapping (all cylinder functions); implies --actuators "
-                             "fmu; none: the reference circuit FMU (docs/fmu.md)")
+                             "others on the model) or a single-FMU mapping (all cylinder functions); implies "
+                             "--actuators fmu; none: the reference circuit FMU (docs/fmu.md)")
     parser.add_argument("--workers", type=cli.nonnegative_int, default=2,
                         help="worker processes (one Exudyn system each; 0 = in this process)")
     parser.add_argument("--num-envs", type=cli.positive_int, default=None, help="worlds (default: = workers)")

@@ -54,7 +54,7 @@ signal (``scale = 0.1`` for ±10 V). Without ``[state]`` the initial state is th
 Energy: a mapped ``pump_power``, else ``supply_flow`` × (supply pressure − tank pressure), else None.
 
 Machine mapping (``hydraulics/fmus/reference_machine.toml``): one table per crane function an FMU drives, any
-subset of slew, boom_lift, jib_tilt, telescope, rotator, grapple (the others stay native)::
+subset of slew, boom_lift, jib_tilt, telescope, rotator, grapple (the others stay on the model)::
 
     [functions.boom_lift]
     fmu = "vendor/lift.fmu"          # relative to this file

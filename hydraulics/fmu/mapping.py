@@ -189,7 +189,7 @@ class FmuMapping:
 
 @dataclass
 class MachineMapping:
-    """A machine's FMU use: the mapping of each crane function an FMU drives (functions not named stay native).
+    """A machine's FMU use: the mapping of each crane function an FMU drives (functions not named stay on the model).
 
     ``single_file``: read from a single-FMU mapping (that FMU on every function of its kind, host sizing)."""
 
@@ -382,10 +382,10 @@ def _function(path: pathlib.Path, name: str, table: dict) -> FmuMapping:
         fmu_path = _resolve(path, table["fmu"], src, f"{where}fmu")
     if fmu_path is None:
         raise _fail(src, f"{where}fmu: no FMU for {name} (give fmu = \"path/to/model.fmu\", relative to this file)")
-    native = FUNCTION_KINDS[name]
-    kind = _kind(src, where, table.get("kind", kind or native))
-    if kind != native:
-        raise _fail(src, f"{where}kind is {kind!r}, but {name} is a {native} function on this crane")
+    crane_kind = FUNCTION_KINDS[name]
+    kind = _kind(src, where, table.get("kind", kind or crane_kind))
+    if kind != crane_kind:
+        raise _fail(src, f"{where}kind is {kind!r}, but {name} is a {crane_kind} function on this crane")
     sizing = table.get("sizing", "mapping")
     if sizing not in SIZINGS:
         raise _fail(src, f"{where}sizing must be one of {', '.join(SIZINGS)}, got {sizing!r}")

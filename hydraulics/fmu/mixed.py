@@ -59,15 +59,15 @@ class MixedCircuit:
         #: function index → its FMU
         self.fmus: dict[int, FmuActuator] = {}
         self._build_fmus()
-        native = [k for k in range(n) if k not in self.fmus]
+        model = [k for k in range(n) if k not in self.fmus]
         #: the model actuators whose core states the host steps (an FMU keeps its own)
-        self.model_actuators = [self.actuators[k] for k in native]
-        self._native_index = np.array(native, dtype=int)
+        self.model_actuators = [self.actuators[k] for k in model]
+        self._model_index = np.array(model, dtype=int)
         self._shared_index = [self.names.index(f) for f in plan.shared]
         #: the model functions, on the shared pump (None: every function is an FMU)
         self.model_circuit: HydraulicCircuit | None = None
-        if native:
-            self.model_circuit = HydraulicCircuit(self.model_actuators, supply, names=[self.names[k] for k in native])
+        if model:
+            self.model_circuit = HydraulicCircuit(self.model_actuators, supply, names=[self.names[k] for k in model])
         #: flow the shared-pump FMUs drew in the last step (m³/s, ≥ 0)
         self.fmu_flow_m3_s = 0.0
         lay = layout()
@@ -147,13 +147,13 @@ class MixedCircuit:
         sp = self.supply
         rows, tot, c, t = self.out, self.totals, self._col, self._tot
         p_core, q_core, power = sp.tank_pressure_pa + sp.margin_pressure_pa, 0.0, 0.0
-        nc = self.model_circuit
-        if nc is not None:
-            ni, core = self._native_index, nc.core
+        mc = self.model_circuit
+        if mc is not None:
+            mi, core = self._model_index, mc.core
             core.struct.max_flow_m3_s = max(sp.max_flow_m3_s - self.fmu_flow_m3_s, 0.0)
-            core.inputs[0], core.inputs[1], core.inputs[2] = u[ni], pos[ni], vel[ni]
+            core.inputs[0], core.inputs[1], core.inputs[2] = u[mi], pos[mi], vel[mi]
             core.step(dt)  # HydraulicStepError on a non-finite input or state
-            rows[ni] = core.out
+            rows[mi] = core.out
             ct = core.totals
             p_core, q_core, power = ct[t["pump_pressure_pa"]], ct[t["pump_flow_m3_s"]], ct[t["pump_power_w"]]
         p_pump = p_core

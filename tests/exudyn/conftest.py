@@ -59,7 +59,7 @@ def _faulty_fmu_files(tmp_path_factory, vendor_builder) -> tuple[dict[str, pathl
 
 @pytest.fixture
 def faulty_fmu_mappings(_faulty_fmu_files) -> dict[str, pathlib.Path]:
-    """Machine mappings of the vendor test cylinder FMU on boom_lift, every other function native: ``healthy``
+    """Machine mappings of the vendor test cylinder FMU on boom_lift, every other function on the model: ``healthy``
     (machine_boom_lift.toml as it is) and the faulty ones of :data:`FAULTS`. The fail-once FMU is armed again for
     each test (its marker file removed)."""
     maps, marker = _faulty_fmu_files

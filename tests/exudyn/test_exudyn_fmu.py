@@ -64,24 +64,24 @@ def test_circuit_fmu_backend_equals_the_hydraulic_backend(hot_path):
             for k in out[be]:
                 assert np.array_equal(again[k], out[be][k]), k
         w.close()
-    nat, fmu = out["hydraulic"], out["fmu"]
-    moved = np.abs(nat["q"][-1] - Q_HOLD)
-    assert moved[[1, 2, 3]].min() > 0.02 and nat["e"].sum() > 0.0  # the crane did move, the pump did work
-    for k in nat:
-        assert np.array_equal(fmu[k], nat[k]), k
+    model, fmu = out["hydraulic"], out["fmu"]
+    moved = np.abs(model["q"][-1] - Q_HOLD)
+    assert moved[[1, 2, 3]].min() > 0.02 and model["e"].sum() > 0.0  # the crane did move, the pump did work
+    for k in model:
+        assert np.array_equal(fmu[k], model[k]), k
 
 
 def test_single_fmu_mapping_drives_the_four_cylinders():
     """A single-FMU mapping (here the reference cylinder FMU's) means that FMU on every cylinder function, host-sized,
-    the motors native: four FMU instances whose supply flow joins the shared pump; close to the native circuit on the
-    scripted trajectory (within 2 % of each joint's motion, energy within 2 %)."""
+    the motors on the model: four FMU instances whose supply flow joins the shared pump; close to the model circuit on
+    the scripted trajectory (within 2 % of each joint's motion, energy within 2 %)."""
     out = {}
     for be, act in (("hydraulic", {}), ("fmu", {"fmu_mapping": str(CYLINDER_MAPPING)})):
         w = _world(be, **act)
         if be == "fmu":
             assert isinstance(w.act.circuit, MixedCircuit) and sorted(w.act.fmus) == [1, 2, 3, 5]
             assert all(isinstance(a, FmuActuator) for a in w.act.fmus.values())
-            assert w.act.native_circuit.names == ["slew", "rotator"] and w.act.energy_available
+            assert w.act.model_circuit_beside_fmus.names == ["slew", "rotator"] and w.act.energy_available
         out[be] = _scripted(w, 12)
         w.close()
     moved = out["hydraulic"]["q"][-1] - Q_HOLD

@@ -1,5 +1,5 @@
 """Machine mappings in the Exudyn crane: per-function FMUs (the vendor-style test FMUs of tests/hydraulics/vendor_fmus)
-beside native functions on the one shared load-sensing pump; refusals before any simulation; an FMU failure ending
+beside model functions on the one shared load-sensing pump; refusals before any simulation; an FMU failure ending
 the episode as a solver failure with the FMU's message; energy "not available" (None, never NaN)."""
 
 from __future__ import annotations
@@ -139,9 +139,9 @@ def _scripted(w: ExudynWorld, periods: int, rate=(0.01, 0.02, -0.02, 0.03, 0.0, 
     return {k: np.array(v) for k, v in rows.items()} | {"goal": goal}
 
 
-def test_vendor_boom_lift_beside_native_functions_on_the_shared_pump(vendor_dir):
-    """The vendor cylinder on boom_lift (the rest native) starts in the model's closed-valve equilibrium, lifts the
-    boom, and its flow and energy are the shared pump's: per step the pump pressure is the highest demand (the
+def test_vendor_boom_lift_beside_model_functions_on_the_shared_pump(vendor_dir):
+    """The vendor cylinder on boom_lift (the rest on the model) starts in the model's closed-valve equilibrium, lifts
+    the boom, and its flow and energy are the shared pump's: per step the pump pressure is the highest demand (the
     vendor FMU's fed chamber + margin), its supply input gets it, its flow is (p_P − p_T)·Q in the energy and comes
     off the model functions' pump capacity in the next step."""
     w = _world("fmu", fmu_mapping=str(vendor_dir / "machine_boom_lift.toml"))
@@ -149,19 +149,19 @@ def test_vendor_boom_lift_beside_native_functions_on_the_shared_pump(vendor_dir)
     assert sorted(act.fmus) == [1] and act.plan.shared == ("boom_lift",) and act.energy_available
     # the vendor FMU cannot save its state (no canGetAndSetFMUstate): this world runs without the corrector
     assert not act.can_restart and not w.corrects
-    assert isinstance(act.fmus[1], FmuActuator) and act.native_circuit.names == ["slew", "jib_tilt", "telescope",
-                                                                               "rotator", "grapple"]
-    native = _world("hydraulic")
-    assert native.corrects
+    assert isinstance(act.fmus[1], FmuActuator)
+    assert act.model_circuit_beside_fmus.names == ["slew", "jib_tilt", "telescope", "rotator", "grapple"]
+    model_world = _world("hydraulic")
+    assert model_world.corrects
     w.reset(Q_HOLD, LOG_AWAY)
-    native.reset(Q_HOLD, LOG_AWAY)
-    st, fmu_out = native.act.actuators[1].get_state(), act.fmus[1].outputs
+    model_world.reset(Q_HOLD, LOG_AWAY)
+    st, fmu_out = model_world.act.actuators[1].get_state(), act.fmus[1].outputs
     assert fmu_out["pressure_a"] == pytest.approx(st.pressure_a_pa, rel=1e-9)  # same equilibrium (bar round trip)
     assert fmu_out["pressure_b"] == pytest.approx(st.pressure_b_pa, rel=1e-9)
     # reported before the first step: the FMU's outputs after its initialization, the model functions' states
-    p0, native_functions = w.pressures(), [0, 2, 3, 4, 5]
+    p0, model_functions = w.pressures(), [0, 2, 3, 4, 5]
     assert (p0[0, 1], p0[1, 1]) == (fmu_out["pressure_a"], fmu_out["pressure_b"])
-    assert np.array_equal(p0[:, native_functions], native.pressures()[:, native_functions])
+    assert np.array_equal(p0[:, model_functions], model_world.pressures()[:, model_functions])
 
     # one coupling step at a time with the valves fixed: boom lift opening P→A, the model functions closed
     q = Q_HOLD.copy()
@@ -178,39 +178,39 @@ def test_vendor_boom_lift_beside_native_functions_on_the_shared_pump(vendor_dir)
         assert flow > 0.0
         # closed model valves draw (almost) nothing; the pump energy is the FMU's flow at the pump pressure
         assert out.pump_power_w == pytest.approx((p_pump - SP.tank_pressure_pa) * flow, rel=1e-6)
-        assert act.native_circuit.core.struct.max_flow_m3_s == pytest.approx(SP.max_flow_m3_s - (flows[-1] if flows
-                                                                                              else 0.0), rel=1e-12)
+        assert act.model_circuit_beside_fmus.core.struct.max_flow_m3_s == pytest.approx(
+            SP.max_flow_m3_s - (flows[-1] if flows else 0.0), rel=1e-12)
         flows.append(flow)
     act.valve_override = None
 
-    fmu, nat = _scripted(w, 12), _scripted(native, 12)
-    for x in (w, native):
+    fmu, model = _scripted(w, 12), _scripted(model_world, 12)
+    for x in (w, model_world):
         x.close()
     lift = fmu["q"][:, 1] - Q_HOLD[1]
-    assert lift[-1] > 0.8 * (nat["q"][-1, 1] - Q_HOLD[1]) > 0.1  # the FMU lifts the boom (uncompensated valve)
-    for j in (0, 3):  # slew and telescope: native, on the same pump
-        assert abs(fmu["q"][-1, j] - nat["q"][-1, j]) <= 0.05 * abs(nat["q"][-1, j] - Q_HOLD[j]) + 1e-3, j
-    assert np.isfinite(fmu["e"]).all() and 0.8 < fmu["e"].sum() / nat["e"].sum() < 1.2
+    assert lift[-1] > 0.8 * (model["q"][-1, 1] - Q_HOLD[1]) > 0.1  # the FMU lifts the boom (uncompensated valve)
+    for j in (0, 3):  # slew and telescope: the model's, on the same pump
+        assert abs(fmu["q"][-1, j] - model["q"][-1, j]) <= 0.05 * abs(model["q"][-1, j] - Q_HOLD[j]) + 1e-3, j
+    assert np.isfinite(fmu["e"]).all() and 0.8 < fmu["e"].sum() / model["e"].sum() < 1.2
 
 
-def test_reference_cylinder_fmus_on_the_shared_pump_match_the_native_circuit():
+def test_reference_cylinder_fmus_on_the_shared_pump_match_the_model_circuit():
     """reference_machine.toml: the reference cylinder FMU (the core's function on its own pump inside) on the four
-    cylinders, host-sized, its pump flow on the shared pump beside the native motors: joints within 1 % of each
-    one's motion and pump energy within 2 % of the native circuit over the scripted ~1 s."""
+    cylinders, host-sized, its pump flow on the shared pump beside the model motors: joints within 1 % of each
+    one's motion and pump energy within 2 % of the model circuit over the scripted ~1 s."""
     mapping = REPO / "hydraulics" / "fmus" / "reference_machine.toml"
     w = _world("fmu", fmu_mapping=str(mapping))
     assert sorted(w.act.fmus) == [1, 2, 3, 5] and w.act.plan.shared == ("boom_lift", "jib_tilt", "telescope",
                                                                         "grapple")
     out = _scripted(w, 12)
     w.close()
-    native = _world("hydraulic")
-    nat = _scripted(native, 12)
-    native.close()
-    moved = nat["q"][-1] - Q_HOLD
+    model_world = _world("hydraulic")
+    model = _scripted(model_world, 12)
+    model_world.close()
+    moved = model["q"][-1] - Q_HOLD
     for j in (0, 1, 2, 3, 6, 7):
-        err = np.abs(out["q"][:, j] - nat["q"][:, j]).max()
+        err = np.abs(out["q"][:, j] - model["q"][:, j]).max()
         assert err <= 0.01 * abs(moved[j]) + 1e-4, (j, err, moved[j])
-    assert out["e"].sum() == pytest.approx(nat["e"].sum(), rel=0.02) and nat["e"].sum() > 1e3
+    assert out["e"].sum() == pytest.approx(model["e"].sum(), rel=0.02) and model["e"].sum() > 1e3
 
 
 def test_motor_fmu_on_the_rotator(vendor_dir):
@@ -221,12 +221,12 @@ def test_motor_fmu_on_the_rotator(vendor_dir):
     assert sorted(w.act.fmus) == [4] and w.act.fmus[4].rotary and w.act.plan.shared == ("rotator",)
     fmu = _scripted(w, 12, rate)
     w.close()
-    native = _world("hydraulic")
-    nat = _scripted(native, 12, rate)
-    native.close()
-    for r in (fmu, nat):
+    model_world = _world("hydraulic")
+    model = _scripted(model_world, 12, rate)
+    model_world.close()
+    for r in (fmu, model):
         assert abs(r["q"][-1, 6] - r["goal"][4]) < 0.05 and r["q"][-1, 6] - Q_HOLD[6] > 0.55
-    assert np.isfinite(fmu["e"]).all() and 0.5 < fmu["e"].sum() / nat["e"].sum() < 2.0
+    assert np.isfinite(fmu["e"]).all() and 0.5 < fmu["e"].sum() / model["e"].sum() < 2.0
 
 
 def test_oracle_loads_a_log_with_the_vendor_boom_lift(vendor_dir):

@@ -84,10 +84,10 @@ def test_fmu_reset_reports_what_the_fmu_reports_after_its_initialization(mapping
     initialization, the model functions' states beside them; all equal to the hydraulic back-end's up to the
     mapping's bar round trip."""
     extra = {"fmu_mapping": str(REPO / "hydraulics" / "fmus" / mapping)} if mapping else {}
-    w, native = _world("fmu", **extra), _world("hydraulic")
+    w, model_world = _world("fmu", **extra), _world("hydraulic")
     w.reset(Q_HOLD, LOG_AWAY)
-    native.reset(Q_HOLD, LOG_AWAY)
-    p0, ref = w.pressures(), native.pressures()
+    model_world.reset(Q_HOLD, LOG_AWAY)
+    p0, ref = w.pressures(), model_world.pressures()
     assert np.array_equal(p0, w.state_row()["pressure"])
     if mapping is None:
         assert isinstance(w.act.circuit, FmuCircuit)
@@ -98,7 +98,7 @@ def test_fmu_reset_reports_what_the_fmu_reports_after_its_initialization(mapping
             assert (p0[0, k], p0[1, k]) == (fmu.outputs["pressure_a"], fmu.outputs["pressure_b"])
         np.testing.assert_allclose(p0, ref, rtol=1e-9)
     w.close()
-    native.close()
+    model_world.close()
 
 
 @pytest.mark.parametrize("workers", [0, 1])

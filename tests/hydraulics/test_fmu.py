@@ -71,12 +71,12 @@ def _run(act, dt=1e-3, duration=1.5):
 def test_model_and_fmu_agree_to_round_off(fmu_act):
     """The FMU compiles the same hydraulic core as the model actuator (a circuit of one on its own pump): force,
     pressures, pump power and the driven mass agree to round-off (measured 2e-14 of each column's peak)."""
-    nat = _run(ModelCylinderActuator(CFG, SUPPLY))
+    model = _run(ModelCylinderActuator(CFG, SUPPLY))
     fmu = _run(fmu_act)
     for col in range(5):
-        scale = np.max(np.abs(nat[:, col]))
-        assert np.max(np.abs(nat[:, col] - fmu[:, col])) <= 1e-12 * scale, col
-    assert nat[:, 3].max() > 1e3  # the pump works in this test (W)
+        scale = np.max(np.abs(model[:, col]))
+        assert np.max(np.abs(model[:, col] - fmu[:, col])) <= 1e-12 * scale, col
+    assert model[:, 3].max() > 1e3  # the pump works in this test (W)
 
 
 def test_fmu_reset_and_state_restore(fmu_act):

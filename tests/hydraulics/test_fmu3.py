@@ -67,11 +67,11 @@ def test_fmu3_loaded_through_fmi3_path(fmu3_act):
 
 def test_model_and_fmu3_agree_to_round_off(fmu3_act, reference_fmu):
     """Same hydraulic core as the model actuator: agreement to round-off (measured 2e-14 of each column's peak)."""
-    nat = _run(ModelCylinderActuator(CFG, SUPPLY))
+    model = _run(ModelCylinderActuator(CFG, SUPPLY))
     fmu = _run(fmu3_act)
     for col in range(5):
-        scale = np.max(np.abs(nat[:, col]))
-        assert np.max(np.abs(nat[:, col] - fmu[:, col])) <= 1e-12 * scale, col
+        scale = np.max(np.abs(model[:, col]))
+        assert np.max(np.abs(model[:, col] - fmu[:, col])) <= 1e-12 * scale, col
     # same core and instance logic: the FMI 2.0 FMU gives the identical trajectory
     with FmuActuator(MAPPING, fmu_path=reference_fmu, parameters=reference_cylinder_parameters(CFG, SUPPLY)) as a2:
         assert np.array_equal(_run(a2), fmu)

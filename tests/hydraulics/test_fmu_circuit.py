@@ -74,9 +74,9 @@ def _equal_outputs(a, b) -> None:
 def test_circuit_fmu_variables_follow_the_core_layout(circuit_fmus, tmp_path):
     from fmpy import read_model_description
 
-    native = crane_model_circuit(DEFAULT_SPEC)
+    model = crane_model_circuit(DEFAULT_SPEC)
     lay = layout()
-    expected = circuit_variable_names(native.names)
+    expected = circuit_variable_names(model.names)
     for version, path in circuit_fmus.items():
         assert path.name == circuit_fmu_filename(version)
         md = read_model_description(str(path), validate=True)
@@ -88,11 +88,11 @@ def test_circuit_fmu_variables_follow_the_core_layout(circuit_fmus, tmp_path):
         assert {"boom_lift.force_position_slope", "boom_lift.force_velocity_slope", "circuit.pump_power_w"} <= set(
             by_name)
         # start values: the forwarder circuit's parameter rows, reset state and supply, exactly
-        for k, f in enumerate(native.names):
+        for k, f in enumerate(model.names):
             row = [by_name[f"{f}.{x}"].start for x in lay.function]
-            assert np.array_equal(np.array(row, dtype=float), native.core.params[k]), f
+            assert np.array_equal(np.array(row, dtype=float), model.core.params[k]), f
             st = [by_name[f"{f}.initial_{x}"].start for x in lay.state]
-            assert np.array_equal(np.array(st, dtype=float), native.core.states[k], equal_nan=True), f
+            assert np.array_equal(np.array(st, dtype=float), model.core.states[k], equal_nan=True), f
         assert float(by_name["circuit.max_flow_m3_s"].start) == FORWARDER_SUPPLY.max_flow_m3_s
         # SI units, by actuator kind
         units = {n: by_name[n].unit for n in by_name if n != "time"}
@@ -125,42 +125,42 @@ def test_circuit_fmu_variables_follow_the_core_layout(circuit_fmus, tmp_path):
 def test_circuit_fmu_equals_the_model_circuit(circuit_fmus, version):
     """Same core, same parameters, same steps: the FMU's outputs and state are bit-identical to the model circuit's
     over a 2 s valve sequence with moving positions (flow sharing, relief and cavitation floor all reached)."""
-    native = crane_model_circuit(DEFAULT_SPEC)
-    with FmuCircuit.from_circuit(native, circuit_fmus[version]) as fmu:
-        assert fmu.names == native.names and _same_states(fmu.get_state(), native.get_state())
+    model = crane_model_circuit(DEFAULT_SPEC)
+    with FmuCircuit.from_circuit(model, circuit_fmus[version]) as fmu:
+        assert fmu.names == model.names and _same_states(fmu.get_state(), model.get_state())
         scales, peak, energy_j = [], 0.0, 0.0
         for k in range(1000):
-            u, pos, vel = _scripted_inputs(native, k * DT_S)
-            a, b = native.step(u, pos, vel, DT_S), fmu.step(u, pos, vel, DT_S)
+            u, pos, vel = _scripted_inputs(model, k * DT_S)
+            a, b = model.step(u, pos, vel, DT_S), fmu.step(u, pos, vel, DT_S)
             _equal_outputs(a, b)
             scales.append(b.flow_scale[0])
             peak = max(peak, float(b.pressure_a_pa.max()), float(b.pressure_b_pa.max()))
             energy_j += b.pump_energy_j
-        assert _same_states(fmu.get_state(), native.get_state())
+        assert _same_states(fmu.get_state(), model.get_state())
         assert min(scales) < 0.9  # the pump saturated: the shared-pump flow sharing was exercised
         assert peak == FORWARDER_SUPPLY.relief_pressure_pa
         # the pump energy is the sum of the functions' shares (compensator throttling included)
         shares = b.core_outputs[:, layout().output.index("pump_energy_j")].sum()
         assert energy_j > 0.0 and b.pump_energy_j == pytest.approx(shares, rel=1e-12)
-        assert b.time_s == pytest.approx(np.full(native.n, 2.0))
+        assert b.time_s == pytest.approx(np.full(model.n, 2.0))
 
 
 @pytest.mark.parametrize("version", [2, 3])
 def test_state_restore_replays_bit_for_bit(circuit_fmus, version):
-    native = crane_model_circuit(DEFAULT_SPEC)
-    with FmuCircuit.from_circuit(native, circuit_fmus[version]) as fmu:
+    model = crane_model_circuit(DEFAULT_SPEC)
+    with FmuCircuit.from_circuit(model, circuit_fmus[version]) as fmu:
         for k in range(250):
-            fmu.step(*_scripted_inputs(native, k * DT_S), DT_S)
+            fmu.step(*_scripted_inputs(model, k * DT_S), DT_S)
         snap = fmu.get_state()
-        first = [fmu.step(*_scripted_inputs(native, (250 + k) * DT_S), DT_S) for k in range(100)]
+        first = [fmu.step(*_scripted_inputs(model, (250 + k) * DT_S), DT_S) for k in range(100)]
         fmu.set_state(snap)
         assert _same_states(fmu.get_state(), snap)
         for k, a in enumerate(first):
-            _equal_outputs(a, fmu.step(*_scripted_inputs(native, (250 + k) * DT_S), DT_S))
+            _equal_outputs(a, fmu.step(*_scripted_inputs(model, (250 + k) * DT_S), DT_S))
         # the model circuit restored to the same snapshot plays the same steps
-        native.set_state(snap)
+        model.set_state(snap)
         for k, a in enumerate(first):
-            _equal_outputs(a, native.step(*_scripted_inputs(native, (250 + k) * DT_S), DT_S))
+            _equal_outputs(a, model.step(*_scripted_inputs(model, (250 + k) * DT_S), DT_S))
 
 
 @pytest.mark.parametrize("version", [2, 3])
@@ -168,61 +168,61 @@ def test_restart_point_repeats_a_step_bit_for_bit(circuit_fmus, version):
     """The coupling's corrector: save at a communication point (FMI state, saved in place at every step), step,
     restore, step again with other inputs, restore, and the first inputs give the first step's outputs exactly;
     the model circuit from the same state agrees. An FMU without canGetAndSetFMUstate says so."""
-    native = crane_model_circuit(DEFAULT_SPEC)
-    with FmuCircuit.from_circuit(native, circuit_fmus[version]) as fmu:
+    model = crane_model_circuit(DEFAULT_SPEC)
+    with FmuCircuit.from_circuit(model, circuit_fmus[version]) as fmu:
         assert fmu.can_restart
         for k in range(200):
             fmu.save()  # every step, as the world does
-            fmu.step(*_scripted_inputs(native, k * DT_S), DT_S)
+            fmu.step(*_scripted_inputs(model, k * DT_S), DT_S)
         snap = fmu.get_state()
         fmu.save()
-        first = fmu.step(*_scripted_inputs(native, 200 * DT_S), DT_S)
+        first = fmu.step(*_scripted_inputs(model, 200 * DT_S), DT_S)
         fmu.restore()
-        u, pos, vel = _scripted_inputs(native, 200 * DT_S)
+        u, pos, vel = _scripted_inputs(model, 200 * DT_S)
         fmu.step(-u, pos, 2.0 * vel, DT_S)  # a different step from the same point
         fmu.restore()
         _equal_outputs(first, fmu.step(u, pos, vel, DT_S))
-        native.set_state(snap)
-        _equal_outputs(first, native.step(u, pos, vel, DT_S))
+        model.set_state(snap)
+        _equal_outputs(first, model.step(u, pos, vel, DT_S))
 
 
 def test_equilibrium_initialization_as_the_model_circuit(circuit_fmus):
-    native = crane_model_circuit(DEFAULT_SPEC)
+    model = crane_model_circuit(DEFAULT_SPEC)
     loads = np.array([4.0e3, 60.0e3, -20.0e3, 3.0e3, -150.0, 4.0e3])  # N·m | N at each function
     lay = layout()
-    p = native.core.params
+    p = model.core.params
     positions = 0.5 * (p[:, lay.function.index("stop_lower")] + p[:, lay.function.index("stop_upper")])
     with FmuCircuit(circuit_fmus[2]) as fmu:  # the FMU's own start values: the forwarder circuit
-        assert fmu.names == native.names and np.array_equal(fmu.parameters, native.core.params)
+        assert fmu.names == model.names and np.array_equal(fmu.parameters, model.core.params)
         states = fmu.equilibrium_states(loads, positions)
-        assert _same_states(states, native.equilibrium_states(loads, positions))
+        assert _same_states(states, model.equilibrium_states(loads, positions))
         fmu.reset(states)
-        native.reset(states)
-        a = native.step(np.zeros(6), positions, np.zeros(6), DT_S)
+        model.reset(states)
+        a = model.step(np.zeros(6), positions, np.zeros(6), DT_S)
         b = fmu.step(np.zeros(6), positions, np.zeros(6), DT_S)
         _equal_outputs(a, b)
         # closed valves at rest: the chambers hold the load (spool and motor leakage over one step let the slew
         # motor's torque drop by 0.9 %, the cylinders' forces by < 0.03 %)
         assert np.allclose(b.force, loads, rtol=1e-2) and np.allclose(b.force[1:4], loads[1:4], rtol=3e-4)
         fmu.reset()
-        native.reset()
-        assert _same_states(fmu.get_state(), native.get_state())
+        model.reset()
+        assert _same_states(fmu.get_state(), model.get_state())
         with pytest.raises(ValueError, match="above the relief"):
             fmu.equilibrium_states(loads * 100.0, positions)
 
 
 def test_bad_inputs_and_parameters_are_refused(circuit_fmus, capfd):
-    native = crane_model_circuit(DEFAULT_SPEC)
-    with FmuCircuit.from_circuit(native, circuit_fmus[3]) as fmu:
+    model = crane_model_circuit(DEFAULT_SPEC)
+    with FmuCircuit.from_circuit(model, circuit_fmus[3]) as fmu:
         with pytest.raises(ValueError, match=r"valve commands must be in \[-1, 1\]"):
             fmu.step(np.full(6, 2.0), np.zeros(6), np.zeros(6), DT_S)
         with pytest.raises(ValueError, match="shape"):
             fmu.step(np.zeros(5), np.zeros(6), np.zeros(6), DT_S)
-    params = native.core.params.copy()
+    params = model.core.params.copy()
     params[1, layout().function.index("area_a")] = 0.0
     with pytest.raises(FmuError, match="exitInitializationMode"):
-        FmuCircuit(circuit_fmus[2], names=native.names, parameters=params, supply=native.supply,
-                   initial_states=native.get_state())
+        FmuCircuit(circuit_fmus[2], names=model.names, parameters=params, supply=model.supply,
+                   initial_states=model.get_state())
     assert "boom_lift.area_a must be > 0" in capfd.readouterr().out  # the FMU's own log line
 
 
