@@ -20,7 +20,7 @@ from hydraulics.components import EndStopConfig, end_stop_force
 from infra import cli
 from infra.cli import ArgumentParser, positive_float, refuse_unwritable_file, refusing
 from infra.files import atomic_write_text
-from infra.host import made_by
+from infra.host import provenance
 
 GRAVITY_M_S2 = 9.81
 
@@ -58,7 +58,7 @@ def main(argv: list[str] | None = None) -> None:
             refuse_unwritable_file(args.json, "--json")
     stop = EndStopConfig()
     rows = [drop(m, h, args.drop_m, args.duration_s, stop) for m in args.masses_kg for h in args.steps_s]
-    result = {**made_by(), "end_stop": {"stiffness_n_m": stop.stiffness, "damping_n_s_m": stop.damping,
+    result = {**provenance("cpu"), "end_stop": {"stiffness_n_m": stop.stiffness, "damping_n_s_m": stop.damping,
                            "cushion_m": stop.cushion_length}, "drop_m": args.drop_m, "duration_s": args.duration_s,
               "results": rows}
     text = json.dumps(result, indent=2)

@@ -1,5 +1,6 @@
 """Every result a command writes names the command, the commit and the machine it was made with."""
 
+import json
 import re
 import subprocess
 import sys
@@ -77,3 +78,30 @@ def test_a_changed_result_file_does_not_mark_the_commit_dirty_but_changed_code_d
     assert host.git_commit(tmp_path) == head.stdout.strip()
     (tmp_path / "code.py").write_text("x = 2\n")
     assert host.git_commit(tmp_path) == head.stdout.strip() + "+dirty"
+
+
+#: run records of how a shipped checkpoint was trained or fine-tuned (their settings are in the run's config and the
+#: checkpoint's metadata; the checkpoint is fixed, so the run cannot be made again on later code)
+TRAINING_RECORDS = ("benchmarks/results/training", "benchmarks/results/transfer")
+
+
+def committed_results() -> list[Path]:
+    files = [*(ROOT / "benchmarks" / "results").rglob("*.json"), *(ROOT / "transfer" / "results").rglob("*.json"),
+             *(ROOT / "policies" / "checkpoints").glob("*_eval_*.json")]
+    return sorted(f for f in files if not any(f.is_relative_to(ROOT / r) for r in TRAINING_RECORDS))
+
+
+def test_every_committed_result_names_its_command_commit_and_machine():
+    """Each committed result file (outside the training records) says which command made it, on which commit and on
+    which machine."""
+    files = committed_results()
+    assert len(files) > 20
+    lacking = {}
+    for f in files:
+        data = json.loads(f.read_text())
+        missing = [k for k in ("command", "commit") if not data.get(k)]
+        if not (data.get("machine") or data.get("device")):
+            missing.append("machine")
+        if missing:
+            lacking[str(f.relative_to(ROOT))] = missing
+    assert not lacking, lacking
