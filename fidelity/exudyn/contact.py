@@ -1,4 +1,5 @@
-"""Penalty contact of the log (and the jaw tines) computed in numpy once per coupling step.
+"""Penalty contact of the log (and the jaw tines) and of the grapple against the scene, once per coupling step: the
+numpy reference here, its C twins in ``_compiled/contact.c`` (``fwd_contact``, ``fwd_obstacle``).
 
 One job: given the world poses/velocities of the log and of the grapple/jaw links, return the contact forces and
 torques on the log and on those links. The Exudyn model applies them as loads held over the next implicit step
@@ -32,7 +33,7 @@ N/m, c = 2e3 N·s/m, so that the slewing log stays within a few cm of the cage; 
 ≈ 22.5 kg·m² with the armature, ≈ 90 kg at the tine): ≈ 3 points per jaw box give ω·h = sqrt(3e6/90)·h = 0.37,
 c·h/m = 0.13.
 
-Everything is vectorized over (boxes × points); a step costs tens of µs.
+Everything is vectorized over (boxes × points).
 """
 
 from __future__ import annotations
@@ -521,10 +522,12 @@ class CraneObstacleContact:
 
     def __init__(self, moving: list[ContactBox], static: list[ContactBox], static_edges: list[bool],
                  config: PenaltyContactConfig = PenaltyContactConfig(), reach_m: float = 1.2,
-                 reach_origin_link: int = 6) -> None:
+                 reach_origin_link: int = 6, compiled: bool = True) -> None:
         """``moving``: boxes on tree links; ``static``: world boxes (link −1); ``static_edges[i]``: static box i
         carries edge points; ``reach_m``: every moving box lies within this distance of the origin of link
-        ``reach_origin_link`` at every joint angle (the broad phase: static boxes farther away are skipped)."""
+        ``reach_origin_link`` at every joint angle (the broad phase: static boxes farther away are skipped);
+        ``compiled``: also set up the C twin of :meth:`compute` (:attr:`compiled_step`, ``fwd_obstacle`` in
+        ``_compiled/contact.c``; None when no C compiler is found)."""
         if any(b.link < 0 for b in moving) or any(b.link >= 0 for b in static) or len(static_edges) != len(static):
             raise ContactModelError("obstacle contact needs moving boxes on tree links, static boxes with link −1 and "
                                     "one edge flag per static box")
@@ -562,6 +565,9 @@ class CraneObstacleContact:
         ext = np.einsum("bij,bj->bi", np.abs(self.s_r), self.s_h) + reach_m
         self._reach_boxes = [(tuple((c - e).tolist()), tuple((c + e).tolist())) for c, e in zip(self.s_c, ext)]
         self.s_ext = ext - reach_m  # static boxes' world bounding-box half sizes
+        self.compiled_step = _CompiledObstacle(self) if compiled else None
+        if self.compiled_step is not None and self.compiled_step.lib is None:
+            self.compiled_step = None
 
     def near_static(self, origin) -> list[int]:
         """Indices of the static boxes whose bounding box, grown by :attr:`reach_m`, holds ``origin`` (3, world, m):
@@ -650,6 +656,63 @@ class CraneObstacleContact:
                 o = links[int(k)][1]
                 wrench[int(k)] = (f[s].sum(0), _cross(p[s] - o[None, :], f[s]).sum(0))
         return ObstacleContactResult(wrench, n_act, max_pen)
+
+
+class _CompiledObstacle:
+    """:meth:`CraneObstacleContact.compute` in compiled C (``fwd_obstacle``) on the link states of the whole tree
+    (``fwd_link_states`` layout, (n, 18)): the same broad phase, points, force law and friction. ``lib`` is None
+    when the library cannot be built (the caller then keeps numpy)."""
+
+    def __init__(self, contact: CraneObstacleContact) -> None:
+        self.lib = build.load()
+        if self.lib is None:
+            return
+        o, c = contact, contact.cfg
+        i32 = np.int32
+        m_counts = np.bincount(o.m_owner, minlength=len(o.m_link))
+        s_counts = np.bincount(o.s_owner, minlength=len(o.s_c))
+        lo = np.array([b[0] for b in o._reach_boxes], dtype=float).reshape(-1, 3)
+        hi = np.array([b[1] for b in o._reach_boxes], dtype=float).reshape(-1, 3)
+        self._keep = keep = dict(
+            m_link=np.ascontiguousarray(o.m_link, dtype=i32), m_c=np.ascontiguousarray(o.m_c),
+            m_r=np.ascontiguousarray(o.m_r), m_h=np.ascontiguousarray(o.m_h), m_mu=np.ascontiguousarray(o.m_mu),
+            m_off=np.concatenate([[0], np.cumsum(m_counts)]).astype(i32), m_pts=np.ascontiguousarray(o.m_pts),
+            s_c=np.ascontiguousarray(o.s_c), s_r=np.ascontiguousarray(o.s_r), s_h=np.ascontiguousarray(o.s_h),
+            s_mu=np.ascontiguousarray(o.s_mu), s_ext=np.ascontiguousarray(o.s_ext), reach_lo=lo, reach_hi=hi,
+            s_off=np.concatenate([[0], np.cumsum(s_counts)]).astype(i32),
+            s_pts=np.ascontiguousarray(o.s_pts, dtype=float).reshape(-1, 3))
+        if not (np.all(np.diff(o.m_owner) >= 0) and np.all(np.diff(o.s_owner) >= 0)):
+            raise ContactModelError("obstacle points must be grouped by their box")
+        dp, ip = build._dp, build._ip
+
+        def p(name, kind=dp):
+            return keep[name].ctypes.data_as(kind)
+
+        self.s = build.FwdObstacle(
+            c.grapple_stiffness_n_m, c.grapple_damping_n_s_m, c.obstacle_slip_velocity_m_s, o.reach_link,
+            len(o.m_link), p("m_link", ip), p("m_c"), p("m_r"), p("m_h"), p("m_mu"), p("m_off", ip), p("m_pts"),
+            len(o.s_c), p("s_c"), p("s_r"), p("s_h"), p("s_mu"), p("s_ext"), p("reach_lo"), p("reach_hi"),
+            p("s_off", ip), p("s_pts"))
+        self._ref = ctypes.byref(self.s)
+        self.links = o.links
+        self.stats = np.zeros(2)  # active points, deepest penetration (m)
+        self._stats_address = self.stats.ctypes.data
+
+    def run(self, link_states: np.ndarray | int, wrench: np.ndarray | int) -> int:
+        """Add the contact wrenches (force, torque about the link origin; world) at the tree's ``link_states``
+        (n, 18) to ``wrench`` (n, 6) (C-contiguous float64 arrays or their addresses); :attr:`stats` holds this
+        call's active points and deepest penetration. Returns the number of box pairs whose bounding boxes
+        overlap."""
+        st = self.stats
+        st[0] = st[1] = 0.0
+        ls = link_states if isinstance(link_states, int) else link_states.ctypes.data
+        w = wrench if isinstance(wrench, int) else wrench.ctypes.data
+        return self.lib.fwd_obstacle(self._ref, ls, w, self._stats_address)
+
+    def result(self, wrench: np.ndarray) -> ObstacleContactResult:
+        """An :class:`ObstacleContactResult` (copies) of this contact's own wrenches ``wrench`` (n, 6)."""
+        return ObstacleContactResult({k: (wrench[k, :3].copy(), wrench[k, 3:].copy()) for k in self.links},
+                                     int(self.stats[0]), float(self.stats[1]))
 
 
 def ground_box(spec: ForwarderSpec = DEFAULT_SPEC) -> ContactBox:

@@ -48,6 +48,7 @@ import numpy as np
 import torch
 
 from fidelity.backend import capsule_mass_inertia
+from fidelity.exudyn._compiled.tree import CompiledTree
 from fidelity.exudyn.contact import (
     ContactBox,
     CraneObstacleContact,
@@ -326,6 +327,13 @@ class ExudynForwarderModel:
         self.obstacles = self._make_obstacle_contacts()
         self.obstacle_tau = np.zeros(9)
         self.last_obstacle_contact: list = []
+        # the compiled obstacle contact runs on the C tree's link states (no Exudyn marker reads)
+        lib = self.obstacles[0].compiled_step.lib if all(o.compiled_step for o in self.obstacles) else None
+        self._obstacle_tree = CompiledTree(self.frames, lib) if lib is not None else None
+        self._obstacle_ls = np.zeros((len(self.frames), 18))
+        self._obstacle_wrench = np.zeros((len(self.obstacles), len(self.frames), 6))
+        self._obstacle_addresses = (self._obstacle_ls.ctypes.data,
+                                    [w.ctypes.data for w in self._obstacle_wrench])
 
     def _make_contact_model(self) -> LogContactModel:
         """The numpy penalty contact (:mod:`fidelity.exudyn.contact`) with this model's boxes. Friction per pair is
@@ -378,9 +386,9 @@ class ExudynForwarderModel:
             return r + 0.01
 
         return [CraneObstacleContact(boxes, walls, [b.name.startswith("stake_") for b in walls], cfg,
-                                     reach_m=reach(boxes), reach_origin_link=GRAPPLE_LINK),
+                                     reach_m=reach(boxes), reach_origin_link=GRAPPLE_LINK, compiled=self.compiled),
                 CraneObstacleContact(upper, floors, [False, False], cfg, reach_m=reach(upper),
-                                     reach_origin_link=GRAPPLE_LINK)]
+                                     reach_origin_link=GRAPPLE_LINK, compiled=self.compiled)]
 
     def _grapple_poses(self, q: np.ndarray) -> dict[int, tuple[np.ndarray, np.ndarray]]:
         """World (R, origin) of the grapple and jaw links: the grapple's from Exudyn, the jaws' from it and the jaw
@@ -394,16 +402,20 @@ class ExudynForwarderModel:
             out[k] = (rg @ f.rotation @ axis_rotation(f.axis, float(q[k])), og + rg @ np.asarray(f.offset_m))
         return out
 
-    def apply_obstacle_contact(self) -> np.ndarray:
+    def apply_obstacle_contact(self, q: np.ndarray | None = None, qd: np.ndarray | None = None) -> np.ndarray:
         """Evaluate the grapple/jaw contact with the static scene at the current state and keep its generalized joint
         forces (9, spec convention) in :attr:`obstacle_tau` for the next step (explicit, like the log contact);
         returns them. Skipped (zeros) when contact is disabled or the grapple is farther than the reach of every
-        obstacle."""
+        obstacle. ``q``/``qd``: the current joint values and rates (9, spec convention) where the caller has them
+        (the compiled path; read from the solver when None)."""
         tau = self.obstacle_tau
         tau[:] = 0.0
         self.last_obstacle_contact = []
         if not self.cfg.contact.enabled:
             return tau
+        if self._obstacle_tree is not None:
+            return self._apply_obstacle_contact_compiled(self.crane_q() if q is None else q,
+                                                         self.crane_qd() if qd is None else qd)
         gp = self.mbs.GetMarkerOutput(self.mGrapple, exu.OutputVariableType.Position)
         near = [o.near_static(gp) for o in self.obstacles]
         if not any(near):
@@ -420,6 +432,23 @@ class ExudynForwarderModel:
                 f0, t0 = wrench.get(k, (np.zeros(3), np.zeros(3)))
                 wrench[k] = (f0 + f, t0 + t)
         tau += self.contact_joint_forces(wrench)
+        return tau
+
+    def _apply_obstacle_contact_compiled(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
+        """:meth:`apply_obstacle_contact` in C: the tree's link states (``fwd_link_states``), each obstacle set's
+        ``fwd_obstacle`` and the joint forces of their summed wrenches (``fwd_joint_forces``)."""
+        tau, tree, w = self.obstacle_tau, self._obstacle_tree, self._obstacle_wrench
+        ls = tree.link_states(np.ascontiguousarray(q, dtype=float), np.ascontiguousarray(qd, dtype=float),
+                              self._obstacle_ls)
+        w.fill(0.0)
+        address, w_addresses = self._obstacle_addresses
+        pairs = 0
+        for o, w_address in zip(self.obstacles, w_addresses):
+            pairs += o.compiled_step.run(address, w_address)
+        if not pairs:
+            return tau
+        self.last_obstacle_contact = [o.compiled_step.result(w[i]) for i, o in enumerate(self.obstacles)]
+        tree.joint_forces(ls, w.sum(0), tau)
         return tau
 
     def log_state(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:

@@ -285,3 +285,49 @@ def test_prebuilt_library_is_used_without_compiler_only_for_these_sources(monkey
     exported.parent.rename(tmp_path / "pre" / "0000000000000000")
     with pytest.raises(build.CompiledBuildError, match="no prebuilt library"):
         build.build()
+
+
+def test_compiled_obstacle_contact_matches_numpy_reference():
+    """fwd_obstacle (grapple/jaw boxes vs stakes, chassis, bunk floor, ground) vs CraneObstacleContact.compute on
+    the same link states, at random joint states (many of them in contact), and the joint forces the model applies
+    from either path."""
+    model = ExudynForwarderModel(SPEC)
+    tree = model._obstacle_tree
+    assert tree is not None and all(o.compiled_step is not None for o in model.obstacles)
+    rng = np.random.default_rng(11)
+    lo = np.array([SPEC.joint(f.joint).lower for f in model.frames])
+    hi = np.array([SPEC.joint(f.joint).upper for f in model.frames])
+    ls = np.zeros((9, 18))
+    in_contact = 0
+    for _ in range(600):
+        q, qd = lo + (hi - lo) * rng.random(9), rng.standard_normal(9)
+        tree.link_states(q, qd, ls)
+        links = {k: (ls[k, :9].reshape(3, 3).copy(), ls[k, 9:12].copy(), ls[k, 12:15].copy(), ls[k, 15:18].copy())
+                 for k in range(9)}
+        total_ref = {}
+        for o in model.obstacles:
+            ref = o.compute(links)
+            w = np.zeros((9, 6))
+            pairs = o.compiled_step.run(ls, w)
+            got = o.compiled_step.result(w)
+            assert got.n_active == ref.n_active
+            assert got.max_penetration_m == pytest.approx(ref.max_penetration_m, rel=RTOL, abs=1e-15)
+            assert pairs > 0 or ref.n_active == 0
+            for k, (f, t) in ref.link_wrench.items():
+                scale = max(1.0, float(np.abs(f).max()), float(np.abs(t).max()))
+                assert np.abs(w[k, :3] - f).max() <= RTOL * scale and np.abs(w[k, 3:] - t).max() <= RTOL * scale
+                f0, t0 = total_ref.get(k, (np.zeros(3), np.zeros(3)))
+                total_ref[k] = (f0 + f, t0 + t)
+            in_contact += ref.n_active > 0
+        # the model's joint forces: compiled (C link states) vs the reference formula on the same wrenches
+        model.set_state(q, qd, np.array([4.0, 0.0, 0.3, 1.0, 0.0, 0.0, 0.0]))
+        tau = model.apply_obstacle_contact(q, qd).copy()
+        ref_tau = model.contact_joint_forces(total_ref)
+        np.testing.assert_allclose(tau, ref_tau, rtol=1e-9, atol=1e-9 * max(1.0, float(np.abs(ref_tau).max())))
+    assert in_contact > 60
+
+
+def test_compiled_obstacle_contact_is_used_only_on_the_compiled_path():
+    """The reference model keeps the numpy obstacle contact; the compiled model runs fwd_obstacle."""
+    assert ExudynForwarderModel(SPEC, compiled=False)._obstacle_tree is None
+    assert ExudynForwarderModel(SPEC)._obstacle_tree is not None

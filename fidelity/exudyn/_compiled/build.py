@@ -60,6 +60,14 @@ class FwdContact(ctypes.Structure):
         ("n_links", ctypes.c_int), ("u_static", _dp), ("u_moving", _dp), ("u_tine", _dp)]
 
 
+class FwdObstacle(ctypes.Structure):
+    _fields_ = [("k", ctypes.c_double), ("c", ctypes.c_double), ("slip_v", ctypes.c_double),
+                ("reach_link", ctypes.c_int), ("nm", ctypes.c_int), ("m_link", _ip), ("m_c", _dp), ("m_r", _dp),
+                ("m_h", _dp), ("m_mu", _dp), ("m_off", _ip), ("m_pts", _dp), ("ns", ctypes.c_int), ("s_c", _dp),
+                ("s_r", _dp), ("s_h", _dp), ("s_mu", _dp), ("s_ext", _dp), ("reach_lo", _dp), ("reach_hi", _dp),
+                ("s_off", _ip), ("s_pts", _dp)]
+
+
 class FwdTree(ctypes.Structure):
     _fields_ = [("n", ctypes.c_int), ("parent", _ip), ("prismatic", _ip), ("axis_index", _ip),
                 ("axis_sign", _dp), ("axis", _dp), ("rot", _dp), ("offset", _dp)]
@@ -122,6 +130,8 @@ def _declare(lib: ctypes.CDLL) -> ctypes.CDLL:
     lib.fwd_actuation_outputs.restype = None
     lib.fwd_contact.argtypes = [vp, vp, vp, i, d, vp]
     lib.fwd_contact.restype = None
+    lib.fwd_obstacle.argtypes = [vp, vp, vp, vp]
+    lib.fwd_obstacle.restype = i
     lib.fwd_link_states.argtypes = [vp, vp, vp, vp]
     lib.fwd_link_states.restype = None
     lib.fwd_joint_forces.argtypes = [vp, vp, i, vp, vp, vp]

@@ -219,3 +219,90 @@ void fwd_contact(FwdContact *m, const double *in, const double *links, int have_
     out[8] = max_pen;
     out[9] = (double)n_act;
 }
+
+/* Force on the side the normal points to of one active crane-obstacle pair: normal spring-damper and regularized
+ * Coulomb friction (CraneObstacleContact._forces). */
+static void obstacle_force(const FwdObstacle *o, double pen, const double *n, const double *v, double mu,
+                           double *f) {
+    const double vn = v[0] * n[0] + v[1] * n[1] + v[2] * n[2];
+    double fn = o->k * pen - o->c * vn;
+    if (fn < 0.0) fn = 0.0;
+    double vt[3];
+    for (int j = 0; j < 3; ++j) vt[j] = v[j] - vn * n[j];
+    const double scale = mu * fn / sqrt(vt[0] * vt[0] + vt[1] * vt[1] + vt[2] * vt[2] + o->slip_v * o->slip_v);
+    for (int j = 0; j < 3; ++j) f[j] = fn * n[j] - scale * vt[j];
+}
+
+static void add_link(double *wrench, const double *origin, const double *p, const double *f) {
+    double r[3] = {p[0] - origin[0], p[1] - origin[1], p[2] - origin[2]}, t[3];
+    cross3(r, f, t);
+    for (int j = 0; j < 3; ++j) {
+        wrench[j] += f[j];
+        wrench[3 + j] += t[j];
+    }
+}
+
+int fwd_obstacle(const FwdObstacle *o, const double *ls, double *wrench, double *stats) {
+    /* broad phase: static boxes whose reach-grown bounding box holds the reach link's origin */
+    const double *org = ls + 18 * o->reach_link + 9;
+    int pairs = 0;
+    for (int s = 0; s < o->ns; ++s) {
+        const double *lo = o->reach_lo + 3 * s, *hi = o->reach_hi + 3 * s;
+        if (!(lo[0] < org[0] && org[0] < hi[0] && lo[1] < org[1] && org[1] < hi[1] && lo[2] < org[2] &&
+              org[2] < hi[2]))
+            continue;
+        const double *sc = o->s_c + 3 * s, *sr = o->s_r + 9 * s, *sh = o->s_h + 3 * s, *se = o->s_ext + 3 * s;
+        for (int b = 0; b < o->nm; ++b) {
+            const int k = o->m_link[b];
+            const double *L = ls + 18 * k, *rl = L, *ol = L + 9, *vl = L + 12, *wl = L + 15;
+            const double *mc = o->m_c + 3 * b, *mr = o->m_r + 9 * b, *mh = o->m_h + 3 * b;
+            double bc[3], br[9];
+            for (int i = 0; i < 3; ++i) {
+                bc[i] = ol[i] + rl[3 * i] * mc[0] + rl[3 * i + 1] * mc[1] + rl[3 * i + 2] * mc[2];
+                for (int j = 0; j < 3; ++j)
+                    br[3 * i + j] = rl[3 * i] * mr[j] + rl[3 * i + 1] * mr[3 + j] + rl[3 * i + 2] * mr[6 + j];
+            }
+            int overlap = 1; /* world bounding boxes */
+            for (int i = 0; i < 3 && overlap; ++i) {
+                const double be = fabs(br[3 * i]) * mh[0] + fabs(br[3 * i + 1]) * mh[1] + fabs(br[3 * i + 2]) * mh[2];
+                overlap = fabs(bc[i] - sc[i]) <= be + se[i];
+            }
+            if (!overlap) continue;
+            ++pairs;
+            const double mu = o->m_mu[b] > o->s_mu[s] ? o->m_mu[b] : o->s_mu[s];
+            double *w = wrench + 6 * k;
+            /* the moving box's surface points inside the static box */
+            for (int i = o->m_off[b]; i < o->m_off[b + 1]; ++i) {
+                const double *pl = o->m_pts + 3 * i;
+                double p[3], nrm[3], pc[3], v[3], w_r[3], rel[3], f[3];
+                for (int a = 0; a < 3; ++a) p[a] = ol[a] + rl[3 * a] * pl[0] + rl[3 * a + 1] * pl[1] + rl[3 * a + 2] * pl[2];
+                const double pen = sphere_box(p, 0.0, sc, sr, sh, nrm, pc);
+                if (!(pen > 0.0)) continue;
+                for (int a = 0; a < 3; ++a) rel[a] = p[a] - ol[a];
+                cross3(wl, rel, w_r);
+                for (int a = 0; a < 3; ++a) v[a] = vl[a] + w_r[a];
+                obstacle_force(o, pen, nrm, v, mu, f);
+                add_link(w, ol, p, f);
+                stats[0] += 1.0;
+                if (pen > stats[1]) stats[1] = pen;
+            }
+            /* the static box's edge points inside the moving box: force on the fixed point for the normal from the
+             * box to the point and the point's velocity relative to the box; the box gets -F */
+            for (int i = o->s_off[s]; i < o->s_off[s + 1]; ++i) {
+                const double *p = o->s_pts + 3 * i;
+                double nrm[3], pc[3], v[3], w_r[3], rel[3], f[3];
+                const double pen = sphere_box(p, 0.0, bc, br, mh, nrm, pc);
+                if (!(pen > 0.0)) continue;
+                for (int a = 0; a < 3; ++a) rel[a] = p[a] - ol[a];
+                cross3(wl, rel, w_r);
+                for (int a = 0; a < 3; ++a) v[a] = -(vl[a] + w_r[a]);
+                obstacle_force(o, pen, nrm, v, mu, f);
+                for (int a = 0; a < 3; ++a) f[a] = -f[a];
+                add_link(w, ol, p, f);
+                stats[0] += 1.0;
+                if (pen > stats[1]) stats[1] = pen;
+            }
+        }
+    }
+    return pairs;
+}

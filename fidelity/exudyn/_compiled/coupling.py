@@ -19,6 +19,7 @@ import math
 import numpy as np
 
 from fidelity.exudyn._compiled import build
+from fidelity.exudyn._compiled.tree import CompiledTree
 from fidelity.exudyn.actuation import core_step_error
 from fidelity.exudyn.model import GRAPPLE_LINK
 
@@ -31,23 +32,14 @@ class CompiledCoupling:
         self.lib, self.model = lib, model
         frames, spec, cfg = model.frames, model.spec, model.cfg
         i32 = np.int32
-        axis = np.array([f.axis for f in frames], dtype=float)
-        ax_index = np.argmax(np.abs(axis), axis=1)
+        self._tree = CompiledTree(frames, lib)
+        self.tree = self._tree.s
         self._keep = keep = dict(
-            parent=np.array([f.parent for f in frames], dtype=i32),
-            prismatic=np.array([f.prismatic for f in frames], dtype=i32),
-            axis_index=ax_index.astype(i32), axis_sign=np.sign(axis[np.arange(len(frames)), ax_index]),
-            axis=np.ascontiguousarray(axis), rot=np.ascontiguousarray([np.asarray(f.rotation, float).reshape(9)
-                                                                       for f in frames]),
-            offset=np.ascontiguousarray([f.offset_m for f in frames], dtype=float),
             ltg=np.ascontiguousarray(model.ltg_kt, dtype=i32), sign=np.ascontiguousarray(model.sign, dtype=float),
             passive=np.array([not spec.joint(f.joint).active for f in frames], dtype=i32),
             lower=np.array([spec.joint(f.joint).lower for f in frames], dtype=float),
             upper=np.array([spec.joint(f.joint).upper for f in frames], dtype=float))
         dp, ip = build._dp, build._ip
-        self.tree = build.FwdTree(len(frames), *(keep[k].ctypes.data_as(ip) for k in ("parent", "prismatic",
-                                                                                      "axis_index")),
-                                  *(keep[k].ctypes.data_as(dp) for k in ("axis_sign", "axis", "rot", "offset")))
         contact = model.contact.compiled_step if cfg.contact.enabled else None
         if cfg.contact.enabled and contact is None:
             raise ValueError("CompiledCoupling needs the compiled contact (LogContactModel.compiled_step)")

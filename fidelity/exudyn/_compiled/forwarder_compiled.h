@@ -79,6 +79,28 @@ typedef struct {
  * force (3) and torque about its origin (3).  have_gp = 0: no grapple broad phase. */
 void fwd_contact(FwdContact *m, const double *in, const double *links, int have_gp, double dt, double *out);
 
+/* The crane's colliding boxes (grapple body, jaw arms and tips) against the static scene (stakes, chassis, bunk
+ * floor, ground), box against box by points: CraneObstacleContact.compute (fidelity/exudyn/contact.py). */
+typedef struct {
+    double k, c, slip_v;     /* normal stiffness N/m and damping N s/m per point, friction slip velocity m/s */
+    int reach_link;          /* tree link whose origin is the broad-phase point */
+    int nm;                  /* moving boxes */
+    const int *m_link;       /* (nm) tree link of each */
+    const double *m_c, *m_r, *m_h, *m_mu; /* (nm,3) (nm,9) (nm,3) (nm), link frame */
+    const int *m_off;        /* (nm + 1) offsets into m_pts */
+    const double *m_pts;     /* surface points of the moving boxes, link frame */
+    int ns;                  /* static boxes */
+    const double *s_c, *s_r, *s_h, *s_mu, *s_ext; /* world; s_ext: bounding-box half sizes */
+    const double *reach_lo, *reach_hi; /* (ns,3) bounding boxes grown by the reach */
+    const int *s_off;        /* (ns + 1) offsets into s_pts */
+    const double *s_pts;     /* edge points of the static boxes, world */
+} FwdObstacle;
+
+/* Adds the contact wrenches (force, torque about the link origin; world) to wrench (n tree links, 6) for the
+ * link states ls of fwd_link_states; stats[0] += active points, stats[1] = max(stats[1], penetration m).
+ * Returns the number of (moving, static) box pairs whose bounding boxes overlap (0: no narrow phase ran). */
+int fwd_obstacle(const FwdObstacle *o, const double *ls, double *wrench, double *stats);
+
 typedef struct {
     int n;                   /* links (9) */
     const int *parent;       /* (n) */
