@@ -218,14 +218,15 @@ def like_actuation_summary(fidelities: dict) -> dict:
 
 
 def _relief_cell(m: dict) -> str:
-    """Relief arrivals per loaded log, all functions together, then the rotator's and the grapple's ("–" where not
-    counted or no log was loaded). A clamping grapple reaches relief once per grasp by design (the servo layer holds
-    its valve open at the closed end), so its arrivals are shown apart."""
+    """Relief arrivals per loaded log, all functions together, then the two other functions with the most and the
+    grapple's ("–" where not counted or no log was loaded). A clamping grapple reaches relief once per grasp by
+    design (the servo layer holds its valve open at the closed end), so its arrivals are shown apart."""
     per_log = m.get("relief_arrivals_per_loaded_log")
     if per_log is None:
         return "–"
-    return (f"{sum(per_log.values()):.1f} (rotator {per_log.get('rotator', 0.0):.1f}, "
-            f"grapple {per_log.get('grapple', 0.0):.1f})")
+    top = sorted(((v, k) for k, v in per_log.items() if k != "grapple" and v > 0), reverse=True)[:2]
+    parts = [f"{k} {v:.1f}" for v, k in top] + [f"grapple {per_log.get('grapple', 0.0):.1f}"]
+    return f"{sum(per_log.values()):.1f} ({', '.join(parts)})"
 
 
 def _energy_cell(fidelity: str, m: dict) -> str:

@@ -73,3 +73,12 @@ def test_compare_keeps_an_existing_result_without_force(tmp_path):
     with pytest.raises(SystemExit, match="does not exist"):  # with --force it gets as far as the checkpoint check
         cf.main(["--checkpoint", str(tmp_path / "none.pt"), "--json", str(old), "--force"])
     assert cf.build_parser().parse_args([]).json == ROOT / "out" / "compare_fidelity.json"
+
+
+def test_relief_cell_names_the_functions_that_reach_relief_most():
+    cf = _module()
+    per_log = {"slew": 3.25, "boom_lift": 30.94, "jib_tilt": 7.78, "telescope": 0.0, "rotator": 1.13, "grapple": 1.22}
+    assert cf._relief_cell({"relief_arrivals_per_loaded_log": per_log}) == \
+        "44.3 (boom_lift 30.9, jib_tilt 7.8, grapple 1.2)"
+    assert cf._relief_cell({"relief_arrivals_per_loaded_log": {"slew": 0.0, "grapple": 1.0}}) == "1.0 (grapple 1.0)"
+    assert cf._relief_cell({"relief_arrivals_per_loaded_log": None}) == "–"
