@@ -332,8 +332,7 @@ class ExudynForwarderModel:
         self._obstacle_tree = CompiledTree(self.frames, lib) if lib is not None else None
         self._obstacle_ls = np.zeros((len(self.frames), 18))
         self._obstacle_wrench = np.zeros((len(self.obstacles), len(self.frames), 6))
-        self._obstacle_addresses = (self._obstacle_ls.ctypes.data,
-                                    [w.ctypes.data for w in self._obstacle_wrench])
+        self._obstacle_addresses = [w.ctypes.data for w in self._obstacle_wrench]
 
     def _make_contact_model(self) -> LogContactModel:
         """The numpy penalty contact (:mod:`fidelity.exudyn.contact`) with this model's boxes. Friction per pair is
@@ -402,20 +401,25 @@ class ExudynForwarderModel:
             out[k] = (rg @ f.rotation @ axis_rotation(f.axis, float(q[k])), og + rg @ np.asarray(f.offset_m))
         return out
 
-    def apply_obstacle_contact(self, q: np.ndarray | None = None, qd: np.ndarray | None = None) -> np.ndarray:
+    def apply_obstacle_contact(self, q: np.ndarray | None = None, qd: np.ndarray | None = None,
+                               link_states: np.ndarray | None = None) -> np.ndarray:
         """Evaluate the grapple/jaw contact with the static scene at the current state and keep its generalized joint
         forces (9, spec convention) in :attr:`obstacle_tau` for the next step (explicit, like the log contact);
         returns them. Skipped (zeros) when contact is disabled or the grapple is farther than the reach of every
         obstacle. ``q``/``qd``: the current joint values and rates (9, spec convention) where the caller has them
-        (the compiled path; read from the solver when None)."""
+        (the compiled path; read from the solver when None); ``link_states``: the tree's link states at them
+        ((9, 18) float64, ``fwd_link_states`` layout) where the caller has computed them (the compiled coupling)."""
         tau = self.obstacle_tau
         tau[:] = 0.0
         self.last_obstacle_contact = []
         if not self.cfg.contact.enabled:
             return tau
         if self._obstacle_tree is not None:
-            return self._apply_obstacle_contact_compiled(self.crane_q() if q is None else q,
-                                                         self.crane_qd() if qd is None else qd)
+            if link_states is None:
+                link_states = self._obstacle_tree.link_states(
+                    np.ascontiguousarray(self.crane_q() if q is None else q, dtype=float),
+                    np.ascontiguousarray(self.crane_qd() if qd is None else qd, dtype=float), self._obstacle_ls)
+            return self._apply_obstacle_contact_compiled(link_states)
         gp = self.mbs.GetMarkerOutput(self.mGrapple, exu.OutputVariableType.Position)
         near = [o.near_static(gp) for o in self.obstacles]
         if not any(near):
@@ -434,14 +438,12 @@ class ExudynForwarderModel:
         tau += self.contact_joint_forces(wrench)
         return tau
 
-    def _apply_obstacle_contact_compiled(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
-        """:meth:`apply_obstacle_contact` in C: the tree's link states (``fwd_link_states``), each obstacle set's
+    def _apply_obstacle_contact_compiled(self, ls: np.ndarray) -> np.ndarray:
+        """:meth:`apply_obstacle_contact` in C at the tree's link states ``ls`` (9, 18): each obstacle set's
         ``fwd_obstacle`` and the joint forces of their summed wrenches (``fwd_joint_forces``)."""
         tau, tree, w = self.obstacle_tau, self._obstacle_tree, self._obstacle_wrench
-        ls = tree.link_states(np.ascontiguousarray(q, dtype=float), np.ascontiguousarray(qd, dtype=float),
-                              self._obstacle_ls)
         w.fill(0.0)
-        address, w_addresses = self._obstacle_addresses
+        address, w_addresses = ls.ctypes.data, self._obstacle_addresses
         pairs = 0
         for o, w_address in zip(self.obstacles, w_addresses):
             pairs += o.compiled_step.run(address, w_address)

@@ -239,7 +239,8 @@ class ExudynWorld:
             m.contact_tau = cp.contact_tau.copy()
         mbs.SetLoadParameter(m.lLogForce, "loadVector", cp.log_force.tolist())
         mbs.SetLoadParameter(m.lLogTorque, "loadVector", cp.log_torque.tolist())
-        tau = m.sign * (out.tau + cp.passive_tau + cp.contact_tau + m.apply_obstacle_contact(cp.q, cp.qd))
+        obstacle_tau = m.apply_obstacle_contact(link_states=cp.link_states)
+        tau = m.sign * (out.tau + cp.passive_tau + cp.contact_tau + obstacle_tau)
         mbs.SetObjectParameter(m.oKT, "jointForceVector", tau.tolist())
         cp.joint_pd(out.joint_stiffness, out.joint_damping, h)
         okt = m.oKT
@@ -270,9 +271,9 @@ class ExudynWorld:
         self._pn_h, self._pn_pending = h, self.corrects
         act.last_in_compiled_out = True
         act.max_pressure_pa = ps.s.max_pressure_pa
-        # grapple/jaw boxes vs the static scene, added in _write_joint_inputs; at the start-of-step rates (the
-        # coupling's qd are the predicted end-of-step rates by now)
-        m.apply_obstacle_contact(cp.q, act.compiled_step.buf[5])
+        # grapple/jaw boxes vs the static scene, added in _write_joint_inputs; at the link states the compiled
+        # coupling computed at the start of the step (its qd are the predicted end-of-step rates by now)
+        m.apply_obstacle_contact(link_states=cp.link_states)
         if cp.contact_evaluated():
             m.last_contact = CompiledContactResult(cp.contact_out.copy(), cp.model.contact.links)
             m.contact_tau = cp.contact_tau.copy()
