@@ -37,14 +37,16 @@ def machine_info(device: str = "cpu") -> dict:
 
 #: Folders of committed result files (relative to the checkout); changes there do not mark a commit ``+dirty``.
 RESULT_FOLDERS = ("benchmarks/results", "transfer/results")
+#: Committed result files outside those folders (glob patterns): the shipped checkpoints' evaluations.
+RESULT_FILES = ("policies/checkpoints/*_eval_*.json",)
 
 
 def git_commit(root: Path | None = None) -> str:
     """The commit of the checkout (or of the git work tree ``root``): ``FORWARDER_COMMIT`` where it is set (a copy
     of a checkout, e.g. a GPU machine's working tree, whose own ``.git``, if any, is not the project's history),
     else ``git rev-parse HEAD``, else ``"unknown"``. ``+dirty`` marks uncommitted changes to tracked files other
-    than the committed results (:data:`RESULT_FOLDERS`: a benchmark run writes there, so a run after another would
-    otherwise read as made on changed code)."""
+    than the committed results (:data:`RESULT_FOLDERS`, :data:`RESULT_FILES`: a benchmark run writes there, so a
+    run after another would otherwise read as made on changed code)."""
     if os.environ.get("FORWARDER_COMMIT"):
         return os.environ["FORWARDER_COMMIT"]
     root = Path(__file__).resolve().parents[1] if root is None else Path(root)
@@ -53,7 +55,8 @@ def git_commit(root: Path | None = None) -> str:
                               timeout=10)
         if head.returncode == 0:
             dirty = subprocess.run(["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no", "--",
-                                    ".", *(f":(exclude){f}" for f in RESULT_FOLDERS)],
+                                    ".", *(f":(exclude){f}" for f in RESULT_FOLDERS),
+                                    *(f":(exclude,glob){f}" for f in RESULT_FILES)],
                                    capture_output=True, text=True, timeout=10).stdout.strip()
             return head.stdout.strip() + ("+dirty" if dirty else "")
     except (OSError, subprocess.SubprocessError):
