@@ -70,11 +70,15 @@ def test_a_changed_result_file_does_not_mark_the_commit_dirty_but_changed_code_d
     (tmp_path / "benchmarks" / "results").mkdir(parents=True)
     (tmp_path / "benchmarks" / "results" / "r.json").write_text("{}")
     (tmp_path / "code.py").write_text("x = 1\n")
+    (tmp_path / "policies" / "checkpoints").mkdir(parents=True)
+    (tmp_path / "policies" / "checkpoints" / "p_eval_cpu.json").write_text("{}")
     git("init", "-q")
     git("add", ".")
     git("-c", "user.name=t", "-c", "user.email=t@t", "commit", "-qm", "c")
     head = subprocess.run(["git", "-C", str(tmp_path), "rev-parse", "HEAD"], capture_output=True, text=True)
     (tmp_path / "benchmarks" / "results" / "r.json").write_text('{"a": 1}')  # a benchmark run wrote a result
+    assert host.git_commit(tmp_path) == head.stdout.strip()
+    (tmp_path / "policies" / "checkpoints" / "p_eval_cpu.json").unlink()  # a checkpoint's evaluation is rewritten
     assert host.git_commit(tmp_path) == head.stdout.strip()
     (tmp_path / "code.py").write_text("x = 2\n")
     assert host.git_commit(tmp_path) == head.stdout.strip() + "+dirty"
@@ -102,6 +106,11 @@ def test_every_committed_result_names_its_command_commit_and_machine():
         missing = [k for k in ("command", "commit") if not data.get(k)]
         if not (data.get("machine") or data.get("device")):
             missing.append("machine")
+        commit, command = str(data.get("commit") or ""), str(data.get("command") or "")
+        if commit.endswith("+dirty") or commit == "unknown":
+            missing.append(f"a clean commit (not {commit!r})")
+        if command and not re.match(r"(\S+=\S+ )*python (-m [\w.]+|benchmarks/|tests/)", command):
+            missing.append(f"a command a user can type in the checkout (not {command[:60]!r})")
         if missing:
             lacking[str(f.relative_to(ROOT))] = missing
     assert not lacking, lacking
