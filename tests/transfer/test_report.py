@@ -67,6 +67,7 @@ def test_portable_report_paths_and_rounds_without_oracle_episodes(tmp_path, demo
 
 def test_energy_interval_row(demo_report):
     rep = copy.deepcopy(demo_report)
+    rep["before"].pop("ci95_hydraulic_energy_per_loaded_log_j", None)  # a run that did not record it
     rep["after"]["ci95_hydraulic_energy_per_loaded_log_j"] = [190e3, 215e3]
     row = next(line for line in report.markdown(rep).splitlines() if line.startswith("| 95 % interval, energy"))
     assert row == "| 95 % interval, energy per loaded log (kJ) | not recorded | 190.0–215.0 |"
@@ -126,7 +127,8 @@ def test_a_report_of_an_older_run_with_the_old_time_key_reads_the_same(tmp_path,
     for side in ("before", "after"):
         old[side]["mean_cycle_time_s"] = old[side].pop("mean_time_to_success_s")
     assert report.markdown(old) == report.markdown(demo_report)
-    assert "| mean time to success (s) | 13.073 | 13.292 |" in report.markdown(old)
+    t_before, t_after = (demo_report[side]["mean_time_to_success_s"] for side in ("before", "after"))
+    assert f"| mean time to success (s) | {t_before:.3f} | {t_after:.3f} |" in report.markdown(old)
     fixed = report.portable_report(old, tmp_path)
-    assert fixed["before"]["mean_time_to_success_s"] == pytest.approx(13.0725, abs=1e-4)
+    assert fixed["before"]["mean_time_to_success_s"] == pytest.approx(t_before, abs=1e-9)
     assert "mean_cycle_time_s" not in fixed["after"]
