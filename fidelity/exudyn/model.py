@@ -48,7 +48,6 @@ import numpy as np
 import torch
 
 from fidelity.backend import capsule_mass_inertia
-from fidelity.exudyn._compiled.tree import CompiledTree
 from fidelity.exudyn.contact import (
     ContactBox,
     CraneObstacleContact,
@@ -179,6 +178,9 @@ class ContactConfig:
     (:class:`fidelity.exudyn.contact.PenaltyContactConfig`)."""
 
     enabled: bool = True
+    crane_scene: bool = True
+    """The grapple and jaw boxes collide with the stakes, chassis, bunk floor and ground (the MuJoCo backends'
+    ``SimOptions.crane_stake_contact``); False: only the log and the jaw tines have contact."""
     penalty: PenaltyContactConfig = field(default_factory=PenaltyContactConfig)
 
 
@@ -327,12 +329,6 @@ class ExudynForwarderModel:
         self.obstacles = self._make_obstacle_contacts()
         self.obstacle_tau = np.zeros(9)
         self.last_obstacle_contact: list = []
-        # the compiled obstacle contact runs on the C tree's link states (no Exudyn marker reads)
-        lib = self.obstacles[0].compiled_step.lib if all(o.compiled_step for o in self.obstacles) else None
-        self._obstacle_tree = CompiledTree(self.frames, lib) if lib is not None else None
-        self._obstacle_ls = np.zeros((len(self.frames), 18))
-        self._obstacle_wrench = np.zeros((len(self.obstacles), len(self.frames), 6))
-        self._obstacle_addresses = [w.ctypes.data for w in self._obstacle_wrench]
 
     def _make_contact_model(self) -> LogContactModel:
         """The numpy penalty contact (:mod:`fidelity.exudyn.contact`) with this model's boxes. Friction per pair is
@@ -362,6 +358,8 @@ class ExudynForwarderModel:
         does not cover: every box against the stakes (with their edge points) and the chassis; the grapple body and
         the jaw arms against the ground and the bunk floor (the jaw tips meet those through their corner points in
         the log contact model, :meth:`_make_contact_model`). Friction per pair is MuJoCo's max rule."""
+        if not self.cfg.contact.crane_scene:
+            return []
         spec, cfg = self.spec, self.cfg.contact.penalty
         gl = self.grapple_box
         boxes = [ContactBox(gl.name, GRAPPLE_LINK, gl.center_m, gl.rotation, gl.half_m, spec.jaw_friction)]
@@ -401,25 +399,16 @@ class ExudynForwarderModel:
             out[k] = (rg @ f.rotation @ axis_rotation(f.axis, float(q[k])), og + rg @ np.asarray(f.offset_m))
         return out
 
-    def apply_obstacle_contact(self, q: np.ndarray | None = None, qd: np.ndarray | None = None,
-                               link_states: np.ndarray | None = None) -> np.ndarray:
+    def apply_obstacle_contact(self) -> np.ndarray:
         """Evaluate the grapple/jaw contact with the static scene at the current state and keep its generalized joint
         forces (9, spec convention) in :attr:`obstacle_tau` for the next step (explicit, like the log contact);
         returns them. Skipped (zeros) when contact is disabled or the grapple is farther than the reach of every
-        obstacle. ``q``/``qd``: the current joint values and rates (9, spec convention) where the caller has them
-        (the compiled path; read from the solver when None); ``link_states``: the tree's link states at them
-        ((9, 18) float64, ``fwd_link_states`` layout) where the caller has computed them (the compiled coupling)."""
+        obstacle. The reference path; the compiled coupling evaluates the same contact in C (``fwd_obstacle``)."""
         tau = self.obstacle_tau
         tau[:] = 0.0
         self.last_obstacle_contact = []
         if not self.cfg.contact.enabled:
             return tau
-        if self._obstacle_tree is not None:
-            if link_states is None:
-                link_states = self._obstacle_tree.link_states(
-                    np.ascontiguousarray(self.crane_q() if q is None else q, dtype=float),
-                    np.ascontiguousarray(self.crane_qd() if qd is None else qd, dtype=float), self._obstacle_ls)
-            return self._apply_obstacle_contact_compiled(link_states)
         gp = self.mbs.GetMarkerOutput(self.mGrapple, exu.OutputVariableType.Position)
         near = [o.near_static(gp) for o in self.obstacles]
         if not any(near):
@@ -436,21 +425,6 @@ class ExudynForwarderModel:
                 f0, t0 = wrench.get(k, (np.zeros(3), np.zeros(3)))
                 wrench[k] = (f0 + f, t0 + t)
         tau += self.contact_joint_forces(wrench)
-        return tau
-
-    def _apply_obstacle_contact_compiled(self, ls: np.ndarray) -> np.ndarray:
-        """:meth:`apply_obstacle_contact` in C at the tree's link states ``ls`` (9, 18): each obstacle set's
-        ``fwd_obstacle`` and the joint forces of their summed wrenches (``fwd_joint_forces``)."""
-        tau, tree, w = self.obstacle_tau, self._obstacle_tree, self._obstacle_wrench
-        w.fill(0.0)
-        address, w_addresses = ls.ctypes.data, self._obstacle_addresses
-        pairs = 0
-        for o, w_address in zip(self.obstacles, w_addresses):
-            pairs += o.compiled_step.run(address, w_address)
-        if not pairs:
-            return tau
-        self.last_obstacle_contact = [o.compiled_step.result(w[i]) for i, o in enumerate(self.obstacles)]
-        tree.joint_forces(ls, w.sum(0), tau)
         return tau
 
     def log_state(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:

@@ -37,7 +37,7 @@ import torch
 from fidelity.backend import ModelIndex, WorldParams
 from fidelity.exudyn._compiled.coupling import CompiledPrestep, make_compiled_coupling
 from fidelity.exudyn.actuation import ACTIVE_INDEX, ActuationConfig, HydraulicActuation, check_actuation, make_actuation
-from fidelity.exudyn.contact import CompiledContactResult
+from fidelity.exudyn.contact import CompiledContactResult, ObstacleContactResult
 from fidelity.exudyn.model import ExudynForwarderModel, ExudynModelConfig, matrix_to_quat
 from fidelity.lowfi import mjcf
 from fidelity.servo import clamping_goals
@@ -239,8 +239,8 @@ class ExudynWorld:
             m.contact_tau = cp.contact_tau.copy()
         mbs.SetLoadParameter(m.lLogForce, "loadVector", cp.log_force.tolist())
         mbs.SetLoadParameter(m.lLogTorque, "loadVector", cp.log_torque.tolist())
-        obstacle_tau = m.apply_obstacle_contact(link_states=cp.link_states)
-        tau = m.sign * (out.tau + cp.passive_tau + cp.contact_tau + obstacle_tau)
+        self._take_obstacle_contact()
+        tau = m.sign * (out.tau + cp.passive_tau + cp.contact_tau + cp.obstacle_tau)
         mbs.SetObjectParameter(m.oKT, "jointForceVector", tau.tolist())
         cp.joint_pd(out.joint_stiffness, out.joint_damping, h)
         okt = m.oKT
@@ -271,9 +271,7 @@ class ExudynWorld:
         self._pn_h, self._pn_pending = h, self.corrects
         act.last_in_compiled_out = True
         act.max_pressure_pa = ps.s.max_pressure_pa
-        # grapple/jaw boxes vs the static scene, added in _write_joint_inputs; at the link states the compiled
-        # coupling computed at the start of the step (its qd are the predicted end-of-step rates by now)
-        m.apply_obstacle_contact(link_states=cp.link_states)
+        self._take_obstacle_contact()  # already in the compiled hook's joint forces
         if cp.contact_evaluated():
             m.last_contact = CompiledContactResult(cp.contact_out.copy(), cp.model.contact.links)
             m.contact_tau = cp.contact_tau.copy()
@@ -282,12 +280,20 @@ class ExudynWorld:
         self._write_joint_inputs()
         return True
 
+    def _take_obstacle_contact(self) -> None:
+        """The compiled coupling's grapple-scene contact (``fwd_obstacle``) into the model's :attr:`obstacle_tau`
+        and ``last_obstacle_contact`` (one combined result; none when no box pair overlapped), as the reference
+        :meth:`~fidelity.exudyn.model.ExudynForwarderModel.apply_obstacle_contact` leaves them."""
+        m, cp = self.model, self.coupling
+        n_active, depth_m, pairs = cp.obstacle_stats
+        m.obstacle_tau[:] = cp.obstacle_tau
+        m.last_obstacle_contact = [ObstacleContactResult({}, int(n_active), float(depth_m))] if pairs else []
+
     def _write_joint_inputs(self) -> None:
         """The compiled hook's joint force vector and P/D control into the tree."""
         m = self.model
         mbs, okt, ps = m.mbs, m.oKT, self.prestep
-        force = ps.joint_force + m.sign * m.obstacle_tau if m.last_obstacle_contact else ps.joint_force
-        mbs.SetObjectParameter(okt, "jointForceVector", force.tolist())
+        mbs.SetObjectParameter(okt, "jointForceVector", ps.joint_force.tolist())
         mbs.SetObjectParameter(okt, "jointPControlVector", ps.p_control.tolist())
         mbs.SetObjectParameter(okt, "jointDControlVector", ps.d_control.tolist())
         mbs.SetObjectParameter(okt, "jointPositionOffsetVector", ps.position_offset.tolist())

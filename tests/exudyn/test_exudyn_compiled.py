@@ -8,9 +8,17 @@ import numpy as np
 import pytest
 
 from fidelity.exudyn._compiled import build
+from fidelity.exudyn._compiled.tree import CompiledTree
 from fidelity.exudyn.actuation import FUNCTIONS, ActuationConfig, HydraulicActuation
 from fidelity.exudyn.env import make_sim_config
-from fidelity.exudyn.model import ExudynForwarderModel, forward_kinematics, joint_frames, quat_to_matrix
+from fidelity.exudyn.model import (
+    ContactConfig,
+    ExudynForwarderModel,
+    ExudynModelConfig,
+    forward_kinematics,
+    joint_frames,
+    quat_to_matrix,
+)
 from fidelity.exudyn.sim import ExudynWorld
 from fidelity.spec import DEFAULT_SPEC
 from hydraulics import ActuatorState
@@ -289,23 +297,23 @@ def test_prebuilt_library_is_used_without_compiler_only_for_these_sources(monkey
 
 def test_compiled_obstacle_contact_matches_numpy_reference():
     """fwd_obstacle (grapple/jaw boxes vs stakes, chassis, bunk floor, ground) vs CraneObstacleContact.compute on
-    the same link states, at random joint states (many of them in contact), and the joint forces the model applies
-    from either path."""
+    the same link states, at random joint states (many of them in contact), and the joint forces of the summed
+    wrenches (fwd_joint_forces vs the model's reference formula)."""
     model = ExudynForwarderModel(SPEC)
-    tree = model._obstacle_tree
-    assert tree is not None and all(o.compiled_step is not None for o in model.obstacles)
+    assert len(model.obstacles) == 2 and all(o.compiled_step is not None for o in model.obstacles)
+    tree = CompiledTree(model.frames, build.load())
     rng = np.random.default_rng(11)
     lo = np.array([SPEC.joint(f.joint).lower for f in model.frames])
     hi = np.array([SPEC.joint(f.joint).upper for f in model.frames])
     ls = np.zeros((9, 18))
-    in_contact = 0
+    in_contact = [0, 0]
     for _ in range(600):
         q, qd = lo + (hi - lo) * rng.random(9), rng.standard_normal(9)
         tree.link_states(q, qd, ls)
         links = {k: (ls[k, :9].reshape(3, 3).copy(), ls[k, 9:12].copy(), ls[k, 12:15].copy(), ls[k, 15:18].copy())
                  for k in range(9)}
-        total_ref = {}
-        for o in model.obstacles:
+        total_ref, total = {}, np.zeros((9, 6))
+        for i, o in enumerate(model.obstacles):
             ref = o.compute(links)
             w = np.zeros((9, 6))
             pairs = o.compiled_step.run(ls, w)
@@ -318,16 +326,43 @@ def test_compiled_obstacle_contact_matches_numpy_reference():
                 assert np.abs(w[k, :3] - f).max() <= RTOL * scale and np.abs(w[k, 3:] - t).max() <= RTOL * scale
                 f0, t0 = total_ref.get(k, (np.zeros(3), np.zeros(3)))
                 total_ref[k] = (f0 + f, t0 + t)
-            in_contact += ref.n_active > 0
-        # the model's joint forces: compiled (C link states) vs the reference formula on the same wrenches
+            total += w
+            in_contact[i] += ref.n_active > 0
         model.set_state(q, qd, np.array([4.0, 0.0, 0.3, 1.0, 0.0, 0.0, 0.0]))
-        tau = model.apply_obstacle_contact(q, qd).copy()
         ref_tau = model.contact_joint_forces(total_ref)
+        tau = tree.joint_forces(ls, total, np.zeros(9))
         np.testing.assert_allclose(tau, ref_tau, rtol=1e-9, atol=1e-9 * max(1.0, float(np.abs(ref_tau).max())))
-    assert in_contact > 60
+    assert min(in_contact) > 40, in_contact  # both sets: stakes + chassis, and ground + bunk floor
+
+
+def test_compiled_coupling_evaluates_the_grapple_scene_contact_as_the_reference():
+    """A world on the compiled path: the coupling's grapple-scene joint forces (fwd_coupling → fwd_obstacle) equal
+    the model's numpy apply_obstacle_contact at the same states, the grapple pushed into the ground and the bunk."""
+    w = _world("hydraulic", True, True)
+    m, cp = w.model, w.coupling
+    assert cp.s.n_obstacles == 2
+    rng = np.random.default_rng(7)
+    lo = np.array([SPEC.joint(f.joint).lower for f in m.frames])
+    hi = np.array([SPEC.joint(f.joint).upper for f in m.frames])
+    hits = 0
+    for _ in range(300):
+        q, qd = lo + (hi - lo) * rng.random(9), rng.standard_normal(9)
+        m.set_state(q, qd, np.array([4.0, 0.0, 0.3, 1.0, 0.0, 0.0, 0.0]))
+        sd = m.mbs.systemData
+        cp.evaluate(np.asarray(sd.GetODE2Coordinates(), dtype=float),
+                    np.asarray(sd.GetODE2Coordinates_t(), dtype=float), 2e-3)
+        ref = m.apply_obstacle_contact().copy()
+        n_ref = sum(r.n_active for r in m.last_obstacle_contact)
+        assert int(cp.obstacle_stats[0]) == n_ref
+        np.testing.assert_allclose(cp.obstacle_tau, ref, rtol=1e-7, atol=1e-7 * max(1.0, float(np.abs(ref).max())))
+        hits += n_ref > 0
+    assert hits > 40
 
 
 def test_compiled_obstacle_contact_is_used_only_on_the_compiled_path():
-    """The reference model keeps the numpy obstacle contact; the compiled model runs fwd_obstacle."""
-    assert ExudynForwarderModel(SPEC, compiled=False)._obstacle_tree is None
-    assert ExudynForwarderModel(SPEC)._obstacle_tree is not None
+    """The reference model keeps the numpy obstacle contact; the compiled one has the C twins; without the crane's
+    scene contact there is none."""
+    assert all(o.compiled_step is None for o in ExudynForwarderModel(SPEC, compiled=False).obstacles)
+    assert all(o.compiled_step is not None for o in ExudynForwarderModel(SPEC).obstacles)
+    cfg = ExudynModelConfig(contact=ContactConfig(crane_scene=False))
+    assert ExudynForwarderModel(SPEC, cfg).obstacles == []

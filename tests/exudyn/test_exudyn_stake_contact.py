@@ -5,6 +5,7 @@ swings up on the stake's inner face) instead of the grapple passing through it."
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import torch
@@ -52,8 +53,10 @@ def push_into_stake(sim) -> tuple[np.ndarray, np.ndarray, float, float]:
     return y_max, s.p_gb[0].numpy().copy(), float(s.q[0, 0]), float(g[0, 0])
 
 
-def exudyn_sim() -> ExudynVecSim:
-    return ExudynVecSim(1, SPEC, make_sim_config("ideal"), workers=0)  # the spec's servos, as mujoco-warp's
+def exudyn_sim(crane_scene: bool = True) -> ExudynVecSim:
+    cfg = make_sim_config("ideal")  # the spec's servos, as mujoco-warp's
+    cfg = replace(cfg, model=replace(cfg.model, contact=replace(cfg.model.contact, crane_scene=crane_scene)))
+    return ExudynVecSim(1, SPEC, cfg, workers=0)
 
 
 def test_a_stake_stops_the_grapple_in_both_simulators():
@@ -73,7 +76,6 @@ def test_a_stake_stops_the_grapple_in_both_simulators():
 
 def test_without_the_stake_contact_the_grapple_passes_through_the_stake():
     """The check above fails without the grapple–stake contact (as before Exudyn had it)."""
-    sim = exudyn_sim()
-    sim.local[0].model.obstacles = []
+    sim = exudyn_sim(crane_scene=False)
     y_max, tcp, j1, goal = push_into_stake(sim)
     assert y_max.max() > STAKE_INNER_Y_M + 0.2 and abs(j1 - goal) < 0.01

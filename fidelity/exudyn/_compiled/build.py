@@ -78,7 +78,8 @@ class FwdCoupling(ctypes.Structure):
                 ("sign", _dp), ("ode2_log", ctypes.c_int), ("grapple_link", ctypes.c_int),
                 ("n_contact_links", ctypes.c_int), ("contact_links", _ip), ("log_damping", ctypes.c_double),
                 ("low_z", ctypes.c_double), ("passive", _ip), ("lower", _dp), ("upper", _dp),
-                ("k_limit", ctypes.c_double), ("d_limit", ctypes.c_double)]
+                ("k_limit", ctypes.c_double), ("d_limit", ctypes.c_double), ("n_obstacles", ctypes.c_int),
+                ("obstacles", ctypes.POINTER(FwdObstacle)), ("all_links", _ip)]
 
 
 class FwdPrestep(ctypes.Structure):

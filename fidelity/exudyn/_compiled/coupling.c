@@ -1,8 +1,8 @@
 /* Compiled co-simulation glue of one Exudyn coupling step: joint/log state from the ODE2 coordinates, link
- * states, penalty contact, the contact's generalized joint forces, the log's rolling resistance, the passive
- * joint stops and the jaw synchronization targets.  Same formulas as ExudynForwarderModel.log_state /
- * apply_contact_and_damping / contact_joint_forces / passive_limit_torque / set_joint_pd and ExudynWorld._prestep /
- * _postnewton (the reference).
+ * states, penalty contact (the log's, and the grapple's with the scene), the contacts' generalized joint forces,
+ * the log's rolling resistance, the passive joint stops and the jaw synchronization targets.  Same formulas as
+ * ExudynForwarderModel.log_state / apply_contact_and_damping / apply_obstacle_contact / contact_joint_forces /
+ * passive_limit_torque / set_joint_pd and ExudynWorld._prestep / _postnewton (the reference).
  */
 #include "forwarder_compiled.h"
 
@@ -37,7 +37,9 @@ void fwd_coupling(const FwdCoupling *k, const double *c, const double *v, double
         lt[j] = -k->log_damping * om[j];
     }
     memcpy(in + 3, rot, sizeof rot);
-    for (int i = 0; i < 9; ++i) ctau[i] = 0.0;
+    double *otau = out + 42, *ostats = out + 51;
+    for (int i = 0; i < 9; ++i) ctau[i] = otau[i] = 0.0;
+    ostats[0] = ostats[1] = ostats[2] = 0.0;
     flags[0] = flags[1] = 0.0;
     if (k->contact) {
         FwdContact *m = k->contact;
@@ -62,6 +64,15 @@ void fwd_coupling(const FwdCoupling *k, const double *c, const double *v, double
         if (with_links) fwd_joint_forces(k->tree, ls, k->n_contact_links, k->contact_links, cres + 10, ctau);
         flags[0] = 1.0;
         flags[1] = with_links;
+        /* the grapple and jaws against the stakes, chassis, bunk floor and ground (apply_obstacle_contact) */
+        if (k->n_obstacles > 0 && n <= 16) {
+            double wrench[6 * 16];
+            memset(wrench, 0, sizeof(double) * 6 * n);
+            int pairs = 0;
+            for (int b = 0; b < k->n_obstacles; ++b) pairs += fwd_obstacle(k->obstacles + b, ls, wrench, ostats);
+            ostats[2] = (double)pairs;
+            if (pairs) fwd_joint_forces(k->tree, ls, n, k->all_links, wrench, otau);
+        }
     }
     /* passive joints beyond their limits: one-sided penalty stop */
     for (int i = 0; i < n; ++i) {
@@ -127,12 +138,12 @@ void fwd_prestep_begin(FwdPrestep *s, const double *c, const double *v, double t
 
 void fwd_prestep_end(FwdPrestep *s, const double *cpl_out, const double *act_out, double h, double *out) {
     const FwdCoupling *k = s->coupling;
-    const double *q = cpl_out, *qd = cpl_out + 9, *ctau = cpl_out + 24, *ptau = cpl_out + 33;
+    const double *q = cpl_out, *qd = cpl_out + 9, *ctau = cpl_out + 24, *ptau = cpl_out + 33, *otau = cpl_out + 42;
     s->energy_j += act_out[27] * h;
     if (act_out[34] > s->max_pressure_pa) s->max_pressure_pa = act_out[34];
     double q_ref[9];
     for (int i = 0; i < 9; ++i) {
-        out[i] = k->sign[i] * (act_out[i] + ptau[i] + ctau[i]);
+        out[i] = k->sign[i] * (act_out[i] + ptau[i] + ctau[i] + otau[i]);
         q_ref[i] = q[i] + 0.5 * (s->act->qd_start[i] + qd[i]) * h; /* where the actuators ended the step */
     }
     fwd_joint_pd(9, s->d0, k->sign, act_out + 35, act_out + 44, q_ref, qd, out + 9);

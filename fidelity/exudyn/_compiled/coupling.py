@@ -25,8 +25,9 @@ from fidelity.exudyn.model import GRAPPLE_LINK
 
 
 class CompiledCoupling:
-    """Compiled coupling of one :class:`~fidelity.exudyn.model.ExudynForwarderModel` (its contact model must
-    have the compiled path, ``LogContactModel.compiled_step``, when contact is enabled)."""
+    """Compiled coupling of one :class:`~fidelity.exudyn.model.ExudynForwarderModel` (its contact model and its
+    grapple-scene contacts must have their compiled paths, ``LogContactModel.compiled_step`` and
+    ``CraneObstacleContact.compiled_step``, when contact is enabled)."""
 
     def __init__(self, model, log_damping: float, lib) -> None:
         self.lib, self.model = lib, model
@@ -45,12 +46,20 @@ class CompiledCoupling:
             raise ValueError("CompiledCoupling needs the compiled contact (LogContactModel.compiled_step)")
         links = list(model.contact.links)
         keep["contact_links"] = np.array(links, dtype=i32)
+        obstacles = [o.compiled_step for o in model.obstacles] if cfg.contact.enabled else []
+        if any(o is None for o in obstacles):
+            raise ValueError("CompiledCoupling needs the compiled grapple-scene contact "
+                             "(CraneObstacleContact.compiled_step)")
+        # the structs copied into one array (their arrays stay alive with the model's obstacle contacts)
+        self._obstacles = (build.FwdObstacle * max(len(obstacles), 1))(*(o.s for o in obstacles))
         self.s = build.FwdCoupling(
             ctypes.pointer(self.tree), ctypes.pointer(contact.s) if contact is not None else None,
             keep["ltg"].ctypes.data_as(ip), keep["sign"].ctypes.data_as(dp), int(model.ode2_log), GRAPPLE_LINK,
             len(links), keep["contact_links"].ctypes.data_as(ip), float(log_damping),
             spec.bunk.floor_top_z_m + 1.2, keep["passive"].ctypes.data_as(ip), keep["lower"].ctypes.data_as(dp),
-            keep["upper"].ctypes.data_as(dp), cfg.passive_limit_stiffness, cfg.passive_limit_damping)
+            keep["upper"].ctypes.data_as(dp), cfg.passive_limit_stiffness, cfg.passive_limit_damping,
+            len(obstacles), ctypes.cast(self._obstacles, ctypes.POINTER(build.FwdObstacle)),
+            self._tree.all_links)
         self.contact = contact
         self.link_states = np.zeros((len(frames), 18))
         self.out = np.zeros(build.COUPLING_HEAD + 10 + 6 * len(links))
@@ -59,6 +68,8 @@ class CompiledCoupling:
         o = self.out
         self.q, self.qd, self.log_force, self.log_torque = o[0:9], o[9:18], o[18:21], o[21:24]
         self.contact_tau, self.passive_tau = o[24:33], o[33:42]
+        #: the grapple-scene contact's joint forces (9), its active points, deepest penetration (m), overlapping pairs
+        self.obstacle_tau, self.obstacle_stats = o[42:51], o[51:54]
         self.contact_out = o[build.COUPLING_HEAD:]
         # joint P/D control (fwd_joint_pd): permanent joint damping copied from the model, inputs and the result
         n = len(frames)

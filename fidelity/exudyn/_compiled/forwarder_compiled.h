@@ -135,12 +135,16 @@ typedef struct {
     const int *passive;      /* (9) 1 = passive joint with a penalty stop */
     const double *lower, *upper; /* (9) rad */
     double k_limit, d_limit; /* penalty stop, N m/rad, N m s/rad */
+    int n_obstacles;         /* grapple/jaw boxes vs the static scene (0: none) */
+    const FwdObstacle *obstacles; /* (n_obstacles) */
+    const int *all_links;    /* (n) 0 .. n - 1 (fwd_joint_forces of a wrench on every link) */
 } FwdCoupling;
 
 /* One coupling step's state-dependent loads from the ODE2 coordinates c / velocities v (Exudyn layout):
  * out (CPL_OUT = 64 + 10 + 6 n_contact_links): q (9), qd (9), log force (3), log torque (3), contact joint forces
- * (9), passive stop torques (9), spare (18), flags (2: contact evaluated, links tested), spare (2), then the
- * fwd_contact output. */
+ * (9), passive stop torques (9), the grapple-scene contact's joint forces (9; fwd_obstacle), its active points,
+ * deepest penetration (m) and overlapping box pairs, spare (6), flags (2: contact evaluated, links tested),
+ * spare (2), then the fwd_contact output. */
 void fwd_coupling(const FwdCoupling *k, const double *c, const double *v, double dt, double *link_states,
                   double *out);
 /* The kinematic tree's joint P/D control vectors for the next step (coupling.c): out = P (n), D (n), position

@@ -36,6 +36,8 @@ class CompiledTree:
         self.s = build.FwdTree(self.n, *(keep[k].ctypes.data_as(ip) for k in ("parent", "prismatic", "axis_index")),
                                *(keep[k].ctypes.data_as(dp) for k in ("axis_sign", "axis", "rot", "offset")))
         self._ref = ctypes.byref(self.s)
+        #: (n) int32 pointer 0 .. n - 1, for a wrench on every link
+        self.all_links = keep["all_links"].ctypes.data_as(ip)
 
     def link_states(self, q: np.ndarray, qd: np.ndarray, out: np.ndarray) -> np.ndarray:
         """World (R body→world row-major (9), origin (3), origin velocity (3), angular velocity (3)) of every link
