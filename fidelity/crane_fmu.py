@@ -7,7 +7,7 @@ Usage::
     python -m fidelity.crane_fmu build-circuit [--out DIR] [--fmi-version 3] [--force]       # the circuit FMU
     python -m fidelity.crane_fmu sizing                                                      # the sizing table
 
-Each takes ``--machine FILE`` (:func:`infra.add_machine`): the drives are those of that machine file's
+Each takes ``--machine FILE`` (:func:`fidelity.machine.add_machine`): the drives are those of that machine file's
 crane (default: the shipped paper forwarder).
 
 ``check``: every FMU of the mapping beside the model actuator of its function (:mod:`hydraulics.fmu.check`; exit
