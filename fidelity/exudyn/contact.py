@@ -696,18 +696,14 @@ class _CompiledObstacle:
         self._ref = ctypes.byref(self.s)
         self.links = o.links
         self.stats = np.zeros(2)  # active points, deepest penetration (m)
-        self._stats_address = self.stats.ctypes.data
 
-    def run(self, link_states: np.ndarray | int, wrench: np.ndarray | int) -> int:
+    def run(self, link_states: np.ndarray, wrench: np.ndarray) -> int:
         """Add the contact wrenches (force, torque about the link origin; world) at the tree's ``link_states``
-        (n, 18) to ``wrench`` (n, 6) (C-contiguous float64 arrays or their addresses); :attr:`stats` holds this
-        call's active points and deepest penetration. Returns the number of box pairs whose bounding boxes
-        overlap."""
-        st = self.stats
-        st[0] = st[1] = 0.0
-        ls = link_states if isinstance(link_states, int) else link_states.ctypes.data
-        w = wrench if isinstance(wrench, int) else wrench.ctypes.data
-        return self.lib.fwd_obstacle(self._ref, ls, w, self._stats_address)
+        (n, 18) to ``wrench`` (n, 6) (C-contiguous float64); :attr:`stats` holds this call's active points and
+        deepest penetration. Returns the number of box pairs whose bounding boxes overlap. (The compiled coupling
+        calls ``fwd_obstacle`` on :attr:`s` itself.)"""
+        self.stats[:] = 0.0
+        return self.lib.fwd_obstacle(self._ref, link_states.ctypes.data, wrench.ctypes.data, self.stats.ctypes.data)
 
     def result(self, wrench: np.ndarray) -> ObstacleContactResult:
         """An :class:`ObstacleContactResult` (copies) of this contact's own wrenches ``wrench`` (n, 6)."""

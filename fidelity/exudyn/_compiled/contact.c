@@ -76,8 +76,9 @@ static void pair_force(const FwdContact *m, double pen, const double *n, const d
     for (int j = 0; j < 3; ++j) f[j] = fn * n[j] + ft[j];
 }
 
-static void add_log(double *out, const double *log_pos, const double *p, const double *f) {
-    double r[3] = {p[0] - log_pos[0], p[1] - log_pos[1], p[2] - log_pos[2]}, t[3];
+/* Adds force f at point p to a wrench (force, torque about origin) in out (6). */
+static void add_wrench(double *out, const double *origin, const double *p, const double *f) {
+    double r[3] = {p[0] - origin[0], p[1] - origin[1], p[2] - origin[2]}, t[3];
     cross3(r, f, t);
     for (int j = 0; j < 3; ++j) {
         out[j] += f[j];
@@ -124,7 +125,7 @@ void fwd_contact(FwdContact *m, const double *in, const double *links, int have_
             cross3(lw, rel_p, w_r);
             for (int j = 0; j < 3; ++j) v[j] = lv[j] + w_r[j];
             pair_force(m, pen, nrm, v, m->s_mu[b], u, dt, 0, f);
-            add_log(out, lp, pc, f);
+            add_wrench(out, lp, pc, f);
             if (pen > max_pen) max_pen = pen;
             ++n_act;
         }
@@ -167,7 +168,7 @@ void fwd_contact(FwdContact *m, const double *in, const double *links, int have_
                 cross3(wl, rel_b, wb_r);
                 for (int j = 0; j < 3; ++j) v[j] = (lv[j] + w_r[j]) - (vl[j] + wb_r[j]);
                 pair_force(m, pen, nrm, v, m->m_mu[b], u, dt, 1, f);
-                add_log(out, lp, pc, f);
+                add_wrench(out, lp, pc, f);
                 double t[3];
                 cross3(rel_b, f, t);
                 for (int j = 0; j < 3; ++j) {
@@ -233,15 +234,6 @@ static void obstacle_force(const FwdObstacle *o, double pen, const double *n, co
     for (int j = 0; j < 3; ++j) f[j] = fn * n[j] - scale * vt[j];
 }
 
-static void add_link(double *wrench, const double *origin, const double *p, const double *f) {
-    double r[3] = {p[0] - origin[0], p[1] - origin[1], p[2] - origin[2]}, t[3];
-    cross3(r, f, t);
-    for (int j = 0; j < 3; ++j) {
-        wrench[j] += f[j];
-        wrench[3 + j] += t[j];
-    }
-}
-
 int fwd_obstacle(const FwdObstacle *o, const double *ls, double *wrench, double *stats) {
     /* broad phase: static boxes whose reach-grown bounding box holds the reach link's origin */
     const double *org = ls + 18 * o->reach_link + 9;
@@ -282,7 +274,7 @@ int fwd_obstacle(const FwdObstacle *o, const double *ls, double *wrench, double 
                 cross3(wl, rel, w_r);
                 for (int a = 0; a < 3; ++a) v[a] = vl[a] + w_r[a];
                 obstacle_force(o, pen, nrm, v, mu, f);
-                add_link(w, ol, p, f);
+                add_wrench(w, ol, p, f);
                 stats[0] += 1.0;
                 if (pen > stats[1]) stats[1] = pen;
             }
@@ -298,7 +290,7 @@ int fwd_obstacle(const FwdObstacle *o, const double *ls, double *wrench, double 
                 for (int a = 0; a < 3; ++a) v[a] = -(vl[a] + w_r[a]);
                 obstacle_force(o, pen, nrm, v, mu, f);
                 for (int a = 0; a < 3; ++a) f[a] = -f[a];
-                add_link(w, ol, p, f);
+                add_wrench(w, ol, p, f);
                 stats[0] += 1.0;
                 if (pen > stats[1]) stats[1] = pen;
             }

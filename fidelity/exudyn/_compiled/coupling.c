@@ -65,7 +65,7 @@ void fwd_coupling(const FwdCoupling *k, const double *c, const double *v, double
         flags[0] = 1.0;
         flags[1] = with_links;
         /* the grapple and jaws against the stakes, chassis, bunk floor and ground (apply_obstacle_contact) */
-        if (k->n_obstacles > 0 && n <= 16) {
+        if (k->n_obstacles > 0 && n <= 16) { /* CompiledCoupling refuses a larger tree */
             double wrench[6 * 16];
             memset(wrench, 0, sizeof(double) * 6 * n);
             int pairs = 0;

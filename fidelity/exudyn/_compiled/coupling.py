@@ -47,6 +47,8 @@ class CompiledCoupling:
         links = list(model.contact.links)
         keep["contact_links"] = np.array(links, dtype=i32)
         obstacles = [o.compiled_step for o in model.obstacles] if cfg.contact.enabled else []
+        if obstacles and len(frames) > 16:  # fwd_coupling's wrench buffer holds 16 links
+            raise ValueError(f"the compiled grapple-scene contact takes at most 16 tree links, not {len(frames)}")
         if any(o is None for o in obstacles):
             raise ValueError("CompiledCoupling needs the compiled grapple-scene contact "
                              "(CraneObstacleContact.compiled_step)")
