@@ -6,8 +6,9 @@
 # files may have to come back).
 #   bash benchmarks/device/sweep_gpu.sh start NAME ppo_seeds|curriculum_comparison [script args...]
 #   bash benchmarks/device/sweep_gpu.sh wait SECONDS      progress every minute; ends early once no job runs
-#   bash benchmarks/device/sweep_gpu.sh pack NAME...      $OUT/NAME.RUN.tar.gz per run folder (its last checkpoint,
-#                                                          progress, metrics; no chunk checkpoints), the summary, logs
+#   bash benchmarks/device/sweep_gpu.sh pack NAME...      $OUT/NAME.RUN.tar.gz per run folder (its last and best
+#                                                          checkpoints, progress, metrics, evaluation, log, the
+#                                                          sweep's summary; no chunk checkpoints), the kernel cache
 #   bash benchmarks/device/sweep_gpu.sh stop NAME...
 set -o pipefail
 python3 -c "import rsl_rl, mujoco_warp" 2>/dev/null || { echo "sweep_gpu.sh: source benchmarks/device/stage2.sh first"; exit 2; }
@@ -54,19 +55,21 @@ PY
     done
     ;;
   pack)
+    # At most 8 files come back from a command: one archive per run (its log and its sweep's summary inside), then
+    # the kernel cache if a place is left.
+    n=0
     for name in "$@"; do
       [ -d "$R/$name" ] || continue
-      n=$(ls -d "$R/$name"/*/ 2>/dev/null | wc -l)
-      [ "$n" -gt 5 ] && echo "sweep_gpu.sh: $name has $n runs; at most 8 files come back from a command: pack fewer"
       for run in "$R/$name"/*/; do  # one archive per run: each must come back on its own (size limit per file)
         run=$(basename "$run")
+        extra=$(cd "$R" && ls -d "$name/$run.log" "$name"/summary.* 2>/dev/null)
         tar -czf "$OUT/$name.$run.tar.gz" -C "$R" --exclude='model_*.pt' --exclude='events.*' --exclude='git' \
-          --exclude='last_previous.pt' --exclude='start_states_*.pt' "$name/$run"
+          --exclude='last_previous.pt' --exclude='start_states_*.pt' "$name/$run" $extra
+        n=$((n + 1))
       done
-      tar -czf "$OUT/$name.summary.tar.gz" -C "$R" --exclude='*/*/*' "$name"  # the summary JSON/PNG beside the runs
     done
-    tar -czf "$OUT/joblogs.tar.gz" -C "$J" . 2>/dev/null
-    [ -d /root/.cache/warp ] && tar -czf "$OUT/warpcache.tar.gz" -C /root/.cache warp  # kept if under 16 MiB
+    [ "$n" -gt 7 ] && echo "sweep_gpu.sh: $n run archives; at most 8 files come back from a command: pack fewer"
+    [ "$n" -lt 8 ] && [ -d /root/.cache/warp ] && tar -czf "$OUT/warpcache.tar.gz" -C /root/.cache warp  # if < 16 MiB
     ls -la "$OUT"
     ;;
   stop)
