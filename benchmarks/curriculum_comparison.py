@@ -2,8 +2,10 @@
 
 ``python benchmarks/curriculum_comparison.py --device cuda --iterations 380 --seeds 0 1 --parallel 4`` trains every
 combination of ``--configs`` (default r1+r2+r3, r1r2+r3, r1+r2r3, r1r2r3) and ``--w`` (default 1 5 10) with
-``--reward-variant`` (default ``release``: the paper's terms plus r4 for a released log, so that the comparison is
-about loading, not holding) for the same number of PPO iterations (split evenly over each configuration's
+``--reward-variant`` (default ``grip-release``: the paper's terms plus r4 for a released log and rg for both jaws on
+it, so that the comparison is about loading, not holding) and ``--entropy-coef`` (default 0.005, with which PPO from
+random weights grasps and releases on every seed; the paper's 0.001 left seeds that never grasp) for the same number
+of PPO iterations (split evenly over each configuration's
 curriculum stages), ``--parallel`` runs side by side (:mod:`policies.sweep`), evaluates each finished run's final
 stage best model on the same fresh episodes (``--eval-seed``), and writes ``--json`` (default
 ``out/curriculum_comparison.json``), a Markdown table and heatmap PNGs. Returns are comparable within one w only
@@ -48,7 +50,7 @@ def run_specs(args) -> list[RunSpec]:
                 specs.append(RunSpec(run_name(args.reward_variant, c, w, seed), (
                     "--reward", c, "--reward-variant", args.reward_variant, "--w", str(w), "--num-envs",
                     str(args.num_envs), "--seed", str(seed), "--stage-iterations", *[str(per_stage)] * stages,
-                    "--chunk", str(min(args.chunk, per_stage)),
+                    "--chunk", str(min(args.chunk, per_stage)), "--entropy-coef", str(args.entropy_coef),
                     *(["--start-state-episodes", str(args.start_state_episodes), "--start-state-fraction",
                        str(args.start_state_fraction), "--start-state-phase", args.start_state_phase]
                       if args.start_state_episodes else []))))
@@ -212,8 +214,10 @@ def check_arguments(args) -> list[dict]:
 def build_parser() -> cli.ArgumentParser:
     p = cli.ArgumentParser(prog="python benchmarks/curriculum_comparison.py", description=__doc__.splitlines()[0])
     p.add_argument("--configs", nargs="+", default=list(REWARD_STAGES), help="reward configurations")
-    p.add_argument("--reward-variant", default="release", choices=list(REWARD_VARIANTS),
+    p.add_argument("--reward-variant", default="grip-release", choices=list(REWARD_VARIANTS),
                    help="terms added to every configuration (policies.train --reward-variant)")
+    p.add_argument("--entropy-coef", type=cli.nonnegative_float, default=0.005,
+                   help="PPO entropy bonus of every run (policies.train --entropy-coef; the paper: 0.001)")
     p.add_argument("--w", type=cli.positive_float, nargs="+", default=[1.0, 5.0, 10.0], help="weighting factors b")
     p.add_argument("--seeds", type=cli.nonnegative_int, nargs="+", default=[0, 1], help="training seeds")
     p.add_argument("--iterations", type=cli.positive_int, default=380,
@@ -276,6 +280,7 @@ def main(argv: list[str] | None = None) -> None:
                 if (r := run_row(args, c, w, s)) is not None]
         configs, ws = args.configs, args.w
         result = {"benchmark": "curriculum_comparison", "reward_variant": args.reward_variant,
+                  "entropy_coef": args.entropy_coef,
                   "num_envs": args.num_envs, "iterations_per_run": args.iterations, "device": args.device,
                   "start_states": ({"episodes": args.start_state_episodes, "fraction": args.start_state_fraction,
                                     "phase": args.start_state_phase} if args.start_state_episodes else None),

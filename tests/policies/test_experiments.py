@@ -38,7 +38,9 @@ def test_curriculum_comparison_and_generalization(tmp_path):
     assert merged["conclusion"]["cells_total"] == 2 and merged["conclusion"]["complete"]
     table = (tmp_path / "m.md").read_text()
     assert "| r1+r2+r3 | 5 | 1 | 0.500 |" in table and "| r1r2r3 | 10 | 1 |" in table
-    ckpt = tmp_path / "runs" / "release" / "r1r2r3_w10_s0" / "best_stage0.pt"
+    meta = json.loads((tmp_path / "runs" / "grip-release" / "r1r2r3_w10_s0" / "last.json").read_text())
+    assert data["entropy_coef"] == 0.005 and meta["entropy_coef"] == 0.005 and meta["ppo"]["entropy_coef"] == 0.005
+    ckpt = tmp_path / "runs" / "grip-release" / "r1r2r3_w10_s0" / "best_stage0.pt"
     gout = tmp_path / "gen.json"
     generalization.main(["--checkpoint", str(ckpt), "--episodes", "4", "--device", "cpu", "--json", str(gout),
                          "--only", "nominal", "log radius -50 %", "rough terrain (cubes ≤ 0.3 m)"])
@@ -105,6 +107,6 @@ def test_curriculum_comparison_passes_start_states_to_every_run(tmp_path):
                                 "--runs", str(tmp_path / "runs"), "--json", str(out)])
     data = json.loads(out.read_text())
     assert data["start_states"] == {"episodes": 8, "fraction": 0.4, "phase": "grasp"}
-    meta = json.loads((tmp_path / "runs" / "release" / "r1r2+r3_w10_s0" / "last.json").read_text())
+    meta = json.loads((tmp_path / "runs" / "grip-release" / "r1r2+r3_w10_s0" / "last.json").read_text())
     assert meta["start_states"]["fraction"] == 0.4 and meta["start_states"]["phase"] == "grasp"
     assert meta["start_states"]["states"] < meta["start_states"]["recorded_states"]  # grasp phase only
