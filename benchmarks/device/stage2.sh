@@ -21,6 +21,7 @@ export LD_LIBRARY_PATH=/tmp/site/gl${LD_LIBRARY_PATH:+:$LD_LIBRARY_PATH}
 export MUJOCO_GL=${MUJOCO_GL:-disable}  # no EGL on the GPU image; training never renders
 export NCCL_NVLS_ENABLE=0 TORCH_SYMM_MEM_DISABLE_MULTICAST=1 NVSHMEM_DISABLE_NVLS=1
 python3 -c "import warp, mujoco, mujoco_warp, rsl_rl, tensordict; print('stack ok', warp.__version__, mujoco.__version__)"
-python3 -c "import exudyn; print('exudyn', exudyn.__version__)" 2>&1 | tail -1  # fine-tunes need it; say why if not
+python3 -c "import exudyn; print('exudyn', exudyn.__version__)" 2>&1 | tail -1 || true  # fine-tunes need it; say why if not
 echo "C compiler: $(command -v gcc || command -v cc || echo none)"
-python3 -c "from fidelity.exudyn._compiled import build; print('compiled hot path:', build.build())" 2>&1 | tail -1
+python3 -c "from fidelity.exudyn._compiled import build; print('compiled hot path:', build.build())" 2>&1 | tail -1 || true
+set +e +o pipefail  # sourced: leave the caller's shell as it was (a later failing command must not end the call)

@@ -53,6 +53,7 @@ PY
       done
       [ "$alive" -eq 0 ] && { echo "no job running"; break; }
     done
+    true  # a wait that ran its full time succeeded (the last test above must not become the exit status)
     ;;
   pack)
     # At most 8 files come back from a command: one archive per run (its log and its sweep's summary inside), then
