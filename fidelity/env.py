@@ -15,7 +15,7 @@ import torch
 from rsl_rl.env import VecEnv
 from tensordict import TensorDict
 
-from fidelity.backend import SimBackend, WorldParams
+from fidelity.backend import SimBackend, SimError, WorldParams
 from fidelity.spec import DEFAULT_SPEC, ForwarderSpec
 from fidelity.task import FAILURE_REASONS, OBS_DIM, LogLoadingTask, TaskConfig, TaskError
 
@@ -133,6 +133,8 @@ class LogLoadingEnv(VecEnv):
             state = self.sim.state()
             self._q = state.q
             self._obs = self.task.observation(state)
+        if self.task.needs_energy:
+            self._period_energy()  # refuses a simulator without pump energy before any step
 
     def _stream(self):
         on_stream = getattr(self.sim, "on_stream", None)
@@ -175,7 +177,7 @@ class LogLoadingEnv(VecEnv):
         self.sim.set_goals(self.servo_goal)
         self.sim.step()
         state = self.sim.state()
-        reward, terms = self.task.update(state)
+        reward, terms = self.task.update(state, self._period_energy() if self.task.needs_energy else None)
         self.last_terms = terms
         self._episode_length += 1
         self._len_host += 1
@@ -236,6 +238,18 @@ class LogLoadingEnv(VecEnv):
         obs = self._obs.clone()
         return (TensorDict({"policy": obs, "critic": obs}, batch_size=[self.num_envs], device=self.device),
                 reward, done.long(), extras)
+
+    def _period_energy(self) -> torch.Tensor:
+        """(N,) pump energy of the last control period (J) on the env's device, for an energy-aware reward."""
+        energy = getattr(self.sim, "energy", None)
+        try:
+            e = None if energy is None else energy()
+        except SimError:  # e.g. the servo actuators of mujoco-warp, which have no pump
+            e = None
+        if e is None:
+            raise TaskError(f"reward variant {self.task.cfg.reward_variant!r} needs the pump energy; this simulator "
+                            "reports none (use hydraulic actuators)")
+        return torch.as_tensor(e, device=self.device, dtype=torch.float32)
 
     @property
     def nan_resets(self) -> int:

@@ -27,6 +27,10 @@ variant adds none)::
 
     r4 = b³·x_ltgt²·[in bunk, no jaw touches the log] / (|ṗ_l| + 1)     released at rest in the bunk
     rg = [both jaws touch the log]                                       closing on the log pays before the lift
+    re = −energy_weight_per_kj · E_pump / 1 kJ                            the pump energy of the control period
+
+re needs a simulator that reports the pump energy (the hydraulic actuators of mujoco-warp, Exudyn-hydraulic);
+:meth:`LogLoadingTask.update` takes it as ``energy_j``.
 a_l = x_ltgt·x_lgb·x_gbtgt, kept as its running maximum over the episode (as the reference code does).
 """
 
@@ -54,8 +58,16 @@ REWARD_VARIANTS: dict[str, dict[str, str]] = {
     "paper": {},
     "release": {"r4": "r3"},
     "grip-release": {"rg": "r1", "r4": "r3"},
+    "grip-release-energy": {"rg": "r1", "r4": "r3", "re": "r3"},
 }
-REWARD_TERMS = ("r1", "r2", "r3", "r4", "rg")
+REWARD_TERMS = ("r1", "r2", "r3", "r4", "rg", "re")
+#: Terms computed from the pump energy the simulator reports (``energy_j`` of :meth:`LogLoadingTask.update`).
+ENERGY_TERMS = ("re",)
+
+
+def needs_energy(variant: str) -> bool:
+    """Whether reward variant ``variant`` has a term computed from the pump energy."""
+    return any(t in ENERGY_TERMS for t in REWARD_VARIANTS.get(variant, {}))
 
 
 def stage_terms(reward: str, variant: str = "paper") -> tuple[tuple[str, ...], ...]:
@@ -150,6 +162,7 @@ class TaskConfig:
     rest_speed_m_s: float = 0.05  # strict success: log at rest
     rest_spin_rad_s: float = 0.2
     goal_lead: tuple[float, ...] = (0.15, 0.15, 0.15, 0.15, 0.3, 0.6, 0.6)
+    energy_weight_per_kj: float = 10.0
     reset: ResetConfig = field(default_factory=ResetConfig)
 
     def __post_init__(self) -> None:
@@ -161,6 +174,8 @@ class TaskConfig:
             raise TaskError("episode_steps, physics_steps_per_control and physics_dt_s must be positive")
         if len(self.goal_lead) != 7:
             raise TaskError("goal_lead needs 7 values (active joints)")
+        if not (math.isfinite(self.energy_weight_per_kj) and self.energy_weight_per_kj >= 0):
+            raise TaskError(f"energy_weight_per_kj must be finite and >= 0, got {self.energy_weight_per_kj}")
 
     @property
     def control_dt_s(self) -> float:
@@ -246,10 +261,15 @@ class LogLoadingTask:
         ], dim=1)
 
     # ------------------------------------------------------------------ reward
-    def reward_terms(self, s: SimState) -> dict[str, torch.Tensor]:
-        return self._terms(s)[0]
+    def reward_terms(self, s: SimState, energy_j: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
+        return self._terms(s, energy_j)[0]
 
-    def _terms(self, s: SimState):
+    @property
+    def needs_energy(self) -> bool:
+        """Whether the reward variant has a term computed from the pump energy (``update``'s ``energy_j``)."""
+        return any(k in ENERGY_TERMS for k in self._extra)
+
+    def _terms(self, s: SimState, energy_j: torch.Tensor | None = None):
         b = self.cfg.weight_b
         # the three log distances in one batched pass: grapple point, unloading point, target
         pts = torch.stack([s.p_gb, self.p_unl, self.p_tgt], dim=1)
@@ -265,11 +285,17 @@ class LogLoadingTask:
             terms["r4"] = b**3 * x_ltgt.square() * released / (s.v_l.norm(dim=-1) + 1.0)
         if "rg" in self._extra:
             terms["rg"] = s.jaw_contact.all(dim=1).float()
+        if "re" in self._extra:
+            if energy_j is None:
+                raise TaskError(f"reward variant {self.cfg.reward_variant!r} needs the pump energy of each control "
+                                "period; this simulator reports none (use hydraulic actuators)")
+            terms["re"] = -self.cfg.energy_weight_per_kj * 1e-3 * energy_j.to(x_lgb)
         return terms, x_lgb, x_ltgt
 
-    def update(self, s: SimState) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
-        """Advance the episode trackers with a new state and return (reward (N,), terms)."""
-        terms, x_lgb, x_ltgt = self._terms(s)
+    def update(self, s: SimState, energy_j: torch.Tensor | None = None) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+        """Advance the episode trackers with a new state and return (reward (N,), terms). ``energy_j``: (N,) pump
+        energy of the control period that led to ``s`` (J), needed by an energy-aware reward variant."""
+        terms, x_lgb, x_ltgt = self._terms(s, energy_j)
         reward = self._use["r1"] * terms["r1"] + self._use["r2"] * terms["r2"] - self.cfg.step_penalty
         if self._use["r3"]:
             reward = reward + terms["r3"]

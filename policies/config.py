@@ -80,9 +80,13 @@ class TrainConfig:
     """reward configuration"""
     reward_variant: str = cli.option("paper", choices=tuple(REWARD_VARIANTS))
     """terms added to the configuration: paper (as published), release (r4: pays for a log released at rest in the
-    bunk), grip-release (r4 and rg: both jaws on the log)"""
+    bunk), grip-release (r4 and rg: both jaws on the log), grip-release-energy (r4, rg and re: minus the pump
+    energy, --energy-weight per kJ; hydraulic actuators)"""
     w: float = cli.option(10.0, type=cli.positive_float)
     """weighting factor b (= w)"""
+    energy_weight: float = cli.option(10.0, type=cli.nonnegative_float)
+    """with an energy-aware --reward-variant (grip-release-energy; needs --actuators hydraulic): reward subtracted
+    per kJ of pump energy in a control period"""
     num_envs: int = cli.option(4096, type=cli.positive_int)
     """simulated worlds per process"""
     seed: int = cli.option(0, type=cli.nonnegative_int)

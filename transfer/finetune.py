@@ -250,6 +250,8 @@ def task_config(meta: dict, episode_steps: int | None, machine: Machine | None =
     reward = meta.get("reward", "r1r2+r3")
     kw = dict(reward=reward, reward_variant=meta.get("reward_variant", "paper"), stage=len(REWARD_STAGES[reward]) - 1,
               weight_b=float(meta.get("w", 10.0)))
+    if "energy_weight" in meta:  # an energy-aware variant's weight, as trained
+        kw["energy_weight_per_kj"] = float(meta["energy_weight"])
     if episode_steps:
         kw["episode_steps"] = episode_steps
     return (machine or load_machine()).task_config(TaskConfig(**kw))

@@ -20,7 +20,7 @@ from fidelity.lowfi.hydraulics.crane import FUNCTIONS, HydraulicDriveConfig, cra
 from fidelity.lowfi.mjwarp import MjWarpSim
 from fidelity.spec import ACTIVE_JOINT_NAMES, BOOM_ELEVATION_AT_ZERO_RAD, DEFAULT_SPEC, JIB_ANGLE_AT_ZERO_RAD
 from fidelity.spec import CRANE_SUPPLY as FORWARDER_SUPPLY
-from fidelity.task import TaskError
+from fidelity.task import TaskConfig, TaskError
 from hydraulics._core.binding import layout
 from infra.cli import CliError
 from policies import evaluate, train
@@ -202,6 +202,30 @@ def test_pressures_and_pump_energy_are_reported():
     assert sim.state().q[0, 1] - _pose(1)[0, 1] > 0.12
     assert lift > 1e3 and energy[0] > lift, (float(energy[0]), lift)
     assert energy[1] == 0.0  # closed valves draw nothing
+
+
+def test_energy_reward_is_the_weighted_pump_energy_of_the_step_and_needs_hydraulics(tmp_path):
+    """In the hydraulic env the energy-aware variant's re term is −weight × the pump energy the sim reports for the
+    same control step; the servo env and the training CLI without hydraulic actuators refuse it before any work."""
+    cfg = TaskConfig(reward="r1r2+r3", reward_variant="grip-release-energy", stage=1, energy_weight_per_kj=3.0)
+    env = make_env(2, device="cpu", seed=3, task_config=cfg, actuators="hydraulic")
+    env.reset(seed=1)
+    action = torch.zeros(2, 6)
+    action[0, 1] = 1.0  # boom up in world 0, world 1 holds
+    seen = []
+    for _ in range(4):
+        env.step(action)
+        e = env.sim.energy()
+        seen.append(e[0].item())
+        assert env.last_terms["re"].tolist() == pytest.approx((-3.0e-3 * e).tolist(), rel=1e-6)
+    assert max(seen) > 100.0 and env.last_terms["re"][1].item() == 0.0  # lifting draws energy, holding none
+    with pytest.raises(TaskError, match="pump energy"):
+        make_env(1, device="cpu", task_config=cfg)
+    args = train.build_parser().parse_args(["--out", str(tmp_path / "run"), "--device", "cpu",
+                                            "--reward-variant", "grip-release-energy"])
+    with pytest.raises(CliError, match="--actuators hydraulic"):
+        train.check_args(args)
+    assert "energy_weight" in train.CONFIG_KEYS
 
 
 def test_masked_reset_reinitialises_only_the_reset_worlds(env):

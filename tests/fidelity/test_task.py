@@ -124,6 +124,33 @@ def test_grip_release_variant_stages_and_grip_term():
         TaskConfig(reward_variant="bonus")
 
 
+def test_energy_variant_subtracts_the_weighted_pump_energy_from_the_final_stage():
+    """grip-release-energy = grip-release + re, re = −energy_weight_per_kj · E / 1 kJ, active with r3; a task that
+    needs the energy refuses an update without it."""
+    assert TaskConfig(reward="r1r2+r3", reward_variant="grip-release-energy").active_terms == ("r1", "r2", "rg")
+    assert TaskConfig(reward="r1r2+r3", reward_variant="grip-release-energy", stage=1).active_terms == (
+        "r1", "r2", "r3", "rg", "r4", "re")
+    tgt = torch.tensor(DEFAULT_SPEC.target_point_m).float()
+    s = make_state(3, p_l=tgt.repeat(3, 1), p_gb=tgt.repeat(3, 1))
+    energy_j = torch.tensor([0.0, 2500.0, 40_000.0], dtype=torch.float64)  # the hydraulic env reports float64
+    base = LogLoadingTask(3, "cpu", TaskConfig(reward="r1r2+r3", reward_variant="grip-release", stage=1))
+    en = LogLoadingTask(3, "cpu", TaskConfig(reward="r1r2+r3", reward_variant="grip-release-energy", stage=1,
+                                            energy_weight_per_kj=4.0))
+    assert en.needs_energy and not base.needs_energy
+    r_base, _ = base.update(s)
+    r_en, terms = en.update(s, energy_j)
+    assert terms["re"].dtype == torch.float32 and terms["re"].tolist() == pytest.approx([0.0, -10.0, -160.0])
+    assert (r_en - r_base).tolist() == pytest.approx([0.0, -10.0, -160.0], rel=1e-5)
+    en.set_stage(0)  # stage 0 has no r3, so no energy term either: the same reward as grip-release
+    base.set_stage(0)
+    assert torch.allclose(en.update(s, energy_j)[0], base.update(s)[0])
+    en.set_stage(1)
+    with pytest.raises(TaskError, match="needs the pump energy"):
+        en.update(s)
+    with pytest.raises(TaskError, match="energy_weight_per_kj"):
+        TaskConfig(energy_weight_per_kj=-1.0)
+
+
 def test_a_l_keeps_its_running_maximum():
     task = LogLoadingTask(1, "cpu")
     tgt = torch.tensor([DEFAULT_SPEC.target_point_m]).float()
