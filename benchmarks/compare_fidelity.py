@@ -58,7 +58,8 @@ HIFI = ROOT / "transfer" / "checkpoints" / "hydraulic_dagger.pt"
 METRICS = ("success_rate_paper", "success_rate_strict", "ci95_paper", "ci95_strict", "mean_time_to_success_s",
            "grapple_path_rmse_m", "peak_pressure_pa", "peak_pressure_max_pa", "hydraulic_energy_per_loaded_log_j",
            "real_time_factor", "episodes", "failure_reasons", "solver_failures", "grapple_path_rmse_like_m",
-           "like_actuation_reference", "relief_arrivals", "relief_arrivals_per_loaded_log")
+           "like_actuation_reference", "relief_arrivals", "relief_arrivals_per_loaded_log", "pressure_cycles",
+           "pressure_cycles_per_loaded_log", "pressure_cycles_per_loaded_log_total")
 
 
 def build_parser() -> cli.ArgumentParser:
@@ -140,6 +141,11 @@ def _merge(ms: list[dict]) -> dict:
         out["relief_arrivals"] = {k: sum(m["relief_arrivals"][k] for m in ms) for k in ms[0]["relief_arrivals"]}
         out["relief_arrivals_per_loaded_log"] = ({k: v / paper for k, v in out["relief_arrivals"].items()} if paper
                                                  else None)
+    if ms[0].get("pressure_cycles") is not None:
+        out["pressure_cycles"] = {k: sum(m["pressure_cycles"][k] for m in ms) for k in ms[0]["pressure_cycles"]}
+        out["pressure_cycles_per_loaded_log"] = ({k: v / paper for k, v in out["pressure_cycles"].items()} if paper
+                                                 else None)
+        out["pressure_cycles_per_loaded_log_total"] = sum(out["pressure_cycles"].values()) / paper if paper else None
     if ms[0]["peak_pressure_pa"] is not None:
         out["peak_pressure_pa"] = {k: max(m["peak_pressure_pa"][k] for m in ms) for k in ms[0]["peak_pressure_pa"]}
         out["peak_pressure_max_pa"] = max(m["peak_pressure_max_pa"] for m in ms)

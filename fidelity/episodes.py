@@ -38,6 +38,7 @@ import torch
 
 from fidelity.crane_drives import FUNCTIONS, crane_supply
 from fidelity.task import FAILURE_REASONS, wilson_interval
+from hydraulics.fatigue import count_cycles
 
 #: The outcome of a world whose simulation broke (NaN/overflow, solver or FMU failure): neither a success nor a task
 #: failure.
@@ -47,6 +48,8 @@ OUTCOMES = (*FAILURE_REASONS, SOLVER_FAILURE)
 #: A chamber is at relief when its pressure is within this much of the supply's relief setting (Pa): the ideal port
 #: relief of the hydraulic core caps a chamber at the setting; the band takes in a sample taken while it settles.
 RELIEF_BAND_PA = 0.5e6
+#: Pressure cycles are counted (rainflow, :mod:`hydraulics.fatigue`) when their range exceeds this (Pa).
+PRESSURE_CYCLE_RANGE_PA = 5.0e6
 
 
 def solver_failure_line(world: int, reason: str) -> str:
@@ -90,6 +93,8 @@ class EpisodeScorer:
         self.env = env
         self.relief_pressure_pa = relief_pressure_pa
         self.relief_arrivals = np.zeros(6, dtype=np.int64)
+        self.pressure_cycles = np.zeros(6)  # rainflow cycles above PRESSURE_CYCLE_RANGE_PA per function
+        self.episode_pressure_cycles: list[float] = []
         self.counts = dict.fromkeys(OUTCOMES, 0)
         self.episodes = self.paper = self.strict = 0
         self.times_s: list[float] = []
@@ -131,6 +136,7 @@ class EpisodeScorer:
         self._batch_energy_j = np.zeros(n)
         self._batch_peak_pa = np.zeros(n)
         self._at_relief = np.zeros((n, 2, 6), dtype=bool)  # a chamber at relief in the last sample (reset: not)
+        self._samples: list[tuple[np.ndarray, np.ndarray]] = []  # (pressures (N, 2, 6), still running (N,)) per step
         scored = np.zeros(n, dtype=bool)
         scored[:take] = True
         self._scored_host = scored
@@ -185,6 +191,7 @@ class EpisodeScorer:
                     self._batch_peak_pa = np.where(still, np.maximum(self._batch_peak_pa,
                                                                      p.reshape(len(p), -1).max(axis=1)),
                                                    self._batch_peak_pa)
+                    self._samples.append((np.array(p, dtype=float), still))
         if self._k < env.max_episode_length - 1:  # the last step's state is the next episode's reset state
             ok = env.task.success_paper(env.sim.state()) & (self._first < 0) & ~self._ended
             self._first = torch.where(ok, torch.full_like(self._first, (self._k + 1) * env.cfg.control_dt_s),
@@ -208,6 +215,7 @@ class EpisodeScorer:
         self.episode_strict += strict.cpu().tolist()
         self.episode_outcome += [OUTCOMES[i] for i in reason.cpu().tolist()]
         self.episode_peak_pa += self._batch_peak_pa[:t].tolist()
+        self._count_pressure_cycles(t)
         for i, name in enumerate(OUTCOMES):
             self.counts[name] += int((reason == i).sum())
         f = self._first[:t]
@@ -219,6 +227,21 @@ class EpisodeScorer:
         if self._batch_unscored and self._print_before is not None:
             print(f"[exudyn] {self._batch_unscored} more solver failure(s) in this batch, of worlds whose scored "
                   "episode had ended (not scored)", file=sys.stderr)
+
+
+    def _count_pressure_cycles(self, take: int) -> None:
+        """Rainflow cycles above :data:`PRESSURE_CYCLE_RANGE_PA` of every chamber over each scored episode's
+        samples (the control-period ends while it ran), per function and per episode (all chambers)."""
+        if not self._samples:
+            return
+        p = np.stack([s[0] for s in self._samples])  # (T, N, 2, 6)
+        still = np.stack([s[1] for s in self._samples])  # (T, N)
+        for i in range(take):
+            series = p[still[:, i], i]  # (T_i, 2, 6)
+            per_fn = np.array([sum(count_cycles(series[:, c, j], PRESSURE_CYCLE_RANGE_PA) for c in range(2))
+                               for j in range(6)])
+            self.pressure_cycles += per_fn
+            self.episode_pressure_cycles.append(float(per_fn.sum()))
 
 
 def energy_per_log_interval(energy_j, loaded, level: float = 0.95, resamples: int = 2000,
@@ -265,6 +288,9 @@ class EpisodeResult:
     traces: dict | None = field(default=None, repr=False)  #: first batch's traces (``traces=True``)
     relief_pressure_pa: float | None = None  #: the relief setting the arrivals count against; None: not counted
     relief_arrivals: np.ndarray | None = None  #: (6,) chamber arrivals at relief per function (:class:`EpisodeScorer`)
+    #: (6,) rainflow cycles of the chamber pressures with a range above :data:`PRESSURE_CYCLE_RANGE_PA` per function
+    pressure_cycles: np.ndarray | None = None
+    episode_pressure_cycles: list[float] | None = None  #: each episode's cycles (all chambers)
 
     @property
     def success_rate_paper(self) -> float:
@@ -317,8 +343,22 @@ class EpisodeResult:
             "hydraulic_energy_per_loaded_log_j": per_log, "ci95_hydraulic_energy_per_loaded_log_j": per_log_ci,
             "wall_time_s": wall, "simulated_s": self.simulated_s,
             "real_time_factor": self.simulated_s / wall if wall > 0 else None,
-            **self.relief_dict(),
+            **self.relief_dict(), **self.pressure_cycle_dict(),
         }
+
+    def pressure_cycle_dict(self) -> dict:
+        """``pressure_cycle_range_pa``, ``pressure_cycles`` (function → rainflow cycles of its two chambers above
+        that range in the scored episodes), ``pressure_cycles_per_loaded_log`` (function → cycles / paper
+        successes) and ``pressure_cycles_per_loaded_log_total``; None where the pressures were not measured or no
+        log was loaded."""
+        if self.pressure_cycles is None:
+            return {"pressure_cycle_range_pa": None, "pressure_cycles": None, "pressure_cycles_per_loaded_log": None,
+                    "pressure_cycles_per_loaded_log_total": None}
+        cycles = {fn: float(n) for fn, n in zip(FUNCTIONS, self.pressure_cycles)}
+        return {"pressure_cycle_range_pa": PRESSURE_CYCLE_RANGE_PA, "pressure_cycles": cycles,
+                "pressure_cycles_per_loaded_log": ({fn: n / self.paper for fn, n in cycles.items()} if self.paper
+                                                   else None),
+                "pressure_cycles_per_loaded_log_total": (sum(cycles.values()) / self.paper if self.paper else None)}
 
     def relief_dict(self) -> dict:
         """``relief_pressure_pa``, ``relief_arrivals`` (function → arrivals of a chamber at relief in the scored
@@ -435,4 +475,6 @@ def run_episodes(env, actor: Callable, episodes: int, *, seed: int | None = None
         episode_energy_j=score.episode_energy_j if energy_ok else None,
         episode_peak_pressure_pa=score.episode_peak_pa if hydraulic else None,
         wall_time_s=time.time() - t0, traces=trace if traces else None, relief_pressure_pa=relief,
-        relief_arrivals=score.relief_arrivals.copy() if hydraulic else None)
+        relief_arrivals=score.relief_arrivals.copy() if hydraulic else None,
+        pressure_cycles=score.pressure_cycles.copy() if hydraulic else None,
+        episode_pressure_cycles=score.episode_pressure_cycles if hydraulic else None)

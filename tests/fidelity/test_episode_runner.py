@@ -2,12 +2,14 @@
 every entry point, and a stateful actor's reset hook sees every world's episode start."""
 
 import numpy as np
+import pytest
 import torch
 
 from fidelity import episodes, oracle
 from fidelity.episodes import OUTCOMES, SOLVER_FAILURE, run_episodes
 from fidelity.lowfi.env import make_env
 from fidelity.task import TaskConfig
+from hydraulics.fatigue import count_cycles
 from policies import evaluate
 from transfer import evaluation
 
@@ -110,9 +112,18 @@ def test_relief_arrivals_are_the_upward_crossings_of_the_relief_band(monkeypatch
     if per_log is not None:
         assert per_log == {fn: n / d["loaded_logs"] for fn, n in d["relief_arrivals"].items()}
     assert np.isfinite(d["hydraulic_energy_j"]) and d["hydraulic_energy_j"] > 0
+    # pressure cycles: the rainflow count above 5 MPa of every chamber's traced samples of the scored episode
+    cycles = [sum(count_cycles(res.traces["pressures"][:, c, j], episodes.PRESSURE_CYCLE_RANGE_PA)
+                  for c in range(2)) for j in range(6)]
+    assert d["pressure_cycles"] == {fn: n for fn, n in zip(episodes.FUNCTIONS, cycles)}
+    assert d["pressure_cycle_range_pa"] == 5.0e6 and res.episode_pressure_cycles == [sum(cycles)]
+    assert sum(cycles) > 0
+    if d["loaded_logs"]:
+        assert d["pressure_cycles_per_loaded_log_total"] == pytest.approx(sum(cycles) / d["loaded_logs"])
 
 
 def test_a_servo_env_counts_no_relief_arrivals():
     env = make_env(1, device="cpu", seed=3)
     d = run_episodes(env, lambda obs: torch.zeros(1, 6), 1).to_dict()
     assert d["relief_arrivals"] is None and d["relief_arrivals_per_loaded_log"] is None
+    assert d["pressure_cycles"] is None and d["pressure_cycles_per_loaded_log_total"] is None
