@@ -33,8 +33,8 @@ ROOT = Path(__file__).resolve().parents[1]  # the checkout (default paths)
 
 def build_parser() -> cli.ArgumentParser:
     p = cli.ArgumentParser(prog="python benchmarks/energy_comparison.py", description=__doc__.splitlines()[0])
-    p.add_argument("--checkpoints", type=Path, nargs="+", required=True,
-                   help="policies; the first is the reference the others are compared with")
+    p.add_argument("--checkpoints", type=Path, nargs="+", default=[],
+                   help="policies (at least two); the first is the reference the others are compared with")
     p.add_argument("--episodes", type=cli.positive_int, default=256, help="episodes per policy")
     p.add_argument("--seed", type=cli.nonnegative_int, default=0, help="episode seed (the same for every policy)")
     p.add_argument("--num-envs", type=cli.positive_int, default=16, help="Exudyn worlds per batch")
