@@ -16,6 +16,7 @@ from rsl_rl.env import VecEnv
 from tensordict import TensorDict
 
 from fidelity.backend import SimBackend, SimError, WorldParams
+from fidelity.episodes import reports_hydraulics
 from fidelity.spec import DEFAULT_SPEC, ForwarderSpec
 from fidelity.task import FAILURE_REASONS, OBS_DIM, LogLoadingTask, TaskConfig, TaskError
 
@@ -133,8 +134,11 @@ class LogLoadingEnv(VecEnv):
             state = self.sim.state()
             self._q = state.q
             self._obs = self.task.observation(state)
-        if self.task.needs_energy:
-            self._period_energy()  # refuses a simulator without pump energy before any step
+        if self.task.needs_energy:  # refuse a simulator without a pump before any step (ideal drives report 0)
+            if not reports_hydraulics(self):
+                raise TaskError(f"reward variant {self.task.cfg.reward_variant!r} needs the pump energy; this "
+                                "simulator has no hydraulics (use hydraulic actuators)")
+            self._period_energy()
 
     def _stream(self):
         on_stream = getattr(self.sim, "on_stream", None)

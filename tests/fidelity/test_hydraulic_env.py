@@ -13,6 +13,7 @@ import torch
 import warp as wp
 
 from fidelity.exudyn.actuation import ActuationConfig, HydraulicActuation
+from fidelity.exudyn.env import ExudynVecEnv, make_sim_config
 from fidelity.exudyn.model import joint_frames
 from fidelity.lowfi import mjcf
 from fidelity.lowfi.env import make_env
@@ -221,6 +222,12 @@ def test_energy_reward_is_the_weighted_pump_energy_of_the_step_and_needs_hydraul
     assert max(seen) > 100.0 and env.last_terms["re"][1].item() == 0.0  # lifting draws energy, holding none
     with pytest.raises(TaskError, match="pump energy"):
         make_env(1, device="cpu", task_config=cfg)
+    ex = ExudynVecEnv(1, make_sim_config("hydraulic"), workers=0, task_config=cfg, seed=0)  # the same in Exudyn
+    ex.reset(seed=0)
+    ex.step(action[:1])
+    assert ex.sim.energy()[0] > 0 and ex.last_terms["re"].item() == pytest.approx(-3.0e-3 * ex.sim.energy()[0])
+    with pytest.raises(TaskError, match="pump energy"):  # Exudyn with ideal drives reports 0 J, not an energy
+        ExudynVecEnv(1, make_sim_config("ideal"), workers=0, task_config=cfg)
     args = train.build_parser().parse_args(["--out", str(tmp_path / "run"), "--device", "cpu",
                                             "--reward-variant", "grip-release-energy"])
     with pytest.raises(CliError, match="--actuators hydraulic"):
