@@ -26,7 +26,7 @@ from infra.files import atomic_write_json, atomic_write_text
 from infra.host import emit_json, provenance
 from policies.checkpoint import CheckpointError, check_machine, read_meta, validate_checkpoint
 from policies.evaluate import load_policy
-from transfer.finetune import task_config
+from transfer.finetune import MAX_WORLDS_PER_WORKER, task_config
 
 ROOT = Path(__file__).resolve().parents[1]  # the checkout (default paths)
 
@@ -60,9 +60,9 @@ def check_arguments(args) -> None:
         raise cli.CliError("--checkpoints needs a reference and at least one policy to compare with it")
     if args.num_envs > args.episodes:
         raise cli.CliError(f"--num-envs {args.num_envs} is more than --episodes {args.episodes}")
-    if args.workers and args.num_envs > 8 * args.workers:
-        raise cli.CliError(f"--num-envs {args.num_envs} is more than {args.workers} worker(s) can hold (8 worlds "
-                           "each); raise --workers or lower --num-envs")
+    if args.workers and args.num_envs > MAX_WORLDS_PER_WORKER * args.workers:
+        raise cli.CliError(f"--num-envs {args.num_envs} is more than {args.workers} worker(s) can hold "
+                           f"({MAX_WORLDS_PER_WORKER} worlds each); raise --workers or lower --num-envs")
     machine = machine_from_args(args)
     for ck in args.checkpoints:
         try:

@@ -15,7 +15,7 @@ import torch
 from rsl_rl.env import VecEnv
 from tensordict import TensorDict
 
-from fidelity.backend import SimBackend, SimError, WorldParams
+from fidelity.backend import SimBackend, WorldParams
 from fidelity.episodes import reports_hydraulics
 from fidelity.spec import DEFAULT_SPEC, ForwarderSpec
 from fidelity.task import FAILURE_REASONS, OBS_DIM, LogLoadingTask, TaskConfig, TaskError
@@ -246,11 +246,8 @@ class LogLoadingEnv(VecEnv):
     def _period_energy(self) -> torch.Tensor:
         """(N,) pump energy of the last control period (J) on the env's device, for an energy-aware reward."""
         energy = getattr(self.sim, "energy", None)
-        try:
-            e = None if energy is None else energy()
-        except SimError:  # e.g. the servo actuators of mujoco-warp, which have no pump
-            e = None
-        if e is None:
+        e = None if energy is None else energy()
+        if e is None:  # e.g. an FMU function that supplies itself and reports no pump power
             raise TaskError(f"reward variant {self.task.cfg.reward_variant!r} needs the pump energy; this simulator "
                             "reports none (use hydraulic actuators)")
         return torch.as_tensor(e, device=self.device, dtype=torch.float32)

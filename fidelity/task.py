@@ -267,7 +267,7 @@ class LogLoadingTask:
     @property
     def needs_energy(self) -> bool:
         """Whether the reward variant has a term computed from the pump energy (``update``'s ``energy_j``)."""
-        return any(k in ENERGY_TERMS for k in self._extra)
+        return needs_energy(self.cfg.reward_variant)
 
     def _terms(self, s: SimState, energy_j: torch.Tensor | None = None):
         b = self.cfg.weight_b
