@@ -5,6 +5,7 @@
 # .device/ckpt/NAME.*.tar.gz (what `pack` brought back: one archive per run folder, each under the 16 MiB a command's
 # files may have to come back).
 #   bash benchmarks/device/sweep_gpu.sh start NAME ppo_seeds|curriculum_comparison [script args...]
+#   bash benchmarks/device/sweep_gpu.sh start NAME train [policies.train args...]   one run, folder NAME/run
 #   bash benchmarks/device/sweep_gpu.sh wait SECONDS      progress every minute; ends early once no job runs
 #   bash benchmarks/device/sweep_gpu.sh pack NAME...      $OUT/NAME.RUN.tar.gz per run folder (its last and best
 #                                                          checkpoints, progress, metrics, evaluation, log, the
@@ -18,15 +19,20 @@ verb=$1; shift
 case "$verb" in
   start)
     name=$1; script=$2; shift 2
-    case "$script" in ppo_seeds|curriculum_comparison) ;; *) echo "sweep_gpu.sh: unknown sweep $script"; exit 2 ;; esac
+    case "$script" in ppo_seeds|curriculum_comparison|train) ;; *) echo "sweep_gpu.sh: unknown sweep $script"; exit 2 ;; esac
     if [ -f "$J/$name.pid" ] && kill -0 "$(cat "$J/$name.pid")" 2>/dev/null; then echo "$name running"; exit 0; fi
     if [ ! -d "$R/$name" ]; then
       for part in .device/ckpt/"$name".*tar.gz; do
         [ -f "$part" ] && tar -xzf "$part" -C "$R" && echo "$name: restored $part"
       done
     fi
-    setsid nohup python3 "benchmarks/$script.py" --device cuda --runs "$R/$name" --json "$R/$name/summary.json" "$@" \
-      >>"$J/$name.log" 2>&1 < /dev/null &
+    if [ "$script" = train ]; then  # rerunning the same command resumes the run (policies.train --out)
+      mkdir -p "$R/$name"
+      setsid nohup python3 -m policies.train --device cuda --out "$R/$name/run" "$@" >>"$J/$name.log" 2>&1 < /dev/null &
+    else
+      setsid nohup python3 "benchmarks/$script.py" --device cuda --runs "$R/$name" --json "$R/$name/summary.json" "$@" \
+        >>"$J/$name.log" 2>&1 < /dev/null &
+    fi
     echo $! >"$J/$name.pid"; echo "$name started (pid $!)"
     ;;
   wait)
@@ -61,9 +67,10 @@ PY
     n=0
     for name in "$@"; do
       [ -d "$R/$name" ] || continue
+      [ -f "$J/$name.log" ] && cp "$J/$name.log" "$R/$name/job.log"
       for run in "$R/$name"/*/; do  # one archive per run: each must come back on its own (size limit per file)
         run=$(basename "$run")
-        extra=$(cd "$R" && ls -d "$name/$run.log" "$name"/summary.* 2>/dev/null)
+        extra=$(cd "$R" && ls -d "$name/$run.log" "$name"/summary.* "$name/job.log" 2>/dev/null)
         tar -czf "$OUT/$name.$run.tar.gz" -C "$R" --exclude='model_*.pt' --exclude='events.*' --exclude='git' \
           --exclude='last_previous.pt' --exclude='start_states_*.pt' "$name/$run" $extra
         n=$((n + 1))
