@@ -4,6 +4,7 @@
 #   .device/w1/warp.part.aa           first part of the warp-lang archive      (upload 1: stage1.sh)
 #   .device/w2/warp.part.ab           second part                              (upload 2: stage1.sh, then stage2.sh)
 #   .device/wheels/*.whl              the other py3.12 wheels the GPU image lacks (upload 2)
+# The first part is 52 MiB so that it travels with a working tree of up to 12 MiB.
 # Usage: bash benchmarks/device/prepare.sh [PYTHON_VERSION]   (default 3.12, the GPU image's Python)
 # Training and the low-fidelity benchmarks need only these; Exudyn/FMPy wheels are added with EXUDYN=1.
 set -euo pipefail
@@ -21,7 +22,7 @@ tmp=$(mktemp -d); trap 'rm -rf "$tmp"' EXIT
 # warp-lang: the wheel without its CPU JIT (warp-clang.so) and example assets, xz-compressed and split in two
 dl "$tmp" "$(pin warp-lang)"
 (cd "$tmp" && unzip -q warp_lang-*.whl && rm -f warp/bin/warp-clang.so && rm -rf warp/examples/assets warp_lang-*.whl)
-tar -C "$tmp" -cf - warp $(cd "$tmp" && ls -d warp_lang-*.dist-info) | xz -T0 -7 | split -b 54m - .device/w1/warp.part.
+tar -C "$tmp" -cf - warp $(cd "$tmp" && ls -d warp_lang-*.dist-info) | xz -T0 -7 | split -b 52m - .device/w1/warp.part.
 mv .device/w1/warp.part.ab .device/w2/
 [ ! -e .device/w1/warp.part.ac ] || { echo "prepare.sh: warp archive needs more than two parts"; exit 1; }
 # the simulation stack and the requirements the image lacks (its package list: the device notes); mujoco-studio (the
