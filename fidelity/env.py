@@ -134,11 +134,14 @@ class LogLoadingEnv(VecEnv):
             state = self.sim.state()
             self._q = state.q
             self._obs = self.task.observation(state)
-        if self.task.needs_energy:  # refuse a simulator without a pump before any step (ideal drives report 0)
+        # refuse a simulator without hydraulics before any step (ideal drives report 0 J and 0 Pa)
+        if self.task.needs_energy or self.task.needs_pressures:
             if not reports_hydraulics(self):
-                raise TaskError(f"reward variant {self.task.cfg.reward_variant!r} needs the pump energy; this "
+                what = "pump energy" if self.task.needs_energy else "chamber pressures"
+                raise TaskError(f"reward variant {self.task.cfg.reward_variant!r} needs the {what}; this "
                                 "simulator has no hydraulics (use hydraulic actuators)")
-            self._period_energy()
+            if self.task.needs_energy:
+                self._period_energy()
 
     def _stream(self):
         on_stream = getattr(self.sim, "on_stream", None)
@@ -181,7 +184,8 @@ class LogLoadingEnv(VecEnv):
         self.sim.set_goals(self.servo_goal)
         self.sim.step()
         state = self.sim.state()
-        reward, terms = self.task.update(state, self._period_energy() if self.task.needs_energy else None)
+        reward, terms = self.task.update(state, self._period_energy() if self.task.needs_energy else None,
+                                         self._pressures() if self.task.needs_pressures else None)
         self.last_terms = terms
         self._episode_length += 1
         self._len_host += 1
@@ -251,6 +255,11 @@ class LogLoadingEnv(VecEnv):
             raise TaskError(f"reward variant {self.task.cfg.reward_variant!r} needs the pump energy; this simulator "
                             "reports none (use hydraulic actuators)")
         return torch.as_tensor(e, device=self.device, dtype=torch.float32)
+
+    def _pressures(self) -> torch.Tensor:
+        """(N, 2, 6) chamber pressures after the last control period (Pa) on the env's device, for a relief-aware
+        reward."""
+        return torch.as_tensor(self.sim.pressures(), device=self.device, dtype=torch.float32)
 
     @property
     def nan_resets(self) -> int:

@@ -37,7 +37,7 @@ import numpy as np
 import torch
 
 from fidelity.crane_drives import FUNCTIONS, crane_supply
-from fidelity.task import FAILURE_REASONS, wilson_interval
+from fidelity.task import FAILURE_REASONS, RELIEF_BAND_PA, wilson_interval
 from hydraulics.fatigue import count_cycles
 
 #: The outcome of a world whose simulation broke (NaN/overflow, solver or FMU failure): neither a success nor a task
@@ -45,9 +45,6 @@ from hydraulics.fatigue import count_cycles
 SOLVER_FAILURE = "solver_failure"
 #: Every outcome of a scored episode.
 OUTCOMES = (*FAILURE_REASONS, SOLVER_FAILURE)
-#: A chamber is at relief when its pressure is within this much of the supply's relief setting (Pa): the ideal port
-#: relief of the hydraulic core caps a chamber at the setting; the band takes in a sample taken while it settles.
-RELIEF_BAND_PA = 0.5e6
 #: Pressure cycles are counted (rainflow, :mod:`hydraulics.fatigue`) when their range exceeds this (Pa).
 PRESSURE_CYCLE_RANGE_PA = 5.0e6
 

@@ -28,9 +28,12 @@ variant adds none)::
     r4 = b³·x_ltgt²·[in bunk, no jaw touches the log] / (|ṗ_l| + 1)     released at rest in the bunk
     rg = [both jaws touch the log]                                       closing on the log pays before the lift
     re = −energy_weight_per_kj · E_pump / 1 kJ                            the pump energy of the control period
+    rr = −relief_weight · #[chamber pressure ≥ p_relief − RELIEF_BAND_PA]  chambers at relief after the period
 
-re needs a simulator that reports the pump energy (the hydraulic actuators of mujoco-warp, Exudyn-hydraulic);
-:meth:`LogLoadingTask.update` takes it as ``energy_j``.
+re and rr need a simulator with hydraulics (the hydraulic actuators of mujoco-warp, Exudyn-hydraulic):
+:meth:`LogLoadingTask.update` takes the pump energy as ``energy_j`` and the 12 chamber pressures as ``pressures_pa``;
+p_relief is the spec's supply relief setting. Flow over a relief valve does no work on the crane (it heats the oil)
+and every arrival at relief is a pressure peak that counts as a load cycle.
 a_l = x_ltgt·x_lgb·x_gbtgt, kept as its running maximum over the episode (as the reference code does).
 """
 
@@ -59,15 +62,31 @@ REWARD_VARIANTS: dict[str, dict[str, str]] = {
     "release": {"r4": "r3"},
     "grip-release": {"rg": "r1", "r4": "r3"},
     "grip-release-energy": {"rg": "r1", "r4": "r3", "re": "r3"},
+    "grip-release-energy-relief": {"rg": "r1", "r4": "r3", "re": "r3", "rr": "r3"},
 }
-REWARD_TERMS = ("r1", "r2", "r3", "r4", "rg", "re")
+REWARD_TERMS = ("r1", "r2", "r3", "r4", "rg", "re", "rr")
 #: Terms computed from the pump energy the simulator reports (``energy_j`` of :meth:`LogLoadingTask.update`).
 ENERGY_TERMS = ("re",)
+#: Terms computed from the chamber pressures the simulator reports (``pressures_pa`` of :meth:`LogLoadingTask.update`).
+PRESSURE_TERMS = ("rr",)
+#: A chamber is at relief when its pressure is within this much of the supply's relief setting (Pa): the ideal port
+#: relief of the hydraulic core caps a chamber at the setting; the band takes in a sample taken while it settles.
+RELIEF_BAND_PA = 0.5e6
 
 
 def needs_energy(variant: str) -> bool:
     """Whether reward variant ``variant`` has a term computed from the pump energy."""
     return any(t in ENERGY_TERMS for t in REWARD_VARIANTS.get(variant, {}))
+
+
+def needs_pressures(variant: str) -> bool:
+    """Whether reward variant ``variant`` has a term computed from the chamber pressures."""
+    return any(t in PRESSURE_TERMS for t in REWARD_VARIANTS.get(variant, {}))
+
+
+def needs_hydraulics(variant: str) -> bool:
+    """Whether reward variant ``variant`` needs a simulator with hydraulics (pump energy or chamber pressures)."""
+    return needs_energy(variant) or needs_pressures(variant)
 
 
 def stage_terms(reward: str, variant: str = "paper") -> tuple[tuple[str, ...], ...]:
@@ -143,6 +162,8 @@ class TaskConfig:
     fidelity takes it from here. episode_steps: 300 control periods (27 s).
     reward: one of :data:`REWARD_STAGES`; reward_variant: one of :data:`REWARD_VARIANTS` (terms added to the
     configuration; "paper" = as published); stage: index of the curriculum stage; weight_b: b (= w).
+    energy_weight_per_kj: re's weight, reward per kJ of pump energy in a control period; relief_weight: rr's
+    weight, reward per chamber at relief after a control period.
     goal_lead_m: the joint goal may lead the measured joint by at most this much (rad / m, per active
     joint): hydraulic-like anti-windup so a blocked joint does not store a far-away goal. The jaws get more, so
     a closing grapple keeps squeezing a held log.
@@ -163,6 +184,7 @@ class TaskConfig:
     rest_spin_rad_s: float = 0.2
     goal_lead: tuple[float, ...] = (0.15, 0.15, 0.15, 0.15, 0.3, 0.6, 0.6)
     energy_weight_per_kj: float = 10.0
+    relief_weight: float = 100.0
     reset: ResetConfig = field(default_factory=ResetConfig)
 
     def __post_init__(self) -> None:
@@ -174,8 +196,10 @@ class TaskConfig:
             raise TaskError("episode_steps, physics_steps_per_control and physics_dt_s must be positive")
         if len(self.goal_lead) != 7:
             raise TaskError("goal_lead needs 7 values (active joints)")
-        if not (math.isfinite(self.energy_weight_per_kj) and self.energy_weight_per_kj >= 0):
-            raise TaskError(f"energy_weight_per_kj must be finite and >= 0, got {self.energy_weight_per_kj}")
+        for name in ("energy_weight_per_kj", "relief_weight"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0):
+                raise TaskError(f"{name} must be finite and >= 0, got {v}")
 
     @property
     def control_dt_s(self) -> float:
@@ -227,6 +251,7 @@ class LogLoadingTask:
         # all 9 crane joints' limits, for reset sampling (built once: a host→GPU copy per reset would synchronize)
         self._joint_lower = torch.tensor([j.lower for j in spec.joints], **f32)
         self._joint_upper = torch.tensor([j.upper for j in spec.joints], **f32)
+        self._at_relief_pa = spec.hydraulic_supply.relief_pressure_pa - RELIEF_BAND_PA
         self.set_stage(config.stage)
 
     # ------------------------------------------------------------------ curriculum
@@ -261,15 +286,22 @@ class LogLoadingTask:
         ], dim=1)
 
     # ------------------------------------------------------------------ reward
-    def reward_terms(self, s: SimState, energy_j: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
-        return self._terms(s, energy_j)[0]
+    def reward_terms(self, s: SimState, energy_j: torch.Tensor | None = None,
+                     pressures_pa: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
+        return self._terms(s, energy_j, pressures_pa)[0]
 
     @property
     def needs_energy(self) -> bool:
         """Whether the reward variant has a term computed from the pump energy (``update``'s ``energy_j``)."""
         return needs_energy(self.cfg.reward_variant)
 
-    def _terms(self, s: SimState, energy_j: torch.Tensor | None = None):
+    @property
+    def needs_pressures(self) -> bool:
+        """Whether the reward variant has a term computed from the chamber pressures (``update``'s
+        ``pressures_pa``)."""
+        return needs_pressures(self.cfg.reward_variant)
+
+    def _terms(self, s: SimState, energy_j: torch.Tensor | None = None, pressures_pa: torch.Tensor | None = None):
         b = self.cfg.weight_b
         # the three log distances in one batched pass: grapple point, unloading point, target
         pts = torch.stack([s.p_gb, self.p_unl, self.p_tgt], dim=1)
@@ -290,12 +322,20 @@ class LogLoadingTask:
                 raise TaskError(f"reward variant {self.cfg.reward_variant!r} needs the pump energy of each control "
                                 "period; this simulator reports none (use hydraulic actuators)")
             terms["re"] = -self.cfg.energy_weight_per_kj * 1e-3 * energy_j.to(x_lgb)
+        if "rr" in self._extra:
+            if pressures_pa is None:
+                raise TaskError(f"reward variant {self.cfg.reward_variant!r} needs the chamber pressures after each "
+                                "control period; this simulator reports none (use hydraulic actuators)")
+            at_relief = (pressures_pa.reshape(len(pressures_pa), -1) >= self._at_relief_pa).sum(dim=1)
+            terms["rr"] = -self.cfg.relief_weight * at_relief.to(x_lgb)
         return terms, x_lgb, x_ltgt
 
-    def update(self, s: SimState, energy_j: torch.Tensor | None = None) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+    def update(self, s: SimState, energy_j: torch.Tensor | None = None,
+               pressures_pa: torch.Tensor | None = None) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
         """Advance the episode trackers with a new state and return (reward (N,), terms). ``energy_j``: (N,) pump
-        energy of the control period that led to ``s`` (J), needed by an energy-aware reward variant."""
-        terms, x_lgb, x_ltgt = self._terms(s, energy_j)
+        energy of the control period that led to ``s`` (J), needed by an energy-aware reward variant;
+        ``pressures_pa``: (N, 2, 6) chamber pressures after it (Pa), needed by a relief-aware one."""
+        terms, x_lgb, x_ltgt = self._terms(s, energy_j, pressures_pa)
         reward = self._use["r1"] * terms["r1"] + self._use["r2"] * terms["r2"] - self.cfg.step_penalty
         if self._use["r3"]:
             reward = reward + terms["r3"]

@@ -81,12 +81,16 @@ class TrainConfig:
     reward_variant: str = cli.option("paper", choices=tuple(REWARD_VARIANTS))
     """terms added to the configuration: paper (as published), release (r4: pays for a log released at rest in the
     bunk), grip-release (r4 and rg: both jaws on the log), grip-release-energy (r4, rg and re: minus the pump
-    energy, --energy-weight per kJ; hydraulic actuators)"""
+    energy, --energy-weight per kJ; hydraulic actuators), grip-release-energy-relief (also rr: minus --relief-weight
+    per chamber at relief after a control period; hydraulic actuators)"""
     w: float = cli.option(10.0, type=cli.positive_float)
     """weighting factor b (= w)"""
     energy_weight: float = cli.option(10.0, type=cli.nonnegative_float)
     """with an energy-aware --reward-variant (grip-release-energy; needs --actuators hydraulic): reward subtracted
     per kJ of pump energy in a control period"""
+    relief_weight: float = cli.option(100.0, type=cli.nonnegative_float)
+    """with a relief-aware --reward-variant (grip-release-energy-relief; needs --actuators hydraulic): reward
+    subtracted per chamber (of 12) at the relief setting after a control period"""
     num_envs: int = cli.option(4096, type=cli.positive_int)
     """simulated worlds per process"""
     seed: int = cli.option(0, type=cli.nonnegative_int)

@@ -29,7 +29,7 @@ from tqdm import tqdm
 
 from fidelity.env import LogLoadingEnv
 from fidelity.machine import Machine, MachineError, load_machine
-from fidelity.task import REWARD_STAGES, TaskConfig, TaskError, needs_energy
+from fidelity.task import REWARD_STAGES, TaskConfig, TaskError, needs_hydraulics
 from infra import cli
 from infra.cli import CliError
 from infra.files import atomic_output, atomic_write_json, atomic_write_text
@@ -170,9 +170,9 @@ def check_config(cfg: TrainConfig, control: TrainControl) -> None:
         raise CliError("--start-state-episodes must be >= 0 and --start-state-fraction in (0, 1]")
     if cfg.start_state_episodes and (cfg.dr or cfg.actuator_dr):
         raise CliError("--start-state-episodes needs the nominal scene: drop --dr/--actuator-dr")
-    if needs_energy(cfg.reward_variant) and cfg.actuators != "hydraulic":
-        raise CliError(f"--reward-variant {cfg.reward_variant} pays for the pump energy, which only the hydraulic "
-                       "actuators have: add --actuators hydraulic")
+    if needs_hydraulics(cfg.reward_variant) and cfg.actuators != "hydraulic":
+        raise CliError(f"--reward-variant {cfg.reward_variant} is computed from the pump energy or the chamber "
+                       "pressures, which only the hydraulic actuators have: add --actuators hydraulic")
     if cfg.actuator_dr and cfg.actuators != "servo":
         raise CliError("--actuator-dr stands in for hydraulics in the servo env; drop it with --actuators hydraulic")
     for name in ("init_critic", "init_std", "adapt_actor_normalizer"):
@@ -407,7 +407,8 @@ class TrainingRun:
         machine = train_machine(cfg)
         task_cfg = machine.task_config(TaskConfig(reward=cfg.reward, reward_variant=cfg.reward_variant,
                                                   stage=self.progress["stage"], weight_b=cfg.w,
-                                                  energy_weight_per_kj=cfg.energy_weight))
+                                                  energy_weight_per_kj=cfg.energy_weight,
+                                                  relief_weight=cfg.relief_weight))
         device = rank_device(cfg.device)
         seed_everything(cfg.seed + self.rank)  # weights, action noise, minibatches, episode-phase spread
         env = make_training_env(cfg.num_envs, device, task_cfg, cfg.seed + self.rank,

@@ -252,6 +252,8 @@ def task_config(meta: dict, episode_steps: int | None, machine: Machine | None =
               weight_b=float(meta.get("w", 10.0)))
     if "energy_weight" in meta:  # an energy-aware variant's weight, as trained
         kw["energy_weight_per_kj"] = float(meta["energy_weight"])
+    if "relief_weight" in meta:  # a relief-aware variant's weight, as trained
+        kw["relief_weight"] = float(meta["relief_weight"])
     if episode_steps:
         kw["episode_steps"] = episode_steps
     return (machine or load_machine()).task_config(TaskConfig(**kw))

@@ -26,10 +26,10 @@ tar -C "$tmp" -cf - warp $(cd "$tmp" && ls -d warp_lang-*.dist-info) | xz -T0 -7
 mv .device/w1/warp.part.ab .device/w2/
 [ ! -e .device/w1/warp.part.ac ] || { echo "prepare.sh: warp archive needs more than two parts"; exit 1; }
 # the simulation stack and the requirements the image lacks (its package list: the device notes); mujoco-studio (the
-# interactive viewer, 8.7 MB) stays behind: nothing on a machine without a display imports it, and its room carries
-# the warp kernel cache (.device/cache) in upload 2
+# interactive viewer, 8.7 MB) and PyOpenGL (3 MB) stay behind: nothing on a machine without a display imports them
+# (training runs with MUJOCO_GL=disable), and their room carries the warp kernel cache and a start checkpoint
 dl .device/wheels "$(pin mujoco)" "mujoco-core==$(pin mujoco | cut -d= -f3)" \
-  "$(pin mujoco-warp)" "$(pin rsl-rl-lib)" "$(pin tensordict)" glfw pyopengl GitPython gitdb smmap "pyvers<0.3,>=0.2"
+  "$(pin mujoco-warp)" "$(pin rsl-rl-lib)" "$(pin tensordict)" glfw GitPython gitdb smmap "pyvers<0.3,>=0.2"
 if [ -n "${EXUDYN:-}" ]; then dl .device/wheels "$(pin exudyn)" "$(pin fmpy)"; fi
 tree=$(git ls-files -z | xargs -0 du -cb | tail -1 | cut -f1)
 for up in "w1" "w2 wheels"; do

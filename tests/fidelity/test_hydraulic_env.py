@@ -21,7 +21,7 @@ from fidelity.lowfi.hydraulics.crane import FUNCTIONS, HydraulicDriveConfig, cra
 from fidelity.lowfi.mjwarp import MjWarpSim
 from fidelity.spec import ACTIVE_JOINT_NAMES, BOOM_ELEVATION_AT_ZERO_RAD, DEFAULT_SPEC, JIB_ANGLE_AT_ZERO_RAD
 from fidelity.spec import CRANE_SUPPLY as FORWARDER_SUPPLY
-from fidelity.task import TaskConfig, TaskError
+from fidelity.task import RELIEF_BAND_PA, TaskConfig, TaskError
 from hydraulics._core.binding import layout
 from infra.cli import CliError
 from policies import evaluate, train
@@ -233,6 +233,32 @@ def test_energy_reward_is_the_weighted_pump_energy_of_the_step_and_needs_hydraul
     with pytest.raises(CliError, match="--actuators hydraulic"):
         train.check_args(args)
     assert "energy_weight" in train.CONFIG_KEYS
+
+
+def test_relief_reward_counts_the_chambers_the_sim_reports_at_relief(tmp_path):
+    """In the hydraulic env the relief-aware variant's rr term is −weight × the chambers whose pressure the sim
+    reports within the band of the relief setting after the same control step (a boom driven up against its end stop
+    reaches relief); the servo env and the training CLI without hydraulic actuators refuse it before any work."""
+    cfg = TaskConfig(reward="r1r2+r3", reward_variant="grip-release-energy-relief", stage=1, relief_weight=5.0)
+    env = make_env(2, device="cpu", seed=3, task_config=cfg, actuators="hydraulic")
+    env.reset(seed=1)
+    action = torch.zeros(2, 6)
+    action[0, 1] = 1.0  # boom up in world 0 (into its end stop), world 1 holds
+    relief = DEFAULT_SPEC.hydraulic_supply.relief_pressure_pa
+    counts = []
+    for _ in range(40):
+        env.step(action)
+        at = (env.sim.pressures().reshape(2, -1) >= relief - RELIEF_BAND_PA).sum(dim=1)
+        assert env.last_terms["rr"].tolist() == (-5.0 * at).tolist()
+        counts.append(int(at[0]))
+    assert max(counts) >= 1 and env.last_terms["rr"][1].item() == 0.0  # the stalled boom reaches relief
+    with pytest.raises(TaskError, match="no hydraulics"):
+        make_env(1, device="cpu", task_config=cfg)
+    args = train.build_parser().parse_args(["--out", str(tmp_path / "run"), "--device", "cpu",
+                                            "--reward-variant", "grip-release-energy-relief"])
+    with pytest.raises(CliError, match="--actuators hydraulic"):
+        train.check_args(args)
+    assert "relief_weight" in train.CONFIG_KEYS
 
 
 def test_masked_reset_reinitialises_only_the_reset_worlds(env):

@@ -10,10 +10,12 @@ from fidelity.task import (
     FAILURE_REASONS,
     OBS_DIM,
     OBSERVATION_LAYOUT,
+    RELIEF_BAND_PA,
     LogLoadingTask,
     SimState,
     TaskConfig,
     TaskError,
+    needs_hydraulics,
     wilson_interval,
 )
 
@@ -149,6 +151,34 @@ def test_energy_variant_subtracts_the_weighted_pump_energy_from_the_final_stage(
         en.update(s)
     with pytest.raises(TaskError, match="energy_weight_per_kj"):
         TaskConfig(energy_weight_per_kj=-1.0)
+
+
+def test_relief_variant_subtracts_the_weighted_count_of_chambers_at_relief():
+    """grip-release-energy-relief = grip-release-energy + rr, rr = −relief_weight × the chambers (of 12) within
+    RELIEF_BAND_PA of the spec's relief setting, active with r3; it refuses an update without the pressures."""
+    assert TaskConfig(reward="r1r2+r3", reward_variant="grip-release-energy-relief", stage=1).active_terms == (
+        "r1", "r2", "r3", "rg", "r4", "re", "rr")
+    relief = DEFAULT_SPEC.hydraulic_supply.relief_pressure_pa
+    tgt = torch.tensor(DEFAULT_SPEC.target_point_m).float()
+    s = make_state(3, p_l=tgt.repeat(3, 1), p_gb=tgt.repeat(3, 1))
+    p = torch.full((3, 2, 6), 5.0e6)
+    p[1, 0, 1] = relief  # one chamber at the setting
+    p[2, :, :3] = relief - RELIEF_BAND_PA + 1.0e3  # six just inside the band ...
+    p[2, 1, 5] = relief - RELIEF_BAND_PA - 1.0e3  # ... and one just below it (float32: 2 Pa steps here)
+    energy_j = torch.zeros(3)
+    cfg = dict(reward="r1r2+r3", stage=1, energy_weight_per_kj=4.0)
+    en = LogLoadingTask(3, "cpu", TaskConfig(reward_variant="grip-release-energy", **cfg))
+    rr = LogLoadingTask(3, "cpu", TaskConfig(reward_variant="grip-release-energy-relief", relief_weight=7.0, **cfg))
+    assert rr.needs_pressures and rr.needs_energy and not en.needs_pressures
+    r_rr, terms = rr.update(s, energy_j, p)
+    assert terms["rr"].tolist() == [0.0, -7.0, -42.0]  # -0.0 == 0.0
+    assert (r_rr - en.update(s, energy_j)[0]).tolist() == pytest.approx([0.0, -7.0, -42.0], rel=1e-5)
+    with pytest.raises(TaskError, match="chamber pressures"):
+        rr.update(s, energy_j)
+    with pytest.raises(TaskError, match="relief_weight"):
+        TaskConfig(relief_weight=float("nan"))
+    assert needs_hydraulics("grip-release-energy-relief") and needs_hydraulics("grip-release-energy")
+    assert not needs_hydraulics("grip-release")
 
 
 def test_a_l_keeps_its_running_maximum():
