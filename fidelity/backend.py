@@ -67,6 +67,12 @@ class ModelIndex:
         )
 
 
+#: The hydraulic parameters a world's :attr:`WorldParams.hydraulic_scale` multiplies, in its column order: the pump's
+#: flow limit, the load-sensing margin, the oil's bulk modulus, the valves' spool bandwidth (natural frequency) and
+#: the cylinders' and motors' friction (Coulomb, static and viscous together).
+HYDRAULIC_SCALES = ("pump_flow", "margin_pressure", "oil_bulk_modulus", "valve_bandwidth", "hydraulic_friction")
+
+
 @dataclass
 class WorldParams:
     """Per-world physical parameters (randomization / scenarios), each a tensor of shape (N,) or (N, 3).
@@ -76,7 +82,9 @@ class WorldParams:
     (a tilted machine = tilted gravity); rough_heights_m: (N, n_cubes) top heights of terrain cubes (or None);
     actuator_rate_scale (N, 7, share of the spec's action speed a joint's set-point may move at) and
     actuator_lag_s (N, 7, first-order lag of the set-point, s) per active joint: the low-fidelity stand-in for
-    slow, flow-limited hydraulic functions (applied by the environment, not the simulator).
+    slow, flow-limited hydraulic functions (applied by the environment, not the simulator); hydraulic_scale
+    (N, :data:`HYDRAULIC_SCALES`): factors on the hydraulic model's nominal parameters (applied by a simulator with
+    per-world hydraulic parameters; 1 = the spec's machine).
     """
 
     log_radius_m: torch.Tensor
@@ -89,6 +97,7 @@ class WorldParams:
     rough_top_m: torch.Tensor | None = None  # (N, n_cubes)
     actuator_rate_scale: torch.Tensor | None = None  # (N, 7); None = 1 (the ideal servo)
     actuator_lag_s: torch.Tensor | None = None  # (N, 7); None = 0
+    hydraulic_scale: torch.Tensor | None = None  # (N, 5); None = 1
 
     def where(self, mask: torch.Tensor, other: WorldParams) -> WorldParams:
         """Per world: this object's parameters where ``mask`` (N,) is set, ``other``'s elsewhere. A field that is
@@ -110,6 +119,7 @@ class WorldParams:
             log_density_kg_m3=full(spec.log.density_kg_m3), friction_scale=full(1.0), ground_z_m=full(0.0),
             gravity_m_s2=torch.tensor([0.0, 0.0, -9.81], device=device).repeat(n, 1),
             actuator_rate_scale=torch.ones((n, 7), device=device), actuator_lag_s=torch.zeros((n, 7), device=device),
+            hydraulic_scale=torch.ones((n, len(HYDRAULIC_SCALES)), device=device),
         )
 
 

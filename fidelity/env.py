@@ -15,7 +15,7 @@ import torch
 from rsl_rl.env import VecEnv
 from tensordict import TensorDict
 
-from fidelity.backend import SimBackend, WorldParams
+from fidelity.backend import HYDRAULIC_SCALES, SimBackend, WorldParams
 from fidelity.episodes import reports_hydraulics
 from fidelity.spec import DEFAULT_SPEC, ForwarderSpec
 from fidelity.task import FAILURE_REASONS, OBS_DIM, LogLoadingTask, TaskConfig, TaskError
@@ -31,6 +31,10 @@ class Randomization:
     ``rough_height_m`` the top height range of terrain cubes (needs a model built with ``rough_cubes`` > 0);
     ``incline_deg`` the machine roll/pitch range (applied as tilted gravity); ``nominal_fraction`` the share of
     worlds reset to the nominal scene instead (flat ground, spec log), so a randomized policy keeps seeing it.
+    ``pump_flow_scale`` … ``hydraulic_friction_scale``: ranges of the factors on the hydraulic model's pump flow
+    limit, load-sensing margin, oil bulk modulus, valve spool bandwidth and actuator friction
+    (:data:`~fidelity.backend.HYDRAULIC_SCALES`), one draw per world and parameter; they need a simulator with
+    per-world hydraulic parameters (the mujoco-warp hydraulic actuators).
     """
 
     log_radius_scale: tuple[float, float] = (1.0, 1.0)
@@ -42,6 +46,11 @@ class Randomization:
     incline_deg: tuple[float, float] = (0.0, 0.0)
     actuator_rate_scale: tuple[float, float] = (1.0, 1.0)
     actuator_lag_s: tuple[float, float] = (0.0, 0.0)
+    pump_flow_scale: tuple[float, float] = (1.0, 1.0)
+    margin_pressure_scale: tuple[float, float] = (1.0, 1.0)
+    oil_bulk_modulus_scale: tuple[float, float] = (1.0, 1.0)
+    valve_bandwidth_scale: tuple[float, float] = (1.0, 1.0)
+    hydraulic_friction_scale: tuple[float, float] = (1.0, 1.0)
     nominal_fraction: float = 0.0
 
     def __post_init__(self) -> None:
@@ -53,6 +62,18 @@ class Randomization:
             raise TaskError(f"actuator_lag_s {self.actuator_lag_s} must satisfy 0 <= low <= high <= 2 s")
         if not 0.0 <= self.nominal_fraction <= 1.0:
             raise TaskError(f"nominal_fraction {self.nominal_fraction} must lie in [0, 1]")
+        for name in self.HYDRAULIC_FIELDS:
+            lo, hi = getattr(self, name)
+            if not (math.isfinite(lo) and math.isfinite(hi) and 0.0 < lo <= hi):
+                raise TaskError(f"{name} {getattr(self, name)} must satisfy 0 < low <= high (finite)")
+
+    #: the fields of the hydraulic factors, in :data:`~fidelity.backend.HYDRAULIC_SCALES` order
+    HYDRAULIC_FIELDS = tuple(f"{name}_scale" for name in HYDRAULIC_SCALES)
+
+    @property
+    def randomizes_hydraulics(self) -> bool:
+        """Whether any hydraulic factor range differs from (1, 1)."""
+        return any(getattr(self, name) != (1.0, 1.0) for name in self.HYDRAULIC_FIELDS)
 
     @property
     def is_nominal(self) -> bool:
@@ -80,6 +101,8 @@ class Randomization:
         fn = (0, 1, 2, 3, 4, 5, 5)
         p.actuator_rate_scale = uni(self.actuator_rate_scale, (n, 6))[:, fn]
         p.actuator_lag_s = uni(self.actuator_lag_s, (n, 6))[:, fn]
+        if self.randomizes_hydraulics:  # drawn only then: the other ranges' draws stay those of a seed as before
+            p.hydraulic_scale = torch.stack([uni(getattr(self, name)) for name in self.HYDRAULIC_FIELDS], dim=1)
         if rough_cubes:
             # cubes scattered over both log areas: heights above the ground, the log lies on top of them
             side = torch.where(torch.rand((n, rough_cubes), generator=gen, device=device) < 0.5, -1.0, 1.0)
@@ -109,6 +132,10 @@ class LogLoadingEnv(VecEnv):
         self.max_episode_length = task_config.episode_steps
         self.cfg = task_config
         self.randomization = randomization
+        hyd = getattr(sim, "hydraulics", None)
+        if randomization.randomizes_hydraulics and not getattr(getattr(hyd, "circuit", None), "per_world", False):
+            raise TaskError("hydraulic parameter randomization needs a simulator with per-world hydraulic parameters "
+                            "(mujoco-warp with actuators='hydraulic'; make_env builds it so)")
         self.task = LogLoadingTask(self.num_envs, self.device, task_config, spec)
         self.generator = torch.Generator(device=self.device)
         self.generator.manual_seed(seed)

@@ -140,6 +140,9 @@ class TrainConfig:
     """domain randomization (log size/mass, friction, ground)"""
     actuator_dr: bool = cli.option(False)
     """slow-actuator randomization (set-point rate limit and lag per crane function, for hydraulics)"""
+    hydraulic_dr: bool = cli.option(False)
+    """hydraulic parameter randomization (pump flow, load-sensing margin, oil bulk modulus, valve bandwidth,
+    friction; policies.envs.HYDRAULIC_DR; needs --actuators hydraulic)"""
     actuators: str = cli.option("servo", choices=("servo", "hydraulic"))
     """joint position servos, or the crane's hydraulic functions (valves, cylinders, motors, the load-sensing pump)
     driving the joints"""

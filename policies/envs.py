@@ -18,13 +18,17 @@ from fidelity.start_states import StartStates, record_start_states
 
 def make_training_env(num_envs: int, device: str, task_cfg, seed: int, domain_randomization: bool = False,
                       actuator_randomization: bool = False, dr_max_incline_deg: float | None = None,
-                      actuators: str = "servo", spec: ForwarderSpec = DEFAULT_SPEC):
+                      actuators: str = "servo", spec: ForwarderSpec = DEFAULT_SPEC,
+                      hydraulic_randomization: bool = False):
     """The low-fidelity mujoco-warp environment; ``domain_randomization`` enables the DR ranges (scene),
     ``actuator_randomization`` the slow-actuator ranges (:data:`ACTUATOR_DR`); both may be combined.
     ``dr_max_incline_deg`` narrows the DR's machine inclination range to [0, this] (0: level machine).
     ``actuators``: ``servo`` (the joint position servos) or ``hydraulic`` (the crane's hydraulic functions,
     :mod:`fidelity.lowfi.hydraulics`; the slow-actuator ranges stand in for them and are refused with them).
-    ``spec``: the machine (:attr:`fidelity.machine.Machine.spec`)."""
+    ``spec``: the machine (:attr:`fidelity.machine.Machine.spec`). ``hydraulic_randomization``: the hydraulic
+    parameter ranges (:data:`HYDRAULIC_DR`; hydraulic actuators only)."""
+    if hydraulic_randomization and actuators != "hydraulic":
+        raise ValueError("hydraulic parameter randomization needs the hydraulic actuators")
     if actuator_randomization and actuators != "servo":
         raise ValueError("slow-actuator randomization stands in for hydraulics in the servo env; the hydraulic "
                          "actuators do not take it")
@@ -36,6 +40,9 @@ def make_training_env(num_envs: int, device: str, task_cfg, seed: int, domain_ra
     if actuator_randomization:
         rand = replace(rand, nominal_fraction=max(rand.nominal_fraction, ACTUATOR_DR["nominal_fraction"]),
                        **{k: v for k, v in ACTUATOR_DR.items() if k != "nominal_fraction"})
+    if hydraulic_randomization:
+        rand = replace(rand, nominal_fraction=max(rand.nominal_fraction, HYDRAULIC_DR["nominal_fraction"]),
+                       **{k: v for k, v in HYDRAULIC_DR.items() if k != "nominal_fraction"})
     # DR trains on rough ground too: the model then carries terrain cubes (same count as the rough-terrain test)
     options = SimOptions(rough_cubes=ROUGH_TERRAIN_CUBES) if domain_randomization else None
     return make_env(num_envs, device=device, task_config=task_cfg, seed=seed, randomization=rand, options=options,
@@ -47,6 +54,14 @@ def make_training_env(num_envs: int, device: str, task_cfg, seed: int, domain_ra
 #: pump (speed matters more than lag; measurements in docs/results.md and CHANGELOG.md). 30 % of the worlds keep
 #: the ideal servo.
 ACTUATOR_DR = {"actuator_rate_scale": (0.35, 1.0), "actuator_lag_s": (0.0, 0.2), "nominal_fraction": 0.3}
+
+#: Hydraulic parameter randomization (factors on the spec machine's values, one draw per world and reset): a pump
+#: that delivers 70–110 % of its rated flow (engine speed), a load-sensing margin of 75–125 %, an effective oil
+#: bulk modulus of 50–120 % (entrained air, temperature), valve spools at 50–150 % of their bandwidth and 0.5–2 ×
+#: the actuators' friction (seals, temperature). 30 % of the worlds keep the nominal machine.
+HYDRAULIC_DR = {"pump_flow_scale": (0.7, 1.1), "margin_pressure_scale": (0.75, 1.25),
+                "oil_bulk_modulus_scale": (0.5, 1.2), "valve_bandwidth_scale": (0.5, 1.5),
+                "hydraulic_friction_scale": (0.5, 2.0), "nominal_fraction": 0.3}
 
 
 def _dr():

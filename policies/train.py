@@ -63,7 +63,8 @@ from policies.logging import CsvTensorboardWriter, column_mean, metric_rows, tru
 #: :class:`~policies.config.TrainConfig` and the number of processes.
 CONFIG_KEYS = (*(f.name for f in fields(TrainConfig) if f.name != "machine"), "forwarder", "world_size")
 #: Checkpoint-metadata names of the settings named otherwise there.
-META_NAMES = {"dr": "domain_randomization", "actuator_dr": "actuator_randomization"}
+META_NAMES = {"dr": "domain_randomization", "actuator_dr": "actuator_randomization",
+              "hydraulic_dr": "hydraulic_randomization"}
 #: The checkpoint-metadata key of every :data:`CONFIG_KEYS` setting (a run whose progress.json holds no ``config``
 #: yet is compared by the ones its metadata holds).
 _META_CONFIG = {k: META_NAMES.get(k, k) for k in CONFIG_KEYS}
@@ -173,6 +174,8 @@ def check_config(cfg: TrainConfig, control: TrainControl) -> None:
     if needs_hydraulics(cfg.reward_variant) and cfg.actuators != "hydraulic":
         raise CliError(f"--reward-variant {cfg.reward_variant} is computed from the pump energy or the chamber "
                        "pressures, which only the hydraulic actuators have: add --actuators hydraulic")
+    if cfg.hydraulic_dr and cfg.actuators != "hydraulic":
+        raise CliError("--hydraulic-dr randomizes the hydraulic model's parameters: add --actuators hydraulic")
     if cfg.actuator_dr and cfg.actuators != "servo":
         raise CliError("--actuator-dr stands in for hydraulics in the servo env; drop it with --actuators hydraulic")
     for name in ("init_critic", "init_std", "adapt_actor_normalizer"):
@@ -413,6 +416,7 @@ class TrainingRun:
         seed_everything(cfg.seed + self.rank)  # weights, action noise, minibatches, episode-phase spread
         env = make_training_env(cfg.num_envs, device, task_cfg, cfg.seed + self.rank,
                                 domain_randomization=cfg.dr, actuator_randomization=cfg.actuator_dr,
+                                hydraulic_randomization=cfg.hydraulic_dr,
                                 actuators=cfg.actuators, spec=machine.spec)
         start_states = None
         if cfg.start_state_episodes:  # before the runner: it reads the first observations

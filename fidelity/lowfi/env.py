@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 from fidelity.env import LogLoadingEnv, Randomization
 from fidelity.lowfi import mjcf
 from fidelity.lowfi.hydraulics.crane import HydraulicDriveConfig
@@ -27,6 +29,10 @@ def make_env(num_envs: int, device: str = "cpu", backend: str = "mjwarp", task_c
         raise TaskError("hydraulic drive settings need actuators='hydraulic'")
     if actuators != "servo" and backend != "mjwarp":
         raise TaskError(f"{actuators} actuators run on the mjwarp backend only, not {backend!r}")
+    if randomization.randomizes_hydraulics:
+        if actuators != "hydraulic":
+            raise TaskError("hydraulic parameter randomization needs actuators='hydraulic'")
+        hydraulic = replace(hydraulic or HydraulicDriveConfig(), per_world_params=True)
     configure_torch_threads(device)
     options = options or mjcf.SimOptions()
     timing = dict(physics_dt_s=task_config.physics_dt_s, substeps=task_config.physics_steps_per_control)

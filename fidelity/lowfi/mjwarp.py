@@ -20,8 +20,9 @@ from contextlib import contextmanager
 import numpy as np
 import torch
 
-from fidelity.backend import ModelIndex, SimError, WorldParams, capsule_mass_inertia
+from fidelity.backend import HYDRAULIC_SCALES, ModelIndex, SimError, WorldParams, capsule_mass_inertia
 from fidelity.lowfi import mjcf
+from fidelity.lowfi.hydraulics.core import SUPPLY_COLUMNS
 from fidelity.lowfi.hydraulics.crane import CraneHydraulics, HydraulicDriveConfig
 from fidelity.servo import clamping_goals
 from fidelity.spec import DEFAULT_SPEC, ForwarderSpec
@@ -184,6 +185,12 @@ class MjWarpSim:
             self._pressure_columns = [lay.index("pressure_a_pa"), lay.index("pressure_b_pa")]
             self._energy, self._failed = t(h.energy), t(h.failed)
             self._hyd_mask_t = t(self._hyd_mask)
+            if h.circuit.per_world:  # zero-copy views of the per-world rows and their nominal values
+                c = h.circuit
+                self._hyd_params = t(c.params).view(n, c.n, -1)
+                self._hyd_supply = t(c.supply_rows)
+                self._hyd_params_nominal = self._hyd_params[0].clone()
+                self._hyd_supply_nominal = self._hyd_supply[0].clone()
         else:
             self._goal = self._ctrl  # the servos' set-points
         self._gravity = t(m.opt.gravity)
@@ -400,5 +407,26 @@ class MjWarpSim:
         static = [ix.ground_geom, *ix.rough_geoms]
         self._geom_xpos[:, static] = f["geom_pos"][:, static]
         self._gravity.copy_(params.gravity_m_s2)
+        if self.hydraulics is not None and self.hydraulics.circuit.per_world and params.hydraulic_scale is not None:
+            self._apply_hydraulic_scale(params.hydraulic_scale)
         with self._wp.ScopedDevice(self.wp_device):
             self._mjw.set_const(self.m, self.d)
+
+    def _apply_hydraulic_scale(self, scale: torch.Tensor) -> None:
+        """Each world's hydraulic rows = the nominal rows × its factors (N, :data:`HYDRAULIC_SCALES`): the pump's
+        flow limit and margin in the supply row, the oil bulk modulus, the spool natural frequency and the friction
+        (Coulomb, static, viscous) of all six functions. In place on the device, no host synchronisation."""
+        s = scale.to(self._hyd_params)
+        f = dict(zip(HYDRAULIC_SCALES, s.unbind(1)))
+        sup, nom_s = self._hyd_supply, self._hyd_supply_nominal
+        for col, name in ((SUPPLY_COLUMNS.index("max_flow_m3_s"), "pump_flow"),
+                          (SUPPLY_COLUMNS.index("margin_pressure_pa"), "margin_pressure")):
+            sup[:, col] = nom_s[col] * f[name]
+        par, nom_p = self._hyd_params, self._hyd_params_nominal
+        fn = layout().function
+        for cols, name in (((fn.index("oil_bulk_modulus_pa"),), "oil_bulk_modulus"),
+                           ((fn.index("spool_omega_rad_s"),), "valve_bandwidth"),
+                           ((fn.index("friction_coulomb"), fn.index("friction_static"), fn.index("friction_viscous")),
+                            "hydraulic_friction")):
+            for col in cols:
+                par[:, :, col] = nom_p[None, :, col] * f[name][:, None]

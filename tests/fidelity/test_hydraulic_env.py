@@ -12,11 +12,14 @@ import pytest
 import torch
 import warp as wp
 
+from fidelity.backend import HYDRAULIC_SCALES, WorldParams
+from fidelity.env import LogLoadingEnv, Randomization
 from fidelity.exudyn.actuation import ActuationConfig, HydraulicActuation
 from fidelity.exudyn.env import ExudynVecEnv, make_sim_config
 from fidelity.exudyn.model import joint_frames
 from fidelity.lowfi import mjcf
 from fidelity.lowfi.env import make_env
+from fidelity.lowfi.hydraulics.core import SUPPLY_COLUMNS
 from fidelity.lowfi.hydraulics.crane import FUNCTIONS, HydraulicDriveConfig, crane_circuit
 from fidelity.lowfi.mjwarp import MjWarpSim
 from fidelity.spec import ACTIVE_JOINT_NAMES, BOOM_ELEVATION_AT_ZERO_RAD, DEFAULT_SPEC, JIB_ANGLE_AT_ZERO_RAD
@@ -25,7 +28,7 @@ from fidelity.task import RELIEF_BAND_PA, TaskConfig, TaskError
 from hydraulics._core.binding import layout
 from infra.cli import CliError
 from policies import evaluate, train
-from policies.envs import make_training_env
+from policies.envs import HYDRAULIC_DR, make_training_env
 
 N = 8
 LOG_FAR = (3.0, -4.0, 0.15, 1.0, 0.0, 0.0, 0.0)  # the log lies away from the crane (no contact)
@@ -259,6 +262,73 @@ def test_relief_reward_counts_the_chambers_the_sim_reports_at_relief(tmp_path):
     with pytest.raises(CliError, match="--actuators hydraulic"):
         train.check_args(args)
     assert "relief_weight" in train.CONFIG_KEYS
+
+
+def test_hydraulic_parameter_randomization_scales_each_worlds_rows():
+    """Per-world hydraulic factors: a world's supply and parameter rows are the nominal ones times its factors; a
+    world at factor 1 steps exactly as the shared-parameter sim; a pump at 30 % of its flow slows the crane
+    moving all functions at once, and the env refuses the ranges without hydraulic actuators."""
+    n = 3
+    q0 = _pose(n)
+    shared = MjWarpSim(n, "cpu", actuators="hydraulic")
+    sim = MjWarpSim(n, "cpu", actuators="hydraulic", hydraulic=HydraulicDriveConfig(per_world_params=True))
+    params = WorldParams.nominal(DEFAULT_SPEC, n, "cpu")
+    scale = torch.ones(n, len(HYDRAULIC_SCALES))
+    scale[1, HYDRAULIC_SCALES.index("pump_flow")] = 0.3
+    scale[2] = torch.tensor([0.8, 1.3, 0.6, 0.5, 2.0])
+    shared.apply_params(params)  # the same scene (the log written by apply_params), the shared hydraulic rows
+    params.hydraulic_scale = scale
+    sim.apply_params(params)
+    c, lay = sim.hydraulics.circuit, layout().function
+    rows, sup = c.params.numpy().reshape(n, c.n, -1), c.supply_rows.numpy()
+    nominal_sup = np.array([getattr(c.supply, k) for k in SUPPLY_COLUMNS])
+    assert np.array_equal(rows[0], c.nominal_params) and np.array_equal(rows[1], c.nominal_params)
+    assert sup[1, SUPPLY_COLUMNS.index("max_flow_m3_s")] == pytest.approx(0.3 * nominal_sup[3], rel=1e-6)
+    assert sup[2] == pytest.approx(nominal_sup * np.array([1.0, 1.0, 1.3, 0.8]), rel=1e-6)
+    for col, f in (("oil_bulk_modulus_pa", 0.6), ("spool_omega_rad_s", 0.5), ("friction_coulomb", 2.0),
+                   ("friction_static", 2.0), ("friction_viscous", 2.0)):
+        j = lay.index(col)
+        assert rows[2, :, j] == pytest.approx(f * c.nominal_params[:, j], rel=1e-6)
+    for s_ in (sim, shared):
+        s_.reset(torch.ones(s_.num_worlds, dtype=torch.bool), q0[:s_.num_worlds],
+                 torch.tensor([LOG_FAR] * s_.num_worlds))
+    goal = sim.state().q.clone()
+    goal[:, :4] += torch.tensor([0.4, 0.2, -0.2, 0.3])  # slew, boom, jib and telescope together: flow-saturated
+    for _ in range(3):  # before the nominal crane reaches the goals
+        sim.set_goals(goal)
+        shared.set_goals(goal)
+        sim.step()
+        shared.step()
+    q = sim.state().q
+    assert torch.equal(q[0], shared.state().q[0])
+    travel = (q[:, :4] - q0[:, [0, 1, 2, 3]]).abs().sum(dim=1)
+    assert travel[1] < 0.6 * travel[0], travel  # the small pump (flow-sharing scale about 0.34)
+    with pytest.raises(TaskError, match="actuators='hydraulic'"):
+        make_env(1, device="cpu", randomization=Randomization(pump_flow_scale=(0.5, 1.0)))
+    with pytest.raises(TaskError, match="per-world hydraulic"):
+        LogLoadingEnv(MjWarpSim(1, "cpu", actuators="hydraulic"), randomization=Randomization(
+            margin_pressure_scale=(0.8, 1.2)))
+    with pytest.raises(TaskError, match="0 < low <= high"):
+        Randomization(oil_bulk_modulus_scale=(0.0, 1.0))
+    env = make_env(2, device="cpu", seed=1, actuators="hydraulic",
+                   randomization=Randomization(valve_bandwidth_scale=(0.5, 0.7)))
+    omega = env.sim.hydraulics.circuit.params.numpy().reshape(2, 6, -1)[:, :, lay.index("spool_omega_rad_s")]
+    assert ((omega >= 0.5 * c.nominal_params[:, lay.index("spool_omega_rad_s")] - 1e-9)
+            & (omega <= 0.7 * c.nominal_params[:, lay.index("spool_omega_rad_s")] + 1e-9)).all()
+
+
+def test_training_takes_the_hydraulic_randomization_with_hydraulic_actuators_only(tmp_path):
+    """``--hydraulic-dr`` builds the training env with HYDRAULIC_DR's ranges and per-world rows; without
+    ``--actuators hydraulic`` the trainer refuses it before any work."""
+    env = make_training_env(2, "cpu", TaskConfig(), 0, actuators="hydraulic", hydraulic_randomization=True)
+    assert env.randomization.pump_flow_scale == HYDRAULIC_DR["pump_flow_scale"]
+    assert env.sim.hydraulics.circuit.per_world
+    with pytest.raises(ValueError, match="hydraulic actuators"):
+        make_training_env(1, "cpu", TaskConfig(), 0, hydraulic_randomization=True)
+    args = train.build_parser().parse_args(["--out", str(tmp_path / "run"), "--device", "cpu", "--hydraulic-dr"])
+    with pytest.raises(CliError, match="--actuators hydraulic"):
+        train.check_args(args)
+    assert "hydraulic_dr" in train.CONFIG_KEYS
 
 
 def test_masked_reset_reinitialises_only_the_reset_worlds(env):

@@ -176,3 +176,52 @@ def test_bad_construction_is_refused():
         WarpCircuit.from_circuit(circ, 0)
     with pytest.raises(ValueError, match="precision"):
         WarpCircuit.from_circuit(circ, 2, precision="float16")
+
+
+def test_per_world_rows_step_each_world_as_its_own_circuit():
+    """With ``per_world`` every world reads its own parameter block and supply row: three worlds with different
+    oil stiffness, valve bandwidth, friction, margin and pump flow step exactly (bit for bit) as three one-world
+    circuits built from those rows, and a world keeps the nominal rows until it is given others."""
+    lay = layout()
+    circ = crane_model_circuit(DEFAULT_SPEC)
+    base = WarpCircuit.from_circuit(circ, 3, "cpu", per_world=True)
+    rows = np.repeat(base.nominal_params[None], 3, axis=0)
+    col = {n: lay.function.index(n) for n in ("oil_bulk_modulus_pa", "spool_omega_rad_s", "friction_coulomb",
+                                              "friction_static", "friction_viscous")}
+    rows[1, :, col["oil_bulk_modulus_pa"]] *= 0.6
+    rows[1, :, col["spool_omega_rad_s"]] *= 0.5
+    for c in ("friction_coulomb", "friction_static", "friction_viscous"):
+        rows[2, :, col[c]] *= 1.5
+    sup = base.supply_rows.numpy().copy()
+    sup[2, 2] *= 1.3  # margin
+    sup[2, 3] *= 0.5  # flow limit
+    assert np.array_equal(base.params.numpy().reshape(3, base.n, -1)[1], base.nominal_params)
+    base.set_world_rows([1, 2], params=rows[1:], supply=sup[1:])
+    singles = []
+    for w in range(3):
+        s = sup[w]
+        one = WarpCircuit(rows[w], type(base.supply)(*s), 1, "cpu")
+        singles.append(one)
+    states = np.stack([np.stack(circ.core.states)] * 3)
+    base.state.assign(states)
+    for one, st in zip(singles, states):
+        one.state.assign(st[None])
+    u, pos, vel = _script(200, DT_S, seed=3)
+    for k in range(200):
+        for arr, val in ((base.u, u[k]), (base.position, pos[k]), (base.velocity, vel[k])):
+            arr.assign(np.repeat(val[None], 3, axis=0))
+        base.step(DT_S, velocity_probe=True)
+        for one in singles:
+            for arr, val in ((one.u, u[k]), (one.position, pos[k]), (one.velocity, vel[k])):
+                arr.assign(val[None])
+            one.step(DT_S, velocity_probe=True)
+    for w, one in enumerate(singles):
+        assert np.array_equal(base.out.numpy()[w], one.out.numpy()[0])
+        assert np.array_equal(base.totals.numpy()[w], one.totals.numpy()[0])
+        assert np.array_equal(base.probe_out.numpy()[w], one.probe_out.numpy()[0])
+    st = base.state.numpy()
+    assert not np.array_equal(st[0], st[1]) and not np.array_equal(st[0], st[2])  # the rows matter
+    with pytest.raises(ValueError, match="per_world"):
+        WarpCircuit.from_circuit(circ, 2, "cpu").set_world_rows([0], params=rows[:1])
+    with pytest.raises(ValueError, match="supply must be"):
+        base.set_world_rows([0], supply=sup[:1, :3])

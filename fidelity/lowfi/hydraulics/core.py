@@ -12,7 +12,8 @@ pressures, forces, slopes and pump totals within 1e-5 relative in float64 (and a
 Tables are the core's own: the parameter rows (``Layout.function``), state blocks (``Layout.state``), output rows
 (``Layout.output``) and circuit totals (``Layout.total``), with the column order read from the library
 (:func:`hydraulics._core.binding.layout`), never repeated here. One circuit per world: ``state`` (worlds, n, state),
-``out`` (worlds, n, output), ``totals`` (worlds, total); the parameter rows (n, function) are shared by all worlds.
+``out`` (worlds, n, output), ``totals`` (worlds, total); the parameter rows (n, function) are shared by all worlds or
+(``per_world``) one block per world, the supply one row per world.
 
 Differences in form, not in arithmetic: the C step returns a code per call, here ``status`` holds one per world
 (0 ok, -2 non-finite input, -3 non-finite result); a rejected world keeps its state (as in C) but its output rows
@@ -30,12 +31,16 @@ import warp as wp
 from hydraulics._core.binding import layout
 from hydraulics.circuit import HydraulicCircuit
 
-__all__ = ["PRECISIONS", "WarpCircuit", "kernels"]
+__all__ = ["PRECISIONS", "SUPPLY_COLUMNS", "WarpCircuit", "kernels"]
 
 #: floating-point types the kernels are built for
 PRECISIONS = {"float64": wp.float64, "float32": wp.float32}
 
 _KERNELS: dict[str, SimpleNamespace] = {}
+
+#: Columns of a supply row (:attr:`WarpCircuit.supply_rows`, one per world): tank, relief and margin pressure (Pa),
+#: the pump's flow limit (m³/s).
+SUPPLY_COLUMNS = ("tank_pressure_pa", "relief_pressure_pa", "margin_pressure_pa", "max_flow_m3_s")
 
 
 def kernels(precision: str = "float64") -> SimpleNamespace:
@@ -74,6 +79,8 @@ def _build(scalar, module: str) -> SimpleNamespace:
     ST_LO, ST_HI, ST_K, ST_D, ST_L = (F["stop_lower"], F["stop_upper"], F["stop_stiffness"], F["stop_damping"],
                                       F["stop_cushion_length"])
     MAX_SUB, NEWTON = F["max_substep_s"], F["newton_iterations"]
+    SP_TANK, SP_RELIEF, SP_MARGIN, SP_FLOW = (SUPPLY_COLUMNS.index(n) for n in (
+        "tank_pressure_pa", "relief_pressure_pa", "margin_pressure_pa", "max_flow_m3_s"))
     # state, output and total columns
     S_PA, S_PB, S_XV, S_XVD, S_T, S_PRED = (S["pressure_a_pa"], S["pressure_b_pa"], S["spool_position"],
                                             S["spool_velocity_1_s"], S["time_s"], S["predicted_position"])
@@ -307,24 +314,25 @@ def _build(scalar, module: str) -> SimpleNamespace:
     # ------------------------------------------------------------------ kernels
     @func
     def flow_demand_one(P: wp.array2d(dtype=scalar), state: wp.array3d(dtype=scalar), u: wp.array2d(dtype=scalar),
-                        dt: scalar, dpm: scalar, out: wp.array3d(dtype=scalar), w: int, k: int):
-        """Meter-in flow function k of world w would take unsaturated at its end-of-step opening (core.c
-        flow_demand)."""
-        n, h = substeps(P, k, dt)
+                        dt: scalar, dpm: scalar, out: wp.array3d(dtype=scalar), w: int, k: int, r: int):
+        """Meter-in flow function k of world w (parameter row r) would take unsaturated at its end-of-step opening
+        (core.c flow_demand)."""
+        n, h = substeps(P, r, dt)
         xv = state[w, k, S_XV]
         xvd = state[w, k, S_XVD]
         for i in range(n):
-            xv, xvd = hc_spool_step(xv, xvd, u[w, k], h, P[k, SPOOL_W], P[k, SPOOL_Z])
-        x = hc_valve_opening(xv, P[k, DEADBAND])
-        out[w, k, O_DEMAND] = hc_orifice_flow(P[k, C_IN], wp.abs(x), dpm, P[k, LAM_TR])
+            xv, xvd = hc_spool_step(xv, xvd, u[w, k], h, P[r, SPOOL_W], P[r, SPOOL_Z])
+        x = hc_valve_opening(xv, P[r, DEADBAND])
+        out[w, k, O_DEMAND] = hc_orifice_flow(P[r, C_IN], wp.abs(x), dpm, P[r, LAM_TR])
 
     @func
     def integrate_one(P: wp.array2d(dtype=scalar), state: wp.array3d(dtype=scalar), u: wp.array2d(dtype=scalar),
                       position: wp.array2d(dtype=scalar), velocity: wp.array2d(dtype=scalar), dt: scalar, pt: scalar,
                       prel: scalar, dpm: scalar, max_flow: scalar, next_state: wp.array3d(dtype=scalar),
-                      out: wp.array3d(dtype=scalar), w: int, k: int):
-        """Function k of world w over dt at the circuit's flow scale: displacement correction, sub-steps, force and
-        slopes (the body of core.c's per-function loop in hc_circuit_step, with integrate and output_force)."""
+                      out: wp.array3d(dtype=scalar), w: int, k: int, r: int):
+        """Function k of world w (parameter row r) over dt at the circuit's flow scale: displacement correction,
+        sub-steps, force and slopes (the body of core.c's per-function loop in hc_circuit_step, with integrate and
+        output_force)."""
         nf = out.shape[1]
         total = ZERO
         for j in range(nf):
@@ -332,9 +340,9 @@ def _build(scalar, module: str) -> SimpleNamespace:
         scale = ONE
         if total > max_flow:
             scale = max_flow / total
-        r = P[k, GEAR]
-        s0 = r * position[w, k]
-        v = r * velocity[w, k]
+        gear = P[r, GEAR]
+        s0 = gear * position[w, k]
+        v = gear * velocity[w, k]
         pa = state[w, k, S_PA]
         pb = state[w, k, S_PB]
         pred = state[w, k, S_PRED]
@@ -342,26 +350,26 @@ def _build(scalar, module: str) -> SimpleNamespace:
         if wp.isfinite(pred):
             ds = s0 - pred
             if ds != ZERO:
-                cba, cbb = chamber_volumes(P, k, pred + ds)
-                cva = P[k, HOSE_A] + cba
-                cvb = P[k, HOSE_B] + cbb
-                pa_c = chamber_pressure(P, k, pa, -P[k, AREA_A] * ds / cva, cba, P[k, HOSE_A])
-                pb_c = chamber_pressure(P, k, pb, P[k, AREA_B] * ds / cvb, cbb, P[k, HOSE_B])
-                pa_c = wp.min(wp.max(pa_c, P[k, CAV_FLOOR]), prel)
-                pb = wp.min(wp.max(pb_c, P[k, CAV_FLOOR]), prel)
+                cba, cbb = chamber_volumes(P, r, pred + ds)
+                cva = P[r, HOSE_A] + cba
+                cvb = P[r, HOSE_B] + cbb
+                pa_c = chamber_pressure(P, r, pa, -P[r, AREA_A] * ds / cva, cba, P[r, HOSE_A])
+                pb_c = chamber_pressure(P, r, pb, P[r, AREA_B] * ds / cvb, cbb, P[r, HOSE_B])
+                pa_c = wp.min(wp.max(pa_c, P[r, CAV_FLOOR]), prel)
+                pb = wp.min(wp.max(pb_c, P[r, CAV_FLOOR]), prel)
                 pa = pa_c
         # integrate
-        n, h = substeps(P, k, dt)
-        newton = int(P[k, NEWTON])
+        n, h = substeps(P, r, dt)
+        newton = int(P[r, NEWTON])
         dp_c = scale * scale * dpm
-        kint = P[k, K_INT]
-        ksa = P[k, K_SA]
-        ksb = P[k, K_SB]
-        aa = P[k, AREA_A]
-        ab = P[k, AREA_B]
-        pfl = P[k, CAV_FLOOR]
-        hose_a = P[k, HOSE_A]
-        hose_b = P[k, HOSE_B]
+        kint = P[r, K_INT]
+        ksa = P[r, K_SA]
+        ksb = P[r, K_SB]
+        aa = P[r, AREA_A]
+        ab = P[r, AREA_B]
+        pfl = P[r, CAV_FLOOR]
+        hose_a = P[r, HOSE_A]
+        hose_b = P[r, HOSE_B]
         xv = state[w, k, S_XV]
         xvd = state[w, k, S_XVD]
         vol_a = ZERO
@@ -375,11 +383,11 @@ def _build(scalar, module: str) -> SimpleNamespace:
         req = pt + dpm
         x = ZERO
         for i in range(n):
-            xv, xvd = hc_spool_step(xv, xvd, u[w, k], h, P[k, SPOOL_W], P[k, SPOOL_Z])
-            x = hc_valve_opening(xv, P[k, DEADBAND])
+            xv, xvd = hc_spool_step(xv, xvd, u[w, k], h, P[r, SPOOL_W], P[r, SPOOL_Z])
+            x = hc_valve_opening(xv, P[r, DEADBAND])
             s = s0 + v * scalar(i + 1) * h
-            body_a = P[k, BODY_A0] + P[k, BODY_AS] * s
-            body_b = P[k, BODY_B0] + P[k, BODY_BS] * s
+            body_a = P[r, BODY_A0] + P[r, BODY_AS] * s
+            body_b = P[r, BODY_B0] + P[r, BODY_BS] * s
             if body_a < ZERO:
                 body_a = ZERO
             if body_b < ZERO:
@@ -389,14 +397,14 @@ def _build(scalar, module: str) -> SimpleNamespace:
             pa0 = pa
             pb0 = pb
             for it in range(newton):
-                qva, dqva, qvb, dqvb, qin, dpin, pfed, qout, pout = valve(P, k, pt, prel, x, pa, pb, dp_c)
+                qva, dqva, qvb, dqvb, qin, dpin, pfed, qout, pout = valve(P, r, pt, prel, x, pa, pb, dp_c)
                 qint = kint * (pa - pb)
                 net_a = qva - aa * v - qint - ksa * (pa - pt)
                 net_b = qvb + ab * v + qint - ksb * (pb - pt)
-                ba, dba = chamber_beta(P, k, pa, body_a, hose_a)
-                bb, dbb = chamber_beta(P, k, pb, body_b, hose_b)
-                ga = chamber_strain(P, k, pa0, pa, body_a, hose_a) - h * net_a / va
-                gb = chamber_strain(P, k, pb0, pb, body_b, hose_b) - h * net_b / vb
+                ba, dba = chamber_beta(P, r, pa, body_a, hose_a)
+                bb, dbb = chamber_beta(P, r, pb, body_b, hose_b)
+                ga = chamber_strain(P, r, pa0, pa, body_a, hose_a) - h * net_a / va
+                gb = chamber_strain(P, r, pb0, pb, body_b, hose_b) - h * net_b / vb
                 j11 = ONE / ba - h * (dqva - kint - ksa) / va
                 j12 = -h * kint / va
                 j21 = -h * kint / vb
@@ -413,13 +421,13 @@ def _build(scalar, module: str) -> SimpleNamespace:
             spill_a = ZERO
             spill_b = ZERO
             if pa > prel:
-                spill_a = chamber_strain(P, k, prel, pa, body_a, hose_a) * va
+                spill_a = chamber_strain(P, r, prel, pa, body_a, hose_a) * va
                 pa = prel
             if pb > prel:
-                spill_b = chamber_strain(P, k, prel, pb, body_b, hose_b) * vb
+                spill_b = chamber_strain(P, r, prel, pb, body_b, hose_b) * vb
                 pb = prel
             # bookkeeping at the accepted pressures
-            qva, dqva, qvb, dqvb, qin, dpin, pfed, qout, pout = valve(P, k, pt, prel, x, pa, pb, dp_c)
+            qva, dqva, qvb, dqvb, qin, dpin, pfed, qout, pout = valve(P, r, pt, prel, x, pa, pb, dp_c)
             qint = kint * (pa - pb)
             vol_a += qva * h - spill_a
             vol_b += qvb * h - spill_b
@@ -433,8 +441,8 @@ def _build(scalar, module: str) -> SimpleNamespace:
             e_thr += (dpin * qin + (pout - pt) * qout) * h
             e_leak += (qint * (pa - pb) + ksa * (pa - pt) * (pa - pt) + ksb * (pb - pt) * (pb - pt)) * h
             w_hyd += ((pa - pt) * aa - (pb - pt) * ab) * v * h
-            e_comp += ((pa - pt) * va * chamber_strain(P, k, pa0, pa, body_a, hose_a)
-                       + (pb - pt) * vb * chamber_strain(P, k, pb0, pb, body_b, hose_b))
+            e_comp += ((pa - pt) * va * chamber_strain(P, r, pa0, pa, body_a, hose_a)
+                       + (pb - pt) * vb * chamber_strain(P, r, pb0, pb, body_b, hose_b))
         pred_end = s0 + v * dt
         next_state[w, k, S_PA] = pa
         next_state[w, k, S_PB] = pb
@@ -459,19 +467,19 @@ def _build(scalar, module: str) -> SimpleNamespace:
         jp = position[w, k]
         jv = velocity[w, k]
         fp = pa * aa - pb * ab
-        if P[k, ROTARY] != ZERO:
+        if P[r, ROTARY] != ZERO:
             dp = pa - pb
-            fp = r * (aa * dp - P[k, M_LOSS] * aa * wp.abs(dp) * wp.tanh(r * jv / P[k, M_TANH]))
-        fric = hc_stribeck_friction(jv, P[k, FR_C], P[k, FR_S], P[k, FR_SV], P[k, FR_TV], P[k, FR_V])
-        stop = hc_end_stop_force(jp + jv * dt, jv, P[k, ST_LO], P[k, ST_HI], P[k, ST_K], P[k, ST_D], P[k, ST_L])
-        stop_dpos, stop_dvel = hc_end_stop_slopes(jp + jv * dt, jv, P[k, ST_LO], P[k, ST_HI], P[k, ST_K], P[k, ST_D],
-                                                  P[k, ST_L])
+            fp = gear * (aa * dp - P[r, M_LOSS] * aa * wp.abs(dp) * wp.tanh(gear * jv / P[r, M_TANH]))
+        fric = hc_stribeck_friction(jv, P[r, FR_C], P[r, FR_S], P[r, FR_SV], P[r, FR_TV], P[r, FR_V])
+        stop = hc_end_stop_force(jp + jv * dt, jv, P[r, ST_LO], P[r, ST_HI], P[r, ST_K], P[r, ST_D], P[r, ST_L])
+        stop_dpos, stop_dvel = hc_end_stop_slopes(jp + jv * dt, jv, P[r, ST_LO], P[r, ST_HI], P[r, ST_K], P[r, ST_D],
+                                                  P[r, ST_L])
         out[w, k, O_FORCE] = fp - fric + stop
         out[w, k, O_FRIC] = fric
         out[w, k, O_STOP] = stop
-        out[w, k, O_KPOS] = stop_dpos - r * r * oil_stiffness(P, k, pa, pb, pred_end)
-        out[w, k, O_KVEL] = stop_dvel - hc_stribeck_friction_slope(jv, P[k, FR_C], P[k, FR_S], P[k, FR_SV],
-                                                                   P[k, FR_TV], P[k, FR_V])
+        out[w, k, O_KPOS] = stop_dpos - gear * gear * oil_stiffness(P, r, pa, pb, pred_end)
+        out[w, k, O_KVEL] = stop_dvel - hc_stribeck_friction_slope(jv, P[r, FR_C], P[r, FR_S], P[r, FR_SV],
+                                                                   P[r, FR_TV], P[r, FR_V])
 
     @func
     def pump_one(state: wp.array3d(dtype=scalar), next_state: wp.array3d(dtype=scalar), u: wp.array2d(dtype=scalar),
@@ -530,44 +538,51 @@ def _build(scalar, module: str) -> SimpleNamespace:
                      probe_velocity: wp.array2d(dtype=scalar), probe_state: wp.array3d(dtype=scalar),
                      probe_out: wp.array3d(dtype=scalar), out: wp.array3d(dtype=scalar),
                      totals: wp.array2d(dtype=scalar), status: wp.array(dtype=int), dt: scalar, pt: scalar,
-                     prel: scalar, dpm: scalar, max_flow: scalar, w: int):
+                     prel: scalar, dpm: scalar, max_flow: scalar, w: int, pw: int):
         """One circuit step of world w with the velocity probe, in one thread: the same functions in the same
         order as :meth:`WarpCircuit.step` with ``velocity_probe`` (all demands, then every function, the probe
-        from the same demands, then the pump and the commit), so the results are the same to the last bit."""
+        from the same demands, then the pump and the commit), so the results are the same to the last bit. World w's
+        parameter rows start at row w · pw (pw = n: a block per world; 0: one block shared by every world)."""
         nf = out.shape[1]
         for k in range(nf):
-            flow_demand_one(P, state, u, dt, dpm, out, w, k)
+            flow_demand_one(P, state, u, dt, dpm, out, w, k, w * pw + k)
         for k in range(nf):
-            integrate_one(P, state, u, position, velocity, dt, pt, prel, dpm, max_flow, next_state, out, w, k)
+            integrate_one(P, state, u, position, velocity, dt, pt, prel, dpm, max_flow, next_state, out, w, k,
+                          w * pw + k)
         for k in range(nf):
             for c in range(out.shape[2]):
                 probe_out[w, k, c] = out[w, k, c]
         for k in range(nf):
             integrate_one(P, state, u, position, probe_velocity, dt, pt, prel, dpm, max_flow, probe_state,
-                          probe_out, w, k)
+                          probe_out, w, k, w * pw + k)
         pump_one(state, next_state, u, position, velocity, dt, pt, prel, dpm, max_flow, out, totals, status, w)
 
+    # The kernels read world w's supply from row w of Sp (tank, relief, margin pressure, flow limit) and its
+    # parameter rows from row w · pw on (see circuit_step).
     @kernel
-    def flow_demand(P: wp.array2d(dtype=scalar), state: wp.array3d(dtype=scalar), u: wp.array2d(dtype=scalar),
-                    dt: scalar, dpm: scalar, out: wp.array3d(dtype=scalar)):
+    def flow_demand(P: wp.array2d(dtype=scalar), pw: int, state: wp.array3d(dtype=scalar),
+                    u: wp.array2d(dtype=scalar), dt: scalar, Sp: wp.array2d(dtype=scalar),
+                    out: wp.array3d(dtype=scalar)):
         w, k = wp.tid()
-        flow_demand_one(P, state, u, dt, dpm, out, w, k)
+        flow_demand_one(P, state, u, dt, Sp[w, SP_MARGIN], out, w, k, w * pw + k)
 
     @kernel
-    def integrate(P: wp.array2d(dtype=scalar), state: wp.array3d(dtype=scalar), u: wp.array2d(dtype=scalar),
-                  position: wp.array2d(dtype=scalar), velocity: wp.array2d(dtype=scalar), dt: scalar, pt: scalar,
-                  prel: scalar, dpm: scalar, max_flow: scalar, next_state: wp.array3d(dtype=scalar),
-                  out: wp.array3d(dtype=scalar)):
+    def integrate(P: wp.array2d(dtype=scalar), pw: int, state: wp.array3d(dtype=scalar),
+                  u: wp.array2d(dtype=scalar), position: wp.array2d(dtype=scalar),
+                  velocity: wp.array2d(dtype=scalar), dt: scalar, Sp: wp.array2d(dtype=scalar),
+                  next_state: wp.array3d(dtype=scalar), out: wp.array3d(dtype=scalar)):
         w, k = wp.tid()
-        integrate_one(P, state, u, position, velocity, dt, pt, prel, dpm, max_flow, next_state, out, w, k)
+        integrate_one(P, state, u, position, velocity, dt, Sp[w, SP_TANK], Sp[w, SP_RELIEF], Sp[w, SP_MARGIN],
+                      Sp[w, SP_FLOW], next_state, out, w, k, w * pw + k)
 
     @kernel
     def pump(state: wp.array3d(dtype=scalar), next_state: wp.array3d(dtype=scalar), u: wp.array2d(dtype=scalar),
-             position: wp.array2d(dtype=scalar), velocity: wp.array2d(dtype=scalar), dt: scalar, pt: scalar,
-             prel: scalar, dpm: scalar, max_flow: scalar, out: wp.array3d(dtype=scalar),
-             totals: wp.array2d(dtype=scalar), status: wp.array(dtype=int)):
+             position: wp.array2d(dtype=scalar), velocity: wp.array2d(dtype=scalar), dt: scalar,
+             Sp: wp.array2d(dtype=scalar), out: wp.array3d(dtype=scalar), totals: wp.array2d(dtype=scalar),
+             status: wp.array(dtype=int)):
         w = wp.tid()
-        pump_one(state, next_state, u, position, velocity, dt, pt, prel, dpm, max_flow, out, totals, status, w)
+        pump_one(state, next_state, u, position, velocity, dt, Sp[w, SP_TANK], Sp[w, SP_RELIEF], Sp[w, SP_MARGIN],
+                 Sp[w, SP_FLOW], out, totals, status, w)
 
     return SimpleNamespace(flow_demand=flow_demand, integrate=integrate, pump=pump, circuit_step=circuit_step,
                            scalar=scalar)
@@ -586,16 +601,18 @@ class Supply:
 class WarpCircuit:
     """``num_worlds`` copies of one circuit (the core's parameter rows and supply) stepped together on ``device``.
 
-    Arrays (Warp, ``precision``): :attr:`params` (n, function), :attr:`state` (worlds, n, state), the inputs
-    :attr:`u` (valve commands in [−1, 1]), :attr:`position`, :attr:`velocity` (worlds, n; m | rad and their rates,
-    the joint coordinates the C core takes), the outputs :attr:`out` (worlds, n, output), :attr:`totals`
-    (worlds, total) and :attr:`status` (worlds,: 0, or the C step's code of a rejected world). :meth:`step` launches
-    the three kernels and can be captured in a graph; with ``velocity_probe`` it also integrates the step at
-    :attr:`probe_velocity` into :attr:`probe_out` / :attr:`probe_state` (not committed).
+    Arrays (Warp, ``precision``): :attr:`params` (n, function) shared by every world, or with ``per_world`` one
+    block per world ((worlds · n, function), world w's rows from w · n; see :meth:`set_world_rows`);
+    :attr:`supply_rows` (worlds, :data:`SUPPLY_COLUMNS`), the pump of each world; :attr:`state` (worlds, n, state),
+    the inputs :attr:`u` (valve commands in [−1, 1]), :attr:`position`, :attr:`velocity` (worlds, n; m | rad and
+    their rates, the joint coordinates the C core takes), the outputs :attr:`out` (worlds, n, output),
+    :attr:`totals` (worlds, total) and :attr:`status` (worlds,: 0, or the C step's code of a rejected world).
+    :meth:`step` launches the three kernels and can be captured in a graph; with ``velocity_probe`` it also
+    integrates the step at :attr:`probe_velocity` into :attr:`probe_out` / :attr:`probe_state` (not committed).
     """
 
     def __init__(self, params: np.ndarray, supply: Supply, num_worlds: int, device="cpu",
-                 precision: str = "float64") -> None:
+                 precision: str = "float64", per_world: bool = False) -> None:
         lay = layout()
         params = np.asarray(params, dtype=float)
         if params.ndim != 2 or params.shape[1] != len(lay.function) or params.shape[0] < 1:
@@ -604,12 +621,18 @@ class WarpCircuit:
             raise ValueError(f"num_worlds must be positive, got {num_worlds}")
         self.k = kernels(precision)
         self.precision, self.num_worlds, self.n = precision, num_worlds, params.shape[0]
-        self.supply = supply
+        self.supply, self.per_world = supply, per_world
+        #: the parameter rows every world starts from (n, function)
+        self.nominal_params = params.copy()
+        #: world w's parameter rows start at row w × this (0: every world reads the one shared block)
+        self.world_row_stride = self.n if per_world else 0
         self.device = wp.get_device(device)
         sc = self.k.scalar
         nw, n = num_worlds, self.n
+        sup = np.array([getattr(supply, c) for c in SUPPLY_COLUMNS], dtype=float)
         with wp.ScopedDevice(self.device):
-            self.params = wp.array(params, dtype=sc)
+            self.params = wp.array(np.tile(params, (nw, 1)) if per_world else params, dtype=sc)
+            self.supply_rows = wp.array(np.tile(sup, (nw, 1)), dtype=sc)
             self.state = wp.zeros((nw, n, len(lay.state)), dtype=sc)
             self.next_state = wp.zeros((nw, n, len(lay.state)), dtype=sc)
             self.u, self.position, self.velocity = (wp.zeros((nw, n), dtype=sc) for _ in range(3))
@@ -619,18 +642,38 @@ class WarpCircuit:
             self.probe_velocity = wp.zeros((nw, n), dtype=sc)
             self.probe_state = wp.zeros_like(self.next_state)
             self.probe_out = wp.zeros_like(self.out)
-        #: tank, relief, margin pressures (Pa) and the pump's flow limit (m³/s) in the kernels' type
-        self.supply_scalars = tuple(sc(v) for v in (supply.tank_pressure_pa, supply.relief_pressure_pa,
-                                             supply.margin_pressure_pa, supply.max_flow_m3_s))
 
     @staticmethod
     def from_circuit(circuit: HydraulicCircuit, num_worlds: int, device="cpu",
-                     precision: str = "float64") -> "WarpCircuit":
+                     precision: str = "float64", per_world: bool = False) -> "WarpCircuit":
         """The parameter rows and supply of a C-core :class:`~hydraulics.circuit.HydraulicCircuit`."""
         sp = circuit.supply
         return WarpCircuit(circuit.core.params, Supply(sp.tank_pressure_pa, sp.relief_pressure_pa,
                                                        sp.margin_pressure_pa, sp.max_flow_m3_s),
-                           num_worlds, device, precision)
+                           num_worlds, device, precision, per_world)
+
+    def set_world_rows(self, worlds, params: np.ndarray | None = None, supply: np.ndarray | None = None) -> None:
+        """Give the worlds ``worlds`` (index array) their own parameter rows ``params`` (len(worlds), n, function)
+        and/or supply rows ``supply`` (len(worlds), :data:`SUPPLY_COLUMNS`); parameter rows need ``per_world``.
+        Host arrays, copied to the device (a synchronizing copy: at resets, never inside a captured graph)."""
+        worlds = np.asarray(worlds, dtype=np.int64)
+        if params is not None:
+            if not self.per_world:
+                raise ValueError("set_world_rows(params=...) needs a WarpCircuit built with per_world=True")
+            params = np.asarray(params, dtype=float)
+            if params.shape != (len(worlds), self.n, self.nominal_params.shape[1]):
+                raise ValueError(f"params must be ({len(worlds)}, {self.n}, {self.nominal_params.shape[1]}), "
+                                 f"got {params.shape}")
+            rows = self.params.numpy().reshape(self.num_worlds, self.n, -1)
+            rows[worlds] = params
+            self.params.assign(rows.reshape(self.num_worlds * self.n, -1))
+        if supply is not None:
+            supply = np.asarray(supply, dtype=float)
+            if supply.shape != (len(worlds), len(SUPPLY_COLUMNS)):
+                raise ValueError(f"supply must be ({len(worlds)}, {len(SUPPLY_COLUMNS)}), got {supply.shape}")
+            rows = self.supply_rows.numpy()
+            rows[worlds] = supply
+            self.supply_rows.assign(rows)
 
     def step(self, dt_s: float, velocity_probe: bool = False) -> None:
         """One circuit step of ``dt_s`` (s) for every world (graph-capturable; no host synchronisation).
@@ -641,20 +684,19 @@ class WarpCircuit:
         not depend on the other functions' velocities (the flow-sharing scale comes from the spool openings, the
         pump pressure follows the flows), so one probe gives every function's own response."""
         k, sc = self.k, self.k.scalar
-        pt, prel, dpm, qmax = self.supply_scalars
         dt = sc(dt_s)
         shape = (self.num_worlds, self.n)
+        P, pw, Sp = self.params, self.world_row_stride, self.supply_rows
         with wp.ScopedDevice(self.device):
-            wp.launch(k.flow_demand, dim=shape, inputs=[self.params, self.state, self.u, dt, dpm],
-                      outputs=[self.out])
+            wp.launch(k.flow_demand, dim=shape, inputs=[P, pw, self.state, self.u, dt, Sp], outputs=[self.out])
             wp.launch(k.integrate, dim=shape,
-                      inputs=[self.params, self.state, self.u, self.position, self.velocity, dt, pt, prel, dpm, qmax],
+                      inputs=[P, pw, self.state, self.u, self.position, self.velocity, dt, Sp],
                       outputs=[self.next_state, self.out])
             if velocity_probe:
                 wp.copy(self.probe_out, self.out)  # the demands the probe's flow sharing reads
                 wp.launch(k.integrate, dim=shape,
-                          inputs=[self.params, self.state, self.u, self.position, self.probe_velocity, dt, pt, prel,
-                                  dpm, qmax], outputs=[self.probe_state, self.probe_out])
+                          inputs=[P, pw, self.state, self.u, self.position, self.probe_velocity, dt, Sp],
+                          outputs=[self.probe_state, self.probe_out])
             wp.launch(k.pump, dim=self.num_worlds,
-                      inputs=[self.state, self.next_state, self.u, self.position, self.velocity, dt, pt, prel, dpm,
-                              qmax], outputs=[self.out, self.totals, self.status])
+                      inputs=[self.state, self.next_state, self.u, self.position, self.velocity, dt, Sp],
+                      outputs=[self.out, self.totals, self.status])

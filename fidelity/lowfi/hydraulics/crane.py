@@ -43,7 +43,7 @@ import numpy as np
 import warp as wp
 
 from fidelity.crane_drives import FUNCTIONS, crane_actuator_configs, crane_supply, full_opening_speeds, model_actuators
-from fidelity.lowfi.hydraulics.core import PRECISIONS, WarpCircuit
+from fidelity.lowfi.hydraulics.core import PRECISIONS, SUPPLY_COLUMNS, WarpCircuit
 from fidelity.lowfi.hydraulics.core import kernels as circuit_kernels
 from fidelity.servo import FEEDFORWARD_GAIN, JAW_SYNC_DAMPING_NMS_RAD, JAW_SYNC_STIFFNESS_NM_RAD, SERVO_TIME_CONSTANTS_S
 from fidelity.spec import ACTIVE_JOINT_NAMES, ForwarderSpec
@@ -76,6 +76,8 @@ class HydraulicDriveConfig:
     results bit for bit (``tests/fidelity/test_hydraulic_env.py``). The default is the faster layout on a GPU
     (docs/results.md, hydraulic env throughput): each circuit step is a long chain of dependent float64
     operations, and the per-world thread runs six functions' chains one after the other on a sixth of the threads.
+    per_world_params: every world has its own parameter rows and supply (hydraulic domain randomization,
+    :meth:`fidelity.lowfi.mjwarp.MjWarpSim.apply_params`); off, all worlds read one shared block.
     """
 
     mechanics_substeps: int = 2
@@ -88,6 +90,7 @@ class HydraulicDriveConfig:
     jaw_sync_damping_nms_rad: float = JAW_SYNC_DAMPING_NMS_RAD
     precision: str = "float64"
     fused: bool = False
+    per_world_params: bool = False
 
     def __post_init__(self) -> None:
         for name in ("mechanics_substeps", "circuit_substeps"):
@@ -181,6 +184,8 @@ def _build(scalar, circuit_step, module: str) -> SimpleNamespace:
                                             S["spool_velocity_1_s"], S["time_s"], S["predicted_position"])
     O_FORCE = O["force"]
     T_EP = T["pump_energy_j"]
+    SP_TANK, SP_RELIEF, SP_MARGIN, SP_FLOW = (SUPPLY_COLUMNS.index(n) for n in (
+        "tank_pressure_pa", "relief_pressure_pa", "margin_pressure_pa", "max_flow_m3_s"))
     ZERO, HALF, ONE, TWO = (scalar(v) for v in (0.0, 0.5, 1.0, 2.0))
     BACK = scalar(DEFAULT_BACK_PRESSURE_PA)
     # active joints (index i: j1 j2 j3 j4 j7 j8 j9); function k drives joint k (k < 5) or the jaws 5 and 6
@@ -465,12 +470,13 @@ def _build(scalar, circuit_step, module: str) -> SimpleNamespace:
             jaw_lower: wp.array(dtype=scalar), lever: scalar, tau_servo: wp.array(dtype=scalar), ff_gain: scalar,
             speed_ext: wp.array(dtype=scalar), speed_ret: wp.array(dtype=scalar), probe: scalar, sync_k: scalar,
             sync_d: scalar, index: int, count: int, sub: int, h_mech: scalar, h: scalar, control_dt: scalar,
-            # the circuit (WarpCircuit's arrays and supply)
-            P: wp.array2d(dtype=scalar), cstate: wp.array3d(dtype=scalar), next_state: wp.array3d(dtype=scalar),
+            # the circuit (WarpCircuit's arrays and supply rows)
+            P: wp.array2d(dtype=scalar), pw: int, cstate: wp.array3d(dtype=scalar),
+            next_state: wp.array3d(dtype=scalar),
             u: wp.array2d(dtype=scalar), position: wp.array2d(dtype=scalar), velocity: wp.array2d(dtype=scalar),
             probe_velocity: wp.array2d(dtype=scalar), probe_state: wp.array3d(dtype=scalar),
             probe_out: wp.array3d(dtype=scalar), out: wp.array3d(dtype=scalar), totals: wp.array2d(dtype=scalar),
-            status: wp.array(dtype=int), pt: scalar, prel: scalar, dpm: scalar, max_flow: scalar,
+            status: wp.array(dtype=int), Sp: wp.array2d(dtype=scalar),
             # the coupling's state
             fresh: wp.array(dtype=int), tau_app: wp.array2d(dtype=scalar), v_target: wp.array2d(dtype=scalar),
             q: wp.array2d(dtype=scalar), qd: wp.array2d(dtype=scalar), v_start: wp.array2d(dtype=scalar),
@@ -482,6 +488,7 @@ def _build(scalar, circuit_step, module: str) -> SimpleNamespace:
         end_step — the same functions in the same order as the per-launch path of :meth:`CraneHydraulics.pre_step`,
         so the results are the same to the last bit, without a launch per circuit step."""
         w = wp.tid()
+        pt, prel, dpm, max_flow = Sp[w, SP_TANK], Sp[w, SP_RELIEF], Sp[w, SP_MARGIN], Sp[w, SP_FLOW]
         if index == 0:
             energy[w] = ZERO
         begin_one(qpos, qvel, M, qadr, dadr, m_active, m_cross, m_passive, h_mech, fresh, tau_app, v_target, q, qd,
@@ -493,17 +500,17 @@ def _build(scalar, circuit_step, module: str) -> SimpleNamespace:
                 inputs_one(g, q, qd, goal_prev, goal, override, frac, control_dt, jaw_lower, lever, tau_servo,
                            ff_gain, speed_ext, speed_ret, probe, u, position, velocity, probe_velocity, arm, w, k)
             circuit_step(P, cstate, next_state, u, position, velocity, probe_velocity, probe_state, probe_out, out,
-                         totals, status, h, pt, prel, dpm, max_flow, w)
+                         totals, status, h, pt, prel, dpm, max_flow, w, pw)
             advance_one(out, probe_out, probe, arm, totals, status, inertia, rest, h, sync_k, sync_d, q, qd,
                         tau_prev, work, dv, energy, failed, w)
         end_one(qpos, qadr, dadr, h_mech, q, v_start, inertia, rest, failed, fresh, tau_app, v_target, qfrc_applied,
                 w)
 
     @kernel
-    def static_init(P: wp.array2d(dtype=scalar), g: wp.array2d(dtype=scalar), qadr: wp.array(dtype=int),
+    def static_init(P: wp.array2d(dtype=scalar), pw: int, g: wp.array2d(dtype=scalar), qadr: wp.array(dtype=int),
                     dadr: wp.array(dtype=int), qpos: wp.array2d(dtype=float), qvel: wp.array2d(dtype=float),
                     qfrc_bias: wp.array2d(dtype=float), jaw_lower: wp.array(dtype=scalar), lever: scalar,
-                    prel: scalar, mask: wp.array(dtype=bool), q: wp.array2d(dtype=scalar),
+                    Sp: wp.array2d(dtype=scalar), mask: wp.array(dtype=bool), q: wp.array2d(dtype=scalar),
                     qd: wp.array2d(dtype=scalar), state: wp.array3d(dtype=scalar), tau_app: wp.array2d(dtype=scalar),
                     tau_prev: wp.array2d(dtype=scalar), fresh: wp.array(dtype=int), energy: wp.array(dtype=scalar),
                     failed: wp.array(dtype=int)):
@@ -512,6 +519,7 @@ def _build(scalar, circuit_step, module: str) -> SimpleNamespace:
         w = wp.tid()
         if not mask[w]:
             return
+        prel = Sp[w, SP_RELIEF]
         for i in range(7):
             q[w, i] = scalar(qpos[w, qadr[i]])
             qd[w, i] = scalar(qvel[w, dadr[i]])
@@ -525,22 +533,23 @@ def _build(scalar, circuit_step, module: str) -> SimpleNamespace:
         failed[w] = 0
         for k in range(6):
             p, v, a = kinematics(g, q, qd, jaw_lower, lever, w, k)
+            r = w * pw + k  # world w's parameter row of function k
             load = tau_app[w, k] / a  # holding load = - gravity torque / arm (one cylinder, two jaws: their mean)
             if k == 5:
                 load = HALF * (tau_app[w, A_JAW_L] + tau_app[w, A_JAW_R]) / a
             pa = BACK
             pb = BACK
-            if P[k, ROTARY] != ZERO:
-                dp = load / (P[k, GEAR] * P[k, AREA_A])
+            if P[r, ROTARY] != ZERO:
+                dp = load / (P[r, GEAR] * P[r, AREA_A])
                 if dp >= ZERO:
                     pa = BACK + dp
                 else:
                     pb = BACK - dp
             else:
-                pa = (load + BACK * P[k, AREA_B]) / P[k, AREA_A]
+                pa = (load + BACK * P[r, AREA_B]) / P[r, AREA_A]
                 if pa < BACK:
                     pa = BACK
-                    pb = (BACK * P[k, AREA_A] - load) / P[k, AREA_B]
+                    pb = (BACK * P[r, AREA_A] - load) / P[r, AREA_B]
             state[w, k, S_PA] = wp.min(pa, prel)
             state[w, k, S_PB] = wp.min(pb, prel)
             state[w, k, S_XV] = ZERO
@@ -569,7 +578,8 @@ class CraneHydraulics:
         self.circuit_dt_s = mechanics_dt_s / config.circuit_substeps
         self.c_circuit, cfgs = crane_circuit(spec, config.hydraulic_substep_s)
         self.configs = cfgs
-        self.circuit = WarpCircuit.from_circuit(self.c_circuit, num_worlds, device, config.precision)
+        self.circuit = WarpCircuit.from_circuit(self.c_circuit, num_worlds, device, config.precision,
+                                                per_world=config.per_world_params)
         self.k = kernels(config.precision)
         sc = self.k.scalar
         self.scalar, self.m, self.d = sc, m, d
@@ -604,7 +614,6 @@ class CraneHydraulics:
             self.fresh = wp.ones(n, dtype=int)  # reset since the last step
             self.energy = wp.zeros(n, dtype=sc)  # pump energy of the last control period, J
             self.failed = wp.zeros(n, dtype=int)  # a circuit step was rejected since the last reset
-        self._prel = sc(self.c_circuit.supply.relief_pressure_pa)
         self.probe = sc(config.velocity_probe)
 
     def pre_step(self, index: int, count: int) -> None:
@@ -642,7 +651,6 @@ class CraneHydraulics:
 
     def _mechanics_step(self, index: int, count: int) -> None:
         k, c, d, sc, cfg = self.k, self.circuit, self.d, self.scalar, self.config
-        pt, prel, dpm, qmax = c.supply_scalars
         with wp.ScopedDevice(c.device):
             wp.launch(k.mechanics_step, dim=self.num_worlds, inputs=[
                 d.qpos, d.qvel, d.M, self.qadr, self.dadr, self.m_active, self.m_cross, self.m_passive,
@@ -650,8 +658,8 @@ class CraneHydraulics:
                 self.tau_servo, sc(cfg.feedforward_gain), self.speed_ext, self.speed_ret, self.probe,
                 sc(cfg.jaw_sync_stiffness_nm_rad), sc(cfg.jaw_sync_damping_nms_rad), index, count,
                 cfg.circuit_substeps, sc(self.mechanics_dt_s), sc(self.circuit_dt_s), sc(self.control_dt_s),
-                c.params, c.state, c.next_state, c.u, c.position, c.velocity, c.probe_velocity, c.probe_state,
-                c.probe_out, c.out, c.totals, c.status, pt, prel, dpm, qmax,
+                c.params, c.world_row_stride, c.state, c.next_state, c.u, c.position, c.velocity, c.probe_velocity,
+                c.probe_state, c.probe_out, c.out, c.totals, c.status, c.supply_rows,
                 self.fresh, self.tau_app, self.v_target, self.q, self.qd, self.v_start, self.inertia, self.rest,
                 self.arm, self.tau_prev, self.work, self.dv, self.energy, self.failed, d.qfrc_applied])
 
@@ -665,7 +673,7 @@ class CraneHydraulics:
         k, c, d = self.k, self.circuit, self.d
         with wp.ScopedDevice(c.device):
             wp.launch(k.static_init, dim=self.num_worlds,
-                      inputs=[c.params, self.geometry, self.qadr, self.dadr, d.qpos, d.qvel, d.qfrc_bias,
-                              self.jaw_lower, self.lever, self._prel, mask],
+                      inputs=[c.params, c.world_row_stride, self.geometry, self.qadr, self.dadr, d.qpos, d.qvel,
+                              d.qfrc_bias, self.jaw_lower, self.lever, c.supply_rows, mask],
                       outputs=[self.q, self.qd, c.state, self.tau_app, self.tau_prev, self.fresh, self.energy,
                                self.failed])
