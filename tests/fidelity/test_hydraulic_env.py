@@ -381,13 +381,16 @@ def test_actuators_flag_on_train_and_evaluate(tmp_path):
         make_training_env(2, "cpu", None, 0, actuator_randomization=True, actuators="hydraulic")
 
 
-def test_fused_mechanics_step_is_the_per_launch_path_bit_for_bit():
+@pytest.mark.parametrize("hydraulic_dr", [False, True])
+def test_fused_mechanics_step_is_the_per_launch_path_bit_for_bit(hydraulic_dr):
     """One launch per MuJoCo step (a thread per world looping over the circuit steps) gives the per-launch path's
     joint states, chamber states, pump energy and applied forces exactly, over goal steps that open every valve,
-    a masked reset in between, and a scripted valve override."""
+    a masked reset in between, and a scripted valve override; also with per-world hydraulic parameters."""
     n = 4
-    envs = [make_env(n, device="cpu", seed=5, actuators="hydraulic", hydraulic=HydraulicDriveConfig(fused=f))
-            for f in (True, False)]
+    rand = Randomization(**{k: v for k, v in HYDRAULIC_DR.items() if k != "nominal_fraction"}) if hydraulic_dr \
+        else Randomization()
+    envs = [make_env(n, device="cpu", seed=5, actuators="hydraulic", hydraulic=HydraulicDriveConfig(fused=f),
+                     randomization=rand) for f in (True, False)]
     actions = torch.rand(8, n, 6, generator=torch.Generator().manual_seed(11)) * 2 - 1
     records = []
     for e in envs:
