@@ -162,7 +162,7 @@ class LogLoadingEnv(VecEnv):
             self._q = state.q
             self._obs = self.task.observation(state)
         # refuse a simulator without hydraulics before any step (ideal drives report 0 J and 0 Pa)
-        if self.task.needs_energy or self.task.needs_pressures:
+        if self.task.needs_hydraulics:
             if not reports_hydraulics(self):
                 what = "pump energy" if self.task.needs_energy else "chamber pressures"
                 raise TaskError(f"reward variant {self.task.cfg.reward_variant!r} needs the {what}; this "

@@ -296,6 +296,11 @@ class LogLoadingTask:
         return needs_energy(self.cfg.reward_variant)
 
     @property
+    def needs_hydraulics(self) -> bool:
+        """Whether the reward variant needs a simulator with hydraulics (pump energy or chamber pressures)."""
+        return needs_hydraulics(self.cfg.reward_variant)
+
+    @property
     def needs_pressures(self) -> bool:
         """Whether the reward variant has a term computed from the chamber pressures (``update``'s
         ``pressures_pa``)."""

@@ -191,6 +191,16 @@ class MjWarpSim:
                 self._hyd_supply = t(c.supply_rows)
                 self._hyd_params_nominal = self._hyd_params[0].clone()
                 self._hyd_supply_nominal = self._hyd_supply[0].clone()
+                # which factor of HYDRAULIC_SCALES scales which supply column and which parameter column
+                fn, ix = layout().function, HYDRAULIC_SCALES.index
+                supply = [(SUPPLY_COLUMNS.index("max_flow_m3_s"), ix("pump_flow")),
+                          (SUPPLY_COLUMNS.index("margin_pressure_pa"), ix("margin_pressure"))]
+                rows = [(fn.index("oil_bulk_modulus_pa"), ix("oil_bulk_modulus")),
+                        (fn.index("spool_omega_rad_s"), ix("valve_bandwidth")),
+                        *((fn.index(c), ix("hydraulic_friction"))
+                          for c in ("friction_coulomb", "friction_static", "friction_viscous"))]
+                self._hyd_supply_cols, self._hyd_supply_factor = torch.tensor(supply, device=self.device).T
+                self._hyd_param_cols, self._hyd_param_factor = torch.tensor(rows, device=self.device).T
         else:
             self._goal = self._ctrl  # the servos' set-points
         self._gravity = t(m.opt.gravity)
@@ -417,16 +427,7 @@ class MjWarpSim:
         flow limit and margin in the supply row, the oil bulk modulus, the spool natural frequency and the friction
         (Coulomb, static, viscous) of all six functions. In place on the device, no host synchronisation."""
         s = scale.to(self._hyd_params)
-        f = dict(zip(HYDRAULIC_SCALES, s.unbind(1)))
-        sup, nom_s = self._hyd_supply, self._hyd_supply_nominal
-        for col, name in ((SUPPLY_COLUMNS.index("max_flow_m3_s"), "pump_flow"),
-                          (SUPPLY_COLUMNS.index("margin_pressure_pa"), "margin_pressure")):
-            sup[:, col] = nom_s[col] * f[name]
-        par, nom_p = self._hyd_params, self._hyd_params_nominal
-        fn = layout().function
-        for cols, name in (((fn.index("oil_bulk_modulus_pa"),), "oil_bulk_modulus"),
-                           ((fn.index("spool_omega_rad_s"),), "valve_bandwidth"),
-                           ((fn.index("friction_coulomb"), fn.index("friction_static"), fn.index("friction_viscous")),
-                            "hydraulic_friction")):
-            for col in cols:
-                par[:, :, col] = nom_p[None, :, col] * f[name][:, None]
+        sc, sf = self._hyd_supply_cols, self._hyd_supply_factor
+        self._hyd_supply[:, sc] = self._hyd_supply_nominal[sc] * s[:, sf]
+        pc, pf = self._hyd_param_cols, self._hyd_param_factor
+        self._hyd_params[:, :, pc] = self._hyd_params_nominal[None, :, pc] * s[:, None, pf]

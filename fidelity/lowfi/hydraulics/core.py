@@ -79,8 +79,7 @@ def _build(scalar, module: str) -> SimpleNamespace:
     ST_LO, ST_HI, ST_K, ST_D, ST_L = (F["stop_lower"], F["stop_upper"], F["stop_stiffness"], F["stop_damping"],
                                       F["stop_cushion_length"])
     MAX_SUB, NEWTON = F["max_substep_s"], F["newton_iterations"]
-    SP_TANK, SP_RELIEF, SP_MARGIN, SP_FLOW = (SUPPLY_COLUMNS.index(n) for n in (
-        "tank_pressure_pa", "relief_pressure_pa", "margin_pressure_pa", "max_flow_m3_s"))
+    SP_TANK, SP_RELIEF, SP_MARGIN, SP_FLOW = range(len(SUPPLY_COLUMNS))  # in SUPPLY_COLUMNS order
     # state, output and total columns
     S_PA, S_PB, S_XV, S_XVD, S_T, S_PRED = (S["pressure_a_pa"], S["pressure_b_pa"], S["spool_position"],
                                             S["spool_velocity_1_s"], S["time_s"], S["predicted_position"])

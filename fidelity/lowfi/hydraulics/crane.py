@@ -184,8 +184,7 @@ def _build(scalar, circuit_step, module: str) -> SimpleNamespace:
                                             S["spool_velocity_1_s"], S["time_s"], S["predicted_position"])
     O_FORCE = O["force"]
     T_EP = T["pump_energy_j"]
-    SP_TANK, SP_RELIEF, SP_MARGIN, SP_FLOW = (SUPPLY_COLUMNS.index(n) for n in (
-        "tank_pressure_pa", "relief_pressure_pa", "margin_pressure_pa", "max_flow_m3_s"))
+    SP_TANK, SP_RELIEF, SP_MARGIN, SP_FLOW = range(len(SUPPLY_COLUMNS))  # in SUPPLY_COLUMNS order
     ZERO, HALF, ONE, TWO = (scalar(v) for v in (0.0, 0.5, 1.0, 2.0))
     BACK = scalar(DEFAULT_BACK_PRESSURE_PA)
     # active joints (index i: j1 j2 j3 j4 j7 j8 j9); function k drives joint k (k < 5) or the jaws 5 and 6
